@@ -1,0 +1,1 @@
+"""Real hardware adapters (installed as ``hecal.drivers``); each imports its SDK lazily."""

@@ -1,0 +1,54 @@
+"""The one error tree of hecal.
+
+Every error a user can cause or meet on a cell is a :class:`HecalError`. The CLI prints
+``str(error)`` as one line and exits non-zero; it never shows a traceback for these.
+Each message says what went wrong *and* what to do about it.
+"""
+
+from __future__ import annotations
+
+
+class HecalError(Exception):
+    """Base of every error hecal raises on purpose."""
+
+    exit_code = 1
+
+
+class BadInputError(HecalError, ValueError):
+    """Malformed or implausible input: a file, a pose, an argument."""
+
+    exit_code = 2
+
+
+class BadInputFileError(BadInputError):
+    """A file that cannot be read or does not have the expected contents."""
+
+
+class DegenerateMotionError(HecalError):
+    """The robot motions cannot determine the hand-eye transform (Chen 1991, Sec. 5)."""
+
+    exit_code = 3
+
+    def __init__(self, message: str, analysis=None):
+        super().__init__(message)
+        self.analysis = analysis
+
+
+class TargetNotFoundError(HecalError):
+    """The calibration target was not detected in a frame."""
+
+
+class DriverNotAvailableError(HecalError):
+    """A driver's SDK is not installed, or the URI names no known driver."""
+
+
+class DriverInitError(HecalError):
+    """A driver could not connect to or set up its device."""
+
+
+class DriverOperationError(HecalError):
+    """A device failed during an operation (protective stop, disconnect, bad reply)."""
+
+
+class DriverTimeoutError(DriverOperationError, TimeoutError):
+    """A device did not answer in time."""

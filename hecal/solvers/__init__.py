@@ -1,0 +1,21 @@
+"""Hand-eye solvers behind :func:`hecal.calibrate`.
+
+Closed forms take the robot-side poses ``M`` and ``target2cam`` (``(N, 4, 4)``, see
+:mod:`hecal.motions`) and return ``(X, pairs)``; ``ml`` refines the best closed form.
+"""
+
+from __future__ import annotations
+
+from hecal.solvers.chen import solve_chen
+from hecal.solvers.opencv import OPENCV_METHODS, solve_opencv
+from hecal.solvers.tsai import solve_tsai
+
+CLOSED_FORMS = {"tsai": solve_tsai, "chen": solve_chen}
+METHODS = ("ml", "tsai", "chen", *OPENCV_METHODS)
+
+
+def solve_closed_form(method: str, robot_poses, target2cam):
+    """Dispatch a closed-form method by name; returns ``(X, pairs)``."""
+    if method in CLOSED_FORMS:
+        return CLOSED_FORMS[method](robot_poses, target2cam)
+    return solve_opencv(robot_poses, target2cam, method)

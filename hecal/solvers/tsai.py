@@ -1,0 +1,63 @@
+"""Tsai & Lenz (1989) closed-form hand-eye solution, eqs. (12)-(15)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hecal.motions import relative_motions
+from hecal.se3 import (
+    make_transform,
+    matrix_from_modified_rodrigues,
+    modified_rodrigues_from_matrix,
+    rotation_angle,
+    skew,
+)
+from hecal.solvers.pairs import select_pairs
+
+#: Above this hand-eye rotation angle eq. (13) is badly conditioned (|P'_cg| = tan(theta/2) grows
+#: without bound at 180 degrees), so the camera frame is first turned by the rough answer.
+REFRAME_ANGLE = np.radians(90.0)
+
+
+def solve_tsai(robot_poses, target2cam, pairs=None):
+    """Hand-eye ``X`` ``(4, 4)`` from robot-side poses and ``target2cam``, both ``(N, 4, 4)``.
+
+    Returns ``(X, pairs)``; ``pairs`` defaults to :func:`select_pairs` (star drawing).
+    """
+    if pairs is None:
+        pairs = select_pairs(robot_poses)
+    a, b = relative_motions(robot_poses, target2cam, pairs)
+    rotation = _rotation(a, b)
+    if rotation_angle(rotation) > REFRAME_ANGLE:
+        # Tsai's 180-degree exception: solve for X' = X Q with Q = R^T, near the identity,
+        # from A X' = X' B' where B' = Q^T B Q; then X = X' Q^T.
+        q = rotation.T
+        b_q = make_transform(q.T @ b[:, :3, :3] @ q, np.einsum("ij,pj->pi", q.T, b[:, :3, 3]))
+        rotation = _rotation(a, b_q) @ q.T
+    translation = _translation(a, b, rotation)
+    return make_transform(rotation, translation), pairs
+
+
+def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``R_cg`` from eqs. (12)-(14) by linear least squares over the motion pairs."""
+    p_g = modified_rodrigues_from_matrix(a[:, :3, :3])
+    p_c = modified_rodrigues_from_matrix(b[:, :3, :3])
+    lhs = skew(p_g + p_c).reshape(-1, 3)  # eq. (12): Skew(P_gij + P_cij) P'_cg = P_cij - P_gij
+    rhs = (p_c - p_g).reshape(-1)
+    p_prime, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    norm = np.linalg.norm(p_prime)
+    if not np.isfinite(norm):
+        return np.eye(3)
+    p_cg = 2.0 * p_prime / np.sqrt(1.0 + norm**2)  # eq. (14); theta = 2 atan|P'_cg| is eq. (13)
+    rotation = matrix_from_modified_rodrigues(p_cg)
+    u, _, vt = np.linalg.svd(rotation)
+    return u @ vt
+
+
+def _translation(a: np.ndarray, b: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``T_cg`` from eq. (15): ``(R_gij - I) T_cg = R_cg T_cij - T_gij``, least squares."""
+    lhs = (a[:, :3, :3] - np.eye(3)).reshape(-1, 3)
+    rhs = (b[:, :3, 3] @ rotation.T - a[:, :3, 3]).reshape(-1)
+    translation, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    return translation
+
