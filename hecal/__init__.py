@@ -35,6 +35,7 @@ __all__ = [
     "HecalError",
     "MotionAnalysis",
     "NoiseModel",
+    "TargetNotFoundError",
     "analyze",
     "calibrate",
 ]

@@ -103,9 +103,11 @@ class MotionAnalysis:
             "motions_analysed": int(len(self.pairs)),
             "motion_kinds": self.counts(),
             "axis_separation_rad": float(self.axis_separation_rad),
-            "determining_pair": None if self.determining_pair is None
+            "determining_pair": None
+            if self.determining_pair is None
             else [list(map(int, p)) for p in self.determining_pair],
-            "free_direction": None if self.free_direction is None
+            "free_direction": None
+            if self.free_direction is None
             else [float(v) for v in self.free_direction],
             "outliers": {str(k): v for k, v in self.outliers.items()},
             "warnings": list(self.warnings),
@@ -114,8 +116,13 @@ class MotionAnalysis:
         }
 
 
-def analyze(gripper2base, target2cam, setup: str = "eye-in-hand",
-            sigma: NoiseModel | None = None, station_names=None) -> MotionAnalysis:
+def analyze(
+    gripper2base,
+    target2cam,
+    setup: str = "eye-in-hand",
+    sigma: NoiseModel | None = None,
+    station_names=None,
+) -> MotionAnalysis:
     """Chen's uniqueness analysis and the screw-invariant consistency check of a station set.
 
     Args:
@@ -144,7 +151,8 @@ def analyze(gripper2base, target2cam, setup: str = "eye-in-hand",
     warnings = []
     if outliers:
         warnings.append(
-            "stations " + ", ".join(str(names[i]) for i in outliers)
+            "stations "
+            + ", ".join(str(names[i]) for i in outliers)
             + " break the screw invariants (theta_A = theta_B, d_A = d_B): "
             + "check that the pose was read after the arm settled"
         )
@@ -154,11 +162,21 @@ def analyze(gripper2base, target2cam, setup: str = "eye-in-hand",
             "the result will be poorly determined; add stations rotated about other axes"
         )
     return MotionAnalysis(
-        verdict=verdict["verdict"], message=verdict["message"], setup=setup,
-        frame=FRAMES[setup][2], pairs=pairs, kinds=kinds, theta_rad=sa.theta, d_m=sa.d,
-        free_direction=verdict["free"], axis_separation_rad=float(verdict["separation"]),
-        determining_pair=verdict["pair"], station_scores=scores, outliers=outliers,
-        warnings=warnings, noise_rotation_rad=float(noise_rot),
+        verdict=verdict["verdict"],
+        message=verdict["message"],
+        setup=setup,
+        frame=FRAMES[setup][2],
+        pairs=pairs,
+        kinds=kinds,
+        theta_rad=sa.theta,
+        d_m=sa.d,
+        free_direction=verdict["free"],
+        axis_separation_rad=float(verdict["separation"]),
+        determining_pair=verdict["pair"],
+        station_scores=scores,
+        outliers=outliers,
+        warnings=warnings,
+        noise_rotation_rad=float(noise_rot),
         noise_translation_m=float(noise_trans),
     )
 
@@ -310,8 +328,10 @@ def _verdict(sa, kinds, good_pairs, pairs, noise_rot, noise_trans, setup, names)
     dir_name = _direction_name(axis)
     hint = _perpendicular_hint(axis)
     translation_dirs = sa.n[trans]
-    second_direction = len(translation_dirs) and np.max(
-        axis_angle_between(translation_dirs, axis)) > MIN_AXIS_SEPARATION
+    second_direction = (
+        len(translation_dirs)
+        and np.max(axis_angle_between(translation_dirs, axis)) > MIN_AXIS_SEPARATION
+    )
     if spread > max(MIN_LINE_SEPARATION, 6 * noise_trans) or second_direction:
         result.update(verdict=TRANSLATION_FREE, free=axis)
         result["message"] = (

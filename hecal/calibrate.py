@@ -109,8 +109,15 @@ class CalibrationResult:
         return out
 
 
-def calibrate(gripper2base, target2cam, setup: str = "eye-in-hand", method: str = "ml",
-              sigma=None, reject_outliers: bool = True, station_names=None) -> CalibrationResult:
+def calibrate(
+    gripper2base,
+    target2cam,
+    setup: str = "eye-in-hand",
+    method: str = "ml",
+    sigma=None,
+    reject_outliers: bool = True,
+    station_names=None,
+) -> CalibrationResult:
     """Solve AX = XB for the hand-eye transform.
 
     Args:
@@ -152,20 +159,34 @@ def calibrate(gripper2base, target2cam, setup: str = "eye-in-hand", method: str 
         x, pairs = _best_closed_form(g, c, setup)
         solution = refine_ml(g, c, setup, x, sigma)
         x, fixed = solution.transform, solution.fixed
-        covariance, noise, corrections = solution.covariance[:6, :6], solution.noise, \
-            solution.robot_corrections
+        covariance, noise, corrections = (
+            solution.covariance[:6, :6],
+            solution.noise,
+            solution.robot_corrections,
+        )
     else:
         x, pairs = solve_closed_form(method, robot, c)
         fixed = average_transforms(robot @ x @ c)
     rot_res, trans_res = transform_distance(c, invert(x) @ invert(robot) @ fixed)
     used_idx = np.asarray(used)
     return CalibrationResult(
-        transform=x, frames=FRAMES[setup][0], setup=setup, method=method, fixed=fixed,
-        fixed_frames=FRAMES[setup][1], pairs=used_idx[np.asarray(pairs, dtype=int)].reshape(-1, 2),
-        stations_used=used, stations_rejected=rejected, residual_rotation_rad=rot_res,
-        residual_translation_m=trans_res, analysis=analysis, covariance=covariance,
-        noise=noise, noise_estimated=method == "ml" and sigma is None,
-        robot_corrections=corrections, warnings=warnings,
+        transform=x,
+        frames=FRAMES[setup][0],
+        setup=setup,
+        method=method,
+        fixed=fixed,
+        fixed_frames=FRAMES[setup][1],
+        pairs=used_idx[np.asarray(pairs, dtype=int)].reshape(-1, 2),
+        stations_used=used,
+        stations_rejected=rejected,
+        residual_rotation_rad=rot_res,
+        residual_translation_m=trans_res,
+        analysis=analysis,
+        covariance=covariance,
+        noise=noise,
+        noise_estimated=method == "ml" and sigma is None,
+        robot_corrections=corrections,
+        warnings=warnings,
     )
 
 

@@ -60,7 +60,7 @@ class NoiseModel:
             try:
                 return cls(**sigma)
             except TypeError as exc:
-                raise BadInputError(f"noise model: {exc}; expected {list(cls.__annotations__)}")
+                raise BadInputError(f"noise model: {exc}; expected {list(cls.__annotations__)}") from None
         values = list(np.asarray(sigma, dtype=float).ravel())
         if len(values) != 4:
             raise BadInputError(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hecal.motions import spread_pairs
 from hecal.se3 import quaternion_xyzw_from_matrix, rotvec_from_matrix
 
 #: Interstation rotations closer than this to a half-turn are left out: their axis sign is
@@ -26,37 +27,57 @@ def interstation_angles(robot_poses: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(np.abs(q @ q.T), 0.0, 1.0))
 
 
-def select_pairs(robot_poses: np.ndarray, partners: int = 2, min_angle: float = 1e-3) -> np.ndarray:
-    """Station pairs ``(P, 2)`` for Tsai's equations: each station joined to its ``partners``
-    farthest stations in rotation (below :data:`MAX_PAIR_ANGLE`), duplicates removed.
+#: Up to this many stations every usable pair is used; above it, a sparse selection.
+ALL_PAIRS_UP_TO = 60
 
-    On a ring this is the star drawing of Tsai & Lenz Fig. 6. If the chosen pairs' rotation axes
-    all lie close to one direction, the pair whose axis is most perpendicular to it is added, so
-    the axes span at least two directions whenever the stations allow it.
+
+def select_pairs(
+    robot_poses: np.ndarray, partners: int = 1, spread: int = 6, min_angle: float = 1e-3
+) -> np.ndarray:
+    """Station pairs ``(P, 2)`` for Tsai's equations.
+
+    Pairs whose interstation rotation is too small to carry an axis (``min_angle``, rad) or too
+    close to a half-turn (:data:`MAX_PAIR_ANGLE`) are left out. Up to :data:`ALL_PAIRS_UP_TO`
+    stations every other pair is kept: measured on Tsai & Lenz's ring (benchmarks/accuracy.py),
+    no subset of them gave a smaller error than all of them. Above it, each station is joined to
+    its ``partners`` farthest stations in rotation (the star drawing of Tsai & Lenz Fig. 6) and to
+    ``spread`` stations spread over the index range, so the cost stays O(N).
+
+    If the chosen pairs' rotation axes all lie close to one direction, the pair whose axis is most
+    perpendicular to it is added, so the axes span two directions whenever the stations allow it.
     """
     n = len(robot_poses)
-    angles = interstation_angles(robot_poses)
-    usable = (angles > min_angle) & (angles < MAX_PAIR_ANGLE)
-    score = np.where(usable, angles, -1.0)
-    k = min(partners, n - 1)
-    partner_idx = np.argsort(-score, axis=1)[:, :k]
-    rows = np.repeat(np.arange(n), k)
-    cols = partner_idx.ravel()
-    keep = score[rows, cols] > 0
-    pairs = np.unique(np.sort(np.stack([rows[keep], cols[keep]], axis=1), axis=1), axis=0)
+    if n <= ALL_PAIRS_UP_TO:
+        angles = interstation_angles(robot_poses)
+        pairs = np.argwhere(np.triu((angles > min_angle) & (angles < MAX_PAIR_ANGLE), k=1))
+    else:
+        q = quaternion_xyzw_from_matrix(robot_poses[:, :3, :3])
+        cos_half = np.abs(q @ q.T)  # cos(theta_ij / 2): the farthest station has the smallest
+        np.fill_diagonal(cos_half, 2.0)
+        cos_half[cos_half < np.cos(MAX_PAIR_ANGLE / 2)] = 2.0
+        star = (
+            np.argsort(cos_half, axis=1)[:, :partners]
+            if partners > 1
+            else np.argmin(cos_half, axis=1)[:, None]
+        )
+        rows = np.repeat(np.arange(n), star.shape[1])
+        candidates = np.vstack([np.stack([rows, star.ravel()], axis=1), spread_pairs(n, spread)])
+        theta = 2 * np.arccos(np.clip(cos_half[candidates[:, 0], candidates[:, 1]], 0, 1))
+        keep = (theta > min_angle) & (theta < MAX_PAIR_ANGLE)
+        pairs = np.unique(np.sort(candidates[keep], axis=1), axis=0)
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
-    return _with_second_axis_direction(robot_poses, pairs, usable)
+    return _with_second_axis_direction(robot_poses, pairs, min_angle)
 
 
-def _with_second_axis_direction(robot_poses, pairs, usable) -> np.ndarray:
-    axes = _pair_axes(robot_poses, pairs)
-    u, s, vt = np.linalg.svd(axes, full_matrices=False)
+def _with_second_axis_direction(robot_poses, pairs, min_angle) -> np.ndarray:
+    sample = pairs[np.linspace(0, len(pairs) - 1, min(len(pairs), 500)).astype(int)]
+    axes = _pair_axes(robot_poses, sample)
+    _, s, vt = np.linalg.svd(axes, full_matrices=False)
     if len(s) > 1 and s[1] > 0.2 * s[0]:
         return pairs
-    candidates = np.argwhere(np.triu(usable, k=1))
-    if len(candidates) == 0:
-        return pairs
+    angles = interstation_angles(robot_poses)
+    candidates = np.argwhere(np.triu((angles > min_angle) & (angles < MAX_PAIR_ANGLE), k=1))
     if len(candidates) > 20000:
         candidates = candidates[np.linspace(0, len(candidates) - 1, 20000).astype(int)]
     cand_axes = _pair_axes(robot_poses, candidates)

@@ -55,9 +55,15 @@ def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _translation(a: np.ndarray, b: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """``T_cg`` from eq. (15): ``(R_gij - I) T_cg = R_cg T_cij - T_gij``, least squares."""
-    lhs = (a[:, :3, :3] - np.eye(3)).reshape(-1, 3)
-    rhs = (b[:, :3, 3] @ rotation.T - a[:, :3, 3]).reshape(-1)
+    """``T_cg`` from eq. (15): ``(R_gij - I) T_cg = R_cg T_cij - T_gij``, least squares.
+
+    Each pair's three rows are divided by ``|R_gij - I| = 2 sin(theta_ij / 2)``: the right side's
+    error grows with the distance between the stations, so unscaled rows over-trust the widest
+    pairs (3-5 % larger translation error on Tsai & Lenz's ring, benchmarks/accuracy.py).
+    """
+    theta = rotation_angle(a[:, :3, :3])
+    scale = 1.0 / np.maximum(2.0 * np.sin(theta / 2.0), 1e-6)
+    lhs = (scale[:, None, None] * (a[:, :3, :3] - np.eye(3))).reshape(-1, 3)
+    rhs = (scale[:, None] * (b[:, :3, 3] @ rotation.T - a[:, :3, 3])).reshape(-1)
     translation, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
     return translation
-
