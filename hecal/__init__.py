@@ -15,6 +15,7 @@ from hecal.errors import (
     DriverOperationError,
     DriverTimeoutError,
     HecalError,
+    SolverError,
     TargetNotFoundError,
 )
 from hecal.noise import NoiseModel
@@ -35,6 +36,7 @@ __all__ = [
     "HecalError",
     "MotionAnalysis",
     "NoiseModel",
+    "SolverError",
     "TargetNotFoundError",
     "analyze",
     "calibrate",

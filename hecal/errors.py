@@ -34,6 +34,10 @@ class DegenerateMotionError(HecalError):
         self.analysis = analysis
 
 
+class SolverError(HecalError):
+    """A solver failed numerically on an otherwise valid station set."""
+
+
 class TargetNotFoundError(HecalError):
     """The calibration target was not detected in a frame."""
 

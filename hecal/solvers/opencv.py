@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from hecal.errors import SolverError
 from hecal.se3 import make_transform
 
 OPENCV_METHODS = {
@@ -22,13 +23,19 @@ def solve_opencv(robot_poses, target2cam, method: str):
 
     Returns ``(X, pairs)``; OpenCV uses every station pair internally.
     """
-    rotation, translation = cv2.calibrateHandEye(
-        list(robot_poses[:, :3, :3]),
-        list(robot_poses[:, :3, 3:4]),
-        list(target2cam[:, :3, :3]),
-        list(target2cam[:, :3, 3:4]),
-        method=OPENCV_METHODS[method],
-    )
+    try:
+        rotation, translation = cv2.calibrateHandEye(
+            list(robot_poses[:, :3, :3]),
+            list(robot_poses[:, :3, 3:4]),
+            list(target2cam[:, :3, :3]),
+            list(target2cam[:, :3, 3:4]),
+            method=OPENCV_METHODS[method],
+        )
+    except cv2.error as exc:
+        reason = str(exc).strip().splitlines()[-1]
+        raise SolverError(
+            f"OpenCV's {method} failed on these stations ({reason}): use method 'ml', 'tsai' or 'chen'"
+        ) from None
     n = len(robot_poses)
     i, j = np.triu_indices(n, k=1)
     return make_transform(rotation, translation.ravel()), np.stack([i, j], axis=1)
