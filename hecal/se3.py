@@ -170,12 +170,11 @@ def matrix_from_quaternion(quaternion, order: str) -> np.ndarray:
 
 
 def modified_rodrigues_from_matrix(rotation) -> np.ndarray:
-    """Tsai & Lenz's modified Rodrigues vector ``P_r = 2 sin(theta/2) n`` (eq. 9), shape ``(..., 3)``."""
-    rv = rotvec_from_matrix(rotation)
-    theta = np.linalg.norm(rv, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(theta > 1e-12, 2.0 * np.sin(theta / 2.0) / theta, 1.0)
-    return rv * scale
+    """Tsai & Lenz's modified Rodrigues vector ``P_r = 2 sin(theta/2) n`` (eq. 9), shape ``(..., 3)``.
+
+    It is twice the vector part of the unit quaternion with ``w >= 0`` (theta in [0, pi]).
+    """
+    return 2.0 * quaternion_xyzw_from_matrix(rotation)[..., :3]
 
 
 def matrix_from_modified_rodrigues(p_r) -> np.ndarray:

@@ -51,23 +51,29 @@ def select_pairs(
         angles = interstation_angles(robot_poses)
         pairs = np.argwhere(np.triu((angles > min_angle) & (angles < MAX_PAIR_ANGLE), k=1))
     else:
-        q = quaternion_xyzw_from_matrix(robot_poses[:, :3, :3])
-        cos_half = np.abs(q @ q.T)  # cos(theta_ij / 2): the farthest station has the smallest
-        np.fill_diagonal(cos_half, 2.0)
-        cos_half[cos_half < np.cos(MAX_PAIR_ANGLE / 2)] = 2.0
-        star = (
-            np.argsort(cos_half, axis=1)[:, :partners]
-            if partners > 1
-            else np.argmin(cos_half, axis=1)[:, None]
-        )
-        rows = np.repeat(np.arange(n), star.shape[1])
-        candidates = np.vstack([np.stack([rows, star.ravel()], axis=1), spread_pairs(n, spread)])
-        theta = 2 * np.arccos(np.clip(cos_half[candidates[:, 0], candidates[:, 1]], 0, 1))
-        keep = (theta > min_angle) & (theta < MAX_PAIR_ANGLE)
-        pairs = np.unique(np.sort(candidates[keep], axis=1), axis=0)
+        pairs = _sparse_pairs(robot_poses, partners, spread, min_angle)
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
     return _with_second_axis_direction(robot_poses, pairs, min_angle)
+
+
+def _sparse_pairs(robot_poses, partners: int, spread: int, min_angle: float) -> np.ndarray:
+    """O(N) pairs: ``spread`` partners per station spread over the indices, plus each station's
+    ``partners`` farthest in rotation among 64 evenly spread candidates (the star drawing)."""
+    n = len(robot_poses)
+    q = quaternion_xyzw_from_matrix(robot_poses[:, :3, :3])
+    candidates = np.unique(np.linspace(1, n - 1, min(64, n - 1)).astype(int))
+    others = (np.arange(n)[:, None] + candidates[None, :]) % n
+    cos_half = np.abs(np.einsum("ik,ijk->ij", q, q[others]))  # cos(theta_ij / 2)
+    cos_half[cos_half < np.cos(MAX_PAIR_ANGLE / 2)] = 2.0
+    pick = np.argsort(cos_half, axis=1)[:, :partners]
+    star = np.stack([np.repeat(np.arange(n), partners), np.take_along_axis(others, pick, 1).ravel()], 1)
+    pairs = np.sort(np.vstack([star, spread_pairs(n, spread)]), axis=1)
+    keys = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    pairs = np.stack([keys // n, keys % n], axis=1)
+    cos_pair = np.abs(np.einsum("ik,ik->i", q[pairs[:, 0]], q[pairs[:, 1]]))
+    theta = 2 * np.arccos(np.clip(cos_pair, 0.0, 1.0))
+    return pairs[(theta > min_angle) & (theta < MAX_PAIR_ANGLE)]
 
 
 def _with_second_axis_direction(robot_poses, pairs, min_angle) -> np.ndarray:

@@ -27,21 +27,20 @@ def solve_tsai(robot_poses, target2cam, pairs=None):
     if pairs is None:
         pairs = select_pairs(robot_poses)
     a, b = relative_motions(robot_poses, target2cam, pairs)
-    rotation = _rotation(a, b)
+    p_g = modified_rodrigues_from_matrix(a[:, :3, :3])
+    p_c = modified_rodrigues_from_matrix(b[:, :3, :3])
+    rotation = _rotation(p_g, p_c)
     if rotation_angle(rotation) > REFRAME_ANGLE:
         # Tsai's 180-degree exception: solve for X' = X Q with Q = R^T, near the identity,
-        # from A X' = X' B' where B' = Q^T B Q; then X = X' Q^T.
+        # from A X' = X' B' where B' = Q^T B Q, whose P_c is Q^T P_c; then X = X' Q^T.
         q = rotation.T
-        b_q = make_transform(q.T @ b[:, :3, :3] @ q, np.einsum("ij,pj->pi", q.T, b[:, :3, 3]))
-        rotation = _rotation(a, b_q) @ q.T
-    translation = _translation(a, b, rotation)
+        rotation = _rotation(p_g, p_c @ q) @ q.T
+    translation = _translation(a, b, rotation, p_g)
     return make_transform(rotation, translation), pairs
 
 
-def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _rotation(p_g: np.ndarray, p_c: np.ndarray) -> np.ndarray:
     """``R_cg`` from eqs. (12)-(14) by linear least squares over the motion pairs."""
-    p_g = modified_rodrigues_from_matrix(a[:, :3, :3])
-    p_c = modified_rodrigues_from_matrix(b[:, :3, :3])
     lhs = skew(p_g + p_c).reshape(-1, 3)  # eq. (12): Skew(P_gij + P_cij) P'_cg = P_cij - P_gij
     rhs = (p_c - p_g).reshape(-1)
     p_prime, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
@@ -54,15 +53,14 @@ def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
-def _translation(a: np.ndarray, b: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+def _translation(a: np.ndarray, b: np.ndarray, rotation: np.ndarray, p_g: np.ndarray) -> np.ndarray:
     """``T_cg`` from eq. (15): ``(R_gij - I) T_cg = R_cg T_cij - T_gij``, least squares.
 
-    Each pair's three rows are divided by ``|R_gij - I| = 2 sin(theta_ij / 2)``: the right side's
-    error grows with the distance between the stations, so unscaled rows over-trust the widest
-    pairs (3-5 % larger translation error on Tsai & Lenz's ring, benchmarks/accuracy.py).
+    Each pair's three rows are divided by ``|R_gij - I| = 2 sin(theta_ij / 2) = |P_gij|``: the right
+    side's error grows with the distance between the stations, so unscaled rows over-trust the
+    widest pairs (3-5 % larger translation error on Tsai & Lenz's ring, benchmarks/accuracy.py).
     """
-    theta = rotation_angle(a[:, :3, :3])
-    scale = 1.0 / np.maximum(2.0 * np.sin(theta / 2.0), 1e-6)
+    scale = 1.0 / np.maximum(np.linalg.norm(p_g, axis=1), 1e-6)
     lhs = (scale[:, None, None] * (a[:, :3, :3] - np.eye(3))).reshape(-1, 3)
     rhs = (scale[:, None] * (b[:, :3, 3] @ rotation.T - a[:, :3, 3])).reshape(-1)
     translation, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
