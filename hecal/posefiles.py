@@ -95,12 +95,14 @@ class PosePairs:
         target2cam: ``(N, 4, 4)`` target poses in the camera frame (m).
         station_names: ``N`` station names (from the file, else ``"0"``, ``"1"``, ...).
         source: the file or directory they were read from.
+        format: the format it was read as (one of :data:`FORMATS`).
     """
 
     gripper2base: np.ndarray
     target2cam: np.ndarray
     station_names: list[str]
     source: str
+    format: str = ""
 
     def __len__(self) -> int:
         return len(self.station_names)
@@ -137,17 +139,20 @@ def load_pose_pairs(path, format: str = "auto", units: str = "m") -> PosePairs:
             raise BadInputFileError(
                 f"{path}: pose-yaml expects a directory with one YAML file per station, not a file"
             )
-        return _load_pose_yaml(path, units)
-    if path.is_dir():
+        pairs = _load_pose_yaml(path, units)
+    elif path.is_dir():
         raise BadInputFileError(
             f"{path} is a directory: give a {format} file, or --format pose-yaml for a directory "
             "of per-station YAML files"
         )
-    if format == "opencv-yaml":
+    elif format == "opencv-yaml":
         _read_text(path)  # missing / empty / unreadable: the same messages as the other formats
-        return _load_opencv(path, units)
-    text = _read_text(path)
-    return _load_csv(path, text, units) if format == "csv" else _load_json(path, text, units)
+        pairs = _load_opencv(path, units)
+    else:
+        text = _read_text(path)
+        pairs = _load_csv(path, text, units) if format == "csv" else _load_json(path, text, units)
+    pairs.format = format
+    return pairs
 
 
 def detect_format(path) -> str:
@@ -253,7 +258,8 @@ def _parse_csv_header(path: Path, header: list[str], units: str) -> dict:
     if unknown:
         problems.append("unknown columns " + ", ".join(unknown))
     if missing:
-        problems.append("missing columns " + ", ".join(missing))
+        more = f" and {len(missing) - 4} more" if len(missing) > 5 else ""
+        problems.append("missing columns " + ", ".join(missing[: 4 if more else 5]) + more)
     if duplicate:
         problems.append("repeated columns " + ", ".join(duplicate))
     if problems:
