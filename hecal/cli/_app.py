@@ -1,0 +1,69 @@
+"""The typer application and the option types its commands share."""
+
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hecal.solvers import METHODS
+
+app = typer.Typer(
+    name="hecal",
+    help="Hand-eye calibration: solve AX = XB from robot and target poses, and check the motions.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+
+
+class PoseFormat(str, Enum):
+    auto = "auto"
+    csv = "csv"
+    json = "json"
+    opencv_yaml = "opencv-yaml"
+    pose_yaml = "pose-yaml"
+
+
+class Units(str, Enum):
+    m = "m"
+    mm = "mm"
+
+
+class Setup(str, Enum):
+    eye_in_hand = "eye-in-hand"
+    eye_to_hand = "eye-to-hand"
+
+
+Method = Enum("Method", [(m.replace("-", "_"), m) for m in METHODS], type=str)
+
+PosesArgument = Annotated[
+    Path,
+    typer.Argument(
+        help="Pose-pair file (hecal CSV, MoveIt JSON, OpenCV FileStorage YAML/XML) or a "
+        "directory of per-station YAML files.",
+        show_default=False,
+    ),
+]
+FormatOption = Annotated[
+    PoseFormat,
+    typer.Option("--format", "-f", help="Pose file format; auto picks it from the name and content."),
+]
+UnitsOption = Annotated[
+    Units,
+    typer.Option(
+        "--units",
+        help="Unit of the translations in the file (CSV headers name their own unit).",
+    ),
+]
+SetupOption = Annotated[
+    Setup,
+    typer.Option(
+        "--setup",
+        help="eye-in-hand: camera on the flange (solves cam2gripper); eye-to-hand: camera fixed "
+        "in the cell, target on the flange (solves cam2base).",
+    ),
+]
+JsonOption = Annotated[
+    bool, typer.Option("--json", help="Print one JSON object (metres, radians) instead of text.")
+]

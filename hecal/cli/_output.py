@@ -1,0 +1,84 @@
+"""Console output shared by the commands: one-line errors, JSON, result files."""
+
+import functools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import typer
+import yaml
+from rich.console import Console
+from rich.text import Text
+
+from hecal.errors import BadInputFileError, HecalError
+
+
+def stdout_console() -> Console:
+    """A console on the current ``sys.stdout`` (so test runners that swap it capture the output)."""
+    return Console(highlight=False, soft_wrap=True)
+
+
+def one_line(message: str) -> str:
+    return " ".join(str(message).split())
+
+
+def print_error(error: BaseException) -> None:
+    """``error: <message>`` as one red line on stderr, never wrapped."""
+    console = Console(stderr=True, highlight=False, soft_wrap=True)
+    message = one_line(error) or type(error).__name__
+    console.print(Text("error: ", style="bold red") + Text(message))
+
+
+def print_warning(message: str, console: Console | None = None, label: str = "warning") -> None:
+    console = console or Console(stderr=True, highlight=False, soft_wrap=True)
+    console.print(Text(f"{label}: ", style="bold yellow") + Text(one_line(message), style="yellow"))
+
+
+def handle_errors(command):
+    """Turn a :class:`HecalError` raised by ``command`` into one line and its exit code."""
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except HecalError as error:
+            print_error(error)
+            raise typer.Exit(error.exit_code) from None
+
+    return wrapper
+
+
+def jsonable(value):
+    """Plain JSON types from numpy scalars / arrays / tuples; NaN and inf become ``None``."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def dumps_json(data: dict) -> str:
+    return json.dumps(jsonable(data), indent=2, allow_nan=False)
+
+
+def write_data_file(path: Path, data: dict) -> Path:
+    """Write ``data`` as YAML if ``path`` ends ``.yaml`` / ``.yml``, else as JSON."""
+    path = Path(path)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        text = yaml.safe_dump(jsonable(data), sort_keys=False)
+    else:
+        text = dumps_json(data) + "\n"
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise BadInputFileError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+    return path
