@@ -340,12 +340,22 @@ def write_pose_csv(path, gripper2base, target2cam, station_names=None) -> Path:
     """
     g, c, names = _checked_stack(gripper2base, target2cam, station_names)
     g_vec, c_vec = pose_vector_from_transform(g), pose_vector_from_transform(c)
+    path = _writable(path)
+    try:
+        with path.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(CSV_HEADER)
+            for name, a, b in zip(names, g_vec, c_vec, strict=True):
+                writer.writerow([name] + [f"{v:.17g}" for v in (*a, *b)])
+    except OSError as exc:
+        raise BadInputFileError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+    return path
+
+
+def _writable(path) -> Path:
     path = Path(path)
-    with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(CSV_HEADER)
-        for name, a, b in zip(names, g_vec, c_vec, strict=True):
-            writer.writerow([name] + [f"{v:.17g}" for v in (*a, *b)])
+    if not path.parent.is_dir():
+        raise BadInputFileError(f"{path}: cannot write it: directory {path.parent} does not exist")
     return path
 
 
@@ -514,7 +524,10 @@ def write_opencv_yaml(path, gripper2base, target2cam, station_names=None) -> Pat
     if path.suffix.lower() not in (*_YAML_SUFFIXES, ".xml"):
         raise BadInputError(f"{path}: an OpenCV FileStorage pose file must end .yaml, .yml or .xml")
     g, c, names = _checked_stack(gripper2base, target2cam, station_names)
+    _writable(path)
     storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    if not storage.isOpened():
+        raise BadInputFileError(f"{path}: cannot write it (OpenCV could not open it for writing)")
     try:
         for name, stack in (("gripper2base", g), ("target2cam", c)):
             storage.startWriteStruct(name, cv2.FileNode_SEQ)

@@ -527,3 +527,10 @@ def test_bad_arguments_are_errors(tmp_path, stations):
         write_pose_csv(tmp_path / "b.csv", stations.gripper2base, stations.target2cam, ["a"])
     with pytest.raises(BadInputError, match="target2cam poses"):
         write_pose_csv(tmp_path / "b.csv", stations.gripper2base, stations.target2cam[:3])
+
+
+def test_writers_name_an_unwritable_path(tmp_path, stations):
+    target = tmp_path / "no" / "such"
+    for write, name in ((write_pose_csv, "p.csv"), (write_opencv_yaml, "p.yaml")):
+        with pytest.raises(BadInputFileError, match="does not exist"):
+            write(target / name, stations.gripper2base, stations.target2cam)
