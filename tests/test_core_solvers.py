@@ -216,6 +216,31 @@ def test_ml_estimated_rotation_noise_is_close_to_the_truth():
     assert error(result, s.truth)[0] < 1e-3
 
 
+def test_ml_estimated_translation_noise_is_close_to_the_truth():
+    # Robot and camera translation sigmas equal (the model ties them), 1 mm each.
+    noise = NoiseModel(1e-3, 1e-3, 1e-3, 1e-3)
+    for setup in SETUPS:
+        s = random_stations(200, setup, noise=noise, rng=1)
+        est = hecal.calibrate(s.gripper2base, s.target2cam, setup=setup).noise
+        assert est.robot_translation_m == pytest.approx(1e-3, rel=0.15), setup
+        assert est.camera_translation_m == pytest.approx(1e-3, rel=0.15), setup
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_solver_failures_are_hecal_errors(setup):
+    # Whatever a solver does on a valid, non-degenerate station set, a failure must come out
+    # as a HecalError (the CLI's one-line message), never as a cv2.error or LinAlgError.
+    for seed in range(3):
+        s = tsai_lenz_ring(12, np.radians(30), noise=TSAI_LENZ_NOISE, rng=seed, setup=setup)
+        for method in hecal.METHODS:
+            try:
+                result = hecal.calibrate(s.gripper2base, s.target2cam, setup=setup,
+                                         method=method)
+            except hecal.HecalError:
+                continue
+            assert np.all(np.isfinite(result.transform))
+
+
 # Closed forms under noise. The daniilidis/eye-to-hand and andreff/ring cases that fail are in
 # tests/pending_core_failures.py.txt.
 NOISY_CLOSED_FORM_CASES = [
