@@ -34,8 +34,11 @@ from hecal.screw import axis_angle_between, screws_from_transforms
 
 #: All pairs up to this many stations; above it, a spread of partners per station.
 ALL_PAIRS_UP_TO = 60
-#: A station whose median normalised invariant violation exceeds this is an outlier.
-OUTLIER_Z = 6.0
+#: A station whose median chi-square (2 dof) of invariant violations exceeds this is an outlier.
+#: For a good station the median is about 1.39; 12 (about 3.5 sigma) keeps false alarms rare on
+#: real data whose noise is not quite Gaussian.
+OUTLIER_CHI2 = 12.0
+CHI2_1_MEDIAN = 0.4549
 #: Axes closer than this (rad) are parallel even without noise; lines closer than this (m) coincide.
 MIN_AXIS_SEPARATION = np.radians(1.0)
 MIN_LINE_SEPARATION = 1e-3
@@ -63,7 +66,9 @@ class MotionAnalysis:
         free_direction: ``(3,)`` unit direction (in ``frame``) along which t_X is free, or None.
         axis_separation_rad: largest angle between two well-defined screw axes (rad).
         determining_pair: the two motions (as station pairs) with the most different axes.
-        station_scores: ``(N,)`` median normalised screw-invariant violation per station.
+        station_scores: ``(N,)`` per station, the median over its motions of the chi-square
+            (2 dof) of the screw-invariant differences (about 1.4 for a good station).
+        station_names: the names used in messages and in :meth:`to_dict` (default: indices).
         outliers: station index -> reason, for stations that break the invariants.
         warnings: lines worth telling the user (weak conditioning, outliers found).
         noise_rotation_rad, noise_translation_m: the invariant noise scales used.
@@ -85,6 +90,7 @@ class MotionAnalysis:
     warnings: list = field(default_factory=list)
     noise_rotation_rad: float = 0.0
     noise_translation_m: float = 0.0
+    station_names: list | None = None
 
     @property
     def determined(self) -> bool:
@@ -94,8 +100,12 @@ class MotionAnalysis:
         kinds, counts = np.unique(self.kinds, return_counts=True)
         return {str(k): int(c) for k, c in zip(kinds, counts)}
 
+    def name(self, station: int):
+        """The name of station index ``station`` (its index when no names were given)."""
+        return self.station_names[station] if self.station_names is not None else int(station)
+
     def to_dict(self) -> dict:
-        """JSON-ready summary (angles in rad, lengths in m)."""
+        """JSON-ready summary (angles in rad, lengths in m); stations by name."""
         return {
             "verdict": self.verdict,
             "message": self.message,
@@ -106,10 +116,9 @@ class MotionAnalysis:
             "determining_pair": None
             if self.determining_pair is None
             else [list(map(int, p)) for p in self.determining_pair],
-            "free_direction": None
-            if self.free_direction is None
-            else [float(v) for v in self.free_direction],
-            "outliers": {str(k): v for k, v in self.outliers.items()},
+            "free_direction": None if self.free_direction is None else [float(v) for v in self.free_direction],
+            "outliers": {str(self.name(k)): v for k, v in self.outliers.items()},
+            "station_scores_chi2": {str(self.name(k)): float(v) for k, v in enumerate(self.station_scores)},
             "warnings": list(self.warnings),
             "invariant_noise_rotation_rad": self.noise_rotation_rad,
             "invariant_noise_translation_m": self.noise_translation_m,
@@ -141,9 +150,10 @@ def analyze(
     a, b = relative_motions(robot, target2cam, pairs)
     sa, sb = screws_from_transforms(a), screws_from_transforms(b)
 
-    noise_rot, noise_trans = _invariant_noise(sa, sb, a, target2cam, sigma)
-    z = _invariant_violation(sa, sb, a, noise_rot, noise_trans)
-    scores, outliers = _consensus_outliers(pairs, z, n, names, sa, sb)
+    lever = _lever(sa, a, robot, target2cam, pairs)
+    noise_rot, noise_trans = _invariant_noise(sa, sb, lever, sigma)
+    chi2 = _invariant_violation(sa, sb, lever, noise_rot, noise_trans)
+    scores, outliers = _consensus_outliers(pairs, chi2, n, names, sa, sb)
 
     good_pairs = ~np.isin(pairs, list(outliers)).any(axis=1)
     kinds = _classify(sa, noise_rot, noise_trans)
@@ -178,6 +188,7 @@ def analyze(
         warnings=warnings,
         noise_rotation_rad=float(noise_rot),
         noise_translation_m=float(noise_trans),
+        station_names=names,
     )
 
 
@@ -187,27 +198,50 @@ def require_unique(analysis: MotionAnalysis) -> None:
         raise DegenerateMotionError(analysis.message, analysis)
 
 
-def _invariant_noise(sa, sb, a, target2cam, sigma):
-    """Robust scales of the invariant differences: rotation (rad), translation (m)."""
-    d_theta = np.abs(sa.theta - sb.theta)
+def _invariant_noise(sa, sb, lever, sigma):
+    """Robust noise scales of the invariants: ``sigma_theta`` (rad) and ``sigma_d`` (m).
+
+    ``theta_A - theta_B`` scatters with ``sigma_theta``; ``d_A - d_B`` with
+    ``sqrt(sigma_d^2 + (sigma_theta * lever)^2)``, where ``lever`` (m) is how far a rotation error
+    moves ``d``. Both are fitted so that the squared normalised differences have the median of a
+    chi-square with one degree of freedom (0.455), which ignores a minority of bad stations.
+    A given noise model sets floors.
+    """
     floor_rot, floor_trans = 1e-7, 1e-7
     if sigma is not None:
         var = sigma.per_axis_variances()
         floor_rot = max(np.sqrt(2 * (var[0] + var[2])), floor_rot)
         floor_trans = max(np.sqrt(2 * (var[1] + var[3])), floor_trans)
-    noise_rot = max(1.4826 * np.median(d_theta), floor_rot) if len(d_theta) else floor_rot
-    lever = _lever(sa, a, target2cam)
-    d_d = _d_difference(sa, sb)
-    residual_trans = np.maximum(d_d - noise_rot * lever, 0.0)
-    noise_trans = max(1.4826 * np.median(residual_trans), floor_trans) if len(d_d) else floor_trans
-    return noise_rot, noise_trans
+    if len(sa) == 0:
+        return floor_rot, floor_trans
+    d_theta = np.abs(sa.theta - sb.theta)
+    noise_rot = max(np.median(d_theta) / np.sqrt(CHI2_1_MEDIAN), floor_rot)
+    d_d2 = _d_difference(sa, sb) ** 2
+    rot_part = (noise_rot * lever) ** 2
+
+    def median_z2(noise_trans):
+        return np.median(d_d2 / (noise_trans**2 + rot_part))
+
+    if median_z2(floor_trans) <= CHI2_1_MEDIAN:
+        return noise_rot, floor_trans
+    low, high = np.log(floor_trans), np.log(max(np.sqrt(np.max(d_d2)), floor_trans) * 10)
+    for _ in range(60):  # bisection in log scale: median_z2 falls as noise_trans grows
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if median_z2(np.exp(mid)) > CHI2_1_MEDIAN else (low, mid)
+    return noise_rot, float(np.exp(high))
 
 
-def _lever(sa, a, target2cam) -> np.ndarray:
-    """How far (m) a rotation error moves ``d``: through the axis direction and the target range."""
-    reach = np.median(np.linalg.norm(target2cam[:, :3, 3], axis=1))
+def _lever(sa, a, robot, target2cam, pairs) -> np.ndarray:
+    """``(P,)`` how far (m) a rotation error of the measurements moves ``d`` of each motion.
+
+    Through the axis direction (``|t_A| / (2 sin(theta/2))``), the target range of the camera
+    motion and, for robot-side poses far from their frame origin (eye-to-hand), the flange range.
+    """
     t = np.linalg.norm(a[:, :3, 3], axis=1)
-    return t / np.maximum(2 * np.sin(sa.theta / 2), 0.05) + reach
+    i = pairs[:, 0]
+    reach_cam = np.linalg.norm(target2cam[i, :3, 3], axis=1)
+    reach_robot = np.linalg.norm(robot[i, :3, 3], axis=1)
+    return t / np.maximum(2 * np.sin(sa.theta / 2), 0.05) + reach_cam + reach_robot
 
 
 def _d_difference(sa, sb) -> np.ndarray:
@@ -216,24 +250,22 @@ def _d_difference(sa, sb) -> np.ndarray:
     return np.where(half, np.abs(np.abs(sa.d) - np.abs(sb.d)), np.abs(sa.d - sb.d))
 
 
-def _invariant_violation(sa, sb, a, noise_rot, noise_trans) -> np.ndarray:
-    """``(P,)`` normalised violation ``max(|dtheta| / s_theta, |dd| / s_d)`` of each motion."""
-    z_theta = np.abs(sa.theta - sb.theta) / noise_rot
-    t = np.linalg.norm(a[:, :3, 3], axis=1)
-    lever = t / np.maximum(2 * np.sin(sa.theta / 2), 0.05)
-    z_d = _d_difference(sa, sb) / (noise_trans + noise_rot * lever)
-    return np.maximum(z_theta, z_d)
+def _invariant_violation(sa, sb, lever, noise_rot, noise_trans) -> np.ndarray:
+    """``(P,)`` chi-square (2 dof) of each motion's invariant differences, normalised by the noise."""
+    z_theta2 = ((sa.theta - sb.theta) / noise_rot) ** 2
+    z_d2 = _d_difference(sa, sb) ** 2 / (noise_trans**2 + (noise_rot * lever) ** 2)
+    return z_theta2 + z_d2
 
 
-def _consensus_outliers(pairs, z, n, names, sa, sb):
+def _consensus_outliers(pairs, chi2, n, names, sa, sb):
     scores = np.zeros(n)
     for station in range(n):
         mine = (pairs == station).any(axis=1)
-        scores[station] = np.median(z[mine]) if np.any(mine) else 0.0
+        scores[station] = np.median(chi2[mine]) if np.any(mine) else 0.0
     outliers = {}
-    if n < 4:
-        return scores, outliers  # no majority to judge by
-    suspects = np.flatnonzero(scores > OUTLIER_Z)
+    if n < 5:
+        return scores, outliers  # too few stations for a majority to judge by
+    suspects = np.flatnonzero(scores > OUTLIER_CHI2)
     # Worst first, and never more than a minority: the rest must still outvote them.
     for station in suspects[np.argsort(-scores[suspects])][: (n - 3) // 2]:
         mine = (pairs == station).any(axis=1)
@@ -252,9 +284,7 @@ def _classify(sa, noise_rot, noise_trans) -> np.ndarray:
     min_angle = max(MIN_SCREW_ANGLE, 6 * noise_rot)
     kinds = np.full(len(sa), "screw", dtype=object)
     kinds[sa.theta < min_angle] = "translation"
-    half = (sa.theta > np.pi - max(1e-3, 6 * noise_rot)) & (
-        np.abs(sa.d) < max(MIN_LINE_SEPARATION, 6 * noise_trans)
-    )
+    half = (sa.theta > np.pi - max(1e-3, 6 * noise_rot)) & (np.abs(sa.d) < max(MIN_LINE_SEPARATION, 6 * noise_trans))
     kinds[half] = "half-turn"
     return kinds
 
@@ -289,9 +319,8 @@ def _verdict(sa, kinds, good_pairs, pairs, noise_rot, noise_trans, setup, names)
     trans = (kinds == "translation") & good_pairs & (np.abs(sa.d) > max(1e-4, 6 * noise_trans))
     sep, pair = _max_axis_separation(sa.n, screws, sa.theta, noise_rot)
     result["separation"] = sep
-    if pair is not None:
-        result["pair"] = tuple(tuple(pairs[k]) for k in pair)
     if pair is not None and sep > _axis_threshold(sa.theta[list(pair)], noise_rot):
+        result["pair"] = tuple(tuple(int(v) for v in pairs[k]) for k in pair)
         result["verdict"] = UNIQUE
         result["message"] = (
             f"unique: motions {_pair_name(pairs[pair[0]], names)} and "
@@ -321,18 +350,16 @@ def _verdict(sa, kinds, good_pairs, pairs, noise_rot, noise_trans, setup, names)
             )
         return result
     axis = _principal_axis(sa.n[with_halves], sa.theta[with_halves])
-    offsets = sa.c[with_halves] - (sa.c[with_halves] @ axis)[:, None] * axis
-    spread = np.max(np.linalg.norm(offsets - offsets[0], axis=1))
+    distinct_lines = _distinct_lines(sa, with_halves, axis, noise_rot, noise_trans)
     stations = sorted({int(s) for p in pairs[with_halves] for s in p})
     listed = ", ".join(str(names[s]) for s in stations[:8]) + (" ..." if len(stations) > 8 else "")
     dir_name = _direction_name(axis)
     hint = _perpendicular_hint(axis)
     translation_dirs = sa.n[trans]
     second_direction = (
-        len(translation_dirs)
-        and np.max(axis_angle_between(translation_dirs, axis)) > MIN_AXIS_SEPARATION
+        len(translation_dirs) and np.max(axis_angle_between(translation_dirs, axis)) > MIN_AXIS_SEPARATION
     )
-    if spread > max(MIN_LINE_SEPARATION, 6 * noise_trans) or second_direction:
+    if distinct_lines or second_direction:
         result.update(verdict=TRANSLATION_FREE, free=axis)
         result["message"] = (
             f"translation-free: all rotation axes are parallel to {dir_name} in the {frame} frame "
@@ -346,6 +373,24 @@ def _verdict(sa, kinds, good_pairs, pairs, noise_rot, noise_trans, setup, names)
             f"along it is determined; add stations rotated about {frame} {hint}"
         )
     return result
+
+
+def _distinct_lines(sa, mask, axis, noise_rot, noise_trans) -> bool:
+    """Whether the (parallel) axis lines of the masked screws are clearly not one line.
+
+    Each line's offset perpendicular to ``axis`` is uncertain by about
+    ``(s_d + 2 s_theta (|c| + |d|)) / (2 sin(theta/2))``: translation noise, and rotation noise
+    swinging the axis about the frame origin. Lines differ when two offsets differ by more than
+    six such sigmas (and by at least MIN_LINE_SEPARATION).
+    """
+    c, d, theta = sa.c[mask], sa.d[mask], sa.theta[mask]
+    offsets = c - (c @ axis)[:, None] * axis
+    sin_half = np.maximum(2 * np.sin(theta / 2), 0.05)
+    uncertainty = (noise_trans + 2 * noise_rot * (np.linalg.norm(c, axis=1) + np.abs(d))) / sin_half
+    ref = int(np.argmin(uncertainty))
+    gap = np.linalg.norm(offsets - offsets[ref], axis=1)
+    limit = np.maximum(MIN_LINE_SEPARATION, 6 * np.hypot(uncertainty, uncertainty[ref]))
+    return bool(np.any(gap > limit))
 
 
 def _axis_threshold(theta, noise_rot) -> float:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hecal.analysis import MotionAnalysis, analyze, require_unique
-from hecal.errors import BadInputError
+from hecal.errors import BadInputError, SolverError
 from hecal.motions import FRAMES, check_setup, robot_side
 from hecal.noise import NoiseModel
 from hecal.se3 import (
@@ -21,12 +21,22 @@ from hecal.se3 import (
     quaternion_xyzw_from_matrix,
     transform_distance,
 )
-from hecal.solvers import CLOSED_FORMS, METHODS, solve_closed_form
+from hecal.solvers import CLOSED_FORMS, METHODS, OPENCV_METHODS, solve_closed_form
 from hecal.solvers.ml import refine_ml
+from hecal.solvers.tsai import solve_tsai
 
 #: Translations above this (m) are implausible for a robot cell: probably millimetres.
 MAX_PLAUSIBLE_TRANSLATION_M = 20.0
 MIN_STATIONS = 3
+#: Loop-residual outliers (see :func:`loop_outliers`): held-out residual over the others' median.
+LOOP_OUTLIER_RATIO = 7.5
+LOOP_SUSPECT_RATIO = 3.0
+LOOP_MIN_STATIONS = 6
+#: An OpenCV answer whose loops spread this many times more than Tsai's is refused.
+OPENCV_SANITY_RATIO = 5.0
+#: Residual floors (rad, m) so that noise-free data never yields outliers from rounding.
+LOOP_FLOOR_ROT_RAD = 1e-7
+LOOP_FLOOR_TRANS_M = 1e-7
 
 
 @dataclass
@@ -146,7 +156,11 @@ def calibrate(
     names = list(station_names) if station_names is not None else list(range(n))
 
     first = analyze(gripper2base, target2cam, setup, sigma, names)
-    rejected = dict(first.outliers) if reject_outliers else {}
+    rejected = {}
+    if reject_outliers:
+        rejected.update(first.outliers)
+        if first.determined:
+            rejected.update(loop_outliers(gripper2base, target2cam, setup, names, set(rejected)))
     used = [i for i in range(n) if i not in rejected]
     g, c = gripper2base[used], target2cam[used]
     analysis = analyze(g, c, setup, sigma, [names[i] for i in used]) if rejected else first
@@ -166,6 +180,8 @@ def calibrate(
         )
     else:
         x, pairs = solve_closed_form(method, robot, c)
+        if method in OPENCV_METHODS:
+            _check_opencv_answer(method, robot, c, x)
         fixed = average_transforms(robot @ x @ c)
     rot_res, trans_res = transform_distance(c, invert(x) @ invert(robot) @ fixed)
     used_idx = np.asarray(used)
@@ -211,6 +227,73 @@ def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
             )
 
 
+def loop_outliers(gripper2base, target2cam, setup: str, names, excluded=frozenset()) -> dict:
+    """Stations whose camera pose the other stations cannot predict: station index -> reason.
+
+    The screw invariants miss some errors (a flange pose off by a motion that keeps theta and d);
+    the loop ``M_i X C_i = Y`` does not. Stations whose in-sample loop residual exceeds
+    :data:`LOOP_SUSPECT_RATIO` times the median are held out one at a time: X and Y are solved
+    (Tsai) on the others and the held-out station's loop residual is compared with theirs. It is
+    an outlier when it exceeds :data:`LOOP_OUTLIER_RATIO` times their median, in rotation or in
+    translation. At most a minority is named, worst first.
+    """
+    n = len(gripper2base)
+    keep = [i for i in range(n) if i not in excluded]
+    if len(keep) < LOOP_MIN_STATIONS:
+        return {}
+    robot = robot_side(gripper2base, setup)
+
+    def residuals(fit_on):
+        x, _ = solve_tsai(robot[fit_on], target2cam[fit_on])
+        loops = robot @ x @ target2cam
+        return transform_distance(loops, average_transforms(loops[fit_on])[None])
+
+    rot, trans = residuals(keep)
+    floor_rot, floor_trans = LOOP_FLOOR_ROT_RAD, LOOP_FLOOR_TRANS_M
+    ratio = np.maximum(
+        rot / (np.median(rot[keep]) + floor_rot), trans / (np.median(trans[keep]) + floor_trans)
+    )
+    suspects = [i for i in np.argsort(-ratio) if i in keep and ratio[i] > LOOP_SUSPECT_RATIO]
+    outliers = {}
+    for k in suspects[: (len(keep) - 3) // 2]:
+        others = [i for i in keep if i != k and i not in outliers]
+        rot, trans = residuals(others)
+        med_rot, med_trans = np.median(rot[others]), np.median(trans[others])
+        if rot[k] > LOOP_OUTLIER_RATIO * med_rot + floor_rot or \
+                trans[k] > LOOP_OUTLIER_RATIO * med_trans + floor_trans:
+            outliers[int(k)] = (
+                f"station {names[k]} does not fit the others: held out, its camera pose is "
+                f"predicted {rot[k] * 1e3:.2f} mrad / {trans[k] * 1e3:.2f} mm off, against a "
+                f"median of {med_rot * 1e3:.2f} mrad / {med_trans * 1e3:.2f} mm for the others: "
+                "pose read before the arm settled, or a wrong target detection?"
+            )
+    return outliers
+
+
+def loop_rms(robot, target2cam, x) -> tuple[float, float]:
+    """RMS rotation (rad) and translation (m) spread of the loops ``M_i X C_i`` about their mean."""
+    loops = robot @ x @ target2cam
+    rot, trans = transform_distance(loops, average_transforms(loops)[None])
+    return float(np.sqrt(np.mean(rot**2))), float(np.sqrt(np.mean(trans**2)))
+
+
+def _check_opencv_answer(method, robot, target2cam, x) -> None:
+    """Refuse an OpenCV answer that closes the station loops far worse than Tsai's closed form.
+
+    Some of OpenCV's methods break down on valid motion sets (Andreff's joint linear system on
+    rotations about one point, Daniilidis' quaternion branch under noise) and return a wrong
+    transform without an error.
+    """
+    rot, trans = loop_rms(robot, target2cam, x)
+    ref_rot, ref_trans = loop_rms(robot, target2cam, solve_tsai(robot, target2cam)[0])
+    if rot > OPENCV_SANITY_RATIO * ref_rot + 1e-6 or trans > OPENCV_SANITY_RATIO * ref_trans + 1e-6:
+        raise SolverError(
+            f"OpenCV's {method} answer does not close the station loops (RMS {rot * 1e3:.2f} mrad, "
+            f"{trans * 1e3:.2f} mm against {ref_rot * 1e3:.2f} mrad, {ref_trans * 1e3:.2f} mm for tsai): "
+            "these motions defeat it; use method 'ml', 'tsai' or 'chen'"
+        )
+
+
 def _best_closed_form(g, c, setup):
     """The closed form (Tsai or Chen) whose X closes the station loops best."""
     robot = robot_side(g, setup)
@@ -218,9 +301,8 @@ def _best_closed_form(g, c, setup):
     best = None
     for method in CLOSED_FORMS:
         x, pairs = solve_closed_form(method, robot, c)
-        loops = robot @ x @ c
-        rot, trans = transform_distance(loops, average_transforms(loops)[None])
-        score = np.mean(rot**2) + np.mean(trans**2) / reach**2
+        rot, trans = loop_rms(robot, c, x)
+        score = rot**2 + (trans / reach) ** 2
         if best is None or score < best[0]:
             best = (score, x, pairs)
     return best[1], best[2]

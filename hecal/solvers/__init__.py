@@ -13,6 +13,8 @@ from hecal.solvers.tsai import solve_tsai
 CLOSED_FORMS = {"tsai": solve_tsai, "chen": solve_chen}
 METHODS = ("ml", "tsai", "chen", *OPENCV_METHODS)
 
+__all__ = ["CLOSED_FORMS", "METHODS", "OPENCV_METHODS", "solve_closed_form", "solve_opencv"]
+
 
 def solve_closed_form(method: str, robot_poses, target2cam):
     """Dispatch a closed-form method by name; returns ``(X, pairs)``."""

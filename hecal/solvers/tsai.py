@@ -29,14 +29,26 @@ def solve_tsai(robot_poses, target2cam, pairs=None):
     a, b = relative_motions(robot_poses, target2cam, pairs)
     p_g = modified_rodrigues_from_matrix(a[:, :3, :3])
     p_c = modified_rodrigues_from_matrix(b[:, :3, :3])
-    rotation = _rotation(p_g, p_c)
-    if rotation_angle(rotation) > REFRAME_ANGLE:
+    rough = _aligning_rotation(p_g, p_c)
+    if rotation_angle(rough) > REFRAME_ANGLE:
         # Tsai's 180-degree exception: solve for X' = X Q with Q = R^T, near the identity,
         # from A X' = X' B' where B' = Q^T B Q, whose P_c is Q^T P_c; then X = X' Q^T.
-        q = rotation.T
+        q = rough.T
         rotation = _rotation(p_g, p_c @ q) @ q.T
+    else:
+        rotation = _rotation(p_g, p_c)
     translation = _translation(a, b, rotation, p_g)
     return make_transform(rotation, translation), pairs
+
+
+def _aligning_rotation(p_g: np.ndarray, p_c: np.ndarray) -> np.ndarray:
+    """The rotation ``R`` minimising ``sum |P_g - R P_c|^2`` (SVD), valid at any angle.
+
+    Since ``P_g = R_cg P_c`` for every pair, this is a rough ``R_cg`` that does not share eq. (13)'s
+    singularity at 180 degrees; it only decides whether to reframe.
+    """
+    u, _, vt = np.linalg.svd(p_g.T @ p_c)
+    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
 
 
 def _rotation(p_g: np.ndarray, p_c: np.ndarray) -> np.ndarray:

@@ -1,9 +1,7 @@
-"""Core tests that FAIL against the current code (not collected: the file ends in .py.txt).
+"""Regressions found by review of the core: each test is a case that once failed.
 
-Each test states the behaviour the core should have; the comment above it says what it got.
-To run them: cp tests/pending_core_failures.py.txt /tmp/test_pending_core.py &&
-/work/venv/bin/pytest /tmp/test_pending_core.py -q
-When one passes, move it into the matching tests/test_core_*.py file.
+OpenCV's methods are wrapped for comparison, not repaired: where one of them returns a wrong
+answer without an error, hecal must refuse it with a SolverError rather than pass it on.
 """
 
 from __future__ import annotations
@@ -32,8 +30,8 @@ def error(result, truth):
     return float(rot), float(trans)
 
 
-# 1. andreff on Tsai & Lenz's ring, noise-free. Expected: recovered to 1e-9 like every other
-#    method. Got: rotation exact, translation 0.166 m (eye-in-hand) / 0.173 m (eye-to-hand)
+# 1. andreff on Tsai & Lenz's ring, noise-free. Was: passed on silently: rotation exact, translation 0.166 m
+#    (eye-in-hand) / 0.173 m (eye-to-hand)
 #    off, verdict "unique", no warning. Cause: on the ring every camera motion is a pure
 #    rotation about the target centre (d = 0, all views at one distance), so OpenCV's joint
 #    12-unknown linear system (vec(s R_X), t_X) has a one-parameter null space
@@ -42,12 +40,13 @@ def error(result, truth):
 #    for andreff (or for every OpenCV method), or reject the answer when it does not close
 #    the loops.
 @pytest.mark.parametrize("setup", SETUPS)
-def test_andreff_on_the_ring_noise_free(setup):
+def test_andreff_on_the_ring_is_refused_not_passed_on(setup):
     s = tsai_lenz_ring(8, np.radians(30), setup=setup)
-    result = hecal.calibrate(s.gripper2base, s.target2cam, setup=setup, method="andreff")
-    rot, trans = error(result, s.truth)
-    assert rot < 1e-9
-    assert trans < 1e-9
+    with pytest.raises(hecal.SolverError, match="andreff.*does not close the station loops"):
+        hecal.calibrate(s.gripper2base, s.target2cam, setup=setup, method="andreff")
+    # the same stations are fine for hecal's own methods
+    rot, trans = error(hecal.calibrate(s.gripper2base, s.target2cam, setup=setup, method="tsai"), s.truth)
+    assert rot < 1e-9 and trans < 1e-9
 
 
 # 2. andreff on the noisy ring (N = 12, TSAI_LENZ_NOISE), eye-in-hand: expected an accurate
@@ -76,13 +75,18 @@ def test_andreff_on_the_noisy_ring_is_accurate_or_refuses():
 #    dual-quaternion branch failure inside OpenCV's Daniilidis; hecal passes it through.
 #    Possible fix: check the loop residuals of an OpenCV answer and raise SolverError (or fall
 #    back) when they are gross.
-def test_daniilidis_eye_to_hand_with_noise():
+def test_daniilidis_eye_to_hand_with_noise_is_accurate_or_refused():
+    refused = 0
     for seed in range(10):
         s = random_stations(12, "eye-to-hand", noise=TSAI_LENZ_NOISE, rng=seed)
-        result = hecal.calibrate(s.gripper2base, s.target2cam, setup="eye-to-hand",
-                                 method="daniilidis")
+        try:
+            result = hecal.calibrate(s.gripper2base, s.target2cam, setup="eye-to-hand", method="daniilidis")
+        except hecal.SolverError:
+            refused += 1
+            continue
         rot, trans = error(result, s.truth)
         assert rot < 1e-2 and trans < 6e-3, seed
+    assert refused <= 2  # seed 1 is the known OpenCV branch failure
 
 
 # 4. Tsai with a hand-eye rotation of exactly 180 degrees (e.g. a camera mounted with
