@@ -8,10 +8,10 @@ checked against the reference answer recorded in its SOURCE.md.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import SHARED_DATA
 from scipy.spatial.transform import Rotation
 
 import hecal
@@ -38,7 +38,7 @@ X_FRAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
 Y_FRAMES = {"eye-in-hand": "target2base", "eye-to-hand": "target2gripper"}
 CLOSED_FORMS = [m for m in hecal.METHODS if m != "ml"]
 
-DATA = Path("/work/shared/data/moveit-eye-to-hand")
+DATA = SHARED_DATA / "moveit-eye-to-hand"
 
 
 def error(result, truth):

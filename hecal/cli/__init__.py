@@ -1,4 +1,4 @@
-"""hecal's command line (typer): ``hecal solve``, ``hecal analyze``, ``hecal version``.
+"""hecal's command line (typer): ``hecal solve``, ``analyze``, ``simulate``, ``version``.
 
 Each command is a thin wrapper over a plain function in its own module, which tests and Python
 users call directly: :func:`hecal.cli.solve.run_solve`, :func:`hecal.cli.analyze.run_analyze`.
@@ -9,15 +9,17 @@ the error's exit code (2 bad input, 3 degenerate motions); never a traceback.
 import sys
 
 from hecal.cli import analyze as _analyze  # noqa: F401  (registers the command)
+from hecal.cli import simulate as _simulate  # noqa: F401
 from hecal.cli import solve as _solve  # noqa: F401
 from hecal.cli import version as _version  # noqa: F401
 from hecal.cli._app import app
 from hecal.cli._output import print_error
 from hecal.cli.analyze import run_analyze
+from hecal.cli.simulate import run_simulate
 from hecal.cli.solve import run_solve
 from hecal.errors import HecalError
 
-__all__ = ["app", "main", "run_analyze", "run_solve"]
+__all__ = ["app", "main", "run_analyze", "run_simulate", "run_solve"]
 
 
 def main(argv=None) -> None:

@@ -1,0 +1,65 @@
+"""``hecal simulate``: a station file whose truth ``hecal solve`` recovers."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hecal.cli import app, run_simulate, run_solve
+from hecal.posefiles import load_pose_pairs
+from hecal.se3 import transform_distance, transform_from_pose_vector
+
+ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
+
+
+def truth_from_comment(path, frames):
+    for line in path.read_text().splitlines():
+        if line.startswith(f"# truth {frames} "):
+            return transform_from_pose_vector([float(v) for v in line.split(": ")[1].split(",")])
+    raise AssertionError(f"no truth line for {frames} in {path}")
+
+
+@pytest.mark.parametrize("setup,frames", [("eye-in-hand", "cam2gripper"), ("eye-to-hand", "cam2base")])
+@pytest.mark.parametrize("layout", ["random", "ring"])
+def test_noise_free_simulation_is_solved_exactly(tmp_path, setup, frames, layout):
+    path = tmp_path / "st.csv"
+    sim = run_simulate(path, stations=9, setup=setup, seed=3, layout=layout, noise_scale=0.0)
+    truth = truth_from_comment(path, frames)
+    assert np.allclose(truth, sim.truth, atol=1e-8)
+    result = run_solve(path, setup=setup, method="tsai")
+    rot, trans = transform_distance(result.transform, sim.truth)
+    assert rot < 1e-9 and trans < 1e-9
+
+
+def test_cli_simulate_then_solve_within_the_noise(tmp_path):
+    path = tmp_path / "stations.csv"
+    out = CliRunner().invoke(app, ["simulate", "-o", str(path), "--stations", "15", "--seed", "7"], env=ENV)
+    assert out.exit_code == 0, out.output
+    assert "true cam2gripper" in out.output and "hecal solve" in out.output
+    assert len(load_pose_pairs(path)) == 15
+    solved = CliRunner().invoke(app, ["solve", str(path), "--json"], env=ENV)
+    assert solved.exit_code == 0, solved.output
+    data = json.loads(solved.stdout)
+    rot, trans = transform_distance(np.array(data["transform"]), truth_from_comment(path, "cam2gripper"))
+    # Tsai & Lenz noise, 15 random stations: the ML error is a few mrad and well under 1 mm
+    assert rot < 5e-3 and trans < 1e-3
+    assert data["stations_rejected"] == {}
+
+
+def test_same_seed_same_file(tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    run_simulate(a, seed=5)
+    run_simulate(b, seed=5)
+    assert a.read_text() == b.read_text()
+
+
+@pytest.mark.parametrize("args,says", [(["--stations", "2"], "at least 3"), (["--noise-scale", "-1"], ">= 0")])
+def test_bad_arguments_are_one_line_errors(tmp_path, args, says):
+    out = CliRunner().invoke(app, ["simulate", "-o", str(tmp_path / "x.csv"), *args], env=ENV)
+    lines = [line for line in out.output.splitlines() if line.strip()]
+    assert out.exit_code == 2
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0]
+    assert not (tmp_path / "x.csv").exists()
