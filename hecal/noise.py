@@ -48,6 +48,15 @@ class NoiseModel:
         )
         return values**2 / 3.0
 
+    @classmethod
+    def from_per_axis_variances(cls, variances) -> NoiseModel:
+        """Inverse of :meth:`per_axis_variances` (4 values, same order)."""
+        return cls(*(float(v) for v in np.sqrt(3.0 * np.asarray(variances, dtype=float))))
+
+    def scaled(self, factor: float) -> NoiseModel:
+        """This noise model with every sigma multiplied by ``factor``."""
+        return NoiseModel(*(factor * v for v in asdict(self).values()))
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -18,7 +18,7 @@ from hecal.cli._output import handle_errors, stdout_console
 from hecal.errors import BadInputError
 from hecal.fakes.synthetic import SyntheticStations, random_stations, tsai_lenz_ring
 from hecal.motions import EYE_IN_HAND, FRAMES
-from hecal.noise import TSAI_LENZ_NOISE, NoiseModel
+from hecal.noise import TSAI_LENZ_NOISE
 from hecal.posefiles import write_pose_csv
 from hecal.se3 import pose_vector_from_transform
 
@@ -36,8 +36,7 @@ def run_simulate(output, stations: int = 12, setup: str = EYE_IN_HAND, seed: int
         raise BadInputError(f"--stations {stations}: a calibration needs at least 3 stations")
     if not np.isfinite(noise_scale) or noise_scale < 0:
         raise BadInputError(f"--noise-scale {noise_scale} must be a number >= 0")
-    base = TSAI_LENZ_NOISE
-    noise = NoiseModel(*(noise_scale * v for v in np.sqrt(3.0 * base.per_axis_variances())))
+    noise = TSAI_LENZ_NOISE.scaled(noise_scale)
     if layout == "ring":
         sim = tsai_lenz_ring(stations, np.radians(tilt_deg), noise, rng=seed, setup=setup)
     else:

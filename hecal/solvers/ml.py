@@ -277,5 +277,5 @@ def refine_ml(
     corrections = np.einsum(
         "ij,nkj,nk->ni", s_r, j_r, np.linalg.solve(covariance_i, e[..., None])[..., 0]
     )
-    noise = NoiseModel(*(float(v) for v in np.sqrt(3.0 * variances))) if sigma is None else sigma
+    noise = NoiseModel.from_per_axis_variances(variances) if sigma is None else sigma
     return MLSolution(x, y, covariance, noise, sigma is None, corrections, float(2 * fit.cost))
