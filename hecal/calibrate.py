@@ -138,7 +138,8 @@ def calibrate(
             closed form by maximum likelihood.
         sigma: optional :class:`NoiseModel` (or dict / 4 values: robot rot rad, robot trans m,
             camera rot rad, camera trans m) used by ``ml`` and the analysis thresholds.
-        reject_outliers: drop stations that break the screw invariants (named in the result).
+        reject_outliers: drop stations that break the screw invariants, or whose camera pose the
+            other stations mispredict (:func:`loop_outliers`); they are named in the result.
         station_names: optional names for messages and output (default: indices).
 
     Raises:
@@ -156,16 +157,22 @@ def calibrate(
     names = list(station_names) if station_names is not None else list(range(n))
 
     first = analyze(gripper2base, target2cam, setup, sigma, names)
-    rejected = {}
+    rejected, misfits = {}, {}
     if reject_outliers:
         rejected.update(first.outliers)
         if first.determined:
-            rejected.update(loop_outliers(gripper2base, target2cam, setup, names, set(rejected)))
+            misfits = loop_outliers(gripper2base, target2cam, setup, names, set(rejected))
+            rejected.update(misfits)
     used = [i for i in range(n) if i not in rejected]
     g, c = gripper2base[used], target2cam[used]
     analysis = analyze(g, c, setup, sigma, [names[i] for i in used]) if rejected else first
     require_unique(analysis)
     warnings = list(first.warnings) + [w for w in analysis.warnings if w not in first.warnings]
+    if misfits:
+        warnings.append(
+            "stations " + ", ".join(str(names[i]) for i in misfits)
+            + " do not fit the others (held out, their camera pose is mispredicted) and were left out"
+        )
 
     robot = robot_side(g, setup)
     covariance = noise = corrections = None
