@@ -63,3 +63,17 @@ def test_bad_arguments_are_one_line_errors(tmp_path, args, says):
     assert out.exit_code == 2
     assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0]
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_sigma_option_is_used_and_checked(tmp_path):
+    path = tmp_path / "st.csv"
+    run_simulate(path, stations=10, seed=2)
+    out = CliRunner().invoke(app, ["solve", str(path), "--json", "--sigma", "1.5,0.127,1.5,0.0762"], env=ENV)
+    assert out.exit_code == 0, out.output
+    noise = json.loads(out.stdout)["noise"]
+    assert noise["estimated"] is False
+    assert noise["robot_rotation_rad"] == pytest.approx(1.5e-3)
+    assert noise["camera_translation_m"] == pytest.approx(0.0762e-3)
+    bad = CliRunner().invoke(app, ["solve", str(path), "--sigma", "1.5,nope"], env=ENV)
+    lines = [line for line in bad.output.splitlines() if line.strip()]
+    assert bad.exit_code == 2 and len(lines) == 1 and "four numbers" in lines[0]

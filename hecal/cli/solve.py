@@ -39,8 +39,9 @@ from hecal.cli._output import (
     write_data_file,
 )
 from hecal.cli._poses import load_poses
-from hecal.errors import HecalError
+from hecal.errors import BadInputError, HecalError
 from hecal.motions import EYE_IN_HAND, EYE_TO_HAND
+from hecal.noise import NoiseModel
 from hecal.posefiles import PosePairs
 from hecal.se3 import rotvec_from_matrix
 
@@ -76,6 +77,22 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
         reject_outliers=not keep_outliers, station_names=pairs.station_names,
     )
+
+
+def parse_sigma(text: str | None) -> NoiseModel | None:
+    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise BadInputError(
+            f"--sigma {text!r}: give four numbers, robot rotation (mrad), robot translation (mm), "
+            "camera rotation (mrad), camera translation (mm), e.g. --sigma 1.5,0.13,1.5,0.08"
+        )
+    return NoiseModel(values[0] * 1e-3, values[1] * 1e-3, values[2] * 1e-3, values[3] * 1e-3)
 
 
 def setup_hint(pairs: PosePairs, setup: str) -> str | None:
@@ -192,10 +209,18 @@ def solve_command(
         typer.Option("--keep-outliers", help="Solve on every station, even those that break "
                      "the screw invariants."),
     ] = False,
+    sigma: Annotated[
+        str | None,
+        typer.Option("--sigma", help="Noise model for ml, four RMS values: robot rotation (mrad), "
+                     "robot translation (mm), camera rotation (mrad), camera translation (mm), "
+                     "e.g. 1.5,0.13,1.5,0.08; without it ml estimates the noise.",
+                     show_default=False),
+    ] = None,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses."""
     pairs = load_poses(poses, format.value, units.value)
-    result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers)
+    result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
+                       sigma=parse_sigma(sigma))
     data = result.to_dict(pairs.station_names)
     if output is not None:
         write_data_file(output, data)
