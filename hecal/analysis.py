@@ -39,6 +39,9 @@ ALL_PAIRS_UP_TO = 60
 #: real data whose noise is not quite Gaussian.
 OUTLIER_CHI2 = 12.0
 CHI2_1_MEDIAN = 0.4549
+#: Below this many stations no station is judged an outlier: each has too few partners (on
+#: Tsai & Lenz's ring with N = 5, 1 % of clean sets lost a station).
+MIN_STATIONS_FOR_OUTLIERS = 6
 #: Axes closer than this (rad) are parallel even without noise; lines closer than this (m) coincide.
 MIN_AXIS_SEPARATION = np.radians(1.0)
 MIN_LINE_SEPARATION = 1e-3
@@ -263,7 +266,7 @@ def _consensus_outliers(pairs, chi2, n, names, sa, sb):
         mine = (pairs == station).any(axis=1)
         scores[station] = np.median(chi2[mine]) if np.any(mine) else 0.0
     outliers = {}
-    if n < 5:
+    if n < MIN_STATIONS_FOR_OUTLIERS:
         return scores, outliers  # too few stations for a majority to judge by
     suspects = np.flatnonzero(scores > OUTLIER_CHI2)
     # Worst first, and never more than a minority: the rest must still outvote them.
