@@ -91,10 +91,12 @@ def stations_from_views(
 def ring_views(n_stations: int, tilt_rad: float, distance_m: float = 6.65 * INCH) -> np.ndarray:
     """Tsai & Lenz's ring of views ``(N, 4, 4)`` ``cam2target`` (Sec. IV-A).
 
-    ``C0`` looks straight down at the target origin from ``distance_m`` along the target's z;
+    Target frames are OpenCV's board frames: x right, y down, z into the board, so a camera sees
+    the printed side from negative z. ``C0`` looks straight at the target origin from
+    ``distance_m`` on that side, its axes parallel to the target's;
     view ``k`` is ``C0`` rotated by ``tilt_rad`` about the in-plane axis at azimuth ``2 pi k / N``.
     """
-    c0 = make_transform(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, distance_m])
+    c0 = make_transform(np.eye(3), [0.0, 0.0, -distance_m])
     azimuth = 2.0 * np.pi * np.arange(n_stations) / n_stations
     axes = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)], axis=1)
     tilt = make_transform(matrix_from_rotvec(axes * tilt_rad), np.zeros((n_stations, 3)))
@@ -126,7 +128,7 @@ def random_views(
     for _ in range(n_stations):
         distance = rng.uniform(*distance_m)
         roll = make_transform(matrix_from_rotvec([0.0, 0.0, rng.uniform(-np.pi, np.pi)]), [0, 0, 0])
-        c0 = make_transform(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, distance]) @ roll
+        c0 = make_transform(np.eye(3), [0.0, 0.0, -distance]) @ roll
         azimuth = rng.uniform(0, 2 * np.pi)
         axis = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
         tilt = make_transform(matrix_from_rotvec(axis * rng.uniform(0, max_tilt_rad)), [0, 0, 0])

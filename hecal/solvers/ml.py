@@ -138,7 +138,14 @@ def _covariances(j_r, j_c, variances: np.ndarray) -> np.ndarray:
     s_r = np.diag(np.repeat(variances[:2], 3))
     s_c = np.diag(np.repeat(variances[2:], 3))
     sigma = j_r @ s_r @ np.swapaxes(j_r, -1, -2) + j_c @ s_c @ np.swapaxes(j_c, -1, -2)
-    return sigma + 1e-18 * np.eye(6)
+    return _regularised(sigma)
+
+
+def _regularised(sigma: np.ndarray) -> np.ndarray:
+    """``Sigma_i`` plus a jitter of 1e-10 of its mean diagonal, so that it stays invertible when
+    one noise component is (or is driven to) zero."""
+    scale = np.trace(sigma, axis1=-2, axis2=-1)[..., None, None] / 6.0
+    return sigma + (1e-10 * scale + 1e-30) * np.eye(6)
 
 
 def _whitener(sigma: np.ndarray) -> np.ndarray:
@@ -205,7 +212,7 @@ def _estimate_variances(e, components, n_params: int, start: np.ndarray) -> np.n
 
     def objective(log_s):
         s = np.exp(log_s)
-        sigma = np.einsum("k,knij->nij", s, components) + 1e-18 * np.eye(6)
+        sigma = _regularised(np.einsum("k,knij->nij", s, components))
         inv = np.linalg.inv(sigma)
         w = np.einsum("nij,nj->ni", inv, e)
         _, logdet = np.linalg.slogdet(sigma)
