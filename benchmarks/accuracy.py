@@ -6,6 +6,8 @@ every method solves the same noisy trials through ``hecal.calibrate``. Printed p
 rotation error (mrad) and translation error (mm) of X over the trials, and the ratio to the
 Cramer-Rao bound of the noise model (computed here, from the noise-free stations).
 ``ml+sigma`` is the default method given the true noise model; ``ml`` estimates it from the data.
+OpenCV's methods are called raw (``cv2.calibrateHandEye``), without hecal's check that refuses an
+answer that does not close the station loops, so their own failures show in the table.
 Run: ``python benchmarks/accuracy.py [--trials 300]``.
 """
 
@@ -20,6 +22,7 @@ from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.noise import TSAI_LENZ_NOISE
 from hecal.se3 import transform_distance
 from hecal.solvers.ml import cramer_rao_bound
+from hecal.solvers.opencv import OPENCV_METHODS, solve_opencv
 
 METHODS = ("ml+sigma", "ml", "tsai", "chen", "opencv-tsai", "park", "horaud", "andreff", "daniilidis")
 
@@ -44,12 +47,16 @@ def run(n: int, tilt_deg: float, trials: int, seed: int) -> dict:
         for m in METHODS:
             kwargs = {"method": "ml", "sigma": TSAI_LENZ_NOISE} if m == "ml+sigma" else {"method": m}
             try:
-                result = hecal.calibrate(s.gripper2base, s.target2cam, **kwargs)
+                if m in OPENCV_METHODS:
+                    x, _ = solve_opencv(s.gripper2base, s.target2cam, m)
+                else:
+                    result = hecal.calibrate(s.gripper2base, s.target2cam, **kwargs)
+                    rejected += len(result.stations_rejected) if m == "ml" else 0
+                    x = result.transform
             except hecal.SolverError:
                 failures[m] += 1
                 continue
-            rejected += len(result.stations_rejected) if m == "ml" else 0
-            errors[m].append(transform_distance(result.transform, s.truth))
+            errors[m].append(transform_distance(x, s.truth))
     rms = {m: np.sqrt(np.mean(np.square(e), axis=0)) if e else (np.nan, np.nan) for m, e in errors.items()}
     return {"rms": rms, "rejected": rejected, "failures": failures}
 
