@@ -1,0 +1,213 @@
+"""Finding a calibration target in a frame: image points, object points and feature ids.
+
+:func:`detect_target` takes a frame (BGR or grey ``uint8``, any resolution) and a
+:class:`~hecal.targets.TargetSpec` and returns a :class:`Detection`: the sub-pixel image position
+(px, in the distorted image as the camera delivers it) of every feature found, its id and its
+point in the target frame (m). ChArUco boards and marker grids may be seen partially.
+
+Speed: on large frames ArUco markers are searched on a downscaled copy (their corners are then
+refined at full resolution); ChArUco corners are interpolated from the markers and refined with
+``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from hecal.errors import BadInputError, BadInputFileError, TargetNotFoundError
+from hecal.targets import TargetSpec
+
+#: Frames wider than this (px) are downscaled for the marker search.
+MARKER_SEARCH_WIDTH = 1000
+#: Markers found downscaled with a side under this (px) may mean smaller ones were lost.
+SMALL_MARKER_PX = 28.0
+
+
+@dataclass
+class Detection:
+    """The features of one target found in one frame.
+
+    Attributes:
+        ids: ``(K,)`` feature ids (rows of ``target.object_points``).
+        image_points: ``(K, 2)`` px, sub-pixel, in the frame as delivered (with distortion).
+        object_points: ``(K, 3)`` m, the same features in the target frame.
+        image_size: ``(width, height)`` px of the frame.
+        markers: ArUco markers found (0 for chessboards and circle grids).
+    """
+
+    ids: np.ndarray
+    image_points: np.ndarray
+    object_points: np.ndarray
+    image_size: tuple[int, int]
+    markers: int = 0
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of the image inside the convex hull of the features (0..1)."""
+        if len(self) < 3:
+            return 0.0
+        hull = cv2.convexHull(self.image_points.astype(np.float32))
+        return float(cv2.contourArea(hull)) / float(self.image_size[0] * self.image_size[1])
+
+
+def as_grey(frame) -> np.ndarray:
+    """A ``uint8`` grey image from a BGR, BGRA or grey frame; errors say what was given."""
+    image = np.asarray(frame)
+    if image.dtype != np.uint8:
+        if image.dtype == np.uint16:
+            image = (image >> 8).astype(np.uint8)
+        else:
+            raise BadInputError(f"frame has dtype {image.dtype}: expected 8-bit (uint8) pixels")
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+    if image.ndim == 3 and image.shape[2] == 1:
+        return image[:, :, 0]
+    raise BadInputError(f"frame has shape {image.shape}: expected (H, W) grey or (H, W, 3) BGR")
+
+
+def read_frame(path) -> np.ndarray:
+    """Read an image file as grey ``uint8`` (one-line error when it cannot be read)."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise BadInputFileError(f"{path}: not a readable image (PNG, JPEG, TIFF, BMP)")
+    return as_grey(image)
+
+
+class TargetDetector:
+    """Detects one target type; reuse it across frames (it keeps OpenCV's detector objects)."""
+
+    def __init__(self, target: TargetSpec, marker_search_width: int = MARKER_SEARCH_WIDTH):
+        self.target = target
+        self.marker_search_width = marker_search_width
+        if target.is_aruco:
+            params = cv2.aruco.DetectorParameters()
+            params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+            # Contours shorter than 5 % of the frame's larger side (markers under ~1/80 of it)
+            # cannot be decoded reliably anyway; skipping them saves a third of the search.
+            params.minMarkerPerimeterRate = 0.05
+            self._aruco = cv2.aruco.ArucoDetector(target.aruco_dictionary, params)
+        if target.type == "charuco":
+            self._charuco = cv2.aruco.CharucoDetector(target.board)
+
+    def __call__(self, frame) -> Detection:
+        return self.detect(frame)
+
+    def detect(self, frame) -> Detection:
+        """Features of the target in ``frame``; raises :class:`TargetNotFoundError` if none."""
+        grey = as_grey(frame)
+        size = (grey.shape[1], grey.shape[0])
+        kind = self.target.type
+        if kind == "charuco":
+            ids, points, markers = self._detect_charuco(grey)
+        elif kind in ("aruco-grid", "apriltag-grid"):
+            ids, points, markers = self._detect_grid(grey)
+        elif kind == "chessboard":
+            ids, points, markers = self._detect_chessboard(grey)
+        else:
+            ids, points, markers = self._detect_circles(grey)
+        if len(ids) < self.target.min_features:
+            raise TargetNotFoundError(
+                f"{self.target.describe()}: {len(ids)} feature(s) found, {self.target.min_features} needed"
+                + (f" ({markers} marker(s) seen)" if self.target.is_aruco else "")
+                + ": check that the target is in view, in focus and well lit, and that the spec matches it"
+            )
+        order = np.argsort(ids)
+        ids, points = ids[order], points[order]
+        return Detection(ids, points, self.target.object_points[ids], size, markers)
+
+    # ------------------------------------------------------------------ marker targets
+    def _markers(self, grey):
+        """ArUco marker corners at full resolution.
+
+        Large frames are searched downscaled first; if that finds fewer markers than the board
+        has and the ones it found are small there (so others may have been lost to the scale),
+        the full frame is searched. Corners are refined with ``cornerSubPix`` on the full frame.
+        """
+        scale = 1.0
+        if grey.shape[1] > self.marker_search_width * 1.25:
+            scale = self.marker_search_width / grey.shape[1]
+            small = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            corners, ids, _ = self._aruco.detectMarkers(small)
+            found = 0 if ids is None else len(ids)
+            side = np.median([np.linalg.norm(c[0, 0] - c[0, 1]) for c in corners]) if found else 0.0
+            if found < self._board_markers and side < SMALL_MARKER_PX:
+                scale = 1.0
+        if scale == 1.0:
+            corners, ids, _ = self._aruco.detectMarkers(grey)
+        if ids is None or len(ids) == 0:
+            return [], None
+        stacked = np.concatenate(corners, axis=1).reshape(-1, 1, 2).astype(np.float32)
+        if scale != 1.0:
+            stacked = (stacked + 0.5) / scale - 0.5  # pixel centres: full = (small + 0.5) / s - 0.5
+        side = np.median(np.linalg.norm(stacked[0::4] - stacked[1::4], axis=2))
+        window = int(np.clip(side / 10, 2, 8))
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        cv2.cornerSubPix(grey, stacked, (window, window), (-1, -1), criteria)
+        return tuple(stacked.reshape(-1, 1, 4, 2)), ids
+
+    @property
+    def _board_markers(self) -> int:
+        return len(np.asarray(self.target.board.getIds()).ravel())
+
+    def _detect_charuco(self, grey):
+        corners, marker_ids = self._markers(grey)
+        if marker_ids is None:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        # detectBoard interpolates the chessboard corners from the markers and refines them with
+        # cornerSubPix on the full-resolution frame.
+        ch_corners, ch_ids, _, _ = self._charuco.detectBoard(
+            grey, markerCorners=tuple(corners), markerIds=marker_ids
+        )
+        if ch_ids is None or len(ch_ids) == 0:
+            return np.zeros(0, int), np.zeros((0, 2)), len(marker_ids)
+        return ch_ids.ravel().astype(int), ch_corners.reshape(-1, 2).astype(float), len(marker_ids)
+
+    def _detect_grid(self, grey):
+        corners, marker_ids = self._markers(grey)
+        if marker_ids is None:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        board_ids = set(int(i) for i in np.asarray(self.target.board.getIds()).ravel())
+        index = {int(m): k for k, m in enumerate(np.asarray(self.target.board.getIds()).ravel())}
+        ids, points = [], []
+        for c, m in zip(corners, marker_ids.ravel()):
+            if int(m) not in board_ids:
+                continue
+            ids.extend(4 * index[int(m)] + np.arange(4))
+            points.append(c.reshape(4, 2))
+        if not ids:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        return np.asarray(ids, int), np.concatenate(points).astype(float), len(points)
+
+    # ------------------------------------------------------------------ classic patterns
+    def _detect_chessboard(self, grey):
+        size = (self.target.columns - 1, self.target.rows - 1)
+        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+        found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
+        if not found:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        return np.arange(len(corners)), corners.reshape(-1, 2).astype(float), 0
+
+    def _detect_circles(self, grey):
+        size = (self.target.columns, self.target.rows)
+        flags = cv2.CALIB_CB_SYMMETRIC_GRID if self.target.type == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
+        found, centres = cv2.findCirclesGrid(grey, size, flags=flags | cv2.CALIB_CB_CLUSTERING)
+        if not found:
+            found, centres = cv2.findCirclesGrid(grey, size, flags=flags)
+        if not found:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        return np.arange(len(centres)), centres.reshape(-1, 2).astype(float), 0
+
+
+def detect_target(frame, target: TargetSpec) -> Detection:
+    """One-off :meth:`TargetDetector.detect` (build a :class:`TargetDetector` for many frames)."""
+    return TargetDetector(target).detect(frame)
