@@ -74,12 +74,16 @@ UNITS = {"m": 1.0, "mm": 1e-3}
 FRAMES = ("gripper2base", "target2cam")
 POSE_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
 _TRANSLATION_FIELDS = ("x", "y", "z")
+def _csv_header(frames, key_column: str) -> list[str]:
+    return [key_column] + [
+        f"{frame}_{field}_{'m' if field in _TRANSLATION_FIELDS else 'rad'}"
+        for frame in frames
+        for field in POSE_FIELDS
+    ]
+
+
 #: The header :func:`write_pose_csv` writes and the CSV loader expects (column order may vary).
-CSV_HEADER = ["station"] + [
-    f"{frame}_{field}_{'m' if field in _TRANSLATION_FIELDS else 'rad'}"
-    for frame in FRAMES
-    for field in POSE_FIELDS
-]
+CSV_HEADER = _csv_header(FRAMES, "station")
 #: Unit suffixes accepted in CSV headers, with their factor to metres / radians.
 _CSV_UNITS = {"m": 1.0, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180.0}
 _QUATERNION_KEYS = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -230,16 +234,17 @@ def _pairs(path: Path, g: list, c: list, names: list) -> PosePairs:
 # --------------------------------------------------------------------------------------- CSV
 
 
-def _parse_csv_header(path: Path, header: list[str], units: str) -> dict:
-    """Map ``(frame, field)`` -> ``(column index, factor to m / rad)``, plus ``station``."""
-    expected = ",".join(CSV_HEADER)
-    pattern = re.compile(r"^(gripper2base|target2cam)_(x|y|z|rx|ry|rz)_(m|mm|rad|deg)$")
+def _parse_csv_header(path: Path, header: list[str], units: str, frames=FRAMES, key_column="station") -> dict:
+    """Map ``(frame, field)`` -> ``(column index, factor to m / rad)``, plus the key column."""
+    expected_header = _csv_header(frames, key_column)
+    expected = ",".join(expected_header)
+    pattern = re.compile(rf"^({'|'.join(frames)})_(x|y|z|rx|ry|rz)_(m|mm|rad|deg)$")
     columns, unknown, duplicate = {}, [], []
     for index, raw in enumerate(header):
         name = raw.strip()
         match = pattern.match(name)
-        if name == "station":
-            key = "station"
+        if name == key_column:
+            key = key_column
         elif match and (match[2] in _TRANSLATION_FIELDS) == (match[3] in ("m", "mm")):
             key = (match[1], match[2])
         else:
@@ -247,13 +252,13 @@ def _parse_csv_header(path: Path, header: list[str], units: str) -> dict:
             continue
         if key in columns:
             duplicate.append(name)
-        columns[key] = (index, 1.0 if key == "station" else _CSV_UNITS[match[3]], name)
+        columns[key] = (index, 1.0 if key == key_column else _CSV_UNITS[match[3]], name)
     missing = [
-        name for name in CSV_HEADER[1:]
+        name for name in expected_header[1:]
         if tuple(name.split("_")[:2]) not in columns
     ]
-    if "station" not in columns:
-        missing.insert(0, "station")
+    if key_column not in columns:
+        missing.insert(0, key_column)
     problems = []
     if unknown:
         problems.append("unknown columns " + ", ".join(unknown))
@@ -269,7 +274,7 @@ def _parse_csv_header(path: Path, header: list[str], units: str) -> dict:
         )
     if units == "mm":
         in_metres = [name for key, (_, factor, name) in columns.items()
-                     if key != "station" and key[1] in _TRANSLATION_FIELDS and factor == 1.0]
+                     if key != key_column and key[1] in _TRANSLATION_FIELDS and factor == 1.0]
         if in_metres:
             raise BadInputFileError(
                 f"{path}: the header says metres ({in_metres[0]}) but units 'mm' were given: a CSV "
@@ -279,15 +284,22 @@ def _parse_csv_header(path: Path, header: list[str], units: str) -> dict:
 
 
 def _load_csv(path: Path, text: str, units: str) -> PosePairs:
+    names, (g, c) = _read_csv_rows(path, text, units, FRAMES, "station")
+    return _pairs(path, g, c, names)
+
+
+def _read_csv_rows(path: Path, text: str, units: str, frames, key_column: str):
+    """Rows of a pose CSV: the key column's values and, per frame, the list of (4, 4) poses."""
     rows = csv.reader(text.splitlines())
     header = None
-    g, c, names = [], [], []
+    poses_by_frame = [[] for _ in frames]
+    names = []
     for row in rows:
         if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
             continue
         line = rows.line_num
         if header is None:
-            header = _parse_csv_header(path, row, units)
+            header = _parse_csv_header(path, row, units, frames, key_column)
             width = len(row)
             continue
         if len(row) != width:
@@ -295,9 +307,8 @@ def _load_csv(path: Path, text: str, units: str) -> PosePairs:
                 f"{path}, line {line}: {len(row)} fields, the header has {width}: "
                 "check for a missing or extra comma"
             )
-        name = row[header["station"][0]].strip() or str(len(names))
-        poses = []
-        for frame in FRAMES:
+        name = row[header[key_column][0]].strip() or str(len(names))
+        for frame, poses in zip(frames, poses_by_frame):
             vector = []
             for field in POSE_FIELDS:
                 index, factor, column = header[(frame, field)]
@@ -317,13 +328,63 @@ def _load_csv(path: Path, text: str, units: str) -> PosePairs:
                 vector.append(value * factor)
             pose = transform_from_pose_vector(vector)
             poses.append(_checked(pose, frame, name, f"{path}, line {line}"))
-        g.append(poses[0])
-        c.append(poses[1])
         names.append(name)
     if header is None:
         raise BadInputFileError(f"{path} has no header line: the first line must be "
-                                + ",".join(CSV_HEADER))
-    return _pairs(path, g, c, names)
+                                + ",".join(_csv_header(frames, key_column)))
+    return names, poses_by_frame
+
+
+#: The header of a robot-pose CSV for image input (``hecal solve --images DIR --poses FILE``).
+ROBOT_CSV_HEADER = _csv_header(("gripper2base",), "image")
+
+
+@dataclass
+class RobotPoses:
+    """Flange poses recorded with images.
+
+    Attributes:
+        gripper2base: ``(N, 4, 4)`` flange poses in the robot base frame (m).
+        images: ``N`` image file names (relative to the image directory).
+        source: the file they were read from.
+    """
+
+    gripper2base: np.ndarray
+    images: list[str]
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def load_robot_poses(path, units: str = "m") -> RobotPoses:
+    """Read a robot-pose CSV (:data:`ROBOT_CSV_HEADER`: ``image`` then the flange pose vector)."""
+    path = Path(path)
+    if units not in UNITS:
+        raise BadInputError(f"units {units!r} are unknown: use 'm' or 'mm'")
+    text = _read_text(path)
+    images, (g,) = _read_csv_rows(path, text, units, ("gripper2base",), "image")
+    if not images:
+        raise BadInputFileError(f"{path}: no robot poses in it (only a header)")
+    repeated = sorted({i for i in images if images.count(i) > 1})
+    if repeated:
+        raise BadInputFileError(f"{path}: image {repeated[0]} is listed twice: one row per image")
+    return RobotPoses(np.stack(g), images, str(path))
+
+
+def write_robot_poses(path, gripper2base, images) -> Path:
+    """Write a robot-pose CSV (:data:`ROBOT_CSV_HEADER`; metres, rotation vectors in rad)."""
+    path = _writable(path)
+    vectors = pose_vector_from_transform(np.asarray(gripper2base, dtype=float))
+    try:
+        with path.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(ROBOT_CSV_HEADER)
+            for name, v in zip(images, vectors, strict=True):
+                writer.writerow([name] + [f"{x:.17g}" for x in v])
+    except OSError as exc:
+        raise BadInputFileError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+    return path
 
 
 def write_pose_csv(path, gripper2base, target2cam, station_names=None) -> Path:
