@@ -49,6 +49,10 @@ Pixel coordinates follow OpenCV: the centre of the top-left pixel is ``(0, 0)``,
 ``size=(width, height)`` returns the intrinsics for another resolution of the same sensor mode
 (:meth:`CameraIntrinsics.scaled_to`). Every problem with a file is a
 :class:`~hecal.errors.BadInputFileError` with a one-line message that names the file.
+
+:func:`calibrate_intrinsics` calibrates a camera from target views with
+``cv2.calibrateCameraExtended`` and says how far to trust the answer (1-sigma per parameter,
+per-view errors, warnings about too few, too alike or badly spread views).
 """
 
 from __future__ import annotations
@@ -85,6 +89,29 @@ _DEPTHAI_MODELS = {0: "perspective", 1: "fisheye", 2: "equirectangular", 3: "rad
 ASPECT_TOLERANCE_PX = 1.0
 #: :meth:`CameraIntrinsics.scaled_to` refuses a centre crop that cuts more than this fraction.
 MAX_CROP_FRACTION = 0.5
+
+#: :func:`calibrate_intrinsics`: fewer usable views is an error; fewer than ``RECOMMENDED_VIEWS``
+#: is a warning. The default model (``flags=None``) fixes the tangential terms p1, p2 below
+#: ``TANGENTIAL_MIN_VIEWS`` views, and k3 below ``K3_MIN_VIEWS`` views or when the points cover
+#: less than ``K3_MIN_COVERAGE`` of the image: with few views or no points near the edges those
+#: terms fit the noise and trade off against fx, fy, cx, cy and k1, k2.
+MIN_VIEWS = 3
+RECOMMENDED_VIEWS = 10
+TANGENTIAL_MIN_VIEWS = 10
+K3_MIN_VIEWS = 20
+K3_MIN_COVERAGE = 0.5
+#: Warning thresholds: the target planes of all views within this angle of each other (deg);
+#: relative 1-sigma of fx above this; image area covered by the views' point hulls below this;
+#: a corner region (a fifth of the width and height) covered less than ``CORNER_MIN_COVERAGE``.
+MIN_VIEW_SPREAD_DEG = 20.0
+MAX_RELATIVE_FOCAL_SIGMA = 0.01
+MIN_COVERAGE = 0.5
+CORNER_MIN_COVERAGE = 0.25
+#: A view whose RMS is above this many times the median (and above OUTLIER_VIEW_MIN_PX) is flagged.
+OUTLIER_VIEW_RATIO = 3.0
+OUTLIER_VIEW_MIN_PX = 0.5
+HIGH_RMS_PX = 1.0
+_COVERAGE_CELLS = 64  # cells along the longer image side for the coverage mask
 
 _YAML_SUFFIXES = (".yaml", ".yml")
 
@@ -1009,6 +1036,222 @@ def image_size_of(path) -> tuple[int, int] | None:
     return None if image is None else (image.shape[1], image.shape[0])
 
 
+# ---------------------------------------------------------------------------- calibration
+
+
+def calibrate_intrinsics(
+    object_points, image_points, image_size, flags: int | None = None, criteria=None
+) -> CameraIntrinsics:
+    """Calibrate a camera from views of a target with ``cv2.calibrateCameraExtended``.
+
+    Args:
+        object_points: one ``(K_i, 3)`` array per view: the target points seen, in the target
+            frame (m; any unit works, it only scales the views' translations). A planar target
+            (z = 0 for a board) is needed unless ``flags`` has ``CALIB_USE_INTRINSIC_GUESS``.
+        image_points: one ``(K_i, 2)`` array per view: where those points are in the image (px).
+        image_size: ``(width, height)`` px.
+        flags: OpenCV ``CALIB_*`` flags; ``None`` picks the model from the data: k1, k2, p1, p2,
+            k3 (``plumb-bob``), with p1 = p2 = 0 fixed below :data:`TANGENTIAL_MIN_VIEWS` views
+            and k3 = 0 fixed below :data:`K3_MIN_VIEWS` views or below :data:`K3_MIN_COVERAGE`
+            image coverage (those terms then fit the noise, not the lens).
+        criteria: OpenCV termination criteria (default: 100 iterations or a step of 1e-12).
+
+    Returns:
+        :class:`CameraIntrinsics` with ``rms_px``, ``std`` (1-sigma of every estimated parameter:
+        fx, fy, cx, cy in px, k1... unitless), ``per_view_rms_px``, ``warnings`` (too few views,
+        views too alike, a poorly determined focal length, points not covering the image or its
+        corners, outlier views, a high RMS) and ``diagnostics`` (``views``, ``points``,
+        ``coverage_fraction``, ``view_spread_deg``, ``max_tilt_deg``, ``flags``,
+        ``fixed``).
+
+    Raises:
+        BadInputError: mismatched or non-finite points, points outside the image, fewer than
+            :data:`MIN_VIEWS` usable views (4 or more points each), or OpenCV refusing the data.
+    """
+    import cv2
+
+    width, height = _checked_size(image_size, "image_size")
+    objects, images, skipped = _checked_views(object_points, image_points, (width, height))
+    n = len(objects)
+    if n < MIN_VIEWS:
+        raise BadInputError(
+            f"{n} usable view{'s' if n != 1 else ''} (4 or more points each): calibration needs at least "
+            f"{MIN_VIEWS}, and {RECOMMENDED_VIEWS} or more at varied tilts for a trustworthy answer"
+        )
+    coverage, empty_corners = _coverage(images, (width, height))
+    auto = flags is None
+    if auto:
+        flags = 0
+        if n < TANGENTIAL_MIN_VIEWS:
+            flags |= cv2.CALIB_ZERO_TANGENT_DIST
+        if n < K3_MIN_VIEWS or coverage < K3_MIN_COVERAGE:
+            flags |= cv2.CALIB_FIX_K3
+    if criteria is None:
+        criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    camera_matrix = None
+    if flags & cv2.CALIB_USE_INTRINSIC_GUESS:
+        raise BadInputError("CALIB_USE_INTRINSIC_GUESS needs an initial camera matrix, which "
+                            "calibrate_intrinsics does not take: drop the flag and use a planar target")
+    try:
+        rms, camera_matrix, dist, rvecs, tvecs, std_intrinsics, _, per_view = cv2.calibrateCameraExtended(
+            objects, images, (width, height), camera_matrix, None, flags=flags, criteria=criteria
+        )
+    except cv2.error as exc:
+        raise BadInputError(
+            f"OpenCV cannot calibrate from these views ({_opencv_message(exc)}): check that the object "
+            "points are planar (z = 0) and match the image points"
+        ) from None
+    dist = np.asarray(dist, dtype=float).ravel()
+    std_all = np.asarray(std_intrinsics, dtype=float).ravel()
+    names = PARAMETER_NAMES[: 4 + len(dist)]
+    std = {name: float(s) for name, s in zip(names, std_all) if s > 0 and math.isfinite(s)}
+    fixed = [name for name, s in zip(names, std_all) if not s > 0]
+    per_view = np.asarray(per_view, dtype=float).ravel()
+    normals = _view_normals(objects, rvecs)
+    spread_deg = _max_angle_deg(normals)
+    tilts_deg = np.degrees(np.arccos(np.clip(np.abs(normals[:, 2]), 0.0, 1.0)))
+
+    warnings = list(skipped)
+    if n < RECOMMENDED_VIEWS:
+        warnings.append(
+            f"only {n} views: take at least {RECOMMENDED_VIEWS} (15-20 for the distortion), with the target "
+            "tilted 20-45 degrees in different directions"
+            + ("; p1, p2 and k3 were held at 0" if auto else "")
+        )
+    if spread_deg < MIN_VIEW_SPREAD_DEG:
+        warnings.append(
+            f"the views are too alike: the target planes of all views lie within {spread_deg:.1f} degrees "
+            f"of each other (need {MIN_VIEW_SPREAD_DEG:g}+): tilt the target 20-45 degrees about different "
+            "axes, or the focal length trades off against the distance"
+        )
+    relative_fx = std.get("fx", 0.0) / float(camera_matrix[0, 0])
+    if relative_fx > MAX_RELATIVE_FOCAL_SIGMA:
+        warnings.append(
+            f"the focal length is poorly determined: fx = {camera_matrix[0, 0]:.1f} +- {std['fx']:.1f} px "
+            f"(1-sigma {relative_fx:.1%}): add views at larger and varied tilts"
+        )
+    if coverage < MIN_COVERAGE or empty_corners:
+        warnings.append(
+            f"the target covers {coverage:.0%} of the image"
+            + (f" and never the {', '.join(empty_corners)} corner{'s' if len(empty_corners) > 1 else ''}"
+               if empty_corners else "")
+            + ": move it into every part of the image, corners included, or the distortion there is "
+              "extrapolated"
+        )
+    median = float(np.median(per_view))
+    for i in np.flatnonzero((per_view > OUTLIER_VIEW_RATIO * median) & (per_view > OUTLIER_VIEW_MIN_PX)):
+        warnings.append(
+            f"view {int(i)} has RMS {per_view[i]:.2f} px, {per_view[i] / median:.1f} times the median "
+            f"{median:.2f} px: check its detection, or leave it out"
+        )
+    if rms > HIGH_RMS_PX:
+        warnings.append(
+            f"RMS reprojection error {rms:.2f} px is high: check the detections, the target dimensions and "
+            "whether the lens needs a richer model (flags=cv2.CALIB_RATIONAL_MODEL)"
+        )
+    diagnostics = {
+        "views": n,
+        "points": int(sum(len(p) for p in objects)),
+        "coverage_fraction": coverage,
+        "view_spread_deg": spread_deg,
+        "max_tilt_deg": float(tilts_deg.max()),
+        "flags": int(flags),
+        "fixed": fixed,
+        "auto_flags": auto,
+    }
+    return CameraIntrinsics(
+        camera_matrix=camera_matrix,
+        dist_coeffs=dist,
+        image_size=(width, height),
+        rms_px=float(rms),
+        std=std,
+        source=f"calibrate_intrinsics ({n} views, {diagnostics['points']} points)",
+        per_view_rms_px=per_view,
+        warnings=warnings,
+        diagnostics=diagnostics,
+    )
+
+
+def _checked_views(object_points, image_points, size):
+    """Validated float32 views; views with fewer than 4 points are left out (with a note)."""
+    try:
+        n_obj, n_img = len(object_points), len(image_points)
+    except TypeError:
+        raise BadInputError("object_points and image_points must be lists with one array per view") from None
+    if n_obj != n_img:
+        raise BadInputError(f"{n_obj} views of object points but {n_img} of image points: give one of each per view")
+    width, height = size
+    objects, images, skipped = [], [], []
+    for i, (obj, img) in enumerate(zip(object_points, image_points)):
+        try:
+            obj = np.asarray(obj, dtype=np.float64).reshape(-1, 3)
+            img = np.asarray(img, dtype=np.float64).reshape(-1, 2)
+        except ValueError:
+            raise BadInputError(
+                f"view {i}: object points must be (K, 3) and image points (K, 2)"
+            ) from None
+        if len(obj) != len(img):
+            raise BadInputError(f"view {i}: {len(obj)} object points but {len(img)} image points")
+        if not (np.all(np.isfinite(obj)) and np.all(np.isfinite(img))):
+            raise BadInputError(f"view {i} has NaN or infinite points: drop the undetected ones")
+        outside = (img[:, 0] < -0.5) | (img[:, 0] > width - 0.5) | (img[:, 1] < -0.5) | (img[:, 1] > height - 0.5)
+        if outside.any():
+            x, y = img[np.argmax(outside)]
+            raise BadInputError(
+                f"view {i}: image point ({x:g}, {y:g}) px lies outside the {width}x{height} image: "
+                "is image_size right?"
+            )
+        if len(obj) < 4:
+            skipped.append(f"view {i} has {len(obj)} points (4 needed): left out")
+            continue
+        objects.append(obj.astype(np.float32))
+        images.append(img.astype(np.float32).reshape(-1, 1, 2))
+    return objects, images, skipped
+
+
+def _coverage(images, size) -> tuple[float, list[str]]:
+    """Fraction of the image inside the union of the views' point hulls, and the corners never reached."""
+    import cv2
+
+    width, height = size
+    cell = max(width, height) / _COVERAGE_CELLS
+    cols, rows = max(1, round(width / cell)), max(1, round(height / cell))
+    mask = np.zeros((rows, cols), np.uint8)
+    scale = np.array([cols / width, rows / height])
+    for img in images:
+        points = (img.reshape(-1, 2) + 0.5) * scale
+        hull = cv2.convexHull(np.round(points * 16).astype(np.int32))
+        cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=4)
+    corner_w, corner_h = max(1, cols // 5), max(1, rows // 5)
+    corners = {
+        "top-left": mask[:corner_h, :corner_w],
+        "top-right": mask[:corner_h, -corner_w:],
+        "bottom-left": mask[-corner_h:, :corner_w],
+        "bottom-right": mask[-corner_h:, -corner_w:],
+    }
+    empty = [name for name, region in corners.items() if region.mean() < CORNER_MIN_COVERAGE]
+    return float(mask.mean()), empty
+
+
+def _view_normals(objects, rvecs) -> np.ndarray:
+    """``(N, 3)`` unit normal of each view's target (best-fit plane of its points) in the camera frame."""
+    import cv2
+
+    normals = []
+    for obj, rvec in zip(objects, rvecs):
+        centred = obj.astype(float) - obj.mean(axis=0)
+        normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+        rotation = cv2.Rodrigues(np.asarray(rvec, dtype=float))[0]
+        n = rotation @ normal
+        normals.append(n if n[2] <= 0 else -n)  # the side facing the camera
+    return np.array(normals)
+
+
+def _max_angle_deg(normals: np.ndarray) -> float:
+    cosines = np.clip(normals @ normals.T, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cosines.min())))
+
+
 __all__ = [
     "DEPTHAI_SOCKETS",
     "DIST_NAMES",
@@ -1017,6 +1260,7 @@ __all__ = [
     "PARAMETER_NAMES",
     "CameraIntrinsics",
     "Scaling",
+    "calibrate_intrinsics",
     "depthai_socket",
     "detect_format",
     "image_size_of",

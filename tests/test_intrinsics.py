@@ -1,5 +1,6 @@
 """hecal.intrinsics: every format loads, scaling follows the pixel-centre convention, bad files
-are one-line errors naming the file."""
+are one-line errors naming the file, and calibration recovers a known camera and says when not
+to trust it."""
 
 from __future__ import annotations
 
@@ -12,10 +13,12 @@ import numpy as np
 import pytest
 import yaml
 from _data import SHARED_DATA
+from scipy.spatial.transform import Rotation
 
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.intrinsics import (
     CameraIntrinsics,
+    calibrate_intrinsics,
     depthai_socket,
     detect_format,
     load_intrinsics,
@@ -606,3 +609,148 @@ def test_opencv_bad_files(tmp_path, change, says):
     entries = {key: value for key, value in entries.items() if value is not None}
     path = write_storage(tmp_path / "bad.yaml", entries)
     assert says in load_error(path)
+
+
+# ------------------------------------------------------------------------------------ calibration
+
+SIZE = (1920, 1080)
+BOARD = np.zeros((9 * 6, 3))
+BOARD[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2) * 0.03  # 9x6 inner corners, 30 mm squares
+
+
+def synthetic_views(rng, aims, max_tilt_deg=40.0, noise_px=0.2, distance_m=(0.35, 0.8), k=K_1080, d=D_5):
+    """Views of BOARD with its centre near each aim (fractions of the image), fully inside the image.
+
+    Each pose tilts the board up to ``max_tilt_deg`` about x and y (a random in-plane turn too) and
+    puts its centre at ``distance_m`` along the ray through the aimed pixel.
+    """
+    centre = BOARD.mean(axis=0)
+    objects, images = [], []
+    for aim in aims:
+        for _ in range(500):
+            tilt = np.radians(rng.uniform(-max_tilt_deg, max_tilt_deg, 2))
+            board2cam = Rotation.from_euler("xyz", [math.pi + tilt[0], tilt[1], rng.uniform(-0.4, 0.4)])
+            pixel = np.array([aim[0] * SIZE[0], aim[1] * SIZE[1], 1.0]) + [rng.normal(0, 20), rng.normal(0, 20), 0]
+            t = rng.uniform(*distance_m) * np.linalg.solve(k, pixel) - board2cam.apply(centre)
+            uv, _ = cv2.projectPoints(BOARD, board2cam.as_rotvec(), t, k, d)
+            uv = uv.reshape(-1, 2) + rng.normal(0, noise_px, (len(BOARD), 2))
+            inside = np.all((uv > 0) & (uv < np.array(SIZE) - 1))
+            if inside and np.all(board2cam.apply(BOARD)[:, 2] + t[2] > 0.1):
+                objects.append(BOARD.astype(np.float32))
+                images.append(uv.astype(np.float32))
+                break
+        else:
+            raise AssertionError(f"no view of the board fits the image at {aim}")
+    return objects, images
+
+
+#: 24 aims on a 6x4 grid reaching into the corners.
+GOOD_AIMS = [(x, y) for y in (0.16, 0.39, 0.61, 0.84) for x in (0.12, 0.27, 0.42, 0.58, 0.73, 0.88)]
+
+
+def test_calibration_recovers_a_known_camera_within_its_sigma():
+    rng = np.random.default_rng(7)
+    objects, images = synthetic_views(rng, GOOD_AIMS)
+    result = calibrate_intrinsics(objects, images, SIZE)
+    truth = {"fx": K_1080[0, 0], "fy": K_1080[1, 1], "cx": K_1080[0, 2], "cy": K_1080[1, 2]}
+    for name, true in truth.items():
+        estimate, sigma = getattr(result, name), result.std[name]
+        assert abs(estimate - true) < 3 * sigma, (name, estimate, true, sigma)
+        assert abs(estimate - true) < 0.005 * true
+        assert 0 < sigma < 2.0  # px
+    np.testing.assert_allclose(result.dist_coeffs[:2], D_5[:2], atol=0.01)
+    assert set(result.std) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}  # 24 views: all free
+    # OpenCV's RMS is of the 2-D error length: sqrt(2) x the per-axis noise, less the fitted dof
+    dof = (2 * 54 * 24 - 9 - 6 * 24) / (2 * 54 * 24)
+    assert result.rms_px == pytest.approx(0.2 * math.sqrt(2 * dof), rel=0.05)
+    assert result.per_view_rms_px.shape == (24,)
+    assert np.all((result.per_view_rms_px > 0.1) & (result.per_view_rms_px < 0.4))
+    assert result.warnings == []
+    assert result.diagnostics["views"] == 24 and result.diagnostics["points"] == 24 * 54
+    assert result.diagnostics["coverage_fraction"] > 0.7
+    assert result.diagnostics["view_spread_deg"] > 40
+    assert result.diagnostics["fixed"] == []
+
+
+def test_few_views_fix_k3_and_tangential_and_warn():
+    rng = np.random.default_rng(3)
+    aims = [(0.2, 0.25), (0.8, 0.25), (0.5, 0.5), (0.2, 0.75), (0.8, 0.75)]
+    objects, images = synthetic_views(rng, aims, d=np.array([-0.12, 0.09, 0.0, 0.0, 0.0]))
+    result = calibrate_intrinsics(objects, images, SIZE)
+    assert result.dist_coeffs.shape == (5,)
+    np.testing.assert_array_equal(result.dist_coeffs[2:], 0.0)  # p1, p2, k3 held at 0
+    assert set(result.diagnostics["fixed"]) == {"p1", "p2", "k3"}
+    assert set(result.std) == {"fx", "fy", "cx", "cy", "k1", "k2"}
+    assert any(w.startswith("only 5 views: take at least 10") for w in result.warnings)
+    assert abs(result.fx - K_1080[0, 0]) < 3 * result.std["fx"]
+    # explicit flags are used as given: k3 and the tangential terms are estimated
+    free = calibrate_intrinsics(objects, images, SIZE, flags=0)
+    assert np.all(free.dist_coeffs[2:] != 0.0) and "k3" in free.std
+    # 12 views: tangential free, k3 still fixed
+    twelve = calibrate_intrinsics(*synthetic_views(rng, GOOD_AIMS[::2]), SIZE)
+    assert twelve.diagnostics["fixed"] == ["k3"]
+    assert not any("only" in w for w in twelve.warnings)
+
+
+def test_views_too_alike_warn():
+    """Near-fronto-parallel views. OpenCV's sigma of fx can stay small for such sets (its inverse
+    drops the degenerate direction: 0.13 px at fx 30 % off, measured): the spread check catches them."""
+    rng = np.random.default_rng(5)
+    objects, images = synthetic_views(rng, GOOD_AIMS[:12], max_tilt_deg=2.0)
+    result = calibrate_intrinsics(objects, images, SIZE)
+    assert result.diagnostics["view_spread_deg"] < 10
+    assert any("the views are too alike" in w for w in result.warnings)
+
+
+def test_points_not_covering_the_image_warn():
+    rng = np.random.default_rng(11)
+    objects, images = synthetic_views(rng, [(0.5, 0.5)] * 12, distance_m=(0.9, 1.0))
+    result = calibrate_intrinsics(objects, images, SIZE)
+    assert result.diagnostics["coverage_fraction"] < 0.2
+    warning = next(w for w in result.warnings if "the target covers" in w)
+    assert "top-left, top-right, bottom-left, bottom-right corners" in warning
+    assert "k3" in result.diagnostics["fixed"]  # low coverage: k3 held even at 12 views
+
+
+def test_outlier_view_and_high_rms_warn():
+    rng = np.random.default_rng(13)
+    objects, images = synthetic_views(rng, GOOD_AIMS[:12])
+    images[4] = images[4] + rng.normal(0, 3.0, images[4].shape).astype(np.float32)
+    result = calibrate_intrinsics(objects, images, SIZE)
+    assert any(w.startswith("view 4 has RMS") for w in result.warnings)
+    assert not any(w.startswith("view 3 has RMS") for w in result.warnings)
+    assert any("is high" in w for w in result.warnings)
+
+
+def test_calibration_bad_input():
+    rng = np.random.default_rng(17)
+    objects, images = synthetic_views(rng, GOOD_AIMS[:4])
+    with pytest.raises(BadInputError, match="2 usable views"):
+        calibrate_intrinsics(objects[:2], images[:2], SIZE)
+    with pytest.raises(BadInputError, match="2 usable views"):
+        calibrate_intrinsics(objects[:2] + [o[:3] for o in objects[2:]], images[:2] + [i[:3] for i in images[2:]],
+                             SIZE)
+    with pytest.raises(BadInputError, match="4 views of object points but 3 of image points"):
+        calibrate_intrinsics(objects, images[:3], SIZE)
+    with pytest.raises(BadInputError, match="lies outside the 1280x720 image: is image_size right"):
+        calibrate_intrinsics(objects, images, (1280, 720))
+    nan = [i.copy() for i in images]
+    nan[1][0, 0] = np.nan
+    with pytest.raises(BadInputError, match="view 1 has NaN"):
+        calibrate_intrinsics(objects, nan, SIZE)
+    with pytest.raises(BadInputError, match="view 0: 54 object points but 53 image points"):
+        calibrate_intrinsics(objects, [images[0][:-1]] + images[1:], SIZE)
+    short = calibrate_intrinsics(objects + [objects[0][:2]], images + [images[0][:2]], SIZE)
+    assert "view 4 has 2 points (4 needed): left out" in short.warnings
+    assert short.diagnostics["views"] == 4
+
+
+def test_calibration_saves_and_loads_with_its_quality(tmp_path):
+    rng = np.random.default_rng(19)
+    result = calibrate_intrinsics(*synthetic_views(rng, GOOD_AIMS[:6]), SIZE)
+    loaded = load_intrinsics(save_intrinsics(tmp_path / "cam.yaml", result))
+    np.testing.assert_array_equal(loaded.camera_matrix, result.camera_matrix)
+    np.testing.assert_array_equal(loaded.dist_coeffs, result.dist_coeffs)
+    assert loaded.std == result.std and loaded.rms_px == result.rms_px
+    np.testing.assert_array_equal(loaded.per_view_rms_px, result.per_view_rms_px)
+    assert loaded.warnings == result.warnings and loaded.warnings
