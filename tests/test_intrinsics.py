@@ -754,3 +754,30 @@ def test_calibration_saves_and_loads_with_its_quality(tmp_path):
     assert loaded.std == result.std and loaded.rms_px == result.rms_px
     np.testing.assert_array_equal(loaded.per_view_rms_px, result.per_view_rms_px)
     assert loaded.warnings == result.warnings and loaded.warnings
+
+
+def test_calibration_from_the_real_charuco_images_agrees_with_upstream():
+    """The 13 hand-eye images of the ROS-Industrial set, calibrated on their own (24 ChArUco corners
+    at most per image), land within 4 sigma of upstream's intrinsics; the upstream values carry
+    their own unknown error, hence not 3. The set was taken for hand-eye, not for intrinsics: it
+    never reaches the image corners, and the warnings say so."""
+    board = cv2.aruco.CharucoBoard((5, 7), 0.036195, 0.018256,
+                                   cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
+    detector = cv2.aruco.CharucoDetector(board)
+    objects, images = [], []
+    for path in sorted((ROSI / "images").glob("*.png")):
+        corners, ids, _, _ = detector.detectBoard(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE))
+        obj, img = board.matchImagePoints(corners, ids)
+        objects.append(obj.reshape(-1, 3))
+        images.append(img.reshape(-1, 2))
+    assert len(objects) == 13
+    result = calibrate_intrinsics(objects, images, (1600, 1200))
+    upstream = load_intrinsics(ROSI / "cal_data.yaml")
+    for name in ("fx", "fy", "cx", "cy"):
+        difference = getattr(result, name) - getattr(upstream, name)
+        assert abs(difference) < 4 * result.std[name], (name, difference, result.std[name])
+        assert abs(difference) < 0.02 * upstream.fx
+    assert result.rms_px < 1.0
+    assert result.diagnostics["fixed"] == ["k3"]  # 13 views: tangential estimated, k3 held
+    assert not any(w.startswith("only") for w in result.warnings)
+    assert any("never the top-left, top-right, bottom-left, bottom-right corners" in w for w in result.warnings)
