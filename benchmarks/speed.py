@@ -4,21 +4,29 @@ Prints, for N = 12, 100, 1000 stations (noisy random eye-in-hand stations), the 
 time of: each solver alone (closed forms, ml), the whole ``hecal.calibrate`` call (validation and
 motion analysis included), and OpenCV's TSAI and PARK, with the ratio to OpenCV's TSAI.
 Run: ``python benchmarks/speed.py [--repeats R]``.
+
+BLAS is pinned to one thread (before numpy loads): these problems are small, and on a loaded
+2-core machine OpenBLAS's threads made the same ml solve vary from 21 to 96 ms.
 """
 
 from __future__ import annotations
 
-import argparse
-import time
+import os
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import hecal
-from hecal.analysis import analyze
-from hecal.fakes.synthetic import random_stations
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.solvers import solve_closed_form
-from hecal.solvers.ml import refine_ml
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import hecal  # noqa: E402
+from hecal.analysis import analyze  # noqa: E402
+from hecal.fakes.synthetic import random_stations  # noqa: E402
+from hecal.noise import TSAI_LENZ_NOISE  # noqa: E402
+from hecal.solvers import solve_closed_form  # noqa: E402
+from hecal.solvers.ml import refine_ml  # noqa: E402
 
 
 def median_time(fn, repeats: int) -> float:

@@ -260,11 +260,24 @@ def _invariant_violation(sa, sb, lever, noise_rot, noise_trans) -> np.ndarray:
     return z_theta2 + z_d2
 
 
+def _median_per_station(pairs, values, n) -> np.ndarray:
+    """``(n,)`` median of ``values`` ``(P,)`` over the pairs each station takes part in (0 if none)."""
+    station = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    value = np.concatenate([values, values])
+    order = np.lexsort((value, station))
+    station, value = station[order], value[order]
+    counts = np.bincount(station, minlength=n)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    low = start + (counts - 1) // 2
+    high = start + counts // 2
+    has = counts > 0
+    medians = np.zeros(n)
+    medians[has] = 0.5 * (value[low[has]] + value[high[has]])
+    return medians
+
+
 def _consensus_outliers(pairs, chi2, n, names, sa, sb):
-    scores = np.zeros(n)
-    for station in range(n):
-        mine = (pairs == station).any(axis=1)
-        scores[station] = np.median(chi2[mine]) if np.any(mine) else 0.0
+    scores = _median_per_station(pairs, chi2, n)
     outliers = {}
     if n < MIN_STATIONS_FOR_OUTLIERS:
         return scores, outliers  # too few stations for a majority to judge by

@@ -75,5 +75,11 @@ def spread_pairs(n_stations: int, partners: int) -> np.ndarray:
     offsets = offsets[(offsets > 0) & (offsets < n_stations)]
     i = np.repeat(np.arange(n_stations), len(offsets))
     j = (i + np.tile(offsets, n_stations)) % n_stations
-    pairs = np.sort(np.stack([i, j], axis=1), axis=1)
-    return np.unique(pairs, axis=0)
+    return unique_pairs(np.stack([i, j], axis=1), n_stations)
+
+
+def unique_pairs(pairs: np.ndarray, n_stations: int) -> np.ndarray:
+    """Pairs ``(P, 2)`` as ``i < j``, each once, sorted (an integer key instead of a row sort)."""
+    pairs = np.sort(np.asarray(pairs, dtype=int).reshape(-1, 2), axis=1)
+    keys = np.unique(pairs[:, 0] * n_stations + pairs[:, 1])
+    return np.stack([keys // n_stations, keys % n_stations], axis=1)

@@ -89,7 +89,25 @@ def check_transforms(stack, name: str = "transforms") -> np.ndarray:
         raise BadInputError(f"{name} is not a numeric array of 4x4 matrices: {exc}") from None
     if arr.ndim != 3 or arr.shape[1:] != (4, 4):
         raise BadInputError(f"{name} has shape {arr.shape}, expected (N, 4, 4)")
-    return np.stack([check_transform(m, name, i) for i, m in enumerate(arr)]) if len(arr) else arr
+    if len(arr) == 0:
+        return arr
+    rot = arr[:, :3, :3]
+    with np.errstate(invalid="ignore"):
+        ortho = np.max(np.abs(np.swapaxes(rot, 1, 2) @ rot - np.eye(3)), axis=(1, 2))
+        bad = (
+            ~np.all(np.isfinite(arr), axis=(1, 2))
+            | ~np.all(np.abs(arr[:, 3] - (0.0, 0.0, 0.0, 1.0)) <= 1e-9, axis=1)
+            | ~(ortho <= ORTHONORMAL_TOLERANCE)
+            | ~(np.linalg.det(np.nan_to_num(rot)) > 0)
+        )
+    if np.any(bad):
+        first = int(np.argmax(bad))
+        check_transform(arr[first], name, first)  # raises with the precise reason
+    u, _, vt = np.linalg.svd(rot)
+    out = arr.copy()
+    out[:, :3, :3] = u @ vt
+    out[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
 
 
 def make_transform(rotation, translation) -> np.ndarray:

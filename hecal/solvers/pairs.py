@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hecal.motions import spread_pairs
+from hecal.motions import spread_pairs, unique_pairs
 from hecal.se3 import quaternion_xyzw_from_matrix, rotvec_from_matrix
 
 #: Interstation rotations closer than this to a half-turn are left out: their axis sign is
@@ -66,11 +66,9 @@ def _sparse_pairs(robot_poses, partners: int, spread: int, min_angle: float) -> 
     others = (np.arange(n)[:, None] + candidates[None, :]) % n
     cos_half = np.abs(np.einsum("ik,ijk->ij", q, q[others]))  # cos(theta_ij / 2)
     cos_half[cos_half < np.cos(MAX_PAIR_ANGLE / 2)] = 2.0
-    pick = np.argsort(cos_half, axis=1)[:, :partners]
+    pick = np.argmin(cos_half, axis=1)[:, None] if partners == 1 else np.argsort(cos_half, axis=1)[:, :partners]
     star = np.stack([np.repeat(np.arange(n), partners), np.take_along_axis(others, pick, 1).ravel()], 1)
-    pairs = np.sort(np.vstack([star, spread_pairs(n, spread)]), axis=1)
-    keys = np.unique(pairs[:, 0] * n + pairs[:, 1])
-    pairs = np.stack([keys // n, keys % n], axis=1)
+    pairs = unique_pairs(np.vstack([star, spread_pairs(n, spread)]), n)
     cos_pair = np.abs(np.einsum("ik,ik->i", q[pairs[:, 0]], q[pairs[:, 1]]))
     theta = 2 * np.arccos(np.clip(cos_pair, 0.0, 1.0))
     return pairs[(theta > min_angle) & (theta < MAX_PAIR_ANGLE)]
@@ -89,7 +87,7 @@ def _with_second_axis_direction(robot_poses, pairs, min_angle) -> np.ndarray:
     cand_axes = _pair_axes(robot_poses, candidates)
     off_axis = np.linalg.norm(cand_axes - (cand_axes @ vt[0])[:, None] * vt[0], axis=1)
     best = candidates[np.argmax(off_axis)]
-    return np.unique(np.vstack([pairs, best]), axis=0)
+    return unique_pairs(np.vstack([pairs, best]), len(robot_poses))
 
 
 def _pair_axes(robot_poses, pairs) -> np.ndarray:
