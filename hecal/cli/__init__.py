@@ -11,6 +11,7 @@ import sys
 from hecal.cli import analyze as _analyze  # noqa: F401  (registers the command)
 from hecal.cli import simulate as _simulate  # noqa: F401
 from hecal.cli import solve as _solve  # noqa: F401
+from hecal.cli import target as _target  # noqa: F401
 from hecal.cli import version as _version  # noqa: F401
 from hecal.cli._app import app
 from hecal.cli._output import print_error
