@@ -316,8 +316,15 @@ def _validate(spec: TargetSpec) -> None:
         spacing = spec.square_size_m / (2 if spec.type == "asymmetric-circles" else 1)
         if spec.circle_diameter_m >= spacing * (1.42 if spec.type == "asymmetric-circles" else 1.0):
             raise BadInputError("circle_diameter_m is too large for the spacing: the circles would touch")
-    if not np.isfinite(spec.margin_m) or spec.margin_m < 0:
-        raise BadInputError(f"margin_m = {spec.margin_m!r} must be >= 0 (metres)")
+    margin = spec.margin_m
+    if not isinstance(margin, (int, float)) or isinstance(margin, bool) or not np.isfinite(margin) or margin < 0:
+        raise BadInputError(f"margin_m = {margin!r} must be >= 0 (metres)")
+    if not isinstance(spec.legacy_pattern, (bool, np.bool_)):
+        raise BadInputError(f"legacy_pattern = {spec.legacy_pattern!r} must be true or false")
+    if spec.dictionary is not None and not isinstance(spec.dictionary, str):
+        raise BadInputError(f"dictionary = {spec.dictionary!r} must be a cv2.aruco DICT_* name (e.g. DICT_6X6_250)")
+    if not isinstance(spec.name, str):
+        raise BadInputError(f"name = {spec.name!r} must be text")
     if spec.is_aruco:
         name = spec.dictionary_name
         if not name.startswith("DICT_") or not hasattr(cv2.aruco, name):
