@@ -32,7 +32,7 @@ ALL_PAIRS_UP_TO = 60
 
 
 def select_pairs(
-    robot_poses: np.ndarray, partners: int = 1, spread: int = 6, min_angle: float = 1e-3
+    robot_poses: np.ndarray, partners: int = 1, spread: int = 4, min_angle: float = 1e-3
 ) -> np.ndarray:
     """Station pairs ``(P, 2)`` for Tsai's equations.
 
