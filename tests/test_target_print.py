@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 
 import cv2
 import numpy as np
+import pypdfium2 as pdfium
 import pytest
 import yaml
 from typer.testing import CliRunner
@@ -284,18 +285,29 @@ def test_pdf_page_and_metadata(tmp_path):
 
 
 def _raster(path, dpi):
-    pymupdf = pytest.importorskip("pymupdf")
-    page = pymupdf.open(str(path))[0]
-    pix = page.get_pixmap(dpi=dpi, colorspace=pymupdf.csGRAY)
-    return np.frombuffer(pix.samples, np.uint8).reshape(pix.height, pix.width).copy(), page
+    """Grey raster of the first page of a PDF at ``dpi`` (pypdfium2), and the page width (pt)."""
+    pdf = pdfium.PdfDocument(str(path))
+    page = pdf[0]
+    image = page.render(scale=dpi / 72, grayscale=True).to_numpy()
+    return (image if image.ndim == 2 else image[:, :, 0]).copy(), page.get_width()
+
+
+def _printed_pdf(spec, path, page="auto"):
+    """The PDF of ``spec``; for an .svg name, the SVG is written too and must share the PDF's layout."""
+    if path.suffix == ".svg":
+        svg = print_target(spec, path, page)
+        pdf = print_target(spec, path.with_suffix(".pdf"), page)
+        assert svg.layout == pdf.layout
+        return pdf
+    return print_target(spec, path, page)
 
 
 @pytest.mark.parametrize("suffix", [".pdf", ".svg"])
 def test_raster_chessboard_has_the_square_size_at_the_dpi(tmp_path, suffix):
     dpi = 150
-    printed = print_target(CHESS, tmp_path / f"chess{suffix}", "A4")
-    image, page = _raster(printed.path, dpi)
-    assert page.rect.width == pytest.approx(210 * 72 / 25.4, abs=0.01)
+    printed = _printed_pdf(CHESS, tmp_path / f"chess{suffix}", "A4")
+    image, width_pt = _raster(printed.path, dpi)
+    assert width_pt == pytest.approx(210 * 72 / 25.4, abs=0.01)
     assert np.allclose(image.shape, (297 / 25.4 * dpi, 210 / 25.4 * dpi), atol=1)
     found, corners = cv2.findChessboardCornersSB(image, (CHESS.columns - 1, CHESS.rows - 1))
     assert found
@@ -307,15 +319,20 @@ def test_raster_chessboard_has_the_square_size_at_the_dpi(tmp_path, suffix):
     # and every corner where the layout put it (SB numbers this board from the other end, see test_targets)
     expected = feature_positions_mm(CHESS, printed.layout) / 25.4 * dpi - 0.5
     assert np.abs(corners.reshape(-1, 2)[::-1] - expected).max() < 1.0
-    (bar,) = [d for d in page.get_drawings() if abs(d["rect"].width - 100 * 72 / 25.4) < 0.01]
-    assert bar["rect"].x0 == pytest.approx(printed.layout.scale_bar.x_mm * 72 / 25.4, abs=0.01)
+    # the scale bar's dark run along its middle is 100 mm at this dpi (within a pixel each end)
+    bar = printed.layout.scale_bar
+    row = image[int(round((bar.y_mm + bar.h_mm / 2) / 25.4 * dpi))]
+    dark = np.flatnonzero(row < 128)
+    start = int(round(bar.x_mm / 25.4 * dpi))
+    run = dark[(dark >= start - 2) & (dark <= start + 100 / 25.4 * dpi + 2)]
+    assert (run.max() - run.min() + 1) == pytest.approx(100 / 25.4 * dpi, abs=2)
 
 
 @pytest.mark.parametrize("spec,suffix", [(CHARUCO, ".pdf"), (LEGACY, ".svg"), (APRIL, ".pdf"), (ASYM, ".svg")],
                          ids=["charuco-pdf", "legacy-svg", "apriltag-pdf", "asymmetric-svg"])
 def test_raster_is_found_by_opencv_where_the_layout_says(tmp_path, spec, suffix):
     dpi = 120
-    printed = print_target(spec, tmp_path / f"t{suffix}")
+    printed = _printed_pdf(spec, tmp_path / f"t{suffix}")
     image, _ = _raster(printed.path, dpi)
     expected = feature_positions_mm(spec, printed.layout) / 25.4 * dpi - 0.5
     if spec.type == "charuco":
