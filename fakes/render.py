@@ -46,7 +46,9 @@ DIST_LENGTHS = (4, 5, 8, 12, 14)
 #: (beyond the fold of a strongly distorting polynomial): such pixels see the background.
 ROUNDTRIP_TOLERANCE_PX = 1e-3
 #: Texture pixels per supersample footprint at the closest point of the target (>= 1: a texture
-#: pixel is no bigger than one supersample, i.e. 1/supersample of an output pixel).
+#: pixel is no bigger than one supersample, i.e. 1/supersample of an output pixel, and never bigger
+#: than half an output pixel). Finer is not better: bilinear sampling of a texture much finer than
+#: the samples is point sampling, which quantises edge coverage instead of prefiltering it.
 TEXELS_PER_SAMPLE = 1.0
 #: Memory cap of one texture (grey + coverage, 2 bytes per texel) and of its side (``cv2.remap``
 #: addresses source pixels with 16-bit integers).
@@ -331,7 +333,8 @@ def texture_pixels_per_m(target: TargetSpec, target2cam, grid: RayGrid) -> float
     """The texture resolution (texels/m) :func:`render_view` samples ``target`` at for this view.
 
     A texel is at most :data:`TEXELS_PER_SAMPLE` ``**-1`` of one supersample's footprint at the
-    closest point of the target (so at most ``1 / supersample`` of an output pixel there); the
+    closest point of the target, and at most half an output pixel there (``1 / max(supersample, 2)``
+    of an output pixel, by a conservative bound through the lens model); the
     value is rounded up to a ladder of levels 2^(1/4) apart (so textures are shared between
     similar views), then chosen so the target's lengths are whole numbers of texels (exact edges),
     and capped by :data:`MAX_TEXELS` and :data:`MAX_TEXTURE_SIDE`.
@@ -343,7 +346,7 @@ def texture_pixels_per_m(target: TargetSpec, target2cam, grid: RayGrid) -> float
     depth = max(float(corners_in_cam[:, 2].min()), 1e-4)
     # A step dn between neighbouring rays moves the hit point on the plane by >= Z |dn| / sqrt(1 + |n|^2).
     footprint = depth * grid.min_step / math.sqrt(1.0 + grid.max_radius ** 2)
-    wanted = TEXELS_PER_SAMPLE / footprint
+    wanted = TEXELS_PER_SAMPLE * max(1.0, 2.0 / grid.supersample) / footprint
     cap = min(math.sqrt(MAX_TEXELS / (extent[0] * extent[1])), (MAX_TEXTURE_SIDE - 2) / extent.max())
     level = 2.0 ** (math.ceil(4 * math.log2(wanted)) / 4)
     if level * 2 ** 0.25 > cap:

@@ -142,28 +142,30 @@ def test_ray_grid_is_cached_and_shared_by_frames(monkeypatch):
     assert ray_grid(small_k, DISTORTED, (400, 300)) is ray_grid(small_k.copy(), list(DISTORTED), (400, 300))
 
 
-def test_texel_is_at_most_half_an_output_pixel_at_the_closest_point():
+@pytest.mark.parametrize("supersample", [1, 2])
+def test_texel_is_at_most_half_an_output_pixel_at_the_closest_point(supersample):
     for lens in LENSES.values():
-        grid = ray_grid(K, lens, SIZE, 2)
+        grid = ray_grid(K, lens, SIZE, supersample)
         for target2cam in centred_views(CHARUCO, 3):
             ppm = texture_pixels_per_m(CHARUCO, target2cam, grid)
             corners = render._target_corners(CHARUCO)
             closest = corners[np.argmin(corners @ target2cam[2, :3] + target2cam[2, 3])]
             step = np.array([closest, closest + [1 / ppm, 0, 0], closest + [0, 1 / ppm, 0]])
             pix = project_points(step, target2cam, K, lens)
-            assert np.linalg.norm(pix[1:] - pix[0], axis=1).max() <= 0.5
+            assert np.linalg.norm(pix[1:] - pix[0], axis=1).max() <= 1 / max(supersample, 2)
             assert np.isclose(CHARUCO.square_size_m * ppm, round(CHARUCO.square_size_m * ppm))  # exact edges
 
 
 # ------------------------------------------------------------------------------ geometry, detector-free
-def test_ink_area_equals_projected_area_of_the_black_squares():
+@pytest.mark.parametrize("supersample", [1, 2, 3])
+def test_ink_area_equals_projected_area_of_the_black_squares(supersample):
     """Box-filtered coverage: the image's total darkness is the projected area of the black squares
     (outlines projected with cv2.projectPoints, curved by the distortion)."""
     s = CHESSBOARD.square_size_m
     t = np.linspace(0, 1, 200, endpoint=False)[:, None]
     for lens in LENSES.values():
         for target2cam in centred_views(CHESSBOARD, 2, rng=5):
-            image = render_view(CHESSBOARD, target2cam, K, lens, SIZE, background=255)
+            image = render_view(CHESSBOARD, target2cam, K, lens, SIZE, background=255, supersample=supersample)
             ink = ((255.0 - image) / 255.0).sum()
             area = 0.0
             for j in range(CHESSBOARD.rows):
@@ -175,7 +177,7 @@ def test_ink_area_equals_projected_area_of_the_black_squares():
                                               [x0 + s, y0 + s] - t * [s, 0], [x0, y0 + s] - t * [0, s]])
                     p = project_points(np.c_[outline, np.zeros(len(outline))], target2cam, K, lens)
                     area += 0.5 * abs(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))
-            assert abs(ink / area - 1) < 5e-4  # measured: < 3e-4 (a mean edge offset < 0.005 px)
+            assert abs(ink / area - 1) < 5e-4  # measured: < 1e-4 (a mean edge offset ~0.001 px)
 
 
 def test_distortion_is_rendered_not_a_homography():
