@@ -195,7 +195,33 @@ class TargetDetector:
         found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
         if not found:
             return np.zeros(0, int), np.zeros((0, 2)), 0
-        return np.arange(len(corners)), corners.reshape(-1, 2).astype(float), 0
+        points = corners.reshape(-1, 2).astype(float)
+        if self._starts_on_white(grey, points, size[0]):
+            points = points[::-1]  # the same grid numbered from the opposite corner
+        return np.arange(len(points)), points, 0
+
+    @staticmethod
+    def _starts_on_white(grey, points, per_row: int) -> bool:
+        """Whether the outer square at the first corner is white (hecal's square (0, 0) is black).
+
+        Compares the grey level at the centre of that square with the one beside it along the
+        row, which has the other colour. On boards whose two outer corner squares share a colour
+        (both square counts odd, or both even) the order stays OpenCV's: such a board looks the
+        same turned 180 degrees.
+        """
+        p0, along, across = points[0], points[1] - points[0], points[per_row] - points[0]
+        outer = p0 - 0.5 * along - 0.5 * across
+        beside = p0 + 0.5 * along - 0.5 * across
+        h, w = grey.shape
+
+        def level(p):
+            x, y = int(round(p[0])), int(round(p[1]))
+            if not (0 <= x < w and 0 <= y < h):
+                return None
+            return float(grey[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].mean())
+
+        a, b = level(outer), level(beside)
+        return a is not None and b is not None and a > b
 
     def _detect_circles(self, grey):
         size = (self.target.columns, self.target.rows)
