@@ -411,7 +411,9 @@ def _remap_map(h: np.ndarray, grid: RayGrid, texture_shape, roi: tuple[slice, sl
     # w is affine in the ray: its minimum over the rays' bounding box is at a corner of the box.
     w_min = min(h[2, 0] * x + h[2, 1] * y + h[2, 2] for x in (x_min, x_max) for y in (y_min, y_max))
     if grid.valid is None and w_min > 1e-9:
-        return cv2.perspectiveTransform(np.ascontiguousarray(xy), h)
+        texel = cv2.perspectiveTransform(np.ascontiguousarray(xy), h)
+        # Rays near the horizon land far outside: keep them within cv2.remap's 16-bit addressing.
+        return np.clip(texel, -8.0, max(texture_shape[:2]) + 8.0, out=texel)
     x, y = xy[..., 0].astype(np.float64), xy[..., 1].astype(np.float64)
     w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
     ahead = w > 1e-9
