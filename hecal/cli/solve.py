@@ -24,7 +24,6 @@ from hecal.cli._app import (
     JsonOption,
     Method,
     PoseFormat,
-    PosesArgument,
     Setup,
     SetupOption,
     Units,
@@ -40,6 +39,7 @@ from hecal.cli._output import (
 )
 from hecal.cli._poses import load_poses
 from hecal.errors import BadInputError, HecalError
+from hecal.images import solve_images
 from hecal.motions import EYE_IN_HAND, EYE_TO_HAND
 from hecal.noise import NoiseModel
 from hecal.posefiles import PosePairs
@@ -190,7 +190,14 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
 @app.command("solve")
 @handle_errors
 def solve_command(
-    poses: PosesArgument,
+    poses: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Pose-pair file (hecal CSV, MoveIt JSON, OpenCV FileStorage YAML/XML) or a directory of "
+            "per-station YAML files. With --images: the robot-pose CSV (or give it as --poses).",
+            show_default=False,
+        ),
+    ] = None,
     format: FormatOption = PoseFormat.auto,
     units: UnitsOption = Units.m,
     setup: SetupOption = Setup.eye_in_hand,
@@ -209,6 +216,27 @@ def solve_command(
         typer.Option("--keep-outliers", help="Solve on every station, even those that break "
                      "the screw invariants."),
     ] = False,
+    images: Annotated[
+        Path | None,
+        typer.Option("--images", help="Folder of recorded images: detect the target in each (needs "
+                     "--poses ROBOT.csv, --target SPEC.yaml, --intrinsics FILE).", show_default=False),
+    ] = None,
+    robot_poses: Annotated[
+        Path | None,
+        typer.Option("--poses", help="Robot poses for --images: CSV with header image,gripper2base_x_m,"
+                     "...,gripper2base_rz_rad.", show_default=False),
+    ] = None,
+    target: Annotated[
+        Path | None, typer.Option("--target", help="Target spec YAML for --images.", show_default=False)
+    ] = None,
+    intrinsics: Annotated[
+        Path | None,
+        typer.Option("--intrinsics", help="Camera intrinsics for --images (OpenCV YAML/XML, ROS camera_info, "
+                     "depthai JSON).", show_default=False),
+    ] = None,
+    no_pixel_refinement: Annotated[
+        bool, typer.Option("--no-pixel-refinement", help="With --images: keep the solve on PnP poses.")
+    ] = False,
     sigma: Annotated[
         str | None,
         typer.Option("--sigma", help="Noise model for ml, four RMS values: robot rotation (mrad), "
@@ -217,7 +245,14 @@ def solve_command(
                      show_default=False),
     ] = None,
 ) -> None:
-    """Solve the hand-eye transform (AX = XB) from robot and target poses."""
+    """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    if images is not None or robot_poses is not None:
+        solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
+                             keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)
+        return
+    if poses is None:
+        raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
+                            "--target and --intrinsics")
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
                        sigma=parse_sigma(sigma))
@@ -234,5 +269,48 @@ def solve_command(
     render_result(console, result, pairs)
     if hint:
         print_warning(hint, console, label="hint")
+    if output is not None:
+        console.print(f"result written to {output}")
+
+
+def solve_images_command(images, robot_poses, target, intrinsics, setup, method, keep_outliers, sigma,
+                         refine, json_output, output) -> None:
+    """``hecal solve --images``: the checks of its options, the solve, the output."""
+    missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
+                                        ("--target SPEC.yaml", target), ("--intrinsics FILE", intrinsics))
+               if value is None]
+    if missing:
+        raise BadInputError(f"solving from images needs {', '.join(missing)} as well")
+    calibration = solve_images(images, robot_poses, target, intrinsics, setup=setup, method=method, sigma=sigma,
+                               refine=refine, reject_outliers=not keep_outliers)
+    data = calibration.to_dict()
+    if output is not None:
+        write_data_file(output, data)
+    if json_output:
+        typer.echo(dumps_json(data))
+        return
+    console = stdout_console()
+    table = Table(title=f"frames ({sum(f.usable for f in calibration.frames)} of {len(calibration.frames)} used)",
+                  title_justify="left")
+    for column in ("image", "features", "PnP RMS (px)", "flip ratio", "rejected"):
+        table.add_column(column)
+    for frame in calibration.frames:
+        q = frame.quality_dict()
+        table.add_row(frame.name, str(q.get("features", "-")),
+                      f"{q['rms_px']:.2f}" if "rms_px" in q else "-",
+                      "-" if q.get("ambiguity") is None else f"{q['ambiguity']:.1f}",
+                      Text(frame.rejected or "", style="yellow"))
+    console.print(table)
+    names = calibration.station_names
+    pairs = PosePairs(np.zeros((len(names), 4, 4)), np.zeros((len(names), 4, 4)), names, str(images))
+    render_result(console, calibration.result, pairs)
+    if calibration.refinement is not None:
+        r = calibration.refinement
+        console.print(
+            f"pixel refinement: reprojection RMS {np.sqrt(np.mean(r.rms_px_before ** 2)):.2f} px from the PnP "
+            f"solve -> {np.sqrt(np.mean(r.rms_px_after ** 2)):.2f} px (pixel noise {r.pixel_sigma:.2f} px per axis)"
+        )
+    for warning in calibration.warnings:
+        print_warning(warning, console)
     if output is not None:
         console.print(f"result written to {output}")

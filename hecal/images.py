@@ -1,0 +1,196 @@
+"""Calibration from recorded images and robot poses.
+
+``measure_frames`` detects the target in every image and estimates its pose, rejecting frames
+that do not meet the quality thresholds (with the reason); ``solve_images`` then solves the hand-eye
+transform from the usable stations and refines it on the pixels of every frame
+(:mod:`hecal.solvers.reprojection`), since pixels are the real measurement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hecal.calibrate import CalibrationResult, calibrate
+from hecal.detect import Detection, TargetDetector, read_frame
+from hecal.errors import BadInputError, BadInputFileError, HecalError
+from hecal.intrinsics import CameraIntrinsics, load_intrinsics
+from hecal.motions import robot_side
+from hecal.pose import PoseEstimate, QualityThresholds, check_quality, estimate_pose
+from hecal.posefiles import RobotPoses, load_robot_poses
+from hecal.se3 import invert, transform_distance
+from hecal.solvers.reprojection import PixelRefinement, refine_on_pixels
+from hecal.targets import TargetSpec, load_target
+
+
+@dataclass
+class FrameMeasurement:
+    """One image: what was found in it, or why it was rejected.
+
+    Attributes:
+        name: the image file name; detection / pose: None when not found.
+        rejected: the reason the frame is not used, or None.
+    """
+
+    name: str
+    detection: Detection | None = None
+    pose: PoseEstimate | None = None
+    rejected: str | None = None
+
+    @property
+    def usable(self) -> bool:
+        return self.rejected is None
+
+    def quality_dict(self) -> dict:
+        out = {"image": self.name, "used": self.usable, "rejected": self.rejected}
+        if self.detection is not None:
+            out["features"] = len(self.detection)
+            out["markers"] = self.detection.markers
+        if self.pose is not None:
+            out.update(self.pose.quality_dict())
+        return out
+
+
+def camera_for(intrinsics: CameraIntrinsics, size: tuple[int, int]) -> CameraIntrinsics:
+    """The intrinsics at the frame size ``(width, height)``: as given, or scaled (same sensor)."""
+    if tuple(intrinsics.image_size) == tuple(size):
+        return intrinsics
+    return intrinsics.scaled_to(*size)
+
+
+def measure_frame(name: str, frame, detector: TargetDetector, intrinsics: CameraIntrinsics,
+                  thresholds: QualityThresholds) -> FrameMeasurement:
+    """Detect, estimate the pose and judge one frame; a failure is a rejection, not an error."""
+    try:
+        detection = detector.detect(frame)
+    except HecalError as exc:
+        return FrameMeasurement(name, rejected=f"target not found: {exc}")
+    camera = camera_for(intrinsics, detection.image_size)
+    pose = estimate_pose(detection, camera.camera_matrix, camera.dist_coeffs)
+    return FrameMeasurement(name, detection, pose, check_quality(pose, thresholds))
+
+
+def measure_frames(image_dir, names, target: TargetSpec, intrinsics: CameraIntrinsics,
+                   thresholds: QualityThresholds = QualityThresholds()) -> list[FrameMeasurement]:
+    """:func:`measure_frame` for every image ``names`` in ``image_dir`` (missing files rejected)."""
+    detector = TargetDetector(target)
+    out = []
+    for name in names:
+        path = Path(image_dir) / name
+        if not path.is_file():
+            out.append(FrameMeasurement(name, rejected=f"image {path} not found"))
+            continue
+        try:
+            frame = read_frame(path)
+        except BadInputFileError as exc:
+            out.append(FrameMeasurement(name, rejected=str(exc)))
+            continue
+        out.append(measure_frame(name, frame, detector, intrinsics, thresholds))
+    return out
+
+
+@dataclass
+class ImageCalibration:
+    """The result of :func:`solve_images`.
+
+    Attributes:
+        result: the calibration, with ``transform`` refined on pixels (``method`` ends ``+pixels``)
+            unless refinement was off.
+        poses_result: the calibration from the per-frame PnP poses alone.
+        frames: every image's :class:`FrameMeasurement`, in the order of the pose file.
+        refinement: the :class:`PixelRefinement`, or None.
+        intrinsics: the camera used.
+        station_names: the image names the calibration's station indices refer to.
+    """
+
+    result: CalibrationResult
+    poses_result: CalibrationResult
+    frames: list[FrameMeasurement]
+    refinement: PixelRefinement | None
+    intrinsics: CameraIntrinsics
+    station_names: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        out = self.result.to_dict(self.station_names)
+        out["frames"] = [f.quality_dict() for f in self.frames]
+        out["transform_from_pnp_poses"] = self.poses_result.transform.tolist()
+        if self.refinement is not None:
+            r = self.refinement
+            used = [f.name for f in self.frames if f.usable]
+            out["reprojection"] = {
+                "pixel_sigma_px": r.pixel_sigma,
+                "rms_px_before": float(np.sqrt(np.mean(r.rms_px_before**2))),
+                "rms_px_after": float(np.sqrt(np.mean(r.rms_px_after**2))),
+                "per_frame": [
+                    {"image": n, "rms_px_before": float(b), "rms_px_after": float(a)}
+                    for n, b, a in zip(used, r.rms_px_before, r.rms_px_after)
+                ],
+            }
+        out["warnings"] = list(out.get("warnings", [])) + list(self.warnings)
+        return out
+
+
+def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand", method: str = "ml",
+                 thresholds: QualityThresholds = QualityThresholds(), sigma=None, refine: bool = True,
+                 reject_outliers: bool = True) -> ImageCalibration:
+    """Detect the target in recorded images, solve AX = XB, and refine on the pixels.
+
+    Args:
+        image_dir: folder of the images named in ``poses``.
+        poses: a robot-pose CSV (:data:`hecal.posefiles.ROBOT_CSV_HEADER`) or :class:`RobotPoses`.
+        target: a :class:`TargetSpec` or its YAML file; intrinsics: :class:`CameraIntrinsics` or a file.
+        setup, method, sigma, reject_outliers: as :func:`hecal.calibrate`.
+        thresholds: frame quality limits; refine: run the pixel refinement.
+    """
+    robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses)
+    target = load_target(target)
+    camera = intrinsics if isinstance(intrinsics, CameraIntrinsics) else load_intrinsics(intrinsics)
+    if not Path(image_dir).is_dir():
+        raise BadInputFileError(f"{image_dir}: image directory not found")
+    frames = measure_frames(image_dir, robot.images, target, camera, thresholds)
+    used = [i for i, f in enumerate(frames) if f.usable]
+    warnings = []
+    if target.type == "chessboard" and target.columns % 2 == target.rows % 2:
+        warnings.append(
+            f"a {target.columns}x{target.rows} chessboard looks the same turned 180 deg: keep the camera's roll "
+            "within 90 deg of the first station, or use a board with one odd and one even square count"
+        )
+    if len(used) < 3:
+        reasons = "; ".join(f"{f.name}: {f.rejected}" for f in frames if not f.usable)[:400]
+        raise BadInputError(
+            f"only {len(used)} of {len(frames)} images are usable (at least 3 needed): {reasons}"
+        )
+    g = robot.gripper2base[used]
+    target2cam = np.stack([frames[i].pose.target2cam for i in used])
+    names = [frames[i].name for i in used]
+    poses_result = calibrate(g, target2cam, setup=setup, method=method, sigma=sigma,
+                             reject_outliers=reject_outliers, station_names=names)
+    for k, reason in poses_result.stations_rejected.items():
+        frames[used[k]].rejected = f"station outlier: {reason}"
+    kept = [used[k] for k in poses_result.stations_used]
+    if not refine:
+        return ImageCalibration(poses_result, poses_result, frames, None, camera, names, warnings)
+    size = frames[kept[0]].detection.image_size
+    cam = camera_for(camera, size)
+    noise = poses_result.noise
+    robot_sigma = (noise.robot_rotation_rad, noise.robot_translation_m) if noise is not None else (1e-3, 1e-3)
+    refinement = refine_on_pixels(
+        robot.gripper2base[kept],
+        [frames[i].detection.object_points for i in kept],
+        [frames[i].detection.image_points for i in kept],
+        cam.camera_matrix, cam.dist_coeffs, setup, poses_result.transform, poses_result.fixed,
+        robot_sigma=(max(robot_sigma[0], 1e-5), max(robot_sigma[1], 1e-5)),
+    )
+    measured = target2cam[poses_result.stations_used]
+    sides = robot_side(robot.gripper2base[kept], setup)
+    rot, trans = transform_distance(measured, invert(refinement.transform) @ invert(sides) @ refinement.fixed)
+    result = dataclasses.replace(
+        poses_result, transform=refinement.transform, fixed=refinement.fixed,
+        method=f"{poses_result.method}+pixels", residual_rotation_rad=rot, residual_translation_m=trans,
+        covariance=refinement.covariance[:6, :6],
+    )
+    return ImageCalibration(result, poses_result, frames, refinement, camera, names, warnings)
