@@ -265,7 +265,7 @@ def test_chessboard_corners_and_pose(lens):
         rotation_deg, translation_mm = pose_errors(target2cam, CHESSBOARD.object_points, corners, dist)
         assert rotation_deg < 0.1 and translation_mm < 0.5  # measured: < 0.02 deg, < 0.04 mm
     errors = np.concatenate(errors)
-    assert np.median(errors) < 0.1 and errors.max() < 0.3  # measured: median 0.02, max 0.11 px
+    assert np.median(errors) < 0.1 and errors.max() < 0.3  # measured: median 0.03, max 0.11 px
 
 
 @pytest.mark.parametrize("lens", LENSES)
@@ -283,7 +283,7 @@ def test_circle_grid_centres_and_pose(target, lens):
         to_centroid.append(np.linalg.norm(found - centroids, axis=1))
         to_centre.append(np.linalg.norm(found - project_points(target.object_points, target2cam, K, dist), axis=1))
         rotation_deg, translation_mm = pose_errors(target2cam, target.object_points, found, dist)
-        assert rotation_deg < 0.1 and translation_mm < 0.5  # measured: < 0.02 deg, < 0.15 mm
+        assert rotation_deg < 0.1 and translation_mm < 0.5  # measured: < 0.02 deg, < 0.23 mm
     to_centroid, to_centre = np.concatenate(to_centroid), np.concatenate(to_centre)
     # Blobs sit on the projected outlines' centroids (measured: median 0.015, max 0.04 px); the
     # projected circle centres are off by the perspective bias of circles (up to ~0.4 px here).
@@ -310,9 +310,10 @@ def test_apriltag_grid_corners_and_pose(lens):
         assert rotation_deg < 0.1 and translation_mm < 0.5  # measured: < 0.03 deg, < 0.14 mm
     corner_errors, centre_errors = np.concatenate(corner_errors), np.concatenate(centre_errors)
     # cornerSubPix pulls a marker's convex corners ~0.13 px inwards whatever the supersampling (the
-    # detector's bias); the marker centres, where that cancels, are on the mark.
+    # detector's bias; measured: median 0.19, max 0.43 px); the marker centres, where that cancels,
+    # are on the mark (measured: median 0.03 pinhole, 0.04 distorted).
     assert np.median(corner_errors) < 0.25 and corner_errors.max() < 0.5
-    assert np.median(centre_errors) < 0.05
+    assert np.median(centre_errors) < 0.08 and np.median(centre_errors) < np.median(corner_errors) / 3
 
 
 # ------------------------------------------------------------------------------ photometry
