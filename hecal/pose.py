@@ -26,6 +26,7 @@ from hecal.detect import Detection
 from hecal.errors import BadInputError
 from hecal.se3 import make_transform, matrix_from_rotvec, rotation_distance, skew
 
+_LM_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
 #: Two refined solutions closer than this (rad) are one pose.
 SAME_POSE_RAD = 1e-3
 
@@ -115,7 +116,7 @@ def estimate_pose(detection: Detection, camera_matrix, dist_coeffs) -> PoseEstim
         raise BadInputError("solvePnP found no pose for these points (are they collinear?)")
     candidates = []
     for rvec, tvec in zip(rvecs, tvecs):
-        rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec.copy(), tvec.copy())
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec.copy(), tvec.copy(), criteria=_LM_CRITERIA)
         in_front = float(tvec.ravel()[2]) > 0
         candidates.append((_rms(obj, img, rvec, tvec, k, d) if in_front else np.inf, rvec, tvec))
     candidates.sort(key=lambda c: c[0])

@@ -148,6 +148,48 @@ def target_shapes(spec) -> TargetShapes:
     return TargetShapes(width_mm, height_mm, squares=squares, markers=markers)
 
 
+def texture_image(spec, pixels_per_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``spec``'s pattern with its margin as a grey ``uint8`` image at ``pixels_per_m``.
+
+    Anti-aliased by exact area coverage: every pixel's grey level is the fraction of it that the
+    shapes of :func:`target_shapes` leave white. Rectangles (squares, marker cells) are covered
+    exactly (separable overlaps of pixel and rectangle); circles by the distance of the pixel
+    centre to the rim, ``clip(r - d + 1/2, 0, 1)``, which is exact to well under 1/100 px for
+    circles many pixels wide. Returns ``(image, corner_xy)``: the target-frame xy (m) of the outer
+    corner of pixel (0, 0) (see :meth:`TargetSpec.texture`).
+    """
+    spec = load_target(spec)
+    if not np.isfinite(pixels_per_m) or pixels_per_m <= 0:
+        raise BadInputError(f"pixels_per_m = {pixels_per_m!r} must be a positive number")
+    shapes = target_shapes(spec)
+    margin_mm = spec.margin_m * 1e3
+    px_per_mm = pixels_per_m / 1e3
+    width = int(math.ceil(round((shapes.width_mm + 2 * margin_mm) * px_per_mm, 6)))
+    height = int(math.ceil(round((shapes.height_mm + 2 * margin_mm) * px_per_mm, 6)))
+    ink = np.zeros((height, width), np.float32)
+
+    def overlap(lo: float, hi: float, size: int):
+        first, last = max(int(math.floor(lo)), 0), min(int(math.ceil(hi)), size)
+        cells = np.arange(first, last)
+        return first, np.clip(np.minimum(cells + 1, hi) - np.maximum(cells, lo), 0.0, 1.0)
+
+    rects = list(shapes.squares) + [cell for marker in shapes.markers for cell in marker.cells]
+    for r in rects:
+        u0, cover_x = overlap((r.x_mm + margin_mm) * px_per_mm, (r.x_mm + r.w_mm + margin_mm) * px_per_mm, width)
+        v0, cover_y = overlap((r.y_mm + margin_mm) * px_per_mm, (r.y_mm + r.h_mm + margin_mm) * px_per_mm, height)
+        ink[v0:v0 + len(cover_y), u0:u0 + len(cover_x)] += np.outer(cover_y, cover_x)
+    for c in shapes.circles:
+        cx, cy, radius = (c.cx_mm + margin_mm) * px_per_mm, (c.cy_mm + margin_mm) * px_per_mm, c.r_mm * px_per_mm
+        u0, v0 = max(int(cx - radius - 2), 0), max(int(cy - radius - 2), 0)
+        u1, v1 = min(int(cx + radius + 3), width), min(int(cy + radius + 3), height)
+        uu, vv = np.meshgrid(np.arange(u0, u1) + 0.5, np.arange(v0, v1) + 0.5)
+        ink[v0:v1, u0:u1] += np.clip(radius - np.hypot(uu - cx, vv - cy) + 0.5, 0.0, 1.0)
+    image = np.round(255.0 * (1.0 - np.clip(ink, 0.0, 1.0))).astype(np.uint8)
+    lo, _ = spec.pattern_bounds_opencv
+    corner = spec.opencv_to_target(np.array([lo[0] - spec.margin_m, lo[1] - spec.margin_m, 0.0]))
+    return image, corner[:2]
+
+
 def feature_positions_mm(spec, layout: PageLayout | None = None) -> np.ndarray:
     """``(K, 2)`` where feature ``k`` (``object_points[k]``) is printed: mm in the pattern frame, or
     on the page (from its top-left corner, y down) with ``layout``."""

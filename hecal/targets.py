@@ -224,43 +224,13 @@ class TargetSpec:
 
         Returns ``(image, corner_xy)``: ``image`` ``(H, W)`` uint8 at ``pixels_per_m``, and the
         target-frame xy (m) of the *outer corner* of pixel (0, 0), so pixel ``(u, v)``'s centre is
-        at ``corner_xy + ((u + 0.5), (v + 0.5)) / pixels_per_m``.
+        at ``corner_xy + ((u + 0.5), (v + 0.5)) / pixels_per_m``. Edges are placed exactly (the
+        vector shapes of :mod:`hecal.printing`, filled at sub-pixel precision and area-averaged),
+        whatever the resolution.
         """
-        lo, hi = self.pattern_bounds_opencv
-        margin = self.margin_m
-        width = int(round((hi[0] - lo[0] + 2 * margin) * pixels_per_m))
-        height = int(round((hi[1] - lo[1] + 2 * margin) * pixels_per_m))
-        image = np.full((height, width), 255, np.uint8)
-        pattern = self._pattern_image(pixels_per_m)
-        top = int(round(margin * pixels_per_m))
-        h, w = pattern.shape
-        image[top:top + h, top:top + w] = pattern[: height - top, : width - top]
-        corner = np.array([lo[0] - margin, lo[1] - margin, 0.0]) - self._origin_offset
-        return image, corner[:2]
+        from hecal.printing import texture_image  # printing builds on this module
 
-    def _pattern_image(self, pixels_per_m: float) -> np.ndarray:
-        size = self.pattern_size_m
-        w, h = int(round(size[0] * pixels_per_m)), int(round(size[1] * pixels_per_m))
-        if self.is_aruco:
-            return self.board.generateImage((w, h), marginSize=0, borderBits=1)
-        lo, _ = self.pattern_bounds_opencv
-        image = np.full((h, w), 255, np.uint8)
-        if self.type == "chessboard":
-            s = self.square_size_m
-            for j in range(self.rows):
-                for i in range(self.columns):
-                    if (i + j) % 2 == 0:
-                        x0, y0 = int(round(i * s * pixels_per_m)), int(round(j * s * pixels_per_m))
-                        x1, y1 = int(round((i + 1) * s * pixels_per_m)), int(round((j + 1) * s * pixels_per_m))
-                        image[y0:y1, x0:x1] = 0
-            return image
-        shift = 8
-        radius = self.circle_diameter_m / 2 * pixels_per_m
-        for p in self._feature_points_opencv:
-            centre = ((p[:2] - lo) * pixels_per_m - 0.5) * (1 << shift)
-            cv2.circle(image, tuple(int(round(c)) for c in centre), int(round(radius * (1 << shift))), 0,
-                       thickness=-1, lineType=cv2.LINE_AA, shift=shift)
-        return image
+        return texture_image(self, pixels_per_m)
 
     def describe(self) -> str:
         kind = {"charuco": "ChArUco", "chessboard": "chessboard", "circles": "circle grid",

@@ -362,7 +362,7 @@ def test_blur_keeps_corners_unbiased_until_markers_are_lost():
         corners, ids, _, _ = detector.detectBoard(
             render_view(CHARUCO, target2cam, K, DISTORTED, SIZE, blur_sigma_px=sigma))
         counts.append(0 if ids is None else len(ids))
-        if ids is not None:
+        if ids is not None and len(ids):
             truth = project_points(CHARUCO.object_points[ids.ravel()], target2cam, K, DISTORTED)
             medians.append(np.median(np.linalg.norm(corners.reshape(-1, 2) - truth, axis=1)))
     # A symmetric blur moves no corner (measured: median 0.04, 0.01, 0.01 px); at 5 px it hides markers.
