@@ -17,7 +17,7 @@ import numpy as np
 from hecal.calibrate import CalibrationResult, calibrate
 from hecal.detect import Detection, TargetDetector, read_frame
 from hecal.errors import BadInputError, BadInputFileError, HecalError
-from hecal.intrinsics import CameraIntrinsics, load_intrinsics
+from hecal.intrinsics import CameraIntrinsics, calibrate_intrinsics, load_intrinsics
 from hecal.motions import robot_side
 from hecal.pose import PoseEstimate, QualityThresholds, check_quality, estimate_pose
 from hecal.posefiles import RobotPoses, load_robot_poses
@@ -73,23 +73,55 @@ def measure_frame(name: str, frame, detector: TargetDetector, intrinsics: Camera
     return FrameMeasurement(name, detection, pose, check_quality(pose, thresholds))
 
 
-def measure_frames(image_dir, names, target: TargetSpec, intrinsics: CameraIntrinsics,
-                   thresholds: QualityThresholds = QualityThresholds()) -> list[FrameMeasurement]:
-    """:func:`measure_frame` for every image ``names`` in ``image_dir`` (missing files rejected)."""
-    detector = TargetDetector(target)
-    out = []
+def _frames(image_dir, names):
+    """``(name, frame or None, reason)`` for every image, reading each file once."""
     for name in names:
         path = Path(image_dir) / name
         if not path.is_file():
-            out.append(FrameMeasurement(name, rejected=f"image {path} not found"))
+            yield name, None, f"image {path} not found"
             continue
         try:
-            frame = read_frame(path)
+            yield name, read_frame(path), None
         except BadInputFileError as exc:
-            out.append(FrameMeasurement(name, rejected=str(exc)))
+            yield name, None, str(exc)
+
+
+def measure_frames(image_dir, names, target: TargetSpec, intrinsics: CameraIntrinsics | None,
+                   thresholds: QualityThresholds = QualityThresholds()):
+    """:func:`measure_frame` for every image ``names`` in ``image_dir`` (missing files rejected).
+
+    With ``intrinsics=None`` the camera is first calibrated from these frames' own detections
+    (:func:`hecal.intrinsics.calibrate_intrinsics`). Returns ``(frames, intrinsics)``.
+    """
+    detector = TargetDetector(target)
+    found = []
+    for name, frame, reason in _frames(image_dir, names):
+        if frame is None:
+            found.append(FrameMeasurement(name, rejected=reason))
             continue
-        out.append(measure_frame(name, frame, detector, intrinsics, thresholds))
-    return out
+        try:
+            found.append(FrameMeasurement(name, detection=detector.detect(frame)))
+        except HecalError as exc:
+            found.append(FrameMeasurement(name, rejected=f"target not found: {exc}"))
+    if intrinsics is None:
+        intrinsics = self_calibrate(found)
+    for frame in found:
+        if frame.detection is not None:
+            camera = camera_for(intrinsics, frame.detection.image_size)
+            frame.pose = estimate_pose(frame.detection, camera.camera_matrix, camera.dist_coeffs)
+            frame.rejected = check_quality(frame.pose, thresholds)
+    return found, intrinsics
+
+
+def self_calibrate(frames: list[FrameMeasurement]) -> CameraIntrinsics:
+    """Intrinsics from the frames' own detections, for a session recorded without them."""
+    seen = [f.detection for f in frames if f.detection is not None]
+    if not seen:
+        raise BadInputError("no image shows the target, so the camera cannot be calibrated from them")
+    sizes = {d.image_size for d in seen}
+    if len(sizes) > 1:
+        raise BadInputError(f"the images have different sizes {sorted(sizes)}: give --intrinsics")
+    return calibrate_intrinsics([d.object_points for d in seen], [d.image_points for d in seen], seen[0].image_size)
 
 
 @dataclass
@@ -142,18 +174,26 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     Args:
         image_dir: folder of the images named in ``poses``.
         poses: a robot-pose CSV (:data:`hecal.posefiles.ROBOT_CSV_HEADER`) or :class:`RobotPoses`.
-        target: a :class:`TargetSpec` or its YAML file; intrinsics: :class:`CameraIntrinsics` or a file.
+        target: a :class:`TargetSpec` or its YAML file; intrinsics: :class:`CameraIntrinsics`, a
+            file, or None to calibrate the camera from these images (with warnings on its quality).
         setup, method, sigma, reject_outliers: as :func:`hecal.calibrate`.
         thresholds: frame quality limits; refine: run the pixel refinement.
     """
     robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses)
     target = load_target(target)
-    camera = intrinsics if isinstance(intrinsics, CameraIntrinsics) else load_intrinsics(intrinsics)
+    camera = intrinsics if intrinsics is None or isinstance(intrinsics, CameraIntrinsics) else \
+        load_intrinsics(intrinsics)
     if not Path(image_dir).is_dir():
         raise BadInputFileError(f"{image_dir}: image directory not found")
-    frames = measure_frames(image_dir, robot.images, target, camera, thresholds)
+    frames, camera = measure_frames(image_dir, robot.images, target, camera, thresholds)
     used = [i for i, f in enumerate(frames) if f.usable]
     warnings = []
+    if intrinsics is None:
+        warnings.append(
+            f"no intrinsics given: calibrated from these {sum(f.detection is not None for f in frames)} frames, "
+            f"RMS {camera.rms_px:.2f} px, fx {camera.fx:.1f} +- {camera.std.get('fx', float('nan')):.1f} px"
+        )
+        warnings.extend(f"intrinsics: {w}" for w in camera.warnings)
     if target.type == "chessboard" and target.columns % 2 == target.rows % 2:
         warnings.append(
             f"a {target.columns}x{target.rows} chessboard looks the same turned 180 deg: keep the camera's roll "

@@ -232,7 +232,7 @@ def solve_command(
     intrinsics: Annotated[
         Path | None,
         typer.Option("--intrinsics", help="Camera intrinsics for --images (OpenCV YAML/XML, ROS camera_info, "
-                     "depthai JSON).", show_default=False),
+                     "depthai JSON); without it the camera is calibrated from the images.", show_default=False),
     ] = None,
     no_pixel_refinement: Annotated[
         bool, typer.Option("--no-pixel-refinement", help="With --images: keep the solve on PnP poses.")
@@ -277,8 +277,7 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
                          refine, json_output, output) -> None:
     """``hecal solve --images``: the checks of its options, the solve, the output."""
     missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
-                                        ("--target SPEC.yaml", target), ("--intrinsics FILE", intrinsics))
-               if value is None]
+                                        ("--target SPEC.yaml", target)) if value is None]
     if missing:
         raise BadInputError(f"solving from images needs {', '.join(missing)} as well")
     calibration = solve_images(images, robot_poses, target, intrinsics, setup=setup, method=method, sigma=sigma,

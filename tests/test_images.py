@@ -1,0 +1,172 @@
+"""Calibration from recorded images: the ROS-Industrial ChArUco set, rendered sessions, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from _data import SHARED_DATA
+from typer.testing import CliRunner
+
+from hecal.cli import app
+from hecal.errors import BadInputError, BadInputFileError
+from hecal.fakes.render import render_view
+from hecal.fakes.synthetic import random_stations
+from hecal.images import solve_images
+from hecal.intrinsics import CameraIntrinsics
+from hecal.noise import NoiseModel
+from hecal.posefiles import write_robot_poses
+from hecal.se3 import make_transform, matrix_from_quaternion, transform_distance
+from hecal.targets import TargetSpec
+
+ROSI = SHARED_DATA / "rosi-charuco-eye-to-hand"
+ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
+#: SOURCE.md's own check (OpenCV PARK on the 13 PnP poses): cam2base. Not ground truth.
+ROSI_PARK = np.array([
+    [-0.99460, 0.09448, -0.04292, -0.02906],
+    [0.00353, -0.38255, -0.92393, 1.27093],
+    [-0.10372, -0.91909, 0.38015, 0.27988],
+    [0.0, 0.0, 0.0, 1.0],
+])
+ROSI_SPEC = (
+    "type: charuco\ncolumns: 5\nrows: 7\nsquare_size_m: 0.036195\nmarker_size_m: 0.018256\ndictionary: DICT_6X6_250\n"
+)
+
+
+@pytest.fixture(scope="module")
+def rosi(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rosi")
+    names, poses = [], []
+    for entry in yaml.safe_load((ROSI / "cal_data_subset.yaml").read_text())["data"]:
+        p = yaml.safe_load((ROSI / entry["pose"]).read_text())
+        rotation = matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw")
+        poses.append(make_transform(rotation, [p["x"], p["y"], p["z"]]))
+        names.append(entry["image"].split("/")[-1])
+    robot = write_robot_poses(tmp / "robot.csv", np.stack(poses), names)
+    target = tmp / "target.yaml"
+    target.write_text(ROSI_SPEC)
+    return {"robot": robot, "target": target, "intrinsics": ROSI / "cal_data.yaml", "tmp": tmp}
+
+
+@pytest.fixture(scope="module")
+def rosi_solved(rosi):
+    return solve_images(ROSI / "images", rosi["robot"], rosi["target"], rosi["intrinsics"], setup="eye-to-hand")
+
+
+def test_rosi_images_solve_close_to_source_md_and_pixels_fit(rosi_solved):
+    r = rosi_solved
+    assert all(f.usable for f in r.frames) and len(r.frames) == 13
+    rot, trans = transform_distance(r.result.transform, ROSI_PARK)
+    # SOURCE.md: PARK is 12.7 mm / 0.74 deg from upstream's own guess and the methods spread by
+    # up to 7 mm / 1.3 deg, so agreement within 15 mm and 1 deg is what these data support.
+    assert trans < 0.015 and rot < np.radians(1.0)
+    assert r.result.method == "ml+pixels"
+    # upstream's test accepts a residual below 1.5 px; the pixel refinement gets every frame near
+    # the detection noise, far below the PnP-pose solve's predictions
+    assert np.all(r.refinement.rms_px_after < 1.7)
+    assert np.sqrt(np.mean(r.refinement.rms_px_after**2)) < 0.5 * np.sqrt(np.mean(r.refinement.rms_px_before**2))
+
+
+def test_rosi_json_output_has_per_image_quality(rosi, tmp_path):
+    out = CliRunner().invoke(app, [
+        "solve", "--images", str(ROSI / "images"), "--poses", str(rosi["robot"]), "--target", str(rosi["target"]),
+        "--intrinsics", str(rosi["intrinsics"]), "--setup", "eye-to-hand", "--json", "-o", str(tmp_path / "r.yaml"),
+    ], env=ENV)
+    assert out.exit_code == 0, out.output
+    data = json.loads(out.stdout)
+    assert data["frames"][0]["image"] == "0.png"
+    assert len(data["frames"]) == 13 and all(f["used"] for f in data["frames"])
+    assert all(0.3 < f["rms_px"] < 1.1 for f in data["frames"])
+    assert data["reprojection"]["rms_px_after"] < data["reprojection"]["rms_px_before"]
+    assert data["frames"] and data["frames"][0]["features"] == 24
+    assert yaml.safe_load((tmp_path / "r.yaml").read_text())["frames"][5]["image"] == "6.png"
+
+
+def _rendered_session(tmp, n=10, noise=NoiseModel(3e-4, 1e-4, 1e-9, 1e-9), seed=4):
+    """An eye-in-hand image session rendered from a known truth: images + robot CSV + specs."""
+    spec = TargetSpec(type="charuco", columns=8, rows=6, square_size_m=0.03, marker_size_m=0.022, origin="center")
+    k = np.array([[900.0, 0, 640], [0, 900.0, 400], [0, 0, 1]])
+    dist = np.array([-0.12, 0.05, 0.0, 0.0, 0.0])
+    sim = random_stations(n, noise=noise, rng=seed)
+    names = []
+    for i, target2cam in enumerate(sim.target2cam_true):
+        name = f"{i:02d}.png"
+        cv2.imwrite(str(tmp / name), render_view(spec, target2cam, k, dist, (1280, 800), noise_sigma=2.0, rng=i))
+        names.append(name)
+    robot = write_robot_poses(tmp / "robot.csv", sim.gripper2base, names)
+    camera = CameraIntrinsics(k, dist, (1280, 800))
+    return sim, spec, robot, camera
+
+
+def test_rendered_session_recovers_the_truth(tmp_path):
+    sim, spec, robot, camera = _rendered_session(tmp_path)
+    r = solve_images(tmp_path, robot, spec, camera)
+    rot, trans = transform_distance(r.result.transform, sim.truth)
+    # robot noise 0.3 mrad / 0.1 mm, 10 stations, clean pixels: well under 1 mrad and 1 mm
+    assert rot < 1e-3 and trans < 1e-3
+    assert np.all(r.refinement.rms_px_after < 0.5)  # 2 grey levels of noise: sub-pixel everywhere
+
+
+def test_without_intrinsics_the_camera_is_calibrated_from_the_images(tmp_path):
+    sim, spec, robot, camera = _rendered_session(tmp_path, n=12)
+    r = solve_images(tmp_path, robot, spec, None)
+    assert any("no intrinsics given" in w for w in r.warnings)
+    assert r.intrinsics.fx == pytest.approx(900.0, rel=0.02)
+    rot, trans = transform_distance(r.result.transform, sim.truth)
+    assert rot < 5e-3 and trans < 5e-3
+
+
+def test_missing_and_unreadable_images_are_rejected_with_reasons(tmp_path):
+    sim, spec, robot, camera = _rendered_session(tmp_path, n=8)
+    (tmp_path / "03.png").unlink()
+    (tmp_path / "05.png").write_bytes(b"garbage")
+    blank = np.full((800, 1280), 180, np.uint8)
+    cv2.imwrite(str(tmp_path / "06.png"), blank)
+    r = solve_images(tmp_path, robot, spec, camera)
+    reasons = {f.name: f.rejected for f in r.frames}
+    assert "not found" in reasons["03.png"]
+    assert "not a readable image" in reasons["05.png"]
+    assert "target not found" in reasons["06.png"]
+    assert sum(f.usable for f in r.frames) == 5
+    assert r.result.stations_used == list(range(5))
+
+
+def test_too_few_usable_images_is_one_clear_error(tmp_path):
+    sim, spec, robot, camera = _rendered_session(tmp_path, n=4)
+    for name in ("00.png", "01.png"):
+        (tmp_path / name).unlink()
+    with pytest.raises(BadInputError, match="only 2 of 4 images are usable"):
+        solve_images(tmp_path, robot, spec, camera)
+
+
+def test_cli_image_errors_are_one_line(rosi, tmp_path):
+    def run(*args):
+        out = CliRunner().invoke(app, ["solve", *map(str, args)], env=ENV)
+        lines = [line for line in out.output.splitlines() if line.strip()]
+        assert out.exit_code == 2, out.output
+        assert len(lines) == 1 and lines[0].startswith("error: "), out.output
+        return lines[0]
+
+    assert "--target" in run("--images", ROSI / "images", "--poses", rosi["robot"])
+    assert "image directory not found" in run("--images", tmp_path / "nope", "--poses", rosi["robot"],
+                                              "--target", rosi["target"], "--intrinsics", rosi["intrinsics"])
+    bad_csv = tmp_path / "bad.csv"
+    bad_csv.write_text("image,x,y\n0.png,1,2\n")
+    assert "header" in run("--images", ROSI / "images", "--poses", bad_csv, "--target", rosi["target"])
+    assert "target spec not found" in run("--images", ROSI / "images", "--poses", rosi["robot"],
+                                          "--target", tmp_path / "none.yaml")
+
+
+def test_bad_robot_pose_file_names_the_line(tmp_path):
+    from hecal.posefiles import ROBOT_CSV_HEADER, load_robot_poses
+
+    path = tmp_path / "robot.csv"
+    path.write_text(",".join(ROBOT_CSV_HEADER) + "\n0.png,0.1,0.2,0.3,0,0,nan\n")
+    with pytest.raises(BadInputFileError, match="line 2"):
+        load_robot_poses(path)
+    path.write_text(",".join(ROBOT_CSV_HEADER) + "\n0.png,0.1,0.2,0.3,0,0,0\n0.png,0.1,0.2,0.3,0,0,0\n")
+    with pytest.raises(BadInputFileError, match="listed twice"):
+        load_robot_poses(path)
