@@ -38,12 +38,15 @@ from hecal.cli._output import (
     write_data_file,
 )
 from hecal.cli._poses import load_poses
+from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, HecalError
+from hecal.handeye import solve_session
 from hecal.images import solve_images
 from hecal.motions import EYE_IN_HAND, EYE_TO_HAND
 from hecal.noise import NoiseModel
 from hecal.posefiles import PosePairs
 from hecal.se3 import rotvec_from_matrix
+from hecal.session import is_session
 
 #: What the solved transform is, per frames name.
 DESCRIPTIONS = {
@@ -253,6 +256,15 @@ def solve_command(
     if poses is None:
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
                             "--target and --intrinsics")
+    if is_session(poses):
+        run = solve_session(poses, None if method.value == "ml" else method.value)
+        if output is not None:
+            write_data_file(output, run.result)
+        if json_output:
+            typer.echo(dumps_json(run.result))
+        else:
+            render_run(stdout_console(), run.result, run.session_dir)
+        return
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
                        sigma=parse_sigma(sigma))

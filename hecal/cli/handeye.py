@@ -1,0 +1,121 @@
+"""``hecal handeye``: the whole job on a cell, or on the simulated one with ``--dry-run``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from hecal.cli._app import Method, Setup, SetupOption, app
+from hecal.cli._output import handle_errors, print_warning, stdout_console
+from hecal.handeye import run_handeye
+from hecal.se3 import pose_vector_from_transform
+
+
+def render_run(console, result: dict, session_dir) -> None:
+    """The people's summary of a hand-eye run (result.json has everything)."""
+    x = np.asarray(result["transform"])
+    console.print(
+        f"[bold]{result['frames']}[/bold] ({result['setup']}, method {result['method']}, "
+        f"{len(result['stations_used'])} stations used)"
+    )
+    table = Table(box=None, show_header=False, pad_edge=False)
+    for _ in range(4):
+        table.add_column(justify="right")
+    for row in x:
+        table.add_row(*(f"{v:.6f}" for v in row))
+    console.print(table)
+    q = result["quaternion_xyzw"]
+    t = np.asarray(result["translation_m"]) * 1e3
+    console.print(f"quaternion (x, y, z, w): ({q[0]:.6f}, {q[1]:.6f}, {q[2]:.6f}, {q[3]:.6f})")
+    console.print(f"translation (mm): ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f})")
+    v = result.get("verification", {})
+    if "rms_rotation_mrad" in v:
+        console.print(
+            f"verification: solved on {len(v['stations_solved_on'])} stations, predicted the camera pose at "
+            f"{len(v['stations_predicted'])} held-out ones: RMS {v['rms_rotation_mrad']:.2f} mrad, "
+            f"{v['rms_translation_mm']:.2f} mm "
+            f"(max {v['max_rotation_mrad']:.2f} mrad, {v['max_translation_mm']:.2f} mm)"
+        )
+    elif "error" in v:
+        print_warning(f"verification: {v['error']}", console)
+    if "error" in result:
+        e = result["error"]
+        console.print(
+            f"dry-run error against the simulated truth: {e['rotation_mrad']:.3f} mrad, {e['translation_mm']:.3f} mm"
+        )
+    for k, reason in result.get("stations_failed", {}).items():
+        print_warning(f"station {k} skipped: {reason}", console)
+    for warning in result.get("warnings", []):
+        print_warning(warning, console)
+    console.print(f"verdict: {result['analysis']['message']}")
+    console.print(f"result written to {Path(session_dir) / 'result.json'}")
+
+
+@app.command("handeye")
+@handle_errors
+def handeye_command(
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Simulated arm and camera on the default world.")] = False,
+    robot: Annotated[
+        str | None, typer.Option("--robot", envvar="HECAL_ROBOT", help="Arm URI, e.g. ur://192.168.1.10")
+    ] = None,
+    camera: Annotated[
+        str | None, typer.Option("--camera", envvar="HECAL_CAMERA", help="Camera URI, e.g. oak://")
+    ] = None,
+    stations: Annotated[int, typer.Option("--stations", "-n", help="Stations in the default plan.")] = 12,
+    setup: SetupOption = Setup.eye_in_hand,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Session folder to write.")] = Path("hecal-session"),
+    resume: Annotated[bool, typer.Option("--resume", help="Carry on the session in --out.")] = False,
+    method: Annotated[Method, typer.Option("--method", "-m", help="Solver.")] = Method("ml"),
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated cell (dry-run).")] = 0,
+    yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
+) -> None:
+    """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
+    console = stdout_console()
+
+    def confirm(plan) -> bool:
+        table = Table(title=f"plan: {len(plan)} stations (flange pose in the base)", title_justify="left")
+        for column in ("station", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"):
+            table.add_column(column, justify="right")
+        for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
+            table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
+        console.print(table)
+        return yes or typer.confirm("Every station is reachable. Move the arm through them now?", default=False)
+
+    with Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[last]}"),
+        console=console,
+        transient=True,
+    ) as progress:
+        task = progress.add_task("stations", total=stations, last="")
+
+        def on_station(outcome):
+            last = (
+                f"station {outcome.index}: {outcome.features} features, {outcome.rms_px:.2f} px"
+                if outcome.ok
+                else f"station {outcome.index} skipped: {outcome.reason}"
+            )
+            progress.update(task, advance=1, last=last[:80])
+
+        run = run_handeye(
+            out,
+            robot=robot,
+            camera=camera,
+            setup=setup.value,
+            stations=stations,
+            dry_run=dry_run,
+            resume=resume,
+            method=method.value,
+            seed=seed,
+            confirm=confirm,
+            on_station=on_station,
+        )
+    render_run(console, run.result, run.session_dir)
