@@ -125,7 +125,8 @@ def _nominal_cell(arm, setup: str):
             "a real cell needs a plan or rough transforms to plan from (a cell file): not supported yet; "
             "use --dry-run, or solve recorded stations with hecal solve"
         )
-    return cell.nominal(setup)
+    hand_eye, fixed = cell.truth(setup)
+    return hand_eye, fixed, cell.target
 
 
 def _refuse_bad_plan(arm, plan: Plan) -> None:

@@ -1,0 +1,149 @@
+"""The main job end to end on the simulated cell: dry-runs, faults, resume, kill, the README command."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from hecal.cli import app
+from hecal.fakes import cell as sim
+from hecal.handeye import run_handeye, solve_session
+from hecal.session import Session
+
+ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+@pytest.fixture(autouse=True)
+def fresh_cells():
+    sim.reset_cells()
+    yield
+    sim.reset_cells()
+
+
+def _bounds(result):
+    """4 sigma of the reported uncertainty, plus the world's systematic robot error floor."""
+    std_rot = np.linalg.norm(result["std_rotation_rad"])
+    std_trans = np.linalg.norm(result["std_translation_m"])
+    return 4 * std_rot * 1e3 + 0.5, 4 * std_trans * 1e3 + 0.3
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_dry_run_recovers_the_simulated_truth_and_the_folder_reproduces_it(tmp_path, setup):
+    run = run_handeye(tmp_path / "s", setup=setup, stations=12, dry_run=True, seed=1)
+    result = run.result
+    assert result["frames"] == ("cam2gripper" if setup == "eye-in-hand" else "cam2base")
+    assert result["analysis"]["verdict"] == "unique"
+    assert len(result["stations_used"]) >= 10
+    rot_bound, trans_bound = _bounds(result)
+    # the simulated robot: 0.5 mm / 0.5 mrad absolute accuracy per pose, 0.03 mm repeatability; image
+    # noise on 1280x800 frames; 12 stations: the error is a few tenths of a mrad and of a mm
+    assert result["error"]["rotation_mrad"] < min(rot_bound, 3.0)
+    assert result["error"]["translation_mm"] < min(trans_bound, 2.0)
+    v = result["verification"]
+    assert 0 < v["rms_rotation_mrad"] < 10 and 0 < v["rms_translation_mm"] < 5
+    on_disk = json.loads((tmp_path / "s" / "result.json").read_text())
+    assert on_disk["schema_version"] == 1 and on_disk["truth"]["frames"] == result["frames"]
+    # the folder alone reproduces the result
+    again = solve_session(tmp_path / "s").result
+    np.testing.assert_allclose(again["transform"], result["transform"], atol=1e-9)
+
+
+def test_cli_dry_run_prints_the_result_and_hecal_solve_dir_agrees(tmp_path):
+    out = CliRunner().invoke(app, ["handeye", "--dry-run", "--out", str(tmp_path / "s"), "--stations", "10"], env=ENV)
+    assert out.exit_code == 0, out.output
+    for text in ("cam2gripper", "quaternion", "translation (mm)", "verification", "dry-run error", "verdict: unique"):
+        assert text in out.output
+    solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json"], env=ENV)
+    assert solved.exit_code == 0, solved.output
+    data = json.loads(solved.stdout)
+    written = json.loads((tmp_path / "s" / "result.json").read_text())
+    np.testing.assert_allclose(data["transform"], written["transform"], atol=1e-9)
+
+
+def test_protective_stop_keeps_finished_stations_and_resume_finishes(tmp_path):
+    faulty = "sim://?setup=eye-in-hand&seed=2&fault=protective-stop@4"
+    out = CliRunner().invoke(app, ["handeye", "--dry-run", "--robot", faulty, "--out", str(tmp_path / "s"),
+                                   "--stations", "9", "--seed", "2"], env=ENV)
+    lines = [line for line in out.output.splitlines() if line.strip()]
+    assert out.exit_code != 0
+    assert lines[-1].startswith("error: ") and "protective stop" in lines[-1]
+    assert "Traceback" not in out.output
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        assert session.finished_indices() == {0, 1, 2, 3}
+        assert len(list((tmp_path / "s" / "frames").glob("*.png"))) == 4
+    sim.reset_cells()
+    resumed = CliRunner().invoke(app, ["handeye", "--dry-run", "--resume", "--out", str(tmp_path / "s"),
+                                       "--stations", "9", "--seed", "2"], env=ENV)
+    assert resumed.exit_code == 0, resumed.output
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        assert session.finished_indices() == set(range(9))
+        indices = [r["index"] for r in session.records if r["status"] == "ok"]
+        assert sorted(indices) == list(range(9))  # no station taken twice
+
+
+def test_sigkill_mid_run_loses_at_most_the_station_in_progress(tmp_path):
+    folder = tmp_path / "s"
+    cmd = [sys.executable, "-m", "hecal", "handeye", "--dry-run", "--out", str(folder), "--stations", "12"]
+    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    stations = folder / "stations.jsonl"
+    while time.time() < deadline:
+        if stations.exists() and stations.read_bytes().count(b"\n") >= 3:
+            break
+        time.sleep(0.05)
+    os.kill(child.pid, signal.SIGKILL)
+    child.wait()
+    with Session.open(folder) as session:  # repairs a torn line if the kill cut one
+        done = session.finished_indices()
+        assert len(done) >= 3
+        frames = sorted(p.name for p in (folder / "frames").glob("*.png"))
+        # every recorded station has its frame; at most one frame has no record (the one in progress)
+        assert len(frames) - len(done) in (0, 1)
+    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((folder / "result.json").read_text())["error"]["translation_mm"] < 2.0
+
+
+def test_session_from_a_newer_hecal_is_refused(tmp_path):
+    run_handeye(tmp_path / "s", stations=6, dry_run=True)
+    meta = yaml.safe_load((tmp_path / "s" / "session.yaml").read_text())
+    meta["schema_version"] = 99
+    (tmp_path / "s" / "session.yaml").write_text(yaml.safe_dump(meta))
+    out = CliRunner().invoke(app, ["solve", str(tmp_path / "s")], env=ENV)
+    lines = [line for line in out.output.splitlines() if line.strip()]
+    assert out.exit_code == 2 and len(lines) == 1
+    assert "upgrade hecal" in lines[0]
+
+
+def test_unreachable_station_is_refused_before_anything_moves(tmp_path):
+    faulty = "sim://?setup=eye-in-hand&seed=0&fault=unreachable@2"
+    out = CliRunner().invoke(app, ["handeye", "--dry-run", "--robot", faulty, "--out", str(tmp_path / "s")], env=ENV)
+    assert out.exit_code == 2
+    assert "cannot be reached, nothing moved" in out.output and "station 2" in out.output
+    assert not (tmp_path / "s" / "stations.jsonl").exists()
+
+
+def test_the_readme_main_job_command_runs(tmp_path):
+    """The README's first command ends with the dry-run: run exactly that part, in a fresh folder."""
+    text = README.read_text()
+    block = re.search(r"```bash\n(.*?)\n```", text, re.S).group(1)
+    command = block.split("&&")[-1].strip()
+    assert command.startswith("hecal handeye --dry-run")
+    args = command.split()[1:]
+    done = subprocess.run([sys.executable, "-m", "hecal", *args], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=180)
+    assert done.returncode == 0, done.stderr
+    assert "verdict: unique" in done.stdout
+    assert (tmp_path / "hecal-session" / "result.json").exists()
