@@ -45,10 +45,14 @@ def acquire(
     target: TargetSpec,
     thresholds: QualityThresholds = QualityThresholds(),
     on_station: Callable[[StationOutcome], None] | None = None,
+    intrinsics=None,
 ) -> list[StationOutcome]:
-    """Visit every station of the plan not yet recorded in ``session``; returns this run's outcomes."""
+    """Visit every station of the plan not yet recorded in ``session``; returns this run's outcomes.
+
+    ``intrinsics`` (:class:`~hecal.intrinsics.CameraIntrinsics`) default to the camera's own.
+    """
     detector = TargetDetector(target)
-    intrinsics = camera.intrinsics()
+    intrinsics = intrinsics if intrinsics is not None else camera.intrinsics()
     done = set(session.finished_indices())
     outcomes = []
     try:

@@ -13,23 +13,52 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 import hecal
 from hecal.acquire import StationOutcome, acquire
 from hecal.analysis import analyze
 from hecal.calibrate import calibrate
 from hecal.devices import open_arm, open_camera
-from hecal.errors import BadInputError, DegenerateMotionError, HecalError
+from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError
 from hecal.images import refine_result_on_pixels
-from hecal.intrinsics import CameraIntrinsics
-from hecal.motions import EYE_IN_HAND, FRAMES, check_setup
-from hecal.planning import Plan, default_plan
+from hecal.intrinsics import CameraIntrinsics, load_intrinsics
+from hecal.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
+from hecal.planning import Plan, default_plan, load_plan
 from hecal.pose import QualityThresholds
-from hecal.se3 import make_transform, matrix_from_rotvec, pose_vector_from_transform, transform_distance
+from hecal.se3 import invert, make_transform, matrix_from_rotvec, pose_vector_from_transform, transform_distance
 from hecal.session import Session
+from hecal.targets import load_target
 from hecal.verify import verify_holdout
 
 RESULT_SCHEMA_VERSION = 1
+#: Keys a cell file may hold (paths in it are relative to the file).
+CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method")
+
+
+def load_cell_file(path) -> dict:
+    """A cell file: YAML with any of :data:`CELL_KEYS`, so the command line stays short.
+
+    ``plan``, ``target``, ``intrinsics`` and ``out`` are paths relative to the cell file.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except FileNotFoundError:
+        raise BadInputFileError(f"{path}: cell file not found") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise BadInputFileError(f"{path}: not a readable YAML cell file ({exc})") from None
+    if not isinstance(data, dict):
+        raise BadInputFileError(f"{path}: a cell file is a mapping of {', '.join(CELL_KEYS)}")
+    unknown = sorted(set(data) - set(CELL_KEYS))
+    if unknown:
+        raise BadInputFileError(
+            f"{path}: unknown key(s) {', '.join(unknown)}; a cell file may hold {', '.join(CELL_KEYS)}"
+        )
+    for key in ("plan", "target", "intrinsics", "out"):
+        if isinstance(data.get(key), str):
+            data[key] = str((path.parent / data[key]).resolve())
+    return data
 
 
 @dataclass
@@ -71,11 +100,18 @@ def run_handeye(
     confirm: Callable[[Plan], bool] | None = None,
     on_station: Callable[[StationOutcome], None] | None = None,
     thresholds: QualityThresholds = QualityThresholds(),
+    plan=None,
+    target=None,
+    intrinsics=None,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
     Args:
         robot, camera: driver URIs; ``dry_run`` uses the simulated cell (``sim://``) for both.
+        plan: a plan file or :class:`Plan` (its setup wins); default: :func:`default_plan` from the
+            simulated cell's nominal transforms (a real cell needs a plan).
+        target: a target spec (file, dict or :class:`TargetSpec`); default: the simulated cell's.
+        intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
         confirm: asked with the validated plan before the first motion on a real cell; the run
             stops without moving unless it returns True (the CLI prompts, or ``--yes``).
         resume: carry on an existing session in ``out_dir`` without redoing finished stations.
@@ -87,10 +123,25 @@ def run_handeye(
         robot, camera = robot or uri, camera or uri
     if robot is None or camera is None:
         raise BadInputError("give --robot URI and --camera URI (e.g. ur://192.168.1.10, oak://), or --dry-run")
+    if plan is not None and not isinstance(plan, Plan):
+        plan = load_plan(plan)
+    if plan is not None:
+        setup = plan.setup
     with open_arm(robot) as arm, open_camera(camera) as cam:
-        intrinsics = cam.intrinsics()
-        hand_eye, fixed, target = _nominal_cell(arm, setup)
-        plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics)
+        if intrinsics is None:
+            intrinsics = cam.intrinsics()
+        elif not isinstance(intrinsics, CameraIntrinsics):
+            intrinsics = load_intrinsics(intrinsics)
+        cell = getattr(arm, "cell", None)
+        if target is not None:
+            target = load_target(target)
+        elif cell is not None:
+            target = cell.target
+        else:
+            raise BadInputError("give --target SPEC.yaml: the target the camera will see")
+        if plan is None:
+            hand_eye, fixed = _nominal_cell(arm, setup)
+            plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics)
         _refuse_bad_plan(arm, plan)
         metadata = {
             "kind": "dry-run" if dry_run else "cell",
@@ -103,30 +154,26 @@ def run_handeye(
             "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
             "thresholds": thresholds.to_dict(),
         }
-        if dry_run:
-            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": hand_eye.tolist()}
+        if dry_run and cell is not None:
+            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": cell.truth(setup)[0].tolist()}
         if not resume and not dry_run and (confirm is None or not confirm(plan)):
             raise BadInputError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
         with Session.create(out_dir, metadata, resume=resume) as session:
-            outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station)
+            outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
             run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
 
 def _nominal_cell(arm, setup: str):
-    """The hand-eye transform, far-side transform and target a plan is made from.
+    """The hand-eye and far-side transforms the default plan is made from.
 
-    The simulated cell knows its truth; a real cell needs a cell file with rough values (the
-    planner issue), so it is refused here with what to give.
+    The simulated cell knows them; a real cell needs a plan file (``--plan``).
     """
     cell = getattr(arm, "cell", None)
     if cell is None:
-        raise BadInputError(
-            "a real cell needs a plan or rough transforms to plan from (a cell file): not supported yet; "
-            "use --dry-run, or solve recorded stations with hecal solve"
-        )
-    hand_eye, fixed = cell.truth(setup)
-    return hand_eye, fixed, cell.target
+        raise BadInputError("a real cell needs --plan PLAN.yaml (the stations to visit): hecal cannot plan "
+                            "without rough hand-eye and target poses")
+    return cell.truth(setup)
 
 
 def _refuse_bad_plan(arm, plan: Plan) -> None:
@@ -134,7 +181,9 @@ def _refuse_bad_plan(arm, plan: Plan) -> None:
     problems = arm.check_plan(plan.gripper2base)
     if problems:
         raise BadInputError(f"{len(problems)} station(s) cannot be reached, nothing moved: " + "; ".join(problems[:5]))
-    analysis = analyze(plan.gripper2base, plan.target2cam, plan.setup)
+    # Chen's verdict depends on the robot motions only (the camera's are congruent to them), so
+    # any hand-eye transform serves: with X = Y = I the camera sees inv(M_i).
+    analysis = analyze(plan.gripper2base, invert(robot_side(plan.gripper2base, plan.setup)), plan.setup)
     if not analysis.determined:
         raise DegenerateMotionError(
             f"the plan cannot determine the answer, nothing moved: {analysis.message}", analysis

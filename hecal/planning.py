@@ -11,14 +11,26 @@ to show the whole target with a margin, and pulled back until it does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 
-from hecal.errors import BadInputError
-from hecal.motions import EYE_IN_HAND, check_setup
-from hecal.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix
+from hecal.errors import BadInputError, BadInputFileError
+from hecal.motions import EYE_IN_HAND, SETUPS, check_setup
+from hecal.se3 import (
+    check_transform,
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    pose_vector_from_transform,
+    rotvec_from_matrix,
+    transform_from_pose_vector,
+)
 from hecal.targets import TargetSpec
+
+PLAN_SCHEMA_VERSION = 1
 
 
 @dataclass
@@ -107,3 +119,48 @@ def default_plan(n_stations: int, setup: str, hand_eye, fixed, target: TargetSpe
     else:
         gripper2base = hand_eye @ invert(views) @ invert(fixed)  # cam2base @ target2cam @ gripper2target
     return Plan(gripper2base, views, setup)
+
+
+def save_plan(path, plan: Plan) -> Path:
+    """Write a plan as YAML: ``schema_version``, ``setup``, ``stations`` (flange pose vectors in the
+    base: x, y, z in m, rx, ry, rz rotation vector in rad, one list per station)."""
+    path = Path(path)
+    data = {
+        "schema_version": PLAN_SCHEMA_VERSION,
+        "setup": plan.setup,
+        "stations_gripper2base_m_rad": [[round(float(v), 9) for v in row]
+                                        for row in pose_vector_from_transform(plan.gripper2base)],
+    }
+    path.write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None), encoding="utf-8")
+    return path
+
+
+def load_plan(path) -> Plan:
+    """Read a plan written by :func:`save_plan` (or by hand); errors name the file and station."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BadInputFileError(f"{path}: plan not found") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise BadInputFileError(f"{path}: not a readable YAML plan ({exc})") from None
+    if not isinstance(data, dict) or "stations_gripper2base_m_rad" not in data:
+        raise BadInputFileError(f"{path}: a plan needs stations_gripper2base_m_rad: a list of [x, y, z, rx, ry, rz]")
+    version = data.get("schema_version", PLAN_SCHEMA_VERSION)
+    if not isinstance(version, int) or version > PLAN_SCHEMA_VERSION:
+        raise BadInputFileError(f"{path}: plan schema {version!r} is newer than this hecal reads "
+                                f"({PLAN_SCHEMA_VERSION}): upgrade hecal")
+    setup = data.get("setup", EYE_IN_HAND)
+    if setup not in SETUPS:
+        raise BadInputFileError(f"{path}: setup {setup!r} is unknown: use eye-in-hand or eye-to-hand")
+    stations = []
+    for k, row in enumerate(data["stations_gripper2base_m_rad"]):
+        if not isinstance(row, list) or len(row) != 6 or not all(isinstance(v, (int, float)) for v in row):
+            raise BadInputFileError(f"{path}: station {k} must be six numbers [x, y, z, rx, ry, rz] (m, rad)")
+        try:
+            stations.append(check_transform(transform_from_pose_vector(row), "station", k))
+        except BadInputError as exc:
+            raise BadInputFileError(f"{path}: {exc}") from None
+    if len(stations) < 3:
+        raise BadInputFileError(f"{path}: {len(stations)} station(s): a plan needs at least 3")
+    return Plan(np.stack(stations), np.full((len(stations), 4, 4), np.nan), setup)

@@ -147,3 +147,43 @@ def test_the_readme_main_job_command_runs(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "verdict: unique" in done.stdout
     assert (tmp_path / "hecal-session" / "result.json").exists()
+
+
+def test_a_real_cell_moves_only_after_consent(tmp_path):
+    uri = "sim://?setup=eye-in-hand&seed=5"
+    args = ["handeye", "--robot", uri, "--camera", uri, "--out", str(tmp_path / "s"), "--stations", "8"]
+    refused = CliRunner().invoke(app, args, input="n\n", env=ENV)
+    assert refused.exit_code == 2
+    assert "Move the arm through them now?" in refused.output and "not confirmed" in refused.output
+    assert "plan: 8 stations" in refused.output
+    assert not (tmp_path / "s").exists()
+    sim.reset_cells()
+    agreed = CliRunner().invoke(app, args + ["--yes"], env=ENV)
+    assert agreed.exit_code == 0, agreed.output
+    assert "truth" not in json.loads((tmp_path / "s" / "result.json").read_text())  # not a dry-run
+
+
+def test_cell_file_and_plan_file(tmp_path):
+    from hecal.devices import open_arm
+    from hecal.planning import default_plan, load_plan, save_plan
+
+    arm = open_arm("sim://?setup=eye-to-hand&seed=6")
+    x, y = arm.cell.truth("eye-to-hand")
+    plan = default_plan(7, "eye-to-hand", x, y, arm.cell.target, arm.cell.intrinsics)
+    arm.close()
+    save_plan(tmp_path / "plan.yaml", plan)
+    loaded = load_plan(tmp_path / "plan.yaml")
+    np.testing.assert_allclose(loaded.gripper2base, plan.gripper2base, atol=1e-8)
+    (tmp_path / "cell.yaml").write_text(
+        "robot: sim://?setup=eye-to-hand&seed=6\ncamera: sim://?setup=eye-to-hand&seed=6\n"
+        "plan: plan.yaml\nout: session\n"
+    )
+    sim.reset_cells()
+    out = CliRunner().invoke(app, ["handeye", "--cell", str(tmp_path / "cell.yaml"), "--yes"], env=ENV)
+    assert out.exit_code == 0, out.output
+    result = json.loads((tmp_path / "session" / "result.json").read_text())
+    assert result["frames"] == "cam2base" and len(result["stations_used"]) >= 6
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robots: sim://\n")
+    wrong = CliRunner().invoke(app, ["handeye", "--cell", str(bad)], env=ENV)
+    assert wrong.exit_code == 2 and "unknown key(s) robots" in wrong.output

@@ -11,8 +11,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from hecal.cli._app import Method, Setup, SetupOption, app
-from hecal.cli._output import handle_errors, print_warning, stdout_console
-from hecal.handeye import run_handeye
+from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
+from hecal.handeye import load_cell_file, run_handeye
 from hecal.se3 import pose_vector_from_transform
 
 
@@ -59,6 +59,7 @@ def render_run(console, result: dict, session_dir) -> None:
 @app.command("handeye")
 @handle_errors
 def handeye_command(
+    ctx: typer.Context,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Simulated arm and camera on the default world.")] = False,
     robot: Annotated[
         str | None, typer.Option("--robot", envvar="HECAL_ROBOT", help="Arm URI, e.g. ur://192.168.1.10")
@@ -73,9 +74,32 @@ def handeye_command(
     method: Annotated[Method, typer.Option("--method", "-m", help="Solver.")] = Method("ml"),
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated cell (dry-run).")] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
+    plan: Annotated[
+        Path | None, typer.Option("--plan", help="Plan YAML (stations to visit).", show_default=False)
+    ] = None,
+    target: Annotated[Path | None, typer.Option("--target", help="Target spec YAML.", show_default=False)] = None,
+    intrinsics: Annotated[
+        Path | None, typer.Option("--intrinsics", help="Intrinsics file overriding the camera's.", show_default=False)
+    ] = None,
+    cell: Annotated[
+        Path | None,
+        typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, plan, target, intrinsics, out "
+                     "(flags override it).", show_default=False),
+    ] = None,
 ) -> None:
     """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
     console = stdout_console()
+    given = load_cell_file(cell) if cell is not None else {}
+    explicit = {k for k in ("stations", "setup", "out", "method") if _from_command_line(ctx, k)}
+    robot = robot or given.get("robot")
+    camera = camera or given.get("camera")
+    plan = plan or given.get("plan")
+    target = target or given.get("target")
+    intrinsics = intrinsics or given.get("intrinsics")
+    stations = stations if "stations" in explicit else int(given.get("stations", stations))
+    setup_name = setup.value if "setup" in explicit else given.get("setup", setup.value)
+    out = out if "out" in explicit else Path(given.get("out", out))
+    method_name = method.value if "method" in explicit else given.get("method", method.value)
 
     def confirm(plan) -> bool:
         table = Table(title=f"plan: {len(plan)} stations (flange pose in the base)", title_justify="left")
@@ -105,17 +129,23 @@ def handeye_command(
             )
             progress.update(task, advance=1, last=last[:80])
 
-        run = run_handeye(
-            out,
-            robot=robot,
-            camera=camera,
-            setup=setup.value,
-            stations=stations,
-            dry_run=dry_run,
-            resume=resume,
-            method=method.value,
-            seed=seed,
-            confirm=confirm,
-            on_station=on_station,
-        )
+        try:
+            run = run_handeye(
+                out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
+                resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
+                plan=plan, target=target, intrinsics=intrinsics,
+            )
+        except KeyboardInterrupt:
+            progress.stop()
+            print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
+                        f"carry on with hecal handeye --resume --out {out}")
+            raise typer.Exit(130) from None
+    for warning in run.warnings:
+        print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+def _from_command_line(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` was given on the command line (so it overrides the cell file)."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
