@@ -1,0 +1,1222 @@
+"""The simulated cell: one truth that the simulated arm, pan-tilt unit and camera all observe.
+
+A *world* (:class:`World`, a versioned YAML file; :func:`load_world`) says what the cell is: the
+true hand-eye transform and where the target is, the target itself, the camera's intrinsics and
+image noise, the robot's reach and noise, and how the flange settles after a move. The shipped
+default is ``world.yaml`` next to this module.
+
+A :class:`SimulatedCell` is that world running in simulated time: a :class:`SimClock` whose
+``sleep`` advances time instantly, the true flange pose at any time, what the controller reports,
+and the target as the camera sees it. :func:`get_cell` hands out one cell per
+``(world, setup, seed, kind)``, so ``open_arm("sim://?seed=3")`` and ``open_camera("sim://?seed=3")``
+drive and watch the same cell. The backends are real :class:`~hecal.devices.Arm` and
+:class:`~hecal.devices.Camera` subclasses, so the base classes' policy (station checks, settle
+detection, timeouts, stop on error) runs unchanged against them:
+
+* :class:`SimulatedArm` (``sim://``): a 6-DOF arm with a reach, floor, workspace box and wrist
+  model, and injected faults (``fault=protective-stop@3``, ``disconnect@5``, ``unreachable@2``);
+* :class:`SimulatedPanTilt` (``sim://?kind=ptu``): pan about the base z axis, then tilt about the
+  rotated y axis, with joint limits; stations must lie on its 2-DOF manifold
+  (:meth:`SimulatedPanTilt.pan_tilt_pose` makes them);
+* :class:`SimulatedCamera` (``sim://``): frames rendered by :func:`hecal.fakes.render.render_view`
+  from the true ``target2cam`` at the frame's exposure time, so a dry-run detects the target in
+  pixels.
+
+Frames and units follow DESIGN.md: transforms ``(4, 4)`` named ``src2dst``, metres, radians,
+seconds. Eye-in-hand: ``cam2base(t) = gripper2base(t) @ cam2gripper``, target fixed at
+``target2base``. Eye-to-hand: camera fixed at ``cam2base``, ``target2base(t) = gripper2base(t) @
+target2gripper``. In both, ``target2cam(t) = inv(cam2base(t)) @ target2base(t)``.
+
+What the controller reports (:meth:`SimulatedCell.reported_gripper2base`) is the true flange pose
+with, in this order of origin:
+
+* the settle lag: the reported motion trails the true one through a first-order lag
+  (``settle.lag_time_constant_s``), so it arrives a little after the flange;
+* the ringing: after every stop the flange itself oscillates along the direction of the move and
+  about its rotation axis, ``A exp(-dt / ring_decay_s) sin(2 pi f dt)`` (seen by the camera too);
+* a systematic accuracy error (``robot.accuracy_m`` / ``accuracy_rad``): a smooth random field of
+  the pose, fixed by the seed, so the same commanded pose always gets the same error and nearby
+  poses get similar ones (what a kinematic model's errors do);
+* a repeatability error drawn for each move (``robot.repeatability_m`` / ``_rad``);
+* encoder noise drawn for each read (``robot.encoder_noise_m`` / ``_rad``).
+
+Errors are applied as in :mod:`hecal.noise`: rotation ``R @ Exp(omega)``, translation ``t + v``,
+each sigma the RMS of the 3-D error magnitude (``sigma / sqrt(3)`` per axis). The true flange pose
+at rest is the commanded pose. The pan-tilt unit's errors are per joint: a zero offset per axis
+(``pan_tilt.accuracy_rad``), a repeatability per move and encoder noise per read, all in joint
+space, so its reported pose always lies on its 2-DOF manifold.
+
+Moves run at constant speed (acceleration is not modelled): an arm move from A to B takes
+``max(|t_B - t_A| / speed, angle(R_A^T R_B) / angular speed)`` simulated seconds, the rotation
+interpolated along the geodesic; a pan-tilt move takes ``max |joint change| / joint speed``.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from hecal.devices import Arm, Camera, Clock, DriverURI, Frame
+from hecal.errors import BadInputError, BadInputFileError, DriverOperationError
+from hecal.fakes.render import render_view
+from hecal.intrinsics import CameraIntrinsics
+from hecal.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
+from hecal.se3 import (
+    check_transform,
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    rotation_distance,
+    rotvec_from_matrix,
+    transform_from_pose_vector,
+)
+from hecal.targets import TargetSpec
+
+#: The world file format this module reads and writes.
+SCHEMA_VERSION = 1
+#: The shipped default world (package data of ``hecal.fakes``).
+DEFAULT_WORLD = "world.yaml"
+#: Device kinds a cell can hold.
+KINDS = ("arm", "ptu")
+#: Injected faults (``fault=NAME@STATION``).
+FAULTS = ("protective-stop", "disconnect", "unreachable")
+#: Fraction of the move at which a protective stop or a disconnect interrupts the motion.
+FAULT_AT_FRACTION = 0.5
+#: A move of this length (m) or angle (rad) or more rings with the full amplitude; shorter ones less.
+RING_FULL_M = 0.05
+RING_FULL_RAD = 0.1
+#: Length (m) and angle (rad) over which the systematic accuracy error changes by about one radian
+#: of phase: the correlation scale of the error field.
+ACCURACY_LENGTH_M = 0.1
+ACCURACY_ANGLE_RAD = 0.3
+ACCURACY_TERMS = 8
+#: How far off the pan-tilt unit's manifold a station may be (rounding in plan files).
+PTU_MANIFOLD_TOLERANCE_M = 1e-4
+PTU_MANIFOLD_TOLERANCE_RAD = 1e-4
+#: The plate frame of the pan-tilt unit in its tilted frame: z forward (x), x right (-y), y down (-z).
+PTU_MOUNT = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+#: Distance (m) from the camera to the target centre of the home pose the cell starts in.
+HOME_VIEW_DISTANCE_M = 0.42
+
+# Random streams: np.random.default_rng([seed, STREAM, ...]).
+_READ_STREAM, _MOVE_STREAM, _ACCURACY_STREAM, _FRAME_STREAM = 1, 2, 3, 4
+
+
+# ============================================================================================ world
+@dataclass(frozen=True, eq=False)
+class CameraModel:
+    """The simulated camera: intrinsics (px), OpenCV distortion, and the renderer's photometry."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple
+    noise_sigma: float
+    blur_sigma_px: float
+    exposure: float
+    vignetting: float
+    background: float
+    frame_rate_hz: float
+    supersample: int
+
+    @property
+    def camera_matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def intrinsics(self, source: str = "simulated camera") -> CameraIntrinsics:
+        return CameraIntrinsics(self.camera_matrix, np.array(self.dist, dtype=float),
+                                (self.width, self.height), source=source)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """The simulated arm: reach and safety limits (m, rad), noise (RMS magnitudes), speed (m/s)."""
+
+    reach_min_m: float
+    reach_max_m: float
+    workspace_min_m: tuple
+    workspace_max_m: tuple
+    floor_z_m: float
+    max_flange_elevation_rad: float
+    repeatability_m: float
+    repeatability_rad: float
+    accuracy_m: float
+    accuracy_rad: float
+    encoder_noise_m: float
+    encoder_noise_rad: float
+    speed_m_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class SettleModel:
+    """How the reported pose lags (s) and the flange rings (m, rad, Hz, s) after a move."""
+
+    lag_time_constant_s: float
+    ring_amplitude_m: float
+    ring_amplitude_rad: float
+    ring_frequency_hz: float
+    ring_decay_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class PanTiltModel:
+    """The simulated pan-tilt unit: kinematics (m), joint limits (rad), speed (rad/s), per-joint
+    noise (rad, 1-sigma), and its own cell geometry per setup (``(4, 4)`` transforms)."""
+
+    tilt_axis_offset_m: tuple
+    flange_offset_m: tuple
+    pan_limits_rad: tuple
+    tilt_limits_rad: tuple
+    speed_rad_s: float
+    repeatability_rad: float
+    accuracy_rad: float
+    encoder_noise_rad: float
+    cam2gripper: np.ndarray
+    target2base: np.ndarray
+    cam2base: np.ndarray
+    target2gripper: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """A simulated cell's truth and behaviour, as read from a world file.
+
+    Attributes:
+        setup: the default setup, ``eye-in-hand`` or ``eye-to-hand``.
+        cam2gripper, target2base: ``(4, 4)`` eye-in-hand truth (camera on the flange, target fixed).
+        cam2base, target2gripper: ``(4, 4)`` eye-to-hand truth (camera fixed, target on the flange).
+        target: the printed target; camera, robot, settle, pan_tilt: the models above.
+        source: the file it was read from; name: its ``name`` (free text).
+    """
+
+    setup: str
+    cam2gripper: np.ndarray
+    target2base: np.ndarray
+    cam2base: np.ndarray
+    target2gripper: np.ndarray
+    target: TargetSpec
+    camera: CameraModel
+    robot: RobotModel
+    settle: SettleModel
+    pan_tilt: PanTiltModel
+    source: str = ""
+    name: str = ""
+    data: dict = field(default_factory=dict, repr=False)
+
+    def geometry(self, setup: str, kind: str = "arm") -> tuple[np.ndarray, np.ndarray]:
+        """``(X, Y)`` of ``setup`` for a cell holding ``kind``: ``(cam2gripper, target2base)`` for
+        eye-in-hand, ``(cam2base, target2gripper)`` for eye-to-hand (DESIGN.md's X and Y)."""
+        check_setup(setup)
+        source = self.pan_tilt if kind == "ptu" else self
+        if setup == EYE_IN_HAND:
+            return source.cam2gripper.copy(), source.target2base.copy()
+        return source.cam2base.copy(), source.target2gripper.copy()
+
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.camera.intrinsics(f"simulated camera of {self.source or 'the default world'}")
+
+    def to_dict(self) -> dict:
+        """The world as a plain dict (the merged file contents), ready for ``yaml.safe_dump``."""
+        return copy.deepcopy(self.data)
+
+
+class _Invalid(Exception):
+    """A bad value: the message says why; the caller adds the file and key."""
+
+
+def _number(value, *, positive=False, nonnegative=False, upper=None, integer=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _Invalid(f"{value!r} is not a number")
+    if integer and not isinstance(value, int):
+        raise _Invalid(f"{value!r} must be a whole number")
+    if not math.isfinite(value):
+        raise _Invalid(f"{value!r} must be a finite number")
+    if positive and value <= 0:
+        raise _Invalid(f"{value!r} must be > 0")
+    if nonnegative and value < 0:
+        raise _Invalid(f"{value!r} must be >= 0")
+    if upper is not None and value > upper:
+        raise _Invalid(f"{value!r} must be <= {upper:g}")
+    return int(value) if integer else float(value)
+
+
+def _numbers(value, length=None, lengths=None) -> tuple:
+    if not isinstance(value, (list, tuple)):
+        raise _Invalid(f"{value!r} must be a list of numbers")
+    if length is not None and len(value) != length:
+        raise _Invalid(f"has {len(value)} values, expected {length}")
+    if lengths is not None and len(value) not in lengths:
+        raise _Invalid(f"has {len(value)} values, expected {' or '.join(map(str, lengths))}")
+    return tuple(_number(v) for v in value)
+
+
+def _pose(value) -> np.ndarray:
+    if isinstance(value, (list, tuple)) and len(value) == 4 and all(isinstance(r, (list, tuple)) for r in value):
+        rows = [_numbers(r, 4) for r in value]
+        try:
+            return check_transform(np.array(rows), "pose")
+        except BadInputError as exc:
+            raise _Invalid(str(exc).removeprefix("pose ")) from None
+    values = _numbers(value, lengths=(6,)) if isinstance(value, (list, tuple)) else None
+    if values is None:
+        raise _Invalid(f"{value!r} must be [x, y, z, rx, ry, rz] (m, rad) or a 4x4 matrix")
+    if np.linalg.norm(values[3:]) > 2 * math.pi + 1e-9:
+        raise _Invalid("the rotation vector is longer than 2 pi: rx, ry, rz are radians, not degrees")
+    return transform_from_pose_vector(np.array(values))
+
+
+def _interval(value) -> tuple:
+    lo, hi = _numbers(value, 2)
+    if not lo < hi:
+        raise _Invalid(f"[{lo:g}, {hi:g}] must be [min, max] with min < max")
+    return lo, hi
+
+
+def _positive(v):
+    return _number(v, positive=True)
+
+
+def _nonnegative(v):
+    return _number(v, nonnegative=True)
+
+
+def _any_number(v):
+    return _number(v)
+
+
+def _pixels(v):
+    return _number(v, positive=True, integer=True)
+
+
+def _fraction(v):
+    return _number(v, nonnegative=True, upper=1.0)
+
+
+def _grey(v):
+    return _number(v, nonnegative=True, upper=255.0)
+
+
+def _supersample(v):
+    value = _number(v, positive=True, integer=True)
+    if value > 8:
+        raise _Invalid(f"{value} must be 1..8")
+    return value
+
+
+def _vector3(v):
+    return _numbers(v, 3)
+
+
+def _dist(v):
+    return _numbers(v, lengths=(0, 4, 5, 8, 12, 14))
+
+
+def _setup(v):
+    if v not in (EYE_IN_HAND, EYE_TO_HAND):
+        raise _Invalid(f"{v!r} must be eye-in-hand or eye-to-hand")
+    return v
+
+
+def _text(v):
+    if not isinstance(v, str):
+        raise _Invalid(f"{v!r} must be text")
+    return v
+
+
+_EYE_IN_HAND_KEYS = {"cam2gripper": _pose, "target2base": _pose}
+_EYE_TO_HAND_KEYS = {"cam2base": _pose, "target2gripper": _pose}
+#: Every key a world file may have: a checker, or a nested section. ``target`` is a TargetSpec.
+SCHEMA = {
+    "schema_version": None,
+    "name": _text,
+    "description": _text,
+    "setup": _setup,
+    "eye_in_hand": _EYE_IN_HAND_KEYS,
+    "eye_to_hand": _EYE_TO_HAND_KEYS,
+    "target": "target",
+    "camera": {
+        "width": _pixels, "height": _pixels, "fx": _positive, "fy": _positive, "cx": _any_number,
+        "cy": _any_number, "dist": _dist, "noise_sigma": _nonnegative, "blur_sigma_px": _nonnegative,
+        "exposure": _nonnegative, "vignetting": _fraction, "background": _grey, "frame_rate_hz": _positive,
+        "supersample": _supersample,
+    },
+    "robot": {
+        "reach_min_m": _nonnegative, "reach_max_m": _positive, "workspace_min_m": _vector3,
+        "workspace_max_m": _vector3, "floor_z_m": _any_number, "max_flange_elevation_rad": _any_number,
+        "repeatability_m": _nonnegative, "repeatability_rad": _nonnegative, "accuracy_m": _nonnegative,
+        "accuracy_rad": _nonnegative, "encoder_noise_m": _nonnegative, "encoder_noise_rad": _nonnegative,
+        "speed_m_s": _positive,
+    },
+    "settle": {
+        "lag_time_constant_s": _nonnegative, "ring_amplitude_m": _nonnegative, "ring_amplitude_rad": _nonnegative,
+        "ring_frequency_hz": _positive, "ring_decay_s": _nonnegative,
+    },
+    "pan_tilt": {
+        "tilt_axis_offset_m": _vector3, "flange_offset_m": _vector3, "pan_limits_rad": _interval,
+        "tilt_limits_rad": _interval, "speed_rad_s": _positive, "repeatability_rad": _nonnegative,
+        "accuracy_rad": _nonnegative, "encoder_noise_rad": _nonnegative,
+        "eye_in_hand": _EYE_IN_HAND_KEYS, "eye_to_hand": _EYE_TO_HAND_KEYS,
+    },
+}
+
+
+def _check_keys(data: dict, schema: dict, source: str, prefix: str = "") -> None:
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if key not in schema:
+            known = ", ".join(sorted(schema))
+            hint = ""
+            if isinstance(key, str) and (key.endswith("_mm") or key.endswith("_deg")):
+                hint = " (lengths are metres and angles radians, as in *_m and *_rad)"
+            raise BadInputFileError(f"{source}: unknown key {dotted!r}{hint}; known here: {known}")
+        if isinstance(schema[key], dict):
+            if not isinstance(value, dict):
+                raise BadInputFileError(f"{source}: {dotted} must be a mapping of {', '.join(schema[key])}")
+            _check_keys(value, schema[key], source, dotted + ".")
+
+
+def _merged(base: dict, override: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "target":
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _parsed_section(data: dict, schema: dict, source: str, prefix: str) -> dict:
+    out = {}
+    for key, check in schema.items():
+        dotted = f"{prefix}{key}"
+        if key not in data:
+            raise BadInputFileError(f"{source}: {dotted} is missing")
+        if isinstance(check, dict):
+            out[key] = _parsed_section(data[key], check, source, dotted + ".")
+            continue
+        try:
+            out[key] = check(data[key])
+        except _Invalid as exc:
+            shown = repr(data[key])
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            raise BadInputFileError(f"{source}: {dotted} = {shown}: {exc}") from None
+    return out
+
+
+def _read_yaml(path, what: str) -> dict:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise BadInputFileError(f"{path}: {what} not found") from None
+    except OSError as exc:
+        raise BadInputFileError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+    return _parse_yaml(text, str(path), what)
+
+
+def _parse_yaml(text: str, source: str, what: str) -> dict:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise BadInputFileError(f"{source}:{where} is not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        raise BadInputFileError(f"{source}: the {what} is empty")
+    if not isinstance(data, dict):
+        raise BadInputFileError(f"{source}: the {what} must be a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def _default_text() -> str:
+    return importlib.resources.files("hecal.fakes").joinpath(DEFAULT_WORLD).read_text(encoding="utf-8")
+
+
+def default_world_dict() -> dict:
+    """The shipped default world as a plain dict (a copy: change it and pass it to :meth:`world_from_dict`)."""
+    return _parse_yaml(_default_text(), f"hecal.fakes/{DEFAULT_WORLD}", "world")
+
+
+def world_from_dict(data: dict, source: str = "world") -> World:
+    """A :class:`World` from the contents of a world file (missing keys keep the default's values).
+
+    Raises:
+        BadInputFileError: one line naming ``source`` and the key: a missing or newer
+            ``schema_version``, an unknown key, a value of the wrong kind, range or shape.
+    """
+    if not isinstance(data, dict):
+        raise BadInputFileError(f"{source}: the world must be a mapping of sections, got {type(data).__name__}")
+    version = data.get("schema_version")
+    if version is None:
+        raise BadInputFileError(f"{source}: schema_version is missing: start the file with schema_version: 1")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise BadInputFileError(f"{source}: schema_version = {version!r} must be a whole number >= 1")
+    if version > SCHEMA_VERSION:
+        raise BadInputFileError(
+            f"{source}: schema_version {version} was written by a newer hecal: upgrade "
+            f"(this one reads schema_version {SCHEMA_VERSION})"
+        )
+    _check_keys(data, SCHEMA, source)
+    is_default = source == f"hecal.fakes/{DEFAULT_WORLD}"
+    merged = data if is_default else _merged(default_world_dict(), data)
+    merged["schema_version"] = SCHEMA_VERSION
+    sections = {k: v for k, v in SCHEMA.items() if isinstance(v, dict) or k == "setup"}
+    sections.update({k: SCHEMA[k] for k in ("name", "description") if k in merged})
+    parsed = _parsed_section(merged, sections, source, "")
+    target = TargetSpec.from_dict(merged["target"], f"{source}: target")
+
+    cam = parsed["camera"]
+    camera = CameraModel(**cam)
+    try:
+        camera.intrinsics()
+    except BadInputError as exc:
+        raise BadInputFileError(f"{source}: camera: {exc}") from None
+    robot = RobotModel(**parsed["robot"])
+    if not robot.reach_min_m < robot.reach_max_m:
+        raise BadInputFileError(
+            f"{source}: robot.reach_min_m = {robot.reach_min_m:g} must be below reach_max_m = {robot.reach_max_m:g}"
+        )
+    if not all(lo < hi for lo, hi in zip(robot.workspace_min_m, robot.workspace_max_m)):
+        raise BadInputFileError(f"{source}: robot.workspace_min_m must be below workspace_max_m on every axis")
+    settle = SettleModel(**parsed["settle"])
+    ptu = dict(parsed["pan_tilt"])
+    ptu_eih, ptu_eth = ptu.pop("eye_in_hand"), ptu.pop("eye_to_hand")
+    pan_tilt = PanTiltModel(**ptu, **ptu_eih, **ptu_eth)
+    return World(
+        setup=parsed["setup"],
+        **parsed["eye_in_hand"], **parsed["eye_to_hand"],
+        target=target, camera=camera, robot=robot, settle=settle, pan_tilt=pan_tilt,
+        source=source, name=str(merged.get("name", "")), data=merged,
+    )
+
+
+def load_world(path=None) -> World:
+    """Read a world file; ``path=None`` reads the shipped default (``hecal/fakes/world.yaml``).
+
+    A world file needs ``schema_version: 1``; every other key is optional and keeps the default's
+    value (the ``target``, when given, is taken whole). See ``world.yaml`` for the keys.
+    """
+    if path is None:
+        return world_from_dict(default_world_dict(), f"hecal.fakes/{DEFAULT_WORLD}")
+    return world_from_dict(_read_yaml(path, "world file"), str(path))
+
+
+# ============================================================================================ time
+class SimClock(Clock):
+    """Simulated time (s): ``sleep`` advances it at once, nothing waits."""
+
+    def __init__(self, start_s: float = 0.0):
+        self._now_s = float(start_s)
+
+    def now(self) -> float:
+        return self._now_s
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0 and math.isfinite(seconds):
+            self._now_s += float(seconds)
+
+    advance = sleep
+
+
+# ============================================================================================ motion
+def _perturbed(a2b: np.ndarray, v, omega) -> np.ndarray:
+    """``a2b`` with rotation ``R @ Exp(omega)`` and translation ``t + v`` (hecal.noise's convention)."""
+    return make_transform(a2b[:3, :3] @ matrix_from_rotvec(np.asarray(omega, dtype=float)),
+                          a2b[:3, 3] + np.asarray(v, dtype=float))
+
+
+def _draw(rng, sigma_rms: float, size: int = 3) -> np.ndarray:
+    """A 3-vector whose RMS magnitude is ``sigma_rms`` (``sigma / sqrt(3)`` per axis)."""
+    return rng.normal(scale=sigma_rms / math.sqrt(3.0), size=size) if sigma_rms > 0 else np.zeros(size)
+
+
+@dataclass
+class _Segment:
+    """One motion from configuration ``start`` to ``end`` (an arm's ``(4, 4)`` pose, or a pan-tilt
+    unit's ``(2,)`` joints), at constant speed from ``t0_s`` for ``duration_s``, unless halted at
+    ``halt_s``; ``ring``: the ringing amplitude vector after it ends (arm ``(6,)`` [v, omega],
+    unit ``(2,)`` joints); ``error_before`` / ``error_after``: the repeatability error (same layout)
+    blended from one to the other along the reported motion."""
+
+    start: np.ndarray
+    end: np.ndarray
+    t0_s: float
+    duration_s: float
+    ring: np.ndarray
+    error_before: np.ndarray
+    error_after: np.ndarray
+    halt_s: float = math.inf
+
+    @property
+    def end_s(self) -> float:
+        return min(self.t0_s + self.duration_s, self.halt_s)
+
+    def progress(self, t: float) -> float:
+        """Path parameter of the true motion, 0..1."""
+        if self.duration_s <= 0:
+            return 1.0
+        return min(max((min(t, self.end_s) - self.t0_s) / self.duration_s, 0.0), 1.0)
+
+    def lagged(self, t: float, tau: float) -> float:
+        """Path parameter of the reported motion: :meth:`progress` through a first-order lag ``tau``."""
+        if tau <= 0 or self.duration_s <= 0:
+            return self.progress(t)
+        if t <= self.t0_s:
+            return 0.0
+        te, duration = self.end_s, self.duration_s
+        u = min(t, te) - self.t0_s
+        during = u / duration - tau / duration * (1.0 - math.exp(-u / tau))
+        if t <= te:
+            return during
+        s_end = self.progress(te)
+        return s_end - (s_end - during) * math.exp(-(t - te) / tau)
+
+    def ringing(self, t: float, settle: SettleModel) -> np.ndarray:
+        dt = t - self.end_s
+        if dt <= 0 or settle.ring_decay_s <= 0 or not np.any(self.ring):
+            return np.zeros_like(self.ring)
+        return self.ring * (math.exp(-dt / settle.ring_decay_s) * math.sin(2 * math.pi * settle.ring_frequency_hz * dt))
+
+
+class _AccuracyField:
+    """A smooth random error field of the flange pose: ``(v (3,) m, omega (3,) rad)``.
+
+    Each of the six components is ``a * sum_k sin(w_k . phi(pose) + phase_k)`` over
+    :data:`ACCURACY_TERMS` terms, with features ``phi = (t / ACCURACY_LENGTH_M, R.ravel() /
+    ACCURACY_ANGLE_RAD)`` and standard-normal ``w_k``, so that over poses spread wider than those
+    scales each axis has RMS ``sigma / sqrt(3)`` (``a = sigma sqrt(2 / (3 K))``).
+    """
+
+    def __init__(self, rng, sigma_m: float, sigma_rad: float):
+        self.weights = rng.normal(size=(6, ACCURACY_TERMS, 12))
+        self.phases = rng.uniform(0.0, 2 * math.pi, size=(6, ACCURACY_TERMS))
+        scale = math.sqrt(2.0 / (3.0 * ACCURACY_TERMS))
+        self.amplitudes = np.repeat([sigma_m * scale, sigma_rad * scale], 3)
+
+    def __call__(self, gripper2base: np.ndarray) -> np.ndarray:
+        if not np.any(self.amplitudes):
+            return np.zeros(6)
+        phi = np.concatenate([gripper2base[:3, 3] / ACCURACY_LENGTH_M,
+                              gripper2base[:3, :3].ravel() / ACCURACY_ANGLE_RAD])
+        return self.amplitudes * np.sin(self.weights @ phi + self.phases).sum(axis=1)
+
+
+class PanTiltKinematics:
+    """Forward and inverse kinematics of a pan-tilt unit (:class:`PanTiltModel`).
+
+    ``gripper2base(pan, tilt) = Rz(pan) @ Trans(tilt_axis_offset_m) @ Ry(tilt) @ Trans(flange_offset_m)
+    @ PTU_MOUNT``: pan about the base z axis, tilt about the panned y axis (positive looks down).
+    """
+
+    def __init__(self, model: PanTiltModel):
+        self.model = model
+        self.tilt_axis_offset = np.array(model.tilt_axis_offset_m, dtype=float)
+        self.flange_offset = np.array(model.flange_offset_m, dtype=float)
+
+    def gripper2base(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
+        """``(4, 4)`` flange (plate) pose in the base frame at joint angles ``(pan, tilt)`` (rad)."""
+        cp, sp, ct, st = math.cos(pan_rad), math.sin(pan_rad), math.cos(tilt_rad), math.sin(tilt_rad)
+        rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+        ry = np.array([[ct, 0.0, st], [0.0, 1.0, 0.0], [-st, 0.0, ct]])
+        position = rz @ (self.tilt_axis_offset + ry @ self.flange_offset)
+        return make_transform(rz @ ry @ PTU_MOUNT, position)
+
+    def joints(self, gripper2base: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """``((pan, tilt) rad, rotation residual rad, translation residual m)`` of the joint angles
+        nearest to ``gripper2base``; residuals are zero on the unit's manifold."""
+        m = gripper2base[:3, :3] @ PTU_MOUNT.T  # = Rz(pan) Ry(tilt) on the manifold
+        tilt = math.atan2(-m[2, 0], m[2, 2])
+        pan = math.atan2(-m[0, 1], m[1, 1])
+        reached = self.gripper2base(pan, tilt)
+        rotation = float(rotation_distance(reached[:3, :3], gripper2base[:3, :3]))
+        translation = float(np.linalg.norm(reached[:3, 3] - gripper2base[:3, 3]))
+        return np.array([pan, tilt]), rotation, translation
+
+    def limit_problem(self, joints) -> str | None:
+        for name, value, (lo, hi) in (("pan", joints[0], self.model.pan_limits_rad),
+                                      ("tilt", joints[1], self.model.tilt_limits_rad)):
+            if not lo <= value <= hi:
+                return (f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
+                        f"[{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg")
+        return None
+
+    def aim(self, point_in_base) -> np.ndarray:
+        """Joint angles ``(2,)`` that point the plate's z axis at ``point_in_base`` (approximately:
+        from the tilt axis, ignoring the plate offset), clipped to the joint limits."""
+        d = np.asarray(point_in_base, dtype=float) - self.tilt_axis_offset
+        pan = math.atan2(d[1], d[0])
+        tilt = math.atan2(-d[2], math.hypot(d[0], d[1]))
+        return np.array([np.clip(pan, *self.model.pan_limits_rad), np.clip(tilt, *self.model.tilt_limits_rad)])
+
+
+def reach_problem(robot: RobotModel, gripper2base: np.ndarray) -> str | None:
+    """Why an arm described by ``robot`` cannot put its flange at ``gripper2base`` (4x4), or None."""
+    p = gripper2base[:3, 3]
+    distance = float(np.linalg.norm(p))
+    if distance > robot.reach_max_m:
+        return (f"the flange would be {distance:.3f} m from the base origin, beyond the reach of "
+                f"{robot.reach_max_m:.3f} m")
+    if distance < robot.reach_min_m:
+        return (f"the flange would be {distance:.3f} m from the base origin, inside the minimum reach "
+                f"{robot.reach_min_m:.3f} m (too close to the base)")
+    if p[2] < robot.floor_z_m:
+        return f"the flange would be at z = {p[2]:.3f} m, below the floor at z = {robot.floor_z_m:.3f} m"
+    lo, hi = np.array(robot.workspace_min_m), np.array(robot.workspace_max_m)
+    if np.any(p < lo) or np.any(p > hi):
+        where = ", ".join(f"{v:.3f}" for v in p)
+        box = f"[{', '.join(f'{v:g}' for v in lo)}] .. [{', '.join(f'{v:g}' for v in hi)}]"
+        return f"the flange would be at ({where}) m, outside the workspace box {box} m"
+    elevation = math.asin(float(np.clip(gripper2base[2, 2], -1.0, 1.0)))
+    if elevation > robot.max_flange_elevation_rad:
+        return (f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more than "
+                f"the wrist allows ({math.degrees(robot.max_flange_elevation_rad):.0f} deg)")
+    return None
+
+
+# ============================================================================================ the cell
+class SimulatedCell:
+    """One simulated cell: the world running in simulated time (see the module docstring).
+
+    Args:
+        world: a :class:`World` (default: the shipped one).
+        setup: ``eye-in-hand`` or ``eye-to-hand`` (default: the world's).
+        seed: seeds every random draw (accuracy field, per-move, per-read and per-frame noise).
+        kind: ``"arm"`` or ``"ptu"`` (a pan-tilt unit, with the world's ``pan_tilt`` geometry).
+
+    Attributes:
+        clock: the :class:`SimClock` every device of the cell shares.
+        home: ``(4, 4)`` the flange pose the cell starts in (the camera sees the target).
+        moves: how many moves the cell has started.
+    """
+
+    def __init__(self, world: World | None = None, setup: str | None = None, seed: int = 0, kind: str = "arm"):
+        self.world = world if world is not None else load_world()
+        self.setup = check_setup(setup or self.world.setup)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise BadInputError(f"seed = {seed!r} must be a whole number >= 0")
+        if kind not in KINDS:
+            raise BadInputError(f"kind {kind!r} is unknown: use arm or ptu (pan-tilt unit)")
+        self.seed, self.kind = int(seed), kind
+        self.clock = SimClock()
+        self.moves = 0
+        self._x, self._y = self.world.geometry(self.setup, kind)
+        self._read_rng = np.random.default_rng([self.seed, _READ_STREAM])
+        accuracy_rng = np.random.default_rng([self.seed, _ACCURACY_STREAM])
+        if kind == "ptu":
+            self.kinematics = PanTiltKinematics(self.world.pan_tilt)
+            self._zero_offsets = accuracy_rng.normal(scale=self.world.pan_tilt.accuracy_rad, size=2)
+            aim = self._y[:3, 3] if self.setup == EYE_IN_HAND else self._x[:3, 3]
+            start = self.kinematics.aim(aim)
+            self.home = self.kinematics.gripper2base(*start)
+        else:
+            self.kinematics = None
+            self._accuracy = _AccuracyField(accuracy_rng, self.world.robot.accuracy_m, self.world.robot.accuracy_rad)
+            self.home = self.gripper2base_for_view(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]))
+            start = self.home
+        zero = np.zeros(2 if kind == "ptu" else 6)
+        self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
+
+    def __repr__(self) -> str:
+        return (f"SimulatedCell({self.setup}, kind={self.kind}, seed={self.seed}, "
+                f"world={self.world.source!r}, t={self.clock.now():.3f} s)")
+
+    # ------------------------------------------------------------------ the fixed truth
+    @property
+    def target(self) -> TargetSpec:
+        return self.world.target
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self.world.intrinsics()
+
+    def truth(self, setup: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, Y)``: the true hand-eye transform and the fixed one on the other side of the loop,
+        ``(cam2gripper, target2base)`` eye-in-hand or ``(cam2base, target2gripper)`` eye-to-hand
+        (``setup`` defaults to the cell's)."""
+        if setup is None or setup == self.setup:
+            return self._x.copy(), self._y.copy()
+        return self.world.geometry(setup, self.kind)
+
+    def gripper2base_for_view(self, cam2target) -> np.ndarray:
+        """The flange pose ``(4, 4)`` at which the camera sees the target from ``cam2target``."""
+        cam2target = check_transform(cam2target, "cam2target")
+        if self.setup == EYE_IN_HAND:  # target2base = gripper2base @ cam2gripper @ target2cam
+            return self._y @ cam2target @ invert(self._x)
+        return self._x @ invert(cam2target) @ invert(self._y)  # target2base = cam2base @ target2cam
+
+    # ------------------------------------------------------------------ the flange over time
+    def _now(self, t):
+        return self.clock.now() if t is None else float(t)
+
+    def _config(self, s: float) -> np.ndarray:
+        seg = self._segment
+        if self.kind == "ptu":
+            return seg.start + s * (seg.end - seg.start)
+        a, b = seg.start, seg.end
+        omega = rotvec_from_matrix(a[:3, :3].T @ b[:3, :3])
+        return make_transform(a[:3, :3] @ matrix_from_rotvec(s * omega), a[:3, 3] + s * (b[:3, 3] - a[:3, 3]))
+
+    def true_joints(self, t: float | None = None) -> np.ndarray:
+        """Pan-tilt unit only: the true joint angles ``(2,)`` (rad) at time ``t`` (default now)."""
+        if self.kind != "ptu":
+            raise BadInputError("true_joints: this cell holds an arm, not a pan-tilt unit")
+        t = self._now(t)
+        return self._config(self._segment.progress(t)) + self._segment.ringing(t, self.world.settle)
+
+    def true_gripper2base(self, t: float | None = None) -> np.ndarray:
+        """The true flange pose ``(4, 4)`` at time ``t`` (default now), ringing included."""
+        t = self._now(t)
+        if self.kind == "ptu":
+            return self.kinematics.gripper2base(*self.true_joints(t))
+        ring = self._segment.ringing(t, self.world.settle)
+        return _perturbed(self._config(self._segment.progress(t)), ring[:3], ring[3:])
+
+    def true_cam2base(self, t: float | None = None) -> np.ndarray:
+        if self.setup == EYE_IN_HAND:
+            return self.true_gripper2base(t) @ self._x
+        return self._x.copy()
+
+    def true_target2base(self, t: float | None = None) -> np.ndarray:
+        if self.setup == EYE_IN_HAND:
+            return self._y.copy()
+        return self.true_gripper2base(t) @ self._y
+
+    def true_target2cam(self, t: float | None = None) -> np.ndarray:
+        """``(4, 4)`` the target in the camera frame at time ``t`` (default now): what a perfect
+        pose estimate of the frame exposed at ``t`` would give."""
+        t = self._now(t)
+        gripper2base = self.true_gripper2base(t)
+        if self.setup == EYE_IN_HAND:
+            return invert(gripper2base @ self._x) @ self._y
+        return invert(self._x) @ gripper2base @ self._y
+
+    def reported_gripper2base(self, t: float | None = None, noise: bool = True) -> np.ndarray:
+        """The flange pose ``(4, 4)`` the controller reports at ``t`` (default now): the lagged
+        motion, ringing, the systematic error, this move's repeatability error and (``noise``) a
+        fresh encoder-noise draw."""
+        t = self._now(t)
+        seg, settle = self._segment, self.world.settle
+        s = seg.lagged(t, settle.lag_time_constant_s)
+        repeat = seg.error_before + min(max(s, 0.0), 1.0) * (seg.error_after - seg.error_before)
+        ring = seg.ringing(t, settle)
+        if self.kind == "ptu":
+            model = self.world.pan_tilt
+            encoder = self._read_rng.normal(scale=model.encoder_noise_rad, size=2) if noise else np.zeros(2)
+            return self.kinematics.gripper2base(*(self._config(s) + ring + self._zero_offsets + repeat + encoder))
+        robot = self.world.robot
+        nominal = _perturbed(self._config(s), ring[:3], ring[3:])
+        error = self._accuracy(nominal) + repeat
+        if noise:
+            error = error + np.concatenate([_draw(self._read_rng, robot.encoder_noise_m),
+                                            _draw(self._read_rng, robot.encoder_noise_rad)])
+        return _perturbed(nominal, error[:3], error[3:])
+
+    def systematic_error(self, gripper2base) -> tuple[np.ndarray, np.ndarray]:
+        """Arm only: the accuracy error ``(v (3,) m, omega (3,) rad)`` the controller reports at rest
+        at ``gripper2base`` (deterministic from the seed and the pose)."""
+        if self.kind == "ptu":
+            raise BadInputError("systematic_error: a pan-tilt unit's systematic error is its joint zero offsets")
+        error = self._accuracy(check_transform(gripper2base, "gripper2base"))
+        return error[:3], error[3:]
+
+    def is_moving(self, t: float | None = None) -> bool:
+        return self._now(t) < self._segment.end_s
+
+    @property
+    def move_end_s(self) -> float:
+        """When the current move ends (or ended), simulated s."""
+        return self._segment.end_s
+
+    def _start(self, end: np.ndarray, duration: float, ring: np.ndarray, error_after: np.ndarray) -> float:
+        t = self.clock.now()
+        old, settle = self._segment, self.world.settle
+        s_old = min(max(old.lagged(t, settle.lag_time_constant_s), 0.0), 1.0)
+        error_before = old.error_before + s_old * (old.error_after - old.error_before)
+        start = self._config(old.progress(t))
+        self._segment = _Segment(start, end, t, duration, ring, error_before, error_after)
+        self.moves += 1
+        return duration
+
+    def start_move(self, gripper2base, speed_m_s: float, angular_speed_rad_s: float) -> float:
+        """Arm: start a move of the flange to ``gripper2base`` (4x4) at constant speed (m/s, rad/s);
+        returns its duration (simulated s). It does not wait: advance the clock to see it arrive."""
+        if self.kind != "arm":
+            raise BadInputError("start_move: this cell holds a pan-tilt unit: use start_joint_move")
+        end = check_transform(gripper2base, "gripper2base")
+        start = self._config(self._segment.progress(self.clock.now()))
+        delta = end[:3, 3] - start[:3, 3]
+        omega = rotvec_from_matrix(start[:3, :3].T @ end[:3, :3])
+        distance, angle = float(np.linalg.norm(delta)), float(np.linalg.norm(omega))
+        duration = max(distance / speed_m_s, angle / angular_speed_rad_s)
+        settle, robot = self.world.settle, self.world.robot
+        ring = np.zeros(6)
+        if distance > 0:
+            ring[:3] = delta / distance * settle.ring_amplitude_m * min(1.0, distance / RING_FULL_M)
+        if angle > 0:
+            # omega is in the start frame; the ringing rotates about the same axis in the flange frame.
+            ring[3:] = omega / angle * settle.ring_amplitude_rad * min(1.0, angle / RING_FULL_RAD)
+        rng = np.random.default_rng([self.seed, _MOVE_STREAM, self.moves])
+        error = np.concatenate([_draw(rng, robot.repeatability_m), _draw(rng, robot.repeatability_rad)])
+        return self._start(end, duration, ring, error)
+
+    def start_joint_move(self, joints, speed_rad_s: float) -> float:
+        """Pan-tilt unit: start a move to ``joints`` ``(pan, tilt)`` (rad) at ``speed_rad_s`` on the
+        joint that moves most; returns its duration (simulated s)."""
+        if self.kind != "ptu":
+            raise BadInputError("start_joint_move: this cell holds an arm: use start_move")
+        end = np.asarray(joints, dtype=float).reshape(2)
+        start = self._config(self._segment.progress(self.clock.now()))
+        delta = end - start
+        largest = float(np.abs(delta).max())
+        duration = largest / speed_rad_s
+        model, settle = self.world.pan_tilt, self.world.settle
+        ring = np.zeros(2)
+        if largest > 0:
+            ring = delta / float(np.linalg.norm(delta)) * settle.ring_amplitude_rad * min(1.0, largest / RING_FULL_RAD)
+        rng = np.random.default_rng([self.seed, _MOVE_STREAM, self.moves])
+        error = rng.normal(scale=model.repeatability_rad, size=2) if model.repeatability_rad > 0 else np.zeros(2)
+        return self._start(end, duration, ring, error)
+
+    def halt(self, at_s: float | None = None) -> None:
+        """Stop the flange where it is at ``at_s`` (default now); it rings from there."""
+        t = self._now(at_s)
+        if t < self._segment.end_s:
+            self._segment.halt_s = max(t, self._segment.t0_s)
+
+    # ------------------------------------------------------------------ the camera
+    def frame_index(self, t: float | None = None) -> int:
+        """Index of the latest frame exposed at or before ``t`` (frames at ``k / frame_rate_hz``)."""
+        return int(math.floor(self._now(t) * self.world.camera.frame_rate_hz + 1e-9))
+
+    def frame_time(self, index: int) -> float:
+        return index / self.world.camera.frame_rate_hz
+
+    def render(self, index: int) -> np.ndarray:
+        """Frame ``index``: ``(H, W)`` uint8, the target as seen at :meth:`frame_time`, with the world's
+        image noise seeded by ``(seed, index)``. A camera behind the target sees only the background."""
+        cam = self.world.camera
+        rng = np.random.default_rng([self.seed, _FRAME_STREAM, index])
+        target2cam = self.true_target2cam(self.frame_time(index))
+        try:
+            return render_view(
+                self.target, target2cam, cam.camera_matrix, np.array(cam.dist, dtype=float),
+                (cam.width, cam.height), supersample=cam.supersample, blur_sigma_px=cam.blur_sigma_px,
+                noise_sigma=cam.noise_sigma, exposure=cam.exposure, vignetting=cam.vignetting,
+                background=cam.background, rng=rng,
+            )
+        except BadInputError:
+            # The world was validated when loaded: the only refusal left is a view from behind the
+            # target or with the target behind the camera. The camera then sees the scene only.
+            image = np.full((cam.height, cam.width), cam.background * cam.exposure, dtype=np.float32)
+            image += rng.standard_normal(image.shape, dtype=np.float32) * np.float32(cam.noise_sigma)
+            return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+_worlds: dict = {}
+_cells: dict = {}
+
+
+def _world_key(world_path) -> str:
+    return "<default>" if world_path in (None, "") else str(Path(world_path).expanduser().resolve())
+
+
+def get_cell(world_path=None, setup: str | None = None, seed: int = 0, kind: str = "arm") -> SimulatedCell:
+    """The one cell for ``(world_path, setup, seed, kind)``, made on first use and then shared.
+
+    ``world_path=None`` is the shipped default world; ``setup=None`` is the world's own. Drivers
+    opened separately with the same values (``sim://?seed=3`` for the arm and the camera) get the
+    same cell, hence the same clock and the same truth. :func:`reset_cells` forgets them all.
+    """
+    key = _world_key(world_path)
+    world = _worlds.get(key)
+    if world is None:
+        world = load_world(None if key == "<default>" else world_path)
+        _worlds[key] = world
+    resolved = check_setup(setup or world.setup)
+    cell_key = (key, resolved, int(seed) if isinstance(seed, (int, np.integer)) else seed, kind)
+    cell = _cells.get(cell_key)
+    if cell is None:
+        cell = SimulatedCell(world, resolved, seed, kind)
+        _cells[cell_key] = cell
+    return cell
+
+
+def reset_cells() -> None:
+    """Forget every shared cell and loaded world (tests start from a fresh cell)."""
+    _cells.clear()
+    _worlds.clear()
+
+
+def _check_location(uri: DriverURI) -> None:
+    if uri.location not in ("", "/"):
+        raise BadInputError(
+            f"{uri.text}: sim:// takes no host or path (got {uri.location!r}): give a world file as ?world=PATH"
+        )
+
+
+_FAULT_PATTERN = re.compile(r"^\s*([a-z-]+)\s*@\s*(\d+)\s*$")
+
+
+def parse_fault(text: str | None) -> tuple[str, int] | None:
+    """``"protective-stop@3"`` -> ``("protective-stop", 3)``; None or ``""`` -> None."""
+    if text is None or text == "":
+        return None
+    match = _FAULT_PATTERN.match(str(text).lower())
+    if not match or match.group(1) not in FAULTS:
+        raise BadInputError(
+            f"fault {text!r} is not NAME@STATION with NAME one of {', '.join(FAULTS)} (e.g. protective-stop@3)"
+        )
+    return match.group(1), int(match.group(2))
+
+
+# ============================================================================================ devices
+class _SimulatedMotion(Arm):
+    """What the simulated arm and pan-tilt unit share: the cell, station counting, faults.
+
+    Stations are counted from 0 by moves started (:attr:`station` is the index of the next move).
+    ``fault=protective-stop@K`` / ``disconnect@K`` interrupt move ``K`` halfway: the flange stops
+    there and the next driver call raises :class:`~hecal.errors.DriverOperationError`; the fault
+    stays latched (moves refused, and after a disconnect reads too) until :meth:`clear_fault`.
+    ``fault=unreachable@K`` makes station ``K`` unreachable: :meth:`check_plan` reports it for plan
+    index ``K``, and :meth:`check_station` for the next move when that is move ``K``.
+    """
+
+    KIND = "arm"
+    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed": float, "fault": str,
+               "settle_delay": float}
+
+    def __init__(self, cell: SimulatedCell, *, fault: str | None = None, **arm_options):
+        arm_options.pop("clock", None)  # the cell's clock is the only one
+        super().__init__(clock=cell.clock, **arm_options)
+        self.cell = cell
+        self.fault = parse_fault(fault)
+        self.station = 0
+        self._pending: tuple[str, int, float] | None = None
+        self._latched: tuple[str, int] | None = None
+        self._plan_index = None
+
+    @classmethod
+    def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
+                 kind: str | None = None, speed: float | None = None, fault: str | None = None,
+                 settle_delay: float | None = None, **overrides):
+        """``sim://?world=PATH&setup=eye-to-hand&seed=3&kind=ptu&speed=0.2&fault=protective-stop@3&settle_delay=0.1``."""
+        _check_location(uri)
+        kind = kind or cls.KIND
+        if kind not in KINDS:
+            raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
+        parse_fault(fault)
+        cell = get_cell(world, setup, seed, kind)
+        device = SimulatedPanTilt if kind == "ptu" else SimulatedArm
+        if settle_delay is not None:
+            overrides["settle_delay_s"] = settle_delay
+        return device(cell, speed=speed, fault=fault, **overrides)
+
+    # ------------------------------------------------------------------ faults
+    def clear_fault(self) -> None:
+        """Clear a latched protective stop or disconnect (the pendant / reconnecting)."""
+        self._latched = None
+
+    def _message(self, name: str, station: int) -> str:
+        if name == "protective-stop":
+            return f"protective stop at station {station}: clear it on the pendant, then resume with --resume DIR"
+        return (f"connection to the controller lost at station {station}: check the network cable and the "
+                "controller, then resume with --resume DIR")
+
+    def _poll(self) -> None:
+        if self._pending is not None and self.clock.now() >= self._pending[2]:
+            name, station, at_s = self._pending
+            self._pending = None
+            self.cell.halt(at_s)
+            self._latched = (name, station)
+            raise DriverOperationError(self._message(name, station))
+        if self._latched is not None and self._latched[0] == "disconnect":
+            raise DriverOperationError(self._message(*self._latched))
+
+    def _refuse_if_latched(self) -> None:
+        self._poll()
+        if self._latched is not None:
+            name, station = self._latched
+            raise DriverOperationError(
+                f"the protective stop of station {station} is still active: clear it on the pendant, "
+                "then resume with --resume DIR"
+            )
+
+    def check_plan(self, stations) -> list[str]:
+        stations = list(stations)
+        self._plan_index = iter(range(len(stations)))
+        try:
+            return super().check_plan(stations)
+        finally:
+            self._plan_index = None
+
+    def _check_station(self, gripper2base: np.ndarray) -> str | None:
+        index = next(self._plan_index) if self._plan_index is not None else self.station
+        reason = self._station_problem(gripper2base)
+        if reason:
+            return reason
+        if self.fault is not None and self.fault == ("unreachable", index):
+            return f"station {index} is unreachable (injected fault unreachable@{index})"
+        return None
+
+    # ------------------------------------------------------------------ hooks
+    def _move(self, gripper2base: np.ndarray, speed_m_s: float, accel_m_s2: float) -> None:
+        self._refuse_if_latched()
+        station = self.station
+        self.station += 1
+        duration = self._start_move(gripper2base, speed_m_s)
+        if self.fault is not None and self.fault[1] == station and self.fault[0] != "unreachable":
+            self._pending = (self.fault[0], station, self.clock.now() + FAULT_AT_FRACTION * duration)
+
+    def _read_pose(self) -> np.ndarray:
+        self._poll()
+        return self.cell.reported_gripper2base()
+
+    def _is_moving(self) -> bool:
+        self._poll()
+        return self.cell.is_moving()
+
+    def _stop(self) -> None:
+        connected = self._latched is None or self._latched[0] != "disconnect"
+        self.cell.halt()  # the controller stops the arm whether or not it hears us
+        self._pending = None
+        if not connected:
+            raise DriverOperationError(self._message(*self._latched))
+
+    # ------------------------------------------------------------------ backend specifics
+    def _station_problem(self, gripper2base: np.ndarray) -> str | None:
+        raise NotImplementedError
+
+    def _start_move(self, gripper2base: np.ndarray, speed_m_s: float) -> float:
+        raise NotImplementedError
+
+
+class SimulatedArm(_SimulatedMotion):
+    """A simulated 6-DOF arm in a :class:`SimulatedCell` (``sim://``).
+
+    URI options (:attr:`OPTIONS`): ``world`` (path of a world file), ``setup``, ``seed``, ``kind``
+    (``ptu`` opens a :class:`SimulatedPanTilt` instead), ``speed`` (m/s; default the world's
+    ``robot.speed_m_s``; rotation at the arm's ``limits.max_angular_speed_rad_s``), ``fault``
+    (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay`` (s).
+
+    Stations are checked against the world's robot model (:func:`reach_problem`): reach from the
+    base origin, floor, workspace box, and how far the tool z axis may point up.
+    """
+
+    KIND = "arm"
+
+    def __init__(self, cell: SimulatedCell | None = None, *, speed: float | None = None, fault: str | None = None,
+                 **arm_options):
+        cell = cell if cell is not None else get_cell()
+        if cell.kind != "arm":
+            raise BadInputError("SimulatedArm needs a cell with kind='arm' (use SimulatedPanTilt for a pan-tilt unit)")
+        arm_options.setdefault("speed_m_s", speed if speed is not None else cell.world.robot.speed_m_s)
+        super().__init__(cell, fault=fault, **arm_options)
+
+    def _station_problem(self, gripper2base):
+        return reach_problem(self.cell.world.robot, gripper2base)
+
+    def _start_move(self, gripper2base, speed_m_s):
+        return self.cell.start_move(gripper2base, speed_m_s, self.limits.max_angular_speed_rad_s)
+
+
+class SimulatedPanTilt(_SimulatedMotion):
+    """A simulated pan-tilt unit (``sim://?kind=ptu``): an arm with two joints.
+
+    Its flange pose is ``gripper2base(pan, tilt)`` (:class:`PanTiltKinematics`); stations must lie on
+    that 2-DOF manifold (within :data:`PTU_MANIFOLD_TOLERANCE_M` / ``_RAD``) and within the joint
+    limits. ``speed`` is the joint speed (rad/s, default the world's ``pan_tilt.speed_rad_s``, at
+    most ``limits.max_angular_speed_rad_s``). Other options as :class:`SimulatedArm`.
+    """
+
+    KIND = "ptu"
+
+    def __init__(self, cell: SimulatedCell | None = None, *, speed: float | None = None, fault: str | None = None,
+                 **arm_options):
+        cell = cell if cell is not None else get_cell(kind="ptu")
+        if cell.kind != "ptu":
+            raise BadInputError("SimulatedPanTilt needs a cell with kind='ptu'")
+        super().__init__(cell, fault=fault, **arm_options)
+        self.joint_speed_rad_s = float(speed if speed is not None else cell.world.pan_tilt.speed_rad_s)
+        cap = self.limits.max_angular_speed_rad_s
+        if not math.isfinite(self.joint_speed_rad_s) or self.joint_speed_rad_s <= 0:
+            raise BadInputError(f"joint speed {self.joint_speed_rad_s!r} rad/s must be a positive number")
+        if self.joint_speed_rad_s > cap + 1e-12:
+            raise BadInputError(
+                f"joint speed {self.joint_speed_rad_s:g} rad/s is above the cap {cap:g} rad/s: lower it or raise "
+                "the cap knowingly"
+            )
+        self.kinematics = cell.kinematics
+
+    def pan_tilt_pose(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
+        """The station ``gripper2base`` ``(4, 4)`` of joint angles ``(pan, tilt)`` (rad)."""
+        return self.kinematics.gripper2base(pan_rad, tilt_rad)
+
+    def joints_of(self, gripper2base) -> np.ndarray:
+        """Joint angles ``(2,)`` (rad) of a station on the manifold (see :meth:`check_station`)."""
+        return self.kinematics.joints(check_transform(gripper2base, "station"))[0]
+
+    def _station_problem(self, gripper2base):
+        joints, rotation, translation = self.kinematics.joints(gripper2base)
+        if rotation > PTU_MANIFOLD_TOLERANCE_RAD or translation > PTU_MANIFOLD_TOLERANCE_M:
+            return (f"not a pose of the pan-tilt unit: the nearest one (pan {math.degrees(joints[0]):.1f} deg, "
+                    f"tilt {math.degrees(joints[1]):.1f} deg) is {translation * 1e3:.2f} mm and "
+                    f"{rotation * 1e3:.2f} mrad away: make stations with pan_tilt_pose(pan, tilt)")
+        return self.kinematics.limit_problem(joints)
+
+    def _start_move(self, gripper2base, speed_m_s):
+        return self.cell.start_joint_move(self.kinematics.joints(gripper2base)[0], self.joint_speed_rad_s)
+
+
+def pan_tilt_pose(pan_rad: float, tilt_rad: float, model: PanTiltModel | None = None) -> np.ndarray:
+    """``gripper2base`` ``(4, 4)`` of a pan-tilt unit at ``(pan, tilt)`` (rad); default: the
+    shipped world's unit."""
+    return PanTiltKinematics(model or load_world().pan_tilt).gripper2base(pan_rad, tilt_rad)
+
+
+class SimulatedCamera(Camera):
+    """The camera of a :class:`SimulatedCell` (``sim://``).
+
+    URI options: ``world``, ``setup``, ``seed``, ``kind`` (the same values as the arm's give the
+    same cell). Frames are exposed at ``k / camera.frame_rate_hz`` of simulated time; :meth:`grab`
+    returns the latest one (rendered once, then kept), whose noise is seeded by ``(seed, k)``, so a
+    frame is the same bytes for the same seed and index.
+    """
+
+    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str}
+
+    def __init__(self, cell: SimulatedCell | None = None, **camera_options):
+        cell = cell if cell is not None else get_cell()
+        camera_options.pop("clock", None)
+        super().__init__(clock=cell.clock, **camera_options)
+        self.cell = cell
+        self.frames_rendered = 0
+        self._last: tuple[int, Frame] | None = None
+
+    @classmethod
+    def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
+                 kind: str = "arm", **overrides):
+        _check_location(uri)
+        if kind not in KINDS:
+            raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
+        return cls(get_cell(world, setup, seed, kind), **overrides)
+
+    def _intrinsics(self) -> CameraIntrinsics:
+        return self.cell.intrinsics
+
+    def _grab(self) -> Frame:
+        index = self.cell.frame_index()
+        if self._last is None or self._last[0] != index:
+            image = self.cell.render(index)
+            self.frames_rendered += 1
+            self._last = (index, Frame(image, self.cell.frame_time(index)))
+        index, frame = self._last
+        return Frame(frame.image.copy(), frame.timestamp_s)
