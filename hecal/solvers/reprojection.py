@@ -49,7 +49,8 @@ class PixelRefinement:
 
 
 def _oplus(a2b, delta):
-    return make_transform(a2b[:3, :3] @ matrix_from_rotvec(delta[:3]), a2b[:3, 3] + delta[3:])
+    """``R Exp(delta[:3])``, ``t + delta[3:]`` for one ``(4, 4)`` or a stack ``(N, 4, 4)`` with ``(N, 6)``."""
+    return make_transform(a2b[..., :3, :3] @ matrix_from_rotvec(delta[..., :3]), a2b[..., :3, 3] + delta[..., 3:])
 
 
 def predicted_target2cam(gripper2base, x, y, setup) -> np.ndarray:
@@ -99,7 +100,7 @@ def refine_on_pixels(
     def unpack(p):
         x, y = _oplus(x0, p[:6]), _oplus(y0, p[6:12])
         deltas = p[12:].reshape(n, 6) if correct_robot else np.zeros((n, 6))
-        g = np.stack([_oplus(gripper2base[i], deltas[i]) for i in range(n)]) if correct_robot else gripper2base
+        g = _oplus(gripper2base, deltas) if correct_robot else gripper2base
         return x, y, g, deltas
 
     def residuals(p):
@@ -122,7 +123,7 @@ def refine_on_pixels(
             row = int(offsets[-1]) + 6 * i
             sparsity[row:row + 6, 12 + 6 * i:18 + 6 * i] = 1
     fit = least_squares(residuals, np.zeros(n_params), jac_sparsity=sparsity, method="trf",
-                        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+                        x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
     x, y, g, deltas = unpack(fit.x)
     after = frame_rms(obj, img, predicted_target2cam(g, x, y, setup), k, d)
     jac = fit.jac.toarray() if hasattr(fit.jac, "toarray") else fit.jac
