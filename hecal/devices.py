@@ -313,6 +313,11 @@ def _backend_class(uri: DriverURI, backends: dict, kind: str):
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
+        if exc.name == module_name:
+            raise DriverNotAvailableError(
+                f"the {uri.scheme}:// {kind} driver is not part of this hecal yet: use sim:// (dry-run), or solve "
+                "recorded stations with hecal solve"
+            ) from None
         extra = EXTRAS.get(module_name)
         hint = f": pip install 'hecal[{extra}]'" if extra else ""
         raise DriverNotAvailableError(f"the {uri.scheme}:// {kind} driver needs {exc.name or exc}{hint}") from None
