@@ -92,10 +92,15 @@ class TargetDetector:
         if target.is_aruco:
             params = cv2.aruco.DetectorParameters()
             params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-            # Contours shorter than 5 % of the frame's larger side (markers under ~1/80 of it)
-            # cannot be decoded reliably anyway; skipping them saves a third of the search.
-            params.minMarkerPerimeterRate = 0.05
+            # The frame itself: OpenCV's minimum perimeter (3 % of the larger side), so a 24 px
+            # marker (1/80 of a 1920 px frame), which decodes, is not thrown away.
             self._aruco = cv2.aruco.ArucoDetector(target.aruco_dictionary, params)
+            # The downscaled copy: contours under 5 % of its side (12 px markers there) are left
+            # to the full-frame search that small markers trigger.
+            small = cv2.aruco.DetectorParameters()
+            small.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+            small.minMarkerPerimeterRate = 0.05
+            self._aruco_small = cv2.aruco.ArucoDetector(target.aruco_dictionary, small)
         if target.type == "charuco":
             self._charuco = cv2.aruco.CharucoDetector(target.board)
 
@@ -137,7 +142,7 @@ class TargetDetector:
         if grey.shape[1] > self.marker_search_width * 1.25:
             scale = self.marker_search_width / grey.shape[1]
             small = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            corners, ids, _ = self._aruco.detectMarkers(small)
+            corners, ids, _ = self._aruco_small.detectMarkers(small)
             found = 0 if ids is None else len(ids)
             side = np.median([np.linalg.norm(c[0, 0] - c[0, 1]) for c in corners]) if found else 0.0
             if found < self._board_markers and side < SMALL_MARKER_PX:
