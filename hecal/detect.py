@@ -7,7 +7,12 @@ point in the target frame (m). ChArUco boards and marker grids may be seen parti
 
 Speed: on large frames ArUco markers are searched on a downscaled copy (their corners are then
 refined at full resolution); ChArUco corners are interpolated from the markers and refined with
-``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame.
+``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame. The copy is
+reduced by a whole factor where one fits (``INTER_AREA``'s block-average fast path, ~30x faster than
+a fractional ``INTER_AREA``: 0.07 against 2.2 ms at 1920 x 1080). Each search first thresholds at
+one adaptive-threshold window (13 px) and keeps that if it finds every marker of the board; else it
+runs OpenCV's three-window search (3, 13, 23 px) as before. A whole board in view costs one
+threshold pass instead of three; a partial one pays the quick pass on top (~1 ms at 1000 px).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from hecal.targets import TargetSpec
 MARKER_SEARCH_WIDTH = 1000
 #: Markers found downscaled with a side under this (px) may mean smaller ones were lost.
 SMALL_MARKER_PX = 28.0
+#: The one adaptive-threshold window (px) of the quick first search (OpenCV's middle one).
+QUICK_WINDOW_PX = 13
 
 
 @dataclass
@@ -90,17 +97,13 @@ class TargetDetector:
         self.target = target
         self.marker_search_width = marker_search_width
         if target.is_aruco:
-            params = cv2.aruco.DetectorParameters()
-            params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-            # The frame itself: OpenCV's minimum perimeter (3 % of the larger side), so a 24 px
-            # marker (1/80 of a 1920 px frame), which decodes, is not thrown away.
-            self._aruco = cv2.aruco.ArucoDetector(target.aruco_dictionary, params)
-            # The downscaled copy: contours under 5 % of its side (12 px markers there) are left
+            # (quick, full) searches of the frame itself, with OpenCV's minimum marker perimeter
+            # (3 % of the larger side: 14 px markers at 1920 px, which decode), and of the
+            # downscaled copy, where contours under 5 % of its side (12 px markers there) are left
             # to the full-frame search that small markers trigger.
-            small = cv2.aruco.DetectorParameters()
-            small.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-            small.minMarkerPerimeterRate = 0.05
-            self._aruco_small = cv2.aruco.ArucoDetector(target.aruco_dictionary, small)
+            self._aruco = (_aruco_detector(target, 0.03, quick=True), _aruco_detector(target, 0.03))
+            self._aruco_small = (_aruco_detector(target, 0.05, quick=True), _aruco_detector(target, 0.05))
+            self._board_ids = frozenset(int(i) for i in np.asarray(target.board.getIds()).ravel())
         if target.type == "charuco":
             self._charuco = cv2.aruco.CharucoDetector(target.board)
 
@@ -138,17 +141,15 @@ class TargetDetector:
         has and the ones it found are small there (so others may have been lost to the scale),
         the full frame is searched. Corners are refined with ``cornerSubPix`` on the full frame.
         """
-        scale = 1.0
-        if grey.shape[1] > self.marker_search_width * 1.25:
-            scale = self.marker_search_width / grey.shape[1]
-            small = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            corners, ids, _ = self._aruco_small.detectMarkers(small)
+        small, scale = self._search_copy(grey)
+        if scale != 1.0:
+            corners, ids = self._search(small, self._aruco_small)
             found = 0 if ids is None else len(ids)
             side = np.median([np.linalg.norm(c[0, 0] - c[0, 1]) for c in corners]) if found else 0.0
             if found < self._board_markers and side < SMALL_MARKER_PX:
                 scale = 1.0
         if scale == 1.0:
-            corners, ids, _ = self._aruco.detectMarkers(grey)
+            corners, ids = self._search(grey, self._aruco)
         if ids is None or len(ids) == 0:
             return [], None
         stacked = np.concatenate(corners, axis=1).reshape(-1, 1, 2).astype(np.float32)
@@ -160,9 +161,43 @@ class TargetDetector:
         cv2.cornerSubPix(grey, stacked, (window, window), (-1, -1), criteria)
         return tuple(stacked.reshape(-1, 1, 4, 2)), ids
 
+    def _search(self, image, detectors):
+        """``(corners, ids)`` of ``detectMarkers``: the quick one-window search, kept when it finds
+        every marker of the board, else OpenCV's three-window search."""
+        quick, full = detectors
+        corners, ids, _ = quick.detectMarkers(image)
+        if ids is not None and self._board_ids.issubset(ids.ravel().tolist()):
+            return corners, ids
+        corners, ids, _ = full.detectMarkers(image)
+        return corners, ids
+
+    def _search_copy(self, grey) -> tuple[np.ndarray, float]:
+        """The frame reduced for the marker search, and its scale (1.0: the frame itself).
+
+        Frames up to 1.25 x ``marker_search_width`` are searched as they are. Wider ones are first
+        reduced by the whole factor ``k = int(width / (0.95 marker_search_width))`` if ``k >= 2``
+        (cropped to a multiple of ``k``, each small pixel the mean of a k x k block), then, if still
+        wider than 1.25 x ``marker_search_width``, area-resampled to it. Either way the centre of
+        small pixel ``j`` is at full pixel ``(j + 0.5) / scale - 0.5``.
+        """
+        width = grey.shape[1]
+        if width <= self.marker_search_width * 1.25:
+            return grey, 1.0
+        small, scale = grey, 1.0
+        k = int(width / (0.95 * self.marker_search_width))
+        if k >= 2:
+            h, w = grey.shape[0] // k, width // k
+            small = cv2.resize(grey[: h * k, : w * k], (w, h), interpolation=cv2.INTER_AREA)
+            scale = 1.0 / k
+        if small.shape[1] > self.marker_search_width * 1.25:
+            fraction = self.marker_search_width / small.shape[1]
+            small = cv2.resize(small, None, fx=fraction, fy=fraction, interpolation=cv2.INTER_AREA)
+            scale *= fraction
+        return small, scale
+
     @property
     def _board_markers(self) -> int:
-        return len(np.asarray(self.target.board.getIds()).ravel())
+        return len(self._board_ids)
 
     def _detect_charuco(self, grey):
         corners, marker_ids = self._markers(grey)
@@ -237,6 +272,17 @@ class TargetDetector:
         if not found:
             return np.zeros(0, int), np.zeros((0, 2)), 0
         return np.arange(len(centres)), centres.reshape(-1, 2).astype(float), 0
+
+
+def _aruco_detector(target: TargetSpec, min_perimeter_rate: float, quick: bool = False):
+    """An ``ArucoDetector`` without corner refinement (hecal refines at full resolution); ``quick``
+    thresholds at the one window :data:`QUICK_WINDOW_PX` instead of OpenCV's 3, 13 and 23 px."""
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+    params.minMarkerPerimeterRate = min_perimeter_rate
+    if quick:
+        params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = QUICK_WINDOW_PX
+    return cv2.aruco.ArucoDetector(target.aruco_dictionary, params)
 
 
 def detect_target(frame, target: TargetSpec) -> Detection:
