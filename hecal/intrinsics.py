@@ -67,6 +67,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import read_text_file
 
 FORMATS = ("opencv", "ros", "depthai", "industrial-calibration")
 
@@ -525,15 +526,7 @@ def detect_format(path, text: str | None = None) -> str:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise BadInputFileError(f"{path} is not a UTF-8 text file: give an intrinsics file") from None
-    except OSError as exc:
-        raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
-    if not text.strip():
-        raise BadInputFileError(f"{path} is empty: save the camera calibration into it first")
-    return text
+    return read_text_file(path, "an intrinsics file", "save the camera calibration into it first")
 
 
 def _parse_yaml(path: Path, text: str):

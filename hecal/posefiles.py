@@ -59,6 +59,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import read_text_file
 from hecal.se3 import (
     check_transform,
     check_transforms,
@@ -192,15 +193,7 @@ def detect_format(path) -> str:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise BadInputFileError(f"{path} is not a UTF-8 text file: give a pose file") from None
-    except OSError as exc:
-        raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
-    if not text.strip():
-        raise BadInputFileError(f"{path} is empty: record some stations into it first")
-    return text
+    return read_text_file(path, "a pose file", "record some stations into it first")
 
 
 def _checked(matrix, name: str, station, where: str) -> np.ndarray:

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import re
 import socket
@@ -45,6 +44,7 @@ import yaml
 
 import hecal
 from hecal.errors import BadInputError, BadInputFileError, HecalError
+from hecal.fileio import jsonable as _jsonable
 from hecal.posefiles import PosePairs
 from hecal.se3 import check_transform, pose_vector_from_transform
 
@@ -91,28 +91,12 @@ def is_session(directory) -> bool:
 
 
 def jsonable(value):
-    """``value`` with numpy arrays and scalars, tuples and paths turned into plain JSON types.
-
-    Non-finite floats become ``None`` (JSON has no NaN). Dict keys become strings.
-    """
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, PurePath):
-        return value.as_posix()
-    if value is None or isinstance(value, str):
-        return value
-    raise BadInputError(f"cannot store a {type(value).__name__} in a session: give numbers, strings, lists or dicts")
+    """``value`` as plain JSON types for a session (see :func:`hecal.fileio.jsonable`); anything
+    that is not a number, string, list or dict is an error."""
+    try:
+        return _jsonable(value, strict=True)
+    except BadInputError as exc:
+        raise BadInputError(f"{exc} (in a session)") from None
 
 
 def _dumps(value) -> str:

@@ -2,16 +2,15 @@
 
 import functools
 import json
-import math
 from pathlib import Path
 
-import numpy as np
 import typer
 import yaml
 from rich.console import Console
 from rich.text import Text
 
 from hecal.errors import BadInputFileError, HecalError
+from hecal.fileio import jsonable
 
 
 def stdout_console() -> Console:
@@ -47,23 +46,6 @@ def handle_errors(command):
             raise typer.Exit(error.exit_code) from None
 
     return wrapper
-
-
-def jsonable(value):
-    """Plain JSON types from numpy scalars / arrays / tuples; NaN and inf become ``None``."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def dumps_json(data: dict) -> str:

@@ -1,0 +1,52 @@
+"""Small pieces every file-handling module shares: reading a text file, plain-JSON values."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path, PurePath
+
+import numpy as np
+
+from hecal.errors import BadInputError, BadInputFileError
+
+
+def read_text_file(path: Path, kind: str, empty_hint: str) -> str:
+    """The text of ``path`` (UTF-8, BOM allowed), or a one-line error naming it.
+
+    ``kind`` says what the file should be ("a pose file"); ``empty_hint`` what to do when it is empty.
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise BadInputFileError(f"{path} is not a UTF-8 text file: give {kind}") from None
+    except OSError as exc:
+        raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    if not text.strip():
+        raise BadInputFileError(f"{path} is empty: {empty_hint}")
+    return text
+
+
+def jsonable(value, strict: bool = False):
+    """``value`` with numpy arrays and scalars, tuples and paths turned into plain JSON types.
+
+    Non-finite floats become ``None`` (JSON has no NaN); dict keys become strings. With
+    ``strict``, anything else that is not a string or None is an error instead of passed through.
+    """
+    if isinstance(value, dict):
+        return {str(k): jsonable(v, strict) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v, strict) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist(), strict)
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, PurePath):
+        return value.as_posix()
+    if strict and not (value is None or isinstance(value, str)):
+        raise BadInputError(f"cannot store a {type(value).__name__}: give numbers, strings, lists or dicts")
+    return value
