@@ -5,6 +5,15 @@
 (px, in the distorted image as the camera delivers it) of every feature found, its id and its
 point in the target frame (m). ChArUco boards and marker grids may be seen partially.
 
+Patterns that look the same turned (a circle grid, 180 deg; a chessboard whose square counts are
+both odd or both even; and 90 deg for the square ones) cannot say which of their corners is the
+printed top-left one. Of the numberings they allow, hecal takes the one whose x axis points most
+to the right of the image, so ``target2cam`` is that of the target as printed (origin top-left,
+the information block below) whenever the camera's roll to the print is within 90 deg (45 deg
+for the square ones). Asymmetric circle grids need an odd number of rows (OpenCV's 4 x 11): with
+an even number, ``cv2.findCirclesGrid`` numbers about half the views' rows in swapped pairs (a
+mirrored grid, whose pose fails the RMS check).
+
 Speed: on large frames ArUco markers are searched on a downscaled copy (their corners are then
 refined at full resolution); ChArUco corners are interpolated from the markers and refined with
 ``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame. The copy is
@@ -106,6 +115,7 @@ class TargetDetector:
             self._board_ids = frozenset(int(i) for i in np.asarray(target.board.getIds()).ravel())
         if target.type == "charuco":
             self._charuco = cv2.aruco.CharucoDetector(target.board)
+        self._turns = _symmetric_turns(target)
 
     def __call__(self, frame) -> Detection:
         return self.detect(frame)
@@ -238,7 +248,7 @@ class TargetDetector:
         points = corners.reshape(-1, 2).astype(float)
         if self._starts_on_white(grey, points, size[0]):
             points = points[::-1]  # the same grid numbered from the opposite corner
-        return np.arange(len(points)), points, 0
+        return self._upright_ids(points), points, 0
 
     @staticmethod
     def _starts_on_white(grey, points, per_row: int) -> bool:
@@ -247,7 +257,7 @@ class TargetDetector:
         Compares the grey level at the centre of that square with the one beside it along the
         row, which has the other colour. On boards whose two outer corner squares share a colour
         (both square counts odd, or both even) the order stays OpenCV's: such a board looks the
-        same turned 180 degrees.
+        same turned 180 degrees (see :meth:`_upright_ids`).
         """
         p0, along, across = points[0], points[1] - points[0], points[per_row] - points[0]
         outer = p0 - 0.5 * along - 0.5 * across
@@ -271,7 +281,42 @@ class TargetDetector:
             found, centres = cv2.findCirclesGrid(grey, size, flags=flags)
         if not found:
             return np.zeros(0, int), np.zeros((0, 2)), 0
-        return np.arange(len(centres)), centres.reshape(-1, 2).astype(float), 0
+        points = centres.reshape(-1, 2).astype(float)
+        return self._upright_ids(points), points, 0
+
+    def _upright_ids(self, points) -> np.ndarray:
+        """Feature ids of ``points`` ``(K, 2)`` in OpenCV's grid order: OpenCV's own, or, for a
+        pattern that looks the same turned, the turn whose target x axis (an affine fit of the
+        image points to the object points) points most along the image's +u."""
+        ids = np.arange(len(points))
+        if not self._turns:
+            return ids
+
+        def rightward(candidate):
+            xy1 = np.c_[self.target.object_points[candidate, :2], np.ones(len(candidate))]
+            x_axis = np.linalg.lstsq(xy1, points, rcond=None)[0][0]
+            return x_axis[0] / max(np.hypot(*x_axis), 1e-12)
+
+        return max([ids, *self._turns], key=rightward)
+
+
+def _symmetric_turns(target: TargetSpec) -> list[np.ndarray]:
+    """The turns (90, 270 and 180 deg) under which a classic pattern looks the same, as feature
+    numberings: ``turn[k]`` is the id of the feature the turned pattern has where feature ``k`` is.
+
+    A circle grid is the same turned 180 deg, and 90 deg when square; a chessboard of ``c x r``
+    squares 180 deg when ``c + r`` is even (its corner squares share a colour), 90 deg when square
+    and odd. (An asymmetric grid with an odd number of rows is not; see the module docstring.)
+    """
+    c, r = target.columns, target.rows
+    if target.type == "chessboard":
+        grid, half, quarter = np.arange((c - 1) * (r - 1)).reshape(r - 1, c - 1), (c + r) % 2 == 0, c == r and c % 2
+    elif target.type == "circles":
+        grid, half, quarter = np.arange(c * r).reshape(r, c), True, c == r
+    else:
+        return []
+    turns = [np.rot90(grid, 1).ravel(), np.rot90(grid, 3).ravel()] if quarter else []
+    return turns + ([grid[::-1, ::-1].ravel()] if half else [])
 
 
 def _aruco_detector(target: TargetSpec, min_perimeter_rate: float, quick: bool = False):
