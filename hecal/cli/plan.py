@@ -1,0 +1,306 @@
+"""``hecal plan``: plan stations, check a plan, show it, export it for the robot.
+
+* ``hecal plan [--stations N] [--distance M] [--setup ...] [--device arm|pan-tilt] [--cell WORLD] -o PLAN.yaml``
+  plans stations for a cell (default: the simulated dry-run world, ``hecal.fakes.cell.load_world()``)
+  and prints the predicted accuracy;
+* ``hecal plan check PLAN.yaml``: schema, reach, visibility, motion analysis, one line per problem;
+* ``hecal plan show PLAN.yaml``: a table of the stations and a PNG of them around the target;
+* ``hecal plan export PLAN.yaml --format csv|json|urscript``.
+
+:func:`run_plan`, :func:`run_check`, :func:`run_export` are the plain functions behind them.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from hecal.cli._app import Setup, SetupOption, app
+from hecal.cli._output import handle_errors, print_warning, stdout_console
+from hecal.errors import BadInputError, BadInputFileError
+from hecal.motions import EYE_IN_HAND
+from hecal.planning import (
+    PAN_TILT,
+    Plan,
+    check_plan,
+    export_plan,
+    load_plan,
+    make_plan,
+    plan_figure,
+    save_plan,
+)
+from hecal.se3 import pose_vector_from_transform
+
+
+class Device(str, Enum):
+    arm = "arm"
+    pan_tilt = "pan-tilt"
+
+
+class ExportFormat(str, Enum):
+    csv = "csv"
+    json = "json"
+    urscript = "urscript"
+
+
+plan_app = typer.Typer(
+    help="Plan stations (hecal plan -o PLAN.yaml), check, show and export a plan.",
+    invoke_without_command=True,
+    no_args_is_help=False,
+)
+app.add_typer(plan_app, name="plan")
+
+
+def _world(cell):
+    from hecal.fakes.cell import load_world
+
+    return load_world(None if cell is None else cell)
+
+
+def run_plan(
+    output,
+    stations: int = 12,
+    distance_m: float = 0.4,
+    setup: str = EYE_IN_HAND,
+    device: str = "arm",
+    cell=None,
+    min_distance_m: float | None = None,
+    max_distance_m: float | None = None,
+    max_view_angle_deg: float | None = None,
+    min_view_angle_deg: float | None = None,
+    margin_px: float = 20.0,
+    trials: int = 100,
+    seed: int = 0,
+) -> Plan:
+    """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
+    write them to ``output`` and return the plan (see :mod:`hecal.planner`)."""
+    from hecal.fakes.cell import PTU_MOUNT
+    from hecal.planner import Constraints, PanTiltGeometry, PlanRequest
+
+    if not math.isfinite(distance_m) or distance_m <= 0:
+        raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
+    world = _world(cell)
+    kind = "ptu" if device == PAN_TILT else "arm"
+    x, y = world.geometry(setup, kind)
+    overrides = {
+        "margin_px": margin_px,
+        "min_distance_m": min_distance_m if min_distance_m is not None else min(0.25, 0.75 * distance_m),
+        "max_distance_m": max_distance_m if max_distance_m is not None else max(0.8, 1.5 * distance_m),
+    }
+    if kind == "ptu":  # the views are fixed by the unit's mounting: only the limits the user gives
+        overrides["min_view_angle_rad"] = math.radians(min_view_angle_deg or 0.0)
+        overrides["max_view_angle_rad"] = math.radians(max_view_angle_deg or 75.0)
+        overrides["min_separation_rad"] = math.radians(3.0)  # two joints: a small patch of views
+        constraints = Constraints.for_pan_tilt(world.pan_tilt, **overrides)
+        geometry = PanTiltGeometry.from_model(world.pan_tilt, PTU_MOUNT)
+    else:
+        if max_view_angle_deg is not None:
+            overrides["max_view_angle_rad"] = math.radians(max_view_angle_deg)
+        if min_view_angle_deg is not None:
+            overrides["min_view_angle_rad"] = math.radians(min_view_angle_deg)
+        constraints = Constraints.for_robot(world.robot, **overrides)
+        geometry = None
+    request = PlanRequest(
+        stations,
+        setup,
+        x,
+        y,
+        world.target,
+        world.intrinsics(),
+        constraints=constraints,
+        distance_m=distance_m,
+        device=device,
+        pan_tilt=geometry,
+    )
+    plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world")
+    save_plan(output, plan)
+    return plan
+
+
+def run_check(path, cell=None):
+    """:func:`hecal.planning.check_plan` against the cell ``cell`` (default: the dry-run world)."""
+    return check_plan(path, _world(cell))
+
+
+def run_export(
+    path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0
+) -> str:
+    """The plan in ``fmt``; written to ``output`` when given."""
+    text = export_plan(load_plan(path), fmt, speed_m_s, accel_m_s2, pause_s)
+    if output is not None:
+        try:
+            Path(output).write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise BadInputFileError(f"{output}: cannot write it ({exc.strerror or exc})") from None
+    return text
+
+
+def _print_prediction(console, plan: Plan) -> None:
+    p = plan.predicted or {}
+    if "bound_rotation_rad" in p:
+        console.print(
+            f"predicted accuracy of {plan.made_for.get('frames', ['X'])[0]} (Cramer-Rao bound of the noise model): "
+            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm "
+            f"(starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
+            f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)"
+        )
+    mc = p.get("monte_carlo")
+    if mc:
+        console.print(
+            f"Monte Carlo ({mc['trials']} noisy solves, method {mc['method']}): RMS "
+            f"{mc['rms_rotation_rad'] * 1e3:.3f} mrad, {mc['rms_translation_m'] * 1e3:.3f} mm"
+            + (f" ({mc['failed']} failed)" if mc["failed"] else "")
+        )
+    if "verdict" in p:
+        console.print(f"motion analysis: {p['message']}")
+    for line in p.get("cannot_determine", []):
+        print_warning(line, console, label="two joints")
+    if plan.travel:
+        t = plan.travel
+        console.print(
+            f"travel: {t['time_s']:.1f} s ({t['translation_m']:.2f} m, {math.degrees(t['rotation_rad']):.0f} deg)"
+            + (f", {t['unordered_time_s']:.1f} s before ordering" if "unordered_time_s" in t else "")
+        )
+
+
+@plan_app.callback()
+@handle_errors
+def plan_command(
+    ctx: typer.Context,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Plan YAML to write.", show_default=False)
+    ] = None,
+    stations: Annotated[int, typer.Option("--stations", "-n", help="Number of stations.")] = 12,
+    distance: Annotated[float, typer.Option("--distance", help="Camera-target distance to start from (m).")] = 0.4,
+    setup: SetupOption = Setup.eye_in_hand,
+    device: Annotated[Device, typer.Option("--device", help="arm (6 joints) or pan-tilt (2 joints).")] = Device.arm,
+    cell: Annotated[
+        Path | None,
+        typer.Option(
+            "--cell", help="World file of the cell (default: the simulated dry-run world).", show_default=False
+        ),
+    ] = None,
+    min_distance: Annotated[
+        float | None, typer.Option("--min-distance", help="Closest camera-target distance (m).", show_default=False)
+    ] = None,
+    max_distance: Annotated[
+        float | None, typer.Option("--max-distance", help="Farthest camera-target distance (m).", show_default=False)
+    ] = None,
+    max_view_angle: Annotated[
+        float | None,
+        typer.Option("--max-view-angle", help="Largest view angle (deg; arm default 45).", show_default=False),
+    ] = None,
+    margin: Annotated[float, typer.Option("--margin", help="Target corners this far inside the image (px).")] = 20.0,
+    trials: Annotated[int, typer.Option("--trials", help="Monte Carlo solves of the prediction (0: none).")] = 100,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo.")] = 0,
+) -> None:
+    """Plan stations for a cell and predict the accuracy before anything moves."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if output is None:
+        raise BadInputError("give -o PLAN.yaml (the plan file to write), or a command: check, show, export")
+    plan = run_plan(
+        output,
+        stations,
+        distance,
+        setup.value,
+        device.value,
+        cell,
+        min_distance,
+        max_distance,
+        max_view_angle,
+        None,
+        margin,
+        trials,
+        seed,
+    )
+    console = stdout_console()
+    console.print(f"wrote {len(plan)} stations ({plan.setup}, {plan.device}) to {output}")
+    _print_prediction(console, plan)
+    console.print(f"check it: hecal plan check {output}; show it: hecal plan show {output}")
+
+
+@plan_app.command("check")
+@handle_errors
+def check_command(
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    cell: Annotated[
+        Path | None,
+        typer.Option("--cell", help="World file of the cell (default: the dry-run world).", show_default=False),
+    ] = None,
+) -> None:
+    """Check a plan: schema, reach, the target in view, the motions; one line per problem."""
+    report = run_check(plan, cell)
+    console = stdout_console()
+    for line in report.problems:
+        console.print(line, markup=False)
+    if report.problems:
+        console.print(f"{plan}: {len(report.problems)} problem(s)", markup=False)
+        raise typer.Exit(2)
+    console.print(f"{plan}: OK ({'; '.join(report.notes)})", markup=False)
+
+
+@plan_app.command("show")
+@handle_errors
+def show_command(
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    png: Annotated[
+        Path | None,
+        typer.Option("--png", help="Picture to write (default: PLAN.png beside the plan).", show_default=False),
+    ] = None,
+) -> None:
+    """Print the stations as a table and draw them around the target (PNG)."""
+    loaded = load_plan(plan)
+    console = stdout_console()
+    table = Table(
+        title=f"{plan}: {len(loaded)} stations ({loaded.setup}, {loaded.device}), flange pose in the base",
+        title_justify="left",
+    )
+    columns = ["station", "name", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"]
+    views = np.all(np.isfinite(loaded.cam2target))
+    if views:
+        columns += ["distance (mm)", "view angle (deg)"]
+    if loaded.joints_rad is not None:
+        columns += ["joints (deg)"]
+    for column in columns:
+        table.add_column(column, justify="right")
+    from hecal.planner import view_geometry
+
+    distance, angle = view_geometry(loaded.cam2target) if views else (None, None)
+    for k, (name, v) in enumerate(zip(loaded.station_names, pose_vector_from_transform(loaded.gripper2base))):
+        row = [str(k), str(name), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:])]
+        if views:
+            row += [f"{distance[k] * 1e3:.0f}", f"{np.degrees(angle[k]):.1f}"]
+        if loaded.joints_rad is not None:
+            row += [", ".join(f"{np.degrees(j):.1f}" for j in loaded.joints_rad[k])]
+        table.add_row(*row)
+    console.print(table)
+    _print_prediction(console, loaded)
+    picture = plan_figure(loaded, png or Path(plan).with_suffix(".png"))
+    console.print(f"picture written to {picture}")
+
+
+@plan_app.command("export")
+@handle_errors
+def export_command(
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="csv, json or urscript.")] = ExportFormat.csv,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="File to write (default: stdout).", show_default=False)
+    ] = None,
+    speed: Annotated[float, typer.Option("--speed", help="URScript movel speed (m/s, capped).")] = 0.1,
+    accel: Annotated[float, typer.Option("--accel", help="URScript movel acceleration (m/s^2, capped).")] = 0.3,
+    pause: Annotated[float, typer.Option("--pause", help="URScript pause at each station (s).")] = 1.0,
+) -> None:
+    """Export a plan: CSV of UR pose vectors, JSON, or a URScript program."""
+    text = run_export(plan, fmt.value, output, speed, accel, pause)
+    if output is None:
+        typer.echo(text, nl=False)
+    else:
+        stdout_console().print(f"wrote {fmt.value} to {output}", markup=False)

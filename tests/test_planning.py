@@ -1,0 +1,377 @@
+"""The station planner: constraints kept, the bound improved, plan files, checks, exports, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+import time
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from hecal.cli import app
+from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
+from hecal.fakes import cell as sim
+from hecal.fakes.cell import PTU_MOUNT, PanTiltKinematics, load_world, reach_problem
+from hecal.noise import TSAI_LENZ_NOISE
+from hecal.planner import (
+    Constraints,
+    PanTiltGeometry,
+    PlannerNoise,
+    PlanRequest,
+    move_costs,
+    order_stations,
+    path_cost,
+    plan_stations,
+    predicted_covariance,
+)
+from hecal.planning import (
+    Plan,
+    check_plan,
+    default_plan,
+    export_plan,
+    load_plan,
+    make_plan,
+    read_csv_export,
+    save_plan,
+    target_in_view,
+)
+from hecal.se3 import invert, pose_vector_from_transform, rotation_angle, transform_from_pose_vector
+from hecal.solvers.ml import cramer_rao_bound
+
+ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
+WORLD = load_world()
+
+
+@pytest.fixture(autouse=True)
+def fresh_cells():
+    sim.reset_cells()
+    yield
+    sim.reset_cells()
+
+
+def _arm_request(n=6, setup="eye-in-hand", **constraints):
+    x, y = WORLD.geometry(setup)
+    return PlanRequest(n, setup, x, y, WORLD.target, WORLD.intrinsics(),
+                       constraints=Constraints.for_robot(WORLD.robot, **constraints))
+
+
+def _ptu_request(n=6, setup="eye-in-hand", **constraints):
+    x, y = WORLD.geometry(setup, "ptu")
+    c = Constraints.for_pan_tilt(WORLD.pan_tilt, **{"min_view_angle_rad": 0.0, "max_view_angle_rad": math.radians(75),
+                                                     "min_separation_rad": math.radians(3), **constraints})
+    return PlanRequest(n, setup, x, y, WORLD.target, WORLD.intrinsics(), constraints=c, device="pan-tilt",
+                       pan_tilt=PanTiltGeometry.from_model(WORLD.pan_tilt, PTU_MOUNT))
+
+
+def _assert_keeps_constraints(planned, request):
+    """Every constraint the plan claims, recomputed here from the stations alone."""
+    c, intr = request.constraints, WORLD.intrinsics()
+    for k, (g, view) in enumerate(zip(planned.gripper2base, planned.cam2target)):
+        assert target_in_view(WORLD.target, invert(view), intr.camera_matrix, intr.dist_coeffs, intr.image_size,
+                              c.margin_px), k
+        p = view[:3, 3]
+        distance = np.linalg.norm(p)
+        assert c.min_distance_m <= distance <= c.max_distance_m, (k, distance)
+        angle = math.acos(-p[2] / distance)  # the camera looks at the target from its -z side
+        assert c.min_view_angle_rad - 1e-9 <= angle <= c.max_view_angle_rad + 1e-9, (k, math.degrees(angle))
+        if request.device == "arm":
+            assert reach_problem(WORLD.robot, g) is None, k
+            assert g[2, 3] >= WORLD.robot.floor_z_m
+            assert np.all(g[:3, 3] >= WORLD.robot.workspace_min_m) and np.all(g[:3, 3] <= WORLD.robot.workspace_max_m)
+    rot = planned.cam2target[:, :3, :3]
+    i, j = np.triu_indices(len(rot), 1)
+    assert rotation_angle(np.swapaxes(rot[i], 1, 2) @ rot[j]).min() >= c.min_separation_rad - 1e-6
+
+
+# ------------------------------------------------------------------------------------------ the planner
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_arm_plans_keep_every_constraint_and_beat_the_starting_ring(setup):
+    request = _arm_request(8, setup)
+    planned = plan_stations(request)
+    _assert_keeps_constraints(planned, request)
+    assert planned.analysis.verdict == "unique"
+    start = np.trace(planned.start_covariance[:3, :3]) + np.trace(planned.start_covariance[3:6, 3:6])
+    final = np.trace(planned.covariance[:3, :3]) + np.trace(planned.covariance[3:6, 3:6])
+    assert final < 0.8 * start  # measured: 0.4-0.5 of the ring's
+    # the simulated arm accepts every station
+    arm = sim.SimulatedArm(sim.get_cell(setup=setup))
+    assert arm.check_plan(planned.gripper2base) == []
+    # ordered for short travel: no worse than the order the optimiser left them in
+    assert planned.travel["time_s"] <= planned.travel["unordered_time_s"] + 1e-9
+    # pairs: every station takes part
+    assert set(planned.pairs.ravel()) == set(range(8))
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_pan_tilt_plans_lie_on_the_unit_and_say_what_two_joints_cannot_do(setup):
+    request = _ptu_request(6, setup)
+    planned = plan_stations(request)
+    _assert_keeps_constraints(planned, request)
+    unit = sim.SimulatedPanTilt(sim.get_cell(setup=setup, kind="ptu"))
+    assert unit.check_plan(planned.gripper2base) == []
+    kin = PanTiltKinematics(WORLD.pan_tilt)
+    for joints, g in zip(planned.joints_rad, planned.gripper2base):
+        np.testing.assert_allclose(kin.gripper2base(*joints), g, atol=1e-9)
+    assert planned.analysis.verdict == "unique"
+    # both joints change between the stations, so the screw axes are neither parallel nor coaxial
+    assert np.ptp(planned.joints_rad[:, 0]) > math.radians(5) and np.ptp(planned.joints_rad[:, 1]) > math.radians(5)
+    assert planned.analysis.axis_separation_rad > math.radians(20)
+    text = " ".join(planned.notes)
+    assert "zero offset" in text and ("cam2gripper" if setup == "eye-in-hand" else "cam2base") in text
+    assert "roll the camera" in text
+
+
+def test_pan_tilt_unit_with_one_usable_joint_is_refused_with_the_reason():
+    # the tilt joint pinned at the angle that sees the target: only pan motions, all about one line
+    request = _ptu_request(4, "eye-in-hand", tilt_limits_rad=(0.5930, 0.5931), min_separation_rad=0.0)
+    with pytest.raises(DegenerateMotionError) as raised:
+        plan_stations(request)
+    message = str(raised.value)
+    assert message.startswith("the planned stations cannot determine the answer: ") and "\n" not in message
+    assert raised.value.analysis.verdict in ("undetermined", "translation-free")
+
+
+def test_the_bound_is_the_cramer_rao_bound_of_the_noise_model():
+    planned = plan_stations(_arm_request(5), optimise=False)
+    x, y = WORLD.geometry("eye-in-hand")
+    ours = predicted_covariance(planned.gripper2base, planned.cam2target, x, y, "eye-in-hand",
+                                PlannerNoise(TSAI_LENZ_NOISE, reference_distance_m=None))
+    theirs = cramer_rao_bound(planned.gripper2base, invert(planned.cam2target), x, y, "eye-in-hand", TSAI_LENZ_NOISE)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-18)
+    # with distance scaling, a camera farther than the reference is noisier: a larger bound
+    far = predicted_covariance(planned.gripper2base, planned.cam2target, x, y, "eye-in-hand",
+                               PlannerNoise(TSAI_LENZ_NOISE, reference_distance_m=0.1))
+    assert np.trace(far[:6, :6]) > np.trace(ours[:6, :6])
+
+
+def test_monte_carlo_agrees_with_the_bound():
+    x, y = WORLD.geometry("eye-in-hand")
+    plan = make_plan(_arm_request(10), monte_carlo_trials=60, seed=3)
+    p = plan.predicted
+    mc = p["monte_carlo"]
+    assert mc["failed"] == 0 and mc["trials"] == 60
+    # the ML solve is efficient: its RMS error is the bound within the sampling error of 60 trials
+    assert 0.7 < mc["rms_rotation_rad"] / p["bound_rotation_rad"] < 1.3
+    assert 0.7 < mc["rms_translation_m"] / p["bound_translation_m"] < 1.3
+    assert p["bound_rotation_rad"] < p["start_ring_bound_rotation_rad"]
+
+
+def test_travel_ordering_finds_the_short_path():
+    rng = np.random.default_rng(0)
+    xs = rng.permutation(np.linspace(0.0, 0.9, 10))
+    g = np.stack([transform_from_pose_vector([x, 0.3, 0.4, 0, 0, 0]) for x in xs])
+    costs = move_costs(g)
+    path = order_stations(costs)
+    assert sorted(path.tolist()) == list(range(10))
+    np.testing.assert_allclose(path_cost(path, costs), 0.9 / 0.1)  # end to end at 0.1 m/s
+    assert path_cost(np.arange(10), costs) > 2 * path_cost(path, costs)
+    # 2-opt never loses to nearest neighbour on random stations
+    g = transform_from_pose_vector(np.column_stack([rng.uniform(-0.5, 0.5, (15, 3)), rng.uniform(-1, 1, (15, 3))]))
+    costs = move_costs(g)
+    path = order_stations(costs)
+    assert path_cost(path, costs) <= path_cost(np.arange(15), costs)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"n_stations": 2}, "2 stations: a plan needs at least 3"),
+    ({"distance_m": 0.79, "constraints": Constraints.for_robot(WORLD.robot, min_distance_m=0.7, max_distance_m=0.8)},
+     "--distance 0.79 m is out of reach"),
+])
+def test_infeasible_requests_fail_with_one_line(change, message):
+    request = _arm_request(6)
+    for key, value in change.items():
+        setattr(request, key, value)
+    with pytest.raises(BadInputError) as raised:
+        plan_stations(request)
+    assert message in str(raised.value) and "\n" not in str(raised.value)
+
+
+def test_a_target_that_cannot_fit_the_image_fails_with_one_line():
+    from hecal.targets import TargetSpec
+
+    request = _arm_request(6)
+    request.target = TargetSpec(type="charuco", columns=8, rows=6, square_size_m=0.2, marker_size_m=0.15,
+                                dictionary="DICT_5X5_100", origin="center")
+    with pytest.raises(BadInputError, match=r"does not fit the 1280x800 image .* at any distance up to 0.80 m"):
+        plan_stations(request)
+
+
+def test_default_plan_is_the_optimised_plan_and_fast():
+    x, y = WORLD.geometry("eye-in-hand")
+    start = time.perf_counter()
+    plan = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics())
+    elapsed = time.perf_counter() - start
+    assert elapsed < 5.0  # measured 0.3 s on a quiet 2-core machine, 0.6 s with a load of 6
+    ring = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics(), optimise=False)
+    assert plan.predicted["bound_rotation_rad"] < 0.8 * ring.predicted["bound_rotation_rad"]
+    assert plan.predicted["bound_translation_m"] < 0.9 * ring.predicted["bound_translation_m"]
+    with pytest.raises(BadInputError, match="at least 3"):
+        default_plan(2, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics())
+
+
+# ------------------------------------------------------------------------------------------ files
+def test_plan_files_round_trip_and_version_1_is_still_read(tmp_path):
+    plan = make_plan(_ptu_request(5))
+    path = save_plan(tmp_path / "p.yaml", plan)
+    data = yaml.safe_load(path.read_text())
+    assert data["schema_version"] == 2 and data["device"] == "pan-tilt"
+    assert {"stations", "pairs", "made_for", "constraints", "predicted", "travel"} <= set(data)
+    assert set(data["stations"][0]) == {"name", "gripper2base_m_rad", "joints_rad"}
+    back = load_plan(path)
+    np.testing.assert_allclose(back.gripper2base, plan.gripper2base, atol=1e-8)
+    np.testing.assert_allclose(back.joints_rad, plan.joints_rad, atol=1e-8)
+    np.testing.assert_allclose(back.cam2target, plan.cam2target, atol=1e-7)  # views from made_for
+    assert back.pairs.tolist() == plan.pairs.tolist() and back.target() == WORLD.target
+    # a version-1 file, as the first save_plan wrote it
+    rows = pose_vector_from_transform(plan.gripper2base).round(9).tolist()
+    (tmp_path / "v1.yaml").write_text(yaml.safe_dump({"schema_version": 1, "setup": "eye-to-hand",
+                                                      "stations_gripper2base_m_rad": rows}))
+    old = load_plan(tmp_path / "v1.yaml")
+    assert old.setup == "eye-to-hand" and old.schema_version == 1 and old.device == "arm"
+    np.testing.assert_allclose(old.gripper2base, plan.gripper2base, atol=1e-8)
+    assert np.isnan(old.cam2target).all()
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda d: d.update(schema_version=3), "plan schema 3 is newer than this hecal reads (2): upgrade hecal"),
+    (lambda d: d.update(stations_to_visit=[]), "unknown key(s) stations_to_visit"),
+    (lambda d: d["stations"][1].update(gripper2base_m_rad=[0.1, 0.2]),
+     "station 1 gripper2base_m_rad must be a list of 6"),
+    (lambda d: d.update(pairs=[[0, 9]]), "pairs must be a list of [i, j] station indices 0..4"),
+    (lambda d: d.update(device="hexapod"), "device 'hexapod' is unknown"),
+    (lambda d: d.update(stations=d["stations"][:2]), "2 station(s): a plan needs at least 3"),
+])
+def test_bad_plan_files_are_refused_with_the_key(tmp_path, edit, message):
+    data = yaml.safe_load(save_plan(tmp_path / "p.yaml", make_plan(_arm_request(5), optimise=False)).read_text())
+    edit(data)
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(BadInputFileError) as raised:
+        load_plan(tmp_path / "bad.yaml")
+    assert message in str(raised.value) and str(tmp_path / "bad.yaml") in str(raised.value)
+
+
+def test_check_reports_one_line_per_problem(tmp_path):
+    plan = make_plan(_arm_request(6), optimise=False)
+    assert check_plan(plan, WORLD).ok
+    broken = Plan(plan.gripper2base.copy(), plan.cam2target, plan.setup, made_for=plan.made_for,
+                  constraints=plan.constraints)
+    broken.gripper2base[2, :3, 3] = [0.9, 0.6, 0.4]  # beyond the reach, and the camera looks elsewhere
+    report = check_plan(broken, WORLD)
+    assert any(p.startswith("station 2: the flange would be") and "beyond the reach" in p for p in report.problems)
+    assert any(p.startswith("station 2: the whole target is not in the image") for p in report.problems)
+    assert all(p.startswith("station 2") or p.startswith("motions") for p in report.problems)
+    # motions that cannot determine X: every station turned about one axis
+    g0 = plan.gripper2base[0]
+    spin = np.stack([g0 @ transform_from_pose_vector([0, 0, 0, 0, 0, a]) for a in (0.0, 0.3, 0.6, 0.9)])
+    degenerate = check_plan(Plan(spin, np.full((4, 4, 4), np.nan), "eye-in-hand"), WORLD)
+    assert any(p.startswith("motions: ") for p in degenerate.problems)
+    missing = tmp_path / "missing.yaml"
+    assert check_plan(missing, WORLD).problems == [f"schema: {missing}: plan not found"]
+
+
+def test_exports_parse_back(tmp_path):
+    plan = make_plan(_arm_request(7))
+    text = export_plan(plan, "csv")
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0] == ["x_m", "y_m", "z_m", "rx_rad", "ry_rad", "rz_rad"] and len(rows) == 8
+    np.testing.assert_allclose(read_csv_export(text), plan.gripper2base, atol=1e-8)
+    np.testing.assert_allclose(np.array(rows[1:], float), pose_vector_from_transform(plan.gripper2base), atol=1e-8)
+    # JSON: the plan file's contents; load_plan reads it back
+    data = json.loads(export_plan(plan, "json"))
+    assert data["schema_version"] == 2 and len(data["stations"]) == 7
+    (tmp_path / "p.json").write_text(json.dumps(data))
+    back = load_plan(tmp_path / "p.json")
+    np.testing.assert_allclose(back.gripper2base, plan.gripper2base, atol=1e-8)
+    assert back.predicted["bound_rotation_rad"] == pytest.approx(plan.predicted["bound_rotation_rad"])
+
+
+def test_urscript_is_well_formed_and_visits_every_station():
+    plan = make_plan(_arm_request(6), optimise=False)
+    script = export_plan(plan, "urscript", speed_m_s=0.2, accel_m_s2=0.4, pause_s=1.5)
+    statements = [line.strip() for line in script.splitlines() if line.strip() and not line.strip().startswith("#")]
+    assert statements[0] == "def hecal_plan():" and statements[-2:] == ["end", "hecal_plan()"]
+    number = r"-?\d+(\.\d+)?"
+    grammar = [
+        r"set_tcp\(p\[0\.0, 0\.0, 0\.0, 0\.0, 0\.0, 0\.0\]\)",
+        rf"movel\(p\[{number}(, {number}){{5}}\], a={number}, v={number}\)",
+        r'textmsg\("[^"]*"\)',
+        rf"sleep\({number}\)",
+    ]
+    body = statements[1:-2]
+    for line in body:
+        assert any(re.fullmatch(g, line) for g in grammar), line
+    moves = [line for line in body if line.startswith("movel")]
+    assert len(moves) == 6
+    for move, row in zip(moves, pose_vector_from_transform(plan.gripper2base)):
+        values = [float(v) for v in re.search(r"p\[(.*?)\]", move).group(1).split(",")]
+        np.testing.assert_allclose(values, row, atol=1e-6)
+        assert move.endswith("a=0.4, v=0.2)")
+    assert body.count("sleep(1.5)") == 6
+    with pytest.raises(BadInputError, match="speed 0.5 is above the cap 0.25"):
+        export_plan(plan, "urscript", speed_m_s=0.5)
+    with pytest.raises(BadInputError, match="export format 'xml' is unknown"):
+        export_plan(plan, "xml")
+
+
+# ------------------------------------------------------------------------------------------ the CLI
+def test_cli_plan_check_show_export(tmp_path):
+    runner = CliRunner()
+    out = runner.invoke(app, ["plan", "-n", "6", "--trials", "10", "-o", str(tmp_path / "p.yaml")], env=ENV)
+    assert out.exit_code == 0, out.output
+    assert "wrote 6 stations (eye-in-hand, arm)" in out.output
+    assert re.search(r"predicted accuracy of cam2gripper .*: \d\.\d{3} mrad, \d\.\d{3} mm", out.output)
+    assert "Monte Carlo (10 noisy solves" in out.output and "travel:" in out.output
+    checked = runner.invoke(app, ["plan", "check", str(tmp_path / "p.yaml")], env=ENV)
+    assert checked.exit_code == 0 and ": OK (6 stations" in checked.output, checked.output
+    shown = runner.invoke(app, ["plan", "show", str(tmp_path / "p.yaml"), "--png", str(tmp_path / "p.png")], env=ENV)
+    assert shown.exit_code == 0, shown.output
+    png = (tmp_path / "p.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert "s05" in shown.output
+    exported = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv"], env=ENV)
+    assert exported.exit_code == 0 and exported.output.splitlines()[0] == "x_m,y_m,z_m,rx_rad,ry_rad,rz_rad"
+    assert len(exported.output.splitlines()) == 7
+    script = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "-f", "urscript", "-o",
+                                 str(tmp_path / "p.script")], env=ENV)
+    assert script.exit_code == 0 and (tmp_path / "p.script").read_text().count("movel(") == 6
+    # a plan file the arm cannot reach: one line per problem, exit 2
+    data = yaml.safe_load((tmp_path / "p.yaml").read_text())
+    data["stations"][3]["gripper2base_m_rad"][:3] = [1.2, 0.0, 0.3]
+    (tmp_path / "far.yaml").write_text(yaml.safe_dump(data))
+    far = runner.invoke(app, ["plan", "check", str(tmp_path / "far.yaml")], env=ENV)
+    assert far.exit_code == 2
+    lines = far.output.strip().splitlines()
+    assert lines[-1].endswith("problem(s)") and all(line.startswith("station 3: ") for line in lines[:-1])
+    assert "beyond the reach of 0.850 m" in far.output
+
+
+def test_cli_pan_tilt_and_eye_to_hand(tmp_path):
+    runner = CliRunner()
+    out = runner.invoke(app, ["plan", "-n", "5", "--device", "pan-tilt", "--setup", "eye-to-hand", "--trials", "0",
+                              "-o", str(tmp_path / "u.yaml")], env=ENV)
+    assert out.exit_code == 0, out.output
+    assert "two joints:" in out.output and "cam2base" in out.output
+    assert runner.invoke(app, ["plan", "check", str(tmp_path / "u.yaml")], env=ENV).exit_code == 0
+    refused = runner.invoke(app, ["plan", "export", str(tmp_path / "u.yaml"), "-f", "urscript"], env=ENV)
+    assert refused.exit_code == 2 and "URScript is for a UR arm" in refused.output
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["-n", "2"], "error: 2 stations: a plan needs at least 3"),
+    (["--distance", "3.0", "--max-distance", "3.5", "--min-distance", "2.5"], "error: --distance 3 m is out of reach"),
+    (["--margin", "300"], "error: the target (240 x 180 mm) does not fit the 1280x800 image with a 300 px margin"),
+    ([], "error: give -o PLAN.yaml"),
+])
+def test_cli_infeasible_requests_are_one_line(tmp_path, args, message):
+    out = CliRunner().invoke(app, ["plan", *args, "--trials", "0"] + (["-o", str(tmp_path / "p.yaml")] if args else []),
+                             env=ENV)
+    assert out.exit_code == 2
+    assert out.output.startswith(message), out.output
+    assert len(out.output.strip().splitlines()) == 1
+    assert not (tmp_path / "p.yaml").exists()
