@@ -93,6 +93,8 @@ class Constraints:
         min_separation_rad: smallest rotation between the camera orientations of any two stations
             (rad): the bound alone would put stations on top of each other at a few extreme
             views, which repeats the arm's systematic error instead of averaging it.
+        min_spacing_m: smallest distance between the camera centres of any two stations (m), for
+            the same reason (an arm's accuracy error is a smooth function of the pose).
         min_view_angle_rad, max_view_angle_rad: angle between the target normal (towards the
             camera) and the line from the target origin to the camera (rad). Head-on views are
             avoided: a planar target seen head-on can flip (hecal.pose's ambiguity check).
@@ -109,6 +111,7 @@ class Constraints:
     min_view_angle_rad: float = math.radians(10.0)
     max_view_angle_rad: float = math.radians(45.0)
     min_separation_rad: float = math.radians(10.0)
+    min_spacing_m: float = 0.05
     reach_min_m: float | None = None
     reach_max_m: float | None = None
     workspace_min_m: tuple | None = None
@@ -559,6 +562,13 @@ def station_problems(gripper2base, cam2target, target, camera, constraints: Cons
             if angle_ij < c.min_separation_rad - 1e-6:
                 problems.append(f"stations {i} and {j}: the camera turns only {math.degrees(angle_ij):.1f} deg between "
                                 f"them (at least {math.degrees(c.min_separation_rad):.1f} deg)")
+    if c.min_spacing_m > 0 and len(cam2target) > 1:
+        pairs = all_pairs(len(cam2target))
+        gaps = np.linalg.norm(cam2target[pairs[:, 0], :3, 3] - cam2target[pairs[:, 1], :3, 3], axis=1)
+        for (i, j), gap in zip(pairs, gaps):
+            if gap < c.min_spacing_m - 1e-6:
+                problems.append(f"stations {i} and {j}: the camera centres are only {gap * 1e3:.0f} mm apart "
+                                f"(at least {c.min_spacing_m * 1e3:.0f} mm)")
     return problems
 
 
@@ -1005,6 +1015,8 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
     steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
     pairs = all_pairs(n) if problem.c.min_separation_rad > 0 else np.zeros((0, 2), int)
     min_cos = math.cos(problem.c.min_separation_rad + BUFFER_RAD)
+    spaced = all_pairs(n) if problem.c.min_spacing_m > 0 else np.zeros((0, 2), int)
+    spacing = problem.c.min_spacing_m + BUFFER_M
 
     def evaluate(z):
         key = z.tobytes()
@@ -1038,6 +1050,17 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
             pair_jac[np.arange(len(pairs)), i, :] = d_i.T
             pair_jac[np.arange(len(pairs)), j, :] = d_j.T
             jac = np.concatenate([jac, pair_jac.reshape(len(pairs), n * k)])
+        if len(spaced):  # every pair's camera centres apart: (|c_i - c_j|^2 - s^2) / s^2
+            centre = v[:, :3, 3].reshape(1 + 2 * k, n, 3)
+            i, j = spaced[:, 0], spaced[:, 1]
+            gap = lambda a, b: (np.sum((a - b) ** 2, axis=-1) - spacing**2) / spacing**2  # noqa: E731
+            values = np.concatenate([values, gap(centre[0, i], centre[0, j])])
+            d_i = (gap(centre[1 : 1 + k, i], centre[0, j]) - gap(centre[1 + k :, i], centre[0, j])) / (2 * h)
+            d_j = (gap(centre[0, i], centre[1 : 1 + k, j]) - gap(centre[0, i], centre[1 + k :, j])) / (2 * h)
+            pair_jac = np.zeros((len(spaced), n, k))
+            pair_jac[np.arange(len(spaced)), i, :] = d_i.T
+            pair_jac[np.arange(len(spaced)), j, :] = d_j.T
+            jac = np.concatenate([jac, pair_jac.reshape(len(spaced), n * k)])
         out = (value, grad.ravel(), values, jac)
         cache.clear()
         cache[key] = out

@@ -64,7 +64,8 @@ def _arm_request(n=6, setup="eye-in-hand", **constraints):
 def _ptu_request(n=6, setup="eye-in-hand", **constraints):
     x, y = WORLD.geometry(setup, "ptu")
     c = Constraints.for_pan_tilt(WORLD.pan_tilt, **{"min_view_angle_rad": 0.0, "max_view_angle_rad": math.radians(75),
-                                                     "min_separation_rad": math.radians(3), **constraints})
+                                                     "min_separation_rad": math.radians(3), "min_spacing_m": 0.0,
+                                                     **constraints})
     return PlanRequest(n, setup, x, y, WORLD.target, WORLD.intrinsics(), constraints=c, device="pan-tilt",
                        pan_tilt=PanTiltGeometry.from_model(WORLD.pan_tilt, PTU_MOUNT))
 
@@ -87,6 +88,20 @@ def _assert_keeps_constraints(planned, request):
     rot = planned.cam2target[:, :3, :3]
     i, j = np.triu_indices(len(rot), 1)
     assert rotation_angle(np.swapaxes(rot[i], 1, 2) @ rot[j]).min() >= c.min_separation_rad - 1e-6
+    centres = planned.cam2target[:, :3, 3]
+    assert np.linalg.norm(centres[i] - centres[j], axis=1).min() >= c.min_spacing_m - 1e-6
+
+
+def test_shipped_example_plans_load_and_pass_the_check_on_the_default_world():
+    from hecal.plans import PLANS_DIR, plan_path
+
+    names = sorted(p.name for p in PLANS_DIR.glob("*.yaml"))
+    assert {"eye-in-hand-12.yaml", "eye-to-hand-12.yaml", "pan-tilt-eye-in-hand-8.yaml"} <= set(names)
+    for name in names:
+        plan = load_plan(plan_path(name))
+        report = check_plan(plan, WORLD)
+        assert report.ok, (name, report.problems)
+        assert plan.predicted["verdict"] == "unique" and plan.predicted["monte_carlo"]["trials"] >= 100
 
 
 # ------------------------------------------------------------------------------------------ the planner

@@ -97,6 +97,7 @@ def run_plan(
         overrides["min_view_angle_rad"] = math.radians(min_view_angle_deg or 0.0)
         overrides["max_view_angle_rad"] = math.radians(max_view_angle_deg or 75.0)
         overrides["min_separation_rad"] = math.radians(3.0)  # two joints: a small patch of views
+        overrides["min_spacing_m"] = 0.0  # and the camera turns about the joints, hardly moving
         constraints = Constraints.for_pan_tilt(world.pan_tilt, **overrides)
         geometry = PanTiltGeometry.from_model(world.pan_tilt, PTU_MOUNT)
     else:
