@@ -21,6 +21,7 @@ from hecal.analysis import analyze
 from hecal.calibrate import calibrate
 from hecal.devices import open_arm, open_camera
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError
+from hecal.forms import add_forms
 from hecal.images import refine_result_on_pixels
 from hecal.intrinsics import CameraIntrinsics, load_intrinsics
 from hecal.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
@@ -234,5 +235,6 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
         rot, trans = transform_distance(result.transform, truth)
         data["truth"] = meta["truth"]
         data["error"] = {"rotation_mrad": float(rot * 1e3), "translation_mm": float(trans * 1e3)}
+    add_forms(data, session)  # result["forms"] and result.yaml (the same content as result.json)
     session.write_result(data)
     return HandeyeRun(data, Path(session.directory), [], list(session.warnings))

@@ -11,6 +11,7 @@ import sys
 from hecal.cli import analyze as _analyze  # noqa: F401  (registers the command)
 from hecal.cli import handeye as _handeye  # noqa: F401
 from hecal.cli import plan as _plan  # noqa: F401
+from hecal.cli import report as _report  # noqa: F401
 from hecal.cli import simulate as _simulate  # noqa: F401
 from hecal.cli import solve as _solve  # noqa: F401
 from hecal.cli import target as _target  # noqa: F401
