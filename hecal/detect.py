@@ -241,8 +241,13 @@ class TargetDetector:
     # ------------------------------------------------------------------ classic patterns
     def _detect_chessboard(self, grey):
         size = (self.target.columns - 1, self.target.rows - 1)
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+        # CALIB_CB_NORMALIZE_IMAGE equalises the histogram, and the corners are then refined on
+        # that distorted profile (rendered 9x6 board, 1280 x 800: p95 0.20 px against 0.076
+        # without it); it is only the fallback, for frames not found without it.
+        flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
         found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
+        if not found:
+            found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags | cv2.CALIB_CB_NORMALIZE_IMAGE)
         if not found:
             return np.zeros(0, int), np.zeros((0, 2)), 0
         points = corners.reshape(-1, 2).astype(float)
