@@ -3,7 +3,8 @@
 :func:`run_handeye` drives a cell (or the simulated one, ``dry_run=True``) through a plan into a
 session folder and solves it; :func:`solve_session` solves any session folder, so the folder alone
 reproduces the result (``hecal solve DIR``). ``result.json`` has the keys of ``hecal solve --json``
-plus ``verification``, ``schema_version`` and, in dry-runs, ``truth`` and ``error``.
+plus ``verification`` (:meth:`hecal.verify.Verification.result_entries`), ``uncertainty``,
+``schema_version`` and, in dry-runs, ``truth`` and ``error``.
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ from hecal.pose import QualityThresholds
 from hecal.se3 import invert, make_transform, matrix_from_rotvec, pose_vector_from_transform, transform_distance
 from hecal.session import Session
 from hecal.targets import load_target
-from hecal.verify import verify_holdout
+from hecal.verify import verify
 
 RESULT_SCHEMA_VERSION = 1
+#: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
+HANDEYE_BOOTSTRAP = 100
 #: Keys a cell file may hold (paths in it are relative to the file).
 CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method")
 
@@ -226,8 +229,12 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     }
     data["stations_failed"] = {str(r["index"]): r.get("reason") for r in session.records if r.get("status") != "ok"}
     try:
-        verification = verify_holdout(pairs.gripper2base[used], pairs.target2cam[used], setup, method)
-        data["verification"] = verification.to_dict([pairs.station_names[i] for i in used])
+        # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.verify)
+        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
+                        station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
+                        camera=camera, result=result)
+        data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out
+        data["warnings"] = list(data.get("warnings", [])) + [f"verification: {w}" for w in report.warnings]
     except HecalError as exc:
         data["verification"] = {"error": str(exc)}
     if "truth" in meta:
