@@ -1,0 +1,141 @@
+"""Planned stations against Tsai & Lenz's plain ring and easy_handeye's fixed pattern.
+
+For N = 6, 12, 17 stations on the default simulated cell (eye-in-hand, UR-class arm, 1280x800
+camera, ChArUco 8x6 30 mm), three station sets:
+
+* ``planned``: :func:`hecal.planner.plan_stations` (the optimised plan, the default of ``hecal plan``);
+* ``tsai ring``: Tsai & Lenz's ring (Sec. IV-A): the view above the target tilted 30 degrees about
+  in-plane axes through the target origin, 360/N degrees apart, no roll, pulled back until the
+  whole target is in the image;
+* ``easy_handeye``: its fixed pattern of 17 poses around a start pose (the cell's home, the camera
+  0.42 m above the target): the start, then the flange turned +-25 and +-12.5 degrees about its x,
+  y and z axes, then moved +-5 cm along x and y; N < 17 takes the first N.
+
+Printed per set: how many views show the whole target, the predicted accuracy of cam2gripper (the
+Cramer-Rao bound of the planner's noise model, and a Monte Carlo of the ML solve on noisy copies),
+and, with ``--dry-runs K`` (default 2), the error against the truth of K whole simulated dry-runs
+(rendered frames, detection, the systematic accuracy error of the arm) through ``run_handeye``.
+Run: ``python benchmarks/planning.py [--trials 200] [--dry-runs 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hecal.errors import HecalError
+from hecal.fakes.cell import HOME_VIEW_DISTANCE_M, load_world, reset_cells
+from hecal.handeye import run_handeye
+from hecal.planner import (
+    Constraints,
+    PlannerNoise,
+    PlanRequest,
+    arm_views,
+    bound_of,
+    flange_poses,
+    monte_carlo,
+    plan_stations,
+    predicted_covariance,
+    ring_parameters,
+    views_of,
+)
+from hecal.planning import Plan, target_in_view
+from hecal.se3 import invert, make_transform, matrix_from_rotvec
+
+SETUP = "eye-in-hand"
+WORLD = load_world()
+X, Y = WORLD.geometry(SETUP)
+INTRINSICS = WORLD.intrinsics()
+
+
+def in_view(views) -> int:
+    return sum(target_in_view(WORLD.target, invert(v), INTRINSICS.camera_matrix, INTRINSICS.dist_coeffs,
+                              INTRINSICS.image_size) for v in views)
+
+
+def tsai_ring(n: int, tilt_deg: float = 30.0, distance_m: float = 0.4) -> np.ndarray:
+    views = []
+    for params in ring_parameters(n, (math.radians(tilt_deg),), (0.0,)):
+        for scale in np.arange(1.0, 2.0, 0.02):
+            p = params.copy()
+            p[2] = math.log(scale)
+            view = arm_views(p, distance_m)
+            if in_view([view]):
+                break
+        views.append(view)
+    return flange_poses(np.stack(views), X, Y, SETUP)
+
+
+def easy_handeye(n: int) -> np.ndarray:
+    start = flange_poses(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]), X, Y, SETUP)
+    poses = [start]
+    for axis in np.eye(3):
+        for angle in (25.0, -25.0, 12.5, -12.5):
+            poses.append(start @ make_transform(matrix_from_rotvec(axis * math.radians(angle)), np.zeros(3)))
+    for axis in np.eye(3)[:2]:
+        for step in (0.05, -0.05):
+            poses.append(start @ make_transform(np.eye(3), axis * step))
+    return np.stack(poses[:n])
+
+
+def planned(n: int) -> np.ndarray:
+    request = PlanRequest(n, SETUP, X, Y, WORLD.target, INTRINSICS, constraints=Constraints.for_robot(WORLD.robot))
+    return plan_stations(request).gripper2base
+
+
+def dry_run_errors(gripper2base: np.ndarray, runs: int) -> tuple[float, float, str]:
+    errors, notes = [], ""
+    for seed in range(runs):
+        reset_cells()
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                run = run_handeye(Path(tmp) / "s", setup=SETUP, dry_run=True, seed=seed,
+                                  plan=Plan(gripper2base, views_of(gripper2base, X, Y, SETUP), SETUP))
+            except HecalError as exc:
+                notes = f"refused: {' '.join(str(exc).split())[:60]}"
+                continue
+            except Exception as exc:  # noqa: BLE001 - a benchmark reports a crash and goes on
+                notes = f"seed {seed} crashed: {type(exc).__name__}: {' '.join(str(exc).split())[:50]}"
+                continue
+            e = run.result["error"]
+            errors.append((e["rotation_mrad"], e["translation_mm"]))
+            skipped = len(run.result.get("stations_failed", {}))
+            if skipped:
+                notes = f"{skipped} station(s) skipped"
+    if not errors:
+        return math.nan, math.nan, notes
+    rms = np.sqrt(np.mean(np.square(errors), axis=0))
+    return float(rms[0]), float(rms[1]), notes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=200, help="Monte Carlo solves per set")
+    parser.add_argument("--dry-runs", type=int, default=2, help="simulated dry-runs per set (0: none)")
+    args = parser.parse_args()
+    noise = PlannerNoise()
+    print(f"noise: {noise.to_dict()}")
+    header = (f"{'N':>3} {'set':<13} {'in view':>7} {'CRB mrad':>9} {'CRB mm':>7} {'MC mrad':>8} {'MC mm':>6} "
+              f"{'dry mrad':>9} {'dry mm':>7} {'plan s':>7}  notes")
+    print(header)
+    for n in (6, 12, 17):
+        for name, make in (("planned", planned), ("tsai ring", tsai_ring), ("easy_handeye", easy_handeye)):
+            start = time.perf_counter()
+            g = make(n)
+            elapsed = time.perf_counter() - start
+            views = views_of(g, X, Y, SETUP)
+            rot, trans = bound_of(predicted_covariance(g, views, X, Y, SETUP, noise))
+            mc = monte_carlo(g, views, X, Y, SETUP, noise, args.trials, seed=n)
+            dry = dry_run_errors(g, args.dry_runs) if args.dry_runs else (math.nan, math.nan, "")
+            print(f"{n:>3} {name:<13} {in_view(views):>3}/{n:<3} {rot * 1e3:>9.3f} {trans * 1e3:>7.3f} "
+                  f"{mc['rms_rotation_rad'] * 1e3:>8.3f} {mc['rms_translation_m'] * 1e3:>6.3f} {dry[0]:>9.3f} "
+                  f"{dry[1]:>7.3f} {elapsed:>7.2f}  {dry[2]}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
