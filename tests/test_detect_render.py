@@ -114,7 +114,7 @@ def view_through_pixel(target, tilt_deg, roll_deg, azimuth_deg, distance_m, pixe
 BOUNDS = {
     # cornerSubPix on antialiased saddles: median 0.04, max 0.08 px; 0.023 deg, 0.07 mm.
     "charuco": ((0.1, 0.3), (0.1, 0.5)),
-    # findChessboardCornersSB with CALIB_CB_ACCURACY: median 0.03, max 0.14 px; 0.019 deg, 0.03 mm.
+    # findChessboardCornersSB with CALIB_CB_ACCURACY: median 0.015, max 0.05 px; 0.010 deg, 0.02 mm.
     "chessboard": ((0.1, 0.3), (0.1, 0.5)),
     # Circle centroids carry the perspective bias (circle_bias_px, up to 0.14 px here): the feature
     # bound is per view, 0.05 + 1.5 x that bias (measured: median 0.10, max 0.16 px). The bias is
@@ -196,8 +196,8 @@ def test_noise_and_blur_degrade_gracefully(name):
 
     Measured (feature error median / max px; reprojection RMS px), clean -> noise 15 -> blur 2:
     charuco 0.042/0.07, 0.039 -> 0.066/0.18, 0.070 -> 0.013/0.07, 0.018 (saddles stay put under a
-    symmetric blur, and the blur smooths the antialiasing's error away); chessboard 0.030/0.10,
-    0.038 -> 0.051/0.16, 0.063 -> 0.041/0.13, 0.047; circles 0.104/0.14, 0.014 -> 0.106/0.14,
+    symmetric blur, and the blur smooths the antialiasing's error away); chessboard 0.020/0.04,
+    0.018 -> 0.043/0.11, 0.044 -> 0.025/0.04, 0.020; circles 0.104/0.14, 0.014 -> 0.106/0.14,
     0.018 -> 0.105/0.13, 0.007 (the perspective bias dominates the errors, the pose absorbs it);
     asymmetric 0.067/0.10, 0.017 -> 0.066/0.11, 0.021 -> 0.069/0.09, 0.008; marker grids
     0.28/0.48, 0.28 -> 0.30/0.62, 0.30 -> 0.46/0.61, 0.45: blur grows the L-corner bias, which
@@ -234,6 +234,22 @@ def test_noise_and_blur_degrade_gracefully(name):
     # The noise shows in the reprojection RMS (for the circles it is hidden in the errors against
     # project_points by the bias), by a few hundredths of a pixel (measured: +0.004 to +0.031 px).
     assert residual["clean"] < residual["noise 5"] < residual["noise 15"] < residual["clean"] + 0.05, residual
+
+
+def test_a_dark_chessboard_frame_is_still_found_and_numbered_right():
+    """White paper at 15 grey levels (exposure 0.06): findChessboardCornersSB finds the board only
+    with CALIB_CB_NORMALIZE_IMAGE, which hecal keeps as the fallback (measured: median 0.04, max
+    0.11 px)."""
+    target = TARGETS["chessboard"]
+    target2cam = view(target, *VIEWS[2])
+    frame = render_view(target, target2cam, K, DISTORTED, SIZE, exposure=0.06, noise_sigma=1.0, rng=0)
+    assert not cv2.findChessboardCornersSB(frame, (8, 5), flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)[0]
+    detection = TargetDetector(target).detect(frame)
+    check_detection(detection, target)
+    assert len(detection) == target.feature_count
+    errors = feature_errors(detection, target2cam, DISTORTED)
+    assert np.median(errors) < 0.1 and errors.max() < 0.3
+    assert pose_errors(estimate_pose(detection, K, DISTORTED), target2cam)[0] < 0.1
 
 
 def test_blur_that_erases_marker_bits_loses_markers_but_what_is_found_is_right():
