@@ -315,7 +315,8 @@ def result_uncertainty(result, gripper2base, target2cam, bootstrap: int = BOOTST
     if result.covariance is not None:
         rot, trans = axis_std(result.covariance)
     parent = result.frames.split("2", 1)[1]
-    out = Uncertainty(result.frames, parent, rot, trans, f"{result.method} covariance")
+    source = f"{result.method} covariance" if rot is not None else f"{result.method} (gives no covariance)"
+    out = Uncertainty(result.frames, parent, rot, trans, source)
     if bootstrap <= 0:
         return out
     g = np.asarray(gripper2base, dtype=float)
