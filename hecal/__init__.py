@@ -4,6 +4,15 @@ Conventions: transforms are ``(4, 4)`` numpy arrays named ``src2dst`` (they map 
 frame ``src`` into ``dst``); stacks are ``(N, 4, 4)``; metres and radians inside.
 """
 
+import os as _os
+
+# hecal's linear algebra is many small problems: OpenBLAS's thread pool only adds contention
+# (the same ml solve measured 21 ms single-threaded and up to 10x slower threaded on a loaded
+# 2-core machine). It takes effect when hecal is imported before numpy (the CLI); an explicit
+# setting of the user's wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 from hecal.analysis import MotionAnalysis, analyze
 from hecal.calibrate import CalibrationResult, calibrate
 from hecal.errors import (
