@@ -287,7 +287,20 @@ class TargetDetector:
         if not found:
             return np.zeros(0, int), np.zeros((0, 2)), 0
         points = centres.reshape(-1, 2).astype(float)
+        if self.target.type == "circles" and self._mirrored(points):
+            # findCirclesGrid without CALIB_CB_CLUSTERING numbers about half the views of a
+            # symmetric grid mirrored (rows or columns reversed): reverse its rows back.
+            grid = np.arange(len(points)).reshape(self.target.rows, self.target.columns)
+            points = points[grid[::-1].ravel()]
         return self._upright_ids(points), points, 0
+
+    def _mirrored(self, points) -> bool:
+        """Whether ``points`` ``(K, 2)``, numbered as the target's features, are a mirror image of
+        them: the printed side seen from the front keeps the target's x, y handedness in the image
+        (an affine fit of image to object points has a positive determinant)."""
+        xy1 = np.c_[self.target.object_points[:, :2], np.ones(len(points))]
+        affine = np.linalg.lstsq(xy1, points, rcond=None)[0][:2]
+        return bool(np.linalg.det(affine) < 0)
 
     def _upright_ids(self, points) -> np.ndarray:
         """Feature ids of ``points`` ``(K, 2)`` in OpenCV's grid order: OpenCV's own, or, for a
