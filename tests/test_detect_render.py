@@ -182,6 +182,34 @@ def test_symmetric_patterns_are_numbered_as_printed_within_90_degrees_of_roll():
             assert rotation_deg < 0.1 and translation_mm < 0.5, (target.type, roll, rotation_deg, translation_mm)
 
 
+def test_circle_grids_found_without_clustering_are_not_numbered_mirrored(monkeypatch):
+    """findCirclesGrid without CALIB_CB_CLUSTERING (hecal's fallback) numbers about half the views of
+    a symmetric grid mirrored (16 of 30 random views), a numbering no pose can fit; hecal turns it
+    back. Here the clustering search is made to fail, so every frame takes the fallback."""
+    real = cv2.findCirclesGrid
+
+    def without_clustering(image, size, flags=0, **kwargs):
+        return (False, None) if flags & cv2.CALIB_CB_CLUSTERING else real(image, size, flags=flags, **kwargs)
+
+    monkeypatch.setattr(cv2, "findCirclesGrid", without_clustering)
+    target = TARGETS["circles"]
+    detector = TargetDetector(target)
+    centre = target.object_points.mean(axis=0)
+    turn = (make_transform(np.eye(3), centre) @ make_transform(matrix_from_rotvec([0, 0, np.pi]), np.zeros(3))
+            @ make_transform(np.eye(3), -centre))
+    mirrored = 0
+    for roll in (-170, -120, -75, -30, 15, 60, 105, 160):
+        target2cam = view(target, 25, roll, 290 + roll, 0.42)
+        frame = render_view(target, target2cam, K, DISTORTED, SIZE)
+        _, centres = real(frame, (target.columns, target.rows), flags=cv2.CALIB_CB_SYMMETRIC_GRID)
+        mirrored += detector._mirrored(centres.reshape(-1, 2))
+        pose = estimate_pose(detector.detect(frame), K, DISTORTED)
+        expected = target2cam if abs(roll) < 90 else target2cam @ turn
+        rotation_deg, translation_mm = pose_errors(pose, expected)
+        assert rotation_deg < 0.1 and translation_mm < 0.5, (roll, rotation_deg, translation_mm)
+    assert mirrored >= 2  # the fallback really did number some of these mirrored
+
+
 # ------------------------------------------------------------------------------ noise and blur
 CONDITIONS = {"clean": {}, "noise 5": {"noise_sigma": 5.0}, "noise 15": {"noise_sigma": 15.0},
               "blur 1": {"blur_sigma_px": 1.0}, "blur 2": {"blur_sigma_px": 2.0}}
