@@ -267,7 +267,8 @@ def default_plan(
         hand_eye: nominal ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand), 4x4 (m).
         fixed: nominal ``target2base`` (eye-in-hand) or ``target2gripper`` (eye-to-hand).
         target, intrinsics: the target and the camera (``CameraIntrinsics``) for the view check.
-        distance_m: camera-target distance the ring starts from (m).
+        distance_m: camera-target distance the ring starts from (m); with the default constraints
+            the camera stays at least 0.95 of it from the target.
         robot: the arm's reach model (``hecal.fakes.cell.RobotModel``); default: the shipped
             simulated world's UR-class arm. ``constraints`` (:class:`hecal.planner.Constraints`)
             replaces the constraints altogether.
@@ -283,7 +284,10 @@ def default_plan(
             from hecal.fakes.cell import load_world
 
             robot = load_world().robot
-        constraints = Constraints.for_robot(robot)
+        # Not closer than 0.95 distance_m: the bound would gain little more (0.212 -> 0.195 mrad at
+        # 12 stations) and close oblique views cost the dry-run's renderer 2.4x the time.
+        floor_m = min(0.95 * distance_m, Constraints().max_distance_m / 2)
+        constraints = Constraints.for_robot(robot, min_distance_m=floor_m)
     request = PlanRequest(
         n_stations,
         setup,
