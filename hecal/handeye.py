@@ -145,7 +145,8 @@ def run_handeye(
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
         if plan is None:
             hand_eye, fixed = _nominal_cell(arm, setup)
-            plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics)
+            plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
+                                robot=cell.world.robot)
         _refuse_bad_plan(arm, plan)
         metadata = {
             "kind": "dry-run" if dry_run else "cell",

@@ -36,6 +36,7 @@ class QualityThresholds:
     """Limits a usable frame must meet (px, fraction, ratio)."""
 
     min_points: int = 6
+    min_spread: float = 0.05
     max_rms_px: float = 2.0
     min_ambiguity: float = 2.0
     min_coverage: float = 0.0
@@ -56,6 +57,8 @@ class PoseEstimate:
         alternative: ``(4, 4)`` the other planar solution, for disambiguation by the caller.
         covariance: ``(6, 6)`` of ``target2cam``: rotation ``R Exp(omega)`` (rad^2), translation (m^2).
         points: features used; coverage: image fraction covered (0..1).
+        spread: the features' smaller principal extent over the larger one on the target (0 for
+            collinear features, 1 for a round spread): a pose from a strip of features is unreliable.
         residuals_px: ``(K, 2)`` reprojection residuals (px).
     """
 
@@ -67,6 +70,7 @@ class PoseEstimate:
     points: int
     coverage: float
     residuals_px: np.ndarray
+    spread: float = 1.0
 
     @property
     def std_rotation_rad(self) -> np.ndarray:
@@ -81,6 +85,7 @@ class PoseEstimate:
         return {
             "points": int(self.points),
             "coverage": float(self.coverage),
+            "spread": float(self.spread),
             "rms_px": float(self.rms_px),
             "ambiguity": float(self.ambiguity) if np.isfinite(self.ambiguity) else None,
             "std_rotation_rad": self.std_rotation_rad.tolist(),
@@ -111,7 +116,10 @@ def estimate_pose(detection: Detection, camera_matrix, dist_coeffs) -> PoseEstim
     img = np.ascontiguousarray(detection.image_points, dtype=np.float64)
     if len(obj) < 4:
         raise BadInputError(f"{len(obj)} points: a pose needs at least 4")
-    count, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
+    try:
+        count, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
+    except cv2.error as exc:
+        raise BadInputError(f"solvePnP failed on these points ({str(exc).strip().splitlines()[-1]})") from None
     if count == 0:
         raise BadInputError("solvePnP found no pose for these points (are they collinear?)")
     candidates = []
@@ -136,7 +144,15 @@ def estimate_pose(detection: Detection, camera_matrix, dist_coeffs) -> PoseEstim
     return PoseEstimate(
         target2cam=target2cam, rms_px=best_rms, ambiguity=float(ambiguity), alternative=alternative,
         covariance=covariance, points=len(obj), coverage=detection.coverage, residuals_px=residuals,
+        spread=_spread(obj),
     )
+
+
+def _spread(object_points) -> float:
+    """Smaller over larger principal extent of the features on the target plane (0..1)."""
+    centred = object_points[:, :2] - object_points[:, :2].mean(axis=0)
+    singular = np.linalg.svd(centred, compute_uv=False)
+    return float(singular[-1] / singular[0]) if singular[0] > 0 else 0.0
 
 
 def _pose_covariance(jac_rt, residuals, rvec, target2cam) -> np.ndarray:
@@ -147,7 +163,13 @@ def _pose_covariance(jac_rt, residuals, rvec, target2cam) -> np.ndarray:
     """
     dof = max(residuals.size - 6, 1)
     s2 = float(np.sum(residuals**2)) / dof
-    cov = s2 * np.linalg.pinv(jac_rt.T @ jac_rt)
+    normal = jac_rt.T @ jac_rt
+    if not (np.all(np.isfinite(normal)) and np.isfinite(s2)):
+        return np.full((6, 6), np.inf)  # a degenerate view: no finite uncertainty (quality rejects it)
+    try:
+        cov = s2 * np.linalg.pinv(normal)
+    except np.linalg.LinAlgError:
+        return np.full((6, 6), np.inf)
     theta = np.linalg.norm(rvec)
     if theta > 1e-9:
         a = skew(rvec)
@@ -162,8 +184,13 @@ def _pose_covariance(jac_rt, residuals, rvec, target2cam) -> np.ndarray:
 
 def check_quality(pose: PoseEstimate, thresholds: QualityThresholds = QualityThresholds()) -> str | None:
     """The reason a pose is not good enough, or None when it passes ``thresholds``."""
+    if not np.all(np.isfinite(pose.covariance)):
+        return "degenerate view: the pose has no finite uncertainty (the features are nearly collinear)"
     if pose.points < thresholds.min_points:
         return f"only {pose.points} features (at least {thresholds.min_points} needed)"
+    if pose.spread < thresholds.min_spread:
+        return (f"the features seen lie nearly on a line (spread {pose.spread:.3f}, at least "
+                f"{thresholds.min_spread:g}): bring more of the target into view")
     if pose.rms_px > thresholds.max_rms_px:
         return (f"reprojection RMS {pose.rms_px:.2f} px above {thresholds.max_rms_px:g} px: "
                 "blur, a wrong target spec or wrong intrinsics")

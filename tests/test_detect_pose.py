@@ -135,3 +135,21 @@ def test_bad_frames_and_cameras_are_clear_errors(tmp_path):
         estimate_pose(det, np.eye(2), None)
     with pytest.raises(BadInputError, match="coefficients"):
         estimate_pose(det, K, np.zeros(3))
+
+
+def test_degenerate_views_are_errors_or_rejections_never_crashes():
+    """Nearly collinear features (a board seen edge-on, or only one row of it in view)."""
+    row = BOARD.object_points[:8]  # the first row of corners: collinear
+    for lift in (0.0, 1e-9, 1e-4):
+        obj = row.copy()
+        obj[3, 1] += lift
+        view = make_transform(matrix_from_rotvec([0.3, 0.1, 0.0]), [0.0, 0.0, 0.45])
+        proj, _ = cv2.projectPoints(obj, rotvec_from_matrix(view[:3, :3]), view[:3, 3], K, np.zeros(5))
+        det = Detection(np.arange(8), proj.reshape(-1, 2), obj, (1280, 800))
+        try:
+            pose = estimate_pose(det, K, np.zeros(5))
+        except BadInputError as exc:
+            assert "solvePnP" in str(exc) or "points" in str(exc)
+            continue
+        reason = check_quality(pose, QualityThresholds())
+        assert reason is not None, lift
