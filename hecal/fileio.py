@@ -50,3 +50,24 @@ def jsonable(value, strict: bool = False):
     if strict and not (value is None or isinstance(value, str)):
         raise BadInputError(f"cannot store a {type(value).__name__}: give numbers, strings, lists or dicts")
     return value
+
+
+def opencv_message(exc: BaseException) -> str:
+    """The useful part of an OpenCV error, on one line."""
+    cause = exc.__cause__ or exc
+    text = " ".join(str(cause).split())
+    return text.split("error: ", 1)[-1] if "error: " in text else text
+
+
+def open_filestorage(path: Path, layout: str):
+    """``cv2.FileStorage`` opened for reading, or a one-line error saying what ``layout`` was expected."""
+    import cv2
+
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as exc:
+        raise BadInputFileError(f"{path}: not a readable OpenCV FileStorage file ({opencv_message(exc)})") from None
+    if not storage.isOpened():
+        storage.release()
+        raise BadInputFileError(f"{path}: OpenCV could not open it as FileStorage: {layout}")
+    return storage

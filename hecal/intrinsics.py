@@ -67,7 +67,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import read_text_file
+from hecal.fileio import open_filestorage, opencv_message, read_text_file
 
 FORMATS = ("opencv", "ros", "depthai", "industrial-calibration")
 
@@ -588,11 +588,6 @@ _OPENCV_ALIASES = {
 }
 
 
-def _opencv_message(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text.split("error: ", 1)[-1] if "error: " in text else text
-
-
 def _node_array(node):
     """A FileNode as a float array: a matrix, a (nested) sequence of numbers or a number; else None."""
     if node.isMap():
@@ -619,18 +614,10 @@ def _node_array(node):
 
 
 def _load_opencv(path: Path, native_size) -> CameraIntrinsics:
-    import cv2
 
     layout = "expected camera_matrix, distortion_coefficients, image_width and image_height"
+    storage = open_filestorage(path, layout)
     try:
-        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError) as exc:
-        raise BadInputFileError(
-            f"{path}: not a readable OpenCV FileStorage file ({_opencv_message(exc)})"
-        ) from None
-    try:
-        if not storage.isOpened():
-            raise BadInputFileError(f"{path}: OpenCV could not open it as FileStorage: {layout}")
         root = storage.root()
         keys = {}
         for key in root.keys() if root.isMap() else []:
@@ -760,7 +747,7 @@ def save_intrinsics(path, intrinsics: CameraIntrinsics) -> Path:
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
     except (cv2.error, SystemError) as exc:
-        raise BadInputFileError(f"{path}: cannot write it ({_opencv_message(exc)})") from None
+        raise BadInputFileError(f"{path}: cannot write it ({opencv_message(exc)})") from None
     if not storage.isOpened():
         raise BadInputFileError(f"{path}: cannot write it (OpenCV could not open it for writing)")
     try:
@@ -1091,7 +1078,7 @@ def calibrate_intrinsics(
         )
     except cv2.error as exc:
         raise BadInputError(
-            f"OpenCV cannot calibrate from these views ({_opencv_message(exc)}): check that the object "
+            f"OpenCV cannot calibrate from these views ({opencv_message(exc)}): check that the object "
             "points are planar (z = 0) and match the image points"
         ) from None
     dist = np.asarray(dist, dtype=float).ravel()

@@ -59,7 +59,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import read_text_file
+from hecal.fileio import open_filestorage, read_text_file
 from hecal.se3 import (
     check_transform,
     check_transforms,
@@ -492,26 +492,12 @@ def _load_json(path: Path, text: str, units: str) -> PosePairs:
 # ------------------------------------------------------------------------------- OpenCV YAML
 
 
-def _opencv_message(exc: BaseException) -> str:
-    cause = exc.__cause__ or exc
-    text = " ".join(str(cause).split())
-    return text.split("error: ", 1)[-1] if "error: " in text else text
-
-
 def _load_opencv(path: Path, units: str) -> PosePairs:
-    import cv2
 
     layout = ("expected sequences gripper2base and target2cam of 4x4 !!opencv-matrix "
               "(see hecal.posefiles.write_opencv_yaml)")
+    storage = open_filestorage(path, layout)
     try:
-        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError) as exc:
-        raise BadInputFileError(
-            f"{path}: not a readable OpenCV FileStorage file ({_opencv_message(exc)})"
-        ) from None
-    try:
-        if not storage.isOpened():
-            raise BadInputFileError(f"{path}: OpenCV could not open it as FileStorage: {layout}")
         nodes = {}
         for name in FRAMES:
             node = storage.getNode(name)
