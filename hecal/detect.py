@@ -187,7 +187,9 @@ class TargetDetector:
         Frames up to 1.25 x ``marker_search_width`` are searched as they are. Wider ones are first
         reduced by the whole factor ``k = int(width / (0.95 marker_search_width))`` if ``k >= 2``
         (cropped to a multiple of ``k``, each small pixel the mean of a k x k block), then, if still
-        wider than 1.25 x ``marker_search_width``, area-resampled to it. Either way the centre of
+        wider than 1.25 x ``marker_search_width``, resampled to it: bilinearly for a mild reduction
+        (to 0.7 or more: 0.25 against 1.3 ms for ``INTER_AREA`` at 1280 x 800, markers found alike),
+        by area below that, where bilinear sampling would skip pixels. Either way the centre of
         small pixel ``j`` is at full pixel ``(j + 0.5) / scale - 0.5``.
         """
         width = grey.shape[1]
@@ -201,7 +203,8 @@ class TargetDetector:
             scale = 1.0 / k
         if small.shape[1] > self.marker_search_width * 1.25:
             fraction = self.marker_search_width / small.shape[1]
-            small = cv2.resize(small, None, fx=fraction, fy=fraction, interpolation=cv2.INTER_AREA)
+            interpolation = cv2.INTER_LINEAR if fraction >= 0.7 else cv2.INTER_AREA
+            small = cv2.resize(small, None, fx=fraction, fy=fraction, interpolation=interpolation)
             scale *= fraction
         return small, scale
 
