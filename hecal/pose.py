@@ -127,6 +127,9 @@ def estimate_pose(detection: Detection, camera_matrix, dist_coeffs) -> PoseEstim
         rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec.copy(), tvec.copy(), criteria=_LM_CRITERIA)
         in_front = float(tvec.ravel()[2]) > 0
         candidates.append((_rms(obj, img, rvec, tvec, k, d) if in_front else np.inf, rvec, tvec))
+    candidates = [c for c in candidates if np.isfinite(c[0]) and np.all(np.isfinite(np.vstack([c[1], c[2]])))]
+    if not candidates:
+        raise BadInputError("no finite pose in front of the camera fits these points: a partial or edge-on view")
     candidates.sort(key=lambda c: c[0])
     best_rms, rvec, tvec = candidates[0]
     ambiguity, alternative = np.inf, None
@@ -184,6 +187,8 @@ def _pose_covariance(jac_rt, residuals, rvec, target2cam) -> np.ndarray:
 
 def check_quality(pose: PoseEstimate, thresholds: QualityThresholds = QualityThresholds()) -> str | None:
     """The reason a pose is not good enough, or None when it passes ``thresholds``."""
+    if not (np.all(np.isfinite(pose.target2cam)) and np.isfinite(pose.rms_px)):
+        return "pose estimation failed (no finite pose): a partial or edge-on view"
     if not np.all(np.isfinite(pose.covariance)):
         return "degenerate view: the pose has no finite uncertainty (the features are nearly collinear)"
     if pose.points < thresholds.min_points:
