@@ -17,8 +17,9 @@ import numpy as np
 
 from hecal.detect import TargetDetector
 from hecal.devices import Arm, Camera
-from hecal.errors import DriverOperationError, HecalError
-from hecal.pose import QualityThresholds, check_quality, estimate_pose
+from hecal.errors import DriverOperationError
+from hecal.images import measure_frame
+from hecal.pose import QualityThresholds
 from hecal.session import Session, station_record
 from hecal.targets import TargetSpec
 
@@ -92,18 +93,8 @@ def _station(index, station, arm, camera, session, detector, intrinsics, thresho
     frame_path = session.save_frame(index, frame.image)
     timings["write_frame"] = time.perf_counter() - t
     t = time.perf_counter()
-    detection = pose = None
-    try:
-        detection = detector.detect(frame.image)
-        camera_now = (
-            intrinsics
-            if tuple(intrinsics.image_size) == detection.image_size
-            else intrinsics.scaled_to(*detection.image_size)
-        )
-        pose = estimate_pose(detection, camera_now.camera_matrix, camera_now.dist_coeffs)
-        reason = check_quality(pose, thresholds)
-    except HecalError as exc:
-        reason = f"target not found: {exc}"
+    measured = measure_frame(str(index), frame.image, detector, intrinsics, thresholds)
+    detection, pose, reason = measured.detection, measured.pose, measured.rejected
     timings["detect"] = time.perf_counter() - t
     record = station_record(
         index,

@@ -65,12 +65,23 @@ def measure_frame(name: str, frame, detector: TargetDetector, intrinsics: Camera
                   thresholds: QualityThresholds) -> FrameMeasurement:
     """Detect, estimate the pose and judge one frame; a failure is a rejection, not an error."""
     try:
-        detection = detector.detect(frame)
+        measured = FrameMeasurement(name, detection=detector.detect(frame))
     except HecalError as exc:
         return FrameMeasurement(name, rejected=f"target not found: {exc}")
-    camera = camera_for(intrinsics, detection.image_size)
-    pose = estimate_pose(detection, camera.camera_matrix, camera.dist_coeffs)
-    return FrameMeasurement(name, detection, pose, check_quality(pose, thresholds))
+    return judge_frame(measured, intrinsics, thresholds)
+
+
+def judge_frame(measured: FrameMeasurement, intrinsics: CameraIntrinsics,
+                thresholds: QualityThresholds) -> FrameMeasurement:
+    """Pose and quality verdict of a frame whose target was detected (set in place, and returned)."""
+    camera = camera_for(intrinsics, measured.detection.image_size)
+    try:
+        measured.pose = estimate_pose(measured.detection, camera.camera_matrix, camera.dist_coeffs)
+    except HecalError as exc:
+        measured.rejected = f"no pose: {exc}"
+        return measured
+    measured.rejected = check_quality(measured.pose, thresholds)
+    return measured
 
 
 def _frames(image_dir, names):
@@ -107,9 +118,7 @@ def measure_frames(image_dir, names, target: TargetSpec, intrinsics: CameraIntri
         intrinsics = self_calibrate(found)
     for frame in found:
         if frame.detection is not None:
-            camera = camera_for(intrinsics, frame.detection.image_size)
-            frame.pose = estimate_pose(frame.detection, camera.camera_matrix, camera.dist_coeffs)
-            frame.rejected = check_quality(frame.pose, thresholds)
+            judge_frame(frame, intrinsics, thresholds)
     return found, intrinsics
 
 
