@@ -6,6 +6,7 @@ import math
 from pathlib import Path, PurePath
 
 import numpy as np
+import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
 
@@ -71,3 +72,14 @@ def open_filestorage(path: Path, layout: str):
         storage.release()
         raise BadInputFileError(f"{path}: OpenCV could not open it as FileStorage: {layout}")
     return storage
+
+
+def parse_yaml(text: str, source, advice: str = ""):
+    """``yaml.safe_load(text)``; a syntax error is one line naming ``source`` and the line (+ ``advice``)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f", line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise BadInputFileError(f"{source}{line}: not valid YAML ({problem}){advice}") from None

@@ -64,10 +64,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import open_filestorage, opencv_message, read_text_file
+from hecal.fileio import open_filestorage, opencv_message, parse_yaml, read_text_file
 
 FORMATS = ("opencv", "ros", "depthai", "industrial-calibration")
 
@@ -530,13 +529,7 @@ def _read_text(path: Path) -> str:
 
 
 def _parse_yaml(path: Path, text: str):
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f", line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "syntax error"
-        raise BadInputFileError(f"{path}{line}: not valid YAML ({problem})") from None
+    return parse_yaml(text, path)
 
 
 def _made(path: Path, where: str, native_size, **kwargs) -> CameraIntrinsics:

@@ -56,10 +56,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import open_filestorage, read_text_file
+from hecal.fileio import open_filestorage, parse_yaml, read_text_file
 from hecal.se3 import (
     check_transform,
     check_transforms,
@@ -655,13 +654,7 @@ def _load_pose_yaml(directory: Path, units: str) -> PosePairs:
     g, c, names = [], [], []
     for file in files:
         text = _read_text(file)
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = f", line {mark.line + 1}" if mark is not None else ""
-            problem = getattr(exc, "problem", None) or "syntax error"
-            raise BadInputFileError(f"{file}{line}: not valid YAML ({problem})") from None
+        data = parse_yaml(text, file)
         if not isinstance(data, dict):
             raise BadInputFileError(
                 f"{file}: expected a mapping with gripper2base and target2cam, found "

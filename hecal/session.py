@@ -45,6 +45,7 @@ import yaml
 import hecal
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable as _jsonable
+from hecal.fileio import parse_yaml
 from hecal.posefiles import PosePairs
 from hecal.se3 import check_transform, pose_vector_from_transform
 
@@ -500,13 +501,7 @@ class Session:
             raise BadInputFileError(f"{path} is not a UTF-8 text file: the session file is damaged") from None
         except OSError as exc:
             raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = f", line {mark.line + 1}" if mark is not None else ""
-            problem = getattr(exc, "problem", None) or "syntax error"
-            raise BadInputFileError(f"{path}{line}: not valid YAML ({problem}): the session file is damaged") from None
+        data = parse_yaml(text, path, ": the session file is damaged")
         if not isinstance(data, dict):
             raise BadInputFileError(f"{path}: expected a mapping with schema_version, found {type(data).__name__}: "
                                     "the session file is damaged or not a hecal session")

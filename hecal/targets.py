@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import parse_yaml
 
 TARGET_TYPES = ("charuco", "chessboard", "circles", "asymmetric-circles", "aruco-grid", "apriltag-grid")
 ORIGINS = ("corner", "center")
@@ -97,12 +98,7 @@ class TargetSpec:
             raise BadInputFileError(f"{path}: target spec not found") from None
         except OSError as exc:
             raise BadInputFileError(f"{path}: cannot read the target spec ({exc.strerror or exc})") from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" line {mark.line + 1}" if mark is not None else ""
-            raise BadInputFileError(f"{path}:{where} is not valid YAML: {getattr(exc, 'problem', exc)}") from None
+        data = parse_yaml(text, path)
         if data is None:
             raise BadInputFileError(f"{path}: the target spec is empty")
         spec = cls.from_dict(data, str(path))
