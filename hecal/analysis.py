@@ -28,12 +28,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hecal.errors import DegenerateMotionError
-from hecal.motions import FRAMES, all_pairs, check_setup, relative_motions, robot_side, spread_pairs
+from hecal.motions import FRAMES, check_setup, relative_motions, robot_side, station_pairs
 from hecal.noise import NoiseModel
 from hecal.screw import axis_angle_between, screws_from_transforms
 
-#: All pairs up to this many stations; above it, a spread of partners per station.
-ALL_PAIRS_UP_TO = 60
 #: A station whose median chi-square (2 dof) of invariant violations exceeds this is an outlier.
 #: For a good station the median is about 1.39; 12 (about 3.5 sigma) keeps false alarms rare on
 #: real data whose noise is not quite Gaussian.
@@ -149,7 +147,7 @@ def analyze(
     n = len(gripper2base)
     names = list(station_names) if station_names is not None else list(range(n))
     robot = robot_side(gripper2base, setup)
-    pairs = all_pairs(n) if n <= ALL_PAIRS_UP_TO else spread_pairs(n, 12)
+    pairs = station_pairs(n, 12)
     a, b = relative_motions(robot, target2cam, pairs)
     sa, sb = screws_from_transforms(a), screws_from_transforms(b)
 

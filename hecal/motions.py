@@ -55,6 +55,15 @@ def relative_motions(robot_poses: np.ndarray, target2cam: np.ndarray, pairs) -> 
     return a, b
 
 
+#: Up to this many stations every pair is used; above it, a spread of partners per station (O(N)).
+ALL_PAIRS_UP_TO = 60
+
+
+def station_pairs(n_stations: int, partners: int) -> np.ndarray:
+    """Every pair up to :data:`ALL_PAIRS_UP_TO` stations, else :func:`spread_pairs` with ``partners``."""
+    return all_pairs(n_stations) if n_stations <= ALL_PAIRS_UP_TO else spread_pairs(n_stations, partners)
+
+
 def all_pairs(n_stations: int) -> np.ndarray:
     """Every station pair ``(i, j)`` with ``i < j``, shape ``(N (N - 1) / 2, 2)``."""
     i, j = np.triu_indices(n_stations, k=1)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hecal.motions import all_pairs, relative_motions, spread_pairs
+from hecal.motions import relative_motions, station_pairs
 from hecal.screw import screws_from_transforms
 from hecal.se3 import make_transform
 
@@ -20,8 +20,6 @@ from hecal.se3 import make_transform
 MAX_SCREW_ANGLE = np.radians(175.0)
 #: Screws flatter than this have axes too noisy to align (rad).
 MIN_SCREW_ANGLE = np.radians(0.5)
-#: Above this many stations, each is paired with a spread of partners instead of all others.
-ALL_PAIRS_UP_TO = 60
 
 
 def solve_chen(robot_poses, target2cam, pairs=None):
@@ -31,7 +29,7 @@ def solve_chen(robot_poses, target2cam, pairs=None):
     """
     n = len(robot_poses)
     if pairs is None:
-        pairs = all_pairs(n) if n <= ALL_PAIRS_UP_TO else spread_pairs(n, 16)
+        pairs = station_pairs(n, 16)
     a, b = relative_motions(robot_poses, target2cam, pairs)
     sa = screws_from_transforms(a)
     sb = screws_from_transforms(b)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hecal.motions import spread_pairs, unique_pairs
+from hecal.motions import ALL_PAIRS_UP_TO, spread_pairs, unique_pairs
 from hecal.se3 import quaternion_xyzw_from_matrix, rotvec_from_matrix
 
 #: Interstation rotations closer than this to a half-turn are left out: their axis sign is
@@ -25,10 +25,6 @@ def interstation_angles(robot_poses: np.ndarray) -> np.ndarray:
     """
     q = quaternion_xyzw_from_matrix(robot_poses[:, :3, :3])
     return 2.0 * np.arccos(np.clip(np.abs(q @ q.T), 0.0, 1.0))
-
-
-#: Up to this many stations every usable pair is used; above it, a sparse selection.
-ALL_PAIRS_UP_TO = 60
 
 
 def select_pairs(
