@@ -68,12 +68,13 @@ from hecal.errors import BadInputError, BadInputFileError, DriverOperationError
 from hecal.fakes.render import render_view
 from hecal.intrinsics import CameraIntrinsics
 from hecal.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
+from hecal.pantilt import PTU_MANIFOLD_TOLERANCE_M, PTU_MANIFOLD_TOLERANCE_RAD, PanTiltKinematics
+from hecal.pantilt import PTU_MOUNT as PTU_MOUNT  # re-exported: the pan-tilt kinematics live in hecal.pantilt
 from hecal.se3 import (
     check_transform,
     invert,
     make_transform,
     matrix_from_rotvec,
-    rotation_distance,
     rotvec_from_matrix,
     transform_from_pose_vector,
 )
@@ -97,11 +98,6 @@ RING_FULL_RAD = 0.1
 ACCURACY_LENGTH_M = 0.1
 ACCURACY_ANGLE_RAD = 0.3
 ACCURACY_TERMS = 8
-#: How far off the pan-tilt unit's manifold a station may be (rounding in plan files).
-PTU_MANIFOLD_TOLERANCE_M = 1e-4
-PTU_MANIFOLD_TOLERANCE_RAD = 1e-4
-#: The plate frame of the pan-tilt unit in its tilted frame: z forward (x), x right (-y), y down (-z).
-PTU_MOUNT = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 #: Distance (m) from the camera to the target centre of the home pose the cell starts in.
 HOME_VIEW_DISTANCE_M = 0.42
 
@@ -608,54 +604,6 @@ class _AccuracyField:
         phi = np.concatenate([gripper2base[:3, 3] / ACCURACY_LENGTH_M,
                               gripper2base[:3, :3].ravel() / ACCURACY_ANGLE_RAD])
         return self.amplitudes * np.sin(self.weights @ phi + self.phases).sum(axis=1)
-
-
-class PanTiltKinematics:
-    """Forward and inverse kinematics of a pan-tilt unit (:class:`PanTiltModel`).
-
-    ``gripper2base(pan, tilt) = Rz(pan) @ Trans(tilt_axis_offset_m) @ Ry(tilt) @ Trans(flange_offset_m)
-    @ PTU_MOUNT``: pan about the base z axis, tilt about the panned y axis (positive looks down).
-    """
-
-    def __init__(self, model: PanTiltModel):
-        self.model = model
-        self.tilt_axis_offset = np.array(model.tilt_axis_offset_m, dtype=float)
-        self.flange_offset = np.array(model.flange_offset_m, dtype=float)
-
-    def gripper2base(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
-        """``(4, 4)`` flange (plate) pose in the base frame at joint angles ``(pan, tilt)`` (rad)."""
-        cp, sp, ct, st = math.cos(pan_rad), math.sin(pan_rad), math.cos(tilt_rad), math.sin(tilt_rad)
-        rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
-        ry = np.array([[ct, 0.0, st], [0.0, 1.0, 0.0], [-st, 0.0, ct]])
-        position = rz @ (self.tilt_axis_offset + ry @ self.flange_offset)
-        return make_transform(rz @ ry @ PTU_MOUNT, position)
-
-    def joints(self, gripper2base: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """``((pan, tilt) rad, rotation residual rad, translation residual m)`` of the joint angles
-        nearest to ``gripper2base``; residuals are zero on the unit's manifold."""
-        m = gripper2base[:3, :3] @ PTU_MOUNT.T  # = Rz(pan) Ry(tilt) on the manifold
-        tilt = math.atan2(-m[2, 0], m[2, 2])
-        pan = math.atan2(-m[0, 1], m[1, 1])
-        reached = self.gripper2base(pan, tilt)
-        rotation = float(rotation_distance(reached[:3, :3], gripper2base[:3, :3]))
-        translation = float(np.linalg.norm(reached[:3, 3] - gripper2base[:3, 3]))
-        return np.array([pan, tilt]), rotation, translation
-
-    def limit_problem(self, joints) -> str | None:
-        for name, value, (lo, hi) in (("pan", joints[0], self.model.pan_limits_rad),
-                                      ("tilt", joints[1], self.model.tilt_limits_rad)):
-            if not lo <= value <= hi:
-                return (f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
-                        f"[{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg")
-        return None
-
-    def aim(self, point_in_base) -> np.ndarray:
-        """Joint angles ``(2,)`` that point the plate's z axis at ``point_in_base`` (approximately:
-        from the tilt axis, ignoring the plate offset), clipped to the joint limits."""
-        d = np.asarray(point_in_base, dtype=float) - self.tilt_axis_offset
-        pan = math.atan2(d[1], d[0])
-        tilt = math.atan2(-d[2], math.hypot(d[0], d[1]))
-        return np.array([np.clip(pan, *self.model.pan_limits_rad), np.clip(tilt, *self.model.tilt_limits_rad)])
 
 
 def reach_problem(robot: RobotModel, gripper2base: np.ndarray) -> str | None:
