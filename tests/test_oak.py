@@ -1,0 +1,192 @@
+"""The OAK driver without a device: depthai's host-only pipeline (ReplayVideo) and CalibrationHandler JSON.
+
+Every test runs the real depthai: the replay feeds the same frame, timestamp and intrinsics code a
+device does; the device search runs against the real (empty) USB/network scan.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import depthai as dai
+import numpy as np
+import pytest
+
+from hecal.devices import Clock, open_camera
+from hecal.drivers.oak import OakCamera, calibration_intrinsics
+from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
+from hecal.intrinsics import load_intrinsics
+
+FPS = 30.0
+SIZE = (320, 240)  # (width, height) of the recorded video, px
+N_FRAMES = 30
+K = [[400.5, 0.0, 161.25], [0.0, 401.0, 119.75], [0.0, 0.0, 1.0]]  # px, at SIZE
+DIST = [0.1, -0.05, 0.001, 0.002, 0.01]
+
+
+def level(index: int) -> int:
+    """The grey level (0..255) of recorded frame ``index``."""
+    return 12 + 8 * index
+
+
+def index_of(image: np.ndarray) -> int:
+    return int(round((float(np.median(image)) - 12) / 8))  # MJPG shifts grey by ~2
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A 1 s MJPG video whose frame k is uniformly grey ``level(k)``, and a one-camera calibration JSON."""
+    folder = tmp_path_factory.mktemp("oak")
+    video = folder / "cam_a.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), FPS, SIZE)
+    for k in range(N_FRAMES):
+        writer.write(np.full((SIZE[1], SIZE[0], 3), level(k), np.uint8))
+    writer.release()
+    calib = dai.CalibrationHandler()
+    calib.setCameraIntrinsics(dai.CameraBoardSocket.CAM_A, K, *SIZE)
+    calib.setDistortionCoefficients(dai.CameraBoardSocket.CAM_A, DIST + [0.0] * 9)
+    calib.setLensPosition(dai.CameraBoardSocket.CAM_A, 135)
+    calibration = folder / "calib.json"
+    assert calib.eepromToJsonFile(calibration)
+    return video, calibration
+
+
+def replay_uri(recording, extra: str = "") -> str:
+    video, calibration = recording
+    return f"oak://?replay={video}&calibration={calibration}{extra}"
+
+
+def test_replay_frames_are_bgr_at_the_recorded_size_with_increasing_timestamps(recording):
+    with open_camera(replay_uri(recording)) as camera:
+        assert isinstance(camera, OakCamera)
+        frames = [camera.grab()]
+        for _ in range(5):
+            frames.append(camera.grab(after_s=frames[-1].timestamp_s + 1e-6))
+    for frame in frames:
+        assert frame.image.shape == (SIZE[1], SIZE[0], 3) and frame.image.dtype == np.uint8
+    stamps = np.array([f.timestamp_s for f in frames])
+    steps = np.diff(stamps)
+    assert np.all(steps > 0)
+    assert np.all(steps < 4 / FPS), steps  # each grab is the next frame or so, not a stall
+    indices = [index_of(f.image) for f in frames]
+    assert all(0 <= i < N_FRAMES for i in indices)
+    # the replay plays in order (it loops every second; six frames wrap at most once)
+    assert sum(b <= a for a, b in zip(indices, indices[1:])) <= 1, indices
+
+
+def test_grab_after_returns_a_frame_exposed_after_the_moment_not_a_queued_one(recording):
+    with open_camera(replay_uri(recording)) as camera:
+        camera.grab()
+        time.sleep(0.3)  # frames keep arriving meanwhile; at most one stays queued
+        settled_at = camera.clock.now()
+        frame = camera.grab(after_s=settled_at)
+        waited = camera.clock.now() - settled_at
+        assert frame.timestamp_s >= settled_at
+        assert waited < 3 / FPS + 0.1  # the next frame, not a backlog
+        # without after_s: the newest frame, whose timestamp is about now, never 0.3 s old
+        time.sleep(0.3)
+        newest = camera.grab()
+        assert camera.clock.now() - newest.timestamp_s < 3 / FPS + 0.05
+
+
+class ShiftedClock(Clock):
+    """A driver clock 1000 s ahead of time.monotonic()."""
+
+    def now(self):
+        return time.monotonic() + 1000.0
+
+
+def test_timestamps_are_mapped_onto_the_driver_clock(recording):
+    video, calibration = recording
+    with OakCamera(replay=str(video), calibration=str(calibration), clock=ShiftedClock()) as camera:
+        frame = camera.grab()
+        assert abs(camera.clock.now() - frame.timestamp_s) < 0.2
+        after = camera.clock.now()
+        assert camera.grab(after_s=after).timestamp_s >= after
+
+
+def test_intrinsics_are_the_calibration_written(recording):
+    video, calibration = recording
+    with open_camera(replay_uri(recording)) as camera:
+        intrinsics = camera.intrinsics()
+    assert intrinsics.image_size == SIZE
+    np.testing.assert_allclose(intrinsics.camera_matrix, K, rtol=1e-6)  # stored as float32
+    np.testing.assert_allclose(intrinsics.dist_coeffs, DIST, rtol=1e-6)  # 14 stored, trimmed to 5
+    assert intrinsics.model == "plumb-bob"
+    assert "CAM_A" in intrinsics.source
+
+
+def test_streamed_size_scales_the_intrinsics_like_the_file_loader(recording):
+    video, calibration = recording
+    with open_camera(replay_uri(recording, "&width=160&height=120&fps=15")) as camera:
+        frame = camera.grab()
+        intrinsics = camera.intrinsics()
+    assert frame.image.shape == (120, 160, 3)
+    loaded = load_intrinsics(calibration, camera="CAM_A", size=(160, 120))
+    np.testing.assert_allclose(intrinsics.camera_matrix, loaded.camera_matrix, rtol=0, atol=1e-9)
+    assert intrinsics.fx == pytest.approx(K[0][0] / 2, rel=1e-6)
+    assert intrinsics.cx == pytest.approx((K[0][2] + 0.5) / 2 - 0.5, rel=1e-6)
+    # depthai's own scaling leaves out the half-pixel terms: 0.5 * (s - 1) = -0.25 px here
+    theirs = np.array(dai.CalibrationHandler(calibration).getCameraIntrinsics(dai.CameraBoardSocket.CAM_A, 160, 120))
+    assert theirs[0, 2] - intrinsics.cx == pytest.approx(0.25, abs=1e-4)
+    np.testing.assert_allclose(theirs[[0, 1], [0, 1]], [intrinsics.fx, intrinsics.fy], rtol=1e-9)
+
+
+def test_calibration_problems_are_one_line_errors(recording, tmp_path):
+    video, calibration = recording
+    with pytest.raises(DriverInitError, match=r"no calibration for CAM_B \(calibrated: CAM_A \(320x240 px\)\)"):
+        open_camera(replay_uri(recording, "&socket=CAM_B"))
+    fisheye = dai.CalibrationHandler(calibration)
+    fisheye.setCameraType(dai.CameraBoardSocket.CAM_A, dai.CameraModel.Fisheye)
+    with pytest.raises(DriverInitError, match="Fisheye camera model, which hecal does not support"):
+        calibration_intrinsics(fisheye, dai.CameraBoardSocket.CAM_A, SIZE, "test")
+    with pytest.raises(BadInputError, match="replay= needs calibration=PATH"):
+        open_camera(f"oak://?replay={video}")
+    with pytest.raises(BadInputFileError, match="no such file"):
+        open_camera(f"oak://?replay={video}&calibration={tmp_path / 'missing.json'}")
+    with pytest.raises(BadInputFileError, match="no such video file"):
+        open_camera(f"oak://?replay={tmp_path / 'missing.avi'}&calibration={calibration}")
+    with pytest.raises(BadInputError, match="would stretch it"):
+        open_camera(replay_uri(recording, "&width=320&height=180"))
+
+
+@pytest.mark.parametrize("options, message", [
+    ("exposure_us=10000", "give exposure_us and iso together"),
+    ("focus=300", "not a lens position"),
+    ("width=640", "give width and height together"),
+    ("socket=CAM_Z", "not a depthai board socket"),
+    ("fps=-5", "must be a positive number"),
+])
+def test_bad_options_are_refused_before_any_search(options, message):
+    started = time.monotonic()
+    with pytest.raises(BadInputError, match=message):
+        open_camera(f"oak://?{options}")
+    assert time.monotonic() - started < 0.5
+
+
+def test_a_stopped_pipeline_is_an_operation_error(recording):
+    camera = open_camera(replay_uri(recording))
+    try:
+        camera.grab()
+        camera.pipeline.stop()
+        with pytest.raises(DriverOperationError, match="the OAK (stream|pipeline) stopped"):
+            camera.grab(after_s=camera.clock.now() + 0.1)
+    finally:
+        camera.close()
+
+
+@pytest.mark.parametrize("uri, what", [
+    ("oak://?search_timeout=1", "no OAK device found within 1 s"),
+    ("oak://18443010B1D5F41200?search_timeout=1", "no OAK 18443010B1D5F41200 found within 1 s"),
+])
+def test_no_device_is_a_quick_one_line_error_listing_what_was_found(uri, what):
+    started = time.monotonic()
+    with pytest.raises(DriverInitError) as info:
+        open_camera(uri)
+    elapsed = time.monotonic() - started
+    message = str(info.value)
+    assert elapsed < 6.0  # bounded by search_timeout, not depthai's 10 s default
+    assert message.startswith(what)
+    assert "(found: none)" in message and "raise search_timeout" in message
+    assert "\n" not in message
