@@ -1,0 +1,911 @@
+"""A fake Universal Robots controller that the real ``ur_rtde`` client connects to.
+
+It runs in its own process on a loopback address (``127.0.0.x``; the client's ports are fixed) and
+serves, like a UR e-Series controller (PolyScope 5.11):
+
+* **RTDE** on 30004 (UR's RTDE guide, protocol version 2): protocol and controller version, output
+  recipes (any of the controller's variable names; unknown ones answer ``NOT_FOUND``), input recipes
+  (numbered from 1 per connection; a register another connection writes answers ``IN_USE``), start
+  and pause, data packages at the requested frequency (at most :data:`MAX_STREAM_HZ` are really
+  sent), and the client's data packages written into the input registers.
+* **Script** on 30003: a program received there is "run". The ``ur_rtde`` control script is not
+  interpreted line by line: :class:`ControlScript` does what that script does with the RTDE
+  registers (``input_int_register_0`` = command, ``input_double_register_0..`` = arguments,
+  ``output_int_register_0`` = 1 ready / 2 done, results in ``output_double_register_0..5`` and
+  ``output_int_register_1``, async progress in ``output_int_register_2``) for the commands hecal and
+  ``ur_rtde``'s own start-up use: moveJ, moveJ_IK, moveL, moveL_FK, stopL, stopJ, setTcp,
+  getTCPOffset, getInverseKinematics (and its has-solution query), getForwardKinematics,
+  isPoseWithinSafetyLimits, isJointsWithinSafetyLimits, isSteady, triggerProtectiveStop, stop script.
+  An unknown command is logged and acknowledged, so the client never waits on it.
+* **Dashboard** on 29999: the text protocol (PolyscopeVersion, is in remote control, robotmode,
+  safetystatus, safetymode, programState, running, stop, play, unlock protective stop, close safety
+  popup, power on, brake release, get robot model, get serial number, quit).
+* **Simulator** on :data:`SIM_PORT` (not part of a real controller): JSON lines for tests and the
+  simulated camera: ``{"op": "truth"}`` gives the true flange pose, ``{"op": "fault", "name": ...}``
+  injects a fault now, ``{"op": "state"}`` the controller's state.
+
+Faults (``--fault NAME@K`` strikes halfway through move ``K``, counted from 0; ``--fault NAME``
+at once): ``protective-stop``, ``emergency-stop``, ``program-stopped`` (someone pressed stop),
+``disconnect`` (every socket closed, new connections refused), ``freeze`` (sockets stay open, nothing
+more is sent or answered: a pulled cable). ``--silent`` accepts connections and never answers;
+``--no-remote`` reports local control. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
+
+Start it with :class:`FakeURController` (a context manager that spawns
+``python -m hecal.fakes.ur_controller``) or from a shell::
+
+    python -m hecal.fakes.ur_controller --host 127.0.0.2 --time-scale 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import random
+import re
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hecal.fakes.ur_robot import (
+    ROBOT_MODE_IDLE,
+    ROBOT_MODE_RUNNING,
+    SAFETY_NORMAL,
+    SimulatedUR,
+)
+
+log = logging.getLogger("hecal.fakes.ur_controller")
+
+RTDE_PORT, SCRIPT_PORT, DASHBOARD_PORT = 30004, 30003, 29999
+#: The fake's own port for tests: truth, fault injection, state (JSON lines).
+SIM_PORT = 30299
+#: Data packages really sent per second, whatever the client asks (keeps two cores free).
+MAX_STREAM_HZ = 125.0
+CONTROLLER_VERSION = (5, 11, 1, 108318)
+POLYSCOPE_VERSION = "URSoftware 5.11.1.108318 (Dec 06 2021)"
+FAULT_NAMES = ("protective-stop", "emergency-stop", "program-stopped", "disconnect", "freeze")
+
+# RTDE message types (UR's RTDE guide).
+RTDE_REQUEST_PROTOCOL_VERSION = 86  # 'V'
+RTDE_GET_URCONTROL_VERSION = 118  # 'v'
+RTDE_TEXT_MESSAGE = 77  # 'M'
+RTDE_DATA_PACKAGE = 85  # 'U'
+RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS = 79  # 'O'
+RTDE_CONTROL_PACKAGE_SETUP_INPUTS = 73  # 'I'
+RTDE_CONTROL_PACKAGE_START = 83  # 'S'
+RTDE_CONTROL_PACKAGE_PAUSE = 80  # 'P'
+
+#: RTDE type name -> struct format (big-endian packing).
+TYPE_FORMATS = {
+    "BOOL": "?", "UINT8": "B", "UINT32": "I", "UINT64": "Q", "INT32": "i", "DOUBLE": "d",
+    "VECTOR3D": "3d", "VECTOR6D": "6d", "VECTOR6INT32": "6i", "VECTOR6UINT32": "6I",
+}
+REGISTERS = 48
+
+
+def _input_types() -> dict:
+    types = {f"input_int_register_{k}": "INT32" for k in range(REGISTERS)}
+    types |= {f"input_double_register_{k}": "DOUBLE" for k in range(REGISTERS)}
+    types |= {f"input_bit_register_{k}": "BOOL" for k in range(64, 128)}
+    types |= {name: "UINT8" for name in (
+        "standard_digital_output_mask", "standard_digital_output", "configurable_digital_output_mask",
+        "configurable_digital_output", "tool_digital_output_mask", "tool_digital_output",
+        "standard_analog_output_mask", "standard_analog_output_type")}
+    types |= {"speed_slider_mask": "UINT32", "speed_slider_fraction": "DOUBLE", "standard_analog_output_0": "DOUBLE",
+              "standard_analog_output_1": "DOUBLE", "input_bit_registers0_to_31": "UINT32",
+              "input_bit_registers32_to_63": "UINT32", "external_force_torque": "VECTOR6D",
+              "ft_rtde_input_enable": "BOOL"}
+    return types
+
+
+INPUT_TYPES = _input_types()
+
+
+@dataclass
+class Registers:
+    """The controller's general-purpose RTDE registers and the other inputs clients write."""
+
+    in_int: list = field(default_factory=lambda: [0] * REGISTERS)
+    in_double: list = field(default_factory=lambda: [0.0] * REGISTERS)
+    out_int: list = field(default_factory=lambda: [0] * REGISTERS)
+    out_double: list = field(default_factory=lambda: [0.0] * REGISTERS)
+    other_inputs: dict = field(default_factory=dict)
+
+    def write_input(self, name: str, value) -> None:
+        match = re.fullmatch(r"input_(int|double)_register_(\d+)", name)
+        if match:
+            (self.in_int if match.group(1) == "int" else self.in_double)[int(match.group(2))] = value
+        else:
+            self.other_inputs[name] = value
+
+    def read_input(self, name: str):
+        match = re.fullmatch(r"input_(int|double)_register_(\d+)", name)
+        if match:
+            return (self.in_int if match.group(1) == "int" else self.in_double)[int(match.group(2))]
+        return self.other_inputs.get(name, 0)
+
+
+class Controller:
+    """The controller's state shared by its servers: the arm, the registers, the faults."""
+
+    def __init__(self, host: str, *, seed: int = 0, time_scale: float = 1.0, faults=(), silent: bool = False,
+                 remote_control: bool = True):
+        self.host = host
+        self.robot = SimulatedUR(seed=seed, time_scale=time_scale)
+        self.robot.remote_control = remote_control
+        self.registers = Registers()
+        self.lock = self.robot.lock
+        self.silent = silent
+        self.frozen = False
+        self.disconnected = False
+        self.faults = dict(faults)  # move index -> fault name
+        self.script = ControlScript(self)
+        self.connections: set[socket.socket] = set()
+        self.listeners: list[socket.socket] = []
+        self.claimed_inputs: dict[str, int] = {}  # input name -> id of the connection that writes it
+        self.robot.on_move_started = self._schedule_fault
+        self.log_lines: list[str] = []
+
+    # ------------------------------------------------------------------ faults
+    def _schedule_fault(self, index: int, duration: float) -> None:
+        name = self.faults.pop(index, None)
+        if name is not None:
+            timer = threading.Timer(max(duration, 0.05) / 2, self.inject, args=(name,))
+            timer.daemon = True
+            timer.start()
+
+    def inject(self, name: str) -> None:
+        """Make fault ``name`` happen now."""
+        self.note(f"fault injected: {name}")
+        if name == "protective-stop":
+            self.robot.protective_stop()
+        elif name == "emergency-stop":
+            self.robot.emergency_stop()
+        elif name == "program-stopped":
+            with self.lock:
+                self.robot.halt()
+                self.robot.program_running = False
+        elif name == "disconnect":
+            self.robot.halt()
+            self.disconnected = True
+            for sock in list(self.connections) + self.listeners:
+                _close(sock)
+        elif name == "freeze":
+            self.robot.halt()
+            self.frozen = True
+        else:
+            raise ValueError(f"unknown fault {name!r}")
+
+    def note(self, text: str) -> None:
+        self.log_lines.append(text)
+        log.info(text)
+
+    # ------------------------------------------------------------------ RTDE outputs
+    def output_value(self, name: str):
+        """The value of RTDE output variable ``name`` now, or None when the controller has none."""
+        robot, regs = self.robot, self.registers
+        match = re.fullmatch(r"(output|input)_(int|double)_register_(\d+)", name)
+        if match:
+            bank = {("output", "int"): regs.out_int, ("output", "double"): regs.out_double,
+                    ("input", "int"): regs.in_int, ("input", "double"): regs.in_double}[match.group(1, 2)]
+            return bank[int(match.group(3))]
+        if re.fullmatch(r"(output|input)_bit_register_\d+", name):
+            return False
+        getter = OUTPUT_GETTERS.get(name)
+        return None if getter is None else getter(robot)
+
+    def output_type(self, name: str) -> str:
+        if re.fullmatch(r"(output|input)_int_register_\d+", name):
+            return "INT32"
+        if re.fullmatch(r"(output|input)_double_register_\d+", name):
+            return "DOUBLE"
+        if re.fullmatch(r"(output|input)_bit_register_\d+", name):
+            return "BOOL"
+        if name in OUTPUT_TYPES:
+            return OUTPUT_TYPES[name]
+        return INPUT_TYPES.get(name, "NOT_FOUND")
+
+
+def _zeros(n):
+    return lambda robot: [0.0] * n
+
+
+#: RTDE output variable -> (type, value of a SimulatedUR).
+OUTPUTS = {
+    "timestamp": ("DOUBLE", lambda r: r.elapsed()),
+    "target_q": ("VECTOR6D", lambda r: list(r.q())),
+    "target_qd": ("VECTOR6D", lambda r: list(r.qd())),
+    "target_qdd": ("VECTOR6D", _zeros(6)),
+    "target_current": ("VECTOR6D", _zeros(6)),
+    "target_moment": ("VECTOR6D", _zeros(6)),
+    "actual_q": ("VECTOR6D", lambda r: list(r.measured_q())),
+    "actual_qd": ("VECTOR6D", lambda r: list(r.qd())),
+    "actual_current": ("VECTOR6D", _zeros(6)),
+    "joint_control_output": ("VECTOR6D", _zeros(6)),
+    "actual_TCP_pose": ("VECTOR6D", lambda r: list(r.reported_tcp_pose())),
+    "actual_TCP_speed": ("VECTOR6D", lambda r: [0.0] * 6 if not r.is_moving() else [0.01] + [0.0] * 5),
+    "actual_TCP_force": ("VECTOR6D", _zeros(6)),
+    "target_TCP_pose": ("VECTOR6D", lambda r: list(r.target_tcp_pose())),
+    "target_TCP_speed": ("VECTOR6D", _zeros(6)),
+    "actual_digital_input_bits": ("UINT64", lambda r: 0),
+    "joint_temperatures": ("VECTOR6D", lambda r: [31.0] * 6),
+    "actual_execution_time": ("DOUBLE", lambda r: 0.2),
+    "robot_mode": ("INT32", lambda r: r.robot_mode),
+    "joint_mode": ("VECTOR6INT32", lambda r: [253 if r.robot_mode == ROBOT_MODE_RUNNING else 236] * 6),
+    "safety_mode": ("INT32", lambda r: r.safety_mode),
+    "safety_status": ("INT32", lambda r: r.safety_mode),
+    "actual_tool_accelerometer": ("VECTOR3D", lambda r: [0.0, 0.0, 9.81]),
+    "speed_scaling": ("DOUBLE", lambda r: 1.0),
+    "target_speed_fraction": ("DOUBLE", lambda r: 1.0),
+    "actual_momentum": ("DOUBLE", lambda r: 0.0),
+    "actual_main_voltage": ("DOUBLE", lambda r: 48.0),
+    "actual_robot_voltage": ("DOUBLE", lambda r: 48.0),
+    "actual_robot_current": ("DOUBLE", lambda r: 0.6),
+    "actual_joint_voltage": ("VECTOR6D", lambda r: [47.5] * 6),
+    "actual_digital_output_bits": ("UINT64", lambda r: 0),
+    "runtime_state": ("UINT32", lambda r: r.runtime_state()),
+    "elbow_position": ("VECTOR3D", _zeros(3)),
+    "elbow_velocity": ("VECTOR3D", _zeros(3)),
+    "robot_status_bits": ("UINT32", lambda r: r.robot_status_bits()),
+    "safety_status_bits": ("UINT32", lambda r: r.safety_status_bits()),
+    "analog_io_types": ("UINT32", lambda r: 0),
+    "standard_analog_input0": ("DOUBLE", lambda r: 0.0),
+    "standard_analog_input1": ("DOUBLE", lambda r: 0.0),
+    "standard_analog_output0": ("DOUBLE", lambda r: 0.0),
+    "standard_analog_output1": ("DOUBLE", lambda r: 0.0),
+    "io_current": ("DOUBLE", lambda r: 0.05),
+    "euromap67_input_bits": ("UINT32", lambda r: 0),
+    "euromap67_output_bits": ("UINT32", lambda r: 0),
+    "euromap67_24V_voltage": ("DOUBLE", lambda r: 0.0),
+    "euromap67_24V_current": ("DOUBLE", lambda r: 0.0),
+    "tool_mode": ("UINT32", lambda r: 253),
+    "tool_analog_input_types": ("UINT32", lambda r: 0),
+    "tool_analog_input0": ("DOUBLE", lambda r: 0.0),
+    "tool_analog_input1": ("DOUBLE", lambda r: 0.0),
+    "tool_output_voltage": ("INT32", lambda r: 0),
+    "tool_output_current": ("DOUBLE", lambda r: 0.0),
+    "tool_temperature": ("DOUBLE", lambda r: 33.0),
+    "tcp_force_scalar": ("DOUBLE", lambda r: 0.0),
+    "output_bit_registers0_to_31": ("UINT32", lambda r: 0),
+    "output_bit_registers32_to_63": ("UINT32", lambda r: 0),
+    "input_bit_registers0_to_31": ("UINT32", lambda r: 0),
+    "input_bit_registers32_to_63": ("UINT32", lambda r: 0),
+    "payload": ("DOUBLE", lambda r: 0.0),
+    "payload_cog": ("VECTOR3D", _zeros(3)),
+    "payload_inertia": ("VECTOR6D", _zeros(6)),
+    "script_control_line": ("UINT32", lambda r: 0),
+    "ft_raw_wrench": ("VECTOR6D", _zeros(6)),
+    "joint_position_deviation_ratio": ("DOUBLE", lambda r: 0.0),
+    "collision_detection_ratio": ("DOUBLE", lambda r: 0.0),
+    "time_scale_source": ("UINT32", lambda r: 0),
+    "actual_current_window": ("VECTOR6D", _zeros(6)),
+    "actual_current_as_torque": ("VECTOR6D", _zeros(6)),
+    "tool_output_mode": ("UINT8", lambda r: 0),
+    "tool_digital_output0_mode": ("UINT8", lambda r: 0),
+    "tool_digital_output1_mode": ("UINT8", lambda r: 0),
+}
+OUTPUT_TYPES = {name: kind for name, (kind, _) in OUTPUTS.items()}
+OUTPUT_GETTERS = {name: getter for name, (_, getter) in OUTPUTS.items()}
+
+
+# ============================================================================================ script
+# Command numbers of the ur_rtde control script (its process_cmd).
+CMD_MOVEJ, CMD_MOVEJ_IK, CMD_MOVEL, CMD_MOVEL_FK = 1, 2, 3, 4
+CMD_SET_TCP, CMD_GET_IK_ARGS, CMD_PROTECTIVE_STOP = 29, 30, 31
+CMD_STOPL, CMD_STOPJ = 33, 34
+CMD_POSE_WITHIN_LIMITS, CMD_JOINTS_WITHIN_LIMITS = 36, 37
+CMD_GET_TCP_OFFSET, CMD_GET_FK_DEFAULT, CMD_GET_FK_ARGS = 40, 43, 44
+CMD_GET_IK_DEFAULT, CMD_IS_STEADY = 46, 47
+CMD_IK_HAS_SOLUTION = 60
+CMD_STOP_SCRIPT = 255
+READY, DONE = 1, 2
+
+
+class ScriptError(Exception):
+    """A runtime error of the control script: the controller stops the program."""
+
+
+class ControlScript:
+    """What the ``ur_rtde`` control script does with the registers while the program runs."""
+
+    def __init__(self, controller: Controller):
+        self.controller = controller
+        self.thread: threading.Thread | None = None
+        self.int_offset = 0
+        self.float_offset = 0
+        self.unknown_commands: list[int] = []
+
+    def start(self, text: str) -> None:
+        offsets = re.findall(r"reg_offset_(int|float)\s*=\s*(\d+)", text)
+        for kind, value in offsets:
+            setattr(self, f"{kind}_offset", int(value))
+        robot = self.controller.robot
+        with robot.lock:
+            if robot.safety_mode != SAFETY_NORMAL or robot.robot_mode != ROBOT_MODE_RUNNING:
+                self.controller.note("program not started: the robot is stopped or not powered")
+                return
+            robot.program_running = True
+            self._write_int(0, READY)
+        if self.thread is None or not self.thread.is_alive():
+            self.thread = threading.Thread(target=self._run, name="control-script", daemon=True)
+            self.thread.start()
+
+    # registers, with the script's offset
+    def _in_int(self, k):
+        return self.controller.registers.in_int[k + self.int_offset]
+
+    def _in_double(self, k):
+        return self.controller.registers.in_double[k + self.float_offset]
+
+    def _doubles(self, start, n):
+        return np.array([self._in_double(start + k) for k in range(n)], dtype=float)
+
+    def _write_int(self, k, value):
+        self.controller.registers.out_int[k + self.int_offset] = int(value)
+
+    def _write_doubles(self, start, values):
+        for k, value in enumerate(values):
+            self.controller.registers.out_double[start + k + self.float_offset] = float(value)
+
+    def _run(self) -> None:
+        robot = self.controller.robot
+        phase = READY
+        while True:
+            with robot.lock:
+                running = robot.program_running
+            if not running or self.controller.disconnected:
+                return
+            if self.controller.frozen:
+                time.sleep(0.01)
+                continue
+            cmd = self._in_int(0)
+            if phase == READY and cmd != 0:
+                try:
+                    keep_running = self._execute(cmd)
+                except ScriptError as exc:
+                    self.controller.note(f"control script error: {exc}: program stopped")
+                    robot.halt()
+                    with robot.lock:
+                        robot.program_running = False
+                    return
+                if not keep_running:
+                    with robot.lock:
+                        robot.halt()
+                        robot.program_running = False
+                    return
+                self._write_int(0, DONE)
+                phase = DONE
+            elif phase == DONE and cmd == 0:
+                self._write_int(0, READY)
+                phase = READY
+            self._update_async_progress()
+            time.sleep(0.002)
+
+    # async progress register (output_int_register_2): op id bits 24-30, write count 16-23, running bit 15
+    _op_id = 0
+    _writes = 0
+
+    def _write_progress(self, running: bool, started: bool = False) -> None:
+        self._writes = (self._writes + 1) % 128
+        if started:
+            self._op_id = (self._op_id + 1) % 128
+        self._write_int(2, self._writes * 65536 + self._op_id * 16777216 + (32768 if running else 0))
+
+    def _update_async_progress(self) -> None:
+        robot = self.controller.robot
+        with robot.lock:
+            if robot.async_running and not robot.is_moving():
+                robot.async_running = False
+                self._write_progress(False)
+
+    def _move(self, q_target, joint_speed, joint_accel, tool_distance=0.0, tool_speed=0.0, tool_accel=0.0,
+              asynchronous=False) -> None:
+        robot = self.controller.robot
+        try:
+            robot.start_joint_move(q_target, joint_speed, joint_accel, tool_distance, tool_speed, tool_accel)
+        except ValueError as exc:
+            raise ScriptError(str(exc)) from None
+        if asynchronous:
+            with robot.lock:
+                robot.async_running = True
+                self._write_progress(True, started=True)
+            return
+        while robot.is_moving() and robot.program_running and not self.controller.disconnected:
+            time.sleep(0.002)
+
+    def _ik(self, pose, qnear=None) -> np.ndarray:
+        q = self.controller.robot.inverse(pose, qnear)
+        if q is None:
+            raise ScriptError(f"get_inverse_kin(p{np.round(pose, 4).tolist()}): no solution")
+        return q
+
+    def _execute(self, cmd: int) -> bool:
+        robot = self.controller.robot
+        asynchronous = bool(self._in_int(1))
+        if cmd in (CMD_MOVEJ, CMD_MOVEJ_IK, CMD_MOVEL, CMD_MOVEL_FK):
+            values = self._doubles(0, 6)
+            speed, accel = self._in_double(6), self._in_double(7)
+            if cmd in (CMD_MOVEJ_IK, CMD_MOVEL):
+                q = self._ik(values)
+            else:
+                q = values
+            if cmd in (CMD_MOVEJ, CMD_MOVEJ_IK):
+                self._move(q, speed, accel, asynchronous=asynchronous)
+            else:
+                target = robot.forward(q)
+                distance = float(np.linalg.norm(target[:3] - robot.reported_tcp_pose(robot.q())[:3]))
+                self._move(q, 1.05, 1.4, distance, speed, accel, asynchronous=asynchronous)
+        elif cmd in (CMD_STOPL, CMD_STOPJ):
+            robot.halt()
+            self._write_progress(False)
+        elif cmd == CMD_SET_TCP:
+            with robot.lock:
+                robot.tcp_offset = self._doubles(0, 6)
+        elif cmd == CMD_GET_TCP_OFFSET:
+            self._write_doubles(0, robot.tcp_offset)
+        elif cmd == CMD_GET_IK_ARGS:
+            self._write_doubles(0, self._ik(self._doubles(0, 6), self._doubles(6, 6)))
+        elif cmd == CMD_GET_IK_DEFAULT:
+            self._write_doubles(0, self._ik(self._doubles(0, 6)))
+        elif cmd == CMD_IK_HAS_SOLUTION:
+            self._write_int(1, robot.inverse(self._doubles(0, 6), self._doubles(6, 6)) is not None)
+        elif cmd == CMD_GET_FK_ARGS:
+            self._write_doubles(0, robot.forward(self._doubles(0, 6), self._doubles(6, 6)))
+        elif cmd == CMD_GET_FK_DEFAULT:
+            self._write_doubles(0, robot.forward(robot.q()))
+        elif cmd == CMD_POSE_WITHIN_LIMITS:
+            self._write_int(1, robot.pose_within_limits(self._doubles(0, 6)))
+        elif cmd == CMD_JOINTS_WITHIN_LIMITS:
+            self._write_int(1, robot.joints_within_limits(self._doubles(0, 6)))
+        elif cmd == CMD_IS_STEADY:
+            self._write_int(1, not robot.is_moving())
+        elif cmd == CMD_PROTECTIVE_STOP:
+            self.controller.inject("protective-stop")
+            return False
+        elif cmd == CMD_STOP_SCRIPT:
+            self.controller.note("stop script received")
+            return False
+        else:
+            self.unknown_commands.append(cmd)
+            self.controller.note(f"control script: command {cmd} is not simulated: acknowledged, nothing done")
+        return True
+
+
+# ============================================================================================ servers
+def _close(sock: socket.socket) -> None:
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    try:
+        sock.close()
+    except OSError:
+        pass
+
+
+def _recv_exactly(sock: socket.socket, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise ConnectionError("peer closed")
+        data += chunk
+    return data
+
+
+class Server:
+    """One listening port; each connection is handled in its own thread by ``handler(sock, conn_id)``."""
+
+    def __init__(self, controller: Controller, port: int, handler):
+        self.controller = controller
+        self.handler = handler
+        self.listener = socket.create_server((controller.host, port), reuse_port=False)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        controller.listeners.append(self.listener)
+        self._ids = iter(range(1, 1 << 30))
+        threading.Thread(target=self._accept, name=f"port-{port}", daemon=True).start()
+
+    def _accept(self) -> None:
+        while not self.controller.disconnected:
+            try:
+                sock, _ = self.listener.accept()
+            except OSError:
+                return
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.controller.connections.add(sock)
+            if self.controller.silent:
+                continue  # accepted, never answered
+            threading.Thread(target=self._serve, args=(sock, next(self._ids)), daemon=True).start()
+
+    def _serve(self, sock, conn_id) -> None:
+        try:
+            self.handler(sock, conn_id)
+        except (ConnectionError, OSError, struct.error):
+            pass
+        finally:
+            self.controller.connections.discard(sock)
+            with self.controller.lock:
+                for name, owner in list(self.controller.claimed_inputs.items()):
+                    if owner == conn_id:
+                        del self.controller.claimed_inputs[name]
+            _close(sock)
+
+
+def _send_rtde(sock, kind: int, payload: bytes, lock: threading.Lock) -> None:
+    with lock:
+        sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
+
+
+def rtde_handler(controller: Controller):
+    """Serve one RTDE client: setup requests, then the data stream (UR's RTDE guide, version 2)."""
+
+    def handle(sock, conn_id):
+        send_lock = threading.Lock()
+        inputs: dict[int, list[str]] = {}
+        output: dict = {"names": [], "types": [], "hz": 125.0}
+        streaming = threading.Event()
+        closed = threading.Event()
+
+        def stream():
+            next_at = time.monotonic()
+            while not closed.is_set():
+                if not streaming.is_set() or controller.frozen:
+                    time.sleep(0.005)
+                    next_at = time.monotonic()
+                    continue
+                values, fmt = [], ">B"
+                with controller.lock:
+                    for name, kind in zip(output["names"], output["types"]):
+                        value = controller.output_value(name)
+                        fmt += TYPE_FORMATS[kind]
+                        values.extend(value if isinstance(value, list) else [value])
+                try:
+                    _send_rtde(sock, RTDE_DATA_PACKAGE, struct.pack(fmt, 1, *values), send_lock)
+                except OSError:
+                    return
+                next_at += 1.0 / min(output["hz"], MAX_STREAM_HZ)
+                time.sleep(max(0.0, next_at - time.monotonic()))
+
+        threading.Thread(target=stream, name=f"rtde-stream-{conn_id}", daemon=True).start()
+        try:
+            while True:
+                size, kind = struct.unpack(">HB", _recv_exactly(sock, 3))
+                payload = _recv_exactly(sock, size - 3) if size > 3 else b""
+                if controller.frozen:
+                    continue
+                if kind == RTDE_REQUEST_PROTOCOL_VERSION:
+                    (version,) = struct.unpack(">H", payload[:2])
+                    _send_rtde(sock, kind, struct.pack(">B", version in (1, 2)), send_lock)
+                elif kind == RTDE_GET_URCONTROL_VERSION:
+                    _send_rtde(sock, kind, struct.pack(">IIII", *CONTROLLER_VERSION), send_lock)
+                elif kind == RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS:
+                    (hz,) = struct.unpack(">d", payload[:8])
+                    names = [n for n in payload[8:].decode("ascii").split(",") if n]
+                    types = [controller.output_type(n) for n in names]
+                    if "NOT_FOUND" not in types:
+                        output.update(names=names, types=types, hz=hz if hz > 0 else 125.0)
+                    _send_rtde(sock, kind, struct.pack(">B", 1) + ",".join(types).encode(), send_lock)
+                elif kind == RTDE_CONTROL_PACKAGE_SETUP_INPUTS:
+                    names = [n for n in payload.decode("ascii").split(",") if n]
+                    types = []
+                    with controller.lock:
+                        for name in names:
+                            owner = controller.claimed_inputs.get(name)
+                            if name not in INPUT_TYPES:
+                                types.append("NOT_FOUND")
+                            elif owner not in (None, conn_id):
+                                types.append("IN_USE")
+                            else:
+                                types.append(INPUT_TYPES[name])
+                        ok = all(t not in ("NOT_FOUND", "IN_USE") for t in types)
+                        if ok:
+                            for name in names:
+                                controller.claimed_inputs[name] = conn_id
+                    recipe = len(inputs) + 1 if ok else 0
+                    if ok:
+                        inputs[recipe] = names
+                    _send_rtde(sock, kind, struct.pack(">B", recipe) + ",".join(types).encode(), send_lock)
+                elif kind == RTDE_CONTROL_PACKAGE_START:
+                    streaming.set()
+                    _send_rtde(sock, kind, struct.pack(">B", 1), send_lock)
+                elif kind == RTDE_CONTROL_PACKAGE_PAUSE:
+                    streaming.clear()
+                    _send_rtde(sock, kind, struct.pack(">B", 1), send_lock)
+                elif kind == RTDE_DATA_PACKAGE:
+                    recipe = payload[0]
+                    names = inputs.get(recipe)
+                    if names is None:
+                        controller.note(f"RTDE data package for unknown input recipe {recipe}: ignored")
+                        continue
+                    fmt = ">" + "".join(TYPE_FORMATS[INPUT_TYPES[n]] for n in names)
+                    values = struct.unpack(fmt, payload[1:1 + struct.calcsize(fmt)])
+                    with controller.lock:
+                        for name, value in zip(names, values):
+                            controller.registers.write_input(name, value)
+                elif kind == RTDE_TEXT_MESSAGE:
+                    controller.note(f"RTDE text message from client: {payload[1:]!r}")
+        finally:
+            closed.set()
+
+    return handle
+
+
+def script_handler(controller: Controller):
+    """Receive programs on the script port; a program is run when the client pauses sending."""
+
+    def handle(sock, conn_id):
+        buffer = b""
+        sock.settimeout(0.1)
+        while True:
+            try:
+                chunk = sock.recv(65536)
+                if not chunk:
+                    break
+                buffer += chunk
+                continue
+            except TimeoutError:
+                pass
+            if buffer and not controller.frozen:
+                _run_program(controller, buffer.decode("utf-8", "replace"))
+                buffer = b""
+        if buffer:
+            _run_program(controller, buffer.decode("utf-8", "replace"))
+
+    return handle
+
+
+def _run_program(controller: Controller, text: str) -> None:
+    if "rtde_control" in text or "# HEADER_BEGIN" in text:
+        controller.note(f"control script received ({len(text)} bytes): running")
+        controller.script.start(text)
+    else:
+        controller.note(f"script received and ignored: {text.strip()[:80]!r}")
+
+
+def dashboard_handler(controller: Controller):
+    """The dashboard server's text protocol, one reply line per command line."""
+
+    def reply(command: str) -> str:
+        robot = controller.robot
+        lowered = command.strip().lower()
+        with robot.lock:
+            if lowered == "polyscopeversion":
+                return POLYSCOPE_VERSION
+            if lowered == "is in remote control":
+                return "true" if robot.remote_control else "false"
+            if lowered == "robotmode":
+                return "Robotmode: " + {3: "POWER_OFF", 5: "IDLE", 7: "RUNNING"}.get(robot.robot_mode, "POWER_OFF")
+            if lowered in ("safetystatus", "safetymode"):
+                prefix = "Safetystatus: " if lowered == "safetystatus" else "Safetymode: "
+                return prefix + {1: "NORMAL", 3: "PROTECTIVE_STOP", 7: "ROBOT_EMERGENCY_STOP"}[robot.safety_mode]
+            if lowered == "programstate":
+                return "PLAYING rtde_control" if robot.program_running else "STOPPED <unnamed>"
+            if lowered == "running":
+                return f"Program running: {'true' if robot.program_running else 'false'}"
+            if lowered == "stop":
+                robot.halt()
+                robot.program_running = False
+                return "Stopped"
+            if lowered == "play":
+                return "Failed to execute: play"
+            if lowered == "pause":
+                return "Pausing program"
+            if lowered == "unlock protective stop":
+                return "Protective stop releasing" if robot.unlock_protective_stop() else (
+                    "Cannot unlock protective stop until 5s after occurrence. Always inspect cause of protective "
+                    "stop before unlocking")
+            if lowered == "close safety popup":
+                return "closing safety popup"
+            if lowered == "power on":
+                robot.robot_mode = max(robot.robot_mode, ROBOT_MODE_IDLE)
+                return "Powering on"
+            if lowered == "brake release":
+                robot.robot_mode = ROBOT_MODE_RUNNING
+                return "Brake releasing"
+            if lowered == "get robot model":
+                return "UR5"
+            if lowered == "get serial number":
+                return "20235500001"
+            if lowered == "quit":
+                return "Disconnected"
+        return f"could not understand: '{command.strip()}'"
+
+    def handle(sock, conn_id):
+        sock.sendall(b"Connected: Universal Robots Dashboard Server\n")
+        buffer = b""
+        while True:
+            chunk = sock.recv(4096)
+            if not chunk:
+                return
+            buffer += chunk
+            while b"\n" in buffer:
+                line, buffer = buffer.split(b"\n", 1)
+                if controller.frozen:
+                    continue
+                answer = reply(line.decode("utf-8", "replace"))
+                sock.sendall(answer.encode() + b"\n")
+                if answer == "Disconnected":
+                    return
+
+    return handle
+
+
+def sim_handler(controller: Controller):
+    """The fake's own JSON-lines port: truth for a simulated camera, fault injection, state."""
+
+    def answer(request: dict) -> dict:
+        op = request.get("op")
+        robot = controller.robot
+        if op == "truth":
+            return {"flange2base": robot.true_flange().tolist(), "moving": robot.is_moving(), "t": robot.elapsed()}
+        if op == "fault":
+            controller.inject(str(request.get("name")))
+            return {"ok": True}
+        if op == "state":
+            with robot.lock:
+                return {"safety_mode": robot.safety_mode, "robot_mode": robot.robot_mode,
+                        "program_running": robot.program_running, "moves_started": robot.moves_started,
+                        "tcp_offset": list(robot.tcp_offset), "q": list(robot.q()),
+                        "unknown_commands": controller.script.unknown_commands, "log": controller.log_lines[-50:]}
+        if op == "set":
+            with robot.lock:
+                if "remote_control" in request:
+                    robot.remote_control = bool(request["remote_control"])
+            return {"ok": True}
+        return {"error": f"unknown op {op!r}"}
+
+    def handle(sock, conn_id):
+        reader = sock.makefile("rb")
+        for line in reader:
+            try:
+                response = answer(json.loads(line))
+            except (ValueError, TypeError) as exc:
+                response = {"error": str(exc)}
+            sock.sendall(json.dumps(response).encode() + b"\n")
+
+    return handle
+
+
+def serve(controller: Controller) -> None:
+    """Open the four ports of ``controller.host``; servers run in daemon threads."""
+    Server(controller, DASHBOARD_PORT, dashboard_handler(controller))
+    Server(controller, SCRIPT_PORT, script_handler(controller))
+    Server(controller, RTDE_PORT, rtde_handler(controller))
+    Server(_SimPortView(controller), SIM_PORT, sim_handler(controller))
+
+
+class _SimPortView:
+    """The sim port's view of the controller: never silent, never disconnected by a fault."""
+
+    def __init__(self, controller: Controller):
+        self._controller = controller
+        self.host = controller.host
+        self.silent = False
+        self.disconnected = False
+        self.listeners: list = []
+        self.connections: set = set()
+        self.lock = controller.lock
+        self.claimed_inputs: dict = {}
+
+
+def parse_faults(texts) -> tuple[dict, list]:
+    """``["protective-stop@3", "freeze"]`` -> ``({3: "protective-stop"}, ["freeze"])``."""
+    scheduled, immediate = {}, []
+    for text in texts or []:
+        name, _, station = str(text).partition("@")
+        if name not in FAULT_NAMES:
+            raise ValueError(f"fault {text!r}: NAME must be one of {', '.join(FAULT_NAMES)}")
+        if station:
+            scheduled[int(station)] = name
+        else:
+            immediate.append(name)
+    return scheduled, immediate
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hecal.fakes.ur_controller", description=__doc__.split("\n")[0])
+    parser.add_argument("--host", default="127.0.0.2", help="loopback address to listen on (127.0.0.x)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--time-scale", type=float, default=1.0, help="motion runs this many times faster")
+    parser.add_argument("--fault", action="append", default=[], help="NAME@MOVE or NAME (now); repeatable")
+    parser.add_argument("--silent", action="store_true", help="accept connections, never answer")
+    parser.add_argument("--no-remote", action="store_true", help="the pendant is in local control")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
+    scheduled, immediate = parse_faults(args.fault)
+    controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
+                            silent=args.silent, remote_control=not args.no_remote)
+    try:
+        serve(controller)
+    except OSError as exc:
+        print(f"error cannot listen on {args.host}: {exc}", flush=True)
+        return 2
+    for name in immediate:
+        controller.inject(name)
+    print(f"ready {args.host}", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        return 0
+
+
+class FakeURController:
+    """Run the fake controller in its own process on a free loopback address.
+
+    ``with FakeURController(time_scale=4, faults=["protective-stop@2"]) as ur: open_arm(ur.uri)``.
+    :meth:`sim` talks to its simulator port (truth, fault injection, state).
+    """
+
+    def __init__(self, *, host: str | None = None, seed: int = 0, time_scale: float = 1.0, faults=(),
+                 silent: bool = False, remote_control: bool = True, start_timeout_s: float = 20.0):
+        parse_faults(faults)
+        self.requested_host = host
+        self.options = ["--seed", str(seed), "--time-scale", str(time_scale)]
+        self.options += [arg for fault in faults for arg in ("--fault", fault)]
+        self.options += ["--silent"] if silent else []
+        self.options += [] if remote_control else ["--no-remote"]
+        self.start_timeout_s = start_timeout_s
+        self.process: subprocess.Popen | None = None
+        self.host: str | None = None
+
+    @property
+    def uri(self) -> str:
+        return f"ur://{self.host}"
+
+    def start(self) -> FakeURController:
+        hosts = [self.requested_host] if self.requested_host else _candidate_hosts()
+        for host in hosts:
+            process = subprocess.Popen(
+                [sys.executable, "-m", "hecal.fakes.ur_controller", "--host", host, *self.options],
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=dict(os.environ),
+            )
+            line = _read_line(process, self.start_timeout_s)
+            if line.startswith("ready"):
+                self.process, self.host = process, host
+                return self
+            process.kill()
+            process.wait()
+        raise RuntimeError(f"the fake UR controller did not start on {hosts[:3]}...: {line!r}")
+
+    def stop(self) -> None:
+        if self.process is not None:
+            self.process.kill()
+            self.process.wait()
+            self.process = None
+
+    def sim(self, op: str, **fields) -> dict:
+        """One request to the simulator port, e.g. ``sim("fault", name="protective-stop")``."""
+        with socket.create_connection((self.host, SIM_PORT), timeout=5) as sock:
+            sock.sendall(json.dumps({"op": op, **fields}).encode() + b"\n")
+            return json.loads(sock.makefile("rb").readline())
+
+    def __enter__(self) -> FakeURController:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def _candidate_hosts() -> list[str]:
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    return [f"127.0.{rng.randrange(1, 255)}.{rng.randrange(2, 255)}" for _ in range(8)]
+
+
+def _read_line(process: subprocess.Popen, timeout_s: float) -> str:
+    result: list[str] = []
+    reader = threading.Thread(target=lambda: result.append(process.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(timeout_s)
+    return result[0].strip() if result else "no answer"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

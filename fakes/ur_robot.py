@@ -1,0 +1,294 @@
+"""The simulated arm inside the fake UR controller: UR5e kinematics, motion over time, safety state.
+
+Frames and units: poses are UR pose vectors ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad) of
+the TCP in the robot base frame; joint angles ``q`` (6,) in rad. The arm has a *true* geometry (the
+nominal UR5e Denavit-Hartenberg parameters perturbed by a seeded, fixed error of about
+``accuracy_m``) and the controller computes poses with the *nominal* one, so a reported pose differs
+from the true flange pose by a smooth, systematic error, as on a real arm; the joint encoders add a
+small independent error per read. The truth is what a simulated camera riding on the flange sees.
+
+Motion is interpolated in joint space (a quintic time law) from the current joints to the target's,
+at the speed and acceleration the command asked for, divided by ``time_scale`` (tests run faster
+than life). Everything here is guarded by one lock; the servers in
+:mod:`hecal.fakes.ur_controller` call it from their threads.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from hecal.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
+
+#: UR5e Denavit-Hartenberg parameters (m, rad), as Universal Robots publishes them.
+UR5E_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
+UR5E_D = np.array([0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996])
+UR5E_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
+#: Joint limits (rad): +-360 degrees on every joint, the controller's default.
+JOINT_LIMIT_RAD = 2 * math.pi
+#: The joints the fake starts at: the wrist over the table, tool pointing down.
+HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
+
+# RTDE robot_mode, safety_mode and runtime_state values (UR's RTDE guide).
+ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
+SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP = 1, 3, 7
+RUNTIME_STOPPED, RUNTIME_PLAYING = 1, 2
+
+
+def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
+    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
+    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+
+
+class URKinematics:
+    """Forward and inverse kinematics of a UR arm with DH parameters ``a``, ``d``, ``alpha`` (6,)."""
+
+    def __init__(self, a=UR5E_A, d=UR5E_D, alpha=UR5E_ALPHA):
+        self.a, self.d, self.alpha = (np.asarray(v, dtype=float) for v in (a, d, alpha))
+
+    def flange(self, q) -> np.ndarray:
+        """``flange2base`` (4, 4) of joints ``q`` (6,) rad."""
+        out = np.eye(4)
+        for k in range(6):
+            out = out @ _dh(q[k], self.d[k], self.a[k], self.alpha[k])
+        return out
+
+    def inverse(self, tcp2base: np.ndarray, tcp2flange: np.ndarray, qnear, tolerance_m: float = 1e-7,
+                tolerance_rad: float = 1e-7) -> np.ndarray | None:
+        """Joints (6,) putting the TCP at ``tcp2base`` nearest ``qnear``, or None when out of reach."""
+        goal = tcp2base @ invert(tcp2flange)
+        seeds = [np.asarray(qnear, dtype=float)]
+        seeds += [np.array([s0, s1, s2, -1.57, -1.57, 0.0]) for s0 in (0.0, 1.5, -1.5, 3.0)
+                  for s1, s2 in ((-1.6, 1.6), (-0.8, -1.6))]
+        best = None
+        for seed in seeds:
+            fit = least_squares(lambda q: self._residual(q, goal), seed, method="lm", xtol=1e-14, ftol=1e-14)
+            position, orientation = self._errors(fit.x, goal)
+            if position <= tolerance_m and orientation <= tolerance_rad:
+                q = self._nearest_branch(fit.x, qnear)
+                if best is None or np.abs(q - qnear).max() < np.abs(best - qnear).max():
+                    best = q
+                if seed is seeds[0]:
+                    break
+        return best
+
+    def _residual(self, q, goal):
+        pose = self.flange(q)
+        rot = goal[:3, :3].T @ pose[:3, :3]
+        return np.concatenate([pose[:3, 3] - goal[:3, 3], 0.5 * np.array(
+            [rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])])
+
+    def _errors(self, q, goal) -> tuple[float, float]:
+        pose = self.flange(q)
+        cos = np.clip((np.trace(goal[:3, :3].T @ pose[:3, :3]) - 1) / 2, -1, 1)
+        return float(np.linalg.norm(pose[:3, 3] - goal[:3, 3])), float(math.acos(cos))
+
+    @staticmethod
+    def _nearest_branch(q, qnear) -> np.ndarray:
+        q = np.asarray(q, dtype=float).copy()
+        qnear = np.asarray(qnear, dtype=float)
+        q = qnear + (q - qnear + math.pi) % (2 * math.pi) - math.pi
+        return q
+
+
+class SimulatedUR:
+    """The state of the fake controller's arm: joints over time, TCP, safety, program and registers.
+
+    Args:
+        accuracy_m: RMS of the error in the true DH lengths (m); angles get ``accuracy_m / 0.5 m``.
+        encoder_noise_rad: RMS of the independent error of each joint read (rad).
+        time_scale: motion runs this many times faster than the commanded speed would take.
+        safety_box_m: ``(min xyz, max xyz)`` the TCP must stay in (the fake's safety planes), base frame.
+    """
+
+    def __init__(self, *, seed: int = 0, accuracy_m: float = 2e-4, encoder_noise_rad: float = 5e-6,
+                 time_scale: float = 1.0, safety_box_m=((-0.9, -0.9, 0.02), (0.9, 0.9, 1.2))):
+        rng = np.random.default_rng(seed)
+        self.nominal = URKinematics()
+        self.true = URKinematics(UR5E_A + rng.normal(0, accuracy_m, 6) * (UR5E_A != 0),
+                                 UR5E_D + rng.normal(0, accuracy_m, 6),
+                                 UR5E_ALPHA + rng.normal(0, accuracy_m / 0.5, 6))
+        self.true_offsets = rng.normal(0, accuracy_m / 0.5, 6)  # joint zero offsets of the true arm (rad)
+        self.encoder_noise_rad = float(encoder_noise_rad)
+        self.time_scale = float(time_scale)
+        self.safety_box = np.asarray(safety_box_m, dtype=float)
+        self._rng = np.random.default_rng([seed, 1])
+        self.lock = threading.RLock()
+        self.start_time = time.monotonic()
+        self.tcp_offset = np.zeros(6)
+        self.robot_mode = ROBOT_MODE_RUNNING
+        self.safety_mode = SAFETY_NORMAL
+        self.program_running = False
+        self.remote_control = True
+        self.moves_started = 0
+        # motion: joints q(t) from _q0 at _t0 to _q1 at _t0 + _duration
+        self._q0 = HOME_Q.copy()
+        self._q1 = HOME_Q.copy()
+        self._t0 = self.start_time
+        self._duration = 0.0
+        self.async_running = False
+        self.on_move_started = None  # callback(index, duration_s), set by the controller for faults
+
+    # ------------------------------------------------------------------ time and joints
+    def now(self) -> float:
+        return time.monotonic()
+
+    def elapsed(self) -> float:
+        """Controller time (s) since the fake started: RTDE's ``timestamp``."""
+        return self.now() - self.start_time
+
+    def _progress(self, t: float) -> float:
+        if self._duration <= 0:
+            return 1.0
+        s = min(max((t - self._t0) / self._duration, 0.0), 1.0)
+        return s**3 * (10 - 15 * s + 6 * s * s)  # quintic: zero speed and acceleration at both ends
+
+    def q(self, t: float | None = None) -> np.ndarray:
+        """The true joints (6,) rad at time ``t`` (monotonic; default now)."""
+        with self.lock:
+            s = self._progress(self.now() if t is None else t)
+            return self._q0 + s * (self._q1 - self._q0)
+
+    def qd(self) -> np.ndarray:
+        with self.lock:
+            t = self.now()
+            return (self.q(t + 1e-3) - self.q(t - 1e-3)) / 2e-3
+
+    def is_moving(self) -> bool:
+        with self.lock:
+            return self._duration > 0 and self.now() < self._t0 + self._duration
+
+    def measured_q(self) -> np.ndarray:
+        """What the encoders report: the true joints plus read noise (rad)."""
+        return self.q() + self._rng.normal(0, self.encoder_noise_rad, 6)
+
+    # ------------------------------------------------------------------ poses
+    def tcp2flange(self) -> np.ndarray:
+        return transform_from_pose_vector(self.tcp_offset)
+
+    def reported_tcp_pose(self, q=None) -> np.ndarray:
+        """``actual_TCP_pose``: the controller's nominal kinematics of the measured joints (UR pose)."""
+        q = self.measured_q() if q is None else q
+        return pose_vector_from_transform(self.nominal.flange(q) @ self.tcp2flange())
+
+    def target_tcp_pose(self) -> np.ndarray:
+        with self.lock:
+            return pose_vector_from_transform(self.nominal.flange(self._q1) @ self.tcp2flange())
+
+    def true_flange(self, t: float | None = None) -> np.ndarray:
+        """The flange pose ``flange2base`` (4, 4) of the true arm: what a camera on it really sees."""
+        return self.true.flange(self.q(t) + self.true_offsets)
+
+    def inverse(self, pose, qnear=None) -> np.ndarray | None:
+        qnear = self.q() if qnear is None or not np.any(qnear) else np.asarray(qnear, dtype=float)
+        q = self.nominal.inverse(transform_from_pose_vector(pose), self.tcp2flange(), qnear)
+        if q is not None and np.abs(q).max() > JOINT_LIMIT_RAD:
+            return None
+        return q
+
+    def forward(self, q, tcp=None) -> np.ndarray:
+        tcp2flange = self.tcp2flange() if tcp is None or not np.any(tcp) else transform_from_pose_vector(tcp)
+        return pose_vector_from_transform(self.nominal.flange(np.asarray(q, dtype=float)) @ tcp2flange)
+
+    def pose_within_limits(self, pose) -> bool:
+        """The fake's safety limits: TCP inside the safety box and the pose reachable."""
+        pose = np.asarray(pose, dtype=float)
+        if not np.all(np.isfinite(pose)):
+            return False
+        inside = np.all(pose[:3] >= self.safety_box[0]) and np.all(pose[:3] <= self.safety_box[1])
+        return bool(inside and self.inverse(pose) is not None)
+
+    def joints_within_limits(self, q) -> bool:
+        q = np.asarray(q, dtype=float)
+        return bool(np.all(np.isfinite(q)) and np.abs(q).max() <= JOINT_LIMIT_RAD
+                    and self.pose_within_limits(self.forward(q)))
+
+    # ------------------------------------------------------------------ motion
+    @property
+    def stopped_by_safety(self) -> bool:
+        return self.safety_mode != SAFETY_NORMAL
+
+    def start_joint_move(self, q_target, joint_speed: float, joint_accel: float, tool_distance_m: float = 0.0,
+                         tool_speed: float = 0.0, tool_accel: float = 0.0) -> float:
+        """Start moving to ``q_target``; return the duration (s). Refused (ValueError) under a stop."""
+        with self.lock:
+            if self.stopped_by_safety or self.robot_mode != ROBOT_MODE_RUNNING:
+                raise ValueError("the robot is stopped")
+            t = self.now()
+            q_now = self.q(t)
+            q_target = np.asarray(q_target, dtype=float)
+            span = float(np.abs(q_target - q_now).max())
+            durations = [0.0]
+            if joint_speed > 0:
+                durations.append(_move_time(span, joint_speed, joint_accel))
+            if tool_speed > 0:
+                durations.append(_move_time(tool_distance_m, tool_speed, tool_accel))
+            duration = max(durations) / self.time_scale
+            self._q0, self._q1, self._t0, self._duration = q_now, q_target, t, duration
+            index = self.moves_started
+            self.moves_started += 1
+            callback = self.on_move_started
+        if callback is not None:
+            callback(index, duration)
+        return duration
+
+    def halt(self) -> None:
+        """Stop where the arm is now (the fake decelerates instantly)."""
+        with self.lock:
+            q_now = self.q()
+            self._q0, self._q1, self._duration = q_now, q_now, 0.0
+            self.async_running = False
+
+    def protective_stop(self) -> None:
+        with self.lock:
+            self.halt()
+            self.safety_mode = SAFETY_PROTECTIVE_STOP
+            self.program_running = False
+
+    def emergency_stop(self) -> None:
+        with self.lock:
+            self.halt()
+            self.safety_mode = SAFETY_ROBOT_EMERGENCY_STOP
+            self.robot_mode = ROBOT_MODE_POWER_OFF
+            self.program_running = False
+
+    def unlock_protective_stop(self) -> bool:
+        with self.lock:
+            if self.safety_mode != SAFETY_PROTECTIVE_STOP:
+                return False
+            self.safety_mode = SAFETY_NORMAL
+            return True
+
+    # ------------------------------------------------------------------ RTDE bit fields
+    def robot_status_bits(self) -> int:
+        """Bit 0 power on, bit 1 program running."""
+        with self.lock:
+            return int(self.robot_mode >= ROBOT_MODE_IDLE) | (int(self.program_running) << 1)
+
+    def safety_status_bits(self) -> int:
+        """Bit 0 normal, bit 2 protective stopped, bit 6 robot emergency stopped, bit 7 emergency stopped."""
+        with self.lock:
+            if self.safety_mode == SAFETY_NORMAL:
+                return 1
+            if self.safety_mode == SAFETY_PROTECTIVE_STOP:
+                return 1 << 2
+            return (1 << 6) | (1 << 7)
+
+    def runtime_state(self) -> int:
+        with self.lock:
+            return RUNTIME_PLAYING if self.program_running else RUNTIME_STOPPED
+
+
+def _move_time(distance: float, speed: float, accel: float) -> float:
+    """Time (s) of a trapezoidal move over ``distance`` at ``speed`` and ``accel``."""
+    if distance <= 0:
+        return 0.0
+    accel = accel if accel > 0 else speed * 4
+    ramp = speed / accel
+    if distance < speed * ramp:
+        return 2 * math.sqrt(distance / accel)
+    return distance / speed + ramp
