@@ -1,0 +1,433 @@
+"""The serial pan-tilt unit driver: ``ptu:///dev/ttyUSB0?baud=9600`` (FLIR / Directed Perception PTU-D46 class).
+
+The location of the URI goes to :func:`serial.serial_for_url` as it is, so a device path
+(``ptu:///dev/ttyUSB0``, ``ptu:///dev/pts/5``, ``ptu://COM3``) and pyserial's URLs
+(``ptu://loop://``, ``ptu://spy:///dev/ttyUSB0``, ``ptu://socket://host:4000``) all work.
+
+The unit speaks the common pan-tilt ASCII command set: a command is letters and an optional signed
+number, ended by a space (``PP1000 ``); the unit answers one line, ``*`` or ``* <value>`` when it
+is done, ``! <error>`` when it refuses (``! Maximum allowable Pan position is 3090``). On open the
+driver turns feedback terse (``FT``), echo off (``ED``), execution immediate (``I``), position
+control on (``CI``), reads both axes' resolutions (``PR``/``TR``, seconds of arc per step), position
+limits (``PN``/``PX``/``TN``/``TX``, steps) and upper speeds (``PU``/``TU``), and sets the speed
+(``PS``/``TS``, steps/s). Moves are ``PP<steps>`` then ``TP<steps>``; positions are read with
+``PP``/``TP``; ``H`` halts; ``A`` (:meth:`PanTiltArm.await_completion`) waits for arrival.
+
+Every read has a deadline (``timeout``, s): a silent unit is a :class:`~hecal.errors.DriverTimeoutError`,
+an answer that is not ``*``/``!`` a :class:`~hecal.errors.DriverOperationError` naming the baud rate
+and the cable, and a ``!`` answer a :class:`~hecal.errors.DriverOperationError` carrying the unit's
+own text; during open each is a :class:`~hecal.errors.DriverInitError` saying what to check.
+
+Frames and units: stations are flange poses ``gripper2base`` ``(4, 4)`` in metres (DESIGN.md),
+joint angles radians, unit positions integer steps. A joint angle is ``direction * steps *
+resolution`` (:class:`hecal.pantilt.PanTiltAxes`), and the flange pose is
+:class:`hecal.pantilt.PanTiltKinematics`'s ``gripper2base(pan, tilt)``, the same model the simulated
+unit (``sim://?kind=ptu``) uses.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import threading
+import time
+
+import numpy as np
+import serial
+
+from hecal.devices import Arm, DriverURI
+from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
+from hecal.pantilt import PanTiltAxes, PanTiltKinematics, default_axes, load_axes
+from hecal.se3 import check_transform
+
+log = logging.getLogger("hecal.drivers.ptu")
+
+#: Radians per second of arc.
+ARCSEC_RAD = math.pi / (180.0 * 3600.0)
+#: Joint speed (rad/s) when the URI gives none.
+DEFAULT_SPEED_RAD_S = 0.3
+#: Longest wait (s) for one answer when the URI gives no ``timeout``.
+DEFAULT_REPLY_TIMEOUT_S = 1.0
+#: An axis this close to its target (steps) has arrived.
+ARRIVED_STEPS = 1
+#: The longest answer line (bytes) a unit sends; more without a newline is line noise.
+MAX_LINE_BYTES = 512
+#: pyserial's read granularity (s): reads are polled in slices of this until the deadline.
+_READ_SLICE_S = 0.02
+
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+_AXES = {"pan": "P", "tilt": "T"}
+
+
+class _Silent(DriverTimeoutError):
+    """No (complete) answer before the deadline."""
+
+
+class _Garbage(DriverOperationError):
+    def __init__(self, message: str, shown: str):
+        super().__init__(message)
+        self.shown = shown
+
+
+class _Refused(DriverOperationError):
+    def __init__(self, message: str, unit_text: str):
+        super().__init__(message)
+        self.unit_text = unit_text
+
+
+def _shown(data: bytes | str, limit: int = 40) -> str:
+    text = repr(data if isinstance(data, str) else bytes(data))
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class PanTiltArm(Arm):
+    """A FLIR / Directed Perception pan-tilt unit on a serial port (``ptu://PORT``): an arm with two joints.
+
+    URI options (:attr:`OPTIONS`): ``baud`` (default 9600, the unit's factory setting), ``timeout``
+    (s, the longest wait for one answer, default 1), ``speed`` (joint speed, rad/s, default
+    :data:`DEFAULT_SPEED_RAD_S`, at most ``limits.max_angular_speed_rad_s`` and the unit's upper
+    speed), ``model`` (a YAML pan-tilt model, :func:`hecal.pantilt.load_axes`; default the shipped
+    default world's unit, :func:`hecal.pantilt.default_axes`), ``settle_delay`` (s).
+
+    Stations must lie on the unit's 2-DOF manifold (make them with :meth:`pan_tilt_pose`) and within
+    the joint limits: the model's, narrowed to the unit's own ``PN``/``PX``/``TN``/``TX``
+    (:attr:`kinematics` holds the narrowed ones). They are checked before anything moves.
+
+    Args:
+        port: what :func:`serial.serial_for_url` opens (``/dev/ttyUSB0``, ``loop://``, ...).
+        baud: baud rate. reply_timeout_s: longest wait for one answer (s).
+        speed_rad_s: joint speed (rad/s), the same on both axes.
+        axes: the unit's geometry and step directions (default :func:`hecal.pantilt.default_axes`).
+        arm_options: :class:`hecal.devices.Arm`'s (``limits``, ``settle_delay_s``, ``timeout_s``, ...).
+
+    Attributes:
+        resolution_rad: ``{"pan": r, "tilt": r}`` radians per step, from ``PR``/``TR``.
+        limits_steps: ``{"pan": (min, max), "tilt": (min, max)}`` the unit's position limits (steps).
+        speed_steps_s: ``{"pan": n, "tilt": n}`` the speeds set on the unit (steps/s).
+    """
+
+    OPTIONS = {"baud": int, "timeout": float, "speed": float, "model": str, "settle_delay": float}
+
+    def __init__(self, port: str, *, baud: int = 9600, reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S,
+                 speed_rad_s: float | None = None, axes: PanTiltAxes | None = None, **arm_options):
+        super().__init__(**arm_options)
+        if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
+            raise BadInputError(f"baud {baud!r} must be a positive whole number, like 9600")
+        if not isinstance(reply_timeout_s, (int, float)) or not math.isfinite(reply_timeout_s) or reply_timeout_s <= 0:
+            raise BadInputError(f"timeout {reply_timeout_s!r} s must be a positive number of seconds, like 1")
+        speed = float(DEFAULT_SPEED_RAD_S if speed_rad_s is None else speed_rad_s)
+        cap = self.limits.max_angular_speed_rad_s
+        if not math.isfinite(speed) or speed <= 0:
+            raise BadInputError(f"joint speed {speed!r} rad/s must be a positive number")
+        if speed > cap + 1e-12:
+            raise BadInputError(
+                f"joint speed {speed:g} rad/s is above the cap {cap:g} rad/s: lower it or raise the cap knowingly"
+            )
+        self.port, self.baud, self.reply_timeout_s = str(port), baud, float(reply_timeout_s)
+        self.joint_speed_rad_s = speed
+        self.axes = axes if axes is not None else default_axes()
+        self._direction = {"pan": self.axes.pan_direction, "tilt": self.axes.tilt_direction}
+        self._lock = threading.RLock()
+        self._serial = None
+        self._target_steps: dict | None = None
+        self.resolution_rad: dict = {}
+        self.limits_steps: dict = {}
+        self.upper_speed_steps_s: dict = {}
+        self.speed_steps_s: dict = {}
+        self._open()
+
+    @classmethod
+    def from_uri(cls, uri: DriverURI, *, baud: int = 9600, timeout: float | None = None, speed: float | None = None,
+                 model: str | None = None, settle_delay: float | None = None, **overrides) -> PanTiltArm:
+        """``ptu:///dev/ttyUSB0?baud=9600&timeout=1&speed=0.3&model=ptu.yaml&settle_delay=0.2``."""
+        location = uri.location
+        if location in ("", "/"):
+            raise BadInputError(f"{uri.text}: give the serial port, like ptu:///dev/ttyUSB0, ptu://COM3 or ptu://loop://")
+        if location.startswith("dev/"):
+            raise BadInputError(
+                f"{uri.text}: the port {location!r} is relative: write ptu:///{location} (three slashes)"
+            )
+        if settle_delay is not None:
+            overrides["settle_delay_s"] = settle_delay
+        axes = load_axes(model) if model else None
+        return cls(location, baud=baud, reply_timeout_s=DEFAULT_REPLY_TIMEOUT_S if timeout is None else timeout,
+                   speed_rad_s=speed, axes=axes, **overrides)
+
+    def __repr__(self) -> str:
+        state = "closed" if self._serial is None else "open"
+        return f"PanTiltArm({self.port!r}, baud={self.baud}, {state})"
+
+    # ------------------------------------------------------------------ opening
+    def _open(self) -> None:
+        try:
+            self._serial = serial.serial_for_url(self.port, baudrate=self.baud, timeout=_READ_SLICE_S,
+                                                 write_timeout=self.reply_timeout_s)
+        except ValueError as exc:
+            raise BadInputError(
+                f"ptu://{self.port}: {exc}: give a device path (/dev/ttyUSB0, COM3) or a pyserial URL (loop://, "
+                "spy://PORT, socket://HOST:PORT)"
+            ) from None
+        except (serial.SerialException, OSError) as exc:
+            raise DriverInitError(
+                f"cannot open the pan-tilt unit's port {self.port} ({exc}): check the port name, that the cable is "
+                "plugged in and that you may use it (the dialout group)"
+            ) from None
+        try:
+            self._setup()
+        except BaseException:
+            self._close()
+            raise
+
+    def _setup(self) -> None:
+        step = "setup"
+        try:
+            self._serial.write(b" ")  # end any half-sent command
+            for command in ("FT", "ED", "I"):
+                step = command
+                self.command(command)
+            step = "CI"
+            try:
+                self.command("CI")
+            except _Refused as exc:  # units without the command are in position control anyway
+                log.info("the pan-tilt unit does not know CI (%s): assuming position control", exc.unit_text)
+            for name, axis in _AXES.items():
+                step = f"{axis}R"
+                resolution = self._number(f"{axis}R") * ARCSEC_RAD
+                if not resolution > 0:
+                    raise _Garbage(f"resolution {resolution!r}", f"{axis}R")
+                self.resolution_rad[name] = resolution
+                step = f"{axis}N"
+                lo, hi = int(self._number(f"{axis}N")), int(self._number(f"{axis}X"))
+                if not lo < hi:
+                    raise _Garbage(f"limits {lo}..{hi}", f"{axis}N/{axis}X = {lo}/{hi}")
+                self.limits_steps[name] = (lo, hi)
+                step = f"{axis}U"
+                try:
+                    self.upper_speed_steps_s[name] = int(self._number(f"{axis}U"))
+                except _Refused:
+                    self.upper_speed_steps_s[name] = None
+            self._narrow_limits()
+            step = "PS/TS"
+            self._set_speed()
+            step = "PP/TP"
+            self._target_steps = self._positions()
+        except _Silent:
+            raise DriverInitError(
+                f"no answer from a pan-tilt unit on {self.port} within {self.reply_timeout_s:g} s (to {step}): check "
+                f"the cable, the power, the baud rate (baud={self.baud}) and the port"
+            ) from None
+        except _Garbage as exc:
+            raise DriverInitError(
+                f"{self.port} does not answer like a pan-tilt unit ({step} -> {exc.shown}): check the baud rate "
+                f"(baud={self.baud}; the unit's factory setting is 9600), the cable and that the port is the unit's"
+            ) from None
+        except _Refused as exc:
+            raise DriverInitError(
+                f"the pan-tilt unit on {self.port} refused {step} during setup ('! {exc.unit_text}'): power-cycle it "
+                "and check its firmware supports the PTU-D46 command set"
+            ) from None
+        except DriverOperationError as exc:
+            raise DriverInitError(f"setting up the pan-tilt unit on {self.port} failed: {exc}") from None
+
+    def _narrow_limits(self) -> None:
+        limits = {}
+        for name, model_limits in (("pan", self.axes.pan_limits_rad), ("tilt", self.axes.tilt_limits_rad)):
+            unit = sorted(self.angle(name, s) for s in self.limits_steps[name])
+            lo, hi = max(unit[0], model_limits[0]), min(unit[1], model_limits[1])
+            if not lo < hi:
+                raise DriverInitError(
+                    f"the pan-tilt model's {name} limits [{math.degrees(model_limits[0]):.1f}, "
+                    f"{math.degrees(model_limits[1]):.1f}] deg do not overlap the unit's [{math.degrees(unit[0]):.1f}, "
+                    f"{math.degrees(unit[1]):.1f}] deg: check {name}_direction and {name}_limits_rad in the model"
+                )
+            limits[name] = (lo, hi)
+        #: The kinematics with the joint limits the unit and the model both allow.
+        self.kinematics = PanTiltKinematics(self.axes.with_limits(limits["pan"], limits["tilt"]))
+
+    def _set_speed(self) -> None:
+        for name, axis in _AXES.items():
+            steps = max(1, round(self.joint_speed_rad_s / self.resolution_rad[name]))
+            upper = self.upper_speed_steps_s.get(name)
+            if upper is not None and steps > upper:
+                raise BadInputError(
+                    f"speed {self.joint_speed_rad_s:g} rad/s is {steps} steps/s on the {name} axis, above the unit's "
+                    f"upper speed {upper} steps/s ({upper * self.resolution_rad[name]:.3g} rad/s): lower speed="
+                )
+            try:
+                self.command(f"{axis}S{steps}")
+            except _Refused as exc:
+                raise DriverInitError(
+                    f"the pan-tilt unit refused the {name} speed {steps} steps/s ('! {exc.unit_text}'): lower speed="
+                ) from None
+            self.speed_steps_s[name] = steps
+
+    # ------------------------------------------------------------------ the protocol
+    def command(self, text: str, timeout_s: float | None = None) -> str:
+        """Send one command (``"PP"``, ``"PP1000"``, ...; the delimiter is added) and return the
+        unit's answer after the ``*`` (``""`` for a plain ``*``).
+
+        Raises:
+            DriverTimeoutError: no answer within ``timeout_s`` (default ``reply_timeout_s``).
+            DriverOperationError: a ``!`` answer (with the unit's text), an answer that is not
+                ``*``/``!`` (line noise), or a failing port.
+        """
+        text = str(text).strip()
+        timeout_s = self.reply_timeout_s if timeout_s is None else float(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            if self._serial is None:
+                raise DriverOperationError(f"the pan-tilt unit on {self.port} is closed: open it again")
+            try:
+                self._serial.reset_input_buffer()  # a late answer to an earlier command is stale
+                self._serial.write(text.encode("ascii") + b" ")
+                log.debug("%s TX %r", self.port, text)
+                line = self._read_line(text, deadline, timeout_s)
+            except serial.SerialException as exc:
+                raise DriverOperationError(
+                    f"the port {self.port} failed while sending {text!r} ({exc}): check the cable (a USB adapter "
+                    "vanishes when unplugged) and reopen the driver"
+                ) from None
+        log.debug("%s RX %r", self.port, line)
+        return self._parse(text, line)
+
+    def _read_line(self, command: str, deadline: float, timeout_s: float) -> bytes:
+        buffer = bytearray()
+        while True:
+            waiting = self._serial.in_waiting
+            chunk = self._serial.read(max(1, min(waiting, MAX_LINE_BYTES)))
+            if chunk:
+                buffer += chunk
+                while b"\n" in buffer:
+                    line, _, rest = bytes(buffer).partition(b"\n")
+                    buffer = bytearray(rest)
+                    if line.strip():
+                        return line
+                if len(buffer) > MAX_LINE_BYTES:
+                    raise self._garbage(command, bytes(buffer), "an endless line")
+            if time.monotonic() >= deadline:
+                if buffer.strip():
+                    raise self._garbage(command, bytes(buffer), "an unfinished line")
+                raise _Silent(
+                    f"no answer from the pan-tilt unit on {self.port} to {command!r} within {timeout_s:g} s: check "
+                    "the cable and the power, then resume with --resume DIR"
+                )
+
+    def _garbage(self, command: str, data: bytes, what: str = "garbage") -> _Garbage:
+        shown = _shown(data)
+        return _Garbage(
+            f"the pan-tilt unit answered {command!r} with {what} ({shown}): check the baud rate (baud={self.baud}), "
+            f"the cable, and that nothing else uses {self.port}",
+            shown,
+        )
+
+    def _parse(self, command: str, line: bytes) -> str:
+        text = line.decode("ascii", errors="replace").strip()
+        if any(not (32 <= ord(c) < 127) for c in text):
+            raise self._garbage(command, line)
+        if text.upper().startswith(command.upper()):  # echo still on (before ED took effect)
+            text = text[len(command):].strip()
+        if text.startswith("*"):
+            return text[1:].strip()
+        if text.startswith("!"):
+            unit_text = text[1:].strip()
+            raise _Refused(f"the pan-tilt unit refused {command!r}: '! {unit_text}'", unit_text)
+        raise self._garbage(command, line)
+
+    def _number(self, command: str) -> float:
+        answer = self.command(command)
+        match = _NUMBER.search(answer)
+        if match is None:
+            raise self._garbage(command, answer.encode("ascii"), "no number")
+        return float(match.group())
+
+    # ------------------------------------------------------------------ joints and steps
+    def angle(self, axis: str, steps: float) -> float:
+        """The joint angle (rad) of ``axis`` (``"pan"``/``"tilt"``) at ``steps``."""
+        return self._direction[axis] * float(steps) * self.resolution_rad[axis]
+
+    def steps(self, axis: str, angle_rad: float) -> int:
+        """The nearest position (steps) of ``axis`` to the joint angle ``angle_rad``."""
+        return int(round(self._direction[axis] * float(angle_rad) / self.resolution_rad[axis]))
+
+    def _positions(self) -> dict:
+        try:
+            return {name: int(round(self._number(f"{axis}P"))) for name, axis in _AXES.items()}
+        except _Refused as exc:
+            raise DriverOperationError(
+                f"the pan-tilt unit refused a position query ('! {exc.unit_text}'): power-cycle it and reopen"
+            ) from None
+
+    def joints(self) -> np.ndarray:
+        """The joint angles ``(pan, tilt)`` ``(2,)`` (rad) the unit reports now."""
+        steps = self._positions()
+        return np.array([self.angle("pan", steps["pan"]), self.angle("tilt", steps["tilt"])])
+
+    def pan_tilt_pose(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
+        """The station ``gripper2base`` ``(4, 4)`` (m) of joint angles ``(pan, tilt)`` (rad)."""
+        return self.kinematics.gripper2base(pan_rad, tilt_rad)
+
+    def joints_of(self, gripper2base) -> np.ndarray:
+        """Joint angles ``(2,)`` (rad) of a station ``(4, 4)`` on the manifold (see :meth:`check_station`)."""
+        return self.kinematics.joints(check_transform(gripper2base, "station"))[0]
+
+    def await_completion(self, timeout_s: float | None = None) -> np.ndarray:
+        """Block on the unit's ``A`` (await) until both axes have arrived; return the joints ``(2,)`` (rad).
+
+        ``timeout_s`` defaults to the time the remaining travel takes at the set speeds, doubled,
+        plus ``reply_timeout_s``.
+        """
+        if timeout_s is None:
+            steps, target = self._positions(), self._target_steps or {}
+            remaining = max(abs(target.get(n, steps[n]) - steps[n]) / self.speed_steps_s[n] for n in _AXES)
+            timeout_s = 2.0 * remaining + self.reply_timeout_s
+        self.command("A", timeout_s=timeout_s)
+        return self.joints()
+
+    # ------------------------------------------------------------------ hooks
+    def _check_station(self, gripper2base: np.ndarray) -> str | None:
+        reason = self.kinematics.station_problem(gripper2base)
+        if reason:
+            return reason
+        joints = self.kinematics.joints(gripper2base)[0]
+        for name, value in zip(_AXES, joints):
+            steps, (lo, hi) = self.steps(name, value), self.limits_steps[name]
+            if not lo <= steps <= hi:
+                return f"{name} {math.degrees(value):.1f} deg is {steps} steps, outside the unit's limits {lo}..{hi}"
+        return None
+
+    def _move(self, gripper2base: np.ndarray, speed_m_s: float, accel_m_s2: float) -> None:
+        pan, tilt = self.kinematics.joints(gripper2base)[0]
+        target = {"pan": self.steps("pan", pan), "tilt": self.steps("tilt", tilt)}
+        for name, axis in _AXES.items():
+            try:
+                self.command(f"{axis}P{target[name]}")
+            except _Refused as exc:
+                raise DriverOperationError(
+                    f"the pan-tilt unit refused the move to pan {math.degrees(pan):.2f} deg, tilt "
+                    f"{math.degrees(tilt):.2f} deg ({axis}P{target[name]}: '! {exc.unit_text}'): its limits are "
+                    "tighter than it reported at open (user limits?): check PN/PX/TN/TX and re-plan within them"
+                ) from None
+            self._target_steps = {**(self._target_steps or {}), name: target[name]}
+
+    def _read_pose(self) -> np.ndarray:
+        pan, tilt = self.joints()
+        return self.kinematics.gripper2base(pan, tilt)
+
+    def _is_moving(self) -> bool:
+        if self._target_steps is None:
+            return False
+        steps = self._positions()
+        return any(abs(steps[name] - self._target_steps[name]) > ARRIVED_STEPS for name in _AXES)
+
+    def _stop(self) -> None:
+        self.command("H")
+        self._target_steps = self._positions()
+
+    def _close(self) -> None:
+        with self._lock:
+            if self._serial is not None:
+                try:
+                    self._serial.close()
+                finally:
+                    self._serial = None

@@ -1,0 +1,346 @@
+"""A fake FLIR / Directed Perception pan-tilt unit (PTU-D46 class) speaking its ASCII protocol on a pty.
+
+:class:`FakePTU` opens a pseudo-terminal (``os.openpty``) and serves its master side from a daemon
+thread; the slave side (:attr:`FakePTU.port`, e.g. ``/dev/pts/5``) is a serial port like any
+other, so the real driver (``hecal.drivers.ptu.PanTiltArm`` through ``serial.serial_for_url``) is
+what the tests exercise::
+
+    with FakePTU() as unit:
+        arm = open_arm(unit.uri)          # ptu:///dev/pts/5?baud=9600
+        ...
+
+The protocol (as the unit's command reference describes it): a command is letters and an optional
+signed number, ended by a space or a newline, case-insensitive. The unit answers each with one
+line ending in ``\\r\\n``: ``*`` (done), ``* <value>`` (a query; verbose feedback adds words,
+``* Current Pan position is 500``), or ``! <error>`` (``! Maximum allowable Pan position is 6180``).
+With echo on (the power-up default, like verbose feedback) the command and its delimiter come
+back first (``PP * Current Pan position is 500``). Understood: ``PP``/``TP`` (query or set the
+position, steps), ``PR``/``TR`` (resolution, seconds of arc per step), ``PS``/``TS`` (query or set
+the speed, steps/s), ``PU``/``TU`` (the upper speed limit), ``PN``/``PX``/``TN``/``TX`` (the
+position limits), ``A`` (await: answer when both axes have arrived), ``H``/``HP``/``HT`` (halt),
+``I``/``S`` (immediate / slaved execution: in slaved mode position commands wait for ``A``),
+``CI`` (position control), ``FT``/``FV`` (terse / verbose), ``EE``/``ED`` (echo), ``V``, ``VM``.
+Anything else is ``! Illegal Command``.
+
+Each axis moves at constant speed (steps/s) from where it is to its target, so positions change
+over wall-clock time (``time_scale`` speeds that up). A serial port opened at a baud rate other
+than ``baud`` gets line noise back, as a real one would.
+
+Faults (``fault=``) make the unit misbehave from power-on (``"silence"``) or from move ``K`` on
+(``"silence@K"``; a move starts with a pan position command ``PP<steps>``, counted from 0):
+
+* ``garbage``: every answer is line noise (a wrong baud rate, a bad cable);
+* ``silence``: no answer at all (a pulled cable, no power);
+* ``limit``: move ``K`` is refused with ``! Maximum allowable Pan position is ...`` (the unit's own
+  or user limits are tighter than the driver was told); only that move.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import termios
+import threading
+import time
+import tty
+
+from hecal.errors import BadInputError
+
+#: Fault names (``fault=NAME`` or ``NAME@K``).
+FAULTS = ("garbage", "silence", "limit")
+#: What a unit answers when the serial line runs at the wrong speed (bytes are not characters).
+LINE_NOISE = b"\x8f\xfe\x06\xbc\x1a\xe0\x80\xf3\xcb\r\n"
+
+_BAUD_CONSTANTS = {getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
+                   if hasattr(termios, f"B{b}")}
+_COMMAND = re.compile(r"^([A-Z@]+)([-+]?\d+)?$")
+_FAULT = re.compile(r"^\s*([a-z]+)\s*(?:@\s*(\d+))?\s*$")
+
+
+def parse_fault(text: str | None) -> tuple[str, int] | None:
+    """``"garbage@3"`` -> ``("garbage", 3)``; ``"silence"`` -> ``("silence", -1)`` (from power-on)."""
+    if text is None or text == "":
+        return None
+    match = _FAULT.match(str(text).lower())
+    if not match or match.group(1) not in FAULTS:
+        raise BadInputError(f"fault {text!r} is not NAME or NAME@MOVE with NAME one of {', '.join(FAULTS)}")
+    return match.group(1), int(match.group(2)) if match.group(2) is not None else -1
+
+
+class _Axis:
+    """One axis: position (steps) moving at constant speed (steps/s) towards its target."""
+
+    def __init__(self, name: str, position: int, limits: tuple[int, int], speed: int, upper_speed: int,
+                 resolution_arcsec: float):
+        self.name, self.limits, self.speed, self.upper_speed = name, limits, speed, upper_speed
+        self.resolution_arcsec = resolution_arcsec
+        self.start, self.target, self.t0 = float(position), float(position), 0.0
+
+    def position(self, t: float) -> float:
+        delta = self.target - self.start
+        travelled = min(abs(delta), self.speed * max(t - self.t0, 0.0))
+        return self.start + (travelled if delta >= 0 else -travelled)
+
+    def arrival(self, t: float) -> float:
+        """When the axis reaches its target (scaled s; ``t`` if it is there)."""
+        return t + abs(self.target - self.position(t)) / self.speed if self.speed > 0 else t
+
+    def go(self, target: int, t: float) -> None:
+        self.start, self.t0, self.target = self.position(t), t, float(target)
+
+    def halt(self, t: float) -> None:
+        self.go(round(self.position(t)), t)
+
+    def set_speed(self, speed: int, t: float) -> None:
+        self.start, self.t0, self.speed = self.position(t), t, speed
+
+
+class FakePTU:
+    """A fake pan-tilt unit on a pty (see the module docstring).
+
+    Args:
+        baud: the unit's baud rate; a port opened at another one gets line noise.
+        pan_resolution_arcsec, tilt_resolution_arcsec: seconds of arc per step (``PR``, ``TR``).
+        pan_limits_steps, tilt_limits_steps: ``(min, max)`` positions (``PN``/``PX``, ``TN``/``TX``);
+            the defaults are about +-159 deg of pan and -47 / +31 deg of tilt (positive tilt up).
+        upper_speed_steps_s: ``(pan, tilt)`` fastest speeds the unit accepts (``PU``, ``TU``).
+        speed_steps_s: ``(pan, tilt)`` power-on speeds (``PS``, ``TS``).
+        position_steps: ``(pan, tilt)`` power-on positions.
+        fault: ``garbage``, ``silence`` or ``limit``, optionally ``@K`` (from move ``K``).
+        time_scale: simulated seconds per wall-clock second (motion only).
+        echo, verbose, slaved: the power-on modes (the driver turns echo off and feedback terse).
+
+    Attributes:
+        port: the serial port path (the pty's slave side); uri: ``ptu://<port>?baud=<baud>``.
+        moves: pan position commands received; log: every command received (upper case).
+    """
+
+    def __init__(self, *, baud: int = 9600, pan_resolution_arcsec: float = 92.5714,
+                 tilt_resolution_arcsec: float = 46.2857, pan_limits_steps=(-6180, 6180),
+                 tilt_limits_steps=(-3650, 2410), upper_speed_steps_s=(4000, 8000), speed_steps_s=(1000, 1000),
+                 position_steps=(0, 0), fault: str | None = None, time_scale: float = 1.0, echo: bool = True,
+                 verbose: bool = True, slaved: bool = False):
+        if baud not in _BAUD_CONSTANTS.values():
+            raise BadInputError(f"baud {baud!r} is not one the unit supports: {sorted(_BAUD_CONSTANTS.values())}")
+        self.baud = baud
+        self.fault = parse_fault(fault)
+        self.time_scale = float(time_scale)
+        self.echo, self.verbose, self.slaved = echo, verbose, slaved
+        self.axes = {
+            "P": _Axis("Pan", position_steps[0], tuple(pan_limits_steps), speed_steps_s[0], upper_speed_steps_s[0],
+                       pan_resolution_arcsec),
+            "T": _Axis("Tilt", position_steps[1], tuple(tilt_limits_steps), speed_steps_s[1],
+                       upper_speed_steps_s[1], tilt_resolution_arcsec),
+        }
+        self.moves = 0
+        self.log: list[str] = []
+        self._pending: dict[str, int] = {}  # slaved mode: targets waiting for A
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._t_start = time.monotonic()
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.port = os.ttyname(self._slave)
+        self.uri = f"ptu://{self.port}?baud={baud}"
+        self._thread = threading.Thread(target=self._serve, name=f"FakePTU {self.port}", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ life cycle
+    def close(self) -> None:
+        """Stop serving and close the pty (idempotent)."""
+        if self._stopping.is_set():
+            return
+        self._stopping.set()
+        self._thread.join(timeout=2.0)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self) -> FakePTU:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"FakePTU({self.port}, baud={self.baud}, fault={self.fault}, position={self.position_steps()})"
+
+    # ------------------------------------------------------------------ state, for tests
+    def now(self) -> float:
+        """Simulated time (s since power-on, scaled by ``time_scale``)."""
+        return (time.monotonic() - self._t_start) * self.time_scale
+
+    def position_steps(self) -> tuple[int, int]:
+        """``(pan, tilt)`` where the axes are now (steps)."""
+        with self._lock:
+            t = self.now()
+            return round(self.axes["P"].position(t)), round(self.axes["T"].position(t))
+
+    def target_steps(self) -> tuple[int, int]:
+        with self._lock:
+            return round(self.axes["P"].target), round(self.axes["T"].target)
+
+    def is_moving(self) -> bool:
+        with self._lock:
+            t = self.now()
+            return any(axis.arrival(t) > t for axis in self.axes.values())
+
+    def set_fault(self, fault: str | None) -> None:
+        """Change the injected fault while serving (``None`` clears it)."""
+        with self._lock:
+            self.fault = parse_fault(fault)
+
+    # ------------------------------------------------------------------ serving
+    def _active(self, name: str) -> bool:
+        return self.fault is not None and self.fault[0] == name and self.moves > self.fault[1]
+
+    def _baud_matches(self) -> bool:
+        try:
+            speed = termios.tcgetattr(self._slave)[4]
+        except termios.error:
+            return True
+        return _BAUD_CONSTANTS.get(speed, self.baud) == self.baud
+
+    def _serve(self) -> None:
+        buffer = b""
+        while not self._stopping.is_set():
+            try:
+                ready, _, _ = select.select([self._master], [], [], 0.02)
+                if not ready:
+                    continue
+                data = os.read(self._master, 1024)
+            except OSError:  # the client hung up for a moment (a pty reports EIO): keep serving
+                time.sleep(0.01)
+                continue
+            if not self._baud_matches():
+                self._write(LINE_NOISE[: max(1, min(len(data), len(LINE_NOISE) - 2))] + b"\r\n")
+                continue
+            buffer += data
+            while True:
+                match = re.search(rb"[ \r\n]", buffer)
+                if match is None:
+                    break
+                word, delimiter = buffer[: match.start()], buffer[match.start():match.end()]
+                buffer = buffer[match.end():]
+                if word:
+                    self._handle(word, delimiter)
+            if len(buffer) > 256:  # no delimiter in sight: the unit drops an overlong command
+                buffer = b""
+
+    def _write(self, data: bytes) -> None:
+        try:
+            os.write(self._master, data)
+        except OSError:
+            pass
+
+    def _handle(self, word: bytes, delimiter: bytes) -> None:
+        text = word.decode("ascii", errors="replace").upper()
+        with self._lock:
+            self.log.append(text)
+            echo = self.echo
+            if text.startswith("PP") and len(text) > 2:
+                self.moves += 1
+            move = self.moves - 1
+            if self._active("silence"):
+                return
+            if self._active("garbage"):
+                self._write(LINE_NOISE)
+                return
+            if (self.fault is not None and self.fault[0] == "limit" and self.fault[1] in (-1, move)
+                    and _COMMAND.match(text) and text[:2] in ("PP", "TP") and len(text) > 2):
+                reply = f"! Maximum allowable {self.axes[text[0]].name} position is {self.axes[text[0]].limits[1]}"
+            else:
+                reply = self._reply(text)
+        if echo:
+            self._write(word + delimiter)
+        if reply is None:  # A: answer when the axes have arrived, taking no other command meanwhile
+            self._await()
+            reply = "*"
+        self._write(reply.encode("ascii") + b"\r\n")
+
+    def _await(self) -> None:
+        while not self._stopping.is_set():
+            with self._lock:
+                t = self.now()
+                remaining = max(axis.arrival(t) for axis in self.axes.values()) - t
+            if remaining <= 0:
+                return
+            time.sleep(min(remaining / self.time_scale, 0.02))
+
+    def _value(self, terse: str, verbose: str) -> str:
+        return f"* {verbose}" if self.verbose else f"* {terse}"
+
+    def _reply(self, text: str) -> str | None:
+        """The answer to one command (the lock is held); None for ``A`` (answered on arrival)."""
+        match = _COMMAND.match(text)
+        if not match:
+            return "! Illegal Command"
+        name, number = match.group(1), match.group(2)
+        t = self.now()
+        flags = {"FT": ("verbose", False), "FV": ("verbose", True), "EE": ("echo", True), "ED": ("echo", False),
+                 "I": ("slaved", False), "S": ("slaved", True)}
+        if name in flags and number is None:
+            setattr(self, *flags[name])
+            if name == "I":
+                self._start_pending(t)
+            return "*"
+        if name == "A" and number is None:
+            self._start_pending(t)
+            return None
+        if name in ("H", "HP", "HT") and number is None:
+            for key in ("P", "T") if name == "H" else (name[1],):
+                self.axes[key].halt(t)
+                self._pending.pop(key, None)
+            return "*"
+        if name == "CI" and number is None:
+            return "*"
+        if name in ("V", "VM") and number is None:
+            return self._value("FakePTU v1.0", "Pan-Tilt Controller FakePTU v1.0 (hecal.fakes.ptu), D46-class")
+        if len(name) != 2 or name[0] not in self.axes:
+            return "! Illegal Command"
+        axis, what = self.axes[name[0]], name[1]
+        if what == "P":
+            if number is None:
+                steps = round(axis.position(t))
+                return self._value(str(steps), f"Current {axis.name} position is {steps}")
+            target = int(number)
+            lo, hi = axis.limits
+            if target > hi:
+                return f"! Maximum allowable {axis.name} position is {hi}"
+            if target < lo:
+                return f"! Minimum allowable {axis.name} position is {lo}"
+            if self.slaved:
+                self._pending[name[0]] = target
+            else:
+                axis.go(target, t)
+            return "*"
+        if number is not None and what != "S":
+            return "! Illegal Command Argument"
+        if what == "R":
+            res = f"{axis.resolution_arcsec:.4f}"
+            return self._value(res, f"{axis.name} resolution is {res} seconds arc per position")
+        if what in ("N", "X"):
+            value = axis.limits[0 if what == "N" else 1]
+            word = "Minimum" if what == "N" else "Maximum"
+            return self._value(str(value), f"{word} {axis.name} position is {value}")
+        if what == "U":
+            return self._value(str(axis.upper_speed), f"Maximum {axis.name} speed is {axis.upper_speed} positions/sec")
+        if what == "S":
+            if number is None:
+                return self._value(str(axis.speed), f"Target {axis.name} speed is {axis.speed} positions/sec")
+            speed = int(number)
+            if speed > axis.upper_speed:
+                return f"! {axis.name} speed cannot exceed {axis.upper_speed} pos/sec"
+            if speed <= 0:
+                return f"! {axis.name} speed must be at least 1 pos/sec"
+            axis.set_speed(speed, t)
+            return "*"
+        return "! Illegal Command"
+
+    def _start_pending(self, t: float) -> None:
+        for key, target in self._pending.items():
+            self.axes[key].go(target, t)
+        self._pending.clear()
