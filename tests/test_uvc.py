@@ -1,0 +1,137 @@
+"""The UVC driver against video files (the same cv2.VideoCapture path a device takes) and a missing device."""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from hecal.devices import open_camera
+from hecal.drivers.uvc import UVCCamera
+from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverTimeoutError
+from hecal.intrinsics import CameraIntrinsics, save_intrinsics
+
+FPS = 30.0
+SIZE = (320, 240)  # (width, height), px
+N_FRAMES = 30
+
+
+def index_of(image: np.ndarray) -> int:
+    """Frame k of the recordings is uniformly grey 12 + 8 k (MJPG shifts it by ~2)."""
+    return int(round((float(np.median(image)) - 12) / 8))
+
+
+def write_video(path, size=SIZE, n=N_FRAMES):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, size)
+    for k in range(n):
+        writer.write(np.full((size[1], size[0], 3), 12 + 8 * k, np.uint8))
+    writer.release()
+    return path
+
+
+def write_intrinsics(path, size=SIZE):
+    w, h = size
+    intrinsics = CameraIntrinsics([[1.2 * w, 0, w / 2 - 0.5], [0, 1.2 * w, h / 2 - 0.5], [0, 0, 1]],
+                                  [-0.1, 0.02, 0.0, 0.0, 0.0], size)
+    return save_intrinsics(path, intrinsics), intrinsics
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("uvc")
+    video = write_video(folder / "recording.avi")
+    calibration, intrinsics = write_intrinsics(folder / "cam.yaml")
+    return video, calibration, intrinsics
+
+
+def test_a_video_file_gives_newest_frames_with_increasing_timestamps(files):
+    video, calibration, written = files
+    with open_camera(f"uvc://{video}?intrinsics={calibration}") as camera:
+        assert isinstance(camera, UVCCamera) and camera.is_file
+        frames = [camera.grab()]
+        for _ in range(5):
+            frames.append(camera.grab(after_s=frames[-1].timestamp_s + 1e-6))
+        intrinsics = camera.intrinsics()
+    for frame in frames:
+        assert frame.image.shape == (SIZE[1], SIZE[0], 3) and frame.image.dtype == np.uint8
+    steps = np.diff([f.timestamp_s for f in frames])
+    assert np.all(steps > 0) and np.all(steps < 4 / FPS), steps
+    indices = [index_of(f.image) for f in frames]
+    assert sum(b <= a for a, b in zip(indices, indices[1:])) <= 1, indices  # in order; loops once a second
+    np.testing.assert_array_equal(intrinsics.camera_matrix, written.camera_matrix)
+    np.testing.assert_array_equal(intrinsics.dist_coeffs, written.dist_coeffs)
+    assert intrinsics.image_size == SIZE
+
+
+def test_grab_after_waits_for_a_frame_read_after_the_moment(files):
+    video, calibration, _ = files
+    with UVCCamera(str(video), intrinsics=calibration, fps=20.0) as camera:
+        camera.grab()
+        time.sleep(0.3)
+        settled_at = camera.clock.now()
+        frame = camera.grab(after_s=settled_at)
+        waited = camera.clock.now() - settled_at
+        assert frame.timestamp_s >= settled_at
+        assert waited < 2 / 20.0 + 0.1
+        time.sleep(0.3)
+        newest = camera.grab()  # the newest frame, never one from 0.3 s ago
+        assert camera.clock.now() - newest.timestamp_s < 2 / 20.0 + 0.05
+
+
+def test_a_video_that_ends_stops_delivering(tmp_path, files):
+    _, calibration, _ = files
+    short = write_video(tmp_path / "short.avi", n=5)
+    with UVCCamera(str(short), intrinsics=calibration, loop=False) as camera:
+        camera.grab()
+        with pytest.raises(DriverTimeoutError, match="the video ended: give loop=true"):
+            camera.grab(after_s=camera.clock.now() + 1.0)
+
+
+def test_missing_intrinsics_say_to_calibrate(files):
+    video, _, _ = files
+    with pytest.raises(BadInputError, match=r"needs intrinsics=PATH: a UVC camera has no factory calibration: "
+                                            r"calibrate it") as info:
+        open_camera(f"uvc://{video}")
+    assert "\n" not in str(info.value)
+    with pytest.raises(BadInputFileError, match="no such file"):
+        open_camera(f"uvc://{video}?intrinsics={video.parent / 'nope.yaml'}")
+
+
+def test_frames_of_another_size_than_the_intrinsics(tmp_path, files):
+    video, _, _ = files
+    other_aspect, _ = write_intrinsics(tmp_path / "wide.yaml", (640, 360))
+    with pytest.raises(BadInputError, match=r"sends 320x240 px frames but the intrinsics are for 640x360 px "
+                                            r"\(another aspect ratio"):
+        open_camera(f"uvc://{video}?intrinsics={other_aspect}")
+    double, big = write_intrinsics(tmp_path / "big.yaml", (640, 480))
+    with pytest.raises(BadInputError, match="give rescale=true if this mode is a plain resize"):
+        open_camera(f"uvc://{video}?intrinsics={double}")
+    with open_camera(f"uvc://{video}?intrinsics={double}&rescale=true") as camera:
+        scaled = camera.intrinsics()
+    assert scaled.image_size == SIZE
+    assert scaled.fx == pytest.approx(big.fx / 2)
+    assert scaled.cx == pytest.approx((big.cx + 0.5) / 2 - 0.5)
+
+
+def test_a_file_cannot_be_resized(files):
+    video, calibration, _ = files
+    with pytest.raises(DriverInitError, match="sends 320x240 px, not the 640x480 px asked for: a video file"):
+        open_camera(f"uvc://{video}?intrinsics={calibration}&width=640&height=480")
+
+
+def test_an_unopenable_device_or_file_is_a_quick_one_line_error(tmp_path, files):
+    _, calibration, _ = files
+    started = time.monotonic()
+    with pytest.raises(DriverInitError, match=r"uvc://97 cannot be opened: check the index") as info:
+        open_camera(f"uvc://97?intrinsics={calibration}")
+    assert time.monotonic() - started < 5.0 and "\n" not in str(info.value)
+    junk = tmp_path / "junk.avi"
+    junk.write_bytes(b"not a video" * 10)
+    with pytest.raises(DriverInitError, match="cannot be opened: is it a video"):
+        open_camera(f"uvc://{junk}?intrinsics={calibration}")
+    with pytest.raises(BadInputFileError, match="no such video file"):
+        open_camera(f"uvc://{tmp_path / 'missing.avi'}?intrinsics={calibration}")
+    with pytest.raises(BadInputError, match="give a device index"):
+        open_camera(f"uvc://?intrinsics={calibration}")
