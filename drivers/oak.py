@@ -235,7 +235,8 @@ class OakCamera(Camera):
         control.setManualFocus(int(focus))
         if exposure_us is not None:
             control.setManualExposure(int(exposure_us), int(iso))
-        out = cam.requestOutput(size, dai.ImgFrame.Type.BGR888i, dai.ImgResizeMode.CROP, fps, False)
+        out = cam.requestOutput(size=size, type=dai.ImgFrame.Type.BGR888i, resizeMode=dai.ImgResizeMode.CROP,
+                                fps=fps, enableUndistortion=False)
         self._queue = out.createOutputQueue(maxSize=1, blocking=False)
         self._control = cam.inputControl.createInputQueue()
         self._check_transform = True
