@@ -20,7 +20,6 @@ import threading
 import time
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from hecal.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
 
@@ -57,42 +56,63 @@ class URKinematics:
             out = out @ _dh(q[k], self.d[k], self.a[k], self.alpha[k])
         return out
 
-    def inverse(self, tcp2base: np.ndarray, tcp2flange: np.ndarray, qnear, tolerance_m: float = 1e-7,
-                tolerance_rad: float = 1e-7) -> np.ndarray | None:
-        """Joints (6,) putting the TCP at ``tcp2base`` nearest ``qnear``, or None when out of reach."""
-        goal = tcp2base @ invert(tcp2flange)
-        seeds = [np.asarray(qnear, dtype=float)]
-        seeds += [np.array([s0, s1, s2, -1.57, -1.57, 0.0]) for s0 in (0.0, 1.5, -1.5, 3.0)
-                  for s1, s2 in ((-1.6, 1.6), (-0.8, -1.6))]
-        best = None
-        for seed in seeds:
-            fit = least_squares(lambda q: self._residual(q, goal), seed, method="lm", xtol=1e-14, ftol=1e-14)
-            position, orientation = self._errors(fit.x, goal)
-            if position <= tolerance_m and orientation <= tolerance_rad:
-                q = self._nearest_branch(fit.x, qnear)
-                if best is None or np.abs(q - qnear).max() < np.abs(best - qnear).max():
-                    best = q
-                if seed is seeds[0]:
-                    break
-        return best
+    def inverse(self, tcp2base: np.ndarray, tcp2flange: np.ndarray, qnear) -> np.ndarray | None:
+        """Joints (6,) rad putting the TCP at ``tcp2base`` nearest ``qnear``, or None when out of reach."""
+        qnear = np.asarray(qnear, dtype=float)
+        solutions = [self._nearest_branch(q, qnear) for q in self.solutions(tcp2base @ invert(tcp2flange))]
+        if not solutions:
+            return None
+        return min(solutions, key=lambda q: float(np.abs(q - qnear).max()))
 
-    def _residual(self, q, goal):
-        pose = self.flange(q)
-        rot = goal[:3, :3].T @ pose[:3, :3]
-        return np.concatenate([pose[:3, 3] - goal[:3, 3], 0.5 * np.array(
-            [rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])])
+    def solutions(self, flange2base: np.ndarray) -> list[np.ndarray]:
+        """Every joint solution (up to 8) of a flange pose: the closed form for the UR's geometry
+        (a spherical-offset wrist: shoulder from the wrist centre, then wrist 2, wrist 3, the planar
+        elbow, wrist 1), as in Hawkins, "Analytic inverse kinematics for the Universal Robots" (2013)."""
+        a, d = self.a, self.d
+        goal = np.asarray(flange2base, dtype=float)
+        wrist = goal @ np.array([0.0, 0.0, -d[5], 1.0])
+        radius = math.hypot(wrist[0], wrist[1])
+        if radius < abs(d[3]):
+            return []
+        out = []
+        goal_inverse = invert(goal)
+        for shoulder in (1, -1):
+            q1 = math.atan2(wrist[1], wrist[0]) + shoulder * math.acos(d[3] / radius) + math.pi / 2
+            s1, c1 = math.sin(q1), math.cos(q1)
+            c5 = (goal[0, 3] * s1 - goal[1, 3] * c1 - d[3]) / d[5]
+            if abs(c5) > 1:
+                continue
+            for wrist_sign in (1, -1):
+                q5 = wrist_sign * math.acos(c5)
+                s5 = math.sin(q5)
+                if abs(s5) < 1e-9:
+                    q6 = 0.0  # wrist singularity: q4 and q6 turn about one axis, any split serves
+                else:
+                    q6 = math.atan2((-goal_inverse[1, 0] * s1 + goal_inverse[1, 1] * c1) / s5,
+                                    (goal_inverse[0, 0] * s1 - goal_inverse[0, 1] * c1) / s5)
+                link14 = invert(self._link(0, q1)) @ goal @ invert(self._link(4, q5) @ self._link(5, q6))
+                reach = math.hypot(link14[0, 3], link14[1, 3])
+                c3 = (reach**2 - a[1] ** 2 - a[2] ** 2) / (2 * a[1] * a[2])
+                if abs(c3) > 1:
+                    continue
+                for elbow in (1, -1):
+                    q3 = elbow * math.acos(c3)
+                    q2 = math.atan2(-link14[1, 3], -link14[0, 3]) - math.asin(-a[2] * math.sin(q3) / reach)
+                    link34 = invert(self._link(1, q2) @ self._link(2, q3)) @ link14
+                    q4 = math.atan2(link34[1, 0], link34[0, 0])
+                    q = np.array([q1, q2, q3, q4, q5, q6])
+                    if np.abs(self.flange(q) - goal).max() < 1e-9:
+                        out.append(q)
+        return out
 
-    def _errors(self, q, goal) -> tuple[float, float]:
-        pose = self.flange(q)
-        cos = np.clip((np.trace(goal[:3, :3].T @ pose[:3, :3]) - 1) / 2, -1, 1)
-        return float(np.linalg.norm(pose[:3, 3] - goal[:3, 3])), float(math.acos(cos))
+    def _link(self, k: int, theta: float) -> np.ndarray:
+        return _dh(theta, self.d[k], self.a[k], self.alpha[k])
 
     @staticmethod
     def _nearest_branch(q, qnear) -> np.ndarray:
-        q = np.asarray(q, dtype=float).copy()
+        """``q`` with each joint moved by whole turns to lie within half a turn of ``qnear``."""
         qnear = np.asarray(qnear, dtype=float)
-        q = qnear + (q - qnear + math.pi) % (2 * math.pi) - math.pi
-        return q
+        return qnear + (np.asarray(q, dtype=float) - qnear + math.pi) % (2 * math.pi) - math.pi
 
 
 class SimulatedUR:
