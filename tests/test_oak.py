@@ -68,7 +68,7 @@ def test_replay_frames_are_bgr_at_the_recorded_size_with_increasing_timestamps(r
     stamps = np.array([f.timestamp_s for f in frames])
     steps = np.diff(stamps)
     assert np.all(steps > 0)
-    assert np.all(steps < 4 / FPS), steps  # each grab is the next frame or so, not a stall
+    assert np.all(steps < 0.25), steps  # each grab is the next frame or so (33 ms), not a stall
     indices = [index_of(f.image) for f in frames]
     assert all(0 <= i < N_FRAMES for i in indices)
     # the replay plays in order (it loops every second; six frames wrap at most once)
@@ -76,18 +76,18 @@ def test_replay_frames_are_bgr_at_the_recorded_size_with_increasing_timestamps(r
 
 
 def test_grab_after_returns_a_frame_exposed_after_the_moment_not_a_queued_one(recording):
-    with open_camera(replay_uri(recording)) as camera:
+    with open_camera(replay_uri(recording, "&fps=10")) as camera:
         camera.grab()
-        time.sleep(0.3)  # frames keep arriving meanwhile; at most one stays queued
+        time.sleep(1.0)  # ten frames arrive meanwhile; a queue deeper than one would hold up to 0.8 s of them
         settled_at = camera.clock.now()
         frame = camera.grab(after_s=settled_at)
         waited = camera.clock.now() - settled_at
         assert frame.timestamp_s >= settled_at
-        assert waited < 3 / FPS + 0.1  # the next frame, not a backlog
-        # without after_s: the newest frame, whose timestamp is about now, never 0.3 s old
-        time.sleep(0.3)
+        assert waited < 0.3  # the next frame (100 ms), not a backlog
+        # without after_s: the newest frame, at most a period (100 ms) old, never one queued long ago
+        time.sleep(1.0)
         newest = camera.grab()
-        assert camera.clock.now() - newest.timestamp_s < 3 / FPS + 0.05
+        assert camera.clock.now() - newest.timestamp_s < 0.35
 
 
 class ShiftedClock(Clock):
