@@ -90,7 +90,9 @@ class _Axis:
         self.start, self.t0, self.target = self.position(t), t, float(target)
 
     def halt(self, t: float) -> None:
-        self.go(round(self.position(t)), t)
+        """Stop at the whole step the axis is on now."""
+        self.start = self.target = float(round(self.position(t)))
+        self.t0 = t
 
     def set_speed(self, speed: int, t: float) -> None:
         self.start, self.t0, self.speed = self.position(t), t, speed
