@@ -7,6 +7,7 @@ import importlib
 import numpy as np
 import pytest
 
+from hecal import devices
 from hecal.devices import Arm, Camera, Clock, Frame, Limits, open_arm, open_camera, parse_uri
 from hecal.errors import BadInputError, DriverNotAvailableError, DriverOperationError, DriverTimeoutError
 from hecal.se3 import make_transform, matrix_from_rotvec
@@ -143,9 +144,10 @@ def test_uri_parsing_and_registry_errors(monkeypatch):
         open_arm("sim://?spead=1")
     with pytest.raises(BadInputError, match="not a valid int"):
         open_camera("sim://?seed=abc")
-    # a driver module this hecal does not have yet
+    # a driver module this hecal does not have
+    monkeypatch.setitem(devices.CAMERA_BACKENDS, "gige", ("hecal.drivers.gige", "GigECamera"))
     with pytest.raises(DriverNotAvailableError, match="not part of this hecal yet"):
-        open_camera("uvc://0")
+        open_camera("gige://0")
 
     # a backend whose SDK is missing: one line naming the extra to install
     real_import = importlib.import_module

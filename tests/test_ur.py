@@ -1,0 +1,149 @@
+"""The ur:// driver through the real ur_rtde client against the fake UR controller (its own process)."""
+
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from hecal.devices import open_arm
+from hecal.drivers.ur import probe_controller
+from hecal.errors import BadInputError, DriverInitError, DriverOperationError
+from hecal.fakes.ur_controller import FakeURController, parse_faults
+from hecal.se3 import transform_distance, transform_from_pose_vector
+
+# Stations in reach of a UR5e: the flange over the table, tool z pointing down and tilted.
+STATIONS = [transform_from_pose_vector(p) for p in (
+    [0.35, -0.20, 0.30, 2.9, 0.4, 0.1],
+    [0.45, 0.05, 0.25, 2.6, -0.6, 0.3],
+    [0.30, 0.20, 0.35, 3.0, 0.2, -0.5],
+)]
+FAST = "?speed=0.25&accel=0.5&settle_delay=0.02"
+
+
+@pytest.fixture(scope="module")
+def controller():
+    with FakeURController(time_scale=8) as ur:
+        yield ur
+
+
+def test_the_arm_moves_to_checked_stations_and_reports_the_flange_pose(controller):
+    with open_arm(controller.uri + FAST) as arm:
+        assert arm.check_plan(STATIONS) == []
+        for station in STATIONS:
+            settled = arm.move_to(station)
+            rot, trans = transform_distance(settled, station)
+            assert trans < 2e-5 and rot < 5e-5  # what the controller reports: encoder noise only
+            truth = np.asarray(controller.sim("truth")["flange2base"])
+            rot_true, trans_true = transform_distance(truth, station)
+            assert 1e-5 < trans_true < 3e-3  # the true flange misses by the arm's (simulated) accuracy
+    state = controller.sim("state")
+    assert state["program_running"] is False  # closing stops the control script
+    assert state["unknown_commands"] == []
+
+
+def test_unreachable_and_unsafe_stations_are_refused_before_any_motion(controller):
+    before = controller.sim("state")["moves_started"]
+    near_base = transform_from_pose_vector([0.05, 0.03, 0.25, 3.1, 0.0, 0.0])  # inside the shoulder's cylinder
+    too_far = transform_from_pose_vector([1.2, 0.0, 0.3, 3.1, 0.0, 0.0])
+    below_table = transform_from_pose_vector([0.4, 0.0, -0.05, 3.1, 0.0, 0.0])
+    with open_arm(controller.uri + FAST) as arm:
+        problems = arm.check_plan([STATIONS[0], near_base, too_far, below_table])
+        assert [p.split(":")[0] for p in problems] == ["station 1", "station 2", "station 3"]
+        assert all("safety limits" in p or "reach" in p for p in problems)
+        with pytest.raises(DriverOperationError, match="not reachable"):
+            arm.move_to(too_far)
+    assert controller.sim("state")["moves_started"] == before
+
+
+def test_a_tcp_offset_is_set_on_the_controller_and_stations_stay_flange_poses(controller):
+    with open_arm(controller.uri + FAST + "&tcp=0,0,0.12,0,0,0.5") as arm:
+        assert np.allclose(controller.sim("state")["tcp_offset"], [0, 0, 0.12, 0, 0, 0.5])
+        settled = arm.move_to(STATIONS[1])
+        assert transform_distance(settled, STATIONS[1])[1] < 2e-5
+    with open_arm(controller.uri + FAST + "&tcp=keep") as arm:  # the TCP the controller has now
+        assert np.allclose(arm.tcp2flange[:3, 3], [0, 0, 0.12])
+        assert transform_distance(arm.read_pose(), STATIONS[1])[1] < 2e-5
+
+
+@pytest.mark.parametrize("options, message", [
+    ("?speed=3", "above the cap"),
+    ("?accel=-1", "positive"),
+    ("?tcp=0,0,120,0,0,0", "not millimetres"),
+    ("?tcp=tool0", "six numbers"),
+    ("?move=circular", "linear"),
+    ("?colour=red", "unknown option"),
+])
+def test_bad_options_are_one_line_errors_before_connecting(options, message):
+    with pytest.raises(BadInputError, match=message):
+        open_arm("ur://127.0.0.1" + options)
+
+
+def test_no_controller_at_the_address_is_a_clear_error_within_the_timeout():
+    start = time.monotonic()
+    with pytest.raises(DriverInitError, match="refused the connection.*ping"):
+        open_arm("ur://127.0.0.1?timeout=0.5")  # nothing listens on 127.0.0.1's UR ports
+    assert time.monotonic() - start < 5
+
+
+def test_a_controller_that_accepts_and_never_answers_does_not_freeze_the_driver():
+    with FakeURController(silent=True) as ur:
+        start = time.monotonic()
+        with pytest.raises(DriverInitError, match="did not answer within 0.5 s"):
+            open_arm(ur.uri + "?timeout=0.5")
+        assert time.monotonic() - start < 5
+
+
+def test_local_control_is_refused_with_what_to_do():
+    with FakeURController(remote_control=False) as ur:
+        status = probe_controller(ur.host, 1.0)
+        assert status.remote_control == "false"
+        with pytest.raises(DriverInitError, match="local control: switch it to remote control"):
+            open_arm(ur.uri)
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("protective-stop", "protective stop at station 1: .*clear it on the pendant"),
+    ("emergency-stop", "emergency stop at station 1: release"),
+    ("program-stopped", "control program on the robot stopped at station 1"),
+    ("disconnect", "lost at station 1|no data from the UR controller"),
+    ("freeze", "no data from the UR controller .* for .* s at station 1|did not answer"),
+])
+def test_a_fault_during_a_move_stops_with_one_line_and_keeps_the_stations_before(fault, message):
+    with FakeURController(time_scale=4, faults=[f"{fault}@1"]) as ur:
+        arm = open_arm(ur.uri + FAST)
+        try:
+            first = arm.move_to(STATIONS[0])
+            start = time.monotonic()
+            with pytest.raises(DriverOperationError, match=message) as caught:
+                arm.move_to(STATIONS[1])
+            assert time.monotonic() - start < 15
+            assert "\n" not in str(caught.value)
+            assert transform_distance(first, STATIONS[0])[1] < 2e-5
+            truth = np.asarray(ur.sim("truth")["flange2base"])
+            assert transform_distance(truth, STATIONS[1])[1] > 0.01  # stopped on the way
+            assert ur.sim("truth")["moving"] is False
+        finally:
+            arm.close()
+
+
+def test_ctrl_c_during_a_move_stops_the_arm_before_anything_else(controller):
+    with open_arm(controller.uri + "?speed=0.05&settle_delay=0.02") as arm:
+        arm.move_to(STATIONS[0])
+        previous = signal.signal(signal.SIGALRM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        try:
+            signal.setitimer(signal.ITIMER_REAL, 0.15)
+            with pytest.raises(KeyboardInterrupt):
+                arm.move_to(STATIONS[2])
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+        truth = controller.sim("truth")
+        assert truth["moving"] is False
+        assert transform_distance(np.asarray(truth["flange2base"]), STATIONS[2])[1] > 0.05
+
+
+def test_fault_names_are_checked():
+    assert parse_faults(["protective-stop@3", "freeze"]) == ({3: "protective-stop"}, ["freeze"])
+    with pytest.raises(ValueError, match="must be one of"):
+        parse_faults(["meltdown@2"])
