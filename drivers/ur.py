@@ -323,7 +323,8 @@ class URArm(Arm):
         if not self._call("isPoseWithinSafetyLimits", self.control.isPoseWithinSafetyLimits, pose):
             self._check_faults()
             return "outside the robot's safety limits (safety planes, joint or tool limits set on the pendant)"
-        qnear = self._last_joints if self._joints else self._call("getActualQ", self.receive.getActualQ)
+        # within check_plan the arm will come from the previous station; a single check starts from here
+        qnear = self._last_joints if self._checking_plan and self._joints else self.receive.getActualQ()
         if not self._call("getInverseKinematicsHasSolution", self.control.getInverseKinematicsHasSolution, pose, qnear):
             return "out of reach: the controller finds no inverse kinematics solution"
         joints = self._call("getInverseKinematics", self.control.getInverseKinematics, pose, qnear)
@@ -337,7 +338,11 @@ class URArm(Arm):
     def check_plan(self, stations) -> list[str]:
         """Every station on the controller, each IK seeded with the previous station's joints."""
         self._joints.clear()
-        return super().check_plan(stations)
+        self._checking_plan = True
+        try:
+            return super().check_plan(stations)
+        finally:
+            self._checking_plan = False
 
     def _move(self, gripper2base: np.ndarray, speed_m_s: float, accel_m_s2: float) -> None:
         self._check_faults()
@@ -386,4 +391,5 @@ class URArm(Arm):
                 log.warning("closing %s: %s", name, exc)
 
     _last_joints: list = []
+    _checking_plan = False
     _moving_since = 0.0

@@ -741,8 +741,10 @@ class SimulatedCell:
     def true_target2cam(self, t: float | None = None) -> np.ndarray:
         """``(4, 4)`` the target in the camera frame at time ``t`` (default now): what a perfect
         pose estimate of the frame exposed at ``t`` would give."""
-        t = self._now(t)
-        gripper2base = self.true_gripper2base(t)
+        return self.target2cam_at(self.true_gripper2base(self._now(t)))
+
+    def target2cam_at(self, gripper2base: np.ndarray) -> np.ndarray:
+        """``(4, 4)`` the target in the camera frame with the true flange at ``gripper2base``."""
         if self.setup == EYE_IN_HAND:
             return invert(gripper2base @ self._x) @ self._y
         return invert(self._x) @ gripper2base @ self._y
@@ -848,12 +850,14 @@ class SimulatedCell:
     def frame_time(self, index: int) -> float:
         return index / self.world.camera.frame_rate_hz
 
-    def render(self, index: int) -> np.ndarray:
-        """Frame ``index``: ``(H, W)`` uint8, the target as seen at :meth:`frame_time`, with the world's
-        image noise seeded by ``(seed, index)``. A camera behind the target sees only the background."""
+    def render(self, index: int, target2cam: np.ndarray | None = None) -> np.ndarray:
+        """Frame ``index``: ``(H, W)`` uint8, the target as seen at :meth:`frame_time` (or from
+        ``target2cam``), with the world's image noise seeded by ``(seed, index)``. A camera behind
+        the target sees only the background."""
         cam = self.world.camera
         rng = np.random.default_rng([self.seed, _FRAME_STREAM, index])
-        target2cam = self.true_target2cam(self.frame_time(index))
+        if target2cam is None:
+            target2cam = self.true_target2cam(self.frame_time(index))
         try:
             return render_view(
                 self.target, target2cam, cam.camera_matrix, np.array(cam.dist, dtype=float),
@@ -1137,9 +1141,13 @@ class SimulatedCamera(Camera):
     same cell). Frames are exposed at ``k / camera.frame_rate_hz`` of simulated time; :meth:`grab`
     returns the latest one (rendered once, then kept), whose noise is seeded by ``(seed, k)``, so a
     frame is the same bytes for the same seed and index.
+
+    ``follow=HOST`` opens a camera on the flange of the fake UR controller at ``HOST`` instead
+    (:class:`hecal.fakes.ur_controller.FollowingCamera`): the cell's target, hand-eye transform and
+    image model, the arm's true pose from the controller, wall-clock time.
     """
 
-    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str}
+    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "follow": str}
 
     def __init__(self, cell: SimulatedCell | None = None, **camera_options):
         cell = cell if cell is not None else get_cell()
@@ -1151,10 +1159,14 @@ class SimulatedCamera(Camera):
 
     @classmethod
     def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
-                 kind: str = "arm", **overrides):
+                 kind: str = "arm", follow: str | None = None, **overrides):
         _check_location(uri)
         if kind not in KINDS:
             raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
+        if follow:
+            from hecal.fakes.ur_controller import FollowingCamera
+
+            return FollowingCamera(get_cell(world, setup, seed, kind), follow, **overrides)
         return cls(get_cell(world, setup, seed, kind), **overrides)
 
     def _intrinsics(self) -> CameraIntrinsics:

@@ -54,6 +54,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.devices import Camera, Frame
+from hecal.errors import DriverInitError, DriverOperationError
 from hecal.fakes.ur_robot import (
     ROBOT_MODE_IDLE,
     ROBOT_MODE_RUNNING,
@@ -892,6 +894,43 @@ class FakeURController:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class FollowingCamera(Camera):
+    """A simulated camera riding on the fake controller's arm (``sim://?follow=HOST``).
+
+    It renders the :class:`~hecal.fakes.cell.SimulatedCell`'s target from the true flange pose the
+    controller at ``HOST`` reports on its simulator port, with the cell's hand-eye transform and
+    image model; timestamps are wall-clock (``time.monotonic``), as the ``ur://`` driver's are.
+    """
+
+    def __init__(self, cell, host: str, **camera_options):
+        super().__init__(**camera_options)
+        self.cell, self.host = cell, host
+        self.frames_rendered = 0
+        try:
+            self._sock = socket.create_connection((host, SIM_PORT), timeout=self.timeout_s)
+        except OSError as exc:
+            raise DriverInitError(f"sim://?follow={host}: no fake UR controller there ({exc})") from None
+        self._reader = self._sock.makefile("rb")
+
+    def _intrinsics(self):
+        return self.cell.intrinsics
+
+    def _grab(self) -> Frame:
+        exposed = self.clock.now()
+        try:
+            self._sock.sendall(b'{"op": "truth"}\n')
+            truth = json.loads(self._reader.readline())
+        except (OSError, ValueError) as exc:
+            raise DriverOperationError(f"sim://?follow={self.host}: the fake controller is gone ({exc})") from None
+        flange2base = np.asarray(truth["flange2base"], dtype=float)
+        image = self.cell.render(self.frames_rendered, self.cell.target2cam_at(flange2base))
+        self.frames_rendered += 1
+        return Frame(image, exposed)
+
+    def _close(self) -> None:
+        _close(self._sock)
 
 
 def _candidate_hosts() -> list[str]:

@@ -110,9 +110,12 @@ class URKinematics:
 
     @staticmethod
     def _nearest_branch(q, qnear) -> np.ndarray:
-        """``q`` with each joint moved by whole turns to lie within half a turn of ``qnear``."""
-        qnear = np.asarray(qnear, dtype=float)
-        return qnear + (np.asarray(q, dtype=float) - qnear + math.pi) % (2 * math.pi) - math.pi
+        """``q`` with each joint moved by whole turns to the value nearest ``qnear`` within the
+        joint limits (+-2 pi)."""
+        q, qnear = np.asarray(q, dtype=float), np.asarray(qnear, dtype=float)
+        turns = q[:, None] + 2 * math.pi * np.array([-2.0, -1.0, 0.0, 1.0, 2.0])[None, :]
+        distance = np.where(np.abs(turns) <= JOINT_LIMIT_RAD, np.abs(turns - qnear[:, None]), np.inf)
+        return turns[np.arange(6), distance.argmin(axis=1)]
 
 
 class SimulatedUR:

@@ -136,7 +136,7 @@ def run_handeye(
             intrinsics = cam.intrinsics()
         elif not isinstance(intrinsics, CameraIntrinsics):
             intrinsics = load_intrinsics(intrinsics)
-        cell = getattr(arm, "cell", None)
+        cell = getattr(arm, "cell", None) or getattr(cam, "cell", None)  # a simulated arm or camera knows its target
         if target is not None:
             target = load_target(target)
         elif cell is not None:

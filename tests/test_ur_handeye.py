@@ -1,0 +1,85 @@
+"""`hecal handeye --robot ur://... --camera ...` end to end: the real ur_rtde client against the fake
+UR controller, a simulated camera riding on its true flange, the command run as a user runs it."""
+
+import dataclasses
+import importlib.resources
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hecal.fakes.cell import get_cell
+from hecal.fakes.ur_controller import FakeURController
+from hecal.planning import load_plan, save_plan
+from hecal.se3 import transform_distance
+from hecal.session import Session
+
+HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
+ARM_OPTIONS = "?speed=0.25&accel=0.5&settle_delay=0.05"
+
+
+@pytest.fixture(scope="module")
+def reachable_plan(tmp_path_factory):
+    """The shipped 12-station plan without station 11, which is inside a UR5e's shoulder cylinder."""
+    plan = load_plan(str(importlib.resources.files("hecal.plans") / "eye-in-hand-12.yaml"))
+    keep = 11
+    pairs = None if plan.pairs is None else np.array([p for p in plan.pairs if max(p) < keep])
+    plan = dataclasses.replace(plan, gripper2base=plan.gripper2base[:keep], cam2target=plan.cam2target[:keep],
+                               names=plan.station_names[:keep], pairs=pairs)
+    return save_plan(tmp_path_factory.mktemp("plan") / "ur5e-11.yaml", plan)
+
+
+def _handeye(ur, plan, out, *extra, stdin=None):
+    command = HECAL + ["handeye", "--robot", ur.uri + ARM_OPTIONS, "--camera", f"sim://?follow={ur.host}",
+                       "--plan", str(plan), "-o", str(out), *extra]
+    return subprocess.run(command, capture_output=True, text=True, input=stdin, timeout=240)
+
+
+def test_the_whole_job_on_the_fake_ur_controller(reachable_plan, tmp_path):
+    out = tmp_path / "session"
+    with FakeURController(time_scale=5) as ur:
+        run = _handeye(ur, reachable_plan, out, "--yes")
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+        assert ur.sim("state")["moves_started"] == 11
+    result = json.loads((out / "result.json").read_text())
+    truth = get_cell().truth("eye-in-hand")[0]
+    rotation, translation = transform_distance(np.asarray(result["transform"]), truth)
+    assert rotation < 3e-3 and translation < 1.5e-3  # the fake arm is off by ~0.2 mm; the answer holds
+    assert len(result["stations_used"]) == 11
+    assert result["verification"]["rms_rotation_mrad"] < 3 * result["verification"]["predicted_rms_rotation_mrad"]
+    assert "verdict: unique" in run.stdout
+
+
+def test_without_consent_the_arm_does_not_move(reachable_plan, tmp_path):
+    with FakeURController(time_scale=5) as ur:
+        run = _handeye(ur, reachable_plan, tmp_path / "session", stdin="n\n")
+        assert run.returncode != 0
+        assert "not moved" in run.stdout + run.stderr
+        assert ur.sim("state")["moves_started"] == 0
+
+
+def test_a_protective_stop_keeps_the_stations_and_resume_finishes_the_job(reachable_plan, tmp_path):
+    out = tmp_path / "session"
+    with FakeURController(time_scale=5, faults=["protective-stop@4"]) as ur:
+        run = _handeye(ur, reachable_plan, out, "--yes")
+        assert run.returncode != 0
+        message = [line for line in (run.stdout + run.stderr).splitlines() if "protective stop" in line]
+        assert message and "clear it on the pendant" in message[0] and "--resume" in message[0]
+        with Session.open(out) as session:
+            assert [r["index"] for r in session.records if r.get("status") == "ok"] == [0, 1, 2, 3]
+        assert not ur.sim("truth")["moving"]
+        # the operator clears the stop on the pendant (the dashboard's "unlock protective stop")
+        with socket.create_connection((ur.host, 29999), timeout=5) as dashboard:
+            reader = dashboard.makefile("rb")
+            reader.readline()
+            dashboard.sendall(b"unlock protective stop\n")
+            assert b"releasing" in reader.readline()
+        resumed = _handeye(ur, reachable_plan, out, "--yes", "--resume")
+        assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
+        assert ur.sim("state")["moves_started"] == 5 + 7  # stations 4..10 again, none of 0..3
+    result = json.loads((out / "result.json").read_text())
+    assert len(result["stations_used"]) == 11
