@@ -53,6 +53,8 @@ DEFAULT_REPLY_TIMEOUT_S = 1.0
 ARRIVED_STEPS = 1
 #: The longest answer line (bytes) a unit sends; more without a newline is line noise.
 MAX_LINE_BYTES = 512
+#: Longest wait (s) for a late answer to drain after a timeout or line noise, before the next command.
+RESYNC_S = 0.2
 #: pyserial's read granularity (s): reads are polled in slices of this until the deadline.
 _READ_SLICE_S = 0.02
 
@@ -104,7 +106,11 @@ class PanTiltArm(Arm):
     Attributes:
         resolution_rad: ``{"pan": r, "tilt": r}`` radians per step, from ``PR``/``TR``.
         limits_steps: ``{"pan": (min, max), "tilt": (min, max)}`` the unit's position limits (steps).
+        upper_speed_steps_s: ``{"pan": n, "tilt": n}`` the unit's upper speeds (``PU``/``TU``, steps/s;
+            None where the unit does not say).
         speed_steps_s: ``{"pan": n, "tilt": n}`` the speeds set on the unit (steps/s).
+        kinematics: :class:`hecal.pantilt.PanTiltKinematics` with the joint limits the model and the
+            unit both allow.
     """
 
     OPTIONS = {"baud": int, "timeout": float, "speed": float, "model": str, "settle_delay": float}
@@ -131,6 +137,7 @@ class PanTiltArm(Arm):
         self._lock = threading.RLock()
         self._serial = None
         self._target_steps: dict | None = None
+        self._resync = False  # after a timeout or noise: let a late answer arrive and drop it first
         self.resolution_rad: dict = {}
         self.limits_steps: dict = {}
         self.upper_speed_steps_s: dict = {}
@@ -229,6 +236,10 @@ class PanTiltArm(Arm):
             ) from None
         except DriverOperationError as exc:
             raise DriverInitError(f"setting up the pan-tilt unit on {self.port} failed: {exc}") from None
+        except (serial.SerialException, OSError) as exc:
+            raise DriverInitError(
+                f"the port {self.port} failed during setup ({exc}): check the cable and that nothing else uses the port"
+            ) from None
 
     def _narrow_limits(self) -> None:
         limits = {}
@@ -242,7 +253,6 @@ class PanTiltArm(Arm):
                     f"{math.degrees(unit[1]):.1f}] deg: check {name}_direction and {name}_limits_rad in the model"
                 )
             limits[name] = (lo, hi)
-        #: The kinematics with the joint limits the unit and the model both allow.
         self.kinematics = PanTiltKinematics(self.axes.with_limits(limits["pan"], limits["tilt"]))
 
     def _set_speed(self) -> None:
@@ -279,10 +289,17 @@ class PanTiltArm(Arm):
             if self._serial is None:
                 raise DriverOperationError(f"the pan-tilt unit on {self.port} is closed: open it again")
             try:
+                if self._resync:
+                    self._drain(min(RESYNC_S, timeout_s))
                 self._serial.reset_input_buffer()  # a late answer to an earlier command is stale
                 self._serial.write(text.encode("ascii") + b" ")
                 log.debug("%s TX %r", self.port, text)
-                line = self._read_line(text, deadline, timeout_s)
+                try:
+                    line = self._read_line(text, deadline, timeout_s)
+                except (_Silent, _Garbage):
+                    self._resync = True
+                    raise
+                self._resync = False
             except serial.SerialException as exc:
                 raise DriverOperationError(
                     f"the port {self.port} failed while sending {text!r} ({exc}): check the cable (a USB adapter "
@@ -290,6 +307,12 @@ class PanTiltArm(Arm):
                 ) from None
         log.debug("%s RX %r", self.port, line)
         return self._parse(text, line)
+
+    def _drain(self, seconds: float) -> None:
+        """Read and drop what arrives until the line is quiet for one read slice (at most ``seconds``)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and self._serial.read(max(1, self._serial.in_waiting)):
+            pass
 
     def _read_line(self, command: str, deadline: float, timeout_s: float) -> bytes:
         buffer = bytearray()
@@ -331,7 +354,9 @@ class PanTiltArm(Arm):
             return text[1:].strip()
         if text.startswith("!"):
             unit_text = text[1:].strip()
-            raise _Refused(f"the pan-tilt unit refused {command!r}: '! {unit_text}'", unit_text)
+            raise _Refused(
+                f"the pan-tilt unit refused {command!r}: '! {unit_text}': check the command, the unit's limits "
+                "(PN/PX/TN/TX) and its mode", unit_text)
         raise self._garbage(command, line)
 
     def _number(self, command: str) -> float:

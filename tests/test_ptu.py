@@ -271,3 +271,16 @@ def test_a_closed_driver_says_so(unit):
     with pytest.raises(DriverOperationError, match="is closed: open it again"):
         arm.read_pose()
     arm.close()  # twice is fine
+
+
+def test_answers_parse_with_echo_and_verbose_feedback_and_refusals_carry_the_units_text(unit):
+    with fast_arm(unit) as arm:
+        arm.command("FV")
+        arm.command("EE")  # a unit that went back to its power-on modes: "PP * Current Pan position is 0"
+        assert unit.echo and unit.verbose
+        arm.move_to(arm.pan_tilt_pose(0.1, 0.0))
+        assert arm.command("PP") == "Current Pan position is 223" and arm.joints()[0] == pytest.approx(0.1, abs=3e-4)
+        with pytest.raises(DriverOperationError) as exc:
+            arm.command("XYZ")
+        assert one_line(exc) == ("the pan-tilt unit refused 'XYZ': '! Illegal Command': check the command, the unit's "
+                                 "limits (PN/PX/TN/TX) and its mode")
