@@ -1,0 +1,35 @@
+"""`hecal devices`: OAK, serial and UVC listings, and UR controllers checked against the fake controller."""
+
+import json
+
+from typer.testing import CliRunner
+
+from hecal.cli import app
+from hecal.cli.devices import run_devices
+from hecal.fakes.ur_controller import FakeURController
+
+
+def test_a_ready_controller_and_one_in_local_control_are_told_apart():
+    with FakeURController() as ready, FakeURController(remote_control=False) as local:
+        rows = {r.uri: r for r in run_devices([ready.host, local.host], timeout_s=1.0) if r.kind == "ur"}
+    assert rows[f"ur://{ready.host}"].state == "ready"
+    assert "URSoftware 5.11" in rows[f"ur://{ready.host}"].detail
+    assert "robot RUNNING" in rows[f"ur://{ready.host}"].detail
+    assert rows[f"ur://{local.host}"].state == "not ready"
+    assert "switch it to remote control" in rows[f"ur://{local.host}"].detail
+
+
+def test_the_command_prints_every_kind_and_fails_for_an_unreachable_controller():
+    result = CliRunner().invoke(app, ["devices", "--json", "--ur", "127.0.0.1", "--timeout", "0.5"])
+    assert result.exit_code == 1
+    rows = json.loads(result.stdout)["devices"]
+    kinds = {r["kind"] for r in rows}
+    assert {"oak", "serial", "ur"} <= kinds  # OAK and serial rows even when none are found
+    (ur,) = [r for r in rows if r["kind"] == "ur"]
+    assert ur["state"] == "not ready" and "refused the connection" in ur["detail"]
+
+
+def test_a_controller_that_never_answers_is_reported_within_the_timeout():
+    with FakeURController(silent=True) as silent:
+        (row,) = [r for r in run_devices([silent.host], timeout_s=0.5) if r.kind == "ur"]
+    assert row.state == "not ready" and "did not answer within 0.5 s" in row.detail
