@@ -18,6 +18,7 @@ y down (-z) (:data:`PTU_MOUNT`). Lengths are metres, angles radians, transforms 
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import math
 from dataclasses import dataclass, replace
@@ -179,6 +180,7 @@ def axes_from_dict(data: dict, source: str = "pan-tilt model", base: PanTiltAxes
     return PanTiltAxes(**values)
 
 
+@functools.lru_cache(maxsize=1)
 def default_axes() -> PanTiltAxes:
     """The pan-tilt unit of the shipped default world (``hecal.fakes/world.yaml``'s ``pan_tilt``
     section), with the FLIR step directions (``pan_direction = 1``, ``tilt_direction = -1``)."""
