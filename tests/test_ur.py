@@ -147,3 +147,13 @@ def test_fault_names_are_checked():
     assert parse_faults(["protective-stop@3", "freeze"]) == ({3: "protective-stop"}, ["freeze"])
     with pytest.raises(ValueError, match="must be one of"):
         parse_faults(["meltdown@2"])
+
+
+def test_move_joint_goes_to_the_joints_checked_before_motion(controller):
+    with open_arm(controller.uri + FAST + "&move=joint&joint_speed=0.5") as arm:
+        assert arm.check_plan(STATIONS[:2]) == []
+        checked = [list(q) for q in arm._joints.values()]
+        for station, joints in zip(STATIONS[:2], checked):
+            settled = arm.move_to(station)
+            assert transform_distance(settled, station)[1] < 2e-5
+            assert np.allclose(controller.sim("state")["q"], joints, atol=1e-3)  # moveJ to those joints
