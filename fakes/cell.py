@@ -68,8 +68,8 @@ from hecal.errors import BadInputError, BadInputFileError, DriverOperationError
 from hecal.fakes.render import render_view
 from hecal.intrinsics import CameraIntrinsics
 from hecal.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
-from hecal.pantilt import PTU_MANIFOLD_TOLERANCE_M, PTU_MANIFOLD_TOLERANCE_RAD, PanTiltKinematics
 from hecal.pantilt import PTU_MOUNT as PTU_MOUNT  # re-exported: the pan-tilt kinematics live in hecal.pantilt
+from hecal.pantilt import PanTiltKinematics
 from hecal.se3 import (
     check_transform,
     invert,
@@ -1117,12 +1117,7 @@ class SimulatedPanTilt(_SimulatedMotion):
         return self.kinematics.joints(check_transform(gripper2base, "station"))[0]
 
     def _station_problem(self, gripper2base):
-        joints, rotation, translation = self.kinematics.joints(gripper2base)
-        if rotation > PTU_MANIFOLD_TOLERANCE_RAD or translation > PTU_MANIFOLD_TOLERANCE_M:
-            return (f"not a pose of the pan-tilt unit: the nearest one (pan {math.degrees(joints[0]):.1f} deg, "
-                    f"tilt {math.degrees(joints[1]):.1f} deg) is {translation * 1e3:.2f} mm and "
-                    f"{rotation * 1e3:.2f} mrad away: make stations with pan_tilt_pose(pan, tilt)")
-        return self.kinematics.limit_problem(joints)
+        return self.kinematics.station_problem(gripper2base)
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_joint_move(self.kinematics.joints(gripper2base)[0], self.joint_speed_rad_s)

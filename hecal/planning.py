@@ -549,17 +549,12 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
     notes.append(f"{len(plan)} stations, {plan.setup}, {plan.device}, schema version {plan.schema_version}")
     # reach: the cell's own model
     if kind == "ptu":
-        from hecal.fakes.cell import PTU_MANIFOLD_TOLERANCE_M, PTU_MANIFOLD_TOLERANCE_RAD, PanTiltKinematics
+        from hecal.pantilt import PanTiltKinematics
 
         kin = PanTiltKinematics(world.pan_tilt)
         for k, g in enumerate(plan.gripper2base):
-            joints, rot, trans = kin.joints(g)
-            if rot > PTU_MANIFOLD_TOLERANCE_RAD or trans > PTU_MANIFOLD_TOLERANCE_M:
-                problems.append(
-                    f"station {k}: not a pose of the pan-tilt unit ({trans * 1e3:.2f} mm, "
-                    f"{rot * 1e3:.2f} mrad from the nearest)"
-                )
-            elif (why := kin.limit_problem(joints)) is not None:
+            joints = kin.joints(g)[0]
+            if (why := kin.station_problem(g)) is not None:
                 problems.append(f"station {k}: {why}")
             if plan.joints_rad is not None and np.max(np.abs(plan.joints_rad[k] - joints)) > 1e-4:
                 problems.append(
