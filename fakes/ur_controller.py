@@ -6,8 +6,8 @@ serves, like a UR e-Series controller (PolyScope 5.11):
 * **RTDE** on 30004 (UR's RTDE guide, protocol version 2): protocol and controller version, output
   recipes (any of the controller's variable names; unknown ones answer ``NOT_FOUND``), input recipes
   (numbered from 1 per connection; a register another connection writes answers ``IN_USE``), start
-  and pause, data packages at the requested frequency (at most :data:`MAX_STREAM_HZ` are really
-  sent), and the client's data packages written into the input registers.
+  and pause, data packages at the requested frequency (up to :data:`MAX_STREAM_HZ`, an e-Series'
+  rate), and the client's data packages written into the input registers.
 * **Script** on 30003: a program received there is "run". The ``ur_rtde`` control script is not
   interpreted line by line: :class:`ControlScript` does what that script does with the RTDE
   registers (``input_int_register_0`` = command, ``input_double_register_0..`` = arguments,
@@ -68,8 +68,8 @@ log = logging.getLogger("hecal.fakes.ur_controller")
 RTDE_PORT, SCRIPT_PORT, DASHBOARD_PORT = 30004, 30003, 29999
 #: The fake's own port for tests: truth, fault injection, state (JSON lines).
 SIM_PORT = 30299
-#: Data packages really sent per second, whatever the client asks (keeps two cores free).
-MAX_STREAM_HZ = 125.0
+#: The highest data-package rate (Hz): an e-Series controller's; a CB3 streams at most 125 Hz.
+MAX_STREAM_HZ = 500.0
 CONTROLLER_VERSION = (5, 11, 1, 108318)
 POLYSCOPE_VERSION = "URSoftware 5.11.1.108318 (Dec 06 2021)"
 FAULT_NAMES = ("protective-stop", "emergency-stop", "program-stopped", "disconnect", "freeze")
@@ -126,12 +126,6 @@ class Registers:
             (self.in_int if match.group(1) == "int" else self.in_double)[int(match.group(2))] = value
         else:
             self.other_inputs[name] = value
-
-    def read_input(self, name: str):
-        match = re.fullmatch(r"input_(int|double)_register_(\d+)", name)
-        if match:
-            return (self.in_int if match.group(1) == "int" else self.in_double)[int(match.group(2))]
-        return self.other_inputs.get(name, 0)
 
 
 class Controller:
