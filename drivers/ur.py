@@ -276,7 +276,8 @@ class URArm(Arm):
     # ------------------------------------------------------------------ faults
     def _check_faults(self) -> None:
         """Raise one line for a lost connection, a stop or a stopped program; else return."""
-        station = f" at station {self.station - 1}" if self.station else ""
+        index = self.station_index if self.station_index is not None else self.station - 1
+        station = f" at station {index}" if self.station else ""
         resume = "then resume with --resume DIR"
         receive = self.receive
         if not receive.isConnected() or not self.control.isConnected():

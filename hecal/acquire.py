@@ -73,6 +73,7 @@ def acquire(
 def _station(index, station, arm, camera, session, detector, intrinsics, thresholds) -> StationOutcome:
     timings = {}
     started = time.perf_counter()
+    arm.station_index = index  # the plan's numbering in the driver's messages, also after --resume
     try:
         arm.move_to(station)
     except DriverOperationError as exc:

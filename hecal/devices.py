@@ -87,6 +87,8 @@ class Arm(ABC):
 
     #: URI options this backend accepts: name -> type.
     OPTIONS: dict = {}
+    #: The plan index of the station being visited (set by acquisition), for drivers' messages.
+    station_index: int | None = None
 
     def __init__(self, *, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, limits: Limits = Limits(),
                  settle_reads: int = 3, settle_tolerance_m: float = 5e-5, settle_tolerance_rad: float = 1e-4,

@@ -62,24 +62,39 @@ def test_without_consent_the_arm_does_not_move(reachable_plan, tmp_path):
         assert ur.sim("state")["moves_started"] == 0
 
 
-def test_a_protective_stop_keeps_the_stations_and_resume_finishes_the_job(reachable_plan, tmp_path):
+def _unlock_protective_stop(ur) -> None:
+    """The operator clears the stop on the pendant (the dashboard's "unlock protective stop")."""
+    with socket.create_connection((ur.host, 29999), timeout=5) as dashboard:
+        reader = dashboard.makefile("rb")
+        reader.readline()
+        dashboard.sendall(b"unlock protective stop\n")
+        assert b"releasing" in reader.readline()
+
+
+def _stop_line(run) -> str:
+    lines = [line for line in (run.stdout + run.stderr).splitlines() if "protective stop" in line]
+    assert lines, run.stdout[-2000:] + run.stderr[-2000:]
+    return lines[0]
+
+
+def test_protective_stops_keep_the_stations_and_resume_finishes_the_job(reachable_plan, tmp_path):
     out = tmp_path / "session"
-    with FakeURController(time_scale=5, faults=["protective-stop@4"]) as ur:
+    # the fake counts moves from its start: move 4 is station 4, move 7 is the resumed run's station 6
+    with FakeURController(time_scale=5, faults=["protective-stop@4", "protective-stop@7"]) as ur:
         run = _handeye(ur, reachable_plan, out, "--yes")
         assert run.returncode != 0
-        message = [line for line in (run.stdout + run.stderr).splitlines() if "protective stop" in line]
-        assert message and "clear it on the pendant" in message[0] and "--resume" in message[0]
+        line = _stop_line(run)
+        assert "at station 4" in line and "clear it on the pendant" in line and "--resume" in line
         with Session.open(out) as session:
             assert [r["index"] for r in session.records if r.get("status") == "ok"] == [0, 1, 2, 3]
         assert not ur.sim("truth")["moving"]
-        # the operator clears the stop on the pendant (the dashboard's "unlock protective stop")
-        with socket.create_connection((ur.host, 29999), timeout=5) as dashboard:
-            reader = dashboard.makefile("rb")
-            reader.readline()
-            dashboard.sendall(b"unlock protective stop\n")
-            assert b"releasing" in reader.readline()
+        _unlock_protective_stop(ur)
+        again = _handeye(ur, reachable_plan, out, "--yes", "--resume")
+        assert again.returncode != 0
+        assert "at station 6" in _stop_line(again)  # the plan's numbering after a resume too
+        _unlock_protective_stop(ur)
         resumed = _handeye(ur, reachable_plan, out, "--yes", "--resume")
         assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
-        assert ur.sim("state")["moves_started"] == 5 + 7  # stations 4..10 again, none of 0..3
+        assert ur.sim("state")["moves_started"] == 5 + 3 + 5  # no finished station taken again
     result = json.loads((out / "result.json").read_text())
     assert len(result["stations_used"]) == 11
