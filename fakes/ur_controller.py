@@ -27,8 +27,11 @@ serves, like a UR e-Series controller (PolyScope 5.11):
 Faults (``--fault NAME@K`` strikes halfway through move ``K``, counted from 0; ``--fault NAME``
 at once): ``protective-stop``, ``emergency-stop``, ``program-stopped`` (someone pressed stop),
 ``disconnect`` (every socket closed, new connections refused), ``freeze`` (sockets stay open, nothing
-more is sent or answered: a pulled cable). ``--silent`` accepts connections and never answers;
-``--no-remote`` reports local control. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
+more is sent or answered: a pulled cable). After a disconnect or a freeze the arm carries on with its
+move, as a real one does, unless the client set the RTDE watchdog (``setWatchdog``): then the program
+stops when the command register goes unwritten for a period. ``--silent`` accepts connections and
+never answers; ``--no-remote`` reports local control; ``--pendant-program pick.urp`` reports a
+pendant program running. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
 
 Start it with :class:`FakeURController` (a context manager that spawns
 ``python -m hecal.fakes.ur_controller``) or from a shell::
@@ -132,19 +135,21 @@ class Controller:
     """The controller's state shared by its servers: the arm, the registers, the faults."""
 
     def __init__(self, host: str, *, seed: int = 0, time_scale: float = 1.0, faults=(), silent: bool = False,
-                 remote_control: bool = True):
+                 remote_control: bool = True, pendant_program: str | None = None):
         self.host = host
         self.robot = SimulatedUR(seed=seed, time_scale=time_scale)
         self.robot.remote_control = remote_control
         self.registers = Registers()
         self.lock = self.robot.lock
         self.silent = silent
+        self.pendant_program = pendant_program
         self.frozen = False
         self.disconnected = False
         self.faults = dict(faults)  # move index -> fault name
         self.script = ControlScript(self)
         self.connections: set[socket.socket] = set()
         self.listeners: list[socket.socket] = []
+        self.input_written: dict[str, float] = {}  # input name -> when a client last wrote it (monotonic s)
         self.claimed_inputs: dict[str, int] = {}  # input name -> id of the connection that writes it
         self.robot.on_move_started = self._schedule_fault
         self.log_lines: list[str] = []
@@ -169,12 +174,12 @@ class Controller:
                 self.robot.halt()
                 self.robot.program_running = False
         elif name == "disconnect":
-            self.robot.halt()
-            self.disconnected = True
-            for sock in list(self.connections) + self.listeners:
+            self.disconnected = True  # the arm carries on with its move: only the RTDE watchdog stops it
+            with self.lock:
+                sockets = list(self.connections) + self.listeners
+            for sock in sockets:
                 _close(sock)
         elif name == "freeze":
-            self.robot.halt()
             self.frozen = True
         else:
             raise ValueError(f"unknown fault {name!r}")
@@ -295,7 +300,7 @@ OUTPUT_GETTERS = {name: getter for name, (_, getter) in OUTPUTS.items()}
 # Command numbers of the ur_rtde control script (its process_cmd).
 CMD_MOVEJ, CMD_MOVEJ_IK, CMD_MOVEL, CMD_MOVEL_FK = 1, 2, 3, 4
 CMD_SET_TCP, CMD_GET_IK_ARGS, CMD_PROTECTIVE_STOP = 29, 30, 31
-CMD_STOPL, CMD_STOPJ = 33, 34
+CMD_STOPL, CMD_STOPJ, CMD_SET_WATCHDOG = 33, 34, 35
 CMD_POSE_WITHIN_LIMITS, CMD_JOINTS_WITHIN_LIMITS = 36, 37
 CMD_GET_TCP_OFFSET, CMD_GET_FK_DEFAULT, CMD_GET_FK_ARGS = 40, 43, 44
 CMD_GET_IK_DEFAULT, CMD_IS_STEADY = 46, 47
@@ -416,6 +421,32 @@ class ControlScript:
         while robot.is_moving() and robot.program_running and not self.controller.disconnected:
             time.sleep(0.002)
 
+    def _start_watchdog(self, min_frequency_hz: float) -> None:
+        """``rtde_set_watchdog(input_int_register_N, f, "stop")``: the program stops when no client
+        writes the command register for ``1 / f`` s (a dead link, a hung client)."""
+        register = f"input_int_register_{self.int_offset}"
+        period = 1.0 / min_frequency_hz if min_frequency_hz > 0 else None
+        self.controller.note(f"RTDE watchdog on {register}: {min_frequency_hz:g} Hz")
+        controller, robot = self.controller, self.controller.robot
+
+        def watch():
+            while period is not None:
+                time.sleep(min(period / 4, 0.05))
+                with robot.lock:
+                    if not robot.program_running:
+                        return
+                    last = controller.input_written.get(register, time.monotonic())
+                    if time.monotonic() - last > period:
+                        robot.halt()
+                        robot.program_running = False
+                        controller.note(f"RTDE watchdog expired ({register} not written for {period:g} s): "
+                                        "program stopped")
+                        return
+
+        with robot.lock:
+            controller.input_written[register] = time.monotonic()
+        threading.Thread(target=watch, name="rtde-watchdog", daemon=True).start()
+
     def _ik(self, pose, qnear=None) -> np.ndarray:
         q = self.controller.robot.inverse(pose, qnear)
         if q is None:
@@ -428,6 +459,8 @@ class ControlScript:
         if cmd in (CMD_MOVEJ, CMD_MOVEJ_IK, CMD_MOVEL, CMD_MOVEL_FK):
             values = self._doubles(0, 6)
             speed, accel = self._in_double(6), self._in_double(7)
+            with robot.lock:
+                robot.last_move = {"command": cmd, "speed": speed, "acceleration": accel, "async": asynchronous}
             if cmd in (CMD_MOVEJ_IK, CMD_MOVEL):
                 q = self._ik(values)
             else:
@@ -441,6 +474,8 @@ class ControlScript:
         elif cmd in (CMD_STOPL, CMD_STOPJ):
             robot.halt()
             self._write_progress(False)
+        elif cmd == CMD_SET_WATCHDOG:
+            self._start_watchdog(self._in_double(0))
         elif cmd == CMD_SET_TCP:
             with robot.lock:
                 robot.tcp_offset = self._doubles(0, 6)
@@ -515,7 +550,8 @@ class Server:
             except OSError:
                 return
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.controller.connections.add(sock)
+            with self.controller.lock:
+                self.controller.connections.add(sock)
             if self.controller.silent:
                 continue  # accepted, never answered
             threading.Thread(target=self._serve, args=(sock, next(self._ids)), daemon=True).start()
@@ -526,8 +562,8 @@ class Server:
         except (ConnectionError, OSError, struct.error):
             pass
         finally:
-            self.controller.connections.discard(sock)
             with self.controller.lock:
+                self.controller.connections.discard(sock)
                 for name, owner in list(self.controller.claimed_inputs.items()):
                     if owner == conn_id:
                         del self.controller.claimed_inputs[name]
@@ -622,9 +658,11 @@ def rtde_handler(controller: Controller):
                         continue
                     fmt = ">" + "".join(TYPE_FORMATS[INPUT_TYPES[n]] for n in names)
                     values = struct.unpack(fmt, payload[1:1 + struct.calcsize(fmt)])
+                    now = time.monotonic()
                     with controller.lock:
                         for name, value in zip(names, values):
                             controller.registers.write_input(name, value)
+                            controller.input_written[name] = now
                 elif kind == RTDE_TEXT_MESSAGE:
                     controller.note(f"RTDE text message from client: {payload[1:]!r}")
         finally:
@@ -682,7 +720,9 @@ def dashboard_handler(controller: Controller):
                 prefix = "Safetystatus: " if lowered == "safetystatus" else "Safetymode: "
                 return prefix + {1: "NORMAL", 3: "PROTECTIVE_STOP", 7: "ROBOT_EMERGENCY_STOP"}[robot.safety_mode]
             if lowered == "programstate":
-                return "PLAYING rtde_control" if robot.program_running else "STOPPED <unnamed>"
+                if controller.pendant_program:
+                    return f"PLAYING {controller.pendant_program}"
+                return "PLAYING <unnamed>" if robot.program_running else "STOPPED <unnamed>"
             if lowered == "running":
                 return f"Program running: {'true' if robot.program_running else 'false'}"
             if lowered == "stop":
@@ -748,12 +788,15 @@ def sim_handler(controller: Controller):
             with robot.lock:
                 return {"safety_mode": robot.safety_mode, "robot_mode": robot.robot_mode,
                         "program_running": robot.program_running, "moves_started": robot.moves_started,
+                        "last_move": robot.last_move,
                         "tcp_offset": list(robot.tcp_offset), "q": list(robot.q()),
                         "unknown_commands": controller.script.unknown_commands, "log": controller.log_lines[-50:]}
         if op == "set":
             with robot.lock:
                 if "remote_control" in request:
                     robot.remote_control = bool(request["remote_control"])
+                if "time_scale" in request:
+                    robot.time_scale = float(request["time_scale"])
             return {"ok": True}
         return {"error": f"unknown op {op!r}"}
 
@@ -813,11 +856,14 @@ def main(argv=None) -> int:
     parser.add_argument("--fault", action="append", default=[], help="NAME@MOVE or NAME (now); repeatable")
     parser.add_argument("--silent", action="store_true", help="accept connections, never answer")
     parser.add_argument("--no-remote", action="store_true", help="the pendant is in local control")
+    parser.add_argument("--parent-pipe", action="store_true", help="exit when standard input closes")
+    parser.add_argument("--pendant-program", help="a program the pendant runs, e.g. pick.urp")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
     scheduled, immediate = parse_faults(args.fault)
     controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
-                            silent=args.silent, remote_control=not args.no_remote)
+                            silent=args.silent, remote_control=not args.no_remote,
+                            pendant_program=args.pendant_program)
     try:
         serve(controller)
     except OSError as exc:
@@ -827,6 +873,9 @@ def main(argv=None) -> int:
         controller.inject(name)
     print(f"ready {args.host}", flush=True)
     try:
+        if args.parent_pipe:
+            sys.stdin.read()  # returns when the parent exits, however it dies
+            return 0
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
@@ -841,13 +890,15 @@ class FakeURController:
     """
 
     def __init__(self, *, host: str | None = None, seed: int = 0, time_scale: float = 1.0, faults=(),
-                 silent: bool = False, remote_control: bool = True, start_timeout_s: float = 20.0):
+                 silent: bool = False, remote_control: bool = True, pendant_program: str | None = None,
+                 start_timeout_s: float = 20.0):
         parse_faults(faults)
         self.requested_host = host
         self.options = ["--seed", str(seed), "--time-scale", str(time_scale)]
         self.options += [arg for fault in faults for arg in ("--fault", fault)]
         self.options += ["--silent"] if silent else []
         self.options += [] if remote_control else ["--no-remote"]
+        self.options += ["--pendant-program", pendant_program] if pendant_program else []
         self.start_timeout_s = start_timeout_s
         self.process: subprocess.Popen | None = None
         self.host: str | None = None
@@ -860,8 +911,9 @@ class FakeURController:
         hosts = [self.requested_host] if self.requested_host else _candidate_hosts()
         for host in hosts:
             process = subprocess.Popen(
-                [sys.executable, "-m", "hecal.fakes.ur_controller", "--host", host, *self.options],
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=dict(os.environ),
+                [sys.executable, "-m", "hecal.fakes.ur_controller", "--host", host, "--parent-pipe", *self.options],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                env=dict(os.environ),
             )
             line = _read_line(process, self.start_timeout_s)
             if line.startswith("ready"):
@@ -875,6 +927,8 @@ class FakeURController:
         if self.process is not None:
             self.process.kill()
             self.process.wait()
+            for pipe in (self.process.stdin, self.process.stdout):
+                pipe.close()
             self.process = None
 
     def sim(self, op: str, **fields) -> dict:

@@ -148,6 +148,7 @@ class SimulatedUR:
         self.program_running = False
         self.remote_control = True
         self.moves_started = 0
+        self.last_move: dict | None = None  # what the last move command asked for (speed, acceleration)
         # motion: joints q(t) from _q0 at _t0 to _q1 at _t0 + _duration
         self._q0 = HOME_Q.copy()
         self._q1 = HOME_Q.copy()

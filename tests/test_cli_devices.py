@@ -33,3 +33,9 @@ def test_a_controller_that_never_answers_is_reported_within_the_timeout():
     with FakeURController(silent=True) as silent:
         (row,) = [r for r in run_devices([silent.host], timeout_s=0.5) if r.kind == "ur"]
     assert row.state == "not ready" and "did not answer within 0.5 s" in row.detail
+
+
+def test_a_bad_timeout_is_one_line():
+    result = CliRunner().invoke(app, ["devices", "--ur", "127.0.0.1", "--timeout", "-1"])
+    assert result.exit_code == 2
+    assert "timeout -1 s must be in (0, 60]" in result.output

@@ -42,6 +42,19 @@ def test_the_arm_moves_to_checked_stations_and_reports_the_flange_pose(controlle
     assert state["unknown_commands"] == []
 
 
+def test_the_capped_speed_and_acceleration_reach_the_controller(controller):
+    with open_arm(controller.uri + "?speed=0.2&accel=0.4&settle_delay=0.02") as arm:
+        arm.move_to(STATIONS[0])
+    last = controller.sim("state")["last_move"]
+    assert (last["command"], last["speed"], last["acceleration"], last["async"]) == (3, 0.2, 0.4, True)  # moveL
+
+
+def test_a_running_pendant_program_is_not_replaced_without_asking():
+    with FakeURController(pendant_program="pick_and_place.urp") as ur:
+        with pytest.raises(DriverInitError, match="pendant program is running .*pick_and_place.urp.*stop it"):
+            open_arm(ur.uri)
+
+
 def test_unreachable_and_unsafe_stations_are_refused_before_any_motion(controller):
     before = controller.sim("state")["moves_started"]
     near_base = transform_from_pose_vector([0.05, 0.03, 0.25, 3.1, 0.0, 0.0])  # inside the shoulder's cylinder
@@ -72,6 +85,9 @@ def test_a_tcp_offset_is_set_on_the_controller_and_stations_stay_flange_poses(co
     ("?tcp=0,0,120,0,0,0", "not millimetres"),
     ("?tcp=tool0", "six numbers"),
     ("?move=circular", "linear"),
+    ("?frequency=0", "must be in"),
+    ("?watchdog=0.01", "must be 0"),
+    ("?joint_speed=1.5", "speed cap"),
     ("?colour=red", "unknown option"),
 ])
 def test_bad_options_are_one_line_errors_before_connecting(options, message):
@@ -106,10 +122,8 @@ def test_local_control_is_refused_with_what_to_do():
     ("protective-stop", "protective stop at station 1: .*clear it on the pendant"),
     ("emergency-stop", "emergency stop at station 1: release"),
     ("program-stopped", "control program on the robot stopped at station 1"),
-    ("disconnect", "lost at station 1|no data from the UR controller"),
-    ("freeze", "no data from the UR controller .* for .* s at station 1|did not answer"),
 ])
-def test_a_fault_during_a_move_stops_with_one_line_and_keeps_the_stations_before(fault, message):
+def test_a_stop_during_a_move_is_one_line_and_keeps_the_stations_before(fault, message):
     with FakeURController(time_scale=4, faults=[f"{fault}@1"]) as ur:
         arm = open_arm(ur.uri + FAST)
         try:
@@ -127,9 +141,52 @@ def test_a_fault_during_a_move_stops_with_one_line_and_keeps_the_stations_before
             arm.close()
 
 
+SLOW = "?speed=0.1&accel=0.5&settle_delay=0.02&watchdog=4"
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("disconnect", "lost at station 0|no data from the UR controller .* at station 0"),
+    ("freeze", "no data from the UR controller .* for .* s at station 0|did not answer"),
+])
+def test_a_lost_link_is_one_line_and_the_watchdog_stops_the_arm(fault, message):
+    with FakeURController(time_scale=8, faults=[f"{fault}@1"]) as ur:
+        with open_arm(ur.uri + FAST) as fast:
+            fast.move_to(STATIONS[0])
+        ur.sim("set", time_scale=1.0)  # the faulted move in real time, slower than the watchdog
+        arm = open_arm(ur.uri + SLOW)
+        try:
+            start = time.monotonic()
+            with pytest.raises(DriverOperationError, match=message) as caught:
+                arm.move_to(STATIONS[1])
+            assert time.monotonic() - start < 15
+            assert "\n" not in str(caught.value)
+            time.sleep(0.5)
+            state, truth = ur.sim("state"), ur.sim("truth")
+            assert truth["moving"] is False and state["program_running"] is False
+            assert any("watchdog expired" in line for line in state["log"])
+            assert transform_distance(np.asarray(truth["flange2base"]), STATIONS[1])[1] > 0.03  # well short of it
+        finally:
+            arm.close()
+
+
+def test_without_the_watchdog_a_lost_link_leaves_the_arm_moving_as_a_real_one_would():
+    with FakeURController(time_scale=8, faults=["disconnect@1"]) as ur:
+        with open_arm(ur.uri + FAST) as fast:
+            fast.move_to(STATIONS[0])
+        ur.sim("set", time_scale=1.0)
+        arm = open_arm(ur.uri + SLOW.replace("watchdog=4", "watchdog=0"))
+        try:
+            with pytest.raises(DriverOperationError, match="lost|no data"):
+                arm.move_to(STATIONS[1])
+            assert ur.sim("truth")["moving"] is True  # nobody can stop it now: the reason for the watchdog
+        finally:
+            arm.close()
+
+
 def test_ctrl_c_during_a_move_stops_the_arm_before_anything_else(controller):
     with open_arm(controller.uri + "?speed=0.05&settle_delay=0.02") as arm:
         arm.move_to(STATIONS[0])
+        moves_before = controller.sim("state")["moves_started"]
         previous = signal.signal(signal.SIGALRM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
         try:
             signal.setitimer(signal.ITIMER_REAL, 0.15)
@@ -139,6 +196,7 @@ def test_ctrl_c_during_a_move_stops_the_arm_before_anything_else(controller):
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
         truth = controller.sim("truth")
+        assert controller.sim("state")["moves_started"] == moves_before + 1  # the move had started
         assert truth["moving"] is False
         assert transform_distance(np.asarray(truth["flange2base"]), STATIONS[2])[1] > 0.05
 
@@ -150,7 +208,7 @@ def test_fault_names_are_checked():
 
 
 def test_move_joint_goes_to_the_joints_checked_before_motion(controller):
-    with open_arm(controller.uri + FAST + "&move=joint&joint_speed=0.5") as arm:
+    with open_arm(controller.uri + FAST + "&move=joint&joint_speed=0.25") as arm:
         assert arm.check_plan(STATIONS[:2]) == []
         checked = [list(q) for q in arm._joints.values()]
         for station, joints in zip(STATIONS[:2], checked):
