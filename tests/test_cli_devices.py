@@ -1,5 +1,6 @@
 """`hecal devices`: OAK, serial and UVC listings, and UR controllers checked against the fake controller."""
 
+import importlib
 import json
 
 from typer.testing import CliRunner
@@ -39,3 +40,17 @@ def test_a_bad_timeout_is_one_line():
     result = CliRunner().invoke(app, ["devices", "--ur", "127.0.0.1", "--timeout", "-1"])
     assert result.exit_code == 2
     assert "timeout -1 s must be in (0, 60]" in result.output
+
+
+def test_a_missing_sdk_is_a_row_naming_the_extra(monkeypatch):
+    real_import = importlib.import_module
+
+    def without(name, *args, **kwargs):
+        if name in ("depthai", "serial.tools.list_ports"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib, "import_module", without)
+    result = CliRunner().invoke(app, ["devices"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    assert "pip install 'hecal[oak]'" in result.output and "pip install 'hecal[ptu]'" in result.output

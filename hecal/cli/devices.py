@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from hecal.cli._app import app
 from hecal.cli._output import dumps_json, handle_errors, stdout_console
@@ -31,16 +32,16 @@ class DeviceRow:
     detail: str = ""
 
 
-def _sdk(module: str, extra: str):
+def _sdk(kind: str, module: str, extra: str):
     os.environ.setdefault("DEPTHAI_LEVEL", "error")  # depthai warns at import that it sees no USB in containers
     try:
         return importlib.import_module(module), None
     except ImportError:
-        return None, DeviceRow(module, "-", "not checked", f"pip install 'hecal[{extra}]' to list these")
+        return None, DeviceRow(kind, "-", "not checked", f"{module} is missing: pip install 'hecal[{extra}]'")
 
 
 def oak_rows() -> list[DeviceRow]:
-    dai, missing = _sdk("depthai", "oak")
+    dai, missing = _sdk("oak", "depthai", "oak")
     if missing:
         return [missing]
     rows = []
@@ -51,7 +52,7 @@ def oak_rows() -> list[DeviceRow]:
 
 
 def serial_rows() -> list[DeviceRow]:
-    serial, missing = _sdk("serial.tools.list_ports", "ptu")
+    serial, missing = _sdk("serial", "serial.tools.list_ports", "ptu")
     if missing:
         return [missing]
     rows = [DeviceRow("serial", f"ptu://{port.device}?baud=9600", "present", port.description or "")
@@ -110,7 +111,8 @@ def devices_command(
         for column in ("kind", "uri", "state", "detail"):
             table.add_column(column, overflow="fold")
         for row in rows:
-            table.add_row(row.kind, row.uri, row.state, row.detail, style="red" if row.state == "not ready" else None)
+            table.add_row(*(Text(v) for v in (row.kind, row.uri, row.state, row.detail)),
+                          style="red" if row.state == "not ready" else None)
         console.print(table)
     if any(row.state == "not ready" for row in rows):
         raise typer.Exit(1)
