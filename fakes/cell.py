@@ -1137,9 +1137,8 @@ class SimulatedCamera(Camera):
     returns the latest one (rendered once, then kept), whose noise is seeded by ``(seed, k)``, so a
     frame is the same bytes for the same seed and index.
 
-    ``follow=HOST`` opens a camera on the flange of the fake UR controller at ``HOST`` instead
-    (:class:`hecal.fakes.ur_controller.FollowingCamera`): the cell's target, hand-eye transform and
-    image model, the arm's true pose from the controller, wall-clock time.
+    ``follow=HOST`` (a fake UR controller) or ``follow=ptu://PORT`` (a fake pan-tilt unit in this
+    process) opens a camera on that device's true flange instead (:mod:`hecal.fakes.follow`).
     """
 
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "follow": str}
@@ -1159,9 +1158,9 @@ class SimulatedCamera(Camera):
         if kind not in KINDS:
             raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
         if follow:
-            from hecal.fakes.ur_controller import FollowingCamera
+            from hecal.fakes.follow import following_camera
 
-            return FollowingCamera(get_cell(world, setup, seed, kind), follow, **overrides)
+            return following_camera(get_cell(world, setup, seed, kind), follow, **overrides)
         return cls(get_cell(world, setup, seed, kind), **overrides)
 
     def _intrinsics(self) -> CameraIntrinsics:

@@ -37,6 +37,7 @@ Faults (``fault=``) make the unit misbehave from power-on (``"silence"``) or fro
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import select
@@ -45,13 +46,18 @@ import threading
 import time
 import tty
 
+import numpy as np
+
 from hecal.errors import BadInputError
+from hecal.pantilt import default_axes
 
 #: Fault names (``fault=NAME`` or ``NAME@K``).
 FAULTS = ("garbage", "silence", "limit")
 #: What a unit answers when the serial line runs at the wrong speed (bytes are not characters).
 LINE_NOISE = b"\x8f\xfe\x06\xbc\x1a\xe0\x80\xf3\xcb\r\n"
 
+#: The fake units serving in this process, by port: what a simulated camera riding on one reads.
+RUNNING: dict = {}
 _BAUD_CONSTANTS = {getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
                    if hasattr(termios, f"B{b}")}
 _COMMAND = re.compile(r"^([A-Z@]+)([-+]?\d+)?$")
@@ -147,6 +153,7 @@ class FakePTU:
         self.uri = f"ptu://{self.port}?baud={baud}"
         self._thread = threading.Thread(target=self._serve, name=f"FakePTU {self.port}", daemon=True)
         self._thread.start()
+        RUNNING[self.port] = self
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
@@ -154,6 +161,7 @@ class FakePTU:
         if self._stopping.is_set():
             return
         self._stopping.set()
+        RUNNING.pop(self.port, None)
         self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
             try:
@@ -180,6 +188,15 @@ class FakePTU:
         with self._lock:
             t = self.now()
             return round(self.axes["P"].position(t)), round(self.axes["T"].position(t))
+
+    def joints_rad(self, axes=None) -> np.ndarray:
+        """``(pan, tilt)`` (rad) where the axes really are, in the kinematics' convention of ``axes``
+        (a :class:`hecal.pantilt.PanTiltAxes`; default :func:`hecal.pantilt.default_axes`)."""
+        axes = axes or default_axes()
+        pan, tilt = self.position_steps()
+        arcsec = math.pi / (180 * 3600)
+        return np.array([pan * self.axes["P"].resolution_arcsec * arcsec * axes.pan_direction,
+                         tilt * self.axes["T"].resolution_arcsec * arcsec * axes.tilt_direction])
 
     def target_steps(self) -> tuple[int, int]:
         with self._lock:

@@ -57,7 +57,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hecal.devices import Camera, Frame
 from hecal.errors import DriverInitError, DriverOperationError
 from hecal.fakes.ur_robot import (
     ROBOT_MODE_IDLE,
@@ -944,40 +943,28 @@ class FakeURController:
         self.stop()
 
 
-class FollowingCamera(Camera):
-    """A simulated camera riding on the fake controller's arm (``sim://?follow=HOST``).
+class TruthLink:
+    """The true flange pose of the fake controller at ``host``, read from its simulator port (one
+    connection, kept open): what :class:`hecal.fakes.follow.FollowingCamera` renders from."""
 
-    It renders the :class:`~hecal.fakes.cell.SimulatedCell`'s target from the true flange pose the
-    controller at ``HOST`` reports on its simulator port, with the cell's hand-eye transform and
-    image model; timestamps are wall-clock (``time.monotonic``), as the ``ur://`` driver's are.
-    """
-
-    def __init__(self, cell, host: str, **camera_options):
-        super().__init__(**camera_options)
-        self.cell, self.host = cell, host
-        self.frames_rendered = 0
+    def __init__(self, host: str, timeout_s: float = 5.0):
+        self.host = host
         try:
-            self._sock = socket.create_connection((host, SIM_PORT), timeout=self.timeout_s)
+            self._sock = socket.create_connection((host, SIM_PORT), timeout=timeout_s)
         except OSError as exc:
             raise DriverInitError(f"sim://?follow={host}: no fake UR controller there ({exc})") from None
         self._reader = self._sock.makefile("rb")
 
-    def _intrinsics(self):
-        return self.cell.intrinsics
-
-    def _grab(self) -> Frame:
-        exposed = self.clock.now()
+    def __call__(self) -> np.ndarray:
+        """``flange2base`` (4, 4), m."""
         try:
             self._sock.sendall(b'{"op": "truth"}\n')
             truth = json.loads(self._reader.readline())
         except (OSError, ValueError) as exc:
             raise DriverOperationError(f"sim://?follow={self.host}: the fake controller is gone ({exc})") from None
-        flange2base = np.asarray(truth["flange2base"], dtype=float)
-        image = self.cell.render(self.frames_rendered, self.cell.target2cam_at(flange2base))
-        self.frames_rendered += 1
-        return Frame(image, exposed)
+        return np.asarray(truth["flange2base"], dtype=float)
 
-    def _close(self) -> None:
+    def close(self) -> None:
         _close(self._sock)
 
 

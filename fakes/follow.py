@@ -1,0 +1,62 @@
+"""A simulated camera riding on a fake device's true flange: ``sim://?follow=HOST`` (the fake UR
+controller at ``HOST``) or ``sim://?kind=ptu&follow=ptu://PORT`` (a :class:`hecal.fakes.ptu.FakePTU`
+serving ``PORT`` in this process).
+
+It renders the :class:`~hecal.fakes.cell.SimulatedCell`'s target with the cell's hand-eye transform
+and image model from the device's *true* flange pose (not the one its driver reports), so a run
+through a real driver and a fake device observes one consistent truth, as a dry-run does.
+Timestamps are wall-clock (``time.monotonic``), as the real drivers' are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from hecal.devices import Camera, Frame
+from hecal.errors import DriverInitError
+
+
+class FollowingCamera(Camera):
+    """Frames of ``cell`` seen from ``flange_source()`` (``flange2base`` (4, 4), m) at grab time."""
+
+    def __init__(self, cell, flange_source: Callable[[], np.ndarray], name: str, close=None, **camera_options):
+        super().__init__(**camera_options)
+        self.cell, self.flange_source, self.name = cell, flange_source, name
+        self._close_source = close
+        self.frames_rendered = 0
+
+    def _intrinsics(self):
+        return self.cell.intrinsics
+
+    def _grab(self) -> Frame:
+        exposed = self.clock.now()
+        flange2base = self.flange_source()
+        image = self.cell.render(self.frames_rendered, self.cell.target2cam_at(flange2base))
+        self.frames_rendered += 1
+        return Frame(image, exposed)
+
+    def _close(self) -> None:
+        if self._close_source is not None:
+            self._close_source()
+
+
+def following_camera(cell, follow: str, **camera_options) -> FollowingCamera:
+    """The camera for ``follow``: a fake UR controller's host, or ``ptu://PORT`` of a fake unit."""
+    if follow.startswith("ptu://"):
+        from hecal.fakes.ptu import RUNNING
+        from hecal.pantilt import PanTiltKinematics, default_axes
+
+        port = follow.removeprefix("ptu://").split("?")[0]
+        unit = RUNNING.get(port)
+        if unit is None:
+            raise DriverInitError(f"sim://?follow={follow}: no fake pan-tilt unit serves {port} in this process")
+        axes = default_axes()
+        kinematics = PanTiltKinematics(axes)
+        return FollowingCamera(cell, lambda: kinematics.gripper2base(*unit.joints_rad(axes)), follow,
+                               **camera_options)
+    from hecal.fakes.ur_controller import TruthLink
+
+    link = TruthLink(follow)
+    return FollowingCamera(cell, link, follow, close=link.close, **camera_options)

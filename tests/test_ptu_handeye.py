@@ -1,0 +1,46 @@
+"""The whole job on a pan-tilt cell through the real ptu:// driver: pyserial to a fake unit on a pty,
+a simulated camera on the unit's true plate (``sim://?kind=ptu&follow=ptu://PORT``)."""
+
+import importlib.resources
+
+import numpy as np
+import pytest
+
+from hecal.devices import open_camera
+from hecal.errors import DriverInitError, DriverOperationError
+from hecal.fakes.cell import get_cell
+from hecal.fakes.ptu import FakePTU
+from hecal.handeye import run_handeye
+from hecal.se3 import transform_distance
+from hecal.session import Session
+
+PLAN = str(importlib.resources.files("hecal.plans") / "pan-tilt-eye-in-hand-8.yaml")
+
+
+def _run(unit, out, **options):
+    return run_handeye(out, robot=unit.uri + "&settle_delay=0.05", camera=f"sim://?kind=ptu&follow=ptu://{unit.port}",
+                       plan=PLAN, confirm=lambda plan: True, **options)
+
+
+def test_the_whole_job_on_the_fake_pan_tilt_unit(tmp_path):
+    with FakePTU(time_scale=5) as unit:
+        run = _run(unit, tmp_path / "session")
+        assert unit.moves >= 8
+    truth = get_cell(kind="ptu").truth("eye-in-hand")[0]
+    rotation, translation = transform_distance(np.asarray(run.result["transform"]), truth)
+    assert rotation < 1e-3 and translation < 1e-3  # the fake unit's only error is its step size
+    assert all(outcome.ok for outcome in run.outcomes) and len(run.outcomes) == 8
+
+
+def test_a_unit_that_starts_answering_garbage_stops_the_job_and_keeps_the_stations(tmp_path):
+    with FakePTU(time_scale=5, fault="garbage@3") as unit:
+        with pytest.raises(DriverOperationError, match="baud rate|garbage|does not answer"):
+            _run(unit, tmp_path / "session")
+    with Session.open(tmp_path / "session") as session:
+        kept = [r["index"] for r in session.records if r.get("status") == "ok"]
+    assert kept and kept == list(range(len(kept))) and len(kept) < 8
+
+
+def test_a_camera_cannot_follow_a_unit_that_is_not_there():
+    with pytest.raises(DriverInitError, match="no fake pan-tilt unit serves /dev/pts/999"):
+        open_camera("sim://?kind=ptu&follow=ptu:///dev/pts/999")
