@@ -59,6 +59,12 @@ RESYNC_S = 0.2
 _READ_SLICE_S = 0.02
 
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+_POSITION_COMMAND = re.compile(r"^([PT])P([-+]?\d+)$")
+#: An axis-limit report the unit sends unasked: ``!P`` / ``!T`` (a refusal is ``! text``, with a space).
+_LIMIT_HIT = re.compile(rb"!([PTpt])(?![A-Za-z])")
+#: How close (steps) an axis must be to its target to count as arrived, and the polling period (s).
+ARRIVED_STEPS = 1
+AWAIT_POLL_S = 0.05
 _AXES = {"pan": "P", "tilt": "T"}
 
 
@@ -208,6 +214,13 @@ class PanTiltArm(Arm):
                 lo, hi = int(self._number(f"{axis}N")), int(self._number(f"{axis}X"))
                 if not lo < hi:
                     raise _Garbage(f"limits {lo}..{hi}", f"{axis}N/{axis}X = {lo}/{hi}")
+                step = f"{axis}NU"
+                try:  # E-series user limits, when enabled, are what the unit will accept
+                    user_lo, user_hi = int(self._number(f"{axis}NU")), int(self._number(f"{axis}XU"))
+                    if user_lo < user_hi:
+                        lo, hi = max(lo, user_lo), min(hi, user_hi)
+                except _Refused:
+                    pass  # a D46 without user limits
                 self.limits_steps[name] = (lo, hi)
                 step = f"{axis}U"
                 try:
@@ -291,6 +304,7 @@ class PanTiltArm(Arm):
             try:
                 if self._resync:
                     self._drain(min(RESYNC_S, timeout_s))
+                self._raise_limit_hit(self._serial.read(self._serial.in_waiting) if self._serial.in_waiting else b"")
                 self._serial.reset_input_buffer()  # a late answer to an earlier command is stale
                 self._serial.write(text.encode("ascii") + b" ")
                 log.debug("%s TX %r", self.port, text)
@@ -306,7 +320,23 @@ class PanTiltArm(Arm):
                     "vanishes when unplugged) and reopen the driver"
                 ) from None
         log.debug("%s RX %r", self.port, line)
-        return self._parse(text, line)
+        answer = self._parse(text, line)
+        position = _POSITION_COMMAND.match(text.upper())
+        if position:  # a position the unit accepted is the axis' new target (await_completion waits for it)
+            axis = "pan" if position.group(1) == "P" else "tilt"
+            self._target_steps = {**(self._target_steps or {}), axis: int(position.group(2))}
+        return answer
+
+    def _raise_limit_hit(self, data: bytes) -> None:
+        """The unit reports ``!P`` / ``!T`` unasked when an axis hits its limit stop: it has lost its
+        position, and nothing it reports can be trusted until it is reset."""
+        match = _LIMIT_HIT.search(data)
+        if match:
+            axis = "pan" if match.group(1).upper() == b"P" else "tilt"
+            raise DriverOperationError(
+                f"the pan-tilt unit on {self.port} hit its {axis} limit stop and lost its position: clear the "
+                "obstruction, reset the unit (R, or power-cycle it), then resume with --resume DIR"
+            )
 
     def _drain(self, seconds: float) -> None:
         """Read and drop what arrives until the line is quiet for one read slice (at most ``seconds``)."""
@@ -345,6 +375,7 @@ class PanTiltArm(Arm):
         )
 
     def _parse(self, command: str, line: bytes) -> str:
+        self._raise_limit_hit(line)
         text = line.decode("ascii", errors="replace").strip()
         if any(not (32 <= ord(c) < 127) for c in text):
             raise self._garbage(command, line)
@@ -397,17 +428,31 @@ class PanTiltArm(Arm):
         return self.kinematics.joints(check_transform(gripper2base, "station"))[0]
 
     def await_completion(self, timeout_s: float | None = None) -> np.ndarray:
-        """Block on the unit's ``A`` (await) until both axes have arrived; return the joints ``(2,)`` (rad).
+        """Wait until both axes have arrived at their targets; return the joints ``(2,)`` (rad).
 
-        ``timeout_s`` defaults to the time the remaining travel takes at the set speeds, doubled,
-        plus ``reply_timeout_s``.
+        Polls the positions rather than sending ``A``: a unit executing ``A`` takes no other
+        command, so a halt sent meanwhile would wait behind it. ``timeout_s`` defaults to the time
+        the remaining travel takes at the set speeds, doubled, plus ``reply_timeout_s``. Any error
+        or Ctrl-C while waiting halts the unit first.
         """
+        steps, target = self._positions(), self._target_steps or {}
         if timeout_s is None:
-            steps, target = self._positions(), self._target_steps or {}
             remaining = max(abs(target.get(n, steps[n]) - steps[n]) / self.speed_steps_s[n] for n in _AXES)
             timeout_s = 2.0 * remaining + self.reply_timeout_s
-        self.command("A", timeout_s=timeout_s)
-        return self.joints()
+        deadline = time.monotonic() + timeout_s
+        try:
+            while any(abs(target.get(n, steps[n]) - steps[n]) > ARRIVED_STEPS for n in _AXES):
+                if time.monotonic() > deadline:
+                    raise DriverTimeoutError(
+                        f"the pan-tilt unit on {self.port} did not arrive within {timeout_s:g} s (at {steps}, going "
+                        f"to {target}): check for an obstruction, a stalled axis or a speed set too low"
+                    )
+                time.sleep(AWAIT_POLL_S)
+                steps = self._positions()
+        except BaseException:
+            self.stop()
+            raise
+        return np.array([self.angle("pan", steps["pan"]), self.angle("tilt", steps["tilt"])])
 
     # ------------------------------------------------------------------ hooks
     def _check_station(self, gripper2base: np.ndarray) -> str | None:

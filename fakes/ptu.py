@@ -33,6 +33,11 @@ Faults (``fault=``) make the unit misbehave from power-on (``"silence"``) or fro
 * ``silence``: no answer at all (a pulled cable, no power);
 * ``limit``: move ``K`` is refused with ``! Maximum allowable Pan position is ...`` (the unit's own
   or user limits are tighter than the driver was told); only that move.
+* ``stall``: halfway through move ``K`` the pan axis hits its limit stop: it halts and the unit
+  reports ``!P`` unasked, as a real one does when it loses its position.
+
+``user_limits_steps=((pan_lo, pan_hi), (tilt_lo, tilt_hi))`` makes it an E-series unit with user
+limits enabled (``PNU``/``PXU``/``TNU``/``TXU``); without it, those commands are illegal (a D46).
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from hecal.errors import BadInputError
 from hecal.pantilt import default_axes
 
 #: Fault names (``fault=NAME`` or ``NAME@K``).
-FAULTS = ("garbage", "silence", "limit")
+FAULTS = ("garbage", "silence", "limit", "stall")
 #: What a unit answers when the serial line runs at the wrong speed (bytes are not characters).
 LINE_NOISE = b"\x8f\xfe\x06\xbc\x1a\xe0\x80\xf3\xcb\r\n"
 
@@ -128,7 +133,7 @@ class FakePTU:
                  tilt_resolution_arcsec: float = 46.2857, pan_limits_steps=(-6180, 6180),
                  tilt_limits_steps=(-3650, 2410), upper_speed_steps_s=(4000, 8000), speed_steps_s=(1000, 1000),
                  position_steps=(0, 0), fault: str | None = None, time_scale: float = 1.0, echo: bool = True,
-                 verbose: bool = True, slaved: bool = False):
+                 verbose: bool = True, slaved: bool = False, user_limits_steps=None):
         if baud not in _BAUD_CONSTANTS.values():
             raise BadInputError(f"baud {baud!r} is not one the unit supports: {sorted(_BAUD_CONSTANTS.values())}")
         self.baud = baud
@@ -141,6 +146,8 @@ class FakePTU:
             "T": _Axis("Tilt", position_steps[1], tuple(tilt_limits_steps), speed_steps_s[1],
                        upper_speed_steps_s[1], tilt_resolution_arcsec),
         }
+        self.user_limits = None if user_limits_steps is None else {
+            "P": tuple(user_limits_steps[0]), "T": tuple(user_limits_steps[1])}
         self.moves = 0
         self.log: list[str] = []
         self._pending: dict[str, int] = {}  # slaved mode: targets waiting for A
@@ -273,12 +280,29 @@ class FakePTU:
                 reply = f"! Maximum allowable {self.axes[text[0]].name} position is {self.axes[text[0]].limits[1]}"
             else:
                 reply = self._reply(text)
+            if (self.fault is not None and self.fault[0] == "stall" and self.fault[1] == move and text.startswith("PP")
+                    and len(text) > 2 and reply == "*"):
+                self._schedule_stall()
         if echo:
             self._write(word + delimiter)
         if reply is None:  # A: answer when the axes have arrived, taking no other command meanwhile
             self._await()
             reply = "*"
         self._write(reply.encode("ascii") + b"\r\n")
+
+    def _schedule_stall(self) -> None:
+        axis = self.axes["P"]
+        t = self.now()
+        delay = max(axis.arrival(t) - t, 0.02) / 2 / self.time_scale
+
+        def stall():
+            with self._lock:
+                axis.halt(self.now())
+            self._write(b"!P\r\n")
+
+        timer = threading.Timer(delay, stall)
+        timer.daemon = True
+        timer.start()
 
     def _await(self) -> None:
         while not self._stopping.is_set():
@@ -318,6 +342,12 @@ class FakePTU:
             return "*"
         if name in ("V", "VM") and number is None:
             return self._value("FakePTU v1.0", "Pan-Tilt Controller FakePTU v1.0 (hecal.fakes.ptu), D46-class")
+        if len(name) == 3 and name[0] in self.axes and name[1] in "NX" and name[2] == "U" and number is None:
+            if self.user_limits is None:
+                return "! Illegal Command"
+            value = self.user_limits[name[0]][0 if name[1] == "N" else 1]
+            word = "Minimum" if name[1] == "N" else "Maximum"
+            return self._value(str(value), f"{word} user {self.axes[name[0]].name} position is {value}")
         if len(name) != 2 or name[0] not in self.axes:
             return "! Illegal Command"
         axis, what = self.axes[name[0]], name[1]
@@ -326,7 +356,7 @@ class FakePTU:
                 steps = round(axis.position(t))
                 return self._value(str(steps), f"Current {axis.name} position is {steps}")
             target = int(number)
-            lo, hi = axis.limits
+            lo, hi = axis.limits if self.user_limits is None else self.user_limits[name[0]]
             if target > hi:
                 return f"! Maximum allowable {axis.name} position is {hi}"
             if target < lo:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 import time
 
 import numpy as np
@@ -185,13 +186,60 @@ def test_moves_take_the_time_the_speed_says():
         assert not unit.is_moving()
 
 
-def test_await_times_out_with_a_clear_error():
+def test_await_times_out_with_a_clear_error_and_halts_the_unit():
     with FakePTU() as unit, open_arm(f"{unit.uri}&speed=0.5") as arm:
         arm.command("PP1000")
-        with pytest.raises(DriverTimeoutError, match=r"to 'A' within 0.1 s: check the cable") as exc:
+        with pytest.raises(DriverTimeoutError, match=r"did not arrive within 0.1 s .*obstruction") as exc:
             arm.await_completion(timeout_s=0.1)
         one_line(exc)
-        arm.stop()
+        time.sleep(0.1)
+        assert not unit.is_moving() and unit.position_steps()[0] < 1000  # halted on the way
+
+
+def test_ctrl_c_while_awaiting_halts_the_unit():
+    with FakePTU() as unit, open_arm(f"{unit.uri}&speed=0.3") as arm:
+        arm.command("PP3000")
+        previous = signal.signal(signal.SIGALRM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        try:
+            signal.setitimer(signal.ITIMER_REAL, 0.2)
+            with pytest.raises(KeyboardInterrupt):
+                arm.await_completion()
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+        stopped_at = unit.position_steps()[0]
+        time.sleep(0.2)
+        assert not unit.is_moving() and unit.position_steps()[0] == stopped_at < 3000
+
+
+def test_ctrl_c_during_a_move_halts_the_unit():
+    with FakePTU() as unit, open_arm(f"{unit.uri}&speed=0.3") as arm:
+        previous = signal.signal(signal.SIGALRM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        try:
+            signal.setitimer(signal.ITIMER_REAL, 0.2)
+            with pytest.raises(KeyboardInterrupt):
+                arm.move_to(arm.pan_tilt_pose(1.0, 0.0))
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+        time.sleep(0.1)
+        assert not unit.is_moving() and 0 < unit.position_steps()[0] < arm.steps("pan", 1.0)
+
+
+def test_an_axis_that_hits_its_limit_stop_is_reported_not_waited_for():
+    with FakePTU(fault="stall@0") as unit, open_arm(f"{unit.uri}&speed=0.3&settle_delay=0") as arm:
+        start = time.monotonic()
+        with pytest.raises(DriverOperationError, match="hit its pan limit stop and lost its position: .*reset") as exc:
+            arm.move_to(arm.pan_tilt_pose(0.6, 0.0))
+        one_line(exc)
+        assert time.monotonic() - start < 5
+
+
+def test_user_limits_of_an_e_series_unit_narrow_the_checked_limits():
+    with FakePTU(user_limits_steps=((-1000, 1000), (-500, 500))) as unit, open_arm(unit.uri) as arm:
+        assert arm.limits_steps == {"pan": (-1000, 1000), "tilt": (-500, 500)}
+        problems = arm.check_plan([arm.pan_tilt_pose(0.0, 0.0), arm.pan_tilt_pose(arm.angle("pan", 1500), 0.0)])
+        assert len(problems) == 1 and "outside its joint limits [-25.7, 25.7] deg" in problems[0]  # 1000 steps
 
 
 def test_stations_outside_the_limits_or_off_the_manifold_are_refused_before_moving(unit):
