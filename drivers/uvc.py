@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -38,7 +39,7 @@ from pathlib import Path
 import cv2
 
 from hecal.devices import Camera, DriverURI, Frame
-from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverTimeoutError
+from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.intrinsics import CameraIntrinsics, load_intrinsics
 
 log = logging.getLogger("hecal.drivers.uvc")
@@ -47,6 +48,8 @@ log = logging.getLogger("hecal.drivers.uvc")
 DEFAULT_FPS = 30.0
 #: A live frame's exposure is taken to start this many frame periods before it arrived.
 LATENCY_PERIODS = 2.0
+#: The most the exposure-start estimate is moved back from the arrival (s), whatever the periods measured.
+MAX_LATENCY_S = 0.5
 #: Consecutive failed reads for this long mean the camera stopped delivering (s).
 STALL_S = 1.0
 
@@ -74,7 +77,7 @@ class UVCCamera(Camera):
         super().__init__(**camera_options)
         self.source = source
         self.name = f"uvc://{source}" if isinstance(source, int) else f"uvc://{Path(source)}"
-        self.is_file = not isinstance(source, int)
+        self.is_file = not isinstance(source, int) and not Path(source).is_char_device()
         self.loop = loop
         if intrinsics is None:
             raise BadInputError(
@@ -96,6 +99,7 @@ class UVCCamera(Camera):
         self._arrived_s = -math.inf
         self._error: str | None = None
         self._thread = None
+        self._release_when_done = False
         self._capture = cv2.VideoCapture(str(source) if self.is_file else source)
         try:
             if not self._capture.isOpened():
@@ -130,6 +134,9 @@ class UVCCamera(Camera):
         if not location:
             raise BadInputError(f"{uri.text}: give a device index (uvc://0) or a video path (uvc:///path/video.avi)")
         source = int(location) if location.isdigit() else location
+        if isinstance(source, str) and Path(source).is_char_device():
+            match = re.fullmatch(r"/dev/video(\d+)", source)
+            source = int(match.group(1)) if match else source  # a V4L2 device node is a live camera
         return cls(source, **options)
 
     # ------------------------------------------------------------------ capture
@@ -151,6 +158,13 @@ class UVCCamera(Camera):
         self._latency_s = 0.0 if self.is_file else LATENCY_PERIODS * self._period_s
 
     def _run(self) -> None:
+        try:
+            self._read_frames()
+        finally:
+            if self._release_when_done:
+                self._capture.release()
+
+    def _read_frames(self) -> None:
         due = time.monotonic()
         failing_since = None
         frames = 0
@@ -166,6 +180,11 @@ class UVCCamera(Camera):
                 if image.ndim == 2:
                     image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
                 with self._lock:
+                    if not self.is_file and math.isfinite(self._arrived_s):
+                        # a long auto-exposure stretches the real period past the nominal one: the exposure
+                        # start estimate must stay early, or a frame begun while the arm settled would pass
+                        measured = arrived - self._arrived_s
+                        self._latency_s = max(self._latency_s, min(LATENCY_PERIODS * measured, MAX_LATENCY_S))
                     self._latest = Frame(image, arrived - self._latency_s)
                     self._arrived_s = arrived
                 self._first.set()
@@ -200,6 +219,8 @@ class UVCCamera(Camera):
         return self._intrinsics_value
 
     def _grab(self) -> Frame | None:
+        if self._closed:
+            raise DriverOperationError(f"{self.name} is closed: open it again")
         with self._lock:
             if self._error is not None:
                 raise DriverTimeoutError(self._error)
@@ -211,8 +232,11 @@ class UVCCamera(Camera):
 
     def _close(self) -> None:
         self._stop.set()
-        if self._thread is not None:
+        if self._thread is not None and self._thread.is_alive():
             self._thread.join(timeout=2.0)
+            if self._thread.is_alive():  # stuck in a read: it releases the capture itself when the read returns
+                self._release_when_done = True
+                return
         self._capture.release()
 
 

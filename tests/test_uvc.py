@@ -10,7 +10,7 @@ import pytest
 
 from hecal.devices import open_camera
 from hecal.drivers.uvc import UVCCamera
-from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverTimeoutError
+from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.intrinsics import CameraIntrinsics, save_intrinsics
 
 FPS = 30.0
@@ -135,3 +135,11 @@ def test_an_unopenable_device_or_file_is_a_quick_one_line_error(tmp_path, files)
         open_camera(f"uvc://{tmp_path / 'missing.avi'}?intrinsics={calibration}")
     with pytest.raises(BadInputError, match="give a device index"):
         open_camera(f"uvc://?intrinsics={calibration}")
+
+
+def test_a_closed_camera_says_so(files):
+    video, calibration, _ = files
+    camera = open_camera(f"uvc://{video}?intrinsics={calibration}")
+    camera.close()
+    with pytest.raises(DriverOperationError, match="is closed: open it again"):
+        camera.grab()
