@@ -221,6 +221,11 @@ class OakCamera(Camera):
         lens = calib.getLensPosition(self.socket)
         if focus is None:
             focus = lens
+            if lens == 0:
+                note = (f"{source} stores no lens position for {self.socket.name} (0): focus is locked at 0; give "
+                        "focus= the position the intrinsics were calibrated at")
+                log.warning(note)
+                intrinsics.warnings.append(note)
         elif focus != lens:
             note = (f"focus={focus} but {source} was made at lens position {lens}: the intrinsics are off at this "
                     "focus: calibrate them at it or drop focus")
@@ -229,6 +234,8 @@ class OakCamera(Camera):
         self._intrinsics_value = intrinsics
 
         self.pipeline = dai.Pipeline(self.device)
+        if calibration is not None:
+            self.pipeline.setCalibrationData(calib)  # so depthai's own frame intrinsics come from the same file
         cam = self.pipeline.create(dai.node.Camera).build(self.socket)
         control = cam.initialControl
         control.setAutoFocusMode(dai.CameraControl.AutoFocusMode.OFF)
@@ -243,6 +250,10 @@ class OakCamera(Camera):
         self._start()
         if exposure_us is None:
             self._lock_auto_exposure()
+        try:  # the first frame settles the intrinsics (_compare_transformation) before anyone reads them
+            self.grab()
+        except DriverOperationError as exc:
+            raise DriverInitError(f"OAK {name} opened but sent no frame: {exc}") from None
         log.info("OAK %s %s streaming %dx%d px, lens position %d, %s", name, self.socket.name, *size, focus,
                  f"exposure {exposure_us} us ISO {iso}" if exposure_us is not None else "auto-exposure locked")
 
@@ -293,6 +304,8 @@ class OakCamera(Camera):
         return newest
 
     def _grab(self) -> Frame | None:
+        if self._closed:
+            raise DriverOperationError("the OAK camera is closed: open it again")
         message = self._poll()
         if message is not None:
             timestamp_s = _seconds(message.getTimestamp(dai.CameraExposureOffset.START)) + self._clock_offset_s
