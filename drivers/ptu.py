@@ -281,7 +281,8 @@ class PanTiltArm(Arm):
                 self.command(f"{axis}S{steps}")
             except _Refused as exc:
                 raise DriverInitError(
-                    f"the pan-tilt unit refused the {name} speed {steps} steps/s ('! {exc.unit_text}'): lower speed="
+                    f"the pan-tilt unit refused the {name} speed {steps} steps/s ('! {exc.unit_text}'): give a speed= "
+                    "within its base and upper speeds"
                 ) from None
             self.speed_steps_s[name] = steps
 
