@@ -11,7 +11,6 @@ Run: ``python benchmarks/real_cell.py``.
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.resources
 import json
 import tempfile
@@ -30,11 +29,8 @@ TIME_SCALE = 5.0
 
 
 def ur5e_plan():
-    """The shipped 12-station plan without station 11 (inside a UR5e's shoulder cylinder)."""
-    plan = load_plan(str(importlib.resources.files("hecal.plans") / "eye-in-hand-12.yaml"))
-    pairs = None if plan.pairs is None else np.array([p for p in plan.pairs if max(p) < 11])
-    return dataclasses.replace(plan, gripper2base=plan.gripper2base[:11], cam2target=plan.cam2target[:11],
-                               names=plan.station_names[:11], pairs=pairs)
+    """The shipped 12-station plan (planned for a UR5e: every station has a joint solution)."""
+    return load_plan(str(importlib.resources.files("hecal.plans") / "eye-in-hand-12.yaml"))
 
 
 def figures(folder: Path, total: float) -> dict:

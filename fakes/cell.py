@@ -151,6 +151,7 @@ class RobotModel:
     encoder_noise_m: float
     encoder_noise_rad: float
     speed_m_s: float
+    kinematics: str | None = None  # a UR model of hecal.ur_kinematics.ARM_MODELS: stations need its joint solution
 
 
 @dataclass(frozen=True, eq=False)
@@ -329,6 +330,14 @@ def _text(v):
     return v
 
 
+def _arm_model(v):
+    from hecal.ur_kinematics import ARM_MODELS
+
+    if v is not None and v not in ARM_MODELS:
+        raise _Invalid(f"{v!r} must be one of {', '.join(ARM_MODELS)}")
+    return v
+
+
 _EYE_IN_HAND_KEYS = {"cam2gripper": _pose, "target2base": _pose}
 _EYE_TO_HAND_KEYS = {"cam2base": _pose, "target2gripper": _pose}
 #: Every key a world file may have: a checker, or a nested section. ``target`` is a TargetSpec.
@@ -351,7 +360,7 @@ SCHEMA = {
         "workspace_max_m": _vector3, "floor_z_m": _any_number, "max_flange_elevation_rad": _any_number,
         "repeatability_m": _nonnegative, "repeatability_rad": _nonnegative, "accuracy_m": _nonnegative,
         "accuracy_rad": _nonnegative, "encoder_noise_m": _nonnegative, "encoder_noise_rad": _nonnegative,
-        "speed_m_s": _positive,
+        "speed_m_s": _positive, "kinematics": _arm_model,
     },
     "settle": {
         "lag_time_constant_s": _nonnegative, "ring_amplitude_m": _nonnegative, "ring_amplitude_rad": _nonnegative,
@@ -627,6 +636,10 @@ def reach_problem(robot: RobotModel, gripper2base: np.ndarray) -> str | None:
     if elevation > robot.max_flange_elevation_rad:
         return (f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more than "
                 f"the wrist allows ({math.degrees(robot.max_flange_elevation_rad):.0f} deg)")
+    if robot.kinematics is not None:
+        from hecal.ur_kinematics import reach_problem as arm_reach_problem
+
+        return arm_reach_problem(robot.kinematics, gripper2base)
     return None
 
 

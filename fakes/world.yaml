@@ -55,7 +55,8 @@ camera:
   supersample: 2            # rays per pixel side in the renderer
 
 robot:
-  # A UR5e-class arm, flange pose in its base frame.
+  # A UR5e, flange pose in its base frame.
+  kinematics: ur5e          # stations must have a UR5e joint solution (hecal.ur_kinematics)
   reach_min_m: 0.20         # the flange closer to the base origin than this hits the base column
   reach_max_m: 0.85
   workspace_min_m: [-0.85, -0.85, -0.10]

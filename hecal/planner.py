@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import math
+import re
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
@@ -56,6 +57,8 @@ from hecal.se3 import (
     transform_distance,
 )
 from hecal.solvers.ml import noise_jacobians, parameter_jacobian
+from hecal.ur_kinematics import ARM_MODELS
+from hecal.ur_kinematics import reach_problem as arm_reach_problem
 
 ARM = "arm"
 PAN_TILT = "pan-tilt"
@@ -66,6 +69,10 @@ MIN_STATIONS = 3
 #: Buffers the optimiser keeps from each constraint, so that the exact checks pass afterwards.
 BUFFER_PX = 3.0
 BUFFER_M = 2e-3
+#: Rolls about the line of sight (rad) tried for a starting view the arm cannot take.
+START_ROLLS_RAD = tuple(math.radians(a) for a in (90, -90, 180, 45, -45, 135, -135))
+#: How far (m) planned wrist centres keep from a UR's shoulder cylinder (where it has no joint solution).
+SHOULDER_BUFFER_M = 0.03
 BUFFER_RAD = math.radians(0.3)
 #: Aim-point parameters are in decimetres (keeps the optimiser's variables of similar size).
 AIM_SCALE_M = 0.1
@@ -102,6 +109,8 @@ class Constraints:
         workspace_min_m, workspace_max_m: ``(3,)`` box the flange stays in (base frame, m).
         floor_z_m: the flange stays at or above this height (m), plus ``floor_clearance_m``.
         max_flange_elevation_rad: how far the tool z axis may point above the horizontal (rad).
+        arm_kinematics: a UR model (:data:`hecal.ur_kinematics.ARM_MODELS`): every station needs a joint
+            solution, and the wrist stays out of the cylinder around the base axis that has none.
         pan_limits_rad, tilt_limits_rad: ``(lo, hi)`` joint limits of a pan-tilt unit (rad).
     """
 
@@ -119,6 +128,7 @@ class Constraints:
     floor_z_m: float | None = None
     floor_clearance_m: float = 0.0
     max_flange_elevation_rad: float | None = None
+    arm_kinematics: str | None = None
     pan_limits_rad: tuple | None = None
     tilt_limits_rad: tuple | None = None
 
@@ -150,6 +160,7 @@ class Constraints:
                 "max_flange_elevation_rad",
             )
         }
+        values["arm_kinematics"] = getattr(robot, "kinematics", None)
         values["workspace_min_m"] = tuple(float(v) for v in values["workspace_min_m"])
         values["workspace_max_m"] = tuple(float(v) for v in values["workspace_max_m"])
         return cls(**{**values, **overrides})
@@ -180,6 +191,11 @@ class Constraints:
             )
         values = {}
         for key, value in data.items():
+            if key == "arm_kinematics":
+                if value is not None and value not in ARM_MODELS:
+                    raise BadInputError(f"{source}: arm_kinematics = {value!r} must be one of {', '.join(ARM_MODELS)}")
+                values[key] = value
+                continue
             if isinstance(value, list):
                 if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
                     raise BadInputError(f"{source}: {key} must be a list of numbers")
@@ -335,12 +351,15 @@ def arm_views(params: np.ndarray, distance_m: float) -> np.ndarray:
 
 def ring_parameters(n: int, tilts_rad, rolls_rad) -> np.ndarray:
     """``(N, 6)`` arm parameters of Tsai & Lenz's ring: tilt about the in-plane axis at azimuth
-    ``360 k / N`` degrees, alternating tilts and rolls."""
+    ``360 k / N`` degrees, alternating tilts and rolls. With an odd ``N`` the last station takes
+    the next roll, so that it does not repeat the first one's view (the ring closes between them)."""
     params = np.zeros((n, 6))
     for k in range(n):
         azimuth = 2 * np.pi * k / n
         params[k, :2] = np.array([np.cos(azimuth), np.sin(azimuth)]) * tilts_rad[k % len(tilts_rad)]
         params[k, 3] = rolls_rad[k % len(rolls_rad)]
+    if n > 2 and (n - 1) % len(rolls_rad) == 0:
+        params[-1, 3] = rolls_rad[1 % len(rolls_rad)]
     return params
 
 
@@ -485,6 +504,10 @@ class _Problem:
             place.append((np.asarray(c.workspace_max_m) - BUFFER_M - p) * 10)
         if c.max_flange_elevation_rad is not None:
             place.append((math.sin(c.max_flange_elevation_rad - BUFFER_RAD) - gripper2base[:, 2, 2])[:, None] * 10)
+        if c.arm_kinematics is not None:  # the UR wrist centre outside the shoulder's cylinder (no solution there)
+            d = ARM_MODELS[c.arm_kinematics].d
+            wrist = p - d[5] * gripper2base[:, :3, 2]
+            place.append((np.hypot(wrist[:, 0], wrist[:, 1]) - abs(d[3]) - SHOULDER_BUFFER_M)[:, None] * 10)
         if self.ptu:
             for k, limits in ((0, c.pan_limits_rad), (1, c.tilt_limits_rad)):
                 if limits is not None:
@@ -600,6 +623,8 @@ def _reach_problems(gripper2base: np.ndarray, c: Constraints) -> list[str]:
                 f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more "
                 f"than the wrist allows ({math.degrees(c.max_flange_elevation_rad):.0f} deg)"
             )
+    if c.arm_kinematics is not None and (reason := arm_reach_problem(c.arm_kinematics, gripper2base)):
+        why.append(reason)
     return why
 
 
@@ -963,6 +988,37 @@ def _arm_start(problem: _Problem) -> np.ndarray:
             )
         params[k] = base
         params[k, 2] = math.log(scale) + 0.02
+    return _repaired_start(problem, params)
+
+
+def _stations_named(problems: list[str]) -> set[int]:
+    """The station indices that :func:`station_problems` lines name (``station k:``, ``stations i and j:``)."""
+    named = set()
+    for line in problems:
+        match = re.match(r"stations? (\d+)(?: and (\d+))?:", line)
+        if match:
+            named.update(int(g) for g in match.groups() if g is not None)
+    return named
+
+
+def _repaired_start(problem: _Problem, params: np.ndarray) -> np.ndarray:
+    """The ring with each station that breaks a constraint (a UR's wrist in its shoulder cylinder, a
+    view too close to another) rolled about the line of sight or tilted the other way, the first
+    variant that breaks none; stations that no variant repairs stay as they are."""
+    params = params.copy()
+    bad = _stations_named(problem.station_problems(*problem.poses(params)))
+    for k in sorted(bad):
+        for tilt_scale, roll in [(t, r) for t in (1.0, -1.0, 0.6, -0.6) for r in (params[k, 3], *START_ROLLS_RAD)]:
+            trial = params[k].copy()
+            trial[:2] *= tilt_scale
+            trial[3] = roll
+            if problem.station_problems(*problem.poses(trial[None])):
+                continue  # this station alone already breaks a constraint
+            candidate = params.copy()
+            candidate[k] = trial
+            if k not in _stations_named(problem.station_problems(*problem.poses(candidate))):
+                params = candidate
+                break
     return params
 
 

@@ -72,6 +72,7 @@ constraints:
   floor_z_m: 0.05
   floor_clearance_m: 0.0
   max_flange_elevation_rad: 1.05
+  arm_kinematics: ur5e
 predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
@@ -84,5 +85,5 @@ predicted:
   message: 'unique: motions 3->9 and 4->5 rotate about axes 87.7 deg apart'
   axis_separation_rad: 1.5305382471959825
   optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.5604396815270552e-07, objective: 6.446428484037613e-08}
-  monte_carlo: {trials: 200, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00019008850303634125, rms_translation_m: 0.00016107791909600834}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0001812675204277671, rms_translation_m: 0.0001577517354701864}
 travel: {time_s: 21.99959260503958, translation_m: 0.7107026633783659, rotation_rad: 10.99979630251979, unordered_time_s: 64.49091325074077}

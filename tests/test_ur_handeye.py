@@ -1,7 +1,6 @@
 """`hecal handeye --robot ur://... --camera ...` end to end: the real ur_rtde client against the fake
 UR controller, a simulated camera riding on its true flange, the command run as a user runs it."""
 
-import dataclasses
 import importlib.resources
 import json
 import socket
@@ -14,7 +13,6 @@ import pytest
 
 from hecal.fakes.cell import get_cell
 from hecal.fakes.ur_controller import FakeURController
-from hecal.planning import load_plan, save_plan
 from hecal.se3 import transform_distance
 from hecal.session import Session
 
@@ -23,14 +21,9 @@ ARM_OPTIONS = "?speed=0.25&accel=0.5&settle_delay=0.05"
 
 
 @pytest.fixture(scope="module")
-def reachable_plan(tmp_path_factory):
-    """The shipped 12-station plan without station 11, which is inside a UR5e's shoulder cylinder."""
-    plan = load_plan(str(importlib.resources.files("hecal.plans") / "eye-in-hand-12.yaml"))
-    keep = 11
-    pairs = None if plan.pairs is None else np.array([p for p in plan.pairs if max(p) < keep])
-    plan = dataclasses.replace(plan, gripper2base=plan.gripper2base[:keep], cam2target=plan.cam2target[:keep],
-                               names=plan.station_names[:keep], pairs=pairs)
-    return save_plan(tmp_path_factory.mktemp("plan") / "ur5e-11.yaml", plan)
+def reachable_plan():
+    """The shipped 12-station plan: planned for a UR5e, so the controller's IK takes every station."""
+    return importlib.resources.files("hecal.plans") / "eye-in-hand-12.yaml"
 
 
 def _handeye(ur, plan, out, *extra, stdin=None):
@@ -44,12 +37,12 @@ def test_the_whole_job_on_the_fake_ur_controller(reachable_plan, tmp_path):
     with FakeURController(time_scale=5) as ur:
         run = _handeye(ur, reachable_plan, out, "--yes")
         assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-        assert ur.sim("state")["moves_started"] == 11
+        assert ur.sim("state")["moves_started"] == 12
     result = json.loads((out / "result.json").read_text())
     truth = get_cell().truth("eye-in-hand")[0]
     rotation, translation = transform_distance(np.asarray(result["transform"]), truth)
     assert rotation < 3e-3 and translation < 1.5e-3  # the fake arm is off by ~0.2 mm; the answer holds
-    assert len(result["stations_used"]) == 11
+    assert len(result["stations_used"]) == 12
     assert result["verification"]["rms_rotation_mrad"] < 3 * result["verification"]["predicted_rms_rotation_mrad"]
     assert "verdict: unique" in run.stdout
 
@@ -95,6 +88,6 @@ def test_protective_stops_keep_the_stations_and_resume_finishes_the_job(reachabl
         _unlock_protective_stop(ur)
         resumed = _handeye(ur, reachable_plan, out, "--yes", "--resume")
         assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
-        assert ur.sim("state")["moves_started"] == 5 + 3 + 5  # no finished station taken again
+        assert ur.sim("state")["moves_started"] == 5 + 3 + 6  # no finished station taken again
     result = json.loads((out / "result.json").read_text())
-    assert len(result["stations_used"]) == 11
+    assert len(result["stations_used"]) == 12

@@ -1,0 +1,54 @@
+"""UR kinematics (hecal.ur_kinematics) and plans a UR can take: the shoulder cylinder, every default plan."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hecal.fakes.cell import load_world, reach_problem
+from hecal.planning import default_plan, load_plan
+from hecal.plans import plan_path
+from hecal.ur_kinematics import ARM_MODELS
+from hecal.ur_kinematics import reach_problem as ur_reach_problem
+
+WORLD = load_world()
+
+
+@pytest.mark.parametrize("model", sorted(ARM_MODELS))
+def test_every_closed_form_solution_gives_the_pose_and_one_is_the_joints_it_came_from(model):
+    kinematics = ARM_MODELS[model]
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        pose = kinematics.flange(q)
+        solutions = kinematics.solutions(pose)
+        assert 1 <= len(solutions) <= 8
+        assert all(np.abs(kinematics.flange(s) - pose).max() < 1e-9 for s in solutions)
+        nearest = kinematics.inverse(pose, np.eye(4), q)
+        assert np.abs(nearest - q).max() < 1e-6  # the branch nearest the joints it came from is those joints
+
+
+def test_a_wrist_in_the_shoulder_cylinder_or_out_of_reach_has_no_solution():
+    near_axis = np.eye(4)
+    near_axis[:3, :3] = np.diag([1.0, -1.0, -1.0])  # tool pointing down
+    near_axis[:3, 3] = [0.05, 0.02, 0.3]
+    assert "inside the shoulder's 133 mm cylinder" in ur_reach_problem("ur5e", near_axis)
+    far = near_axis.copy()
+    far[:3, 3] = [1.2, 0.0, 0.3]
+    assert "out of the UR5E's reach" in ur_reach_problem("ur5e", far)
+    assert reach_problem(WORLD.robot, near_axis) is not None  # the simulated arm refuses it as the UR would
+
+
+@pytest.mark.parametrize("name", ["eye-in-hand-12.yaml", "eye-to-hand-12.yaml"])
+def test_the_shipped_arm_plans_have_a_ur5e_joint_solution_at_every_station(name):
+    plan = load_plan(plan_path(name))
+    assert [ur_reach_problem("ur5e", g) for g in plan.gripper2base] == [None] * len(plan)
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+@pytest.mark.parametrize("n", [6, 12, 17, 24])
+def test_default_plans_of_any_size_are_ur5e_reachable(setup, n):
+    x, y = WORLD.geometry(setup)
+    plan = default_plan(n, setup, x, y, WORLD.target, WORLD.intrinsics())
+    assert len(plan) == n
+    assert all(ur_reach_problem("ur5e", g) is None for g in plan.gripper2base)
