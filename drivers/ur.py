@@ -165,16 +165,16 @@ def probe_controller(host: str, timeout_s: float = 2.0) -> ControllerStatus:
 def _rtde_request(sock, kind: int, payload: bytes = b"") -> bytes:
     sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
     while True:
-        header = _receive(sock, 3)
+        header = receive_exactly(sock, 3)
         size, answer = struct.unpack(">HB", header)
-        body = _receive(sock, size - 3)
+        body = receive_exactly(sock, size - 3)
         if answer == kind:
             return body
         if answer != 77:  # text messages may come in between
             raise ValueError(f"answered message type {answer} to a request of type {kind}")
 
 
-def _receive(sock, n: int) -> bytes:
+def receive_exactly(sock, n: int) -> bytes:
     data = b""
     while len(data) < n:
         chunk = sock.recv(n - len(data))
@@ -199,8 +199,8 @@ def _probe_rtde(host: str, timeout_s: float) -> tuple[str, tuple]:
             if not _rtde_request(sock, _RTDE_START)[:1] == b"\x01":
                 return "refused to start the data stream", version
             while True:
-                size, kind = struct.unpack(">HB", _receive(sock, 3))
-                _receive(sock, size - 3)
+                size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
+                receive_exactly(sock, size - 3)
                 if kind == _RTDE_DATA:
                     return "ok", version
     except TimeoutError:

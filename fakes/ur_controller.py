@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.drivers.ur import receive_exactly
 from hecal.errors import DriverInitError, DriverOperationError
 from hecal.fakes.ur_robot import (
     ROBOT_MODE_IDLE,
@@ -520,16 +521,6 @@ def _close(sock: socket.socket) -> None:
         pass
 
 
-def _recv_exactly(sock: socket.socket, n: int) -> bytes:
-    data = b""
-    while len(data) < n:
-        chunk = sock.recv(n - len(data))
-        if not chunk:
-            raise ConnectionError("peer closed")
-        data += chunk
-    return data
-
-
 class Server:
     """One listening port; each connection is handled in its own thread by ``handler(sock, conn_id)``."""
 
@@ -607,8 +598,8 @@ def rtde_handler(controller: Controller):
         threading.Thread(target=stream, name=f"rtde-stream-{conn_id}", daemon=True).start()
         try:
             while True:
-                size, kind = struct.unpack(">HB", _recv_exactly(sock, 3))
-                payload = _recv_exactly(sock, size - 3) if size > 3 else b""
+                size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
+                payload = receive_exactly(sock, size - 3) if size > 3 else b""
                 if controller.frozen:
                     continue
                 if kind == RTDE_REQUEST_PROTOCOL_VERSION:
