@@ -137,7 +137,6 @@ class OakCamera(Camera):
         self._last: Frame | None = None
         self._floor_s = -np.inf  # frames exposed before this (driver clock) are never returned
         self._check_transform = False
-        self._warned_focus = None
         try:
             if replay is not None:
                 if self.mxid is not None:

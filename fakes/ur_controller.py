@@ -814,7 +814,6 @@ class _SimPortView:
     """The sim port's view of the controller: never silent, never disconnected by a fault."""
 
     def __init__(self, controller: Controller):
-        self._controller = controller
         self.host = controller.host
         self.silent = False
         self.disconnected = False
