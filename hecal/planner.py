@@ -39,7 +39,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import math
-import re
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
@@ -524,6 +523,11 @@ class _Problem:
         """One line per station that breaks a constraint (exact, no buffers), ``station k: why``."""
         return station_problems(gripper2base, cam2target, self.r.target, self.camera, self.c, joints)
 
+    def stations_breaking(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> set[int]:
+        """The indices of the stations that break a constraint, alone or with another."""
+        problems = indexed_station_problems(gripper2base, cam2target, self.r.target, self.camera, self.c)
+        return {k for stations, _ in problems for k in stations}
+
     # ------------------------------------------------------------------ objective
     def objective_of(self, info: np.ndarray) -> float:
         cov = np.linalg.inv(info)
@@ -544,7 +548,15 @@ def _softmin(values: np.ndarray) -> np.ndarray:
 def station_problems(gripper2base, cam2target, target, camera, constraints: Constraints, joints=None) -> list[str]:
     """``station k: why`` for every station of ``gripper2base`` / ``cam2target`` ``(N, 4, 4)`` that
     breaks ``constraints``: the whole target in view with the margin (OpenCV's projection), the
-    distance and view angle ranges, reach, workspace, floor and wrist, joint limits."""
+    distance and view angle ranges, reach, workspace, floor and wrist, joint limits; ``stations i and
+    j: why`` for pairs too alike."""
+    return [text for _, text in indexed_station_problems(gripper2base, cam2target, target, camera, constraints,
+                                                         joints)]
+
+
+def indexed_station_problems(gripper2base, cam2target, target, camera, constraints: Constraints,
+                             joints=None) -> list[tuple[tuple[int, ...], str]]:
+    """:func:`station_problems` with the stations each line is about: ``((k,), text)`` or ``((i, j), text)``."""
     from hecal.planning import target_in_view
 
     camera = camera if isinstance(camera, Camera) else Camera.of(camera)
@@ -577,21 +589,21 @@ def station_problems(gripper2base, cam2target, target, camera, constraints: Cons
                         f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
                         f"[{math.degrees(limits[0]):.1f}, {math.degrees(limits[1]):.1f}] deg"
                     )
-        problems += [f"station {k}: {w}" for w in why]
+        problems += [((k,), f"station {k}: {w}") for w in why]
     if c.min_separation_rad > 0 and len(cam2target) > 1:
         pairs = all_pairs(len(cam2target))
         apart = rotation_angle(np.swapaxes(cam2target[pairs[:, 0], :3, :3], 1, 2) @ cam2target[pairs[:, 1], :3, :3])
         for (i, j), angle_ij in zip(pairs, apart):
             if angle_ij < c.min_separation_rad - 1e-6:
-                problems.append(f"stations {i} and {j}: the camera turns only {math.degrees(angle_ij):.1f} deg between "
-                                f"them (at least {math.degrees(c.min_separation_rad):.1f} deg)")
+                problems.append(((i, j), f"stations {i} and {j}: the camera turns only {math.degrees(angle_ij):.1f} "
+                                 f"deg between them (at least {math.degrees(c.min_separation_rad):.1f} deg)"))
     if c.min_spacing_m > 0 and len(cam2target) > 1:
         pairs = all_pairs(len(cam2target))
         gaps = np.linalg.norm(cam2target[pairs[:, 0], :3, 3] - cam2target[pairs[:, 1], :3, 3], axis=1)
         for (i, j), gap in zip(pairs, gaps):
             if gap < c.min_spacing_m - 1e-6:
-                problems.append(f"stations {i} and {j}: the camera centres are only {gap * 1e3:.0f} mm apart "
-                                f"(at least {c.min_spacing_m * 1e3:.0f} mm)")
+                problems.append(((i, j), f"stations {i} and {j}: the camera centres are only {gap * 1e3:.0f} mm "
+                                 f"apart (at least {c.min_spacing_m * 1e3:.0f} mm)"))
     return problems
 
 
@@ -991,32 +1003,21 @@ def _arm_start(problem: _Problem) -> np.ndarray:
     return _repaired_start(problem, params)
 
 
-def _stations_named(problems: list[str]) -> set[int]:
-    """The station indices that :func:`station_problems` lines name (``station k:``, ``stations i and j:``)."""
-    named = set()
-    for line in problems:
-        match = re.match(r"stations? (\d+)(?: and (\d+))?:", line)
-        if match:
-            named.update(int(g) for g in match.groups() if g is not None)
-    return named
-
-
 def _repaired_start(problem: _Problem, params: np.ndarray) -> np.ndarray:
     """The ring with each station that breaks a constraint (a UR's wrist in its shoulder cylinder, a
     view too close to another) rolled about the line of sight or tilted the other way, the first
     variant that breaks none; stations that no variant repairs stay as they are."""
     params = params.copy()
-    bad = _stations_named(problem.station_problems(*problem.poses(params)))
-    for k in sorted(bad):
+    for k in sorted(problem.stations_breaking(*problem.poses(params))):
         for tilt_scale, roll in [(t, r) for t in (1.0, -1.0, 0.6, -0.6) for r in (params[k, 3], *START_ROLLS_RAD)]:
             trial = params[k].copy()
             trial[:2] *= tilt_scale
             trial[3] = roll
-            if problem.station_problems(*problem.poses(trial[None])):
+            if problem.stations_breaking(*problem.poses(trial[None])):
                 continue  # this station alone already breaks a constraint
             candidate = params.copy()
             candidate[k] = trial
-            if k not in _stations_named(problem.station_problems(*problem.poses(candidate))):
+            if k not in problem.stations_breaking(*problem.poses(candidate)):
                 params = candidate
                 break
     return params
