@@ -54,7 +54,7 @@ TOOL_RADIUS_M = 1.0
 #: Stops decelerate at these: joint moves (rad/s^2), linear moves (m/s^2).
 STOP_JOINT_DECELERATION, STOP_TOOL_DECELERATION = 2.0, 4.0
 # RTDE message types and safety status bits, robot modes (UR's RTDE guide).
-_RTDE_PROTOCOL, _RTDE_VERSION, _RTDE_OUTPUTS, _RTDE_START, _RTDE_DATA = 86, 118, 79, 83, 85
+_RTDE_PROTOCOL, _RTDE_VERSION, _RTDE_OUTPUTS, _RTDE_START, _RTDE_DATA, _RTDE_TEXT = 86, 118, 79, 83, 85, 77
 _PROTECTIVE_BIT, _SAFEGUARD_BIT, _SYSTEM_ESTOP_BIT, _ROBOT_ESTOP_BIT = 2, 4, 5, 6
 _ROBOT_MODE_RUNNING = 7
 
@@ -112,6 +112,16 @@ class ControllerStatus:
         return None
 
 
+def _dashboard_connection(host: str, timeout_s: float):
+    """``(socket, reader)`` of the dashboard server at ``host``, its greeting read."""
+    sock = socket.create_connection((host, DASHBOARD_PORT), timeout=timeout_s)
+    reader = sock.makefile("rb")
+    if not reader.readline():
+        sock.close()
+        raise ConnectionError("closed")
+    return sock, reader
+
+
 def _dashboard(reader, sock, command: str) -> str:
     sock.sendall(command.encode() + b"\n")
     line = reader.readline()
@@ -143,10 +153,8 @@ def probe_controller(host: str, timeout_s: float = 2.0) -> ControllerStatus:
     if any(state != "open" for state in status.ports.values()):
         return status
     try:
-        with socket.create_connection((host, DASHBOARD_PORT), timeout=timeout_s) as sock:
-            reader = sock.makefile("rb")
-            if not reader.readline():
-                raise ConnectionError("closed")
+        sock, reader = _dashboard_connection(host, timeout_s)
+        with sock:
             status.polyscope = _dashboard(reader, sock, "PolyscopeVersion")
             status.robot_mode = _dashboard(reader, sock, "robotmode").removeprefix("Robotmode: ")
             status.safety = _dashboard(reader, sock, "safetystatus").removeprefix("Safetystatus: ")
@@ -162,19 +170,29 @@ def probe_controller(host: str, timeout_s: float = 2.0) -> ControllerStatus:
     return status
 
 
+def rtde_frame(kind: int, payload: bytes = b"") -> bytes:
+    """One RTDE message: ``uint16 size`` (header included), ``uint8 type``, payload (big-endian)."""
+    return struct.pack(">HB", len(payload) + 3, kind) + payload
+
+
+def receive_rtde_frame(sock) -> tuple[int, bytes]:
+    """The next RTDE message on ``sock``: ``(type, payload)``."""
+    size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
+    return kind, receive_exactly(sock, size - 3) if size > 3 else b""
+
+
 def _rtde_request(sock, kind: int, payload: bytes = b"") -> bytes:
-    sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
+    sock.sendall(rtde_frame(kind, payload))
     while True:
-        header = receive_exactly(sock, 3)
-        size, answer = struct.unpack(">HB", header)
-        body = receive_exactly(sock, size - 3)
+        answer, body = receive_rtde_frame(sock)
         if answer == kind:
             return body
-        if answer != 77:  # text messages may come in between
+        if answer != _RTDE_TEXT:  # text messages may come in between
             raise ValueError(f"answered message type {answer} to a request of type {kind}")
 
 
 def receive_exactly(sock, n: int) -> bytes:
+    """``n`` bytes from ``sock`` (its timeout applies to each read); ConnectionError if it closes first."""
     data = b""
     while len(data) < n:
         chunk = sock.recv(n - len(data))
@@ -198,11 +216,9 @@ def _probe_rtde(host: str, timeout_s: float) -> tuple[str, tuple]:
                 return f"does not offer the timestamp output ({types!r})", version
             if not _rtde_request(sock, _RTDE_START)[:1] == b"\x01":
                 return "refused to start the data stream", version
-            while True:
-                size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
-                receive_exactly(sock, size - 3)
-                if kind == _RTDE_DATA:
-                    return "ok", version
+            while receive_rtde_frame(sock)[0] != _RTDE_DATA:
+                pass
+            return "ok", version
     except TimeoutError:
         return f"accepted but did not answer the handshake within {timeout_s:g} s", version
     except (OSError, ValueError, struct.error) as exc:
@@ -491,9 +507,8 @@ class URArm(Arm):
             except Exception as exc:  # noqa: BLE001 - fall back to the dashboard's stop
                 log.error("stopping through the control script failed (%s): stopping the program from the dashboard",
                           exc)
-        with socket.create_connection((self.host, DASHBOARD_PORT), timeout=1.0) as sock:
-            reader = sock.makefile("rb")
-            reader.readline()
+        sock, reader = _dashboard_connection(self.host, 1.0)
+        with sock:
             _dashboard(reader, sock, "stop")
 
     def _close(self) -> None:

@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hecal.drivers.ur import receive_exactly
+from hecal.drivers.ur import receive_rtde_frame, rtde_frame
 from hecal.errors import DriverInitError, DriverOperationError
 from hecal.fakes.ur_robot import (
     ROBOT_MODE_IDLE,
@@ -189,29 +189,28 @@ class Controller:
         log.info(text)
 
     # ------------------------------------------------------------------ RTDE outputs
-    def output_value(self, name: str):
-        """The value of RTDE output variable ``name`` now, or None when the controller has none."""
+    def output_getter(self, name: str):
+        """``(type, getter)`` of RTDE output variable ``name``: ``getter()`` is its value now (call it
+        under the lock); type ``NOT_FOUND`` and no getter when the controller has no such variable."""
         robot, regs = self.robot, self.registers
-        match = re.fullmatch(r"(output|input)_(int|double)_register_(\d+)", name)
+        match = _REGISTER.fullmatch(name)
         if match:
+            direction, kind, index = match.group(1), match.group(2), int(match.group(3))
+            if kind == "bit":
+                return "BOOL", lambda: False
             bank = {("output", "int"): regs.out_int, ("output", "double"): regs.out_double,
-                    ("input", "int"): regs.in_int, ("input", "double"): regs.in_double}[match.group(1, 2)]
-            return bank[int(match.group(3))]
-        if re.fullmatch(r"(output|input)_bit_register_\d+", name):
-            return False
-        getter = OUTPUT_GETTERS.get(name)
-        return None if getter is None else getter(robot)
+                    ("input", "int"): regs.in_int, ("input", "double"): regs.in_double}[direction, kind]
+            return ("INT32" if kind == "int" else "DOUBLE"), lambda: bank[index]
+        if name in OUTPUTS:
+            kind, getter = OUTPUTS[name]
+            return kind, lambda: getter(robot)
+        if name in INPUT_TYPES:
+            return INPUT_TYPES[name], lambda: regs.other_inputs.get(name, 0)
+        return "NOT_FOUND", None
 
-    def output_type(self, name: str) -> str:
-        if re.fullmatch(r"(output|input)_int_register_\d+", name):
-            return "INT32"
-        if re.fullmatch(r"(output|input)_double_register_\d+", name):
-            return "DOUBLE"
-        if re.fullmatch(r"(output|input)_bit_register_\d+", name):
-            return "BOOL"
-        if name in OUTPUT_TYPES:
-            return OUTPUT_TYPES[name]
-        return INPUT_TYPES.get(name, "NOT_FOUND")
+
+#: An RTDE general-purpose register variable: direction, kind, index.
+_REGISTER = re.compile(r"(output|input)_(int|double|bit)_register_(\d+)")
 
 
 def _zeros(n):
@@ -292,8 +291,6 @@ OUTPUTS = {
     "tool_digital_output0_mode": ("UINT8", lambda r: 0),
     "tool_digital_output1_mode": ("UINT8", lambda r: 0),
 }
-OUTPUT_TYPES = {name: kind for name, (kind, _) in OUTPUTS.items()}
-OUTPUT_GETTERS = {name: getter for name, (_, getter) in OUTPUTS.items()}
 
 
 # ============================================================================================ script
@@ -562,7 +559,7 @@ class Server:
 
 def _send_rtde(sock, kind: int, payload: bytes, lock: threading.Lock) -> None:
     with lock:
-        sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
+        sock.sendall(rtde_frame(kind, payload))
 
 
 def rtde_handler(controller: Controller):
@@ -571,7 +568,7 @@ def rtde_handler(controller: Controller):
     def handle(sock, conn_id):
         send_lock = threading.Lock()
         inputs: dict[int, list[str]] = {}
-        output: dict = {"names": [], "types": [], "hz": 125.0}
+        output: dict = {"getters": [], "format": ">B", "hz": 125.0}
         streaming = threading.Event()
         closed = threading.Event()
 
@@ -582,14 +579,13 @@ def rtde_handler(controller: Controller):
                     time.sleep(0.005)
                     next_at = time.monotonic()
                     continue
-                values, fmt = [], ">B"
+                values = []
                 with controller.lock:
-                    for name, kind in zip(output["names"], output["types"]):
-                        value = controller.output_value(name)
-                        fmt += TYPE_FORMATS[kind]
+                    for getter in output["getters"]:
+                        value = getter()
                         values.extend(value if isinstance(value, list) else [value])
                 try:
-                    _send_rtde(sock, RTDE_DATA_PACKAGE, struct.pack(fmt, 1, *values), send_lock)
+                    _send_rtde(sock, RTDE_DATA_PACKAGE, struct.pack(output["format"], 1, *values), send_lock)
                 except OSError:
                     return
                 next_at += 1.0 / min(output["hz"], MAX_STREAM_HZ)
@@ -598,8 +594,7 @@ def rtde_handler(controller: Controller):
         threading.Thread(target=stream, name=f"rtde-stream-{conn_id}", daemon=True).start()
         try:
             while True:
-                size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
-                payload = receive_exactly(sock, size - 3) if size > 3 else b""
+                kind, payload = receive_rtde_frame(sock)
                 if controller.frozen:
                     continue
                 if kind == RTDE_REQUEST_PROTOCOL_VERSION:
@@ -610,9 +605,10 @@ def rtde_handler(controller: Controller):
                 elif kind == RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS:
                     (hz,) = struct.unpack(">d", payload[:8])
                     names = [n for n in payload[8:].decode("ascii").split(",") if n]
-                    types = [controller.output_type(n) for n in names]
+                    types, getters = zip(*(controller.output_getter(n) for n in names)) if names else ((), ())
                     if "NOT_FOUND" not in types:
-                        output.update(names=names, types=types, hz=hz if hz > 0 else 125.0)
+                        output.update(getters=list(getters), hz=hz if hz > 0 else 125.0,
+                                      format=">B" + "".join(TYPE_FORMATS[t] for t in types))
                     _send_rtde(sock, kind, struct.pack(">B", 1) + ",".join(types).encode(), send_lock)
                 elif kind == RTDE_CONTROL_PACKAGE_SETUP_INPUTS:
                     names = [n for n in payload.decode("ascii").split(",") if n]
@@ -632,7 +628,7 @@ def rtde_handler(controller: Controller):
                                 controller.claimed_inputs[name] = conn_id
                     recipe = len(inputs) + 1 if ok else 0
                     if ok:
-                        inputs[recipe] = names
+                        inputs[recipe] = (names, ">" + "".join(TYPE_FORMATS[INPUT_TYPES[n]] for n in names))
                     _send_rtde(sock, kind, struct.pack(">B", recipe) + ",".join(types).encode(), send_lock)
                 elif kind == RTDE_CONTROL_PACKAGE_START:
                     streaming.set()
@@ -642,11 +638,10 @@ def rtde_handler(controller: Controller):
                     _send_rtde(sock, kind, struct.pack(">B", 1), send_lock)
                 elif kind == RTDE_DATA_PACKAGE:
                     recipe = payload[0]
-                    names = inputs.get(recipe)
+                    names, fmt = inputs.get(recipe, (None, None))
                     if names is None:
                         controller.note(f"RTDE data package for unknown input recipe {recipe}: ignored")
                         continue
-                    fmt = ">" + "".join(TYPE_FORMATS[INPUT_TYPES[n]] for n in names)
                     values = struct.unpack(fmt, payload[1:1 + struct.calcsize(fmt)])
                     now = time.monotonic()
                     with controller.lock:
