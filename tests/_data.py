@@ -1,27 +1,13 @@
-"""Where the shared real datasets are (read in place, never copied into the project).
+"""Where the real datasets the tests use live: ``tests/data/`` in this repository.
 
-``HECAL_SHARED_DATA`` if set, else ``../shared/data`` next to the repository, else
-``/work/shared/data``. A missing dataset is an error, not a skip: the tests must see real data.
+Each dataset folder carries a SOURCE.md (origin, licence, commit, what was changed) and the
+upstream licence. A missing dataset is an error, not a skip: the tests must see real data.
 """
 
-import os
 from pathlib import Path
 
-_CANDIDATES = [
-    os.environ.get("HECAL_SHARED_DATA"),
-    Path(__file__).resolve().parents[2] / "shared" / "data",
-    "/work/shared/data",
-]
+DATA = Path(__file__).resolve().parent / "data"
 
-
-def _find() -> Path:
-    for candidate in _CANDIDATES:
-        if candidate and Path(candidate, "moveit-eye-to-hand").is_dir():
-            return Path(candidate)
-    raise RuntimeError(
-        "the shared datasets are missing: set HECAL_SHARED_DATA to the folder that holds "
-        "moveit-eye-to-hand/ and rosi-charuco-eye-to-hand/"
-    )
-
-
-SHARED_DATA = _find()
+for _name in ("moveit-eye-to-hand", "rosi-charuco-eye-to-hand"):
+    if not (DATA / _name / "SOURCE.md").is_file():
+        raise RuntimeError(f"test dataset {DATA / _name} is missing: restore tests/data/ from the repository")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _data import SHARED_DATA
+from _data import DATA
 from typer.testing import CliRunner
 
 import hecal
@@ -28,7 +28,7 @@ from hecal.se3 import (
     transform_distance,
 )
 
-MOVEIT = SHARED_DATA / "moveit-eye-to-hand" / "pose_samples.json"
+MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
 #: The MoveIt unit test's answer (SOURCE.md): cam2base.
 MOVEIT_CAM2BASE = np.array([
     [0.305190, 0.765867, -0.565956, 0.659],

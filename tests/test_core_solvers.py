@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from _data import SHARED_DATA
+from _data import DATA
 from scipy.spatial.transform import Rotation
 
 import hecal
@@ -38,7 +38,7 @@ X_FRAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
 Y_FRAMES = {"eye-in-hand": "target2base", "eye-to-hand": "target2gripper"}
 CLOSED_FORMS = [m for m in hecal.METHODS if m != "ml"]
 
-DATA = SHARED_DATA / "moveit-eye-to-hand"
+DATA = DATA / "moveit-eye-to-hand"
 
 
 def error(result, truth):

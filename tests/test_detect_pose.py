@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from _data import SHARED_DATA
+from _data import DATA
 
 from hecal.detect import Detection, TargetDetector, as_grey, read_frame
 from hecal.errors import BadInputError, BadInputFileError, TargetNotFoundError
@@ -15,7 +15,7 @@ from hecal.pose import QualityThresholds, check_quality, estimate_pose
 from hecal.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_distance
 from hecal.targets import TargetSpec
 
-ROSI = SHARED_DATA / "rosi-charuco-eye-to-hand"
+ROSI = DATA / "rosi-charuco-eye-to-hand"
 ROSI_TARGET = TargetSpec(type="charuco", columns=5, rows=7, square_size_m=0.036195, marker_size_m=0.018256,
                          dictionary="DICT_6X6_250")
 #: SOURCE.md's table: image -> (markers, corners, PnP RMS px) from plain OpenCV 5.1.

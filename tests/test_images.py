@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from _data import SHARED_DATA
+from _data import DATA
 from typer.testing import CliRunner
 
 from hecal.cli import app
@@ -22,7 +22,7 @@ from hecal.posefiles import write_robot_poses
 from hecal.se3 import make_transform, matrix_from_quaternion, transform_distance
 from hecal.targets import TargetSpec
 
-ROSI = SHARED_DATA / "rosi-charuco-eye-to-hand"
+ROSI = DATA / "rosi-charuco-eye-to-hand"
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 #: SOURCE.md's own check (OpenCV PARK on the 13 PnP poses): cam2base. Not ground truth.
 ROSI_PARK = np.array([

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from _data import SHARED_DATA
+from _data import DATA
 from scipy.spatial.transform import Rotation
 
 from hecal.errors import BadInputError, BadInputFileError
@@ -26,7 +26,7 @@ from hecal.intrinsics import (
     trimmed_dist,
 )
 
-ROSI = SHARED_DATA / "rosi-charuco-eye-to-hand"
+ROSI = DATA / "rosi-charuco-eye-to-hand"
 #: SOURCE.md of the ROS-Industrial ChArUco set: the pinhole camera, no distortion, 1600x1200 PNGs.
 ROSI_FX, ROSI_FY, ROSI_CX, ROSI_CY = 1352.02747, 1356.14287, 789.67065, 627.2995
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _data import SHARED_DATA
+from _data import DATA
 from scipy.spatial.transform import Rotation
 
 from hecal.errors import BadInputFileError
@@ -25,7 +25,7 @@ from hecal.posefiles import (
 )
 from hecal.se3 import make_transform, matrix_from_rotvec, pose_vector_from_transform
 
-MOVEIT = SHARED_DATA / "moveit-eye-to-hand" / "pose_samples.json"
+MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
 
 
 @pytest.fixture

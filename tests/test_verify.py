@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 import yaml
-from _data import SHARED_DATA
+from _data import DATA
 from typer.testing import CliRunner
 
 from hecal.calibrate import calibrate
@@ -38,8 +38,8 @@ from hecal.verify import (
 )
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
-MOVEIT = SHARED_DATA / "moveit-eye-to-hand" / "pose_samples.json"
-ROSI = SHARED_DATA / "rosi-charuco-eye-to-hand"
+MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
+ROSI = DATA / "rosi-charuco-eye-to-hand"
 ROSI_TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195, "marker_size_m": 0.018256,
                "dictionary": "DICT_6X6_250"}
 
