@@ -18,11 +18,11 @@ import argparse
 import numpy as np
 
 import hecal
+from hecal.calibration.solvers.ml import cramer_rao_bound
+from hecal.calibration.solvers.opencv import OPENCV_METHODS, solve_opencv
 from hecal.fakes.synthetic import tsai_lenz_ring
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.se3 import transform_distance
-from hecal.solvers.ml import cramer_rao_bound
-from hecal.solvers.opencv import OPENCV_METHODS, solve_opencv
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import transform_distance
 
 METHODS = ("ml+sigma", "ml", "tsai", "chen", "opencv-tsai", "park", "horaud", "andreff", "daniilidis")
 

@@ -48,13 +48,13 @@ from collections import Counter
 import cv2
 import numpy as np
 
-from hecal.detect import TargetDetector
 from hecal.errors import TargetNotFoundError
 from hecal.fakes.render import project_points, render_view
 from hecal.fakes.synthetic import random_views
-from hecal.pose import check_quality, estimate_pose
-from hecal.se3 import invert, make_transform, rotvec_from_matrix, transform_distance
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import invert, make_transform, rotvec_from_matrix, transform_distance
+from hecal.vision.detect import TargetDetector
+from hecal.vision.pose import check_quality, estimate_pose
+from hecal.vision.targets import TargetSpec
 
 DIST = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
 CAMERAS = {  # (width, height): camera matrix, f scaled with the width (~70 deg horizontal field)

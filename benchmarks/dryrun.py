@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from hecal.fakes.cell import reset_cells
-from hecal.handeye import run_handeye, solve_session
+from hecal.jobs.handeye import run_handeye, solve_session
 
 
 def run(n: int) -> dict:

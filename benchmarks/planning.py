@@ -3,7 +3,7 @@
 For N = 6, 12, 17 stations on the default simulated cell (eye-in-hand, UR-class arm, 1280x800
 camera, ChArUco 8x6 30 mm), three station sets:
 
-* ``planned``: :func:`hecal.planner.plan_stations` (the optimised plan, the default of ``hecal plan``);
+* ``planned``: :func:`hecal.planning.optimiser.plan_stations` (the optimised plan, the default of ``hecal plan``);
 * ``tsai ring``: Tsai & Lenz's ring (Sec. IV-A): the view above the target tilted 30 degrees about
   in-plane axes through the target origin, 360/N degrees apart, no roll, pulled back until the
   whole target is in the image;
@@ -28,24 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.cell.world import load_world
 from hecal.errors import HecalError
-from hecal.fakes.cell import HOME_VIEW_DISTANCE_M, load_world, reset_cells
-from hecal.handeye import run_handeye
-from hecal.planner import (
+from hecal.fakes.cell import HOME_VIEW_DISTANCE_M, reset_cells
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec
+from hecal.jobs.handeye import run_handeye
+from hecal.planning.optimiser import (
     Constraints,
     PlannerNoise,
     PlanRequest,
     arm_views,
     bound_of,
-    flange_poses,
     monte_carlo,
     plan_stations,
     predicted_covariance,
     ring_parameters,
-    views_of,
 )
-from hecal.planning import Plan, target_in_view
-from hecal.se3 import invert, make_transform, matrix_from_rotvec
+from hecal.planning.plans import Plan
+from hecal.planning.views import flange_poses, target_in_view, views_of
 
 SETUP = "eye-in-hand"
 WORLD = load_world()

@@ -21,9 +21,9 @@ import numpy as np
 
 from hecal.fakes.cell import get_cell, reset_cells
 from hecal.fakes.ur_controller import FakeURController
-from hecal.handeye import run_handeye
-from hecal.planning import load_plan
-from hecal.se3 import transform_distance
+from hecal.geometry.se3 import transform_distance
+from hecal.jobs.handeye import run_handeye
+from hecal.planning.plans import load_plan
 
 TIME_SCALE = 5.0
 

@@ -19,8 +19,9 @@ import numpy as np
 
 from hecal.fakes import render
 from hecal.fakes.synthetic import random_views
-from hecal.se3 import invert, make_transform
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import invert, make_transform
+from hecal.vision.drawing import texture_image
+from hecal.vision.targets import TargetSpec
 
 DIST = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
 CAMERAS = {  # (width, height): camera matrix with a ~70 degree horizontal field of view
@@ -58,7 +59,7 @@ def main() -> None:
         warps = []
         for target2cam in views:
             ppm = render.texture_pixels_per_m(target, target2cam, grid)
-            texture, corner_xy = target.texture(ppm)
+            texture, corner_xy = texture_image(target, ppm)
             homography = texel2image_homography(target2cam, camera_matrix, corner_xy, ppm)
             start = time.perf_counter()
             cv2.warpPerspective(texture, homography, size, flags=cv2.INTER_LINEAR,

@@ -22,11 +22,11 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import hecal  # noqa: E402
-from hecal.analysis import analyze  # noqa: E402
+from hecal.calibration.analysis import analyze  # noqa: E402
+from hecal.calibration.solvers import solve_closed_form  # noqa: E402
+from hecal.calibration.solvers.ml import refine_ml  # noqa: E402
 from hecal.fakes.synthetic import random_stations  # noqa: E402
-from hecal.noise import TSAI_LENZ_NOISE  # noqa: E402
-from hecal.solvers import solve_closed_form  # noqa: E402
-from hecal.solvers.ml import refine_ml  # noqa: E402
+from hecal.geometry.noise import TSAI_LENZ_NOISE  # noqa: E402
 
 
 def median_time(fn, repeats: int) -> float:

@@ -30,12 +30,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from hecal.calibration.posefiles import load_pose_pairs  # noqa: E402
+from hecal.calibration.verify import Verification, verify_holdout, verify_pose_pairs, verify_session  # noqa: E402
 from hecal.fakes import cell  # noqa: E402
 from hecal.fakes.synthetic import tsai_lenz_ring  # noqa: E402
-from hecal.handeye import run_handeye  # noqa: E402
-from hecal.noise import TSAI_LENZ_NOISE  # noqa: E402
-from hecal.posefiles import load_pose_pairs  # noqa: E402
-from hecal.verify import Verification, verify_holdout, verify_pose_pairs, verify_session  # noqa: E402
+from hecal.geometry.noise import TSAI_LENZ_NOISE  # noqa: E402
+from hecal.jobs.handeye import run_handeye  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_CANDIDATES = [os.environ.get("HECAL_SHARED_DATA"), REPO.parent / "shared" / "data", Path("/work/shared/data")]

@@ -20,8 +20,8 @@ timestamps and intrinsics go through the same code as on a device, so tests run 
 Intrinsics: the socket's calibration from the device EEPROM (or ``calibration=PATH``):
 ``getDefaultIntrinsics`` (the matrix and the size it was calibrated at) and
 ``getDistortionCoefficients`` (14 stored, trimmed of trailing zeros), then
-:meth:`hecal.intrinsics.CameraIntrinsics.scaled_to` the streamed size. That is the scaling
-:func:`hecal.intrinsics.load_intrinsics` applies to the same JSON, so ``oak://`` and a saved
+:meth:`hecal.vision.intrinsics.CameraIntrinsics.scaled_to` the streamed size. That is the scaling
+:func:`hecal.vision.intrinsics.load_intrinsics` applies to the same JSON, so ``oak://`` and a saved
 calibration file agree; depthai's ``getCameraIntrinsics(socket, w, h)`` omits the half-pixel terms
 and differs from it by ``0.5 * (s - 1)`` px in ``cx``, ``cy`` (``s`` the scale). On a device, the
 first frame's ``ImgTransformation`` (depthai's own account of the sensor mode and crop) is compared
@@ -65,9 +65,9 @@ from pathlib import Path
 import depthai as dai
 import numpy as np
 
-from hecal.devices import Camera, DriverURI, Frame
+from hecal.acquisition.devices import Camera, DriverURI, Frame
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
-from hecal.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
+from hecal.vision.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
 
 log = logging.getLogger("hecal.drivers.oak")
 
@@ -100,7 +100,7 @@ class OakCamera(Camera):
         search_timeout: longest wait for the device to appear (s).
         replay: a video file to play on the host instead of a device (needs ``calibration``).
         calibration: a depthai calibration JSON whose intrinsics replace the device's.
-        timeout_s, clock: see :class:`hecal.devices.Camera`.
+        timeout_s, clock: see :class:`hecal.acquisition.devices.Camera`.
 
     Frames are ``(height, width, 3)`` BGR uint8, ``timestamp_s`` the exposure start on ``clock``.
     """

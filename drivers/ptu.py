@@ -20,8 +20,8 @@ own text; during open each is a :class:`~hecal.errors.DriverInitError` saying wh
 
 Frames and units: stations are flange poses ``gripper2base`` ``(4, 4)`` in metres (DESIGN.md),
 joint angles radians, unit positions integer steps. A joint angle is ``direction * steps *
-resolution`` (:class:`hecal.pantilt.PanTiltAxes`), and the flange pose is
-:class:`hecal.pantilt.PanTiltKinematics`'s ``gripper2base(pan, tilt)``, the same model the simulated
+resolution`` (:class:`hecal.cell.pantilt.PanTiltAxes`), and the flange pose is
+:class:`hecal.cell.pantilt.PanTiltKinematics`'s ``gripper2base(pan, tilt)``, the same model the simulated
 unit (``sim://?kind=ptu``) uses.
 """
 
@@ -36,10 +36,10 @@ import time
 import numpy as np
 import serial
 
-from hecal.devices import Arm, DriverURI
+from hecal.acquisition.devices import Arm, DriverURI
+from hecal.cell.pantilt import PanTiltAxes, PanTiltKinematics, default_axes, load_axes
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
-from hecal.pantilt import PanTiltAxes, PanTiltKinematics, default_axes, load_axes
-from hecal.se3 import check_transform
+from hecal.geometry.se3 import check_transform
 
 log = logging.getLogger("hecal.drivers.ptu")
 
@@ -95,8 +95,8 @@ class PanTiltArm(Arm):
     URI options (:attr:`OPTIONS`): ``baud`` (default 9600, the unit's factory setting), ``timeout``
     (s, the longest wait for one answer, default 1), ``speed`` (joint speed, rad/s, default
     :data:`DEFAULT_SPEED_RAD_S`, at most ``limits.max_angular_speed_rad_s`` and the unit's upper
-    speed), ``model`` (a YAML pan-tilt model, :func:`hecal.pantilt.load_axes`; default the shipped
-    default world's unit, :func:`hecal.pantilt.default_axes`), ``settle_delay`` (s).
+    speed), ``model`` (a YAML pan-tilt model, :func:`hecal.cell.pantilt.load_axes`; default the shipped
+    default world's unit, :func:`hecal.cell.pantilt.default_axes`), ``settle_delay`` (s).
 
     Stations must lie on the unit's 2-DOF manifold (make them with :meth:`pan_tilt_pose`) and within
     the joint limits: the model's, narrowed to the unit's own ``PN``/``PX``/``TN``/``TX``
@@ -106,8 +106,8 @@ class PanTiltArm(Arm):
         port: what :func:`serial.serial_for_url` opens (``/dev/ttyUSB0``, ``loop://``, ...).
         baud: baud rate. reply_timeout_s: longest wait for one answer (s).
         speed_rad_s: joint speed (rad/s), the same on both axes.
-        axes: the unit's geometry and step directions (default :func:`hecal.pantilt.default_axes`).
-        arm_options: :class:`hecal.devices.Arm`'s (``limits``, ``settle_delay_s``, ``timeout_s``, ...).
+        axes: the unit's geometry and step directions (default :func:`hecal.cell.pantilt.default_axes`).
+        arm_options: :class:`hecal.acquisition.devices.Arm`'s (``limits``, ``settle_delay_s``, ``timeout_s``, ...).
 
     Attributes:
         resolution_rad: ``{"pan": r, "tilt": r}`` radians per step, from ``PR``/``TR``.
@@ -115,7 +115,7 @@ class PanTiltArm(Arm):
         upper_speed_steps_s: ``{"pan": n, "tilt": n}`` the unit's upper speeds (``PU``/``TU``, steps/s;
             None where the unit does not say).
         speed_steps_s: ``{"pan": n, "tilt": n}`` the speeds set on the unit (steps/s).
-        kinematics: :class:`hecal.pantilt.PanTiltKinematics` with the joint limits the model and the
+        kinematics: :class:`hecal.cell.pantilt.PanTiltKinematics` with the joint limits the model and the
             unit both allow.
     """
 

@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hecal.devices import Arm, DriverURI
+from hecal.acquisition.devices import Arm, DriverURI
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
-from hecal.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
+from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")
 

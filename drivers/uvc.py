@@ -5,7 +5,7 @@ URI forms::
     uvc://0?intrinsics=/path/cam.yaml&width=1280&height=720&fps=30    device index 0 (/dev/video0)
     uvc:///path/recording.avi?intrinsics=/path/cam.yaml                 a video file, replayed
 
-A UVC camera has no factory calibration, so ``intrinsics`` (a file :func:`hecal.intrinsics.load_intrinsics`
+A UVC camera has no factory calibration, so ``intrinsics`` (a file :func:`hecal.vision.intrinsics.load_intrinsics`
 reads: OpenCV FileStorage, ROS camera_info, depthai JSON, industrial_calibration) is required.
 
 Frames: a reader thread reads the capture continuously and keeps only the newest frame, so no
@@ -38,9 +38,9 @@ from pathlib import Path
 
 import cv2
 
-from hecal.devices import Camera, DriverURI, Frame
+from hecal.acquisition.devices import Camera, DriverURI, Frame
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
-from hecal.intrinsics import CameraIntrinsics, load_intrinsics
+from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 
 log = logging.getLogger("hecal.drivers.uvc")
 
@@ -59,13 +59,13 @@ class UVCCamera(Camera):
 
     Args:
         source: a device index (``0``) or a video file path.
-        intrinsics: a path :func:`~hecal.intrinsics.load_intrinsics` reads, or a
-            :class:`~hecal.intrinsics.CameraIntrinsics`. Required.
+        intrinsics: a path :func:`~hecal.vision.intrinsics.load_intrinsics` reads, or a
+            :class:`~hecal.vision.intrinsics.CameraIntrinsics`. Required.
         width, height: the frame size to request from a device (px); a video file must already be it.
         fps: the frame rate to request from a device, or to replay a file at (frames/s).
         rescale: accept frames of another size with the same aspect ratio and scale the intrinsics.
         loop: replay a video file from the start when it ends (default True).
-        timeout_s, clock: see :class:`hecal.devices.Camera`.
+        timeout_s, clock: see :class:`hecal.acquisition.devices.Camera`.
 
     Frames are ``(height, width, 3)`` BGR uint8 (as OpenCV decodes them), ``timestamp_s`` on ``clock``.
     """
@@ -82,7 +82,7 @@ class UVCCamera(Camera):
         if intrinsics is None:
             raise BadInputError(
                 f"{self.name} needs intrinsics=PATH: a UVC camera has no factory calibration: calibrate it "
-                "(hecal.intrinsics.calibrate_intrinsics, OpenCV's or ROS's camera calibration) and give the file"
+                "(hecal.vision.intrinsics.calibrate_intrinsics, OpenCV's or ROS's camera calibration) and give the file"
             )
         if (width is None) != (height is None):
             raise BadInputError("give width and height together (px), or neither")

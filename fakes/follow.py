@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hecal.devices import Camera, Frame
+from hecal.acquisition.devices import Camera, Frame
 from hecal.errors import DriverInitError
 
 
@@ -45,8 +45,8 @@ class FollowingCamera(Camera):
 def following_camera(cell, follow: str, **camera_options) -> FollowingCamera:
     """The camera for ``follow``: a fake UR controller's host, or ``ptu://PORT`` of a fake unit."""
     if follow.startswith("ptu://"):
+        from hecal.cell.pantilt import PanTiltKinematics, default_axes
         from hecal.fakes.ptu import RUNNING
-        from hecal.pantilt import PanTiltKinematics, default_axes
 
         port = follow.removeprefix("ptu://").split("?")[0]
         unit = RUNNING.get(port)

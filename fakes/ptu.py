@@ -53,8 +53,8 @@ import tty
 
 import numpy as np
 
+from hecal.cell.pantilt import default_axes
 from hecal.errors import BadInputError
-from hecal.pantilt import default_axes
 
 #: Fault names (``fault=NAME`` or ``NAME@K``).
 FAULTS = ("garbage", "silence", "limit", "stall")
@@ -198,7 +198,7 @@ class FakePTU:
 
     def joints_rad(self, axes=None) -> np.ndarray:
         """``(pan, tilt)`` (rad) where the axes really are, in the kinematics' convention of ``axes``
-        (a :class:`hecal.pantilt.PanTiltAxes`; default :func:`hecal.pantilt.default_axes`)."""
+        (a :class:`hecal.cell.pantilt.PanTiltAxes`; default :func:`hecal.cell.pantilt.default_axes`)."""
         axes = axes or default_axes()
         pan, tilt = self.position_steps()
         arcsec = math.pi / (180 * 3600)

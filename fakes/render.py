@@ -3,7 +3,7 @@
 :func:`render_view` traces one ray per supersampled pixel centre. The distorted pixel coordinate is
 undistorted to a normalised ray with OpenCV's own iterative inverse (``cv2.undistortPoints`` run to
 convergence), the ray is intersected with the target plane ``z = 0`` of the target frame, and the
-printed target (:meth:`hecal.targets.TargetSpec.texture`) is sampled there with ``cv2.remap``. The
+printed target (:meth:`hecal.vision.targets.TargetSpec.texture`) is sampled there with ``cv2.remap``. The
 supersampled image is then box-filtered down (``cv2.resize`` ``INTER_AREA``), so edges are
 antialiased by their true coverage of each pixel. Because the map goes through the distortion model
 pixel by pixel, straight board edges come out curved exactly as ``cv2.projectPoints`` bends them; a
@@ -37,8 +37,9 @@ import cv2
 import numpy as np
 
 from hecal.errors import BadInputError
-from hecal.se3 import check_transform, invert
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import check_transform, invert
+from hecal.vision.drawing import texture_image
+from hecal.vision.targets import TargetSpec
 
 #: Distortion vector lengths OpenCV's model accepts.
 DIST_LENGTHS = (4, 5, 8, 12, 14)
@@ -355,11 +356,11 @@ def texture_pixels_per_m(target: TargetSpec, target2cam, grid: RayGrid) -> float
 
 
 def _texture(target: TargetSpec, pixels_per_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cached ``((H, W, 2) uint8 grey + coverage, corner_xy)`` of ``target.texture(pixels_per_m)``."""
+    """Cached ``((H, W, 2) uint8 grey + coverage, corner_xy)`` of ``texture_image(target, pixels_per_m)``."""
     key = (target, pixels_per_m)
     hit = _texture_cache.get(key)
     if hit is None:
-        grey, corner_xy = target.texture(pixels_per_m)
+        grey, corner_xy = texture_image(target, pixels_per_m)
         hit = (cv2.merge([grey, np.full_like(grey, 255)]), np.asarray(corner_xy, dtype=float))
         _texture_cache[key] = hit
         while len(_texture_cache) > _TEXTURE_CACHE_SIZE:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hecal.motions import EYE_IN_HAND, check_setup
-from hecal.noise import NoiseModel
-from hecal.se3 import invert, make_transform, matrix_from_rotvec
+from hecal.geometry.motions import EYE_IN_HAND, check_setup
+from hecal.geometry.noise import NoiseModel
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec
 
 INCH = 0.0254
 

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from hecal.se3 import pose_vector_from_transform, transform_from_pose_vector
-from hecal.ur_kinematics import JOINT_LIMIT_RAD, UR5E_A, UR5E_ALPHA, UR5E_D, URKinematics
+from hecal.cell.ur_kinematics import JOINT_LIMIT_RAD, UR5E_A, UR5E_ALPHA, UR5E_D, URKinematics
+from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
 
 #: The joints the fake starts at: the wrist over the table, tool pointing down.
 HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])

@@ -13,8 +13,9 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-from hecal.analysis import MotionAnalysis, analyze
-from hecal.calibrate import CalibrationResult, calibrate
+from hecal.calibration.analysis import MotionAnalysis, analyze
+from hecal.calibration.pipeline import CalibrationResult, calibrate
+from hecal.calibration.solvers import METHODS
 from hecal.errors import (
     BadInputError,
     BadInputFileError,
@@ -27,8 +28,7 @@ from hecal.errors import (
     SolverError,
     TargetNotFoundError,
 )
-from hecal.noise import NoiseModel
-from hecal.solvers import METHODS
+from hecal.geometry.noise import NoiseModel
 
 __version__ = "0.1.0"
 

@@ -57,7 +57,7 @@ made_for:
   hand_eye_m_rad: [0.055, -0.02, 0.045, 0.054967, 0.007854, 1.56984]
   fixed_m_rad: [0.35, 0.02, 0.0, -3.093609289, -0.546976874, -0.0]
   distance_m: 0.4
-  cell: hecal.fakes/world.yaml
+  cell: hecal.cell/world.yaml
 constraints:
   margin_px: 20.0
   min_distance_m: 0.25

@@ -56,7 +56,7 @@ made_for:
   hand_eye_m_rad: [0.95, 0.0, 0.55, -1.461515, -1.461515, 1.023364]
   fixed_m_rad: [0.004, -0.003, 0.015, -3.125897542, -0.313635954, -0.0]
   distance_m: 0.4
-  cell: hecal.fakes/world.yaml
+  cell: hecal.cell/world.yaml
 constraints:
   margin_px: 20.0
   min_distance_m: 0.25

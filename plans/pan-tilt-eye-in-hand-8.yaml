@@ -54,7 +54,7 @@ made_for:
   hand_eye_m_rad: [0.01, -0.03, 0.025, 0.01, -0.015, 0.02]
   fixed_m_rad: [0.55, 0.0, -0.2, -1.552008, 1.552008, -0.943777]
   distance_m: 0.4
-  cell: hecal.fakes/world.yaml
+  cell: hecal.cell/world.yaml
 constraints:
   margin_px: 20.0
   min_distance_m: 0.25

@@ -15,12 +15,12 @@ from _data import DATA
 from typer.testing import CliRunner
 
 import hecal
-from hecal.calibrate import CalibrationResult
+from hecal.calibration.pipeline import CalibrationResult
+from hecal.calibration.posefiles import load_pose_pairs, write_opencv_yaml, write_pose_csv
 from hecal.cli import app, main, run_analyze, run_solve
 from hecal.errors import DegenerateMotionError
 from hecal.fakes.synthetic import random_stations
-from hecal.posefiles import load_pose_pairs, write_opencv_yaml, write_pose_csv
-from hecal.se3 import (
+from hecal.geometry.se3 import (
     invert,
     make_transform,
     matrix_from_rotvec,

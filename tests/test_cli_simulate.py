@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from hecal.calibration.posefiles import load_pose_pairs
 from hecal.cli import app, run_simulate, run_solve
-from hecal.posefiles import load_pose_pairs
-from hecal.se3 import transform_distance, transform_from_pose_vector
+from hecal.geometry.se3 import transform_distance, transform_from_pose_vector
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 

@@ -17,6 +17,7 @@ import pytest
 
 import hecal
 from hecal import DegenerateMotionError
+from hecal.calibration.solvers.ml import refine_ml
 from hecal.fakes.synthetic import (
     DEFAULT_CAM2BASE,
     DEFAULT_CAM2GRIPPER,
@@ -27,8 +28,8 @@ from hecal.fakes.synthetic import (
     stations_from_views,
     tsai_lenz_ring,
 )
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.se3 import (
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import (
     invert,
     make_transform,
     matrix_from_rotvec,
@@ -36,7 +37,6 @@ from hecal.se3 import (
     rotvec_from_matrix,
     transform_distance,
 )
-from hecal.solvers.ml import refine_ml
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
 ROBOT_FRAME = {"eye-in-hand": "gripper", "eye-to-hand": "base"}

@@ -3,17 +3,17 @@
 import numpy as np
 import pytest
 
-from hecal.fakes.synthetic import random_stations, tsai_lenz_ring
-from hecal.noise import TSAI_LENZ_NOISE, NoiseModel
-from hecal.se3 import make_transform, matrix_from_rotvec, transform_distance
-from hecal.solvers.ml import (
+from hecal.calibration.solvers.ml import (
     cramer_rao_bound,
     loop_discrepancy,
     noise_jacobians,
     parameter_jacobian,
     refine_ml,
 )
-from hecal.solvers.tsai import solve_tsai
+from hecal.calibration.solvers.tsai import solve_tsai
+from hecal.fakes.synthetic import random_stations, tsai_lenz_ring
+from hecal.geometry.noise import TSAI_LENZ_NOISE, NoiseModel
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
 
 STEP = 1e-6
 

@@ -19,8 +19,8 @@ from hecal.fakes.synthetic import (
     stations_from_views,
     tsai_lenz_ring,
 )
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.se3 import invert, make_transform, matrix_from_rotvec, transform_distance
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec, transform_distance
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
 
@@ -36,7 +36,7 @@ def error(result, truth):
 #    rotation about the target centre (d = 0, all views at one distance), so OpenCV's joint
 #    12-unknown linear system (vec(s R_X), t_X) has a one-parameter null space
 #    (s R_X, p_A - s R_X p_B); OpenCV rescales R afterwards but keeps the min-norm t.
-#    Possible fix: in hecal.solvers.opencv, re-solve t_X from eq. (15) with the returned R
+#    Possible fix: in hecal.calibration.solvers.opencv, re-solve t_X from eq. (15) with the returned R
 #    for andreff (or for every OpenCV method), or reject the answer when it does not close
 #    the loops.
 @pytest.mark.parametrize("setup", SETUPS)

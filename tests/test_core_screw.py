@@ -1,4 +1,4 @@
-"""Tests of hecal.screw: Chen's (1991) screw decomposition and the screw congruence theorem.
+"""Tests of hecal.geometry.screw: Chen's (1991) screw decomposition and the screw congruence theorem.
 
 Ground truth is built from screws written down directly (a rotation by theta about a line
 through a point p along n, then a slide d along n), independently of the code under test.
@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hecal.screw import (
+from hecal.geometry.screw import (
     Screws,
     axis_angle_between,
     line_distance,
     screws_from_transforms,
     transforms_from_screws,
 )
-from hecal.se3 import invert
+from hecal.geometry.se3 import invert
 
 
 def rodrigues(axis, angle):

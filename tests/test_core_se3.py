@@ -1,4 +1,4 @@
-"""Tests of hecal.se3: validation, inversion, rotation parameterisations, averaging.
+"""Tests of hecal.geometry.se3: validation, inversion, rotation parameterisations, averaging.
 
 Expectations come from the math (closed-form rotations, identities) or from independent
 constructions, never from earlier runs of the code under test.
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hecal.errors import BadInputError
-from hecal.se3 import (
+from hecal.geometry.se3 import (
     average_rotations,
     average_transforms,
     check_rotation,

@@ -22,8 +22,8 @@ from hecal.fakes.synthetic import (
     stations_from_views,
     tsai_lenz_ring,
 )
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.se3 import (
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import (
     check_transform,
     invert,
     make_transform,

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from _data import DATA
 
-from hecal.detect import Detection, TargetDetector, as_grey, read_frame
 from hecal.errors import BadInputError, BadInputFileError, TargetNotFoundError
 from hecal.fakes.synthetic import random_views
-from hecal.intrinsics import load_intrinsics
-from hecal.pose import QualityThresholds, check_quality, estimate_pose
-from hecal.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_distance
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_distance
+from hecal.vision.detect import Detection, TargetDetector, as_grey, read_frame
+from hecal.vision.intrinsics import load_intrinsics
+from hecal.vision.pose import QualityThresholds, check_quality, estimate_pose
+from hecal.vision.targets import TargetSpec
 
 ROSI = DATA / "rosi-charuco-eye-to-hand"
 ROSI_TARGET = TargetSpec(type="charuco", columns=5, rows=7, square_size_m=0.036195, marker_size_m=0.018256,

@@ -23,12 +23,12 @@ import cv2
 import numpy as np
 import pytest
 
-from hecal.detect import TargetDetector
 from hecal.errors import TargetNotFoundError
 from hecal.fakes.render import project_points, render_view
-from hecal.pose import check_quality, estimate_pose
-from hecal.se3 import invert, make_transform, matrix_from_rotvec, transform_distance
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec, transform_distance
+from hecal.vision.detect import TargetDetector
+from hecal.vision.pose import check_quality, estimate_pose
+from hecal.vision.targets import TargetSpec
 
 SIZE = (1280, 800)
 K = np.array([[900.0, 0.0, 639.5], [0.0, 900.0, 399.5], [0.0, 0.0, 1.0]])
@@ -53,7 +53,7 @@ TARGETS = {
 }
 #: (tilt deg, roll deg, azimuth of the tilt axis deg, distance m).
 VIEWS = [(12, 20, 30, 0.35), (35, 135, 200, 0.5), (25, -110, 290, 0.42)]
-#: A symmetric circle grid is numbered as printed for rolls within 90 deg (hecal.detect's docstring).
+#: A symmetric circle grid is numbered as printed for rolls within 90 deg (hecal.vision.detect's docstring).
 UPRIGHT_VIEWS = [(12, 20, 30, 0.35), (35, -55, 200, 0.5), (25, 65, 290, 0.42)]
 
 

@@ -7,10 +7,11 @@ import importlib
 import numpy as np
 import pytest
 
-from hecal import devices
-from hecal.devices import Arm, Camera, Clock, Frame, Limits, open_arm, open_camera, parse_uri
+from hecal.acquisition import devices
+from hecal.acquisition.devices import Arm, Camera, Clock, Frame, open_arm, open_camera, parse_uri
+from hecal.cell.limits import Limits
 from hecal.errors import BadInputError, DriverNotAvailableError, DriverOperationError, DriverTimeoutError
-from hecal.se3 import make_transform, matrix_from_rotvec
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec
 
 
 class FakeClock(Clock):

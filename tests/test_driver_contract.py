@@ -18,13 +18,13 @@ import depthai as dai
 import numpy as np
 import pytest
 
-from hecal.devices import Arm, Camera, open_arm, open_camera
+from hecal.acquisition.devices import Arm, Camera, open_arm, open_camera
 from hecal.errors import BadInputError
 from hecal.fakes.cell import reset_cells
 from hecal.fakes.ptu import FakePTU
 from hecal.fakes.ur_controller import FakeURController
-from hecal.intrinsics import CameraIntrinsics, save_intrinsics
-from hecal.se3 import make_transform, matrix_from_rotvec, transform_distance
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
+from hecal.vision.intrinsics import CameraIntrinsics, save_intrinsics
 
 ARMS = ["sim", "sim-ptu", "ur-fake", "ptu-fake"] + (["ur-hardware"] if os.environ.get("HECAL_TEST_UR") else []) + (
     ["ptu-hardware"] if os.environ.get("HECAL_TEST_PTU") else [])

@@ -16,10 +16,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from hecal.acquisition.session import Session
 from hecal.cli import app
 from hecal.fakes import cell as sim
-from hecal.handeye import run_handeye, solve_session
-from hecal.session import Session
+from hecal.jobs.handeye import run_handeye, solve_session
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -164,8 +164,8 @@ def test_a_real_cell_moves_only_after_consent(tmp_path):
 
 
 def test_cell_file_and_plan_file(tmp_path):
-    from hecal.devices import open_arm
-    from hecal.planning import default_plan, load_plan, save_plan
+    from hecal.acquisition.devices import open_arm
+    from hecal.planning.plans import default_plan, load_plan, save_plan
 
     arm = open_arm("sim://?setup=eye-to-hand&seed=6")
     x, y = arm.cell.truth("eye-to-hand")

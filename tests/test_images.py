@@ -11,16 +11,16 @@ import yaml
 from _data import DATA
 from typer.testing import CliRunner
 
+from hecal.calibration.posefiles import write_robot_poses
 from hecal.cli import app
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fakes.render import render_view
 from hecal.fakes.synthetic import random_stations
-from hecal.images import solve_images
-from hecal.intrinsics import CameraIntrinsics
-from hecal.noise import NoiseModel
-from hecal.posefiles import write_robot_poses
-from hecal.se3 import make_transform, matrix_from_quaternion, transform_distance
-from hecal.targets import TargetSpec
+from hecal.geometry.noise import NoiseModel
+from hecal.geometry.se3 import make_transform, matrix_from_quaternion, transform_distance
+from hecal.jobs.images import solve_images
+from hecal.vision.intrinsics import CameraIntrinsics
+from hecal.vision.targets import TargetSpec
 
 ROSI = DATA / "rosi-charuco-eye-to-hand"
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
@@ -161,7 +161,7 @@ def test_cli_image_errors_are_one_line(rosi, tmp_path):
 
 
 def test_bad_robot_pose_file_names_the_line(tmp_path):
-    from hecal.posefiles import ROBOT_CSV_HEADER, load_robot_poses
+    from hecal.calibration.posefiles import ROBOT_CSV_HEADER, load_robot_poses
 
     path = tmp_path / "robot.csv"
     path.write_text(",".join(ROBOT_CSV_HEADER) + "\n0.png,0.1,0.2,0.3,0,0,nan\n")

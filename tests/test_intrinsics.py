@@ -1,4 +1,4 @@
-"""hecal.intrinsics: every format loads, scaling follows the pixel-centre convention, bad files
+"""hecal.vision.intrinsics: every format loads, scaling follows the pixel-centre convention, bad files
 are one-line errors naming the file, and calibration recovers a known camera and says when not
 to trust it."""
 
@@ -16,7 +16,7 @@ from _data import DATA
 from scipy.spatial.transform import Rotation
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.intrinsics import (
+from hecal.vision.intrinsics import (
     CameraIntrinsics,
     calibrate_intrinsics,
     depthai_socket,

@@ -13,10 +13,10 @@ import depthai as dai
 import numpy as np
 import pytest
 
-from hecal.devices import Clock, open_camera
+from hecal.acquisition.devices import Clock, open_camera
 from hecal.drivers.oak import OakCamera, calibration_intrinsics
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
-from hecal.intrinsics import load_intrinsics
+from hecal.vision.intrinsics import load_intrinsics
 
 FPS = 30.0
 SIZE = (320, 240)  # (width, height) of the recorded video, px

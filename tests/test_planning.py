@@ -14,12 +14,15 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from hecal.calibration.solvers.ml import cramer_rao_bound
+from hecal.cell.pantilt import PTU_MOUNT, PanTiltKinematics
+from hecal.cell.world import load_world, reach_problem
 from hecal.cli import app
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
 from hecal.fakes import cell as sim
-from hecal.fakes.cell import PTU_MOUNT, PanTiltKinematics, load_world, reach_problem
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.planner import (
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import invert, pose_vector_from_transform, rotation_angle, transform_from_pose_vector
+from hecal.planning.optimiser import (
     Constraints,
     PanTiltGeometry,
     PlannerNoise,
@@ -30,7 +33,7 @@ from hecal.planner import (
     plan_stations,
     predicted_covariance,
 )
-from hecal.planning import (
+from hecal.planning.plans import (
     Plan,
     check_plan,
     default_plan,
@@ -39,10 +42,8 @@ from hecal.planning import (
     make_plan,
     read_csv_export,
     save_plan,
-    target_in_view,
 )
-from hecal.se3 import invert, pose_vector_from_transform, rotation_angle, transform_from_pose_vector
-from hecal.solvers.ml import cramer_rao_bound
+from hecal.planning.views import target_in_view
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 WORLD = load_world()
@@ -208,7 +209,7 @@ def test_infeasible_requests_fail_with_one_line(change, message):
 
 
 def test_a_target_that_cannot_fit_the_image_fails_with_one_line():
-    from hecal.targets import TargetSpec
+    from hecal.vision.targets import TargetSpec
 
     request = _arm_request(6)
     request.target = TargetSpec(type="charuco", columns=8, rows=6, square_size_m=0.2, marker_size_m=0.15,

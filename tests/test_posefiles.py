@@ -1,4 +1,4 @@
-"""hecal.posefiles: every format round-trips, and every bad file is a one-line error naming it."""
+"""hecal.calibration.posefiles: every format round-trips, and every bad file is a one-line error naming it."""
 
 from __future__ import annotations
 
@@ -12,9 +12,7 @@ import yaml
 from _data import DATA
 from scipy.spatial.transform import Rotation
 
-from hecal.errors import BadInputFileError
-from hecal.fakes.synthetic import random_stations
-from hecal.posefiles import (
+from hecal.calibration.posefiles import (
     CSV_HEADER,
     PosePairs,
     detect_format,
@@ -23,7 +21,9 @@ from hecal.posefiles import (
     write_opencv_yaml,
     write_pose_csv,
 )
-from hecal.se3 import make_transform, matrix_from_rotvec, pose_vector_from_transform
+from hecal.errors import BadInputFileError
+from hecal.fakes.synthetic import random_stations
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec, pose_vector_from_transform
 
 MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
 

@@ -9,13 +9,14 @@ import time
 import numpy as np
 import pytest
 
-from hecal.devices import open_arm
+from hecal.acquisition.devices import open_arm
+from hecal.cell import world as cell_world
+from hecal.cell.pantilt import PanTiltKinematics, axes_from_dict, default_axes, load_axes
 from hecal.drivers.ptu import PanTiltArm
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.fakes import cell as sim
 from hecal.fakes.ptu import FakePTU
-from hecal.pantilt import PanTiltKinematics, axes_from_dict, default_axes, load_axes
-from hecal.se3 import make_transform, matrix_from_rotvec
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec
 
 FAST = "timeout=0.3&settle_delay=0.01&speed=0.5"
 
@@ -38,8 +39,8 @@ def one_line(exc_info) -> str:
 
 # ------------------------------------------------------------------------------------------ kinematics
 def test_kinematics_live_in_the_core_and_the_simulation_uses_them():
-    assert sim.PanTiltKinematics is PanTiltKinematics
-    world = sim.load_world().pan_tilt
+    assert PanTiltKinematics is PanTiltKinematics
+    world = cell_world.load_world().pan_tilt
     axes = default_axes()
     assert axes.tilt_axis_offset_m == tuple(world.tilt_axis_offset_m)
     assert axes.pan_limits_rad == tuple(world.pan_limits_rad) and (axes.pan_direction, axes.tilt_direction) == (1, -1)
@@ -58,7 +59,7 @@ def test_model_files(tmp_path):
     axes = load_axes(path)
     assert axes.flange_offset_m == (0.0, 0.0, 0.06) and axes.pan_direction == -1
     assert axes.tilt_axis_offset_m == default_axes().tilt_axis_offset_m  # missing keys keep the default
-    world = axes_from_dict(sim.default_world_dict(), "world.yaml")  # a whole world file: its pan_tilt section
+    world = axes_from_dict(cell_world.default_world_dict(), "world.yaml")  # a whole world file: its pan_tilt section
     assert world.tilt_limits_rad == default_axes().tilt_limits_rad
     for text, match in (("flange_offset_mm: [0, 0, 60]\n", "unknown key.*metres"),
                         ("tilt_direction: 2\n", "tilt_direction = 2 must be 1 or -1"),

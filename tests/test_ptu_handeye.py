@@ -6,13 +6,13 @@ import importlib.resources
 import numpy as np
 import pytest
 
-from hecal.devices import open_camera
+from hecal.acquisition.devices import open_camera
+from hecal.acquisition.session import Session
 from hecal.errors import DriverInitError, DriverOperationError
 from hecal.fakes.cell import get_cell
 from hecal.fakes.ptu import FakePTU
-from hecal.handeye import run_handeye
-from hecal.se3 import transform_distance
-from hecal.session import Session
+from hecal.geometry.se3 import transform_distance
+from hecal.jobs.handeye import run_handeye
 
 PLAN = str(importlib.resources.files("hecal.plans") / "pan-tilt-eye-in-hand-8.yaml")
 

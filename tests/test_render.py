@@ -18,8 +18,8 @@ from hecal.errors import BadInputError
 from hecal.fakes import render
 from hecal.fakes.render import distort_normalized, project_points, ray_grid, render_view, texture_pixels_per_m
 from hecal.fakes.synthetic import random_views
-from hecal.se3 import invert, make_transform, matrix_from_rotvec
-from hecal.targets import TargetSpec
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec
+from hecal.vision.targets import TargetSpec
 
 SIZE = (1280, 800)
 K = np.array([[900.0, 0.0, 639.5], [0.0, 900.0, 399.5], [0.0, 0.0, 1.0]])

@@ -19,10 +19,13 @@ import yaml
 from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
+from hecal.acquisition.session import Session
 from hecal.cli import app
 from hecal.errors import BadInputError
 from hecal.fakes import cell as sim
-from hecal.forms import (
+from hecal.geometry.se3 import make_transform, matrix_from_quaternion, transform_from_pose_vector
+from hecal.jobs.handeye import run_handeye
+from hecal.outputs.forms import (
     FrameNames,
     easy_handeye_yaml,
     forms,
@@ -32,10 +35,7 @@ from hecal.forms import (
     transform_from_ur_pose_vector_mm_rad,
     urdf_rpy_from_matrix,
 )
-from hecal.handeye import run_handeye
-from hecal.report import PLOTS, against_n_table, build_report, station_layout
-from hecal.se3 import make_transform, matrix_from_quaternion, transform_from_pose_vector
-from hecal.session import Session
+from hecal.outputs.report import PLOTS, against_n_table, build_report, station_layout
 
 CHROMIUM = Path("/usr/bin/chromium")
 PLAIN_ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None, "COLUMNS": "200"}

@@ -1,4 +1,4 @@
-"""hecal.session: a session folder is complete after every station, survives kills, and resumes."""
+"""hecal.acquisition.session: a session folder is complete after every station, survives kills, and resumes."""
 
 from __future__ import annotations
 
@@ -19,19 +19,19 @@ import yaml
 
 import hecal
 from hecal import calibrate
-from hecal.detect import Detection
-from hecal.errors import BadInputError, BadInputFileError
-from hecal.fakes.synthetic import random_stations
-from hecal.pose import PoseEstimate
-from hecal.se3 import pose_vector_from_transform
-from hecal.session import (
+from hecal.acquisition.session import (
     SESSION_SCHEMA_VERSION,
     Session,
     SessionLockedError,
     is_session,
     station_record,
 )
-from hecal.targets import load_target
+from hecal.errors import BadInputError, BadInputFileError
+from hecal.fakes.synthetic import random_stations
+from hecal.geometry.se3 import pose_vector_from_transform
+from hecal.vision.detect import Detection
+from hecal.vision.pose import PoseEstimate
+from hecal.vision.targets import load_target
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.04, "marker_size_m": 0.03,
@@ -257,7 +257,7 @@ def test_corrupt_middle_line_is_an_error_naming_it(tmp_path, stations):
 KILLED_CHILD = """
 import json, os, sys, time
 import numpy as np
-from hecal.session import Session, station_record
+from hecal.acquisition.session import Session, station_record
 folder, start, mode = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 session = Session.create(folder, {"setup": "eye-in-hand"}) if start == 0 else Session.open(folder)
 print(json.dumps(session.warnings), flush=True)
@@ -503,7 +503,7 @@ def test_stale_lock_is_taken_over_with_a_warning(tmp_path, stations, caplog):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     pid = int(dead.stdout)
     (folder / ".lock").write_text(json.dumps({"pid": pid, "host": socket.gethostname()}))
-    with caplog.at_level("WARNING", logger="hecal.session"), Session.open(folder) as session:
+    with caplog.at_level("WARNING", logger="hecal.acquisition.session"), Session.open(folder) as session:
         assert session.warnings == [f"{folder / '.lock'}: hecal PID {pid} on {socket.gethostname()} is no longer "
                                     "running (stale lock): took the session over"]
         assert json.loads((folder / ".lock").read_text())["pid"] == os.getpid()

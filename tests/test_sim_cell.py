@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 import yaml
 
-from hecal.detect import TargetDetector
-from hecal.devices import open_arm, open_camera
+from hecal.acquisition.devices import open_arm, open_camera
+from hecal.cell import world as cell_world
 from hecal.errors import BadInputError, BadInputFileError, DriverOperationError
 from hecal.fakes import cell as sim
 from hecal.fakes.render import project_points
-from hecal.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_distance
+from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_distance
+from hecal.vision.detect import TargetDetector
 
 QUIET = {"robot": {"accuracy_m": 0.0, "accuracy_rad": 0.0, "repeatability_m": 0.0, "repeatability_rad": 0.0,
                    "encoder_noise_m": 0.0, "encoder_noise_rad": 0.0}}
@@ -60,14 +61,14 @@ def random_stations(cell, n: int, rng) -> list[np.ndarray]:
     while len(stations) < n:
         g = cell.gripper2base_for_view(view(rng.uniform(0, 2 * np.pi), rng.uniform(0, 0.6), rng.uniform(-1, 1),
                                             rng.uniform(0.35, 0.5)))
-        if sim.reach_problem(cell.world.robot, g) is None:
+        if cell_world.reach_problem(cell.world.robot, g) is None:
             stations.append(g)
     return stations
 
 
 # ------------------------------------------------------------------------------------------ world
 def test_default_world_loads():
-    world = sim.load_world()
+    world = cell_world.load_world()
     assert world.setup == "eye-in-hand"
     assert world.target.type == "charuco" and (world.target.columns, world.target.rows) == (8, 6)
     assert world.target.square_size_m == pytest.approx(0.03)
@@ -96,8 +97,8 @@ def test_home_is_reachable_and_sees_the_target(setup, kind):
 
 
 def test_a_partial_world_keeps_the_default_for_the_rest(tmp_path):
-    world = sim.load_world(write_world(tmp_path, {"robot": {"repeatability_m": 1e-4}, "setup": "eye-to-hand"}))
-    default = sim.load_world()
+    world = cell_world.load_world(write_world(tmp_path, {"robot": {"repeatability_m": 1e-4}, "setup": "eye-to-hand"}))
+    default = cell_world.load_world()
     assert world.robot.repeatability_m == 1e-4 and world.setup == "eye-to-hand"
     assert world.robot.accuracy_m == default.robot.accuracy_m
     assert np.array_equal(world.cam2base, default.cam2base)
@@ -105,7 +106,7 @@ def test_a_partial_world_keeps_the_default_for_the_rest(tmp_path):
 
 def test_poses_as_4x4_matrices(tmp_path):
     pose = make_transform(matrix_from_rotvec([0.1, 0.2, 0.3]), [0.01, 0.02, 0.03])
-    world = sim.load_world(write_world(tmp_path, {"eye_in_hand": {"cam2gripper": pose.tolist()}}))
+    world = cell_world.load_world(write_world(tmp_path, {"eye_in_hand": {"cam2gripper": pose.tolist()}}))
     assert np.allclose(world.cam2gripper, pose)
 
 
@@ -146,7 +147,7 @@ def test_bad_worlds_are_one_line_errors_naming_file_and_key(tmp_path, overrides,
         del data["schema_version"]
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     with pytest.raises(BadInputFileError) as info:
-        sim.load_world(path)
+        cell_world.load_world(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and "\n" not in message
     assert says in message
@@ -156,13 +157,13 @@ def test_bad_worlds_are_one_line_errors_naming_file_and_key(tmp_path, overrides,
 
 def test_unreadable_world_files(tmp_path):
     with pytest.raises(BadInputFileError, match="world file not found"):
-        sim.load_world(tmp_path / "missing.yaml")
+        cell_world.load_world(tmp_path / "missing.yaml")
     (tmp_path / "bad.yaml").write_text("schema_version: 1\ncamera: [1, 2\n", encoding="utf-8")
     with pytest.raises(BadInputFileError, match=r"bad.yaml: line \d+ is not valid YAML"):
-        sim.load_world(tmp_path / "bad.yaml")
+        cell_world.load_world(tmp_path / "bad.yaml")
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n", encoding="utf-8")
     with pytest.raises(BadInputFileError, match="must be a mapping of sections"):
-        sim.load_world(tmp_path / "list.yaml")
+        cell_world.load_world(tmp_path / "list.yaml")
 
 
 # ------------------------------------------------------------------------------------------ motion
@@ -371,8 +372,8 @@ def test_unreachable_stations_are_reported_before_any_motion():
         f"station 7: the flange would be at z = 0.040 m, below the floor at z = {robot.floor_z_m:.3f} m",
         "station 8: the tool z axis would point 73 deg above the horizontal, more than the wrist allows (60 deg)",
     ]
-    low_ceiling = sim.RobotModel(**{**vars(robot), "workspace_max_m": (0.85, 0.85, 0.3)})
-    assert sim.reach_problem(low_ceiling, cell.home).endswith(
+    low_ceiling = cell_world.RobotModel(**{**vars(robot), "workspace_max_m": (0.85, 0.85, 0.3)})
+    assert cell_world.reach_problem(low_ceiling, cell.home).endswith(
         "outside the workspace box [-0.85, -0.85, -0.1] .. [0.85, 0.85, 0.3] m")
     # move_to refuses before moving; the injected station is the arm's third move.
     with pytest.raises(DriverOperationError, match="station not reachable: the flange would be 0.954 m"):

@@ -1,4 +1,4 @@
-"""hecal.printing and ``hecal target``: exact-scale SVG and PDF, the page layout, previews, the CLI.
+"""hecal.outputs.printing and ``hecal target``: exact-scale SVG and PDF, the page layout, previews, the CLI.
 
 The SVG is read back with xml.etree and every shape is checked at its millimetre position; the
 shapes are rasterised and compared with OpenCV's own ``generateImage`` pixel for pixel; the PDF and
@@ -22,22 +22,20 @@ from typer.testing import CliRunner
 from hecal.cli import app
 from hecal.cli.target import NEW_DEFAULTS, new_spec, run_target_new, run_target_show
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.printing import (
+from hecal.outputs.printing import (
     INFO_HEIGHT_MM,
     PAGE_MARGIN_MM,
     PAGE_SIZES_MM,
-    feature_positions_mm,
-    marker_cells,
     page_layout,
     parse_page,
     preview_png,
     print_target,
     svg_text,
-    target_shapes,
     write_pdf,
     write_svg,
 )
-from hecal.targets import TARGET_TYPES, TargetSpec
+from hecal.vision.drawing import feature_positions_mm, marker_cells, target_shapes, texture_image
+from hecal.vision.targets import TARGET_TYPES, TargetSpec
 
 SVG = "{http://www.w3.org/2000/svg}"
 PLAIN_ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
@@ -367,7 +365,7 @@ def test_print_target_by_suffix(tmp_path):
 def test_preview_png_is_the_texture(tmp_path):
     path = preview_png(CHARUCO, tmp_path / "p.png", pixels_per_mm=2)
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    assert np.array_equal(image, CHARUCO.texture(2000)[0])
+    assert np.array_equal(image, texture_image(CHARUCO, 2000)[0])
     with pytest.raises(BadInputFileError, match="cannot write the preview"):
         preview_png(CHARUCO, tmp_path / "missing" / "p.png")
     with pytest.raises(BadInputError, match="positive"):

@@ -1,4 +1,4 @@
-"""hecal.targets: specs from YAML, object-point geometry, the texture, and plain OpenCV round trips.
+"""hecal.vision.targets: specs from YAML, object-point geometry, the texture, and plain OpenCV round trips.
 
 The round trips render :meth:`TargetSpec.texture` fronto-parallel, detect it with OpenCV alone and
 check that every detected feature lies where ``object_points`` says (mapped to texture pixels by
@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.targets import TARGET_TYPES, TargetSpec, load_target
+from hecal.vision.drawing import texture_image
+from hecal.vision.targets import TARGET_TYPES, TargetSpec, load_target
 
 #: One small spec of each type; every length a whole number of pixels at PPM.
 SPECS = {
@@ -144,8 +145,8 @@ def test_origin_center_puts_the_bounding_box_centre_at_zero(kind):
     assert np.allclose((lo + hi) / 2, 0, atol=1e-7)
     shift = corner.object_points - centre.object_points
     assert np.allclose(shift, shift[0], atol=1e-9) and shift[0, 2] == 0  # a pure translation in the plane
-    _, corner_a = corner.texture(PPM)
-    _, corner_b = centre.texture(PPM)
+    _, corner_a = texture_image(corner, PPM)
+    _, corner_b = texture_image(centre, PPM)
     assert np.allclose(corner_a - corner_b, shift[0, :2])  # the texture moves with the frame
 
 
@@ -171,7 +172,7 @@ def test_min_features():
 @pytest.mark.parametrize("origin", ["corner", "center"])
 def test_texture_size_and_white_margin(kind, origin):
     spec = spec_of(kind, origin=origin)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     w, h = (spec.pattern_size_m + 2 * spec.margin_m) * PPM
     assert image.dtype == np.uint8 and image.shape == (round(h), round(w))
     border = round(spec.margin_m * PPM)
@@ -184,7 +185,7 @@ def test_texture_size_and_white_margin(kind, origin):
 @pytest.mark.parametrize("origin", ["corner", "center"])
 def test_chessboard_texture_squares(origin):
     spec = spec_of("chessboard", origin=origin)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     s = spec.square_size_m
     for j in range(spec.rows):
         for i in range(spec.columns):
@@ -196,7 +197,7 @@ def test_chessboard_texture_squares(origin):
 @pytest.mark.parametrize("legacy,rows", [(False, 7), (False, 6), (True, 6), (True, 7)])
 def test_charuco_texture_squares(legacy, rows):
     spec = spec_of("charuco", rows=rows, legacy_pattern=legacy)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     s = spec.square_size_m
     shifted = legacy and rows % 2 == 0  # OpenCV's pre-4.6 layout, only for an even number of rows
     for j in range(spec.rows):
@@ -215,7 +216,7 @@ def test_charuco_texture_squares(legacy, rows):
 @pytest.mark.parametrize("kind", ["circles", "asymmetric-circles"])
 def test_circle_texture(kind):
     spec = spec_of(kind)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     r = spec.circle_diameter_m / 2
     for p in spec.object_points:
         assert sample(image, spec, p, corner) == 0
@@ -226,7 +227,7 @@ def test_circle_texture(kind):
 @pytest.mark.parametrize("kind", ["aruco-grid", "apriltag-grid"])
 def test_marker_grid_texture(kind):
     spec = spec_of(kind)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     cell = spec.marker_size_m / (spec.aruco_dictionary.markerSize + 2)
     g = spec.marker_separation_m
     for c0 in spec.object_points[0::4]:
@@ -279,7 +280,7 @@ ROUND_TRIPS = [
                                                            for k, c in ROUND_TRIPS])
 def test_opencv_finds_every_feature_where_the_spec_puts_it(kind, changes):
     spec = spec_of(kind, **changes)
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     ids, pixels = detect(spec, image)
     assert sorted(ids.tolist()) == list(range(spec.feature_count))  # every feature, each once
     expected = to_pixels(spec, spec.object_points[ids], corner)
@@ -288,7 +289,7 @@ def test_opencv_finds_every_feature_where_the_spec_puts_it(kind, changes):
 
 def test_classic_chessboard_detector_follows_the_spec_order_on_the_upright_texture():
     spec = spec_of("chessboard")
-    image, corner = spec.texture(PPM)
+    image, corner = texture_image(spec, PPM)
     found, corners = cv2.findChessboardCorners(image, (spec.columns - 1, spec.rows - 1))
     assert found
     corners = cv2.cornerSubPix(image, corners, (5, 5), (-1, -1),
@@ -299,7 +300,7 @@ def test_classic_chessboard_detector_follows_the_spec_order_on_the_upright_textu
 def test_a_charuco_board_seen_with_the_wrong_layout_is_not_found_whole():
     # legacy_pattern matters: a pre-4.6 board (even rows) read as a current one gives no corners
     printed = spec_of("charuco", rows=6, legacy_pattern=True)
-    image, _ = printed.texture(PPM)
+    image, _ = texture_image(printed, PPM)
     corners, ids, _, _ = cv2.aruco.CharucoDetector(spec_of("charuco", rows=6).board).detectBoard(image)
     assert ids is None or len(ids) < printed.feature_count
 

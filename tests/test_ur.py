@@ -6,11 +6,11 @@ import time
 import numpy as np
 import pytest
 
-from hecal.devices import open_arm
+from hecal.acquisition.devices import open_arm
 from hecal.drivers.ur import probe_controller
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError
 from hecal.fakes.ur_controller import FakeURController, parse_faults
-from hecal.se3 import transform_distance, transform_from_pose_vector
+from hecal.geometry.se3 import transform_distance, transform_from_pose_vector
 
 # Stations in reach of a UR5e: the flange over the table, tool z pointing down and tilted.
 STATIONS = [transform_from_pose_vector(p) for p in (

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hecal.acquisition.session import Session
 from hecal.fakes.cell import get_cell
 from hecal.fakes.ur_controller import FakeURController
-from hecal.se3 import transform_distance
-from hecal.session import Session
+from hecal.geometry.se3 import transform_distance
 
 HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
 ARM_OPTIONS = "?speed=0.25&accel=0.5&settle_delay=0.05"

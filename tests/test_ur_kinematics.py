@@ -1,15 +1,15 @@
-"""UR kinematics (hecal.ur_kinematics) and plans a UR can take: the shoulder cylinder, every default plan."""
+"""UR kinematics (hecal.cell.ur_kinematics) and plans a UR can take: the shoulder cylinder, every default plan."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hecal.fakes.cell import load_world, reach_problem
-from hecal.planning import default_plan, load_plan
+from hecal.cell.ur_kinematics import ARM_MODELS
+from hecal.cell.ur_kinematics import reach_problem as ur_reach_problem
+from hecal.cell.world import load_world, reach_problem
+from hecal.planning.plans import default_plan, load_plan
 from hecal.plans import plan_path
-from hecal.ur_kinematics import ARM_MODELS
-from hecal.ur_kinematics import reach_problem as ur_reach_problem
 
 WORLD = load_world()
 

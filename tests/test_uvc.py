@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from hecal.devices import open_camera
+from hecal.acquisition.devices import open_camera
 from hecal.drivers.uvc import UVCCamera
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
-from hecal.intrinsics import CameraIntrinsics, save_intrinsics
+from hecal.vision.intrinsics import CameraIntrinsics, save_intrinsics
 
 FPS = 30.0
 SIZE = (320, 240)  # (width, height), px

@@ -1,4 +1,5 @@
-"""Verification (hecal.verify, hecal.uncertainty, hecal verify): hold-out, table against N, k-fold and
+"""Verification (hecal.calibration.verify, hecal.calibration.uncertainty, hecal verify): hold-out, table against N,
+k-fold and
 leave-one-out, outlier stations, predicted against measured error, uncertainty; on dry-runs with known
 noise, on Tsai & Lenz's simulation with exactly known noise, and on the shared real data sets."""
 
@@ -12,22 +13,10 @@ import yaml
 from _data import DATA
 from typer.testing import CliRunner
 
-from hecal.calibrate import calibrate
-from hecal.cli import app
-from hecal.cli.verify import run_verify
-from hecal.errors import BadInputError
-from hecal.fakes import cell as sim
-from hecal.fakes.synthetic import tsai_lenz_ring
-from hecal.handeye import HANDEYE_BOOTSTRAP, run_handeye
-from hecal.images import measure_frames
-from hecal.intrinsics import load_intrinsics
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.pose import QualityThresholds
-from hecal.posefiles import PosePairs, load_pose_pairs, write_pose_csv
-from hecal.se3 import make_transform, matrix_from_quaternion
-from hecal.targets import load_target
-from hecal.uncertainty import result_uncertainty
-from hecal.verify import (
+from hecal.calibration.pipeline import calibrate
+from hecal.calibration.posefiles import PosePairs, load_pose_pairs, write_pose_csv
+from hecal.calibration.uncertainty import result_uncertainty
+from hecal.calibration.verify import (
     kfold_splits,
     sizes_against_n,
     spread_subsets,
@@ -36,6 +25,19 @@ from hecal.verify import (
     verify_holdout,
     verify_pose_pairs,
 )
+from hecal.cell import world as cell_world
+from hecal.cli import app
+from hecal.cli.verify import run_verify
+from hecal.errors import BadInputError
+from hecal.fakes import cell as sim
+from hecal.fakes.synthetic import tsai_lenz_ring
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import make_transform, matrix_from_quaternion
+from hecal.jobs.handeye import HANDEYE_BOOTSTRAP, run_handeye
+from hecal.jobs.images import measure_frames
+from hecal.vision.intrinsics import load_intrinsics
+from hecal.vision.pose import QualityThresholds
+from hecal.vision.targets import load_target
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
@@ -63,8 +65,8 @@ def dry_run(tmp_path_factory):
 def test_dry_run_verification_agrees_with_the_simulated_noise(dry_run):
     result = dry_run.result
     v = result["verification"]
-    robot = sim.load_world().robot
-    # The simulated arm's absolute accuracy (fakes/world.yaml) is 0.5 mrad and 0.5 mm RMS magnitude per pose;
+    robot = cell_world.load_world().robot
+    # The simulated arm's absolute accuracy (hecal/cell/world.yaml) is 0.5 mrad and 0.5 mm RMS magnitude per pose;
     # repeatability and the camera's pixel noise (about 0.1 px on the 1280x800 frames) are 10x smaller. A
     # camera pose predicted from a held-out robot pose therefore misses by about that accuracy: measured on
     # seeds 1-3, leave-one-out RMS 0.50-0.55 mrad and 0.56-0.70 mm (the robot's rotation error also acts

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from hecal.solvers import METHODS
+from hecal.calibration.solvers import METHODS
 
 app = typer.Typer(
     name="hecal",

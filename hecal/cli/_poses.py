@@ -2,13 +2,13 @@
 
 import numpy as np
 
-from hecal.calibrate import MAX_PLAUSIBLE_TRANSLATION_M
+from hecal.calibration.pipeline import MAX_PLAUSIBLE_TRANSLATION_M
+from hecal.calibration.posefiles import PosePairs, load_pose_pairs
 from hecal.errors import BadInputFileError
-from hecal.posefiles import PosePairs, load_pose_pairs
 
 
 def load_poses(poses, format: str = "auto", units: str = "m") -> PosePairs:
-    """:class:`PosePairs` from a path (see :func:`hecal.posefiles.load_pose_pairs`), or as given.
+    """:class:`PosePairs` from a path (see :func:`hecal.calibration.posefiles.load_pose_pairs`), or as given.
 
     A hecal CSV names the unit in its header, so ``--units mm`` cannot fix one whose ``_m``
     columns hold millimetres: say so here, before the solver's generic advice.

@@ -1,7 +1,7 @@
 """``hecal analyze``: can these stations determine the hand-eye transform? (Chen 1991, Sec. 5)
 
 :func:`run_analyze` is the plain function behind the command; it returns the
-:class:`~hecal.analysis.MotionAnalysis`. The command exits 0 when the verdict is ``unique`` and
+:class:`~hecal.calibration.analysis.MotionAnalysis`. The command exits 0 when the verdict is ``unique`` and
 3 (:class:`~hecal.errors.DegenerateMotionError`'s code) otherwise, after printing the analysis.
 """
 
@@ -10,8 +10,9 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from hecal.analysis import MotionAnalysis, analyze
-from hecal.calibrate import check_stations
+from hecal.calibration.analysis import MotionAnalysis, analyze
+from hecal.calibration.pipeline import check_stations
+from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -26,8 +27,7 @@ from hecal.cli._app import (
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
 from hecal.cli._poses import load_poses
 from hecal.errors import DegenerateMotionError
-from hecal.motions import EYE_IN_HAND
-from hecal.posefiles import PosePairs
+from hecal.geometry.motions import EYE_IN_HAND
 
 
 def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND,
@@ -35,7 +35,7 @@ def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_
     """Load pose pairs and run the motion analysis only (what ``hecal analyze`` prints).
 
     Args:
-        poses: a pose file or directory (see :mod:`hecal.posefiles`), or :class:`PosePairs`.
+        poses: a pose file or directory (see :mod:`hecal.calibration.posefiles`), or :class:`PosePairs`.
         format, units: how to read the file (``load_pose_pairs``).
         setup: ``"eye-in-hand"`` or ``"eye-to-hand"``.
         sigma: optional noise model (:class:`hecal.NoiseModel`).

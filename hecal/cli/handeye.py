@@ -12,8 +12,8 @@ from rich.table import Table
 
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
-from hecal.handeye import load_cell_file, run_handeye
-from hecal.se3 import pose_vector_from_transform
+from hecal.geometry.se3 import pose_vector_from_transform
+from hecal.jobs.handeye import load_cell_file, run_handeye
 
 
 def render_run(console, result: dict, session_dir) -> None:

@@ -1,7 +1,7 @@
 """``hecal plan``: plan stations, check a plan, show it, export it for the robot.
 
 * ``hecal plan [--stations N] [--distance M] [--setup ...] [--device arm|pan-tilt] [--cell WORLD] -o PLAN.yaml``
-  plans stations for a cell (default: the simulated dry-run world, ``hecal.fakes.cell.load_world()``)
+  plans stations for a cell (default: the simulated dry-run world, ``hecal.cell.world.load_world()``)
   and prints the predicted accuracy;
 * ``hecal plan check PLAN.yaml``: schema, reach, visibility, motion analysis, one line per problem;
 * ``hecal plan show PLAN.yaml``: a table of the stations and a PNG of them around the target;
@@ -24,18 +24,10 @@ from rich.table import Table
 from hecal.cli._app import Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.motions import EYE_IN_HAND
-from hecal.planning import (
-    PAN_TILT,
-    Plan,
-    check_plan,
-    export_plan,
-    load_plan,
-    make_plan,
-    plan_figure,
-    save_plan,
-)
-from hecal.se3 import pose_vector_from_transform
+from hecal.geometry.motions import EYE_IN_HAND
+from hecal.geometry.se3 import pose_vector_from_transform
+from hecal.planning.plans import Plan, check_plan, export_plan, load_plan, make_plan, plan_figure, save_plan
+from hecal.planning.views import PAN_TILT
 
 
 class Device(str, Enum):
@@ -58,7 +50,7 @@ app.add_typer(plan_app, name="plan")
 
 
 def _world(cell):
-    from hecal.fakes.cell import load_world
+    from hecal.cell.world import load_world
 
     return load_world(None if cell is None else cell)
 
@@ -79,9 +71,9 @@ def run_plan(
     seed: int = 0,
 ) -> Plan:
     """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
-    write them to ``output`` and return the plan (see :mod:`hecal.planner`)."""
-    from hecal.fakes.cell import PTU_MOUNT
-    from hecal.planner import Constraints, PanTiltGeometry, PlanRequest
+    write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`)."""
+    from hecal.cell.pantilt import PTU_MOUNT
+    from hecal.planning.optimiser import Constraints, PanTiltGeometry, PlanRequest
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
@@ -125,7 +117,7 @@ def run_plan(
 
 
 def run_check(path, cell=None):
-    """:func:`hecal.planning.check_plan` against the cell ``cell`` (default: the dry-run world)."""
+    """:func:`hecal.planning.plans.check_plan` against the cell ``cell`` (default: the dry-run world)."""
     return check_plan(path, _world(cell))
 
 
@@ -271,7 +263,7 @@ def show_command(
         columns += ["joints (deg)"]
     for column in columns:
         table.add_column(column, justify="right")
-    from hecal.planner import view_geometry
+    from hecal.planning.views import view_geometry
 
     distance, angle = view_geometry(loaded.cam2target) if views else (None, None)
     for k, (name, v) in enumerate(zip(loaded.station_names, pose_vector_from_transform(loaded.gripper2base))):

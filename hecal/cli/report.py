@@ -1,6 +1,6 @@
 """``hecal report SESSION_DIR -o report.html`` and ``hecal forms SESSION_DIR``.
 
-Thin wrappers over :func:`hecal.report.build_report` and :func:`hecal.forms.forms_from_result`.
+Thin wrappers over :func:`hecal.outputs.report.build_report` and :func:`hecal.outputs.forms.forms_from_result`.
 """
 
 from __future__ import annotations
@@ -13,8 +13,14 @@ import typer
 
 from hecal.cli._app import app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
-from hecal.forms import DEFAULT_BASE_FRAME, DEFAULT_CAMERA_FRAME, DEFAULT_FLANGE_FRAME, FrameNames, forms_from_result
-from hecal.report import build_report, load_result
+from hecal.outputs.forms import (
+    DEFAULT_BASE_FRAME,
+    DEFAULT_CAMERA_FRAME,
+    DEFAULT_FLANGE_FRAME,
+    FrameNames,
+    forms_from_result,
+)
+from hecal.outputs.report import build_report, load_result
 
 SessionArgument = Annotated[
     Path, typer.Argument(help="A solved session folder (with result.json).", show_default=False)
@@ -35,7 +41,7 @@ class Form(str, Enum):
 
 def run_report(session_dir, out=None, base_frame: str = DEFAULT_BASE_FRAME, flange_frame: str = DEFAULT_FLANGE_FRAME,
                camera_frame: str = DEFAULT_CAMERA_FRAME):
-    """:func:`hecal.report.build_report` with the frame names as plain arguments; returns the Report."""
+    """:func:`hecal.outputs.report.build_report` with the frame names as plain arguments; returns the Report."""
     return build_report(session_dir, out, FrameNames(base_frame, flange_frame, camera_frame))
 
 

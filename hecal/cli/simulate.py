@@ -2,7 +2,7 @@
 
 :func:`run_simulate` is the plain function behind it. The stations look at the target from random
 views (tilts up to 35 deg, 0.3-0.6 m away) or from Tsai & Lenz's ring; noise is Tsai & Lenz's
-(``hecal.noise.TSAI_LENZ_NOISE``) times ``noise_scale``. The true transform is printed and written
+(``hecal.geometry.noise.TSAI_LENZ_NOISE``) times ``noise_scale``. The true transform is printed and written
 as ``#`` comment lines at the top of the CSV, which the reader skips.
 """
 
@@ -13,14 +13,14 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from hecal.calibration.posefiles import write_pose_csv
 from hecal.cli._app import Setup, SetupOption, app
 from hecal.cli._output import handle_errors, stdout_console
 from hecal.errors import BadInputError
 from hecal.fakes.synthetic import SyntheticStations, random_stations, tsai_lenz_ring
-from hecal.motions import EYE_IN_HAND, FRAMES
-from hecal.noise import TSAI_LENZ_NOISE
-from hecal.posefiles import write_pose_csv
-from hecal.se3 import pose_vector_from_transform
+from hecal.geometry.motions import EYE_IN_HAND, FRAMES
+from hecal.geometry.noise import TSAI_LENZ_NOISE
+from hecal.geometry.se3 import pose_vector_from_transform
 
 
 class Layout(str, Enum):

@@ -1,7 +1,7 @@
 """``hecal solve``: the hand-eye transform from a pose-pair file.
 
 :func:`run_solve` is the plain function behind the command; it returns the
-:class:`~hecal.calibrate.CalibrationResult`. Python users call it (or :func:`hecal.calibrate`)
+:class:`~hecal.calibration.pipeline.CalibrationResult`. Python users call it (or :func:`hecal.calibrate`)
 directly::
 
     from hecal.cli.solve import run_solve
@@ -18,7 +18,9 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from hecal.calibrate import CalibrationResult, calibrate
+from hecal.acquisition.session import is_session
+from hecal.calibration.pipeline import CalibrationResult, calibrate
+from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -40,13 +42,11 @@ from hecal.cli._output import (
 from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, HecalError
-from hecal.handeye import solve_session
-from hecal.images import solve_images
-from hecal.motions import EYE_IN_HAND, EYE_TO_HAND
-from hecal.noise import NoiseModel
-from hecal.posefiles import PosePairs
-from hecal.se3 import rotvec_from_matrix
-from hecal.session import is_session
+from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND
+from hecal.geometry.noise import NoiseModel
+from hecal.geometry.se3 import rotvec_from_matrix
+from hecal.jobs.handeye import solve_session
+from hecal.jobs.images import solve_images
 
 #: What the solved transform is, per frames name.
 DESCRIPTIONS = {
@@ -64,7 +64,7 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
     """Load pose pairs and solve AX = XB (what ``hecal solve`` prints).
 
     Args:
-        poses: a pose file or directory (see :mod:`hecal.posefiles`), or :class:`PosePairs`.
+        poses: a pose file or directory (see :mod:`hecal.calibration.posefiles`), or :class:`PosePairs`.
         format, units: how to read the file (``load_pose_pairs``).
         setup: ``"eye-in-hand"`` (solves ``cam2gripper``) or ``"eye-to-hand"`` (``cam2base``).
         method: one of :data:`hecal.METHODS`.

@@ -18,8 +18,8 @@ import yaml
 from hecal.cli._app import JsonOption, app
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.printing import PrintedTarget, page_layout, preview_png, print_target
-from hecal.targets import TARGET_TYPES, TargetSpec, load_target
+from hecal.outputs.printing import PrintedTarget, page_layout, preview_png, print_target
+from hecal.vision.targets import TARGET_TYPES, TargetSpec, load_target
 
 target_app = typer.Typer(
     name="target",

@@ -1,7 +1,7 @@
 """``hecal verify``: prove a calibration by predicting camera poses at stations it did not see.
 
 :func:`run_verify` is the plain function behind the command; it returns the
-:class:`~hecal.verify.Verification`. It takes a session folder (``hecal handeye`` wrote it: setup,
+:class:`~hecal.calibration.verify.Verification`. It takes a session folder (``hecal handeye`` wrote it: setup,
 detections and intrinsics come from the folder, and the held-out reprojection errors are added) or a
 pose-pair file::
 
@@ -19,6 +19,9 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from hecal.acquisition.session import is_session
+from hecal.calibration.uncertainty import BOOTSTRAP_RESAMPLES
+from hecal.calibration.verify import DEFAULT_FOLDS, Verification, verify_pose_pairs
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -34,10 +37,8 @@ from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_c
 from hecal.cli._poses import load_poses
 from hecal.cli.solve import parse_sigma
 from hecal.errors import BadInputError
-from hecal.motions import EYE_IN_HAND
-from hecal.session import is_session
-from hecal.uncertainty import BOOTSTRAP_RESAMPLES
-from hecal.verify import DEFAULT_FOLDS, Verification, verify_pose_pairs, verify_session
+from hecal.geometry.motions import EYE_IN_HAND
+from hecal.jobs.verify_folder import verify_session
 
 
 def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND, method: str | None = None,
@@ -46,7 +47,7 @@ def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_
     """Verify a session folder or a pose-pair file (what ``hecal verify`` prints).
 
     Args:
-        source: a session folder, a pose file or directory (:mod:`hecal.posefiles`), or :class:`PosePairs`.
+        source: a session folder, a pose file or directory (:mod:`hecal.calibration.posefiles`), or :class:`PosePairs`.
         format, units, setup: how to read a pose file (a session folder knows its own setup).
         method: the solver (default: the session's, else ``ml``); sigma: optional noise model.
         folds: k of the k-fold cross-validation (None: none); leave_one_out: run it too.

@@ -1,0 +1,3 @@
+"""Calibration: the calibrate() front, motion analysis, solvers, uncertainty, verification, pixel refinement,
+pose-pair files.
+"""

@@ -1,0 +1,1 @@
+"""Jobs: the whole hand-eye job and the solve from recorded images."""

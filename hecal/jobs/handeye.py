@@ -1,0 +1,254 @@
+"""The main job: plan -> acquire -> detect -> analyse -> solve -> verify -> report.
+
+:func:`run_handeye` drives a cell (or the simulated one, ``dry_run=True``) through a plan into a
+session folder and solves it; :func:`solve_session` solves any session folder, so the folder alone
+reproduces the result (``hecal solve DIR``). ``result.json`` has the keys of ``hecal solve --json``
+plus ``verification`` (:meth:`hecal.calibration.verify.Verification.result_entries`), ``uncertainty``,
+``schema_version`` and, in dry-runs, ``truth`` and ``error``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+import hecal
+from hecal.acquisition.acquire import StationOutcome, acquire
+from hecal.acquisition.devices import open_arm, open_camera
+from hecal.acquisition.session import Session
+from hecal.calibration.analysis import analyze
+from hecal.calibration.pipeline import calibrate
+from hecal.calibration.pixels import refine_result_on_pixels
+from hecal.calibration.verify import verify
+from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError
+from hecal.geometry.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
+from hecal.geometry.se3 import (
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    pose_vector_from_transform,
+    transform_distance,
+)
+from hecal.outputs.forms import add_forms
+from hecal.planning.plans import Plan, default_plan, load_plan
+from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
+from hecal.vision.pose import QualityThresholds
+from hecal.vision.targets import load_target
+
+RESULT_SCHEMA_VERSION = 1
+#: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
+HANDEYE_BOOTSTRAP = 100
+#: Keys a cell file may hold (paths in it are relative to the file).
+CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method")
+
+
+def load_cell_file(path) -> dict:
+    """A cell file: YAML with any of :data:`CELL_KEYS`, so the command line stays short.
+
+    ``plan``, ``target``, ``intrinsics`` and ``out`` are paths relative to the cell file.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except FileNotFoundError:
+        raise BadInputFileError(f"{path}: cell file not found") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise BadInputFileError(f"{path}: not a readable YAML cell file ({exc})") from None
+    if not isinstance(data, dict):
+        raise BadInputFileError(f"{path}: a cell file is a mapping of {', '.join(CELL_KEYS)}")
+    unknown = sorted(set(data) - set(CELL_KEYS))
+    if unknown:
+        raise BadInputFileError(
+            f"{path}: unknown key(s) {', '.join(unknown)}; a cell file may hold {', '.join(CELL_KEYS)}"
+        )
+    for key in ("plan", "target", "intrinsics", "out"):
+        if isinstance(data.get(key), str):
+            data[key] = str((path.parent / data[key]).resolve())
+    return data
+
+
+@dataclass
+class HandeyeRun:
+    """What :func:`run_handeye` / :func:`solve_session` produce."""
+
+    result: dict
+    session_dir: Path
+    outcomes: list
+    warnings: list = field(default_factory=list)
+
+
+def _intrinsics_dict(intrinsics: CameraIntrinsics) -> dict:
+    return {
+        "camera_matrix": np.asarray(intrinsics.camera_matrix).tolist(),
+        "dist_coeffs": np.asarray(intrinsics.dist_coeffs).tolist(),
+        "image_size": list(intrinsics.image_size),
+    }
+
+
+def _plan_guess(nominal: np.ndarray, dry_run: bool) -> np.ndarray:
+    """The hand-eye guess a plan is made with: in a dry-run, the truth off by 2 deg and 10 mm."""
+    if not dry_run:
+        return nominal
+    return nominal @ make_transform(matrix_from_rotvec(np.radians([1.2, -1.0, 1.2])), [0.006, -0.005, 0.006])
+
+
+def run_handeye(
+    out_dir,
+    *,
+    robot: str | None = None,
+    camera: str | None = None,
+    setup: str = EYE_IN_HAND,
+    stations: int = 12,
+    dry_run: bool = False,
+    resume: bool = False,
+    method: str = "ml",
+    seed: int = 0,
+    confirm: Callable[[Plan], bool] | None = None,
+    on_station: Callable[[StationOutcome], None] | None = None,
+    thresholds: QualityThresholds = QualityThresholds(),
+    plan=None,
+    target=None,
+    intrinsics=None,
+) -> HandeyeRun:
+    """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
+
+    Args:
+        robot, camera: driver URIs; ``dry_run`` uses the simulated cell (``sim://``) for both.
+        plan: a plan file or :class:`Plan` (its setup wins); default: :func:`default_plan` from the
+            simulated cell's nominal transforms (a real cell needs a plan).
+        target: a target spec (file, dict or :class:`TargetSpec`); default: the simulated cell's.
+        intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
+        confirm: asked with the validated plan before the first motion on a real cell; the run
+            stops without moving unless it returns True (the CLI prompts, or ``--yes``).
+        resume: carry on an existing session in ``out_dir`` without redoing finished stations.
+    """
+    check_setup(setup)
+    out_dir = Path(out_dir)
+    if dry_run:
+        uri = f"sim://?setup={setup}&seed={seed}"
+        robot, camera = robot or uri, camera or uri
+    if robot is None or camera is None:
+        raise BadInputError("give --robot URI and --camera URI (e.g. ur://192.168.1.10, oak://), or --dry-run")
+    if plan is not None and not isinstance(plan, Plan):
+        plan = load_plan(plan)
+    if plan is not None:
+        setup = plan.setup
+    with open_arm(robot) as arm, open_camera(camera) as cam:
+        if intrinsics is None:
+            intrinsics = cam.intrinsics()
+        elif not isinstance(intrinsics, CameraIntrinsics):
+            intrinsics = load_intrinsics(intrinsics)
+        cell = getattr(arm, "cell", None) or getattr(cam, "cell", None)  # a simulated arm or camera knows its target
+        if target is not None:
+            target = load_target(target)
+        elif cell is not None:
+            target = cell.target
+        else:
+            raise BadInputError("give --target SPEC.yaml: the target the camera will see")
+        if plan is None:
+            hand_eye, fixed = _nominal_cell(arm, setup)
+            plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
+                                robot=cell.world.robot)
+        _refuse_bad_plan(arm, plan)
+        metadata = {
+            "kind": "dry-run" if dry_run else "cell",
+            "robot": robot,
+            "camera": camera,
+            "setup": setup,
+            "method": method,
+            "target": target.to_dict(),
+            "intrinsics": _intrinsics_dict(intrinsics),
+            "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
+            "thresholds": thresholds.to_dict(),
+        }
+        if dry_run and cell is not None:
+            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": cell.truth(setup)[0].tolist()}
+        if not resume and not dry_run and (confirm is None or not confirm(plan)):
+            raise BadInputError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
+        with Session.create(out_dir, metadata, resume=resume) as session:
+            outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
+            run = solve_session(session)
+    return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
+def _nominal_cell(arm, setup: str):
+    """The hand-eye and far-side transforms the default plan is made from.
+
+    The simulated cell knows them; a real cell needs a plan file (``--plan``).
+    """
+    cell = getattr(arm, "cell", None)
+    if cell is None:
+        raise BadInputError("a real cell needs --plan PLAN.yaml (the stations to visit): hecal cannot plan "
+                            "without rough hand-eye and target poses")
+    return cell.truth(setup)
+
+
+def _refuse_bad_plan(arm, plan: Plan) -> None:
+    """Every station checked before the first motion; the plan's motions must determine X."""
+    problems = arm.check_plan(plan.gripper2base)
+    if problems:
+        raise BadInputError(f"{len(problems)} station(s) cannot be reached, nothing moved: " + "; ".join(problems[:5]))
+    # Chen's verdict depends on the robot motions only (the camera's are congruent to them), so
+    # any hand-eye transform serves: with X = Y = I the camera sees inv(M_i).
+    analysis = analyze(plan.gripper2base, invert(robot_side(plan.gripper2base, plan.setup)), plan.setup)
+    if not analysis.determined:
+        raise DegenerateMotionError(
+            f"the plan cannot determine the answer, nothing moved: {analysis.message}", analysis
+        )
+
+
+def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
+    """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``."""
+    if not isinstance(session_or_dir, Session):
+        with Session.open(session_or_dir) as session:
+            return solve_session(session, method)
+    session = session_or_dir
+    meta = session.metadata
+    setup = meta["setup"]
+    method = method or meta.get("method", "ml")
+    pairs = session.pose_pairs()
+    if len(pairs) < 3:
+        failed = [r for r in session.records if r.get("status") != "ok"]
+        reasons = "; ".join(f"station {r['index']}: {r.get('reason')}" for r in failed[:4])
+        raise BadInputError(f"{len(pairs)} usable station(s) in {session.directory}: at least 3 needed ({reasons})")
+    intr = meta["intrinsics"]
+    camera = CameraIntrinsics(
+        np.asarray(intr["camera_matrix"]), np.asarray(intr["dist_coeffs"]), tuple(intr["image_size"])
+    )
+    poses_result = calibrate(
+        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names
+    )
+    detections = session.detections()
+    used = poses_result.stations_used
+    result, refinement = refine_result_on_pixels(
+        poses_result, pairs.gripper2base[used], [detections[i] for i in used], camera, pairs.target2cam[used]
+    )
+    data = result.to_dict(pairs.station_names)
+    data["schema_version"] = RESULT_SCHEMA_VERSION
+    data["hecal_version"] = hecal.__version__
+    data["reprojection"] = {
+        "rms_px_before": float(np.sqrt(np.mean(refinement.rms_px_before**2))),
+        "rms_px_after": float(np.sqrt(np.mean(refinement.rms_px_after**2))),
+    }
+    data["stations_failed"] = {str(r["index"]): r.get("reason") for r in session.records if r.get("status") != "ok"}
+    try:
+        # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
+        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
+                        station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
+                        camera=camera, result=result)
+        data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out
+        data["warnings"] = list(data.get("warnings", [])) + [f"verification: {w}" for w in report.warnings]
+    except HecalError as exc:
+        data["verification"] = {"error": str(exc)}
+    if "truth" in meta:
+        truth = np.asarray(meta["truth"]["transform"], dtype=float)
+        rot, trans = transform_distance(result.transform, truth)
+        data["truth"] = meta["truth"]
+        data["error"] = {"rotation_mrad": float(rot * 1e3), "translation_mm": float(trans * 1e3)}
+    add_forms(data, session)  # result["forms"] and result.yaml (the same content as result.json)
+    session.write_result(data)
+    return HandeyeRun(data, Path(session.directory), [], list(session.warnings))

@@ -1,0 +1,1 @@
+"""Outputs: ready-to-paste forms, the report, printed targets."""

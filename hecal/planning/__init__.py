@@ -1,0 +1,1 @@
+"""Planning: plan files, checks and export (plans), station views, the station optimiser."""

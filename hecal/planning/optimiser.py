@@ -1,0 +1,1172 @@
+"""The station planner: stations that minimise the predicted error of the hand-eye transform.
+
+A plan starts from Tsai & Lenz's ring (1989, Sec. IV-A: the view above the target rotated about
+in-plane axes through the target origin, 360/N degrees apart), with the camera rolled about its
+optical axis by alternating angles (a free extra interstation rotation, Sec. III-B), and moves every
+station to minimise the Cramer-Rao bound of the noise model (:func:`hecal.calibration.solvers.ml.cramer_rao_bound`):
+
+    f = trace(C_X,rot) + w * trace(C_X,trans)        (rad^2 + w m^2; w = 1: 1 mm counts as 1 mrad)
+
+subject to, at every station (:class:`Constraints`): the whole target inside the image with a
+margin, the camera-to-target distance in a range, the view angle (between the target normal and the
+line of sight to the target origin) in a range, and the robot's reach, workspace box, floor
+clearance and wrist limit, or for a pan-tilt unit its joint limits. The optimiser is scipy's SLSQP.
+The Fisher information is a sum of one term per station, so every gradient needs only each
+station's own perturbations, evaluated in one vectorised batch (a 12-station plan takes well under
+a second).
+
+A station of an arm has six parameters: the in-plane tilt ``(wx, wy)`` (rad) about an axis through
+the aim point, the log of the distance, the roll about the optical axis (rad) and the aim point
+``(ax, ay)`` on the target plane (dm)::
+
+    cam2target = Trans(ax, ay, 0) @ Rot(wx, wy, 0) @ Trans(0, 0, -d) @ Rot_z(roll)
+
+A pan-tilt unit's station has two, its joint angles. Two joints cannot roll the camera about its
+optical axis or change its distance to the target, and each joint's zero offset is a constant
+factor on one side of the loop (:func:`pan_tilt_limitations`).
+
+Stations are then ordered for short travel (nearest neighbour from every start, then 2-opt, on
+the move time of the arm or unit), and the prediction is made before anything moves: the analytic
+bound, a quick Monte Carlo of the solve on noisy copies of the planned stations, and Chen's motion
+analysis (a plan whose motions cannot determine X is refused with the reason).
+
+Frames follow DESIGN.md: ``X`` is ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand),
+``Y`` is ``target2base`` or ``target2gripper``; the camera looks at the target from its -z side.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+from scipy.optimize import minimize
+
+from hecal.calibration.solvers.ml import noise_jacobians, parameter_jacobian
+from hecal.cell.ur_kinematics import ARM_MODELS
+from hecal.cell.ur_kinematics import reach_problem as arm_reach_problem
+from hecal.errors import BadInputError, DegenerateMotionError
+from hecal.geometry.motions import EYE_IN_HAND, FRAMES, all_pairs, check_setup, robot_side
+from hecal.geometry.noise import NoiseModel
+from hecal.geometry.se3 import (
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    pose_vector_from_transform,
+    rotation_angle,
+    transform_distance,
+)
+from hecal.planning.views import (
+    ARM,
+    DEVICES,
+    PAN_TILT,
+    flange_poses,
+    pattern_corners,
+    target_in_view,
+    view_geometry,
+    views_of,
+)
+
+#: Fewest stations a plan may have; Tsai & Lenz's error falls as 1/sqrt(N), 10 to 20 is typical.
+MIN_STATIONS = 3
+#: Buffers the optimiser keeps from each constraint, so that the exact checks pass afterwards.
+BUFFER_PX = 3.0
+BUFFER_M = 2e-3
+#: Rolls about the line of sight (rad) tried for a starting view the arm cannot take.
+START_ROLLS_RAD = tuple(math.radians(a) for a in (90, -90, 180, 45, -45, 135, -135))
+#: How far (m) planned wrist centres keep from a UR's shoulder cylinder (where it has no joint solution).
+SHOULDER_BUFFER_M = 0.03
+BUFFER_RAD = math.radians(0.3)
+#: Aim-point parameters are in decimetres (keeps the optimiser's variables of similar size).
+AIM_SCALE_M = 0.1
+#: Closest a target corner may come to the camera plane (m) before it counts as behind the camera.
+MIN_DEPTH_M = 0.05
+#: Default arm speed (m/s) and angular speed (rad/s) for travel estimates (hecal.cell.limits.Limits caps).
+TRAVEL_SPEED_M_S = 0.1
+TRAVEL_ANGULAR_SPEED_RAD_S = 0.5
+#: Default noise of the prediction: a UR-class arm's absolute accuracy (0.5 mm, 0.5 mrad) and a
+#: PnP pose of the target at the reference distance; camera noise grows with distance.
+DEFAULT_NOISE = NoiseModel(
+    robot_rotation_rad=5e-4, robot_translation_m=5e-4, camera_rotation_rad=5e-4, camera_translation_m=5e-5
+)
+DEFAULT_NOISE_REFERENCE_M = 0.4
+
+
+# ============================================================================================ inputs
+@dataclass(frozen=True)
+class Constraints:
+    """What every station must satisfy (SI units; None: not constrained).
+
+    Attributes:
+        margin_px: the four outer corners of the pattern this far inside the image (px).
+        min_distance_m, max_distance_m: camera centre to target origin (m).
+        min_separation_rad: smallest rotation between the camera orientations of any two stations
+            (rad): the bound alone would put stations on top of each other at a few extreme
+            views, which repeats the arm's systematic error instead of averaging it.
+        min_spacing_m: smallest distance between the camera centres of any two stations (m), for
+            the same reason (an arm's accuracy error is a smooth function of the pose).
+        min_view_angle_rad, max_view_angle_rad: angle between the target normal (towards the
+            camera) and the line from the target origin to the camera (rad). Head-on views are
+            avoided: a planar target seen head-on can flip (hecal.vision.pose's ambiguity check).
+        reach_min_m, reach_max_m: flange distance from the base origin (m).
+        workspace_min_m, workspace_max_m: ``(3,)`` box the flange stays in (base frame, m).
+        floor_z_m: the flange stays at or above this height (m), plus ``floor_clearance_m``.
+        max_flange_elevation_rad: how far the tool z axis may point above the horizontal (rad).
+        arm_kinematics: a UR model (:data:`hecal.cell.ur_kinematics.ARM_MODELS`): every station needs a joint
+            solution, and the wrist stays out of the cylinder around the base axis that has none.
+        pan_limits_rad, tilt_limits_rad: ``(lo, hi)`` joint limits of a pan-tilt unit (rad).
+    """
+
+    margin_px: float = 20.0
+    min_distance_m: float = 0.25
+    max_distance_m: float = 0.8
+    min_view_angle_rad: float = math.radians(10.0)
+    max_view_angle_rad: float = math.radians(45.0)
+    min_separation_rad: float = math.radians(10.0)
+    min_spacing_m: float = 0.05
+    reach_min_m: float | None = None
+    reach_max_m: float | None = None
+    workspace_min_m: tuple | None = None
+    workspace_max_m: tuple | None = None
+    floor_z_m: float | None = None
+    floor_clearance_m: float = 0.0
+    max_flange_elevation_rad: float | None = None
+    arm_kinematics: str | None = None
+    pan_limits_rad: tuple | None = None
+    tilt_limits_rad: tuple | None = None
+
+    def __post_init__(self):
+        if not (0 < self.min_distance_m < self.max_distance_m):
+            raise BadInputError(
+                f"distance range [{self.min_distance_m:g}, {self.max_distance_m:g}] m must be 0 < min < max"
+            )
+        if not (0 <= self.min_view_angle_rad < self.max_view_angle_rad < math.pi / 2):
+            raise BadInputError(
+                f"view angle range [{math.degrees(self.min_view_angle_rad):.1f}, "
+                f"{math.degrees(self.max_view_angle_rad):.1f}] deg must be 0 <= min < max < 90"
+            )
+        if self.margin_px < 0:
+            raise BadInputError(f"margin {self.margin_px:g} px must be >= 0")
+
+    @classmethod
+    def for_robot(cls, robot, **overrides) -> Constraints:
+        """Constraints with the reach model of ``robot`` (a ``hecal.cell.world.RobotModel`` or any
+        object with its attributes)."""
+        values = {
+            name: getattr(robot, name)
+            for name in (
+                "reach_min_m",
+                "reach_max_m",
+                "workspace_min_m",
+                "workspace_max_m",
+                "floor_z_m",
+                "max_flange_elevation_rad",
+            )
+        }
+        values["arm_kinematics"] = getattr(robot, "kinematics", None)
+        values["workspace_min_m"] = tuple(float(v) for v in values["workspace_min_m"])
+        values["workspace_max_m"] = tuple(float(v) for v in values["workspace_max_m"])
+        return cls(**{**values, **overrides})
+
+    @classmethod
+    def for_pan_tilt(cls, model, **overrides) -> Constraints:
+        """Constraints with the joint limits of a pan-tilt ``model`` (``PanTiltModel``)."""
+        return cls(
+            **{
+                "pan_limits_rad": tuple(model.pan_limits_rad),
+                "tilt_limits_rad": tuple(model.tilt_limits_rad),
+                **overrides,
+            }
+        )
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "constraints") -> Constraints:
+        if not isinstance(data, dict):
+            raise BadInputError(f"{source}: expected a mapping of constraint fields")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise BadInputError(
+                f"{source}: unknown constraint(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        values = {}
+        for key, value in data.items():
+            if key == "arm_kinematics":
+                if value is not None and value not in ARM_MODELS:
+                    raise BadInputError(f"{source}: arm_kinematics = {value!r} must be one of {', '.join(ARM_MODELS)}")
+                values[key] = value
+                continue
+            if isinstance(value, list):
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                    raise BadInputError(f"{source}: {key} must be a list of numbers")
+                value = tuple(float(v) for v in value)
+            elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise BadInputError(f"{source}: {key} = {value!r} must be a number")
+            values[key] = value
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class PanTiltGeometry:
+    """Forward kinematics of a pan-tilt unit, vectorised (``hecal.fakes.cell.PanTiltKinematics``'s model):
+    ``gripper2base = Rz(pan) @ Trans(tilt_axis_offset_m) @ Ry(tilt) @ Trans(flange_offset_m) @ mount``."""
+
+    tilt_axis_offset_m: tuple
+    flange_offset_m: tuple
+    mount: tuple  # 3x3 rows: the plate frame in the tilted frame
+    speed_rad_s: float = 0.4
+
+    @classmethod
+    def from_model(cls, model, mount) -> PanTiltGeometry:
+        return cls(
+            tuple(model.tilt_axis_offset_m),
+            tuple(model.flange_offset_m),
+            tuple(map(tuple, np.asarray(mount, float))),
+            float(model.speed_rad_s),
+        )
+
+    def gripper2base(self, pan, tilt) -> np.ndarray:
+        """``(..., 4, 4)`` plate poses in the base frame at joint angles ``pan``, ``tilt`` (rad)."""
+        pan, tilt = np.broadcast_arrays(np.asarray(pan, float), np.asarray(tilt, float))
+        cp, sp, ct, st = np.cos(pan), np.sin(pan), np.cos(tilt), np.sin(tilt)
+        zero, one = np.zeros_like(pan), np.ones_like(pan)
+        rz = np.stack(
+            [np.stack([cp, -sp, zero], -1), np.stack([sp, cp, zero], -1), np.stack([zero, zero, one], -1)], -2
+        )
+        ry = np.stack(
+            [np.stack([ct, zero, st], -1), np.stack([zero, one, zero], -1), np.stack([-st, zero, ct], -1)], -2
+        )
+        position = np.einsum(
+            "...ij,...j->...i",
+            rz,
+            np.asarray(self.tilt_axis_offset_m) + np.einsum("...ij,j->...i", ry, np.asarray(self.flange_offset_m)),
+        )
+        return make_transform(rz @ ry @ np.asarray(self.mount), position)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole matrix ``(3, 3)`` (px), OpenCV distortion and ``(width, height)`` (px)."""
+
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    image_size: tuple
+
+    @classmethod
+    def of(cls, intrinsics) -> Camera:
+        return cls(
+            np.asarray(intrinsics.camera_matrix, float),
+            np.asarray(intrinsics.dist_coeffs, float).ravel(),
+            tuple(int(v) for v in intrinsics.image_size),
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            "camera_matrix": self.camera_matrix.tolist(),
+            "dist_coeffs": self.dist_coeffs.tolist(),
+            "image_size": list(self.image_size),
+        }
+
+    def project(self, points_in_cam: np.ndarray) -> np.ndarray:
+        """``(..., 2)`` pixels of ``(..., 3)`` points (OpenCV's model up to the rational k4..k6)."""
+        d = np.zeros(8)
+        d[: min(8, len(self.dist_coeffs))] = self.dist_coeffs[:8]
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
+        z = np.maximum(points_in_cam[..., 2], 1e-9)
+        x, y = points_in_cam[..., 0] / z, points_in_cam[..., 1] / z
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        k = self.camera_matrix
+        return np.stack([k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]], axis=-1)
+
+
+@dataclass(frozen=True)
+class PlannerNoise:
+    """The noise model of the prediction: :class:`NoiseModel` with the camera's sigmas at
+    ``reference_distance_m``; at distance ``d`` the camera's rotation sigma scales as ``d / d_ref``
+    and its translation sigma as ``(d / d_ref)^2`` (a PnP pose: depth error grows as d^2).
+    ``reference_distance_m=None`` keeps the camera noise constant (the plain CRB)."""
+
+    model: NoiseModel = DEFAULT_NOISE
+    reference_distance_m: float | None = DEFAULT_NOISE_REFERENCE_M
+
+    def camera_variances(self, distance_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-axis camera rotation (rad^2) and translation (m^2) variances ``(K,)`` at ``distance_m``."""
+        var = self.model.per_axis_variances()
+        scale = (
+            np.ones_like(distance_m) if self.reference_distance_m is None else distance_m / self.reference_distance_m
+        )
+        return var[2] * scale**2, var[3] * scale**4
+
+    def to_dict(self) -> dict:
+        return {**self.model.to_dict(), "camera_noise_reference_distance_m": self.reference_distance_m}
+
+
+@dataclass
+class PlanRequest:
+    """What to plan for.
+
+    Attributes:
+        n_stations: how many stations.
+        setup: ``eye-in-hand`` or ``eye-to-hand``; device: ``arm`` or ``pan-tilt``.
+        hand_eye: nominal ``(4, 4)`` X (``cam2gripper`` or ``cam2base``), a rough guess is enough.
+        fixed: nominal ``(4, 4)`` Y (``target2base`` or ``target2gripper``).
+        target: the ``TargetSpec``; camera: intrinsics (``CameraIntrinsics`` or :class:`Camera`).
+        constraints: :class:`Constraints`; distance_m: the ring's starting distance (m).
+        noise: :class:`PlannerNoise`; translation_weight: ``w`` of the objective (rad^2 / m^2).
+        pan_tilt: :class:`PanTiltGeometry` (device ``pan-tilt`` only).
+        travel_speed_m_s, travel_angular_speed_rad_s: move speeds of the travel estimate.
+    """
+
+    n_stations: int
+    setup: str
+    hand_eye: np.ndarray
+    fixed: np.ndarray
+    target: object
+    camera: object
+    constraints: Constraints = Constraints()
+    distance_m: float = 0.4
+    device: str = ARM
+    noise: PlannerNoise = PlannerNoise()
+    translation_weight: float = 1.0
+    pan_tilt: PanTiltGeometry | None = None
+    travel_speed_m_s: float = TRAVEL_SPEED_M_S
+    travel_angular_speed_rad_s: float = TRAVEL_ANGULAR_SPEED_RAD_S
+
+
+# ============================================================================================ geometry
+def arm_views(params: np.ndarray, distance_m: float) -> np.ndarray:
+    """``(..., 4, 4)`` ``cam2target`` of arm station parameters ``(..., 6)`` (see the module docstring)."""
+    params = np.asarray(params, float)
+    w = np.concatenate([params[..., :2], np.zeros(params.shape[:-1] + (1,))], axis=-1)
+    tilt = matrix_from_rotvec(w)
+    roll = matrix_from_rotvec(np.concatenate([np.zeros(params.shape[:-1] + (2,)), params[..., 3:4]], axis=-1))
+    d = distance_m * np.exp(params[..., 2])
+    aim = np.concatenate([params[..., 4:6] * AIM_SCALE_M, np.zeros(params.shape[:-1] + (1,))], axis=-1)
+    position = aim - tilt[..., :, 2] * d[..., None]
+    return make_transform(tilt @ roll, position)
+
+
+def ring_parameters(n: int, tilts_rad, rolls_rad) -> np.ndarray:
+    """``(N, 6)`` arm parameters of Tsai & Lenz's ring: tilt about the in-plane axis at azimuth
+    ``360 k / N`` degrees, alternating tilts and rolls. With an odd ``N`` the last station takes
+    the next roll, so that it does not repeat the first one's view (the ring closes between them)."""
+    params = np.zeros((n, 6))
+    for k in range(n):
+        azimuth = 2 * np.pi * k / n
+        params[k, :2] = np.array([np.cos(azimuth), np.sin(azimuth)]) * tilts_rad[k % len(tilts_rad)]
+        params[k, 3] = rolls_rad[k % len(rolls_rad)]
+    if n > 2 and (n - 1) % len(rolls_rad) == 0:
+        params[-1, 3] = rolls_rad[1 % len(rolls_rad)]
+    return params
+
+
+def pan_tilt_limitations(setup: str) -> list[str]:
+    """What two joints cannot determine or do (one sentence each), for ``setup``."""
+    check_setup(setup)
+    # gripper2base(pan + e, tilt) = Rz(e) @ gripper2base(pan, tilt) (a constant factor on the base
+    # side) and gripper2base(pan, tilt + e) = gripper2base(pan, tilt) @ K(e) (on the plate side).
+    if setup == EYE_IN_HAND:
+        offsets = (
+            "the tilt joint's zero offset (and any error of the plate's mounting) is a constant factor on "
+            "the plate side of every pose: it cannot be told apart from cam2gripper and goes into it; the "
+            "pan joint's goes into target2base"
+        )
+    else:
+        offsets = (
+            "the pan joint's zero offset is a constant factor on the base side of every pose: it cannot be "
+            "told apart from cam2base and goes into it; the tilt joint's goes into target2gripper"
+        )
+    return [
+        offsets,
+        "two joints cannot roll the camera about its optical axis or change its distance to the target: the "
+        "views are fixed by the mounting, so the plan can only choose pan/tilt combinations",
+        "motions of one joint alone are coaxial (all about the pan axis, or all about one tilt axis): only "
+        "stations that change both joints give screw axes that are neither parallel nor coaxial",
+    ]
+
+
+# ============================================================================================ the problem
+class _Problem:
+    """The optimisation problem of a :class:`PlanRequest`, vectorised over stations."""
+
+    def __init__(self, request: PlanRequest):
+        self.r = request
+        self.setup = check_setup(request.setup)
+        if request.device not in DEVICES:
+            raise BadInputError(f"device {request.device!r} is unknown: use arm or pan-tilt")
+        self.x = np.asarray(request.hand_eye, float)
+        self.y = np.asarray(request.fixed, float)
+        self.camera = request.camera if isinstance(request.camera, Camera) else Camera.of(request.camera)
+        self.corners = pattern_corners(request.target)
+        self.c = request.constraints
+        self.ptu = request.device == PAN_TILT
+        if self.ptu and request.pan_tilt is None:
+            raise BadInputError("a pan-tilt plan needs the unit's kinematics (PlanRequest.pan_tilt)")
+        self.n_params = 2 if self.ptu else 6
+        w = request.translation_weight
+        self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * 6)
+
+    # ------------------------------------------------------------------ stations
+    def poses(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(gripper2base, cam2target)``, each ``(K, 4, 4)``, of ``(K, n_params)`` parameters."""
+        if self.ptu:
+            gripper2base = self.r.pan_tilt.gripper2base(params[:, 0], params[:, 1])
+            return gripper2base, views_of(gripper2base, self.x, self.y, self.setup)
+        views = arm_views(params, self.r.distance_m)
+        return flange_poses(views, self.x, self.y, self.setup), views
+
+    def fisher(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
+        """``(K, 12, 12)`` Fisher information of each station about (X rot, X trans, Y rot, Y trans)."""
+        target2cam = invert(cam2target)
+        j_r, j_c = noise_jacobians(gripper2base, target2cam, self.x, self.y, self.setup)
+        j = parameter_jacobian(gripper2base, target2cam, self.x, self.y, self.setup)
+        var = self.r.noise.model.per_axis_variances()
+        s_r = np.diag(np.repeat(var[:2], 3))
+        distance, _ = view_geometry(cam2target)
+        var_cr, var_ct = self.r.noise.camera_variances(distance)
+        s_c = np.zeros((len(distance), 6, 6))
+        s_c[:, [0, 1, 2], [0, 1, 2]] = var_cr[:, None]
+        s_c[:, [3, 4, 5], [3, 4, 5]] = var_ct[:, None]
+        sigma = j_r @ s_r @ np.swapaxes(j_r, 1, 2) + j_c @ s_c @ np.swapaxes(j_c, 1, 2)
+        sigma = sigma + (1e-10 * np.trace(sigma, axis1=1, axis2=2)[:, None, None] / 6 + 1e-30) * np.eye(6)
+        return np.swapaxes(j, 1, 2) @ np.linalg.solve(sigma, j)
+
+    def constraint_values(self, gripper2base: np.ndarray, cam2target: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """``(K, m)`` constraint values, each >= 0 when satisfied (with the buffers), of similar scale."""
+        c, out = self.c, []
+        target2cam = invert(cam2target)
+        corners_cam = np.einsum("kij,pj->kpi", target2cam[:, :3, :3], self.corners) + target2cam[:, None, :3, 3]
+        uv = self.camera.project(corners_cam)
+        w, h = self.camera.image_size
+        m = c.margin_px + BUFFER_PX
+        image = [
+            (uv[..., 0] - m) / 100,
+            (w - 1 - m - uv[..., 0]) / 100,
+            (uv[..., 1] - m) / 100,
+            (h - 1 - m - uv[..., 1]) / 100,
+            (corners_cam[..., 2] - MIN_DEPTH_M) * 10,
+        ]
+        out = [_softmin(np.concatenate(image, axis=1))[:, None]]
+        distance, angle = view_geometry(cam2target)
+        out += [
+            (distance - c.min_distance_m - BUFFER_M)[:, None] * 10,
+            (c.max_distance_m - BUFFER_M - distance)[:, None] * 10,
+        ]
+        cos_angle = np.cos(angle)
+        out += [
+            (cos_angle - math.cos(c.max_view_angle_rad - BUFFER_RAD))[:, None] * 10,
+            (math.cos(c.min_view_angle_rad + BUFFER_RAD) - cos_angle)[:, None] * 10,
+        ]
+        p, place = gripper2base[:, :3, 3], []
+        if c.reach_max_m is not None:
+            place.append((c.reach_max_m - BUFFER_M - np.linalg.norm(p, axis=1))[:, None] * 10)
+        if c.reach_min_m is not None:
+            place.append((np.linalg.norm(p, axis=1) - c.reach_min_m - BUFFER_M)[:, None] * 10)
+        if c.floor_z_m is not None:
+            place.append((p[:, 2] - c.floor_z_m - c.floor_clearance_m - BUFFER_M)[:, None] * 10)
+        if c.workspace_min_m is not None:
+            place.append((p - np.asarray(c.workspace_min_m) - BUFFER_M) * 10)
+        if c.workspace_max_m is not None:
+            place.append((np.asarray(c.workspace_max_m) - BUFFER_M - p) * 10)
+        if c.max_flange_elevation_rad is not None:
+            place.append((math.sin(c.max_flange_elevation_rad - BUFFER_RAD) - gripper2base[:, 2, 2])[:, None] * 10)
+        if c.arm_kinematics is not None:  # the UR wrist centre outside the shoulder's cylinder (no solution there)
+            d = ARM_MODELS[c.arm_kinematics].d
+            wrist = p - d[5] * gripper2base[:, :3, 2]
+            place.append((np.hypot(wrist[:, 0], wrist[:, 1]) - abs(d[3]) - SHOULDER_BUFFER_M)[:, None] * 10)
+        if self.ptu:
+            for k, limits in ((0, c.pan_limits_rad), (1, c.tilt_limits_rad)):
+                if limits is not None:
+                    place += [
+                        (params[:, k] - limits[0] - BUFFER_RAD)[:, None],
+                        (limits[1] - BUFFER_RAD - params[:, k])[:, None],
+                    ]
+        if place:
+            out.append(_softmin(np.concatenate(place, axis=1))[:, None])
+        return np.concatenate(out, axis=1)
+
+    # ------------------------------------------------------------------ exact checks
+    def station_problems(self, gripper2base: np.ndarray, cam2target: np.ndarray, joints=None) -> list[str]:
+        """One line per station that breaks a constraint (exact, no buffers), ``station k: why``."""
+        return station_problems(gripper2base, cam2target, self.r.target, self.camera, self.c, joints)
+
+    def stations_breaking(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> set[int]:
+        """The indices of the stations that break a constraint, alone or with another."""
+        problems = indexed_station_problems(gripper2base, cam2target, self.r.target, self.camera, self.c)
+        return {k for stations, _ in problems for k in stations}
+
+    # ------------------------------------------------------------------ objective
+    def objective_of(self, info: np.ndarray) -> float:
+        cov = np.linalg.inv(info)
+        return float(np.trace(self.weight @ cov))
+
+
+#: Temperature of the smooth minimum that folds a group of constraints into one row (scaled units:
+#: 2 px, 2 mm); it is below the true minimum by at most T log(rows), so it errs on the safe side.
+SOFTMIN_T = 0.02
+
+
+def _softmin(values: np.ndarray) -> np.ndarray:
+    """Smooth minimum over the last axis: ``-T log sum exp(-v / T)`` (<= min)."""
+    low = values.min(axis=-1, keepdims=True)
+    return low[..., 0] - SOFTMIN_T * np.log(np.exp(-(values - low) / SOFTMIN_T).sum(axis=-1))
+
+
+def station_problems(gripper2base, cam2target, target, camera, constraints: Constraints, joints=None) -> list[str]:
+    """``station k: why`` for every station of ``gripper2base`` / ``cam2target`` ``(N, 4, 4)`` that
+    breaks ``constraints``: the whole target in view with the margin (OpenCV's projection), the
+    distance and view angle ranges, reach, workspace, floor and wrist, joint limits; ``stations i and
+    j: why`` for pairs too alike."""
+    return [text for _, text in indexed_station_problems(gripper2base, cam2target, target, camera, constraints,
+                                                         joints)]
+
+
+def indexed_station_problems(gripper2base, cam2target, target, camera, constraints: Constraints,
+                             joints=None) -> list[tuple[tuple[int, ...], str]]:
+    """:func:`station_problems` with the stations each line is about: ``((k,), text)`` or ``((i, j), text)``."""
+    camera = camera if isinstance(camera, Camera) else Camera.of(camera)
+    c, problems = constraints, []
+    distance, angle = view_geometry(cam2target)
+    for k in range(len(gripper2base)):
+        why = []
+        if not target_in_view(
+            target, invert(cam2target[k]), camera.camera_matrix, camera.dist_coeffs, camera.image_size, c.margin_px
+        ):
+            why.append(f"the whole target is not in the image with a {c.margin_px:g} px margin")
+        if not c.min_distance_m - 1e-6 <= distance[k] <= c.max_distance_m + 1e-6:
+            why.append(
+                f"the camera is {distance[k]:.3f} m from the target, outside "
+                f"[{c.min_distance_m:.3f}, {c.max_distance_m:.3f}] m"
+            )
+        if not c.min_view_angle_rad - 1e-6 <= angle[k] <= c.max_view_angle_rad + 1e-6:
+            why.append(
+                f"the view angle {math.degrees(angle[k]):.1f} deg is outside "
+                f"[{math.degrees(c.min_view_angle_rad):.1f}, {math.degrees(c.max_view_angle_rad):.1f}] deg"
+            )
+        why += _reach_problems(gripper2base[k], c)
+        if joints is not None:
+            for name, value, limits in (
+                ("pan", joints[k][0], c.pan_limits_rad),
+                ("tilt", joints[k][1], c.tilt_limits_rad),
+            ):
+                if limits is not None and not limits[0] - 1e-9 <= value <= limits[1] + 1e-9:
+                    why.append(
+                        f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
+                        f"[{math.degrees(limits[0]):.1f}, {math.degrees(limits[1]):.1f}] deg"
+                    )
+        problems += [((k,), f"station {k}: {w}") for w in why]
+    if c.min_separation_rad > 0 and len(cam2target) > 1:
+        pairs = all_pairs(len(cam2target))
+        apart = rotation_angle(np.swapaxes(cam2target[pairs[:, 0], :3, :3], 1, 2) @ cam2target[pairs[:, 1], :3, :3])
+        for (i, j), angle_ij in zip(pairs, apart):
+            if angle_ij < c.min_separation_rad - 1e-6:
+                problems.append(((i, j), f"stations {i} and {j}: the camera turns only {math.degrees(angle_ij):.1f} "
+                                 f"deg between them (at least {math.degrees(c.min_separation_rad):.1f} deg)"))
+    if c.min_spacing_m > 0 and len(cam2target) > 1:
+        pairs = all_pairs(len(cam2target))
+        gaps = np.linalg.norm(cam2target[pairs[:, 0], :3, 3] - cam2target[pairs[:, 1], :3, 3], axis=1)
+        for (i, j), gap in zip(pairs, gaps):
+            if gap < c.min_spacing_m - 1e-6:
+                problems.append(((i, j), f"stations {i} and {j}: the camera centres are only {gap * 1e3:.0f} mm "
+                                 f"apart (at least {c.min_spacing_m * 1e3:.0f} mm)"))
+    return problems
+
+
+def _reach_problems(gripper2base: np.ndarray, c: Constraints) -> list[str]:
+    p, why = gripper2base[:3, 3], []
+    r = float(np.linalg.norm(p))
+    if c.reach_max_m is not None and r > c.reach_max_m:
+        why.append(f"the flange would be {r:.3f} m from the base origin, beyond the reach of {c.reach_max_m:.3f} m")
+    if c.reach_min_m is not None and r < c.reach_min_m:
+        why.append(
+            f"the flange would be {r:.3f} m from the base origin, inside the minimum reach {c.reach_min_m:.3f} m"
+        )
+    if c.floor_z_m is not None and p[2] < c.floor_z_m + c.floor_clearance_m:
+        why.append(
+            f"the flange would be at z = {p[2]:.3f} m, below the floor at z = {c.floor_z_m:.3f} m"
+            + (f" plus {c.floor_clearance_m:.3f} m clearance" if c.floor_clearance_m else "")
+        )
+    if c.workspace_min_m is not None and c.workspace_max_m is not None:
+        lo, hi = np.asarray(c.workspace_min_m), np.asarray(c.workspace_max_m)
+        if np.any(p < lo) or np.any(p > hi):
+            why.append(
+                f"the flange would be at ({', '.join(f'{v:.3f}' for v in p)}) m, outside the workspace box "
+                f"[{', '.join(f'{v:g}' for v in lo)}] .. [{', '.join(f'{v:g}' for v in hi)}] m"
+            )
+    if c.max_flange_elevation_rad is not None:
+        elevation = math.asin(float(np.clip(gripper2base[2, 2], -1.0, 1.0)))
+        if elevation > c.max_flange_elevation_rad:
+            why.append(
+                f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more "
+                f"than the wrist allows ({math.degrees(c.max_flange_elevation_rad):.0f} deg)"
+            )
+    if c.arm_kinematics is not None and (reason := arm_reach_problem(c.arm_kinematics, gripper2base)):
+        why.append(reason)
+    return why
+
+
+# ============================================================================================ prediction
+def predicted_covariance(gripper2base, cam2target, hand_eye, fixed, setup, noise: PlannerNoise = PlannerNoise()):
+    """``(12, 12)`` Cramer-Rao bound of (X rot, X trans, Y rot, Y trans) for noise-free stations
+    ``(N, 4, 4)`` under ``noise`` (equal to :func:`hecal.calibration.solvers.ml.cramer_rao_bound` when the
+    camera noise does not scale with distance)."""
+    problem = _Problem.__new__(_Problem)
+    problem.r = PlanRequest(len(gripper2base), setup, hand_eye, fixed, None, None, noise=noise)
+    problem.setup, problem.x, problem.y = setup, np.asarray(hand_eye, float), np.asarray(fixed, float)
+    return np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
+
+
+def bound_of(covariance: np.ndarray) -> tuple[float, float]:
+    """RMS rotation (rad) and translation (m) error bound of X: sqrt of the traces of its blocks."""
+    return float(np.sqrt(np.trace(covariance[:3, :3]))), float(np.sqrt(np.trace(covariance[3:6, 3:6])))
+
+
+def monte_carlo(
+    gripper2base,
+    cam2target,
+    hand_eye,
+    fixed,
+    setup,
+    noise: PlannerNoise = PlannerNoise(),
+    trials: int = 50,
+    seed: int = 0,
+    method: str = "ml",
+) -> dict:
+    """RMS error of X over ``trials`` solves of noisy copies of the planned stations.
+
+    Noise as :class:`PlannerNoise` (rotation ``R Exp(omega)``, translation ``t + v``, per-axis
+    sigma / sqrt(3)); each trial is solved by ``hecal.calibrate(method, sigma=noise.model)``.
+    """
+    from hecal.calibration.pipeline import calibrate
+    from hecal.errors import HecalError
+
+    rng = np.random.default_rng(seed)
+    target2cam = invert(cam2target)
+    distance, _ = view_geometry(cam2target)
+    var = noise.model.per_axis_variances()
+    var_cr, var_ct = noise.camera_variances(distance)
+    n, errors, failed = len(gripper2base), [], 0
+    for _ in range(trials):
+        g = _perturb(gripper2base, np.sqrt(var[0]), np.sqrt(var[1]), rng)
+        c = _perturb(target2cam, np.sqrt(var_cr)[:, None], np.sqrt(var_ct)[:, None], rng, n)
+        try:
+            result = calibrate(g, c, setup=setup, method=method, sigma=noise.model if method == "ml" else None)
+        except HecalError:
+            failed += 1
+            continue
+        errors.append(transform_distance(result.transform, hand_eye))
+    errors = np.array(errors).reshape(-1, 2)
+    rms = np.sqrt(np.mean(errors**2, axis=0)) if len(errors) else np.array([np.nan, np.nan])
+    return {
+        "trials": int(trials),
+        "method": method,
+        "failed": int(failed),
+        "seed": int(seed),
+        "rms_rotation_rad": float(rms[0]),
+        "rms_translation_m": float(rms[1]),
+    }
+
+
+def _perturb(a2b, sigma_rot, sigma_trans, rng, n=None):
+    n = len(a2b)
+    omega = rng.normal(size=(n, 3)) * (np.broadcast_to(sigma_rot, (n, 1)))
+    v = rng.normal(size=(n, 3)) * (np.broadcast_to(sigma_trans, (n, 1)))
+    return make_transform(a2b[:, :3, :3] @ matrix_from_rotvec(omega), a2b[:, :3, 3] + v)
+
+
+def motion_verdict(gripper2base, cam2target, setup):
+    """Chen's analysis of the planned (noise-free) stations: a :class:`~hecal.calibration.analysis.MotionAnalysis`."""
+    from hecal.calibration.analysis import analyze
+
+    return analyze(gripper2base, invert(cam2target), setup)
+
+
+# ============================================================================================ travel
+def move_costs(
+    gripper2base,
+    speed_m_s=TRAVEL_SPEED_M_S,
+    angular_speed_rad_s=TRAVEL_ANGULAR_SPEED_RAD_S,
+    joints=None,
+    joint_speed_rad_s=None,
+) -> np.ndarray:
+    """``(N, N)`` move times (s) between stations: ``max(|dt| / speed, angle / angular speed)`` for an
+    arm (the simulated arm's model), ``max |d joint| / joint speed`` for a pan-tilt unit."""
+    if joints is not None:
+        joints = np.asarray(joints, float)
+        return np.abs(joints[:, None, :] - joints[None, :, :]).max(axis=-1) / joint_speed_rad_s
+    rot, trans = transform_distance(gripper2base[:, None], gripper2base[None, :])
+    return np.maximum(trans / speed_m_s, rot / angular_speed_rad_s)
+
+
+def order_stations(costs: np.ndarray) -> np.ndarray:
+    """An open path through every station with a short total cost: nearest neighbour from every
+    start, the best improved by 2-opt (segment reversals) until no reversal shortens it."""
+    n = len(costs)
+    best, best_cost = None, np.inf
+    for start in range(n):
+        path, left = [start], set(range(n)) - {start}
+        while left:
+            nxt = min(left, key=lambda j: costs[path[-1], j])
+            path.append(nxt)
+            left.remove(nxt)
+        path = _two_opt(np.array(path), costs)
+        cost = path_cost(path, costs)
+        if cost < best_cost - 1e-12:
+            best, best_cost = path, cost
+    return best
+
+
+def _two_opt(path: np.ndarray, costs: np.ndarray) -> np.ndarray:
+    path = path.copy()
+    n, improved = len(path), True
+    while improved:
+        improved = False
+        for i in range(0, n - 1):
+            for j in range(i + 1, n):
+                # reverse path[i..j]: edges (i-1, i) and (j, j+1) become (i-1, j) and (i, j+1)
+                before = (costs[path[i - 1], path[i]] if i > 0 else 0.0) + (
+                    costs[path[j], path[j + 1]] if j < n - 1 else 0.0
+                )
+                after = (costs[path[i - 1], path[j]] if i > 0 else 0.0) + (
+                    costs[path[i], path[j + 1]] if j < n - 1 else 0.0
+                )
+                if after < before - 1e-12:
+                    path[i : j + 1] = path[i : j + 1][::-1]
+                    improved = True
+    return path
+
+
+def path_cost(path, costs) -> float:
+    path = np.asarray(path)
+    return float(costs[path[:-1], path[1:]].sum())
+
+
+def travel_of(gripper2base, costs, path=None) -> dict:
+    """Travel along ``path`` (default the given order): time (s), translation (m), rotation (rad)."""
+    path = np.arange(len(gripper2base)) if path is None else np.asarray(path)
+    rot, trans = transform_distance(gripper2base[path[:-1]], gripper2base[path[1:]])
+    return {"time_s": path_cost(path, costs), "translation_m": float(np.sum(trans)), "rotation_rad": float(np.sum(rot))}
+
+
+# ============================================================================================ pairs
+def select_pairs(gripper2base: np.ndarray, setup: str, partners: int = 2) -> np.ndarray:
+    """Station pairs for Tsai & Lenz's solver (Fig. 6, "star drawing"): for every station, the
+    partner with the largest interstation rotation, then partners that add the most rotation about
+    an axis far from those already chosen (``theta sin(axis angle)``). ``(P, 2)``, ``i < j``, sorted."""
+    robot = robot_side(gripper2base, setup)
+    pairs = all_pairs(len(gripper2base))
+    motions = invert(robot[pairs[:, 1]]) @ robot[pairs[:, 0]]
+    theta = rotation_angle(motions[:, :3, :3])
+    from hecal.geometry.se3 import rotvec_from_matrix
+
+    axes = rotvec_from_matrix(motions[:, :3, :3]) / np.maximum(theta, 1e-12)[:, None]
+    chosen = set()
+    for k in range(len(gripper2base)):
+        mine = np.flatnonzero((pairs == k).any(axis=1))
+        picked = []
+        for _ in range(min(partners, len(mine))):
+            if not picked:
+                score = theta[mine]
+            else:
+                sines = np.array([[np.linalg.norm(np.cross(axes[m], axes[p])) for p in picked] for m in mine]).min(
+                    axis=1
+                )
+                score = theta[mine] * sines
+                score[np.isin(mine, picked)] = -1
+            picked.append(int(mine[int(np.argmax(score))]))
+        chosen.update(picked)
+    return pairs[sorted(chosen)]
+
+
+# ============================================================================================ planning
+_BLAS_THREADS = (
+    ("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+    ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
+    ("openblas_get_num_threads", "openblas_set_num_threads"),
+)
+
+
+@contextlib.contextmanager
+def single_thread_blas():
+    """OpenBLAS (numpy's and scipy's) on one thread inside the block, as it was after.
+
+    SLSQP solves many small dense subproblems: on a busy 2-core machine threaded BLAS makes them
+    several times slower (measured 4x). Does nothing where the libraries cannot be found.
+    """
+    restore = []
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            paths = sorted({line.split()[-1] for line in maps if "openblas" in line.lower() and "/" in line})
+        for path in paths:
+            lib = ctypes.CDLL(path)
+            for get, put in _BLAS_THREADS:
+                if hasattr(lib, get) and hasattr(lib, put):
+                    getattr(lib, put).argtypes = [ctypes.c_int]
+                    restore.append((getattr(lib, put), int(getattr(lib, get)())))
+                    getattr(lib, put)(1)
+                    break
+    except (OSError, AttributeError, ValueError):
+        pass
+    try:
+        yield
+    finally:
+        for put, threads in restore:
+            with contextlib.suppress(Exception):
+                put(threads)
+
+
+@dataclass
+class PlannedStations:
+    """What :func:`plan_stations` returns (the ordered stations and the figures about them)."""
+
+    gripper2base: np.ndarray
+    cam2target: np.ndarray
+    joints_rad: np.ndarray | None
+    pairs: np.ndarray
+    covariance: np.ndarray
+    start_covariance: np.ndarray
+    travel: dict
+    analysis: object
+    optimiser: dict
+    notes: list
+
+
+def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: int = 100) -> PlannedStations:
+    """Plan ``request.n_stations`` stations (see the module docstring).
+
+    Raises:
+        BadInputError: one line: too few stations, a distance out of reach, a target that does not
+            fit the image, no station set that meets the constraints.
+        DegenerateMotionError: the planned motions cannot determine X (Chen's verdict).
+    """
+    n = request.n_stations
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_STATIONS:
+        raise BadInputError(
+            f"{n} stations: a plan needs at least {MIN_STATIONS} (10 to 20 is typical; "
+            "Tsai & Lenz's error falls as 1/sqrt(N))"
+        )
+    problem = _Problem(request)
+    start = _pan_tilt_start(problem) if problem.ptu else _arm_start(problem)
+    params, info = start, {"iterations": 0, "message": "not optimised", "objective_start": None, "objective": None}
+    g0, v0 = problem.poses(start)
+    start_cov = np.linalg.inv(problem.fisher(g0, v0).sum(axis=0))
+    info["objective_start"] = float(np.trace(problem.weight @ start_cov))
+    if optimise:
+        with single_thread_blas():
+            params, info = _optimise(problem, start, max_iterations, info)
+    gripper2base, cam2target = problem.poses(params)
+    joints = params.copy() if problem.ptu else None
+    problems = problem.station_problems(gripper2base, cam2target, joints)
+    if problems:  # the optimiser ended outside: the furthest point towards it that is inside
+        params, gripper2base, cam2target, joints = _back_inside(problem, start, params)
+        info["message"] += "; stepped back inside the constraints"
+    cov = np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
+    info["objective"] = float(np.trace(problem.weight @ cov))
+    analysis = motion_verdict(gripper2base, cam2target, problem.setup)
+    if not analysis.determined:
+        raise DegenerateMotionError(f"the planned stations cannot determine the answer: {analysis.message}", analysis)
+    costs = move_costs(
+        gripper2base,
+        request.travel_speed_m_s,
+        request.travel_angular_speed_rad_s,
+        joints,
+        request.pan_tilt.speed_rad_s if problem.ptu else None,
+    )
+    unordered = travel_of(gripper2base, costs)
+    order = order_stations(costs)
+    travel = travel_of(gripper2base, costs, order)
+    travel["unordered_time_s"] = unordered["time_s"]
+    gripper2base, cam2target = gripper2base[order], cam2target[order]
+    joints = joints[order] if joints is not None else None
+    notes = pan_tilt_limitations(problem.setup) if problem.ptu else []
+    return PlannedStations(
+        gripper2base,
+        cam2target,
+        joints,
+        select_pairs(gripper2base, problem.setup),
+        cov,
+        start_cov,
+        travel,
+        analysis,
+        info,
+        notes,
+    )
+
+
+def _first_fit(problem: _Problem, views_at) -> tuple[np.ndarray | None, float | None]:
+    """The smallest distance scale (1, 1.05, ... up to the range's maximum) at which ``views_at``
+    shows the whole target."""
+    cam = problem.camera
+    for scale in np.exp(np.arange(0.0, math.log(problem.c.max_distance_m / problem.r.distance_m) + 1e-9, 0.04)):
+        view = views_at(scale)
+        if target_in_view(
+            problem.r.target, invert(view), cam.camera_matrix, cam.dist_coeffs, cam.image_size, problem.c.margin_px
+        ):
+            return view, scale
+    return None, None
+
+
+def _arm_start(problem: _Problem) -> np.ndarray:
+    c, d = problem.c, problem.r.distance_m
+    if not c.min_distance_m <= d <= c.max_distance_m:
+        raise BadInputError(
+            f"--distance {d:g} m is outside the distance range [{c.min_distance_m:g}, {c.max_distance_m:g}] m"
+        )
+    # The target must fit the image somewhere in the distance range, seen head-on at worst.
+    head_on, _ = _first_fit(problem, lambda s: arm_views(np.array([0, 0, math.log(s), 0, 0, 0.0]), d))
+    if head_on is None:
+        size, (w, h) = problem.r.target.pattern_size_m, problem.camera.image_size
+        raise BadInputError(
+            f"the target ({size[0] * 1e3:.0f} x {size[1] * 1e3:.0f} mm) does not fit the {w}x{h} image with a "
+            f"{c.margin_px:g} px margin at any distance up to "
+            f"{c.max_distance_m:.2f} m: use a smaller target, a wider lens or a larger maximum distance"
+        )
+    # ... and the flange must reach the view from above at the requested distance.
+    own = _reach_problems(flange_poses(arm_views(np.zeros(6), d), problem.x, problem.y, problem.setup), c)
+    if own:
+        distances = np.linspace(c.min_distance_m, c.max_distance_m, 12)
+        ok = [
+            s
+            for s in distances
+            if not _reach_problems(
+                flange_poses(
+                    arm_views(np.array([0, 0, math.log(s / d), 0, 0, 0.0]), d), problem.x, problem.y, problem.setup
+                ),
+                c,
+            )
+        ]
+        hint = (
+            f"try --distance between {ok[0]:.2f} and {ok[-1]:.2f} m"
+            if ok
+            else f"no view from {c.min_distance_m:g} to {c.max_distance_m:g} m is reachable: move the target closer"
+        )
+        raise BadInputError(f"--distance {d:g} m is out of reach: {own[0]}; {hint}")
+    lo, hi = c.min_view_angle_rad, c.max_view_angle_rad
+    tilts = (lo + 0.45 * (hi - lo), lo + 0.8 * (hi - lo))
+    params = ring_parameters(problem.r.n_stations, tilts, (math.radians(45), math.radians(-45)))
+    for k in range(len(params)):  # pull each view back until the whole target is in it
+        base = params[k].copy()
+
+        def at(scale, base=base):
+            p = base.copy()
+            p[2] = math.log(scale)
+            return arm_views(p, d)
+
+        view, scale = _first_fit(problem, at)
+        if view is None:
+            base[3] = 0.0  # a rolled view may not fit; unrolled it is the plain ring
+            view, scale = _first_fit(problem, at)
+        if view is None:
+            raise BadInputError(
+                f"the target does not fit the image at a view angle of {math.degrees(tilts[k % 2]):.0f} "
+                f"deg up to {c.max_distance_m:.2f} m: lower --max-view-angle or raise the distance"
+            )
+        params[k] = base
+        params[k, 2] = math.log(scale) + 0.02
+    return _repaired_start(problem, params)
+
+
+def _repaired_start(problem: _Problem, params: np.ndarray) -> np.ndarray:
+    """The ring with each station that breaks a constraint (a UR's wrist in its shoulder cylinder, a
+    view too close to another) rolled about the line of sight or tilted the other way, the first
+    variant that breaks none; stations that no variant repairs stay as they are."""
+    params = params.copy()
+    for k in sorted(problem.stations_breaking(*problem.poses(params))):
+        for tilt_scale, roll in [(t, r) for t in (1.0, -1.0, 0.6, -0.6) for r in (params[k, 3], *START_ROLLS_RAD)]:
+            trial = params[k].copy()
+            trial[:2] *= tilt_scale
+            trial[3] = roll
+            if problem.stations_breaking(*problem.poses(trial[None])):
+                continue  # this station alone already breaks a constraint
+            candidate = params.copy()
+            candidate[k] = trial
+            if k not in problem.stations_breaking(*problem.poses(candidate)):
+                params = candidate
+                break
+    return params
+
+
+def _pan_tilt_start(problem: _Problem) -> np.ndarray:
+    """Joint angles ``(N, 2)`` on a ring (an ellipse in joint space) around the joints that aim at the
+    target, shrunk until every view shows the whole target."""
+    geo, c = problem.r.pan_tilt, problem.c
+    aim_point = problem.y[:3, 3] if problem.setup == EYE_IN_HAND else problem.x[:3, 3]
+    d = aim_point - np.asarray(geo.tilt_axis_offset_m)
+    centre = np.array([math.atan2(d[1], d[0]), math.atan2(-d[2], math.hypot(d[0], d[1]))])
+    # refine the aim: the joints whose view puts the target origin closest to the image centre
+    cam = problem.camera
+
+    def offcentre(j):
+        _, view = problem.poses(j[None])
+        p = invert(view)[0][:3, 3]
+        if p[2] <= 0:
+            return 1e9
+        uv = cam.project(p)
+        return float(np.hypot(*(uv - np.array(cam.image_size) / 2)))
+
+    from scipy.optimize import minimize as _min
+
+    centre = _min(offcentre, centre, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-3}).x
+    n = problem.r.n_stations
+    phase = 2 * np.pi * np.arange(n) / n
+    for radius in np.linspace(math.radians(20), math.radians(1), 40):
+        joints = centre + radius * np.stack([np.cos(phase), 0.7 * np.sin(phase)], axis=1)
+        for k, limits in ((0, c.pan_limits_rad), (1, c.tilt_limits_rad)):
+            if limits is not None:
+                joints[:, k] = np.clip(joints[:, k], *limits)
+        _, views = problem.poses(joints)
+        if all(
+            target_in_view(problem.r.target, invert(v), cam.camera_matrix, cam.dist_coeffs, cam.image_size, c.margin_px)
+            for v in views
+        ):
+            return joints
+    raise BadInputError(
+        f"the target does not fit the {cam.image_size[0]}x{cam.image_size[1]} image from the pan-tilt "
+        f"unit with a {c.margin_px:g} px margin: use a smaller target or a wider lens"
+    )
+
+
+def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: dict):
+    n, k = start.shape
+    h = 1e-5
+    cache = {}
+    steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
+    pairs = all_pairs(n) if problem.c.min_separation_rad > 0 else np.zeros((0, 2), int)
+    min_cos = math.cos(problem.c.min_separation_rad + BUFFER_RAD)
+    spaced = all_pairs(n) if problem.c.min_spacing_m > 0 else np.zeros((0, 2), int)
+    spacing = problem.c.min_spacing_m + BUFFER_M
+
+    def evaluate(z):
+        key = z.tobytes()
+        if key in cache:
+            return cache[key]
+        p = z.reshape(n, k)
+        # the stations, then each parameter perturbed by +h and -h: (1 + 2k) n stations in one batch
+        batch = (p[None, :, :] + steps[:, None, :]).reshape(-1, k)
+        g, v = problem.poses(batch)
+        fisher = problem.fisher(g, v).reshape(1 + 2 * k, n, 12, 12)
+        cons = problem.constraint_values(g, v, batch).reshape(1 + 2 * k, n, -1)
+        cov = np.linalg.inv(fisher[0].sum(axis=0))
+        value = float(np.trace(problem.weight @ cov))
+        m = cov @ problem.weight @ cov  # d trace(W C) = -trace(C W C dF)
+        d_fisher = (fisher[1 : 1 + k] - fisher[1 + k :]) / (2 * h)  # (k, n, 12, 12)
+        grad = -np.einsum("ij,knij->nk", m, d_fisher)
+        d_cons = (cons[1 : 1 + k] - cons[1 + k :]) / (2 * h)  # (k, n, rows): block diagonal
+        rows = cons.shape[-1]
+        jac = np.zeros((n, rows, n, k))
+        jac[np.arange(n), :, np.arange(n), :] = np.transpose(d_cons, (1, 2, 0))
+        jac = jac.reshape(n * rows, n * k)
+        values = cons[0].ravel()
+        if len(pairs):  # every pair's rotation apart, one row each, depending on its two stations
+            rot = v[:, :3, :3].reshape(1 + 2 * k, n, 3, 3)
+            cos_sep = lambda a, b: (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0  # noqa: E731
+            i, j = pairs[:, 0], pairs[:, 1]
+            values = np.concatenate([values, (min_cos - cos_sep(rot[0, i], rot[0, j])) * 10])
+            d_i = -(cos_sep(rot[1 : 1 + k, i], rot[0, j]) - cos_sep(rot[1 + k :, i], rot[0, j])) * 10 / (2 * h)
+            d_j = -(cos_sep(rot[0, i], rot[1 : 1 + k, j]) - cos_sep(rot[0, i], rot[1 + k :, j])) * 10 / (2 * h)
+            pair_jac = np.zeros((len(pairs), n, k))
+            pair_jac[np.arange(len(pairs)), i, :] = d_i.T
+            pair_jac[np.arange(len(pairs)), j, :] = d_j.T
+            jac = np.concatenate([jac, pair_jac.reshape(len(pairs), n * k)])
+        if len(spaced):  # every pair's camera centres apart: (|c_i - c_j|^2 - s^2) / s^2
+            centre = v[:, :3, 3].reshape(1 + 2 * k, n, 3)
+            i, j = spaced[:, 0], spaced[:, 1]
+            gap = lambda a, b: (np.sum((a - b) ** 2, axis=-1) - spacing**2) / spacing**2  # noqa: E731
+            values = np.concatenate([values, gap(centre[0, i], centre[0, j])])
+            d_i = (gap(centre[1 : 1 + k, i], centre[0, j]) - gap(centre[1 + k :, i], centre[0, j])) / (2 * h)
+            d_j = (gap(centre[0, i], centre[1 : 1 + k, j]) - gap(centre[0, i], centre[1 + k :, j])) / (2 * h)
+            pair_jac = np.zeros((len(spaced), n, k))
+            pair_jac[np.arange(len(spaced)), i, :] = d_i.T
+            pair_jac[np.arange(len(spaced)), j, :] = d_j.T
+            jac = np.concatenate([jac, pair_jac.reshape(len(spaced), n * k)])
+        out = (value, grad.ravel(), values, jac)
+        cache.clear()
+        cache[key] = out
+        return out
+
+    scale = evaluate(start.ravel())[0]
+    if problem.ptu:
+        c = problem.c
+        pan = c.pan_limits_rad if c.pan_limits_rad is not None else (-math.pi, math.pi)
+        tilt = c.tilt_limits_rad if c.tilt_limits_rad is not None else (-math.pi / 2, math.pi / 2)
+        bounds = [tuple(pan), tuple(tilt)] * n
+    else:
+        c = problem.c
+        tilt = c.max_view_angle_rad + 0.2
+        log_lo = math.log(c.min_distance_m / problem.r.distance_m) - 0.1
+        log_hi = math.log(c.max_distance_m / problem.r.distance_m) + 0.1
+        bounds = [
+            (-tilt, tilt),
+            (-tilt, tilt),
+            (log_lo, log_hi),
+            (-2 * math.pi, 2 * math.pi),
+            (-1.5, 1.5),
+            (-1.5, 1.5),
+        ] * n
+    fit = minimize(
+        lambda q: (evaluate(q)[0] / scale, evaluate(q)[1] / scale),
+        start.ravel(),
+        jac=True,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=[{"type": "ineq", "fun": lambda q: evaluate(q)[2], "jac": lambda q: evaluate(q)[3]}],
+        options={"maxiter": max_iterations, "ftol": 1e-5},
+    )
+    z = fit.x
+    info = dict(info, iterations=int(fit.nit), message=str(fit.message))
+    return z.reshape(n, k), info
+
+
+def _back_inside(problem: _Problem, start: np.ndarray, end: np.ndarray):
+    """The parameters ``start + t (end - start)`` with the largest ``t`` (halving from 1) that meet every constraint."""
+    for t in [0.5**i for i in range(1, 12)] + [0.0]:
+        params = start + t * (end - start)
+        g, v = problem.poses(params)
+        joints = params.copy() if problem.ptu else None
+        problems = problem.station_problems(g, v, joints)
+        if not problems:
+            return params, g, v, joints
+    raise BadInputError(
+        f"no plan meets every constraint: {problems[0]} (and {len(problems) - 1} more); relax the "
+        "constraints (--distance, --max-view-angle, --margin) or move the target"
+    )
+
+
+def summary_of(planned: PlannedStations, request: PlanRequest, monte: dict | None) -> dict:
+    """The ``predicted`` section of a plan file (SI units in every key)."""
+    rot, trans = bound_of(planned.covariance)
+    rot0, trans0 = bound_of(planned.start_covariance)
+    out = {
+        "noise": request.noise.to_dict(),
+        "translation_weight_rad2_per_m2": request.translation_weight,
+        "bound_rotation_rad": rot,
+        "bound_translation_m": trans,
+        "start_ring_bound_rotation_rad": rot0,
+        "start_ring_bound_translation_m": trans0,
+        "verdict": planned.analysis.verdict,
+        "message": planned.analysis.message,
+        "axis_separation_rad": float(planned.analysis.axis_separation_rad),
+        "optimiser": planned.optimiser,
+    }
+    if monte is not None:
+        out["monte_carlo"] = monte
+    if planned.notes:
+        out["cannot_determine"] = list(planned.notes)
+    return out
+
+
+def frames_of(setup: str) -> tuple[str, str]:
+    x_name, y_name, _ = FRAMES[setup]
+    return x_name, y_name
+
+
+def pose_vectors(a2b: np.ndarray) -> list:
+    return [[round(float(v), 9) for v in row] for row in pose_vector_from_transform(a2b)]
