@@ -1,7 +1,9 @@
 """The one error tree of hecal.
 
 Every error a user can cause or meet on a cell is a :class:`HecalError`. The CLI prints
-``str(error)`` as one line and exits non-zero; it never shows a traceback for these.
+``str(error)`` as one line and exits with the error's ``exit_code`` (1 in general, 2 bad input,
+3 motions that cannot determine the answer, 4 the user declined; Ctrl-C exits 130); it never
+shows a traceback for these.
 Each message says what went wrong *and* what to do about it.
 """
 
@@ -56,3 +58,18 @@ class DriverOperationError(HecalError):
 
 class DriverTimeoutError(DriverOperationError, TimeoutError):
     """A device did not answer in time."""
+
+
+class StationUnreachableError(DriverOperationError):
+    """A station the arm refuses before moving (reach, safety limits, no joint solution): the arm
+    did not move, so the run can skip the station and carry on."""
+
+
+class SessionLockedError(HecalError):
+    """Another hecal process is writing the session folder."""
+
+
+class UserDeclinedError(HecalError):
+    """The user answered no (or nothing) to a question that guards a motion: nothing moved."""
+
+    exit_code = 4

@@ -17,14 +17,11 @@ import numpy as np
 
 from hecal.acquisition.devices import Arm, Camera
 from hecal.acquisition.session import Session, station_record
-from hecal.errors import DriverOperationError
+from hecal.errors import DriverOperationError, StationUnreachableError
 from hecal.vision.detect import TargetDetector
 from hecal.vision.frames import measure_frame
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import TargetSpec
-
-#: The prefix of the error an arm raises for a station it cannot reach (see hecal.acquisition.devices.Arm.move_to).
-UNREACHABLE = "station not reachable"
 
 
 @dataclass
@@ -76,14 +73,14 @@ def _station(index, station, arm, camera, session, detector, intrinsics, thresho
     arm.station_index = index  # the plan's numbering in the driver's messages, also after --resume
     try:
         arm.move_to(station)
-    except DriverOperationError as exc:
-        if not str(exc).startswith(UNREACHABLE):
-            # a stop or a lost connection: the arm is stopped (move_to does it); record the
-            # station as interrupted so --resume redoes it, then give up
-            session.append_station(station_record(index, reason=str(exc), final=False))
-            raise
+    except StationUnreachableError as exc:  # refused before moving: skip it and carry on
         session.append_station(station_record(index, reason=str(exc)))
         return StationOutcome(index, False, str(exc), None, 0)
+    except DriverOperationError as exc:
+        # a stop or a lost connection: the arm is stopped (move_to does it); record the station
+        # as interrupted so --resume redoes it, then give up
+        session.append_station(station_record(index, reason=str(exc), final=False))
+        raise
     timings["move_settle"] = time.perf_counter() - started
     settled_at = camera.clock.now()
     t = time.perf_counter()

@@ -29,7 +29,13 @@ from urllib.parse import parse_qsl, urlsplit
 import numpy as np
 
 from hecal.cell.limits import Limits
-from hecal.errors import BadInputError, DriverNotAvailableError, DriverOperationError, DriverTimeoutError
+from hecal.errors import (
+    BadInputError,
+    DriverNotAvailableError,
+    DriverOperationError,
+    DriverTimeoutError,
+    StationUnreachableError,
+)
 from hecal.geometry.se3 import check_transform, transform_distance
 
 log = logging.getLogger("hecal.acquisition.devices")
@@ -110,7 +116,7 @@ class Arm(ABC):
         target = check_transform(gripper2base, "station")
         reason = self._check_station(target)
         if reason:
-            raise DriverOperationError(f"station not reachable: {reason}")
+            raise StationUnreachableError(f"station not reachable: {reason}")
         try:
             self._move(target, self.speed_m_s, self.accel_m_s2)
             return self.wait_settled()

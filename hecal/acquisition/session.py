@@ -44,7 +44,7 @@ import yaml
 
 import hecal
 from hecal.calibration.posefiles import PosePairs
-from hecal.errors import BadInputError, BadInputFileError, HecalError
+from hecal.errors import BadInputError, BadInputFileError, SessionLockedError
 from hecal.fileio import jsonable as _jsonable
 from hecal.fileio import parse_yaml
 from hecal.geometry.se3 import check_transform, pose_vector_from_transform
@@ -72,10 +72,6 @@ RESUME_KEYS = ("setup", "plan", "target")
 _EMPTY_LOCK_GRACE_S = 10.0
 _TMP_PREFIX = ".tmp-"
 _O_BINARY = getattr(os, "O_BINARY", 0)
-
-
-class SessionLockedError(HecalError):
-    """Another hecal process is writing the session folder."""
 
 
 def utc_now() -> str:
