@@ -6,7 +6,7 @@ Prints, as Markdown tables:
    against N (calibrate on N = 4, 6, ... 12 stations spread over the run, verify on the rest),
    k-fold and leave-one-out, the held-out reprojection error, the uncertainty, and the error
    against the simulated truth;
-2. MoveIt Calibration's 50 real eye-to-hand pose pairs (``../shared/data``): the same figures;
+2. MoveIt Calibration's 50 real eye-to-hand pose pairs (``tests/data/moveit-eye-to-hand``): the same figures;
 3. Tsai & Lenz's simulation setup (Sec. IV-A noise, 30 deg ring of 2N stations, solve on every
    other station, verify on the rest), mean over trials, beside the paper's table ends.
 
@@ -23,7 +23,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -31,17 +30,18 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hecal.calibration.posefiles import load_pose_pairs  # noqa: E402
-from hecal.calibration.verify import Verification, verify_holdout, verify_pose_pairs, verify_session  # noqa: E402
+from hecal.calibration.verify import Verification, verify_holdout, verify_pose_pairs  # noqa: E402
 from hecal.fakes import cell  # noqa: E402
 from hecal.fakes.synthetic import tsai_lenz_ring  # noqa: E402
 from hecal.geometry.noise import TSAI_LENZ_NOISE  # noqa: E402
 from hecal.jobs.handeye import run_handeye  # noqa: E402
+from hecal.jobs.verify_folder import verify_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DATA_CANDIDATES = [os.environ.get("HECAL_SHARED_DATA"), REPO.parent / "shared" / "data", Path("/work/shared/data")]
+MOVEIT = REPO / "tests" / "data" / "moveit-eye-to-hand" / "pose_samples.json"
 MIL_MM = 0.0254
-#: Tsai & Lenz's verification table (Sec. IV-B), as DESIGN.md quotes its ends: N -> (mrad, mil).
-PAPER = {4: (4.6, 23.0), 12: (2.8, 12.5)}
+#: Tsai & Lenz's verification table (1989, Sec. IV-B), its ends: N -> (rotation mrad, translation mil).
+PAPER = {4: (4.568, 23.238), 12: (2.782, 12.516)}
 
 
 def _f(value, digits=2) -> str:
@@ -108,13 +108,7 @@ def dry_run(bootstrap: int) -> None:
 
 
 def moveit(bootstrap: int) -> None:
-    for base in DATA_CANDIDATES:
-        if base and Path(base, "moveit-eye-to-hand").is_dir():
-            path = Path(base, "moveit-eye-to-hand", "pose_samples.json")
-            break
-    else:
-        sys.exit("the shared data sets are missing: set HECAL_SHARED_DATA")
-    pairs = load_pose_pairs(path)
+    pairs = load_pose_pairs(MOVEIT)
     start = time.perf_counter()
     report = verify_pose_pairs(pairs, "eye-to-hand", bootstrap=bootstrap)
     print_report("MoveIt Calibration, 50 real eye-to-hand pose pairs", report, time.perf_counter() - start)

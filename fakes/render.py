@@ -9,7 +9,7 @@ antialiased by their true coverage of each pixel. Because the map goes through t
 pixel by pixel, straight board edges come out curved exactly as ``cv2.projectPoints`` bends them; a
 plain homography warp is only right for a pinhole camera.
 
-Frames and units (DESIGN.md): ``target2cam`` ``(4, 4)`` maps points from the target frame (OpenCV's
+Frames and units (docs/conventions.md): ``target2cam`` ``(4, 4)`` maps points from the target frame (OpenCV's
 board frame: x right, y down, z into the board; the printed side is seen from negative z) into the
 camera frame (OpenCV: x right, y down, z forward), metres. Pixel coordinates follow OpenCV: the
 centre of pixel ``(u, v)`` (column, row) is at ``(u, v)``. Grey levels are 0..255.

@@ -3,7 +3,7 @@
 :func:`tsai_lenz_ring` is the simulation setup of Tsai & Lenz (1989, Sec. IV-A): the camera starts
 above the target at distance ``|T_c|``; station ``k`` is that pose rotated by ``tilt`` about an axis
 through the target origin, lying in the target plane, at azimuth ``360 k / N`` degrees.
-All transforms follow DESIGN.md: ``(N, 4, 4)`` arrays named ``src2dst``, metres and radians.
+All transforms follow docs/conventions.md: ``(N, 4, 4)`` arrays named ``src2dst``, metres and radians.
 """
 
 from __future__ import annotations

@@ -10,10 +10,11 @@ Three figures, all first order in the noise and all in the local perturbation of
   drawn with replacement, the maximum-likelihood solve is repeated from the full-sample answer,
   and the spread of the answers is the covariance. It needs no noise model and no linearisation,
   but it sees only the scatter the recorded stations show;
-* the predicted verification error (:func:`predict_holdout`), the quantity Tsai & Lenz (1989,
-  Sec. III, eqs. 28-32) predict from the noise and the geometry before comparing with their
-  measured verification error (Sec. IV-B). Their closed-form equations are not reproduced here:
-  the same quantity comes from hecal's own noise model instead. Calibrating on stations ``S``
+* the predicted verification error (:func:`predict_holdout`): the error of the camera pose
+  predicted at a held-out station, which Tsai & Lenz (1989, Sec. IV-B) measure. Their Sec. III
+  (the RMS forms eqs. 28a, 28c, 29, 31, 32) predicts the error of X itself from the noise and the
+  geometry; the prediction here comes from hecal's own noise model and also carries the robot's
+  error at the held-out station, which Sec. IV-B notes is part of the measured error. Calibrating on stations ``S``
   gives X and Y with the covariance of :func:`hecal.calibration.solvers.ml.cramer_rao_bound` (its Fisher
   information, evaluated at the estimate); the held-out station ``k``'s camera pose predicted from
   its robot pose, ``target2cam_k = inv(X) inv(M_k) Y``, then differs from the measured one by the

@@ -14,8 +14,10 @@ weighted by each station's noise; the closed forms take the plain rotation avera
 What is here:
 
 * :func:`verify_holdout`: one split (every third station held out), the errors per held-out
-  station, their RMS and max, the predicted error beside them (:mod:`hecal.calibration.uncertainty`, the
-  quantity of Tsai & Lenz's eqs. 28-32 from hecal's noise model) and, for image sessions, the
+  station, their RMS and max, the predicted error beside them (:mod:`hecal.calibration.uncertainty`:
+  the error of a camera pose predicted at a new station, from hecal's noise model; Tsai & Lenz's
+  eqs. 28-32 give the error of X itself, and Sec. IV-B notes the measured error also holds the
+  robot's own positioning error) and, for image sessions, the
   reprojection error (px) of the target features predicted at the held-out stations, which needs
   no ground truth and is what a vision task on the calibrated cell will feel;
 * :func:`table_against_n`: the paper's table: calibrate on N = 4, 6, 8, ... stations (up to half

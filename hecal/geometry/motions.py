@@ -2,7 +2,7 @@
 
 Station ``i`` has the robot flange pose ``gripper2base[i]`` and the measured target pose
 ``target2cam[i]``. With the *robot-side* pose ``M_i`` (``gripper2base`` for eye-in-hand,
-``inv(gripper2base)`` = ``base2gripper`` for eye-to-hand, DESIGN.md), every pair of stations
+``inv(gripper2base)`` = ``base2gripper`` for eye-to-hand, docs/conventions.md), every pair of stations
 ``(i, j)`` gives one motion pair
 
 * ``A_ij = inv(M_j) @ M_i`` (robot side: gripper frame for eye-in-hand, base frame for eye-to-hand),

@@ -1,6 +1,6 @@
 """The measurement noise model of a cell.
 
-Each sigma is, as in Tsai & Lenz (1989, Sec. IV-A), the RMS of the *magnitude* of the 3-D error
+Each sigma is, as in Tsai & Lenz (1989, Sec. III-A), the RMS of the *magnitude* of the 3-D error
 vector, so each axis carries ``sigma / sqrt(3)``. Rotation noise perturbs a measured rotation as
 ``R_measured = R_true @ Exp(omega)`` (omega in the measured frame, rad); translation noise adds
 ``v`` (m) to the measured translation.

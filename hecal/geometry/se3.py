@@ -1,6 +1,6 @@
 """Rigid transforms in SE(3): validation, inversion, rotation parameterisations, averaging.
 
-Conventions (DESIGN.md): a transform is a ``(4, 4)`` float array named ``src2dst`` that maps
+Conventions (docs/conventions.md): a transform is a ``(4, 4)`` float array named ``src2dst`` that maps
 points from frame ``src`` into frame ``dst``: ``p_in_dst = src2dst @ p_in_src``. Stacks of
 transforms are ``(N, 4, 4)``. Translations are metres, angles radians.
 
