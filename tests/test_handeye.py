@@ -79,13 +79,15 @@ def test_protective_stop_keeps_finished_stations_and_resume_finishes(tmp_path):
     lines = [line for line in out.output.splitlines() if line.strip()]
     assert out.exit_code != 0
     assert lines[-1].startswith("error: ") and "protective stop" in lines[-1]
+    assert lines[-1].endswith(f"carry on with hecal handeye --resume --out {tmp_path / 's'}")
     assert "Traceback" not in out.output
     with Session.open(tmp_path / "s", readonly=True) as session:
         assert session.finished_indices() == {0, 1, 2, 3}
         assert len(list((tmp_path / "s" / "frames").glob("*.png"))) == 4
     sim.reset_cells()
-    resumed = CliRunner().invoke(app, ["handeye", "--dry-run", "--resume", "--out", str(tmp_path / "s"),
-                                       "--stations", "9", "--seed", "2"], env=ENV)
+    # the session recorded the faulty URI; the operator "cleared the stop", so name the arm again
+    resumed = CliRunner().invoke(app, ["handeye", "--resume", "--out", str(tmp_path / "s"),
+                                       "--robot", "sim://?setup=eye-in-hand&seed=2"], env=ENV)
     assert resumed.exit_code == 0, resumed.output
     with Session.open(tmp_path / "s", readonly=True) as session:
         assert session.finished_indices() == set(range(9))
@@ -111,7 +113,9 @@ def test_sigkill_mid_run_loses_at_most_the_station_in_progress(tmp_path):
         frames = sorted(p.name for p in (folder / "frames").glob("*.png"))
         # every recorded station has its frame; at most one frame has no record (the one in progress)
         assert len(frames) - len(done) in (0, 1)
-    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=120)
+    # from the folder alone: the dry-run, its plan, target and intrinsics come from the session
+    resume = [sys.executable, "-m", "hecal", "handeye", "--resume", "--out", str(folder)]
+    resumed = subprocess.run(resume, capture_output=True, text=True, timeout=120)
     assert resumed.returncode == 0, resumed.stderr
     assert json.loads((folder / "result.json").read_text())["error"]["translation_mm"] < 2.0
 

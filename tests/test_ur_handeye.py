@@ -3,6 +3,7 @@ UR controller, a simulated camera riding on its true flange, the command run as 
 
 import importlib.resources
 import json
+import shlex
 import signal
 import socket
 import subprocess
@@ -52,7 +53,7 @@ def test_the_whole_job_on_the_fake_ur_controller(reachable_plan, tmp_path):
 def test_without_consent_the_arm_does_not_move(reachable_plan, tmp_path):
     with FakeURController(time_scale=5) as ur:
         run = _handeye(ur, reachable_plan, tmp_path / "session", stdin="n\n")
-        assert run.returncode != 0
+        assert run.returncode == 4  # the exit code of "the user declined"
         assert "not moved" in run.stdout + run.stderr
         assert ur.sim("state")["moves_started"] == 0
 
@@ -72,6 +73,14 @@ def _stop_line(run) -> str:
     return lines[0]
 
 
+def _printed_resume_command(line: str) -> list:
+    """The command after "carry on with" in an error line, as argv (the installed hecal)."""
+    assert "carry on with hecal handeye --resume --out " in line, line
+    argv = shlex.split(line.split("carry on with ", 1)[1])
+    assert argv[:4] == ["hecal", "handeye", "--resume", "--out"] and len(argv) == 5, argv
+    return HECAL + argv[1:]
+
+
 def test_protective_stops_keep_the_stations_and_resume_finishes_the_job(reachable_plan, tmp_path):
     out = tmp_path / "session"
     # the fake counts moves from its start: move 4 is station 4, move 7 is the resumed run's station 6
@@ -79,16 +88,21 @@ def test_protective_stops_keep_the_stations_and_resume_finishes_the_job(reachabl
         run = _handeye(ur, reachable_plan, out, "--yes")
         assert run.returncode != 0
         line = _stop_line(run)
-        assert "at station 4" in line and "clear it on the pendant" in line and "--resume" in line
+        assert "at station 4" in line and "clear it on the pendant" in line
         with Session.open(out) as session:
             assert [r["index"] for r in session.records if r.get("status") == "ok"] == [0, 1, 2, 3]
         assert not ur.sim("truth")["moving"]
         _unlock_protective_stop(ur)
-        again = _handeye(ur, reachable_plan, out, "--yes", "--resume")
+        printed = _printed_resume_command(line)  # run as printed: robot, camera, plan and target from the folder
+        declined = subprocess.run(printed, capture_output=True, text=True, input="n\n", timeout=240)
+        assert declined.returncode == 4 and "not moved" in declined.stdout + declined.stderr
+        assert ur.sim("state")["moves_started"] == 5  # a resume asks before it moves the arm, too
+        again = subprocess.run(printed + ["--yes"], capture_output=True, text=True, timeout=240)
         assert again.returncode != 0
         assert "at station 6" in _stop_line(again)  # the plan's numbering after a resume too
         _unlock_protective_stop(ur)
-        resumed = _handeye(ur, reachable_plan, out, "--yes", "--resume")
+        resumed = subprocess.run(_printed_resume_command(_stop_line(again)) + ["--yes"], capture_output=True,
+                                 text=True, timeout=240)
         assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
         assert ur.sim("state")["moves_started"] == 5 + 3 + 6  # no finished station taken again
     result = json.loads((out / "result.json").read_text())

@@ -15,7 +15,7 @@ A session folder holds::
 So a crash, a kill or a pulled cable loses at most the station in progress: the next
 :meth:`Session.open` finds a torn last line (no newline, or not valid JSON), cuts it off (the cut
 bytes are kept in ``stations.jsonl.torn``), and says so in :attr:`Session.repaired`;
-``--resume DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
+``hecal handeye --resume --out DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
 
 A station record's ``status`` is ``"ok"`` (robot pose and target pose measured) or ``"failed"``
 with a ``reason``. A failure is ``final`` (target not found, unreachable, bad quality: redoing it
@@ -34,6 +34,7 @@ import json
 import logging
 import os
 import re
+import shlex
 import socket
 import time
 from datetime import UTC, datetime
@@ -72,6 +73,18 @@ RESUME_KEYS = ("setup", "plan", "target")
 _EMPTY_LOCK_GRACE_S = 10.0
 _TMP_PREFIX = ".tmp-"
 _O_BINARY = getattr(os, "O_BINARY", 0)
+
+
+def _same(a, b) -> bool:
+    """Equal, numbers to 1e-9 (a plan read back from its own document differs in the last digits)."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    numbers = all(isinstance(v, float | int) and not isinstance(v, bool) for v in (a, b))
+    if numbers:
+        return abs(a - b) <= 1e-9 * max(1.0, abs(a), abs(b))
+    return a == b
 
 
 def utc_now() -> str:
@@ -389,7 +402,7 @@ class Session:
     def create(cls, directory, metadata: dict, resume: bool = False) -> Session:
         """Start a new session in ``directory`` (made if missing; an existing one must be empty).
 
-        With ``resume=True`` an existing session there is opened instead (``--resume DIR``), after
+        With ``resume=True`` an existing session there is opened instead (``--resume``), after
         :meth:`check_resumable` against ``metadata``; a folder that is not a session is refused.
 
         Raises:
@@ -444,8 +457,8 @@ class Session:
             raise BadInputFileError(f"{directory} is a file, not a folder: give a new folder for the session")
         if is_session(directory):
             raise BadInputFileError(
-                f"{directory} already holds a hecal session: resume it with --resume {directory}, "
-                "or give a new folder"
+                f"{directory} already holds a hecal session: carry on with "
+                f"hecal handeye --resume --out {shlex.quote(str(directory))}, or give a new folder"
             )
         if any(not _ignorable(p.name) for p in directory.iterdir()):
             raise BadInputFileError(
@@ -728,7 +741,8 @@ class Session:
     def check_resumable(self, metadata: dict, keys=RESUME_KEYS) -> None:
         """Refuse to resume with different ``keys`` of metadata than the session was started with."""
         given = jsonable(metadata)
-        differ = [k for k in keys if (k in given or k in self.metadata) and given.get(k) != self.metadata.get(k)]
+        differ = [k for k in keys
+                  if (k in given or k in self.metadata) and not _same(given.get(k), self.metadata.get(k))]
         if differ:
             raise BadInputError(
                 f"{self.directory} was started with a different {', '.join(differ)}: resume it with the same "

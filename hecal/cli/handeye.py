@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 from typing import Annotated
 
@@ -10,8 +11,10 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from hecal.acquisition.session import SESSION_FILE
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
+from hecal.errors import DriverOperationError
 from hecal.geometry.se3 import pose_vector_from_transform
 from hecal.jobs.handeye import load_cell_file, run_handeye
 
@@ -138,11 +141,22 @@ def handeye_command(
         except KeyboardInterrupt:
             progress.stop()
             print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
-                        f"carry on with hecal handeye --resume --out {out}")
+                        f"carry on with {resume_command(out)}")
             raise typer.Exit(130) from None
+        except DriverOperationError as exc:
+            progress.stop()
+            if not (out / SESSION_FILE).is_file():
+                raise
+            print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
+            raise typer.Exit(exc.exit_code) from None
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+def resume_command(out: Path) -> str:
+    """The command that carries on the session in ``out``, as the user can paste it."""
+    return f"hecal handeye --resume --out {shlex.quote(str(out))}"
 
 
 def _from_command_line(ctx: typer.Context, name: str) -> bool:

@@ -19,12 +19,12 @@ import yaml
 import hecal
 from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera
-from hecal.acquisition.session import Session
+from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
-from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError
+from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
 from hecal.geometry.se3 import (
     invert,
@@ -32,9 +32,10 @@ from hecal.geometry.se3 import (
     matrix_from_rotvec,
     pose_vector_from_transform,
     transform_distance,
+    transform_from_pose_vector,
 )
 from hecal.outputs.forms import add_forms
-from hecal.planning.plans import Plan, default_plan, load_plan
+from hecal.planning.plans import Plan, default_plan, load_plan, plan_document, plan_from_dict
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
@@ -128,6 +129,10 @@ def run_handeye(
     """
     check_setup(setup)
     out_dir = Path(out_dir)
+    if resume:
+        robot, camera, plan, target, intrinsics, setup, recorded_dry_run = _from_session(
+            out_dir, robot, camera, plan, target, intrinsics, setup)
+        dry_run = dry_run or recorded_dry_run
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
         robot, camera = robot or uri, camera or uri
@@ -163,16 +168,42 @@ def run_handeye(
             "target": target.to_dict(),
             "intrinsics": _intrinsics_dict(intrinsics),
             "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
+            "plan_document": plan_document(plan),
             "thresholds": thresholds.to_dict(),
         }
         if dry_run and cell is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": cell.truth(setup)[0].tolist()}
-        if not resume and not dry_run and (confirm is None or not confirm(plan)):
-            raise BadInputError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
+        if not dry_run and (confirm is None or not confirm(plan)):
+            raise UserDeclinedError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
         with Session.create(out_dir, metadata, resume=resume) as session:
             outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
             run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
+def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):
+    """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
+    intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
+    win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`)."""
+    if not (out_dir / SESSION_FILE).is_file():
+        return robot, camera, plan, target, intrinsics, setup, False
+    with Session.open(out_dir, readonly=True) as session:
+        meta = session.metadata
+    robot = robot or meta.get("robot")
+    camera = camera or meta.get("camera")
+    setup = meta.get("setup", setup)
+    if plan is None and isinstance(meta.get("plan_document"), dict):
+        plan = plan_from_dict(meta["plan_document"], f"{out_dir / SESSION_FILE}: plan_document")
+    elif plan is None and meta.get("plan") is not None:
+        gripper2base = transform_from_pose_vector(np.asarray(meta["plan"], dtype=float))
+        plan = Plan(gripper2base, np.full_like(gripper2base, np.nan), setup)
+    if target is None and isinstance(meta.get("target"), dict):
+        target = meta["target"]
+    if intrinsics is None and isinstance(meta.get("intrinsics"), dict):
+        intr = meta["intrinsics"]
+        intrinsics = CameraIntrinsics(np.asarray(intr["camera_matrix"], float), np.asarray(intr["dist_coeffs"], float),
+                                      tuple(intr["image_size"]), source=f"{out_dir / SESSION_FILE}")
+    return robot, camera, plan, target, intrinsics, setup, meta.get("kind") == "dry-run"
 
 
 def _nominal_cell(arm, setup: str):
