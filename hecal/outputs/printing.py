@@ -41,6 +41,7 @@ from reportlab.pdfgen.canvas import FILL_NON_ZERO, Canvas
 
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.vision.drawing import Rect, target_shapes, texture_image
+from hecal.vision.frames import FEATURE_WORDS
 from hecal.vision.targets import TargetSpec, load_target
 
 #: Paper sizes (width, height) in mm, portrait.
@@ -168,8 +169,6 @@ def _place(spec, name, orientation, width, height) -> PageLayout:
 
 
 # ---------------------------------------------------------------------------------------- words
-_FEATURE_WORDS = {"charuco": "inner corners", "chessboard": "inner corners", "circles": "circles",
-                  "asymmetric-circles": "circles", "aruco-grid": "marker corners", "apriltag-grid": "marker corners"}
 
 
 def origin_words(spec: TargetSpec) -> str:
@@ -187,7 +186,7 @@ def info_lines(spec: TargetSpec, layout: PageLayout) -> tuple[str, str, str]:
     """The three lines of text under the pattern: what, details, how to check the print."""
     pattern_w, pattern_h = (float(v) * 1e3 for v in spec.pattern_size_m)
     title = "hecal target" + (f" '{spec.name}'" if spec.name else "") + f": {spec.describe()}"
-    details = (f"pattern {pattern_w:.2f} x {pattern_h:.2f} mm, {spec.feature_count} {_FEATURE_WORDS[spec.type]}; "
+    details = (f"pattern {pattern_w:.2f} x {pattern_h:.2f} mm, {spec.feature_count} {FEATURE_WORDS[spec.type]}; "
                f"origin at {origin_words(spec)}, x right, y down; page {layout.label}")
     check = "print at 100 % (actual size, no fit-to-page), then measure this bar: it must be 100 mm"
     return title, details, check
