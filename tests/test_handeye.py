@@ -151,13 +151,22 @@ def test_the_readme_main_job_command_runs(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "verdict: unique" in done.stdout
     assert (tmp_path / "hecal-session" / "result.json").exists()
+    # a line per step and per station as it happens, in the order the job runs
+    lines = done.stdout.splitlines()
+    steps = [next(i for i, line in enumerate(lines) if line.startswith(start))
+             for start in ("planning 12 stations", "checking the plan's 12 stations", "acquiring 12 of 12 stations",
+                           "solving and verifying")]
+    assert steps == sorted(steps)
+    stations = [line.strip() for line in lines[steps[2] + 1:steps[3]]]
+    assert [line.split(":")[0] for line in stations] == [f"station {k} ({k + 1}/12)" for k in range(12)]
+    assert all("features, PnP RMS" in line for line in stations)
 
 
 def test_a_real_cell_moves_only_after_consent(tmp_path):
     uri = "sim://?setup=eye-in-hand&seed=5"
     args = ["handeye", "--robot", uri, "--camera", uri, "--out", str(tmp_path / "s"), "--stations", "8"]
     refused = CliRunner().invoke(app, args, input="n\n", env=ENV)
-    assert refused.exit_code == 2
+    assert refused.exit_code == 4  # "the user declined", not "bad input"
     assert "Move the arm through them now?" in refused.output and "not confirmed" in refused.output
     assert "plan: 8 stations" in refused.output
     assert not (tmp_path / "s").exists()

@@ -33,6 +33,7 @@ class StationOutcome:
     reason: str | None
     rms_px: float | None
     features: int
+    total: int = 0  # stations in the plan
 
 
 def acquire(
@@ -58,6 +59,7 @@ def acquire(
             if index in done:
                 continue
             outcome = _station(index, station, arm, camera, session, detector, intrinsics, thresholds)
+            outcome.total = len(plan_stations)
             outcomes.append(outcome)
             if on_station is not None:
                 on_station(outcome)

@@ -8,7 +8,6 @@ from typing import Annotated
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from hecal.acquisition.session import SESSION_FILE
@@ -113,42 +112,31 @@ def handeye_command(
         console.print(table)
         return yes or typer.confirm("Every station is reachable. Move the arm through them now?", default=False)
 
-    with Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        TextColumn("{task.fields[last]}"),
-        console=console,
-        transient=True,
-    ) as progress:
-        task = progress.add_task("stations", total=stations, last="")
+    def on_step(line: str) -> None:
+        console.print(line)
 
-        def on_station(outcome):
-            last = (
-                f"station {outcome.index}: {outcome.features} features, {outcome.rms_px:.2f} px"
-                if outcome.ok
-                else f"station {outcome.index} skipped: {outcome.reason}"
-            )
-            progress.update(task, advance=1, last=last[:80])
+    def on_station(outcome) -> None:
+        where = f"station {outcome.index} ({outcome.index + 1}/{outcome.total})"
+        if outcome.ok:
+            console.print(f"  {where}: {outcome.features} features, PnP RMS {outcome.rms_px:.2f} px")
+        else:
+            console.print(f"  {where} skipped: {outcome.reason}")
 
-        try:
-            run = run_handeye(
-                out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
-                resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
-                plan=plan, target=target, intrinsics=intrinsics,
-            )
-        except KeyboardInterrupt:
-            progress.stop()
-            print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
-                        f"carry on with {resume_command(out)}")
-            raise typer.Exit(130) from None
-        except DriverOperationError as exc:
-            progress.stop()
-            if not (out / SESSION_FILE).is_file():
-                raise
-            print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
-            raise typer.Exit(exc.exit_code) from None
+    try:
+        run = run_handeye(
+            out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
+            resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
+            on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
+        )
+    except KeyboardInterrupt:
+        print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
+                    f"carry on with {resume_command(out)}")
+        raise typer.Exit(130) from None
+    except DriverOperationError as exc:
+        if not (out / SESSION_FILE).is_file():
+            raise
+        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
+        raise typer.Exit(exc.exit_code) from None
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)

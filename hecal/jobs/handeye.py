@@ -110,6 +110,7 @@ def run_handeye(
     seed: int = 0,
     confirm: Callable[[Plan], bool] | None = None,
     on_station: Callable[[StationOutcome], None] | None = None,
+    on_step: Callable[[str], None] | None = None,
     thresholds: QualityThresholds = QualityThresholds(),
     plan=None,
     target=None,
@@ -125,8 +126,12 @@ def run_handeye(
         intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
         confirm: asked with the validated plan before the first motion on a real cell; the run
             stops without moving unless it returns True (the CLI prompts, or ``--yes``).
-        resume: carry on an existing session in ``out_dir`` without redoing finished stations.
+        resume: carry on an existing session in ``out_dir`` without redoing finished stations;
+            what is not given (robot, camera, plan, target, intrinsics) comes from the session.
+        on_station: called after every station with its :class:`StationOutcome`.
+        on_step: called with one line as each step starts (planning, acquisition, solving).
     """
+    step = on_step or (lambda line: None)
     check_setup(setup)
     out_dir = Path(out_dir)
     if resume:
@@ -155,9 +160,11 @@ def run_handeye(
         else:
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
         if plan is None:
+            step(f"planning {stations} stations for the {setup} cell")
             hand_eye, fixed = _nominal_cell(arm, setup)
             plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
                                 robot=cell.world.robot)
+        step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
         _refuse_bad_plan(arm, plan)
         metadata = {
             "kind": "dry-run" if dry_run else "cell",
@@ -176,7 +183,10 @@ def run_handeye(
         if not dry_run and (confirm is None or not confirm(plan)):
             raise UserDeclinedError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
         with Session.create(out_dir, metadata, resume=resume) as session:
+            remaining = len(plan) - len(set(session.finished_indices()))
+            step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
             outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
+            step(f"solving and verifying on {len(session.pose_pairs())} stations")
             run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
