@@ -1,4 +1,9 @@
-"""Small pieces every file-handling module shares: reading a text file, plain-JSON values."""
+"""Small pieces every file-handling module shares: reading a text or YAML file, plain-JSON values.
+
+Reading errors are one line naming the file. A YAML syntax error always reads
+``FILE, line N: not valid YAML (PROBLEM)`` (:func:`parse_yaml`), like a JSON one
+(``FILE, line N: not valid JSON (PROBLEM)``); :func:`read_yaml_file` reads and parses a file.
+"""
 
 from __future__ import annotations
 
@@ -11,16 +16,19 @@ import yaml
 from hecal.errors import BadInputError, BadInputFileError
 
 
-def read_text_file(path: Path, kind: str, empty_hint: str) -> str:
+def read_text_file(path: Path, kind: str, empty_hint: str, missing: str | None = None) -> str:
     """The text of ``path`` (UTF-8, BOM allowed), or a one-line error naming it.
 
-    ``kind`` says what the file should be ("a pose file"); ``empty_hint`` what to do when it is empty.
+    ``kind`` says what the file should be ("a pose file"); ``empty_hint`` what to do when it is empty;
+    ``missing``, if given, names the file when it does not exist (``FILE: MISSING not found``).
     """
     try:
         text = Path(path).read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         raise BadInputFileError(f"{path} is not a UTF-8 text file: give {kind}") from None
     except OSError as exc:
+        if missing is not None and isinstance(exc, FileNotFoundError):
+            raise BadInputFileError(f"{path}: {missing} not found") from None
         raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
     if not text.strip():
         raise BadInputFileError(f"{path} is empty: {empty_hint}")
@@ -74,12 +82,22 @@ def open_filestorage(path: Path, layout: str):
     return storage
 
 
+def read_yaml_file(path: Path, kind: str, empty_hint: str, missing: str | None = None, advice: str = ""):
+    """The parsed contents of the YAML file ``path``: :func:`read_text_file` (same arguments), then
+    :func:`parse_yaml` (+ ``advice``). A file with no YAML document (only comments) is empty too."""
+    data = parse_yaml(read_text_file(path, kind, empty_hint, missing), path, advice)
+    if data is None:
+        raise BadInputFileError(f"{path} is empty: {empty_hint}")
+    return data
+
+
 def parse_yaml(text: str, source, advice: str = ""):
-    """``yaml.safe_load(text)``; a syntax error is one line naming ``source`` and the line (+ ``advice``)."""
+    """``yaml.safe_load(text)``; a syntax error is one line naming ``source`` and the line (+ ``advice``):
+    ``SOURCE, line N: not valid YAML (PROBLEM)ADVICE``."""
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f", line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "syntax error"
+        problem = " ".join(str(getattr(exc, "problem", None) or "syntax error").split())
         raise BadInputFileError(f"{source}{line}: not valid YAML ({problem}){advice}") from None

@@ -159,7 +159,7 @@ def test_unreadable_world_files(tmp_path):
     with pytest.raises(BadInputFileError, match="world file not found"):
         cell_world.load_world(tmp_path / "missing.yaml")
     (tmp_path / "bad.yaml").write_text("schema_version: 1\ncamera: [1, 2\n", encoding="utf-8")
-    with pytest.raises(BadInputFileError, match=r"bad.yaml: line \d+ is not valid YAML"):
+    with pytest.raises(BadInputFileError, match=r"bad.yaml, line \d+: not valid YAML"):
         cell_world.load_world(tmp_path / "bad.yaml")
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n", encoding="utf-8")
     with pytest.raises(BadInputFileError, match="must be a mapping of sections"):

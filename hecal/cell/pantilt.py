@@ -19,7 +19,6 @@ y down (-z) (:data:`PTU_MOUNT`). Lengths are metres, angles radians, transforms 
 from __future__ import annotations
 
 import functools
-import importlib.resources
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hecal.errors import BadInputFileError
-from hecal.fileio import parse_yaml, read_text_file
+from hecal.fileio import read_yaml_file
 from hecal.geometry.se3 import make_transform, rotation_distance
 
 #: How far off the pan-tilt unit's manifold a station may be (rounding in plan files).
@@ -184,18 +183,18 @@ def axes_from_dict(data: dict, source: str = "pan-tilt model", base: PanTiltAxes
 def default_axes() -> PanTiltAxes:
     """The pan-tilt unit of the shipped default world (``hecal.cell/world.yaml``'s ``pan_tilt``
     section), with the FLIR step directions (``pan_direction = 1``, ``tilt_direction = -1``)."""
-    source = "hecal.cell/world.yaml"
-    text = importlib.resources.files("hecal.cell").joinpath("world.yaml").read_text(encoding="utf-8")
-    section = (parse_yaml(text, source) or {}).get("pan_tilt", {})
+    from hecal.cell.world import DEFAULT_WORLD_SOURCE, default_world_dict
+
+    section = default_world_dict().get("pan_tilt", {})
     return PanTiltAxes(
-        _vector(section.get("tilt_axis_offset_m"), 3, "pan_tilt.tilt_axis_offset_m", source),
-        _vector(section.get("flange_offset_m"), 3, "pan_tilt.flange_offset_m", source),
-        _vector(section.get("pan_limits_rad"), 2, "pan_tilt.pan_limits_rad", source),
-        _vector(section.get("tilt_limits_rad"), 2, "pan_tilt.tilt_limits_rad", source),
+        _vector(section.get("tilt_axis_offset_m"), 3, "pan_tilt.tilt_axis_offset_m", DEFAULT_WORLD_SOURCE),
+        _vector(section.get("flange_offset_m"), 3, "pan_tilt.flange_offset_m", DEFAULT_WORLD_SOURCE),
+        _vector(section.get("pan_limits_rad"), 2, "pan_tilt.pan_limits_rad", DEFAULT_WORLD_SOURCE),
+        _vector(section.get("tilt_limits_rad"), 2, "pan_tilt.tilt_limits_rad", DEFAULT_WORLD_SOURCE),
     )
 
 
 def load_axes(path) -> PanTiltAxes:
     """Read a pan-tilt model file (YAML, :data:`AXES_KEYS`, or a world file); see :func:`axes_from_dict`."""
-    text = read_text_file(Path(path), "a pan-tilt model (YAML)", "give tilt_axis_offset_m, flange_offset_m, ...")
-    return axes_from_dict(parse_yaml(text, str(path)), str(path))
+    data = read_yaml_file(Path(path), "a pan-tilt model (YAML)", "give tilt_axis_offset_m, flange_offset_m, ...")
+    return axes_from_dict(data, str(path))

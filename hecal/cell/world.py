@@ -17,12 +17,11 @@ import copy
 import importlib.resources
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import parse_yaml, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
 from hecal.geometry.se3 import check_transform, transform_from_pose_vector
 from hecal.vision.intrinsics import CameraIntrinsics
@@ -142,7 +141,7 @@ class World:
 
     def geometry(self, setup: str, kind: str = "arm") -> tuple[np.ndarray, np.ndarray]:
         """``(X, Y)`` of ``setup`` for a cell holding ``kind``: ``(cam2gripper, target2base)`` for
-        eye-in-hand, ``(cam2base, target2gripper)`` for eye-to-hand (DESIGN.md's X and Y)."""
+        eye-in-hand, ``(cam2base, target2gripper)`` for eye-to-hand (the X and Y of docs/conventions.md)."""
         check_setup(setup)
         source = self.pan_tilt if kind == "ptu" else self
         if setup == EYE_IN_HAND:
@@ -348,37 +347,13 @@ def _parsed_section(data: dict, schema: dict, source: str, prefix: str) -> dict:
     return out
 
 
-def _read_yaml(path, what: str) -> dict:
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BadInputFileError(f"{path}: {what} not found") from None
-    except OSError as exc:
-        raise BadInputFileError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
-    return _parse_yaml(text, str(path), what)
-
-
-def _parse_yaml(text: str, source: str, what: str) -> dict:
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise BadInputFileError(f"{source}:{where} is not valid YAML: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        raise BadInputFileError(f"{source}: the {what} is empty")
-    if not isinstance(data, dict):
-        raise BadInputFileError(f"{source}: the {what} must be a mapping of sections, got {type(data).__name__}")
-    return data
-
-
 def _default_text() -> str:
     return importlib.resources.files("hecal.cell").joinpath(DEFAULT_WORLD).read_text(encoding="utf-8")
 
 
 def default_world_dict() -> dict:
     """The shipped default world as a plain dict (a copy: change it and pass it to :meth:`world_from_dict`)."""
-    return _parse_yaml(_default_text(), DEFAULT_WORLD_SOURCE, "world")
+    return parse_yaml(_default_text(), DEFAULT_WORLD_SOURCE)
 
 
 def world_from_dict(data: dict, source: str = "world") -> World:
@@ -442,7 +417,8 @@ def load_world(path=None) -> World:
     """
     if path is None:
         return world_from_dict(default_world_dict(), DEFAULT_WORLD_SOURCE)
-    return world_from_dict(_read_yaml(path, "world file"), str(path))
+    data = read_yaml_file(path, "a world file (YAML)", "start it with schema_version: 1", missing="world file")
+    return world_from_dict(data, str(path))
 
 
 def reach_problem(robot: RobotModel, gripper2base: np.ndarray) -> str | None:

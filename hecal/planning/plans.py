@@ -45,6 +45,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError, HecalError
+from hecal.fileio import jsonable, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, SETUPS, check_setup, robot_side
 from hecal.geometry.se3 import (
     check_transform,
@@ -285,8 +286,6 @@ def default_plan(
 # ============================================================================================ files
 def plan_document(plan: Plan) -> dict:
     """The plan as the plain dict of a ``schema_version: 2`` file (JSON- and YAML-ready)."""
-    from hecal.fileio import jsonable
-
     stations = []
     for k, (name, row) in enumerate(zip(plan.station_names, pose_vector_from_transform(plan.gripper2base))):
         station = {"name": str(name), "gripper2base_m_rad": [round(float(v), 9) for v in row]}
@@ -328,12 +327,7 @@ def _numbers(value, count: int | None, where: str) -> list:
 def load_plan(path) -> Plan:
     """Read a plan file (YAML or JSON, schema version 1 or 2); errors name the file, key and station."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInputFileError(f"{path}: plan not found") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise BadInputFileError(f"{path}: not a readable YAML plan ({' '.join(str(exc).split())})") from None
+    data = read_yaml_file(path, "a plan file (YAML or JSON)", "plan one with hecal plan -o PLAN.yaml", missing="plan")
     return plan_from_dict(data, str(path))
 
 

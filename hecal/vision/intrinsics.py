@@ -485,7 +485,7 @@ def load_intrinsics(
     elif format == "depthai":
         intrinsics = _load_depthai(path, text, camera, native_size)
     else:
-        data = _parse_yaml(path, text)
+        data = parse_yaml(text, path)
         if format == "ros":
             intrinsics = _load_ros(path, data, native_size)
         else:
@@ -506,7 +506,7 @@ def detect_format(path, text: str | None = None) -> str:
         return "opencv"
     if suffix == ".json" or head.startswith(("{", "[")):
         return "depthai"
-    data = _parse_yaml(path, text)
+    data = parse_yaml(text, path)
     if not isinstance(data, dict):
         raise BadInputFileError(
             f"{path}: expected a mapping of intrinsics (OpenCV, ROS camera_info, depthai JSON or "
@@ -526,10 +526,6 @@ def detect_format(path, text: str | None = None) -> str:
 
 def _read_text(path: Path) -> str:
     return read_text_file(path, "an intrinsics file", "save the camera calibration into it first")
-
-
-def _parse_yaml(path: Path, text: str):
-    return parse_yaml(text, path)
 
 
 def _made(path: Path, where: str, native_size, **kwargs) -> CameraIntrinsics:

@@ -38,7 +38,7 @@ import numpy as np
 import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import parse_yaml
+from hecal.fileio import read_yaml_file
 
 TARGET_TYPES = ("charuco", "chessboard", "circles", "asymmetric-circles", "aruco-grid", "apriltag-grid")
 ORIGINS = ("corner", "center")
@@ -92,15 +92,8 @@ class TargetSpec:
     def load(cls, path) -> TargetSpec:
         """Read a spec from a YAML file (errors name the file)."""
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise BadInputFileError(f"{path}: target spec not found") from None
-        except OSError as exc:
-            raise BadInputFileError(f"{path}: cannot read the target spec ({exc.strerror or exc})") from None
-        data = parse_yaml(text, path)
-        if data is None:
-            raise BadInputFileError(f"{path}: the target spec is empty")
+        data = read_yaml_file(path, "a target spec (YAML)", "give type, columns, rows, square_size_m, ...",
+                              missing="target spec")
         spec = cls.from_dict(data, str(path))
         return spec if spec.name else TargetSpec(**{**asdict(spec), "name": path.stem})
 
