@@ -15,7 +15,7 @@ import yaml
 from typer.testing import CliRunner
 
 from hecal.calibration.solvers.ml import cramer_rao_bound
-from hecal.cell.pantilt import PTU_MOUNT, PanTiltKinematics
+from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.world import load_world, reach_problem
 from hecal.cli import app
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
@@ -24,7 +24,6 @@ from hecal.geometry.noise import TSAI_LENZ_NOISE
 from hecal.geometry.se3 import invert, pose_vector_from_transform, rotation_angle, transform_from_pose_vector
 from hecal.planning.optimiser import (
     Constraints,
-    PanTiltGeometry,
     PlannerNoise,
     PlanRequest,
     move_costs,
@@ -68,7 +67,7 @@ def _ptu_request(n=6, setup="eye-in-hand", **constraints):
                                                      "min_separation_rad": math.radians(3), "min_spacing_m": 0.0,
                                                      **constraints})
     return PlanRequest(n, setup, x, y, WORLD.target, WORLD.intrinsics(), constraints=c, device="pan-tilt",
-                       pan_tilt=PanTiltGeometry.from_model(WORLD.pan_tilt, PTU_MOUNT))
+                       pan_tilt=PanTiltKinematics(WORLD.pan_tilt), travel_joint_speed_rad_s=WORLD.pan_tilt.speed_rad_s)
 
 
 def _assert_keeps_constraints(planned, request):

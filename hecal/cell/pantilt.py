@@ -87,12 +87,16 @@ class PanTiltKinematics:
         self.tilt_axis_offset = np.array(model.tilt_axis_offset_m, dtype=float)
         self.flange_offset = np.array(model.flange_offset_m, dtype=float)
 
-    def gripper2base(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
-        """``(4, 4)`` flange (plate) pose in the base frame at joint angles ``(pan, tilt)`` (rad)."""
-        cp, sp, ct, st = math.cos(pan_rad), math.sin(pan_rad), math.cos(tilt_rad), math.sin(tilt_rad)
-        rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
-        ry = np.array([[ct, 0.0, st], [0.0, 1.0, 0.0], [-st, 0.0, ct]])
-        position = rz @ (self.tilt_axis_offset + ry @ self.flange_offset)
+    def gripper2base(self, pan_rad, tilt_rad) -> np.ndarray:
+        """Flange (plate) poses in the base frame at joint angles ``pan``, ``tilt`` (rad): ``(4, 4)``
+        for two numbers, ``(..., 4, 4)`` for arrays (they broadcast), as the planner evaluates them."""
+        pan, tilt = np.broadcast_arrays(np.asarray(pan_rad, dtype=float), np.asarray(tilt_rad, dtype=float))
+        cp, sp, ct, st = np.cos(pan), np.sin(pan), np.cos(tilt), np.sin(tilt)
+        rz = np.zeros(pan.shape + (3, 3))
+        rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1], rz[..., 2, 2] = cp, -sp, sp, cp, 1.0
+        ry = np.zeros(pan.shape + (3, 3))
+        ry[..., 0, 0], ry[..., 0, 2], ry[..., 1, 1], ry[..., 2, 0], ry[..., 2, 2] = ct, st, 1.0, -st, ct
+        position = np.einsum("...ij,...j->...i", rz, self.tilt_axis_offset + ry @ self.flange_offset)
         return make_transform(rz @ ry @ PTU_MOUNT, position)
 
     def joints(self, gripper2base: np.ndarray) -> tuple[np.ndarray, float, float]:

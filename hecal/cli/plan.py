@@ -72,8 +72,8 @@ def run_plan(
 ) -> Plan:
     """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
     write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`)."""
-    from hecal.cell.pantilt import PTU_MOUNT
-    from hecal.planning.optimiser import Constraints, PanTiltGeometry, PlanRequest
+    from hecal.cell.pantilt import PanTiltKinematics
+    from hecal.planning.optimiser import TRAVEL_JOINT_SPEED_RAD_S, Constraints, PlanRequest
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
@@ -91,14 +91,14 @@ def run_plan(
         overrides["min_separation_rad"] = math.radians(3.0)  # two joints: a small patch of views
         overrides["min_spacing_m"] = 0.0  # and the camera turns about the joints, hardly moving
         constraints = Constraints.for_pan_tilt(world.pan_tilt, **overrides)
-        geometry = PanTiltGeometry.from_model(world.pan_tilt, PTU_MOUNT)
+        kinematics, joint_speed = PanTiltKinematics(world.pan_tilt), world.pan_tilt.speed_rad_s
     else:
         if max_view_angle_deg is not None:
             overrides["max_view_angle_rad"] = math.radians(max_view_angle_deg)
         if min_view_angle_deg is not None:
             overrides["min_view_angle_rad"] = math.radians(min_view_angle_deg)
         constraints = Constraints.for_robot(world.robot, **overrides)
-        geometry = None
+        kinematics, joint_speed = None, TRAVEL_JOINT_SPEED_RAD_S
     request = PlanRequest(
         stations,
         setup,
@@ -109,7 +109,8 @@ def run_plan(
         constraints=constraints,
         distance_m=distance_m,
         device=device,
-        pan_tilt=geometry,
+        pan_tilt=kinematics,
+        travel_joint_speed_rad_s=joint_speed,
     )
     plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world")
     save_plan(output, plan)

@@ -45,6 +45,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from hecal.calibration.solvers.ml import noise_jacobians, parameter_jacobian
+from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.cell.ur_kinematics import reach_problem as arm_reach_problem
 from hecal.errors import BadInputError, DegenerateMotionError
@@ -92,6 +93,8 @@ DEFAULT_NOISE = NoiseModel(
     robot_rotation_rad=5e-4, robot_translation_m=5e-4, camera_rotation_rad=5e-4, camera_translation_m=5e-5
 )
 DEFAULT_NOISE_REFERENCE_M = 0.4
+#: Joint speed (rad/s) of a pan-tilt unit's travel estimate.
+TRAVEL_JOINT_SPEED_RAD_S = 0.4
 
 
 # ============================================================================================ inputs
@@ -212,44 +215,6 @@ class Constraints:
 
 
 @dataclass(frozen=True)
-class PanTiltGeometry:
-    """Forward kinematics of a pan-tilt unit, vectorised (``hecal.fakes.cell.PanTiltKinematics``'s model):
-    ``gripper2base = Rz(pan) @ Trans(tilt_axis_offset_m) @ Ry(tilt) @ Trans(flange_offset_m) @ mount``."""
-
-    tilt_axis_offset_m: tuple
-    flange_offset_m: tuple
-    mount: tuple  # 3x3 rows: the plate frame in the tilted frame
-    speed_rad_s: float = 0.4
-
-    @classmethod
-    def from_model(cls, model, mount) -> PanTiltGeometry:
-        return cls(
-            tuple(model.tilt_axis_offset_m),
-            tuple(model.flange_offset_m),
-            tuple(map(tuple, np.asarray(mount, float))),
-            float(model.speed_rad_s),
-        )
-
-    def gripper2base(self, pan, tilt) -> np.ndarray:
-        """``(..., 4, 4)`` plate poses in the base frame at joint angles ``pan``, ``tilt`` (rad)."""
-        pan, tilt = np.broadcast_arrays(np.asarray(pan, float), np.asarray(tilt, float))
-        cp, sp, ct, st = np.cos(pan), np.sin(pan), np.cos(tilt), np.sin(tilt)
-        zero, one = np.zeros_like(pan), np.ones_like(pan)
-        rz = np.stack(
-            [np.stack([cp, -sp, zero], -1), np.stack([sp, cp, zero], -1), np.stack([zero, zero, one], -1)], -2
-        )
-        ry = np.stack(
-            [np.stack([ct, zero, st], -1), np.stack([zero, one, zero], -1), np.stack([-st, zero, ct], -1)], -2
-        )
-        position = np.einsum(
-            "...ij,...j->...i",
-            rz,
-            np.asarray(self.tilt_axis_offset_m) + np.einsum("...ij,j->...i", ry, np.asarray(self.flange_offset_m)),
-        )
-        return make_transform(rz @ ry @ np.asarray(self.mount), position)
-
-
-@dataclass(frozen=True)
 class Camera:
     """Pinhole matrix ``(3, 3)`` (px), OpenCV distortion and ``(width, height)`` (px)."""
 
@@ -321,8 +286,9 @@ class PlanRequest:
         target: the ``TargetSpec``; camera: intrinsics (``CameraIntrinsics`` or :class:`Camera`).
         constraints: :class:`Constraints`; distance_m: the ring's starting distance (m).
         noise: :class:`PlannerNoise`; translation_weight: ``w`` of the objective (rad^2 / m^2).
-        pan_tilt: :class:`PanTiltGeometry` (device ``pan-tilt`` only).
-        travel_speed_m_s, travel_angular_speed_rad_s: move speeds of the travel estimate.
+        pan_tilt: the unit's ``hecal.cell.pantilt.PanTiltKinematics`` (device ``pan-tilt`` only).
+        travel_speed_m_s, travel_angular_speed_rad_s: move speeds of an arm's travel estimate;
+            travel_joint_speed_rad_s: a pan-tilt unit's joint speed (a ``PanTiltModel``'s ``speed_rad_s``).
     """
 
     n_stations: int
@@ -336,9 +302,10 @@ class PlanRequest:
     device: str = ARM
     noise: PlannerNoise = PlannerNoise()
     translation_weight: float = 1.0
-    pan_tilt: PanTiltGeometry | None = None
+    pan_tilt: PanTiltKinematics | None = None
     travel_speed_m_s: float = TRAVEL_SPEED_M_S
     travel_angular_speed_rad_s: float = TRAVEL_ANGULAR_SPEED_RAD_S
+    travel_joint_speed_rad_s: float = TRAVEL_JOINT_SPEED_RAD_S
 
 
 # ============================================================================================ geometry
@@ -878,7 +845,7 @@ def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: i
         request.travel_speed_m_s,
         request.travel_angular_speed_rad_s,
         joints,
-        request.pan_tilt.speed_rad_s if problem.ptu else None,
+        request.travel_joint_speed_rad_s if problem.ptu else None,
     )
     unordered = travel_of(gripper2base, costs)
     order = order_stations(costs)
@@ -997,10 +964,8 @@ def _repaired_start(problem: _Problem, params: np.ndarray) -> np.ndarray:
 def _pan_tilt_start(problem: _Problem) -> np.ndarray:
     """Joint angles ``(N, 2)`` on a ring (an ellipse in joint space) around the joints that aim at the
     target, shrunk until every view shows the whole target."""
-    geo, c = problem.r.pan_tilt, problem.c
-    aim_point = problem.y[:3, 3] if problem.setup == EYE_IN_HAND else problem.x[:3, 3]
-    d = aim_point - np.asarray(geo.tilt_axis_offset_m)
-    centre = np.array([math.atan2(d[1], d[0]), math.atan2(-d[2], math.hypot(d[0], d[1]))])
+    c = problem.c
+    centre = problem.r.pan_tilt.aim(problem.y[:3, 3] if problem.setup == EYE_IN_HAND else problem.x[:3, 3])
     # refine the aim: the joints whose view puts the target origin closest to the image centre
     cam = problem.camera
 
@@ -1012,9 +977,7 @@ def _pan_tilt_start(problem: _Problem) -> np.ndarray:
         uv = cam.project(p)
         return float(np.hypot(*(uv - np.array(cam.image_size) / 2)))
 
-    from scipy.optimize import minimize as _min
-
-    centre = _min(offcentre, centre, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-3}).x
+    centre = minimize(offcentre, centre, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-3}).x
     n = problem.r.n_stations
     phase = 2 * np.pi * np.arange(n) / n
     for radius in np.linspace(math.radians(20), math.radians(1), 40):
