@@ -62,7 +62,7 @@ import numpy as np
 
 from hecal.acquisition.devices import Arm, Camera, Clock, DriverURI, Frame
 from hecal.cell.pantilt import PanTiltKinematics
-from hecal.cell.world import PanTiltModel, SettleModel, World, load_world, reach_problem
+from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
 from hecal.fakes.render import render_view
 from hecal.geometry.motions import EYE_IN_HAND, check_setup
@@ -626,8 +626,9 @@ class SimulatedArm(_SimulatedMotion):
     ``robot.speed_m_s``; rotation at the arm's ``limits.max_angular_speed_rad_s``), ``fault``
     (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay`` (s).
 
-    Stations are checked against the world's robot model (:func:`reach_problem`): reach from the
-    base origin, floor, workspace box, and how far the tool z axis may point up.
+    Stations are checked against the world's robot model (``world.robot.reach``, the
+    :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,
+    floor, workspace box, how far the tool z axis may point up, and a UR model's joint solution.
     """
 
     KIND = "arm"
@@ -641,7 +642,7 @@ class SimulatedArm(_SimulatedMotion):
         super().__init__(cell, fault=fault, **arm_options)
 
     def _station_problem(self, gripper2base):
-        return reach_problem(self.cell.world.robot, gripper2base)
+        return self.cell.world.robot.reach.problem(gripper2base)
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_move(gripper2base, speed_m_s, self.limits.max_angular_speed_rad_s)

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from hecal.calibration.solvers.ml import cramer_rao_bound
 from hecal.cell.pantilt import PanTiltKinematics
-from hecal.cell.world import load_world, reach_problem
+from hecal.cell.world import load_world
 from hecal.cli import app
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
 from hecal.fakes import cell as sim
@@ -82,7 +82,7 @@ def _assert_keeps_constraints(planned, request):
         angle = math.acos(-p[2] / distance)  # the camera looks at the target from its -z side
         assert c.min_view_angle_rad - 1e-9 <= angle <= c.max_view_angle_rad + 1e-9, (k, math.degrees(angle))
         if request.device == "arm":
-            assert reach_problem(WORLD.robot, g) is None, k
+            assert WORLD.robot.reach.problem(g) is None, k
             assert g[2, 3] >= WORLD.robot.floor_z_m
             assert np.all(g[:3, 3] >= WORLD.robot.workspace_min_m) and np.all(g[:3, 3] <= WORLD.robot.workspace_max_m)
     rot = planned.cam2target[:, :3, :3]

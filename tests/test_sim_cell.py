@@ -61,7 +61,7 @@ def random_stations(cell, n: int, rng) -> list[np.ndarray]:
     while len(stations) < n:
         g = cell.gripper2base_for_view(view(rng.uniform(0, 2 * np.pi), rng.uniform(0, 0.6), rng.uniform(-1, 1),
                                             rng.uniform(0.35, 0.5)))
-        if cell_world.reach_problem(cell.world.robot, g) is None:
+        if cell.world.robot.reach.problem(g) is None:
             stations.append(g)
     return stations
 
@@ -373,7 +373,7 @@ def test_unreachable_stations_are_reported_before_any_motion():
         "station 8: the tool z axis would point 73 deg above the horizontal, more than the wrist allows (60 deg)",
     ]
     low_ceiling = cell_world.RobotModel(**{**vars(robot), "workspace_max_m": (0.85, 0.85, 0.3)})
-    assert cell_world.reach_problem(low_ceiling, cell.home).endswith(
+    assert low_ceiling.reach.problem(cell.home).endswith(
         "outside the workspace box [-0.85, -0.85, -0.1] .. [0.85, 0.85, 0.3] m")
     # move_to refuses before moving; the injected station is the arm's third move.
     with pytest.raises(DriverOperationError, match="station not reachable: the flange would be 0.954 m"):

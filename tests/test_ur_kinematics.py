@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from hecal.cell.ur_kinematics import ARM_MODELS
-from hecal.cell.ur_kinematics import reach_problem as ur_reach_problem
-from hecal.cell.world import load_world, reach_problem
+from hecal.cell.ur_kinematics import ARM_MODELS, joint_solution_problem
+from hecal.cell.world import load_world
 from hecal.planning.plans import default_plan, load_plan
 from hecal.plans import plan_path
 
@@ -32,17 +31,17 @@ def test_a_wrist_in_the_shoulder_cylinder_or_out_of_reach_has_no_solution():
     near_axis = np.eye(4)
     near_axis[:3, :3] = np.diag([1.0, -1.0, -1.0])  # tool pointing down
     near_axis[:3, 3] = [0.05, 0.02, 0.3]
-    assert "inside the shoulder's 133 mm cylinder" in ur_reach_problem("ur5e", near_axis)
+    assert "inside the shoulder's 133 mm cylinder" in joint_solution_problem("ur5e", near_axis)
     far = near_axis.copy()
     far[:3, 3] = [1.2, 0.0, 0.3]
-    assert "out of the UR5E's reach" in ur_reach_problem("ur5e", far)
-    assert reach_problem(WORLD.robot, near_axis) is not None  # the simulated arm refuses it as the UR would
+    assert "out of the UR5E's reach" in joint_solution_problem("ur5e", far)
+    assert WORLD.robot.reach.problem(near_axis) is not None  # the simulated arm refuses it as the UR would
 
 
 @pytest.mark.parametrize("name", ["eye-in-hand-12.yaml", "eye-to-hand-12.yaml"])
 def test_the_shipped_arm_plans_have_a_ur5e_joint_solution_at_every_station(name):
     plan = load_plan(plan_path(name))
-    assert [ur_reach_problem("ur5e", g) for g in plan.gripper2base] == [None] * len(plan)
+    assert [joint_solution_problem("ur5e", g) for g in plan.gripper2base] == [None] * len(plan)
 
 
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
@@ -51,4 +50,4 @@ def test_default_plans_of_any_size_are_ur5e_reachable(setup, n):
     x, y = WORLD.geometry(setup)
     plan = default_plan(n, setup, x, y, WORLD.target, WORLD.intrinsics())
     assert len(plan) == n
-    assert all(ur_reach_problem("ur5e", g) is None for g in plan.gripper2base)
+    assert all(joint_solution_problem("ur5e", g) is None for g in plan.gripper2base)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.cell.reach import joint_limit_problems
 from hecal.errors import BadInputFileError
 from hecal.fileio import read_yaml_file
 from hecal.geometry.se3 import make_transform, rotation_distance
@@ -110,13 +111,14 @@ class PanTiltKinematics:
         translation = float(np.linalg.norm(reached[:3, 3] - gripper2base[:3, 3]))
         return np.array([pan, tilt]), rotation, translation
 
+    @property
+    def joint_limits(self) -> tuple:
+        """``(("pan", (lo, hi)), ("tilt", (lo, hi)))``: the model's joint limits (rad)."""
+        return (("pan", tuple(self.model.pan_limits_rad)), ("tilt", tuple(self.model.tilt_limits_rad)))
+
     def limit_problem(self, joints) -> str | None:
-        for name, value, (lo, hi) in (("pan", joints[0], self.model.pan_limits_rad),
-                                      ("tilt", joints[1], self.model.tilt_limits_rad)):
-            if not lo <= value <= hi:
-                return (f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
-                        f"[{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg")
-        return None
+        """Why joint angles ``(pan, tilt)`` (rad) are outside the joint limits, or None."""
+        return next(iter(joint_limit_problems(joints, self.joint_limits)), None)
 
     def station_problem(self, gripper2base: np.ndarray) -> str | None:
         """Why the flange cannot go to ``gripper2base`` ``(4, 4)``: off the unit's 2-DOF manifold

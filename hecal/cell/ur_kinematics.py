@@ -113,8 +113,11 @@ ARM_MODELS = {
 }
 
 
-def reach_problem(model: str, flange2base: np.ndarray) -> str | None:
-    """Why a UR ``model`` arm cannot put its flange at ``flange2base`` (4, 4), or None."""
+def joint_solution_problem(model: str, flange2base: np.ndarray) -> str | None:
+    """Why a UR ``model`` arm has no joint solution for its flange at ``flange2base`` (4, 4), or None.
+
+    This is the kinematic part of an arm's reach; :class:`hecal.cell.reach.Reach` composes it with
+    the cell's limits (reach, workspace, floor, wrist)."""
     kinematics = ARM_MODELS[model]
     if kinematics.solutions(flange2base):
         return None

@@ -5,7 +5,8 @@ the target is and the hand-eye transform (the truth, for a simulated cell; an es
 one), the target itself, the camera's intrinsics and image noise, the robot's reach, safety limits
 and noise, how the flange settles after a move, and a pan-tilt unit's axes. The shipped default is
 ``world.yaml`` next to this module; the simulator (:mod:`hecal.fakes.cell`) runs it, the planner
-plans for it, and :func:`reach_problem` says whether the arm it describes reaches a flange pose.
+plans for it, and its robot's :attr:`RobotModel.reach` (:class:`hecal.cell.reach.Reach`) says whether the
+arm reaches a flange pose.
 
 Frames and units follow docs/conventions.md: transforms ``(4, 4)`` named ``src2dst``, metres,
 radians, seconds.
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.cell.reach import Reach
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fileio import parse_yaml, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
@@ -81,6 +83,11 @@ class RobotModel:
     encoder_noise_rad: float
     speed_m_s: float
     kinematics: str | None = None  # a UR model of hecal.cell.ur_kinematics.ARM_MODELS: stations need its joint solution
+
+    @property
+    def reach(self) -> Reach:
+        """Where this arm can put its flange (:class:`hecal.cell.reach.Reach`): ``robot.reach.problem(g)``."""
+        return Reach.of(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -419,31 +426,3 @@ def load_world(path=None) -> World:
         return world_from_dict(default_world_dict(), DEFAULT_WORLD_SOURCE)
     data = read_yaml_file(path, "a world file (YAML)", "start it with schema_version: 1", missing="world file")
     return world_from_dict(data, str(path))
-
-
-def reach_problem(robot: RobotModel, gripper2base: np.ndarray) -> str | None:
-    """Why an arm described by ``robot`` cannot put its flange at ``gripper2base`` (4x4), or None."""
-    p = gripper2base[:3, 3]
-    distance = float(np.linalg.norm(p))
-    if distance > robot.reach_max_m:
-        return (f"the flange would be {distance:.3f} m from the base origin, beyond the reach of "
-                f"{robot.reach_max_m:.3f} m")
-    if distance < robot.reach_min_m:
-        return (f"the flange would be {distance:.3f} m from the base origin, inside the minimum reach "
-                f"{robot.reach_min_m:.3f} m (too close to the base)")
-    if p[2] < robot.floor_z_m:
-        return f"the flange would be at z = {p[2]:.3f} m, below the floor at z = {robot.floor_z_m:.3f} m"
-    lo, hi = np.array(robot.workspace_min_m), np.array(robot.workspace_max_m)
-    if np.any(p < lo) or np.any(p > hi):
-        where = ", ".join(f"{v:.3f}" for v in p)
-        box = f"[{', '.join(f'{v:g}' for v in lo)}] .. [{', '.join(f'{v:g}' for v in hi)}]"
-        return f"the flange would be at ({where}) m, outside the workspace box {box} m"
-    elevation = math.asin(float(np.clip(gripper2base[2, 2], -1.0, 1.0)))
-    if elevation > robot.max_flange_elevation_rad:
-        return (f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more than "
-                f"the wrist allows ({math.degrees(robot.max_flange_elevation_rad):.0f} deg)")
-    if robot.kinematics is not None:
-        from hecal.cell.ur_kinematics import reach_problem as arm_reach_problem
-
-        return arm_reach_problem(robot.kinematics, gripper2base)
-    return None

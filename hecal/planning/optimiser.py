@@ -46,8 +46,8 @@ from scipy.optimize import minimize
 
 from hecal.calibration.solvers.ml import noise_jacobians, parameter_jacobian
 from hecal.cell.pantilt import PanTiltKinematics
+from hecal.cell.reach import Reach, joint_limit_margins, joint_limit_problems
 from hecal.cell.ur_kinematics import ARM_MODELS
-from hecal.cell.ur_kinematics import reach_problem as arm_reach_problem
 from hecal.errors import BadInputError, DegenerateMotionError
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, all_pairs, check_setup, robot_side
 from hecal.geometry.noise import NoiseModel
@@ -93,6 +93,10 @@ DEFAULT_NOISE = NoiseModel(
     robot_rotation_rad=5e-4, robot_translation_m=5e-4, camera_rotation_rad=5e-4, camera_translation_m=5e-5
 )
 DEFAULT_NOISE_REFERENCE_M = 0.4
+#: Fields of :class:`Constraints` that are the arm's reach model (:class:`hecal.cell.reach.Reach`'s,
+#: whose ``kinematics`` is ``arm_kinematics`` here).
+REACH_FIELDS = ("reach_min_m", "reach_max_m", "workspace_min_m", "workspace_max_m", "floor_z_m", "floor_clearance_m",
+                "max_flange_elevation_rad")
 #: Joint speed (rad/s) of a pan-tilt unit's travel estimate.
 TRAVEL_JOINT_SPEED_RAD_S = 0.4
 
@@ -156,21 +160,10 @@ class Constraints:
     @classmethod
     def for_robot(cls, robot, **overrides) -> Constraints:
         """Constraints with the reach model of ``robot`` (a ``hecal.cell.world.RobotModel`` or any
-        object with its attributes)."""
-        values = {
-            name: getattr(robot, name)
-            for name in (
-                "reach_min_m",
-                "reach_max_m",
-                "workspace_min_m",
-                "workspace_max_m",
-                "floor_z_m",
-                "max_flange_elevation_rad",
-            )
-        }
-        values["arm_kinematics"] = getattr(robot, "kinematics", None)
-        values["workspace_min_m"] = tuple(float(v) for v in values["workspace_min_m"])
-        values["workspace_max_m"] = tuple(float(v) for v in values["workspace_max_m"])
+        object with its attributes; see :meth:`hecal.cell.reach.Reach.of`)."""
+        reach = Reach.of(robot)
+        values = {name: getattr(reach, name) for name in REACH_FIELDS}
+        values["arm_kinematics"] = reach.kinematics
         return cls(**{**values, **overrides})
 
     @classmethod
@@ -183,6 +176,16 @@ class Constraints:
                 **overrides,
             }
         )
+
+    @property
+    def reach(self) -> Reach:
+        """The arm's reach model these constraints hold (:class:`hecal.cell.reach.Reach`)."""
+        return Reach(**{name: getattr(self, name) for name in REACH_FIELDS}, kinematics=self.arm_kinematics)
+
+    @property
+    def joint_limits(self) -> tuple:
+        """``(("pan", limits), ("tilt", limits))`` of a pan-tilt unit (limits None: not limited)."""
+        return (("pan", self.pan_limits_rad), ("tilt", self.tilt_limits_rad))
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items() if v is not None}
@@ -432,30 +435,10 @@ class _Problem:
             (cos_angle - math.cos(c.max_view_angle_rad - BUFFER_RAD))[:, None] * 10,
             (math.cos(c.min_view_angle_rad + BUFFER_RAD) - cos_angle)[:, None] * 10,
         ]
-        p, place = gripper2base[:, :3, 3], []
-        if c.reach_max_m is not None:
-            place.append((c.reach_max_m - BUFFER_M - np.linalg.norm(p, axis=1))[:, None] * 10)
-        if c.reach_min_m is not None:
-            place.append((np.linalg.norm(p, axis=1) - c.reach_min_m - BUFFER_M)[:, None] * 10)
-        if c.floor_z_m is not None:
-            place.append((p[:, 2] - c.floor_z_m - c.floor_clearance_m - BUFFER_M)[:, None] * 10)
-        if c.workspace_min_m is not None:
-            place.append((p - np.asarray(c.workspace_min_m) - BUFFER_M) * 10)
-        if c.workspace_max_m is not None:
-            place.append((np.asarray(c.workspace_max_m) - BUFFER_M - p) * 10)
-        if c.max_flange_elevation_rad is not None:
-            place.append((math.sin(c.max_flange_elevation_rad - BUFFER_RAD) - gripper2base[:, 2, 2])[:, None] * 10)
-        if c.arm_kinematics is not None:  # the UR wrist centre outside the shoulder's cylinder (no solution there)
-            d = ARM_MODELS[c.arm_kinematics].d
-            wrist = p - d[5] * gripper2base[:, :3, 2]
-            place.append((np.hypot(wrist[:, 0], wrist[:, 1]) - abs(d[3]) - SHOULDER_BUFFER_M)[:, None] * 10)
+        place = [c.reach.margins(gripper2base, BUFFER_M, BUFFER_RAD, SHOULDER_BUFFER_M) * 10]
         if self.ptu:
-            for k, limits in ((0, c.pan_limits_rad), (1, c.tilt_limits_rad)):
-                if limits is not None:
-                    place += [
-                        (params[:, k] - limits[0] - BUFFER_RAD)[:, None],
-                        (limits[1] - BUFFER_RAD - params[:, k])[:, None],
-                    ]
+            place.append(joint_limit_margins(params, c.joint_limits, BUFFER_RAD))
+        place = [m for m in place if m.shape[1]]
         if place:
             out.append(_softmin(np.concatenate(place, axis=1))[:, None])
         return np.concatenate(out, axis=1)
@@ -518,17 +501,9 @@ def indexed_station_problems(gripper2base, cam2target, target, camera, constrain
                 f"the view angle {math.degrees(angle[k]):.1f} deg is outside "
                 f"[{math.degrees(c.min_view_angle_rad):.1f}, {math.degrees(c.max_view_angle_rad):.1f}] deg"
             )
-        why += _reach_problems(gripper2base[k], c)
+        why += c.reach.problems(gripper2base[k])
         if joints is not None:
-            for name, value, limits in (
-                ("pan", joints[k][0], c.pan_limits_rad),
-                ("tilt", joints[k][1], c.tilt_limits_rad),
-            ):
-                if limits is not None and not limits[0] - 1e-9 <= value <= limits[1] + 1e-9:
-                    why.append(
-                        f"{name} {math.degrees(value):.1f} deg is outside its joint limits "
-                        f"[{math.degrees(limits[0]):.1f}, {math.degrees(limits[1]):.1f}] deg"
-                    )
+            why += joint_limit_problems(joints[k], c.joint_limits)
         problems += [((k,), f"station {k}: {w}") for w in why]
     if c.min_separation_rad > 0 and len(cam2target) > 1:
         pairs = all_pairs(len(cam2target))
@@ -545,39 +520,6 @@ def indexed_station_problems(gripper2base, cam2target, target, camera, constrain
                 problems.append(((i, j), f"stations {i} and {j}: the camera centres are only {gap * 1e3:.0f} mm "
                                  f"apart (at least {c.min_spacing_m * 1e3:.0f} mm)"))
     return problems
-
-
-def _reach_problems(gripper2base: np.ndarray, c: Constraints) -> list[str]:
-    p, why = gripper2base[:3, 3], []
-    r = float(np.linalg.norm(p))
-    if c.reach_max_m is not None and r > c.reach_max_m:
-        why.append(f"the flange would be {r:.3f} m from the base origin, beyond the reach of {c.reach_max_m:.3f} m")
-    if c.reach_min_m is not None and r < c.reach_min_m:
-        why.append(
-            f"the flange would be {r:.3f} m from the base origin, inside the minimum reach {c.reach_min_m:.3f} m"
-        )
-    if c.floor_z_m is not None and p[2] < c.floor_z_m + c.floor_clearance_m:
-        why.append(
-            f"the flange would be at z = {p[2]:.3f} m, below the floor at z = {c.floor_z_m:.3f} m"
-            + (f" plus {c.floor_clearance_m:.3f} m clearance" if c.floor_clearance_m else "")
-        )
-    if c.workspace_min_m is not None and c.workspace_max_m is not None:
-        lo, hi = np.asarray(c.workspace_min_m), np.asarray(c.workspace_max_m)
-        if np.any(p < lo) or np.any(p > hi):
-            why.append(
-                f"the flange would be at ({', '.join(f'{v:.3f}' for v in p)}) m, outside the workspace box "
-                f"[{', '.join(f'{v:g}' for v in lo)}] .. [{', '.join(f'{v:g}' for v in hi)}] m"
-            )
-    if c.max_flange_elevation_rad is not None:
-        elevation = math.asin(float(np.clip(gripper2base[2, 2], -1.0, 1.0)))
-        if elevation > c.max_flange_elevation_rad:
-            why.append(
-                f"the tool z axis would point {math.degrees(elevation):.0f} deg above the horizontal, more "
-                f"than the wrist allows ({math.degrees(c.max_flange_elevation_rad):.0f} deg)"
-            )
-    if c.arm_kinematics is not None and (reason := arm_reach_problem(c.arm_kinematics, gripper2base)):
-        why.append(reason)
-    return why
 
 
 # ============================================================================================ prediction
@@ -897,17 +839,16 @@ def _arm_start(problem: _Problem) -> np.ndarray:
             f"{c.max_distance_m:.2f} m: use a smaller target, a wider lens or a larger maximum distance"
         )
     # ... and the flange must reach the view from above at the requested distance.
-    own = _reach_problems(flange_poses(arm_views(np.zeros(6), d), problem.x, problem.y, problem.setup), c)
+    own = c.reach.problems(flange_poses(arm_views(np.zeros(6), d), problem.x, problem.y, problem.setup))
     if own:
         distances = np.linspace(c.min_distance_m, c.max_distance_m, 12)
         ok = [
             s
             for s in distances
-            if not _reach_problems(
+            if not c.reach.problems(
                 flange_poses(
                     arm_views(np.array([0, 0, math.log(s / d), 0, 0, 0.0]), d), problem.x, problem.y, problem.setup
-                ),
-                c,
+                )
             )
         ]
         hint = (

@@ -534,10 +534,9 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
                     f"{math.degrees(np.max(np.abs(plan.joints_rad[k] - joints))):.2f} deg)"
                 )
     else:
-        from hecal.cell.world import reach_problem
-
+        reach = world.robot.reach
         for k, g in enumerate(plan.gripper2base):
-            if (why := reach_problem(world.robot, g)) is not None:
+            if (why := reach.problem(g)) is not None:
                 problems.append(f"station {k}: {why}")
     notes.append(f"reach checked against {world.source or 'the default world'} ({kind})")
     # visibility and the plan's own constraints
