@@ -109,6 +109,25 @@ def test_pairs_are_valid_station_pairs(method):
     assert len(np.unique(np.sort(pairs, axis=1), axis=0)) == len(pairs)
 
 
+def test_the_two_pair_selections_say_what_they_do():
+    from hecal.calibration.solvers.pairs import MAX_PAIR_ANGLE, interstation_angles, partner_pairs, usable_pairs
+
+    g = random_stations(12, rng=np.random.default_rng(4)).gripper2base
+    angles = interstation_angles(g)
+    # usable_pairs (the solvers' default): every pair with a usable rotation, up to 60 stations
+    usable = usable_pairs(g)
+    i, j = np.triu_indices(12, 1)
+    ok = (angles[i, j] > 1e-3) & (angles[i, j] < MAX_PAIR_ANGLE)
+    assert usable.tolist() == np.stack([i[ok], j[ok]], 1).tolist()
+    # partner_pairs (a plan's short list): a few partners per station, each station's largest rotation among them
+    few = partner_pairs(g, partners=2)
+    assert set(few.ravel()) == set(range(12)) and len(few) <= 2 * 12 and np.all(few[:, 0] < few[:, 1])
+    for k in range(12):
+        widest = int(np.argmax(np.where(np.arange(12) == k, -1.0, angles[k])))
+        assert sorted((k, widest)) in few.tolist()
+    assert set(map(tuple, partner_pairs(g, partners=1).tolist())) <= set(map(tuple, few.tolist()))
+
+
 def test_result_properties_and_json_form():
     s = rand("eye-to-hand")
     result = hecal.calibrate(s.gripper2base, s.target2cam, setup="eye-to-hand")

@@ -45,6 +45,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from hecal.calibration.solvers.ml import noise_jacobians, parameter_jacobian
+from hecal.calibration.solvers.pairs import partner_pairs
 from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.reach import Reach, joint_limit_margins, joint_limit_problems
 from hecal.cell.ur_kinematics import ARM_MODELS
@@ -665,36 +666,6 @@ def travel_of(gripper2base, costs, path=None) -> dict:
     return {"time_s": path_cost(path, costs), "translation_m": float(np.sum(trans)), "rotation_rad": float(np.sum(rot))}
 
 
-# ============================================================================================ pairs
-def select_pairs(gripper2base: np.ndarray, setup: str, partners: int = 2) -> np.ndarray:
-    """Station pairs for Tsai & Lenz's solver (Fig. 6, "star drawing"): for every station, the
-    partner with the largest interstation rotation, then partners that add the most rotation about
-    an axis far from those already chosen (``theta sin(axis angle)``). ``(P, 2)``, ``i < j``, sorted."""
-    robot = robot_side(gripper2base, setup)
-    pairs = all_pairs(len(gripper2base))
-    motions = invert(robot[pairs[:, 1]]) @ robot[pairs[:, 0]]
-    theta = rotation_angle(motions[:, :3, :3])
-    from hecal.geometry.se3 import rotvec_from_matrix
-
-    axes = rotvec_from_matrix(motions[:, :3, :3]) / np.maximum(theta, 1e-12)[:, None]
-    chosen = set()
-    for k in range(len(gripper2base)):
-        mine = np.flatnonzero((pairs == k).any(axis=1))
-        picked = []
-        for _ in range(min(partners, len(mine))):
-            if not picked:
-                score = theta[mine]
-            else:
-                sines = np.array([[np.linalg.norm(np.cross(axes[m], axes[p])) for p in picked] for m in mine]).min(
-                    axis=1
-                )
-                score = theta[mine] * sines
-                score[np.isin(mine, picked)] = -1
-            picked.append(int(mine[int(np.argmax(score))]))
-        chosen.update(picked)
-    return pairs[sorted(chosen)]
-
-
 # ============================================================================================ planning
 _BLAS_THREADS = (
     ("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
@@ -800,7 +771,7 @@ def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: i
         gripper2base,
         cam2target,
         joints,
-        select_pairs(gripper2base, problem.setup),
+        partner_pairs(robot_side(gripper2base, problem.setup)),
         cov,
         start_cov,
         travel,

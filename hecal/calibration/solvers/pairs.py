@@ -1,17 +1,24 @@
-"""Station-pair selection for the closed-form solvers (Tsai & Lenz 1989, Sec. III-B, Fig. 6).
+"""Station-pair selection (Tsai & Lenz 1989, Sec. III-B, Fig. 6).
 
 Accuracy grows with the interstation rotation angle (error ~ 1 / angle) and with the angle between
 interstation rotation axes (error ~ 1 / sin). On a ring of stations, joining each station to the
 one across the ring ("star drawing") gives every pair a large angle and spreads the axes round the
-ring; :func:`select_pairs` generalises that to any layout.
+ring. Two selections, for two uses:
+
+* :func:`usable_pairs`: the pairs the closed-form solvers use by default: every pair whose rotation
+  carries an axis, up to :data:`~hecal.geometry.motions.ALL_PAIRS_UP_TO` stations (measured: no
+  subset does better), else O(N) star-drawn and spread partners;
+* :func:`partner_pairs`: a few partners per station (the star drawing generalised to any layout:
+  the largest rotation, then rotations about axes far from those chosen), the short list a plan
+  file names.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hecal.geometry.motions import ALL_PAIRS_UP_TO, spread_pairs, unique_pairs
-from hecal.geometry.se3 import quaternion_xyzw_from_matrix, rotvec_from_matrix
+from hecal.geometry.motions import ALL_PAIRS_UP_TO, all_pairs, spread_pairs, unique_pairs
+from hecal.geometry.se3 import quaternion_xyzw_from_matrix, rotation_angle, rotvec_from_matrix
 
 #: Interstation rotations closer than this to a half-turn are left out: their axis sign is
 #: arbitrary under noise, which breaks Tsai's eq. (12) (the 180-degree exception).
@@ -27,10 +34,10 @@ def interstation_angles(robot_poses: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(np.abs(q @ q.T), 0.0, 1.0))
 
 
-def select_pairs(
+def usable_pairs(
     robot_poses: np.ndarray, partners: int = 1, spread: int = 4, min_angle: float = 1e-3
 ) -> np.ndarray:
-    """Station pairs ``(P, 2)`` for Tsai's equations.
+    """Station pairs ``(P, 2)`` for Tsai's equations: every usable pair, thinned to O(N) for large N.
 
     Pairs whose interstation rotation is too small to carry an axis (``min_angle``, rad) or too
     close to a half-turn (:data:`MAX_PAIR_ANGLE`) are left out. Up to :data:`ALL_PAIRS_UP_TO`
@@ -51,6 +58,31 @@ def select_pairs(
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
     return _with_second_axis_direction(robot_poses, pairs, min_angle)
+
+
+def partner_pairs(robot_poses: np.ndarray, partners: int = 2) -> np.ndarray:
+    """A few station pairs ``(P, 2)`` (``i < j``, sorted) in which every station takes part: for
+    every station, the partner with the largest interstation rotation, then ``partners - 1`` more
+    that add the most rotation about an axis far from those already chosen (``theta sin(axis
+    angle)``). O(N^2); ``robot_poses`` are the robot-side poses ``(N, 4, 4)``."""
+    pairs = all_pairs(len(robot_poses))
+    motions = np.swapaxes(robot_poses[pairs[:, 1], :3, :3], 1, 2) @ robot_poses[pairs[:, 0], :3, :3]
+    theta = rotation_angle(motions)
+    axes = rotvec_from_matrix(motions) / np.maximum(theta, 1e-12)[:, None]
+    chosen = set()
+    for k in range(len(robot_poses)):
+        mine = np.flatnonzero((pairs == k).any(axis=1))
+        picked = []
+        for _ in range(min(partners, len(mine))):
+            if not picked:
+                score = theta[mine]
+            else:
+                sines = np.array([[np.linalg.norm(np.cross(axes[m], axes[p])) for p in picked] for m in mine])
+                score = theta[mine] * sines.min(axis=1)
+                score[np.isin(mine, picked)] = -1
+            picked.append(int(mine[int(np.argmax(score))]))
+        chosen.update(picked)
+    return pairs[sorted(chosen)]
 
 
 def _sparse_pairs(robot_poses, partners: int, spread: int, min_angle: float) -> np.ndarray:

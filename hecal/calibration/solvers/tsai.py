@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hecal.calibration.solvers.pairs import select_pairs
+from hecal.calibration.solvers.pairs import usable_pairs
 from hecal.geometry.motions import relative_motions
 from hecal.geometry.se3 import (
     make_transform,
@@ -22,10 +22,10 @@ REFRAME_ANGLE = np.radians(90.0)
 def solve_tsai(robot_poses, target2cam, pairs=None):
     """Hand-eye ``X`` ``(4, 4)`` from robot-side poses and ``target2cam``, both ``(N, 4, 4)``.
 
-    Returns ``(X, pairs)``; ``pairs`` defaults to :func:`select_pairs` (star drawing).
+    Returns ``(X, pairs)``; ``pairs`` defaults to :func:`~hecal.calibration.solvers.pairs.usable_pairs`.
     """
     if pairs is None:
-        pairs = select_pairs(robot_poses)
+        pairs = usable_pairs(robot_poses)
     a, b = relative_motions(robot_poses, target2cam, pairs)
     p_g = modified_rodrigues_from_matrix(a[:, :3, :3])
     p_c = modified_rodrigues_from_matrix(b[:, :3, :3])
