@@ -142,6 +142,35 @@ def test_pan_tilt_plans_lie_on_the_unit_and_say_what_two_joints_cannot_do(setup)
     assert "roll the camera" in text
 
 
+def test_the_planner_uses_the_cells_kinematics_and_the_visions_camera():
+    import cv2
+
+    from hecal.planning.views import project_camera_points
+    from hecal.vision.intrinsics import CameraIntrinsics
+
+    # one pan-tilt forward kinematics, vectorised: a batch is the stations one by one
+    kin = PanTiltKinematics(WORLD.pan_tilt)
+    joints = np.random.default_rng(2).uniform(-0.5, 0.5, (7, 2))
+    batch = kin.gripper2base(joints[:, 0], joints[:, 1])
+    assert batch.shape == (7, 4, 4) and kin.gripper2base(0.1, 0.2).shape == (4, 4)
+    for j, g in zip(joints, batch):
+        np.testing.assert_allclose(kin.gripper2base(*j), g, atol=1e-15)
+    # the planner's numpy projection is OpenCV's, for the world's camera and a rational lens
+    world = WORLD.intrinsics()
+    rational = CameraIntrinsics(world.camera_matrix, [-0.2, 0.05, 1e-3, -2e-3, 0.01, 0.1, -0.02, 0.03],
+                                world.image_size)
+    points = np.random.default_rng(3).uniform([-0.2, -0.15, 0.3], [0.2, 0.15, 0.8], (50, 3))
+    for intrinsics in (world, rational):
+        expected, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), intrinsics.camera_matrix,
+                                        intrinsics.dist_coeffs)
+        np.testing.assert_allclose(project_camera_points(intrinsics, points), expected.reshape(-1, 2), atol=1e-6)
+    # a plan's made_for camera is the CameraIntrinsics it was made with
+    plan = make_plan(_arm_request(5), optimise=False)
+    camera = plan.camera()
+    assert isinstance(camera, CameraIntrinsics) and camera.image_size == world.image_size
+    np.testing.assert_array_equal(camera.camera_matrix, world.camera_matrix)
+
+
 def test_pan_tilt_unit_with_one_usable_joint_is_refused_with_the_reason():
     # the tilt joint pinned at the angle that sees the target: only pan motions, all about one line
     request = _ptu_request(4, "eye-in-hand", tilt_limits_rad=(0.5930, 0.5931), min_separation_rad=0.0)

@@ -66,6 +66,7 @@ from hecal.planning.views import (
     PAN_TILT,
     flange_poses,
     pattern_corners,
+    project_camera_points,
     target_in_view,
     view_geometry,
     views_of,
@@ -219,44 +220,6 @@ class Constraints:
 
 
 @dataclass(frozen=True)
-class Camera:
-    """Pinhole matrix ``(3, 3)`` (px), OpenCV distortion and ``(width, height)`` (px)."""
-
-    camera_matrix: np.ndarray
-    dist_coeffs: np.ndarray
-    image_size: tuple
-
-    @classmethod
-    def of(cls, intrinsics) -> Camera:
-        return cls(
-            np.asarray(intrinsics.camera_matrix, float),
-            np.asarray(intrinsics.dist_coeffs, float).ravel(),
-            tuple(int(v) for v in intrinsics.image_size),
-        )
-
-    def to_dict(self) -> dict:
-        return {
-            "camera_matrix": self.camera_matrix.tolist(),
-            "dist_coeffs": self.dist_coeffs.tolist(),
-            "image_size": list(self.image_size),
-        }
-
-    def project(self, points_in_cam: np.ndarray) -> np.ndarray:
-        """``(..., 2)`` pixels of ``(..., 3)`` points (OpenCV's model up to the rational k4..k6)."""
-        d = np.zeros(8)
-        d[: min(8, len(self.dist_coeffs))] = self.dist_coeffs[:8]
-        k1, k2, p1, p2, k3, k4, k5, k6 = d
-        z = np.maximum(points_in_cam[..., 2], 1e-9)
-        x, y = points_in_cam[..., 0] / z, points_in_cam[..., 1] / z
-        r2 = x * x + y * y
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        k = self.camera_matrix
-        return np.stack([k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]], axis=-1)
-
-
-@dataclass(frozen=True)
 class PlannerNoise:
     """The noise model of the prediction: :class:`NoiseModel` with the camera's sigmas at
     ``reference_distance_m``; at distance ``d`` the camera's rotation sigma scales as ``d / d_ref``
@@ -287,7 +250,8 @@ class PlanRequest:
         setup: ``eye-in-hand`` or ``eye-to-hand``; device: ``arm`` or ``pan-tilt``.
         hand_eye: nominal ``(4, 4)`` X (``cam2gripper`` or ``cam2base``), a rough guess is enough.
         fixed: nominal ``(4, 4)`` Y (``target2base`` or ``target2gripper``).
-        target: the ``TargetSpec``; camera: intrinsics (``CameraIntrinsics`` or :class:`Camera`).
+        target: the ``TargetSpec``; camera: the ``hecal.vision.intrinsics.CameraIntrinsics`` (or
+            anything with its ``camera_matrix``, ``dist_coeffs`` and ``image_size``).
         constraints: :class:`Constraints`; distance_m: the ring's starting distance (m).
         noise: :class:`PlannerNoise`; translation_weight: ``w`` of the objective (rad^2 / m^2).
         pan_tilt: the unit's ``hecal.cell.pantilt.PanTiltKinematics`` (device ``pan-tilt`` only).
@@ -375,7 +339,7 @@ class _Problem:
             raise BadInputError(f"device {request.device!r} is unknown: use arm or pan-tilt")
         self.x = np.asarray(request.hand_eye, float)
         self.y = np.asarray(request.fixed, float)
-        self.camera = request.camera if isinstance(request.camera, Camera) else Camera.of(request.camera)
+        self.camera = request.camera
         self.corners = pattern_corners(request.target)
         self.c = request.constraints
         self.ptu = request.device == PAN_TILT
@@ -415,7 +379,7 @@ class _Problem:
         c, out = self.c, []
         target2cam = invert(cam2target)
         corners_cam = np.einsum("kij,pj->kpi", target2cam[:, :3, :3], self.corners) + target2cam[:, None, :3, 3]
-        uv = self.camera.project(corners_cam)
+        uv = project_camera_points(self.camera, corners_cam)
         w, h = self.camera.image_size
         m = c.margin_px + BUFFER_PX
         image = [
@@ -483,7 +447,6 @@ def station_problems(gripper2base, cam2target, target, camera, constraints: Cons
 def indexed_station_problems(gripper2base, cam2target, target, camera, constraints: Constraints,
                              joints=None) -> list[tuple[tuple[int, ...], str]]:
     """:func:`station_problems` with the stations each line is about: ``((k,), text)`` or ``((i, j), text)``."""
-    camera = camera if isinstance(camera, Camera) else Camera.of(camera)
     c, problems = constraints, []
     distance, angle = view_geometry(cam2target)
     for k in range(len(gripper2base)):
@@ -886,7 +849,7 @@ def _pan_tilt_start(problem: _Problem) -> np.ndarray:
         p = invert(view)[0][:3, 3]
         if p[2] <= 0:
             return 1e9
-        uv = cam.project(p)
+        uv = project_camera_points(cam, p)
         return float(np.hypot(*(uv - np.array(cam.image_size) / 2)))
 
     centre = minimize(offcentre, centre, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-3}).x

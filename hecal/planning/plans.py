@@ -57,7 +57,6 @@ from hecal.geometry.se3 import (
 )
 from hecal.planning.optimiser import (
     MIN_STATIONS,
-    Camera,
     Constraints,
     PlanRequest,
     monte_carlo,
@@ -74,6 +73,7 @@ from hecal.planning.views import (
     view_geometry,
     views_of,
 )
+from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
 
 PLAN_SCHEMA_VERSION = 2
@@ -152,18 +152,29 @@ class Plan:
         spec = self.made_for.get("target")
         return TargetSpec.from_dict(spec, "plan made_for.target") if isinstance(spec, dict) else None
 
-    def camera(self):
+    def camera(self) -> CameraIntrinsics | None:
         """The ``CameraIntrinsics`` the plan was made for, or None."""
-        from hecal.vision.intrinsics import CameraIntrinsics
-
         cam = self.made_for.get("camera")
-        if not isinstance(cam, dict):
-            return None
-        return CameraIntrinsics(
-            np.asarray(cam["camera_matrix"], float),
-            np.asarray(cam["dist_coeffs"], float),
-            tuple(int(v) for v in cam["image_size"]),
-        )
+        return camera_from_document(cam) if isinstance(cam, dict) else None
+
+
+def camera_document(intrinsics) -> dict:
+    """``made_for.camera`` of a plan file: the pinhole matrix (px), OpenCV distortion and
+    ``[width, height]`` (px) of ``intrinsics`` (a ``CameraIntrinsics``)."""
+    return {
+        "camera_matrix": np.asarray(intrinsics.camera_matrix, float).tolist(),
+        "dist_coeffs": np.asarray(intrinsics.dist_coeffs, float).ravel().tolist(),
+        "image_size": [int(v) for v in intrinsics.image_size],
+    }
+
+
+def camera_from_document(cam: dict) -> CameraIntrinsics:
+    """The ``CameraIntrinsics`` of a plan file's ``made_for.camera`` (:func:`camera_document`)."""
+    return CameraIntrinsics(
+        np.asarray(cam["camera_matrix"], float),
+        np.asarray(cam["dist_coeffs"], float),
+        tuple(int(v) for v in cam["image_size"]),
+    )
 
 
 def ring_with_roll(
@@ -206,10 +217,9 @@ def make_plan(request, optimise: bool = True, monte_carlo_trials: int = 0, seed:
             monte_carlo_trials,
             seed,
         )
-    camera = request.camera if isinstance(request.camera, Camera) else Camera.of(request.camera)
     made_for = {
         "target": request.target.to_dict(),
-        "camera": camera.to_dict(),
+        "camera": camera_document(request.camera),
         "frames": list(FRAMES[request.setup][:2]),
         "hand_eye_m_rad": pose_vectors(np.asarray(request.hand_eye)[None])[0],
         "fixed_m_rad": pose_vectors(np.asarray(request.fixed)[None])[0],
@@ -448,13 +458,7 @@ def _check_made_for(made_for: dict, source: str) -> None:
         if cam is not None:
             if not isinstance(cam, dict) or not {"camera_matrix", "dist_coeffs", "image_size"} <= set(cam):
                 raise BadInputFileError(f"{source}: made_for.camera needs camera_matrix, dist_coeffs and image_size")
-            from hecal.vision.intrinsics import CameraIntrinsics
-
-            CameraIntrinsics(
-                np.asarray(cam["camera_matrix"], float),
-                np.asarray(cam["dist_coeffs"], float),
-                tuple(int(v) for v in cam["image_size"]),
-            )
+            camera_from_document(cam)
     except BadInputFileError:
         raise
     except (BadInputError, TypeError, ValueError) as exc:
@@ -555,7 +559,7 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
             min_distance_m=1e-3, max_distance_m=100.0, min_view_angle_rad=0.0, max_view_angle_rad=math.radians(89)
         )
     )
-    for line in station_problems(plan.gripper2base, views, target, Camera.of(camera), constraints, plan.joints_rad):
+    for line in station_problems(plan.gripper2base, views, target, camera, constraints, plan.joints_rad):
         if line not in problems:
             problems.append(line)
     distance, angle = view_geometry(views)

@@ -1,5 +1,6 @@
 """What a station looks like from the camera: views (``cam2target``), the flange poses that give them,
-and whether the whole target is in the image. Shared by the plan files and the optimiser.
+where points fall in the image, and whether the whole target is in it. Shared by the plan files and
+the optimiser.
 
 Frames: ``cam2target`` ``(..., 4, 4)`` maps camera points into the target frame; ``hand_eye`` is
 ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand) and ``fixed`` is ``target2base`` or
@@ -45,6 +46,25 @@ def views_of(gripper2base: np.ndarray, hand_eye: np.ndarray, fixed: np.ndarray, 
     if setup == EYE_IN_HAND:
         return invert(fixed) @ gripper2base @ hand_eye
     return invert(fixed) @ invert(gripper2base) @ hand_eye
+
+
+def project_camera_points(intrinsics, points_in_cam: np.ndarray) -> np.ndarray:
+    """``(..., 2)`` pixels of ``(..., 3)`` points in the camera frame through ``intrinsics`` (a
+    ``CameraIntrinsics``): OpenCV's model up to the rational terms k4..k6, vectorised in numpy for
+    the optimiser's smooth constraints (thin-prism and tilt terms are ignored; :func:`target_in_view`
+    projects with OpenCV itself). Points at or behind the camera plane are clamped to just in front."""
+    dist = np.asarray(intrinsics.dist_coeffs, float).ravel()
+    d = np.zeros(8)
+    d[: min(8, len(dist))] = dist[:8]
+    k1, k2, p1, p2, k3, k4, k5, k6 = d
+    z = np.maximum(points_in_cam[..., 2], 1e-9)
+    x, y = points_in_cam[..., 0] / z, points_in_cam[..., 1] / z
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    k = np.asarray(intrinsics.camera_matrix, float)
+    return np.stack([k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]], axis=-1)
 
 
 def pattern_corners(target) -> np.ndarray:
