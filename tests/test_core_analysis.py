@@ -396,3 +396,31 @@ def test_views_helper_agrees_with_own_construction():
     rebuilt = stations_from_views(invert(s.target2cam_true), "eye-in-hand")
     assert np.allclose(rebuilt.gripper2base, DEFAULT_TARGET2BASE @ invert(s.target2cam)
                        @ invert(DEFAULT_CAM2GRIPPER), atol=1e-12)
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_near_pure_translations_are_not_screw_invariant_outliers(setup):
+    """A probe's translation stage barely rotates: its screw axes are noise, so d = t . n is noise
+    too; the check uses |t_A| = |t_B| for such motions and flags none of them (it used to flag
+    about a quarter of the probe's stations and lose the translation stage)."""
+    from test_probe import Cell
+
+    flagged, stations = 0, 0
+    for seed in range(8):
+        probe = Cell(setup, seed).run_probe()
+        result = hecal.analyze(probe["g"], probe["c"], setup)
+        assert result.verdict == "unique", result.message
+        flagged += len(result.outliers)
+        stations += len(probe["g"])
+    assert flagged == 0, f"{flagged} of {stations} probe stations flagged"
+
+
+def test_a_stale_pose_among_near_translations_is_still_caught():
+    """The |t| invariant still sees a pose read 5 mm off among the translations."""
+    from test_probe import Cell
+
+    probe = Cell("eye-in-hand", 3).run_probe()
+    g = probe["g"].copy()
+    g[2, :3, 3] += [0.005, 0.0, 0.0]  # translation-stage station 2, read before the arm settled
+    result = hecal.analyze(g, probe["c"], "eye-in-hand")
+    assert 2 in result.outliers

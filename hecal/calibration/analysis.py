@@ -43,6 +43,9 @@ MIN_STATIONS_FOR_OUTLIERS = 6
 #: Axes closer than this (rad) are parallel even without noise; lines closer than this (m) coincide.
 MIN_AXIS_SEPARATION = np.radians(1.0)
 MIN_LINE_SEPARATION = 1e-3
+#: The largest hand-eye offset |t_X| (m) the screw-invariant check allows for when a near-pure
+#: translation rotates a little (:class:`_SecondInvariant`).
+MAX_HAND_EYE_OFFSET_M = 0.2
 #: Motions rotating less than this (rad) are pure translations even without noise.
 MIN_SCREW_ANGLE = np.radians(0.5)
 #: Below this angle between the two most different axes the answer is poorly determined.
@@ -152,9 +155,11 @@ def analyze(
     sa, sb = screws_from_transforms(a), screws_from_transforms(b)
 
     lever = _lever(sa, a, robot, target2cam, pairs)
-    noise_rot, noise_trans = _invariant_noise(sa, sb, lever, sigma)
-    chi2 = _invariant_violation(sa, sb, lever, noise_rot, noise_trans)
-    scores, outliers = _consensus_outliers(pairs, chi2, n, names, sa, sb)
+    noise_rot = _rotation_noise(sa, sb, sigma)
+    invariant = _SecondInvariant(sa, sb, a, b, robot, target2cam, pairs, noise_rot)
+    noise_trans = _translation_noise(invariant, lever, noise_rot, sigma)
+    chi2 = _invariant_violation(sa, sb, invariant, lever, noise_rot, noise_trans)
+    scores, outliers = _consensus_outliers(pairs, chi2, n, names, sa, sb, invariant)
 
     good_pairs = ~np.isin(pairs, list(outliers)).any(axis=1)
     kinds = _classify(sa, noise_rot, noise_trans)
@@ -199,37 +204,78 @@ def require_unique(analysis: MotionAnalysis) -> None:
         raise DegenerateMotionError(analysis.message, analysis)
 
 
-def _invariant_noise(sa, sb, lever, sigma):
-    """Robust noise scales of the invariants: ``sigma_theta`` (rad) and ``sigma_d`` (m).
-
-    ``theta_A - theta_B`` scatters with ``sigma_theta``; ``d_A - d_B`` with
-    ``sqrt(sigma_d^2 + (sigma_theta * lever)^2)``, where ``lever`` (m) is how far a rotation error
-    moves ``d``. Both are fitted so that the squared normalised differences have the median of a
-    chi-square with one degree of freedom (0.455), which ignores a minority of bad stations.
-    A given noise model sets floors.
-    """
+def _floors(sigma) -> tuple[float, float]:
+    """Floors (rad, m) of the invariant noise scales: from a given noise model, else tiny."""
     floor_rot, floor_trans = 1e-7, 1e-7
     if sigma is not None:
         var = sigma.per_axis_variances()
         floor_rot = max(np.sqrt(2 * (var[0] + var[2])), floor_rot)
         floor_trans = max(np.sqrt(2 * (var[1] + var[3])), floor_trans)
+    return floor_rot, floor_trans
+
+
+def _rotation_noise(sa, sb, sigma) -> float:
+    """Robust ``sigma_theta`` (rad): ``theta_A - theta_B`` scatters with it; fitted so that the
+    squared normalised differences have the median of a chi-square with one degree of freedom
+    (0.455), which ignores a minority of bad stations. A given noise model sets a floor."""
+    floor_rot = _floors(sigma)[0]
     if len(sa) == 0:
-        return floor_rot, floor_trans
-    d_theta = np.abs(sa.theta - sb.theta)
-    noise_rot = max(np.median(d_theta) / np.sqrt(CHI2_1_MEDIAN), floor_rot)
-    d_d2 = _d_difference(sa, sb) ** 2
-    rot_part = (noise_rot * lever) ** 2
+        return floor_rot
+    return max(float(np.median(np.abs(sa.theta - sb.theta))) / np.sqrt(CHI2_1_MEDIAN), floor_rot)
+
+
+def _translation_noise(invariant, lever, noise_rot, sigma) -> float:
+    """Robust ``sigma_d`` (m): the second invariant's difference scatters with
+    ``sqrt(sigma_d^2 + (sigma_theta * lever)^2)``, where ``lever`` (m) is how far a rotation error
+    moves it; fitted like :func:`_rotation_noise`."""
+    floor_trans = _floors(sigma)[1]
+    if len(lever) == 0:
+        return floor_trans
+    d_d2 = invariant.difference() ** 2
+    rot_part = (noise_rot * invariant.lever(lever)) ** 2
 
     def median_z2(noise_trans):
         return np.median(d_d2 / (noise_trans**2 + rot_part))
 
     if median_z2(floor_trans) <= CHI2_1_MEDIAN:
-        return noise_rot, floor_trans
+        return floor_trans
     low, high = np.log(floor_trans), np.log(max(np.sqrt(np.max(d_d2)), floor_trans) * 10)
     for _ in range(60):  # bisection in log scale: median_z2 falls as noise_trans grows
         mid = 0.5 * (low + high)
         low, high = (mid, high) if median_z2(np.exp(mid)) > CHI2_1_MEDIAN else (low, mid)
-    return noise_rot, float(np.exp(high))
+    return float(np.exp(high))
+
+
+class _SecondInvariant:
+    """The invariant checked beside ``theta_A = theta_B``, per motion.
+
+    For a screw it is Chen's ``d_A = d_B`` (the translation along the axis). A motion that barely
+    rotates (both angles under the translation threshold of :func:`_classify`) has an axis made of
+    noise, so its ``d = t . n`` is noise too; for it the invariant is ``|t_A| = |t_B|``, since for a
+    pure translation ``t_A = R_X t_B`` (Tsai & Lenz eq. 15 with ``R_gij = I``). The small rotation
+    it has moves ``t_A`` by up to ``theta |t_X|``: that much is allowed, for ``|t_X|`` up to
+    :data:`MAX_HAND_EYE_OFFSET_M`.
+    """
+
+    def __init__(self, sa, sb, a, b, robot, target2cam, pairs, noise_rot):
+        threshold = max(MIN_SCREW_ANGLE, 6 * noise_rot)
+        self.translation = (sa.theta < threshold) & (sb.theta < threshold)
+        self.sa, self.sb = sa, sb
+        self.t_a = np.linalg.norm(a[:, :3, 3], axis=1)
+        self.t_b = np.linalg.norm(b[:, :3, 3], axis=1)
+        i = pairs[:, 0]
+        self.reach = np.linalg.norm(target2cam[i, :3, 3], axis=1) + np.linalg.norm(robot[i, :3, 3], axis=1)
+
+    def difference(self) -> np.ndarray:
+        """``(P,)`` m: ``|d_A - d_B|`` for screws, ``||t_A| - |t_B||`` less the allowance for translations."""
+        slack = np.maximum(self.sa.theta, self.sb.theta) * MAX_HAND_EYE_OFFSET_M
+        lengths = np.maximum(np.abs(self.t_a - self.t_b) - slack, 0.0)
+        return np.where(self.translation, lengths, _d_difference(self.sa, self.sb))
+
+    def lever(self, lever) -> np.ndarray:
+        """``(P,)`` m: how far a rotation error moves the invariant (for a translation: its length
+        turned through the target and flange ranges, not through a noisy axis)."""
+        return np.where(self.translation, self.reach, lever)
 
 
 def _lever(sa, a, robot, target2cam, pairs) -> np.ndarray:
@@ -251,10 +297,10 @@ def _d_difference(sa, sb) -> np.ndarray:
     return np.where(half, np.abs(np.abs(sa.d) - np.abs(sb.d)), np.abs(sa.d - sb.d))
 
 
-def _invariant_violation(sa, sb, lever, noise_rot, noise_trans) -> np.ndarray:
+def _invariant_violation(sa, sb, invariant, lever, noise_rot, noise_trans) -> np.ndarray:
     """``(P,)`` chi-square (2 dof) of each motion's invariant differences, normalised by the noise."""
     z_theta2 = ((sa.theta - sb.theta) / noise_rot) ** 2
-    z_d2 = _d_difference(sa, sb) ** 2 / (noise_trans**2 + (noise_rot * lever) ** 2)
+    z_d2 = invariant.difference() ** 2 / (noise_trans**2 + (noise_rot * invariant.lever(lever)) ** 2)
     return z_theta2 + z_d2
 
 
@@ -274,7 +320,7 @@ def _median_per_station(pairs, values, n) -> np.ndarray:
     return medians
 
 
-def _consensus_outliers(pairs, chi2, n, names, sa, sb):
+def _consensus_outliers(pairs, chi2, n, names, sa, sb, invariant):
     scores = _median_per_station(pairs, chi2, n)
     outliers = {}
     if n < MIN_STATIONS_FOR_OUTLIERS:
@@ -284,7 +330,7 @@ def _consensus_outliers(pairs, chi2, n, names, sa, sb):
     for station in suspects[np.argsort(-scores[suspects])][: (n - 3) // 2]:
         mine = (pairs == station).any(axis=1)
         d_theta = np.median(np.abs(sa.theta[mine] - sb.theta[mine]))
-        d_d = np.median(_d_difference(sa, sb)[mine])
+        d_d = np.median(invariant.difference()[mine])
         outliers[int(station)] = (
             f"station {names[station]} breaks the screw invariants with most other stations "
             f"(median |theta_A - theta_B| = {np.degrees(d_theta):.3f} deg, "

@@ -460,15 +460,9 @@ def estimate_from_probe(
     :func:`hecal.calibrate` solves the rest (``method``, default ``ml``, which refines the better
     of Tsai & Lenz's and Chen's closed forms).
 
-    Two choices differ from a plain ``hecal.calibrate``:
-
-    * the screw-invariant outlier screen is not applied: for the translation stage's motions
-      (``theta`` at the noise level) the screw axis is noise, and ``d = t . n`` with it, so that
-      screen names good translation stations as outliers (3.5 of 13 stations per cell on the
-      synthetic cells of tests/test_probe.py) and drops the stations that fix R_X best;
-    * the ML solve is not re-seeded from the translation stage's R_X or from ``guess``: started
-      there it converged to the same answer as from the closed form (within 0.02 mrad and
-      0.01 mm on 40 cells per setup), so a seed would add nothing.
+    The ML solve is not re-seeded from the translation stage's R_X or from ``guess``: started
+    there it converged to the same answer as from the closed form (within 0.02 mrad and 0.01 mm
+    on 40 cells per setup), so a seed would add nothing.
 
     Args:
         gripper2base: ``(N, 4, 4)`` probe flange poses, the start first.
@@ -507,8 +501,7 @@ def estimate_from_probe(
         )
 
     if len(translation_stage) == len(g):
-        # said here: the screw-invariant screen misjudges pure translations as outliers (see above),
-        # and analyze's message would read "the stations do not move relative to each other"
+        # said here, in the probe's words: which stage is missing
         raise DegenerateMotionError(
             f"the {len(g)} probe stations differ by pure translations only, which fix the camera's rotation "
             "but not its position: add the rotation stage (rotation_probe), turns about two different axes"
@@ -518,7 +511,7 @@ def estimate_from_probe(
         raise DegenerateMotionError(f"the probe cannot determine the hand-eye transform: {analysis.message}", analysis)
     rejected = loop_outliers(g, c, setup, list(range(len(g))))
     used = [i for i in range(len(g)) if i not in rejected]
-    result = calibrate(g[used], c[used], setup, method=method, sigma=noise, reject_outliers=False)
+    result = calibrate(g[used], c[used], setup, method=method, sigma=noise)
     x, y = result.transform, result.fixed
     if r_trans is not None:
         off = float(rotation_angle(r_trans.T @ x[:3, :3]))
@@ -539,8 +532,7 @@ def estimate_from_probe(
             "stations " + ", ".join(str(i) for i in rejected)
             + " do not fit the others (held out, their camera pose is mispredicted) and were left out"
         )
-    # the screw-invariant outlier line is left out: it misjudges the translation stage (see above)
-    warnings.extend(w for w in result.warnings if "screw invariants" not in w and w not in warnings)
+    warnings.extend(w for w in result.warnings if w not in warnings)
     return ProbeEstimate(
         hand_eye=x,
         fixed=y,
