@@ -66,6 +66,7 @@ import depthai as dai
 import numpy as np
 
 from hecal.acquisition.devices import Camera, DriverURI, Frame
+from hecal.drivers.messages import one_line
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
 from hecal.vision.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
 
@@ -195,7 +196,7 @@ class OakCamera(Camera):
             self.device = dai.Device(self.device_info)
         except RuntimeError as exc:
             raise DriverInitError(
-                f"OAK {name} was found but could not be opened ({_one_line(exc)}): is another program using it? "
+                f"OAK {name} was found but could not be opened ({one_line(exc)}): is another program using it? "
                 "replug it and retry"
             ) from None
         connected = list(self.device.getConnectedCameras())
@@ -211,7 +212,7 @@ class OakCamera(Camera):
                 calib = self.device.readCalibration()
             except RuntimeError as exc:
                 raise DriverInitError(
-                    f"OAK {name}: cannot read the factory calibration ({_one_line(exc)}): give calibration=PATH"
+                    f"OAK {name}: cannot read the factory calibration ({one_line(exc)}): give calibration=PATH"
                 ) from None
             source = f"OAK {name} calibration"
         if size is None:
@@ -261,7 +262,7 @@ class OakCamera(Camera):
         try:
             self.pipeline.start()
         except RuntimeError as exc:
-            raise DriverInitError(f"the depthai pipeline did not start ({_one_line(exc)}): check the options") from None
+            raise DriverInitError(f"the depthai pipeline did not start ({one_line(exc)}): check the options") from None
 
     def _measure_clock_offset(self) -> float:
         """``clock.now() - dai.Clock.now()`` (s), from the tightest of a few bracketed readings."""
@@ -297,7 +298,7 @@ class OakCamera(Camera):
             while (message := self._queue.tryGet()) is not None:
                 newest = message
         except dai.MessageQueue.QueueException as exc:  # the queue was closed
-            raise DriverOperationError(f"the OAK stream stopped ({_one_line(exc)}): {self._stopped_hint()}") from None
+            raise DriverOperationError(f"the OAK stream stopped ({one_line(exc)}): {self._stopped_hint()}") from None
         if newest is None and not self.pipeline.isRunning():
             raise DriverOperationError(f"the OAK pipeline stopped: {self._stopped_hint()}")
         return newest
@@ -448,7 +449,7 @@ def _load_calibration(path: Path) -> dai.CalibrationHandler:
     try:
         return dai.CalibrationHandler(path.resolve())
     except RuntimeError as exc:
-        raise BadInputFileError(f"{path}: not a depthai calibration JSON ({_one_line(exc)})") from None
+        raise BadInputFileError(f"{path}: not a depthai calibration JSON ({one_line(exc)})") from None
 
 
 def _video_size(video: Path) -> tuple[int, int]:
@@ -481,6 +482,3 @@ def _checked_size(width, height):
         raise BadInputError(f"width={width}, height={height}: give a frame size in px (16..16384)")
     return int(width), int(height)
 
-
-def _one_line(exc) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__

@@ -42,9 +42,7 @@ limits enabled (``PNU``/``PXU``/``TNU``/``TXU``); without it, those commands are
 
 from __future__ import annotations
 
-import math
 import os
-import re
 import select
 import termios
 import threading
@@ -54,7 +52,17 @@ import tty
 import numpy as np
 
 from hecal.cell.pantilt import default_axes
+from hecal.drivers.ptu.protocol import (
+    ARCSEC_RAD,
+    COMMAND,
+    DELIMITER,
+    done,
+    encode_answer,
+    limit_hit,
+    refusal,
+)
 from hecal.errors import BadInputError
+from hecal.fakes.faults import parse_fault as _parse_fault
 
 #: Fault names (``fault=NAME`` or ``NAME@K``).
 FAULTS = ("garbage", "silence", "limit", "stall")
@@ -65,18 +73,11 @@ LINE_NOISE = b"\x8f\xfe\x06\xbc\x1a\xe0\x80\xf3\xcb\r\n"
 RUNNING: dict = {}
 _BAUD_CONSTANTS = {getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
                    if hasattr(termios, f"B{b}")}
-_COMMAND = re.compile(r"^([A-Z@]+)([-+]?\d+)?$")
-_FAULT = re.compile(r"^\s*([a-z]+)\s*(?:@\s*(\d+))?\s*$")
 
 
 def parse_fault(text: str | None) -> tuple[str, int] | None:
     """``"garbage@3"`` -> ``("garbage", 3)``; ``"silence"`` -> ``("silence", -1)`` (from power-on)."""
-    if text is None or text == "":
-        return None
-    match = _FAULT.match(str(text).lower())
-    if not match or match.group(1) not in FAULTS:
-        raise BadInputError(f"fault {text!r} is not NAME or NAME@MOVE with NAME one of {', '.join(FAULTS)}")
-    return match.group(1), int(match.group(2)) if match.group(2) is not None else -1
+    return _parse_fault(text, FAULTS, index="MOVE", index_required=False)
 
 
 class _Axis:
@@ -201,9 +202,8 @@ class FakePTU:
         (a :class:`hecal.cell.pantilt.PanTiltAxes`; default :func:`hecal.cell.pantilt.default_axes`)."""
         axes = axes or default_axes()
         pan, tilt = self.position_steps()
-        arcsec = math.pi / (180 * 3600)
-        return np.array([pan * self.axes["P"].resolution_arcsec * arcsec * axes.pan_direction,
-                         tilt * self.axes["T"].resolution_arcsec * arcsec * axes.tilt_direction])
+        return np.array([pan * self.axes["P"].resolution_arcsec * ARCSEC_RAD * axes.pan_direction,
+                         tilt * self.axes["T"].resolution_arcsec * ARCSEC_RAD * axes.tilt_direction])
 
     def target_steps(self) -> tuple[int, int]:
         with self._lock:
@@ -246,7 +246,7 @@ class FakePTU:
                 continue
             buffer += data
             while True:
-                match = re.search(rb"[ \r\n]", buffer)
+                match = DELIMITER.search(buffer)
                 if match is None:
                     break
                 word, delimiter = buffer[: match.start()], buffer[match.start():match.end()]
@@ -276,19 +276,20 @@ class FakePTU:
                 self._write(LINE_NOISE)
                 return
             if (self.fault is not None and self.fault[0] == "limit" and self.fault[1] in (-1, move)
-                    and _COMMAND.match(text) and text[:2] in ("PP", "TP") and len(text) > 2):
-                reply = f"! Maximum allowable {self.axes[text[0]].name} position is {self.axes[text[0]].limits[1]}"
+                    and COMMAND.match(text) and text[:2] in ("PP", "TP") and len(text) > 2):
+                axis = self.axes[text[0]]
+                reply = refusal(f"Maximum allowable {axis.name} position is {axis.limits[1]}")
             else:
                 reply = self._reply(text)
             if (self.fault is not None and self.fault[0] == "stall" and self.fault[1] == move and text.startswith("PP")
-                    and len(text) > 2 and reply == "*"):
+                    and len(text) > 2 and reply == done()):
                 self._schedule_stall()
         if echo:
             self._write(word + delimiter)
         if reply is None:  # A: answer when the axes have arrived, taking no other command meanwhile
             self._await()
-            reply = "*"
-        self._write(reply.encode("ascii") + b"\r\n")
+            reply = done()
+        self._write(encode_answer(reply))
 
     def _schedule_stall(self) -> None:
         axis = self.axes["P"]
@@ -298,7 +299,7 @@ class FakePTU:
         def stall():
             with self._lock:
                 axis.halt(self.now())
-            self._write(b"!P\r\n")
+            self._write(limit_hit("pan"))
 
         timer = threading.Timer(delay, stall)
         timer.daemon = True
@@ -314,13 +315,13 @@ class FakePTU:
             time.sleep(min(remaining / self.time_scale, 0.02))
 
     def _value(self, terse: str, verbose: str) -> str:
-        return f"* {verbose}" if self.verbose else f"* {terse}"
+        return done(verbose if self.verbose else terse)
 
     def _reply(self, text: str) -> str | None:
         """The answer to one command (the lock is held); None for ``A`` (answered on arrival)."""
-        match = _COMMAND.match(text)
+        match = COMMAND.match(text)
         if not match:
-            return "! Illegal Command"
+            return refusal("Illegal Command")
         name, number = match.group(1), match.group(2)
         t = self.now()
         flags = {"FT": ("verbose", False), "FV": ("verbose", True), "EE": ("echo", True), "ED": ("echo", False),
@@ -329,7 +330,7 @@ class FakePTU:
             setattr(self, *flags[name])
             if name == "I":
                 self._start_pending(t)
-            return "*"
+            return done()
         if name == "A" and number is None:
             self._start_pending(t)
             return None
@@ -337,19 +338,19 @@ class FakePTU:
             for key in ("P", "T") if name == "H" else (name[1],):
                 self.axes[key].halt(t)
                 self._pending.pop(key, None)
-            return "*"
+            return done()
         if name == "CI" and number is None:
-            return "*"
+            return done()
         if name in ("V", "VM") and number is None:
             return self._value("FakePTU v1.0", "Pan-Tilt Controller FakePTU v1.0 (hecal.fakes.ptu), D46-class")
         if len(name) == 3 and name[0] in self.axes and name[1] in "NX" and name[2] == "U" and number is None:
             if self.user_limits is None:
-                return "! Illegal Command"
+                return refusal("Illegal Command")
             value = self.user_limits[name[0]][0 if name[1] == "N" else 1]
             word = "Minimum" if name[1] == "N" else "Maximum"
             return self._value(str(value), f"{word} user {self.axes[name[0]].name} position is {value}")
         if len(name) != 2 or name[0] not in self.axes:
-            return "! Illegal Command"
+            return refusal("Illegal Command")
         axis, what = self.axes[name[0]], name[1]
         if what == "P":
             if number is None:
@@ -358,16 +359,16 @@ class FakePTU:
             target = int(number)
             lo, hi = axis.limits if self.user_limits is None else self.user_limits[name[0]]
             if target > hi:
-                return f"! Maximum allowable {axis.name} position is {hi}"
+                return refusal(f"Maximum allowable {axis.name} position is {hi}")
             if target < lo:
-                return f"! Minimum allowable {axis.name} position is {lo}"
+                return refusal(f"Minimum allowable {axis.name} position is {lo}")
             if self.slaved:
                 self._pending[name[0]] = target
             else:
                 axis.go(target, t)
-            return "*"
+            return done()
         if number is not None and what != "S":
-            return "! Illegal Command Argument"
+            return refusal("Illegal Command Argument")
         if what == "R":
             res = f"{axis.resolution_arcsec:.4f}"
             return self._value(res, f"{axis.name} resolution is {res} seconds arc per position")
@@ -382,12 +383,12 @@ class FakePTU:
                 return self._value(str(axis.speed), f"Target {axis.name} speed is {axis.speed} positions/sec")
             speed = int(number)
             if speed > axis.upper_speed:
-                return f"! {axis.name} speed cannot exceed {axis.upper_speed} pos/sec"
+                return refusal(f"{axis.name} speed cannot exceed {axis.upper_speed} pos/sec")
             if speed <= 0:
-                return f"! {axis.name} speed must be at least 1 pos/sec"
+                return refusal(f"{axis.name} speed must be at least 1 pos/sec")
             axis.set_speed(speed, t)
-            return "*"
-        return "! Illegal Command"
+            return done()
+        return refusal("Illegal Command")
 
     def _start_pending(self, t: float) -> None:
         for key, target in self._pending.items():

@@ -57,18 +57,45 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hecal.drivers.ur import receive_rtde_frame, rtde_frame
-from hecal.errors import DriverInitError, DriverOperationError
-from hecal.fakes.ur_robot import (
+from hecal.drivers.ur.protocol import (
+    DASHBOARD_GREETING,
+    DASHBOARD_POLYSCOPE_VERSION,
+    DASHBOARD_PORT,
+    DASHBOARD_PROGRAM_STATE,
+    DASHBOARD_REMOTE_CONTROL,
+    DASHBOARD_ROBOT_MODE,
+    DASHBOARD_SAFETY_MODE,
+    DASHBOARD_SAFETY_STATUS,
+    DASHBOARD_STOP,
+    ROBOT_MODE_ANSWER,
     ROBOT_MODE_IDLE,
+    ROBOT_MODE_NAMES,
+    ROBOT_MODE_POWER_OFF,
     ROBOT_MODE_RUNNING,
+    RTDE_CONTROL_PACKAGE_PAUSE,
+    RTDE_CONTROL_PACKAGE_SETUP_INPUTS,
+    RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS,
+    RTDE_CONTROL_PACKAGE_START,
+    RTDE_DATA_PACKAGE,
+    RTDE_GET_URCONTROL_VERSION,
+    RTDE_PORT,
+    RTDE_REQUEST_PROTOCOL_VERSION,
+    RTDE_TEXT_MESSAGE,
+    SAFETY_MODE_ANSWER,
+    SAFETY_MODE_NAMES,
     SAFETY_NORMAL,
-    SimulatedUR,
+    SAFETY_STATUS_ANSWER,
+    SCRIPT_PORT,
+    TYPE_FORMATS,
+    receive_rtde_frame,
+    rtde_frame,
 )
+from hecal.errors import DriverInitError, DriverOperationError
+from hecal.fakes.faults import AT_ONCE, parse_fault
+from hecal.fakes.ur_robot import SimulatedUR
 
 log = logging.getLogger("hecal.fakes.ur_controller")
 
-RTDE_PORT, SCRIPT_PORT, DASHBOARD_PORT = 30004, 30003, 29999
 #: The fake's own port for tests: truth, fault injection, state (JSON lines).
 SIM_PORT = 30299
 #: The highest data-package rate (Hz): an e-Series controller's; a CB3 streams at most 125 Hz.
@@ -76,22 +103,6 @@ MAX_STREAM_HZ = 500.0
 CONTROLLER_VERSION = (5, 11, 1, 108318)
 POLYSCOPE_VERSION = "URSoftware 5.11.1.108318 (Dec 06 2021)"
 FAULT_NAMES = ("protective-stop", "emergency-stop", "program-stopped", "disconnect", "freeze")
-
-# RTDE message types (UR's RTDE guide).
-RTDE_REQUEST_PROTOCOL_VERSION = 86  # 'V'
-RTDE_GET_URCONTROL_VERSION = 118  # 'v'
-RTDE_TEXT_MESSAGE = 77  # 'M'
-RTDE_DATA_PACKAGE = 85  # 'U'
-RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS = 79  # 'O'
-RTDE_CONTROL_PACKAGE_SETUP_INPUTS = 73  # 'I'
-RTDE_CONTROL_PACKAGE_START = 83  # 'S'
-RTDE_CONTROL_PACKAGE_PAUSE = 80  # 'P'
-
-#: RTDE type name -> struct format (big-endian packing).
-TYPE_FORMATS = {
-    "BOOL": "?", "UINT8": "B", "UINT32": "I", "UINT64": "Q", "INT32": "i", "DOUBLE": "d",
-    "VECTOR3D": "3d", "VECTOR6D": "6d", "VECTOR6INT32": "6i", "VECTOR6UINT32": "6I",
-}
 REGISTERS = 48
 
 
@@ -695,22 +706,23 @@ def dashboard_handler(controller: Controller):
         robot = controller.robot
         lowered = command.strip().lower()
         with robot.lock:
-            if lowered == "polyscopeversion":
+            if lowered == DASHBOARD_POLYSCOPE_VERSION.lower():
                 return POLYSCOPE_VERSION
-            if lowered == "is in remote control":
+            if lowered == DASHBOARD_REMOTE_CONTROL:
                 return "true" if robot.remote_control else "false"
-            if lowered == "robotmode":
-                return "Robotmode: " + {3: "POWER_OFF", 5: "IDLE", 7: "RUNNING"}.get(robot.robot_mode, "POWER_OFF")
-            if lowered in ("safetystatus", "safetymode"):
-                prefix = "Safetystatus: " if lowered == "safetystatus" else "Safetymode: "
-                return prefix + {1: "NORMAL", 3: "PROTECTIVE_STOP", 7: "ROBOT_EMERGENCY_STOP"}[robot.safety_mode]
-            if lowered == "programstate":
+            if lowered == DASHBOARD_ROBOT_MODE:
+                name = ROBOT_MODE_NAMES.get(robot.robot_mode, ROBOT_MODE_NAMES[ROBOT_MODE_POWER_OFF])
+                return ROBOT_MODE_ANSWER + name
+            if lowered in (DASHBOARD_SAFETY_STATUS, DASHBOARD_SAFETY_MODE):
+                prefix = SAFETY_STATUS_ANSWER if lowered == DASHBOARD_SAFETY_STATUS else SAFETY_MODE_ANSWER
+                return prefix + SAFETY_MODE_NAMES[robot.safety_mode]
+            if lowered == DASHBOARD_PROGRAM_STATE.lower():
                 if controller.pendant_program:
                     return f"PLAYING {controller.pendant_program}"
                 return "PLAYING <unnamed>" if robot.program_running else "STOPPED <unnamed>"
             if lowered == "running":
                 return f"Program running: {'true' if robot.program_running else 'false'}"
-            if lowered == "stop":
+            if lowered == DASHBOARD_STOP:
                 robot.halt()
                 robot.program_running = False
                 return "Stopped"
@@ -739,7 +751,7 @@ def dashboard_handler(controller: Controller):
         return f"could not understand: '{command.strip()}'"
 
     def handle(sock, conn_id):
-        sock.sendall(b"Connected: Universal Robots Dashboard Server\n")
+        sock.sendall(DASHBOARD_GREETING)
         buffer = b""
         while True:
             chunk = sock.recv(4096)
@@ -819,16 +831,15 @@ class _SimPortView:
 
 
 def parse_faults(texts) -> tuple[dict, list]:
-    """``["protective-stop@3", "freeze"]`` -> ``({3: "protective-stop"}, ["freeze"])``."""
+    """``["protective-stop@3", "freeze"]`` -> ``({3: "protective-stop"}, ["freeze"])``; a bad one is a
+    :class:`~hecal.errors.BadInputError` (a ValueError)."""
     scheduled, immediate = {}, []
     for text in texts or []:
-        name, _, station = str(text).partition("@")
-        if name not in FAULT_NAMES:
-            raise ValueError(f"fault {text!r}: NAME must be one of {', '.join(FAULT_NAMES)}")
-        if station:
-            scheduled[int(station)] = name
-        else:
+        name, move = parse_fault(text, FAULT_NAMES, index="MOVE", index_required=False)
+        if move == AT_ONCE:
             immediate.append(name)
+        else:
+            scheduled[move] = name
     return scheduled, immediate
 
 

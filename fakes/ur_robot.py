@@ -22,15 +22,27 @@ import time
 import numpy as np
 
 from hecal.cell.ur_kinematics import JOINT_LIMIT_RAD, UR5E_A, UR5E_ALPHA, UR5E_D, URKinematics
+from hecal.drivers.ur.protocol import (
+    ROBOT_BIT_POWER_ON,
+    ROBOT_BIT_PROGRAM_RUNNING,
+    ROBOT_MODE_IDLE,
+    ROBOT_MODE_POWER_OFF,
+    ROBOT_MODE_RUNNING,
+    RUNTIME_PLAYING,
+    RUNTIME_STOPPED,
+    SAFETY_BIT_EMERGENCY_STOP,
+    SAFETY_BIT_NORMAL,
+    SAFETY_BIT_PROTECTIVE_STOP,
+    SAFETY_BIT_ROBOT_EMERGENCY_STOP,
+    SAFETY_NORMAL,
+    SAFETY_PROTECTIVE_STOP,
+    SAFETY_ROBOT_EMERGENCY_STOP,
+)
 from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
 
 #: The joints the fake starts at: the wrist over the table, tool pointing down.
 HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
 
-# RTDE robot_mode, safety_mode and runtime_state values (UR's RTDE guide).
-ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
-SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP = 1, 3, 7
-RUNTIME_STOPPED, RUNTIME_PLAYING = 1, 2
 
 
 class SimulatedUR:
@@ -206,16 +218,17 @@ class SimulatedUR:
     def robot_status_bits(self) -> int:
         """Bit 0 power on, bit 1 program running."""
         with self.lock:
-            return int(self.robot_mode >= ROBOT_MODE_IDLE) | (int(self.program_running) << 1)
+            return (int(self.robot_mode >= ROBOT_MODE_IDLE) << ROBOT_BIT_POWER_ON) | (
+                int(self.program_running) << ROBOT_BIT_PROGRAM_RUNNING)
 
     def safety_status_bits(self) -> int:
         """Bit 0 normal, bit 2 protective stopped, bit 6 robot emergency stopped, bit 7 emergency stopped."""
         with self.lock:
             if self.safety_mode == SAFETY_NORMAL:
-                return 1
+                return 1 << SAFETY_BIT_NORMAL
             if self.safety_mode == SAFETY_PROTECTIVE_STOP:
-                return 1 << 2
-            return (1 << 6) | (1 << 7)
+                return 1 << SAFETY_BIT_PROTECTIVE_STOP
+            return (1 << SAFETY_BIT_ROBOT_EMERGENCY_STOP) | (1 << SAFETY_BIT_EMERGENCY_STOP)
 
     def runtime_state(self) -> int:
         with self.lock:

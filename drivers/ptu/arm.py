@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import logging
 import math
-import re
 import threading
 import time
 
@@ -38,34 +37,33 @@ import serial
 
 from hecal.acquisition.devices import Arm, DriverURI
 from hecal.cell.pantilt import PanTiltAxes, PanTiltKinematics, default_axes, load_axes
+from hecal.drivers.ptu.protocol import (
+    ARCSEC_RAD,
+    AXES,
+    MAX_LINE_BYTES,
+    POSITION_COMMAND,
+    encode_command,
+    first_number,
+    limit_hit_axis,
+    parse_answer,
+)
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.geometry.se3 import check_transform
 
 log = logging.getLogger("hecal.drivers.ptu")
 
-#: Radians per second of arc.
-ARCSEC_RAD = math.pi / (180.0 * 3600.0)
 #: Joint speed (rad/s) when the URI gives none.
 DEFAULT_SPEED_RAD_S = 0.3
 #: Longest wait (s) for one answer when the URI gives no ``timeout``.
 DEFAULT_REPLY_TIMEOUT_S = 1.0
-#: An axis this close to its target (steps) has arrived.
-ARRIVED_STEPS = 1
-#: The longest answer line (bytes) a unit sends; more without a newline is line noise.
-MAX_LINE_BYTES = 512
 #: Longest wait (s) for a late answer to drain after a timeout or line noise, before the next command.
 RESYNC_S = 0.2
 #: pyserial's read granularity (s): reads are polled in slices of this until the deadline.
 _READ_SLICE_S = 0.02
 
-_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
-_POSITION_COMMAND = re.compile(r"^([PT])P([-+]?\d+)$")
-#: An axis-limit report the unit sends unasked: ``!P`` / ``!T`` (a refusal is ``! text``, with a space).
-_LIMIT_HIT = re.compile(rb"!([PTpt])(?![A-Za-z])")
 #: How close (steps) an axis must be to its target to count as arrived, and the polling period (s).
 ARRIVED_STEPS = 1
 AWAIT_POLL_S = 0.05
-_AXES = {"pan": "P", "tilt": "T"}
 
 
 class _Silent(DriverTimeoutError):
@@ -204,7 +202,7 @@ class PanTiltArm(Arm):
                 self.command("CI")
             except _Refused as exc:  # units without the command are in position control anyway
                 log.info("the pan-tilt unit does not know CI (%s): assuming position control", exc.unit_text)
-            for name, axis in _AXES.items():
+            for name, axis in AXES.items():
                 step = f"{axis}R"
                 resolution = self._number(f"{axis}R") * ARCSEC_RAD
                 if not resolution > 0:
@@ -269,7 +267,7 @@ class PanTiltArm(Arm):
         self.kinematics = PanTiltKinematics(self.axes.with_limits(limits["pan"], limits["tilt"]))
 
     def _set_speed(self) -> None:
-        for name, axis in _AXES.items():
+        for name, axis in AXES.items():
             steps = max(1, round(self.joint_speed_rad_s / self.resolution_rad[name]))
             upper = self.upper_speed_steps_s.get(name)
             if upper is not None and steps > upper:
@@ -307,7 +305,7 @@ class PanTiltArm(Arm):
                     self._drain(min(RESYNC_S, timeout_s))
                 self._raise_limit_hit(self._serial.read(self._serial.in_waiting) if self._serial.in_waiting else b"")
                 self._serial.reset_input_buffer()  # a late answer to an earlier command is stale
-                self._serial.write(text.encode("ascii") + b" ")
+                self._serial.write(encode_command(text))
                 log.debug("%s TX %r", self.port, text)
                 try:
                     line = self._read_line(text, deadline, timeout_s)
@@ -322,7 +320,7 @@ class PanTiltArm(Arm):
                 ) from None
         log.debug("%s RX %r", self.port, line)
         answer = self._parse(text, line)
-        position = _POSITION_COMMAND.match(text.upper())
+        position = POSITION_COMMAND.match(text.upper())
         if position:  # a position the unit accepted is the axis' new target (await_completion waits for it)
             axis = "pan" if position.group(1) == "P" else "tilt"
             self._target_steps = {**(self._target_steps or {}), axis: int(position.group(2))}
@@ -331,9 +329,8 @@ class PanTiltArm(Arm):
     def _raise_limit_hit(self, data: bytes) -> None:
         """The unit reports ``!P`` / ``!T`` unasked when an axis hits its limit stop: it has lost its
         position, and nothing it reports can be trusted until it is reset."""
-        match = _LIMIT_HIT.search(data)
-        if match:
-            axis = "pan" if match.group(1).upper() == b"P" else "tilt"
+        axis = limit_hit_axis(data)
+        if axis is not None:
             raise DriverOperationError(
                 f"the pan-tilt unit on {self.port} hit its {axis} limit stop and lost its position: clear the "
                 "obstruction, reset the unit (R, or power-cycle it), then resume with --resume DIR"
@@ -377,26 +374,21 @@ class PanTiltArm(Arm):
 
     def _parse(self, command: str, line: bytes) -> str:
         self._raise_limit_hit(line)
-        text = line.decode("ascii", errors="replace").strip()
-        if any(not (32 <= ord(c) < 127) for c in text):
+        answer = parse_answer(command, line)  # the echo, while it is still on (before ED), is dropped
+        if answer is None:
             raise self._garbage(command, line)
-        if text.upper().startswith(command.upper()):  # echo still on (before ED took effect)
-            text = text[len(command):].strip()
-        if text.startswith("*"):
-            return text[1:].strip()
-        if text.startswith("!"):
-            unit_text = text[1:].strip()
+        if not answer.done:
             raise _Refused(
-                f"the pan-tilt unit refused {command!r}: '! {unit_text}': check the command, the unit's limits "
-                "(PN/PX/TN/TX) and its mode", unit_text)
-        raise self._garbage(command, line)
+                f"the pan-tilt unit refused {command!r}: '! {answer.text}': check the command, the unit's limits "
+                "(PN/PX/TN/TX) and its mode", answer.text)
+        return answer.text
 
     def _number(self, command: str) -> float:
         answer = self.command(command)
-        match = _NUMBER.search(answer)
-        if match is None:
+        number = first_number(answer)
+        if number is None:
             raise self._garbage(command, answer.encode("ascii"), "no number")
-        return float(match.group())
+        return number
 
     # ------------------------------------------------------------------ joints and steps
     def angle(self, axis: str, steps: float) -> float:
@@ -409,7 +401,7 @@ class PanTiltArm(Arm):
 
     def _positions(self) -> dict:
         try:
-            return {name: int(round(self._number(f"{axis}P"))) for name, axis in _AXES.items()}
+            return {name: int(round(self._number(f"{axis}P"))) for name, axis in AXES.items()}
         except _Refused as exc:
             raise DriverOperationError(
                 f"the pan-tilt unit refused a position query ('! {exc.unit_text}'): power-cycle it and reopen"
@@ -438,11 +430,11 @@ class PanTiltArm(Arm):
         """
         steps, target = self._positions(), self._target_steps or {}
         if timeout_s is None:
-            remaining = max(abs(target.get(n, steps[n]) - steps[n]) / self.speed_steps_s[n] for n in _AXES)
+            remaining = max(abs(target.get(n, steps[n]) - steps[n]) / self.speed_steps_s[n] for n in AXES)
             timeout_s = 2.0 * remaining + self.reply_timeout_s
         deadline = time.monotonic() + timeout_s
         try:
-            while any(abs(target.get(n, steps[n]) - steps[n]) > ARRIVED_STEPS for n in _AXES):
+            while any(abs(target.get(n, steps[n]) - steps[n]) > ARRIVED_STEPS for n in AXES):
                 if time.monotonic() > deadline:
                     raise DriverTimeoutError(
                         f"the pan-tilt unit on {self.port} did not arrive within {timeout_s:g} s (at {steps}, going "
@@ -461,7 +453,7 @@ class PanTiltArm(Arm):
         if reason:
             return reason
         joints = self.kinematics.joints(gripper2base)[0]
-        for name, value in zip(_AXES, joints):
+        for name, value in zip(AXES, joints):
             steps, (lo, hi) = self.steps(name, value), self.limits_steps[name]
             if not lo <= steps <= hi:
                 return f"{name} {math.degrees(value):.1f} deg is {steps} steps, outside the unit's limits {lo}..{hi}"
@@ -470,7 +462,7 @@ class PanTiltArm(Arm):
     def _move(self, gripper2base: np.ndarray, speed_m_s: float, accel_m_s2: float) -> None:
         pan, tilt = self.kinematics.joints(gripper2base)[0]
         target = {"pan": self.steps("pan", pan), "tilt": self.steps("tilt", tilt)}
-        for name, axis in _AXES.items():
+        for name, axis in AXES.items():
             try:
                 self.command(f"{axis}P{target[name]}")
             except _Refused as exc:
@@ -489,7 +481,7 @@ class PanTiltArm(Arm):
         if self._target_steps is None:
             return False
         steps = self._positions()
-        return any(abs(steps[name] - self._target_steps[name]) > ARRIVED_STEPS for name in _AXES)
+        return any(abs(steps[name] - self._target_steps[name]) > ARRIVED_STEPS for name in AXES)
 
     def _stop(self) -> None:
         self.command("H")

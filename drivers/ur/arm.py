@@ -29,200 +29,34 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
-import struct
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from hecal.acquisition.devices import Arm, DriverURI
+from hecal.drivers.messages import one_line
+from hecal.drivers.ur.probe import probe_controller
+from hecal.drivers.ur.protocol import (
+    DASHBOARD_STOP,
+    ROBOT_MODE_RUNNING,
+    SAFETY_BIT_PROTECTIVE_STOP,
+    SAFETY_BIT_ROBOT_EMERGENCY_STOP,
+    SAFETY_BIT_SAFEGUARD_STOP,
+    SAFETY_BIT_SYSTEM_EMERGENCY_STOP,
+    dashboard_connection,
+    dashboard_request,
+)
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")
 
-DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT = 29999, 30003, 30004
-PORT_NAMES = {DASHBOARD_PORT: "dashboard", SCRIPT_PORT: "script", RTDE_PORT: "RTDE"}
-#: The oldest controllers with every call the driver makes (``get_inverse_kin_has_solution``):
-#: PolyScope 5.10 (e-Series) and 3.15 (CB3).
-MIN_VERSION = {5: (5, 10), 3: (3, 15)}
 #: A bound on the distance from the base axis to the tool (m), to turn the tool-speed cap into a
 #: joint-speed cap for moveJ (a UR5e's reach is 0.85 m, a UR10e's 1.3 m: use ``joint_speed``).
 TOOL_RADIUS_M = 1.0
 #: Stops decelerate at these: joint moves (rad/s^2), linear moves (m/s^2).
 STOP_JOINT_DECELERATION, STOP_TOOL_DECELERATION = 2.0, 4.0
-# RTDE message types and safety status bits, robot modes (UR's RTDE guide).
-_RTDE_PROTOCOL, _RTDE_VERSION, _RTDE_OUTPUTS, _RTDE_START, _RTDE_DATA, _RTDE_TEXT = 86, 118, 79, 83, 85, 77
-_PROTECTIVE_BIT, _SAFEGUARD_BIT, _SYSTEM_ESTOP_BIT, _ROBOT_ESTOP_BIT = 2, 4, 5, 6
-_ROBOT_MODE_RUNNING = 7
-
-
-def _one_line(text) -> str:
-    return " ".join(str(text).split())
-
-
-@dataclass
-class ControllerStatus:
-    """What :func:`probe_controller` learnt about a UR controller (dashboard answers verbatim)."""
-
-    host: str
-    ports: dict = field(default_factory=dict)  # port -> "open" | what went wrong
-    polyscope: str = ""
-    robot_mode: str = ""
-    safety: str = ""
-    remote_control: str = ""
-    program: str = ""
-    rtde: str = ""
-    controller_version: tuple = ()
-
-    def problem(self) -> str | None:
-        """Why hecal cannot drive this controller now (one line saying what to do), or None."""
-        where = f"ur://{self.host}"
-        for port, state in self.ports.items():
-            if state != "open":
-                return (f"{where}: the {PORT_NAMES[port]} port {port} {state}: check that the controller is on and "
-                        f"reachable (ping {self.host}) and that no firewall blocks it")
-        if self.rtde != "ok":
-            return f"{where}: RTDE {self.rtde}: restart the controller, or close other RTDE clients"
-        if self.controller_version:
-            major = self.controller_version[0]
-            oldest = MIN_VERSION.get(major, MIN_VERSION[5])
-            if tuple(self.controller_version[:2]) < oldest:
-                version = ".".join(str(v) for v in self.controller_version)
-                return (f"{where}: PolyScope {version} lacks calls hecal needs: update the controller to "
-                        f"{oldest[0]}.{oldest[1]} or newer")
-        safety = self.safety.upper()
-        if "EMERGENCY" in safety:
-            return f"{where}: emergency stop ({self.safety}): release it, then power on and release the brakes"
-        if "PROTECTIVE" in safety:
-            return f"{where}: protective stop ({self.safety}): find the cause, then clear it on the pendant"
-        if self.safety and "NORMAL" not in safety and "REDUCED" not in safety:
-            return f"{where}: the robot is not in normal safety mode ({self.safety}): clear it on the pendant"
-        if self.robot_mode and "RUNNING" not in self.robot_mode.upper():
-            return (f"{where}: the arm is not running ({self.robot_mode}): power it on and release the brakes on the "
-                    "pendant")
-        if self.remote_control.strip().lower() == "false":
-            return (f"{where}: the robot is in local control: switch it to remote control on the pendant (the icon at "
-                    "the top right)")
-        if self.program.upper().startswith("PLAYING") and ".urp" in self.program:
-            return (f"{where}: a pendant program is running ({self.program}): stop it on the pendant, then retry "
-                    "(hecal replaces the running program with its own)")
-        return None
-
-
-def _dashboard_connection(host: str, timeout_s: float):
-    """``(socket, reader)`` of the dashboard server at ``host``, its greeting read."""
-    sock = socket.create_connection((host, DASHBOARD_PORT), timeout=timeout_s)
-    reader = sock.makefile("rb")
-    if not reader.readline():
-        sock.close()
-        raise ConnectionError("closed")
-    return sock, reader
-
-
-def _dashboard(reader, sock, command: str) -> str:
-    sock.sendall(command.encode() + b"\n")
-    line = reader.readline()
-    if not line:
-        raise ConnectionError("closed")
-    return line.decode("utf-8", "replace").strip()
-
-
-def _port_state(host: str, port: int, timeout_s: float) -> str:
-    try:
-        socket.create_connection((host, port), timeout=timeout_s).close()
-        return "open"
-    except TimeoutError:
-        return f"did not answer within {timeout_s:g} s"
-    except ConnectionRefusedError:
-        return "refused the connection"
-    except OSError as exc:
-        return f"cannot be reached ({_one_line(exc.strerror or exc)})"
-
-
-def probe_controller(host: str, timeout_s: float = 2.0) -> ControllerStatus:
-    """Check a UR controller without ``ur_rtde``: ports, dashboard state, the RTDE handshake, each
-    step with a timeout of ``timeout_s`` (s)."""
-    if not (0 < timeout_s <= 60):
-        raise BadInputError(f"timeout {timeout_s:g} s must be in (0, 60]")
-    status = ControllerStatus(host)
-    for port in (DASHBOARD_PORT, RTDE_PORT, SCRIPT_PORT):
-        status.ports[port] = _port_state(host, port, timeout_s)
-    if any(state != "open" for state in status.ports.values()):
-        return status
-    try:
-        sock, reader = _dashboard_connection(host, timeout_s)
-        with sock:
-            status.polyscope = _dashboard(reader, sock, "PolyscopeVersion")
-            status.robot_mode = _dashboard(reader, sock, "robotmode").removeprefix("Robotmode: ")
-            status.safety = _dashboard(reader, sock, "safetystatus").removeprefix("Safetystatus: ")
-            status.remote_control = _dashboard(reader, sock, "is in remote control")
-            status.program = _dashboard(reader, sock, "programState")
-    except TimeoutError:
-        status.ports[DASHBOARD_PORT] = f"accepted but did not answer within {timeout_s:g} s"
-        return status
-    except OSError as exc:
-        status.ports[DASHBOARD_PORT] = f"dropped the connection ({_one_line(exc)})"
-        return status
-    status.rtde, status.controller_version = _probe_rtde(host, timeout_s)
-    return status
-
-
-def rtde_frame(kind: int, payload: bytes = b"") -> bytes:
-    """One RTDE message: ``uint16 size`` (header included), ``uint8 type``, payload (big-endian)."""
-    return struct.pack(">HB", len(payload) + 3, kind) + payload
-
-
-def receive_rtde_frame(sock) -> tuple[int, bytes]:
-    """The next RTDE message on ``sock``: ``(type, payload)``."""
-    size, kind = struct.unpack(">HB", receive_exactly(sock, 3))
-    return kind, receive_exactly(sock, size - 3) if size > 3 else b""
-
-
-def _rtde_request(sock, kind: int, payload: bytes = b"") -> bytes:
-    sock.sendall(rtde_frame(kind, payload))
-    while True:
-        answer, body = receive_rtde_frame(sock)
-        if answer == kind:
-            return body
-        if answer != _RTDE_TEXT:  # text messages may come in between
-            raise ValueError(f"answered message type {answer} to a request of type {kind}")
-
-
-def receive_exactly(sock, n: int) -> bytes:
-    """``n`` bytes from ``sock`` (its timeout applies to each read); ConnectionError if it closes first."""
-    data = b""
-    while len(data) < n:
-        chunk = sock.recv(n - len(data))
-        if not chunk:
-            raise ConnectionError("closed the connection")
-        data += chunk
-    return data
-
-
-def _probe_rtde(host: str, timeout_s: float) -> tuple[str, tuple]:
-    """The RTDE handshake ``ur_rtde``'s constructors make (UR's RTDE guide, protocol version 2):
-    ``("ok", controller version)`` or what went wrong."""
-    version: tuple = ()
-    try:
-        with socket.create_connection((host, RTDE_PORT), timeout=timeout_s) as sock:
-            if not _rtde_request(sock, _RTDE_PROTOCOL, struct.pack(">H", 2))[:1] == b"\x01":
-                return "refused protocol version 2 (a controller older than 3.4?)", version
-            version = struct.unpack(">IIII", _rtde_request(sock, _RTDE_VERSION)[:16])
-            types = _rtde_request(sock, _RTDE_OUTPUTS, struct.pack(">d", 10.0) + b"timestamp")[1:]
-            if types != b"DOUBLE":
-                return f"does not offer the timestamp output ({types!r})", version
-            if not _rtde_request(sock, _RTDE_START)[:1] == b"\x01":
-                return "refused to start the data stream", version
-            while receive_rtde_frame(sock)[0] != _RTDE_DATA:
-                pass
-            return "ok", version
-    except TimeoutError:
-        return f"accepted but did not answer the handshake within {timeout_s:g} s", version
-    except (OSError, ValueError, struct.error) as exc:
-        return f"failed during the handshake ({_one_line(exc)})", version
 
 
 def _parse_tcp(text: str):
@@ -301,7 +135,7 @@ class URArm(Arm):
                 self._start_watchdog(watchdog)
         except RuntimeError as exc:
             self._close()
-            raise DriverInitError(f"ur://{host}: ur_rtde could not connect: {_one_line(exc)}") from None
+            raise DriverInitError(f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
         except BaseException:
             self._close()
             raise
@@ -353,7 +187,7 @@ class URArm(Arm):
                             "the network and the pendant, then resume with --resume DIR")
             raise DriverTimeoutError(self._broken)
         if failure:
-            raise DriverOperationError(f"ur://{self.host}: {what} failed: {_one_line(failure[0])}") from None
+            raise DriverOperationError(f"ur://{self.host}: {what} failed: {one_line(failure[0])}") from None
         return result[0]
 
     def _command(self, what: str, function, *args):
@@ -426,15 +260,15 @@ class URArm(Arm):
                 f"connection is lost or the controller hangs): check the network cable and the controller, {resume}"
             )
         bits = receive.getSafetyStatusBits()
-        if bits & ((1 << _ROBOT_ESTOP_BIT) | (1 << _SYSTEM_ESTOP_BIT)):
+        if bits & ((1 << SAFETY_BIT_ROBOT_EMERGENCY_STOP) | (1 << SAFETY_BIT_SYSTEM_EMERGENCY_STOP)):
             raise DriverOperationError(
                 f"emergency stop{station}: release the emergency stop, power on and release the brakes, {resume}"
             )
-        if bits & (1 << _PROTECTIVE_BIT):
+        if bits & (1 << SAFETY_BIT_PROTECTIVE_STOP):
             raise DriverOperationError(f"protective stop{station}: find the cause, clear it on the pendant, {resume}")
-        if bits & (1 << _SAFEGUARD_BIT):
+        if bits & (1 << SAFETY_BIT_SAFEGUARD_STOP):
             raise DriverOperationError(f"safeguard stop{station} (a safety input opened): close it, {resume}")
-        if receive.getRobotMode() != _ROBOT_MODE_RUNNING:
+        if receive.getRobotMode() != ROBOT_MODE_RUNNING:
             raise DriverOperationError(
                 f"the arm is no longer running{station} (robot mode {receive.getRobotMode()}): power it on and release "
                 f"the brakes, {resume}"
@@ -507,9 +341,9 @@ class URArm(Arm):
             except Exception as exc:  # noqa: BLE001 - fall back to the dashboard's stop
                 log.error("stopping through the control script failed (%s): stopping the program from the dashboard",
                           exc)
-        sock, reader = _dashboard_connection(self.host, 1.0)
+        sock, reader = dashboard_connection(self.host, 1.0)
         with sock:
-            _dashboard(reader, sock, "stop")
+            dashboard_request(reader, sock, DASHBOARD_STOP)
 
     def _close(self) -> None:
         self._kicking.clear()
