@@ -65,7 +65,7 @@ from pathlib import Path
 import depthai as dai
 import numpy as np
 
-from hecal.acquisition.devices import Camera, DriverURI, Frame
+from hecal.acquisition.devices import NONE_FOUND, Camera, DiscoveredDevice, DriverURI, Frame
 from hecal.drivers.messages import one_line
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
 from hecal.vision.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
@@ -162,6 +162,16 @@ class OakCamera(Camera):
         """``oak://[MXID][?options]``: ``uri.location`` is the MXID (or name/IP), empty for any device."""
         location = uri.location.strip("/")
         return cls(location or None, **options)
+
+    @classmethod
+    def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+        """The devices depthai's scan sees (USB and PoE), each ``oak://MXID`` with its XLink state
+        (``unbooted``, ``booted``, ``bootloader``, ...); nothing is opened."""
+        found = [DiscoveredDevice("oak", f"oak://{info.deviceId}", f"{info.name} ({info.protocol.name})",
+                                  info.state.name.removeprefix("X_LINK_").lower())
+                 for info in dai.Device.getAllAvailableDevices()]
+        return found or [DiscoveredDevice("oak", "-", "plug an OAK into a USB3 port (or check its PoE link)",
+                                          NONE_FOUND)]
 
     # ------------------------------------------------------------------ opening
     def _open_replay(self, video: Path, calibration: Path, size, fps) -> None:

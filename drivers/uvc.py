@@ -29,6 +29,7 @@ ended with ``loop=false``) is a :class:`~hecal.errors.DriverTimeoutError`.
 
 from __future__ import annotations
 
+import glob
 import logging
 import math
 import re
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import cv2
 
-from hecal.acquisition.devices import Camera, DriverURI, Frame
+from hecal.acquisition.devices import PRESENT, Camera, DiscoveredDevice, DriverURI, Frame
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 
@@ -138,6 +139,17 @@ class UVCCamera(Camera):
             match = re.fullmatch(r"/dev/video(\d+)", source)
             source = int(match.group(1)) if match else source  # a V4L2 device node is a live camera
         return cls(source, **options)
+
+    @classmethod
+    def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+        """The V4L2 device nodes ``/dev/video<N>``, each ``uvc://N?intrinsics=FILE`` (the intrinsics are
+        for the user to give); nothing is opened, so a node may be a metadata one that gives no frames."""
+        found = []
+        for path in sorted(glob.glob("/dev/video*")):
+            index = path.removeprefix("/dev/video")
+            if index.isdigit():
+                found.append(DiscoveredDevice("uvc", f"uvc://{index}?intrinsics=FILE", path, PRESENT))
+        return found
 
     # ------------------------------------------------------------------ capture
     def _configure(self, width, height, fps) -> None:

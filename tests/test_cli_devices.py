@@ -1,7 +1,7 @@
 """`hecal devices`: OAK, serial and UVC listings, and UR controllers checked against the fake controller."""
 
-import importlib
 import json
+import sys
 
 from typer.testing import CliRunner
 
@@ -43,14 +43,14 @@ def test_a_bad_timeout_is_one_line():
 
 
 def test_a_missing_sdk_is_a_row_naming_the_extra(monkeypatch):
-    real_import = importlib.import_module
-
-    def without(name, *args, **kwargs):
-        if name in ("depthai", "serial.tools.list_ports"):
-            raise ImportError(f"No module named {name!r}")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(importlib, "import_module", without)
+    # depthai and pyserial as if not installed: the driver modules fail to import for real
+    for sdk in ("depthai", "serial"):
+        monkeypatch.setitem(sys.modules, sdk, None)
+    for driver in ("hecal.drivers.oak", "hecal.drivers.ptu.arm"):
+        monkeypatch.delitem(sys.modules, driver, raising=False)
     result = CliRunner().invoke(app, ["devices"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
     assert "pip install 'hecal[oak]'" in result.output and "pip install 'hecal[ptu]'" in result.output
+    rows = {r.kind: r for r in run_devices()}
+    assert rows["oak"].state == rows["ptu"].state == "not checked"
+    assert rows["oak"].detail == "the oak:// camera driver needs depthai: pip install 'hecal[oak]'"

@@ -161,3 +161,30 @@ def test_uri_parsing_and_registry_errors(monkeypatch):
     monkeypatch.setattr(importlib, "import_module", without_sdk)
     with pytest.raises(DriverNotAvailableError, match=r"needs rtde_control: pip install 'hecal\[ur\]'"):
         open_arm("ur://127.0.0.1")
+
+
+def test_the_backend_contract_has_defaults_a_simple_backend_can_use():
+    assert issubclass(Arm, devices.Backend) and issubclass(Camera, devices.Backend)
+    assert ScriptedArm.discover() == [] and LateCamera.discover(locations=["x"], timeout_s=1.0) == []
+    with pytest.raises(BadInputError, match="sim:// takes no host or path"):
+        Arm.from_uri.__func__(ScriptedArm, parse_uri("sim://somewhere"))
+    arm = Arm.from_uri.__func__(ScriptedArm, parse_uri("sim://"), ring_reads=0)
+    assert isinstance(arm, ScriptedArm) and arm.ring_reads == 0
+    note = devices.DiscoveredDevice("ptu", "-", "plug it in", devices.NONE_FOUND, kind="serial")
+    assert (devices.DiscoveredDevice("oak", "oak://X").kind, note.kind) == ("oak", "serial")
+
+
+class AliasedArm(ScriptedArm):
+    OPTIONS = {"speed_m_s": float, "timeout_s": float}
+    OPTION_ALIASES = {"speed": "speed_m_s", "timeout": "timeout_s"}
+
+
+def test_renamed_options_keep_their_old_names_as_aliases():
+    typed = devices._typed_options
+    assert typed(parse_uri("x://?speed=0.2&timeout_s=3"), AliasedArm) == {"speed_m_s": 0.2, "timeout_s": 3.0}
+    with pytest.raises(BadInputError, match=r"speed and speed_m_s are the same option \(speed_m_s, speed is its old"):
+        typed(parse_uri("x://?speed=0.2&speed_m_s=0.1"), AliasedArm)
+    with pytest.raises(BadInputError, match=r"option timeout_s='soon' is not a valid float \(timeout= is its old name"):
+        typed(parse_uri("x://?timeout=soon"), AliasedArm)
+    with pytest.raises(BadInputError, match=r"unknown option\(s\) sped for x:// \(known: speed_m_s, timeout_s\)$"):
+        typed(parse_uri("x://?sped=1"), AliasedArm)

@@ -35,7 +35,7 @@ import time
 import numpy as np
 import serial
 
-from hecal.acquisition.devices import Arm, DriverURI
+from hecal.acquisition.devices import NONE_FOUND, PRESENT, Arm, DiscoveredDevice, DriverURI
 from hecal.cell.pantilt import PanTiltAxes, PanTiltKinematics, default_axes, load_axes
 from hecal.drivers.ptu.protocol import (
     ARCSEC_RAD,
@@ -164,6 +164,18 @@ class PanTiltArm(Arm):
         axes = load_axes(model) if model else None
         return cls(location, baud=baud, reply_timeout_s=DEFAULT_REPLY_TIMEOUT_S if timeout is None else timeout,
                    speed_rad_s=speed, axes=axes, **overrides)
+
+    @classmethod
+    def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+        """The serial ports pyserial sees, each a candidate ``ptu://PORT?baud=9600`` of kind
+        ``serial``: nothing is sent to them, so whether a unit answers there is not checked."""
+        from serial.tools import list_ports
+
+        found = [DiscoveredDevice("ptu", f"ptu://{port.device}?baud=9600", port.description or "", PRESENT,
+                                  kind="serial")
+                 for port in sorted(list_ports.comports(), key=lambda p: p.device)]
+        return found or [DiscoveredDevice("ptu", "-", "plug in the pan-tilt unit's USB-serial adapter", NONE_FOUND,
+                                          kind="serial")]
 
     def __repr__(self) -> str:
         state = "closed" if self._serial is None else "open"

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from hecal.acquisition.devices import Arm, DriverURI
+from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, DriverURI
 from hecal.drivers.messages import one_line
 from hecal.drivers.ur.probe import probe_controller
 from hecal.drivers.ur.protocol import (
@@ -153,6 +153,20 @@ class URArm(Arm):
         if settle_delay is not None:
             options["settle_delay_s"] = settle_delay
         return cls(host, **options)
+
+    @classmethod
+    def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+        """Each controller at ``locations`` (``hecal devices --ur HOST``) checked by
+        :func:`probe_controller` (no ``ur_rtde``, every step within ``timeout_s``): ready, or not
+        ready and what to do. A controller on the network is not found by looking: without
+        locations, nothing."""
+        found = []
+        for host in locations:
+            status = probe_controller(host, timeout_s)
+            problem = status.problem()
+            found.append(DiscoveredDevice("ur", f"ur://{host}", problem or status.summary(),
+                                          READY if problem is None else NOT_READY))
+        return found
 
     # ------------------------------------------------------------------ controller calls
     def _call(self, what: str, function, *args, timeout_s: float | None = None):

@@ -10,19 +10,36 @@ calls a backend hook.
 * :class:`Camera` gives its intrinsics and the latest frame captured after a given time. Hooks:
   ``_grab``, ``_intrinsics``, ``_close``.
 
+Both declare what the registry needs from a backend (:class:`Backend`): its URI options
+(``OPTIONS``, and ``OPTION_ALIASES`` for the old names of renamed ones), ``from_uri`` (open the
+device a URI names) and ``discover`` (what it can see on this machine, for ``hecal devices``).
+
 Drivers are chosen by URI through a lazy registry of ``(module, class)`` names
 (:data:`ARM_BACKENDS`, :data:`CAMERA_BACKENDS`), so no SDK is imported until its scheme is used:
 ``sim://``, ``ur://192.168.1.10?speed=0.1``, ``ptu:///dev/ttyUSB0?baud=9600``, ``oak://``,
 ``oak://<mxid>``, ``uvc://0``. Each backend class declares its options in ``OPTIONS``
 (name -> type); an unknown option is an error, and a missing SDK is one line naming the extra.
+
+Other packages add schemes through the ``hecal.drivers`` entry points (:data:`ENTRY_POINT_GROUP`,
+like python-can's ``can.interface``): the entry point's name is the scheme, its value the backend
+class, ``module:Class``. The name may end in ``.arm`` or ``.camera`` (``toy.camera``), so one
+package can give a scheme both an arm and a camera under distinct keys; without it the class says
+which it is. They are read the first time a scheme that is not built in is looked up, and a plugin
+module is imported only when its scheme is opened (or discovered). A plugin cannot replace a
+built-in scheme: its entry point is ignored with a :class:`RuntimeWarning`, and the built-in driver
+is used, so an installed package can never silently take over ``ur://``.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import logging
+import re
 import time
+import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from urllib.parse import parse_qsl, urlsplit
 
@@ -40,13 +57,13 @@ from hecal.geometry.se3 import check_transform, transform_distance
 
 log = logging.getLogger("hecal.acquisition.devices")
 
-#: scheme -> (module, class) of arm backends.
+#: scheme -> (module, class) of the arm backends built into hecal.
 ARM_BACKENDS = {
     "sim": ("hecal.fakes.cell", "SimulatedArm"),
     "ur": ("hecal.drivers.ur", "URArm"),
     "ptu": ("hecal.drivers.ptu", "PanTiltArm"),
 }
-#: scheme -> (module, class) of camera backends.
+#: scheme -> (module, class) of the camera backends built into hecal.
 CAMERA_BACKENDS = {
     "sim": ("hecal.fakes.cell", "SimulatedCamera"),
     "oak": ("hecal.drivers.oak", "OakCamera"),
@@ -54,6 +71,104 @@ CAMERA_BACKENDS = {
 }
 #: module -> the pip extra that provides its SDK.
 EXTRAS = {"hecal.drivers.ur": "ur", "hecal.drivers.oak": "oak", "hecal.drivers.ptu": "ptu"}
+#: The entry-point group through which other packages add URI schemes (name: scheme, value: module:Class).
+ENTRY_POINT_GROUP = "hecal.drivers"
+
+#: :attr:`DiscoveredDevice.status` values with a meaning of their own (devices may report others).
+PRESENT, READY, NOT_READY, NONE_FOUND, NOT_CHECKED = "present", "ready", "not ready", "none found", "not checked"
+
+
+@dataclass(frozen=True)
+class DiscoveredDevice:
+    """One device a backend's :meth:`Backend.discover` sees (or a note that it found none).
+
+    Attributes:
+        scheme: the backend's URI scheme (``"oak"``).
+        uri: the URI that opens it (``"oak://14442C10D13EABCE00"``); what the user must fill in is in
+            capitals (``"uvc://0?intrinsics=FILE"``); ``"-"`` for a note that is not a device.
+        description: what it is, or (for a note, or a device that is not ready) what to do.
+        status: :data:`PRESENT`, :data:`READY`, :data:`NOT_READY` (there, but it cannot be used now),
+            the device's own state (``"unbooted"``), or, for a note, :data:`NONE_FOUND` /
+            :data:`NOT_CHECKED`.
+        kind: what the device is, for listings; defaults to the scheme (``"serial"`` for a port that
+            may hold a pan-tilt unit).
+    """
+
+    scheme: str
+    uri: str
+    description: str = ""
+    status: str = PRESENT
+    kind: str = ""
+
+    def __post_init__(self):
+        if not self.kind:
+            object.__setattr__(self, "kind", self.scheme)
+
+
+class Backend:
+    """What the registry needs from every backend class; :class:`Arm` and :class:`Camera` declare it.
+
+    Attributes:
+        OPTIONS: the URI options the backend accepts: name -> type (``float``, ``int``, ``str``,
+            ``bool``). Names carry their unit (``speed_m_s``, ``timeout_s``, ``frequency_hz``,
+            ``width_px``); an option not listed here is refused with the list of these.
+        OPTION_ALIASES: old option name -> its name in ``OPTIONS``, for options that were renamed:
+            a URI written with the old name still opens the same device (giving both is an error).
+    """
+
+    OPTIONS: dict = {}
+    OPTION_ALIASES: dict = {}
+
+    @classmethod
+    def from_uri(cls, uri: DriverURI, **overrides):
+        """Open the device ``uri`` names: what :func:`open_arm` and :func:`open_camera` call.
+
+        The registry has checked ``uri.options`` against :attr:`OPTIONS` (old names replaced as
+        :attr:`OPTION_ALIASES` says) and typed them; they arrive as keywords named as in
+        ``OPTIONS``, followed by the keywords the caller gave ``open_arm`` / ``open_camera``
+        (constructor keywords such as ``clock`` or ``settle_poll_s``).
+
+        A backend that overrides this must:
+
+        * take the device's address from ``uri.location`` (host, port, path or id, as written), and
+          refuse a missing or malformed one with a :class:`~hecal.errors.BadInputError` that names
+          ``uri.text`` and shows a valid form;
+        * turn the options into its constructor's arguments and pass the other keywords on unchanged;
+        * return a device that is open and ready (connected, set up, its first answer checked), or
+          raise one line: ``BadInputError`` for a value it refuses, before touching the device;
+          :class:`~hecal.errors.DriverInitError` when the device cannot be reached or set up, after
+          releasing whatever it opened; :class:`~hecal.errors.DriverNotAvailableError` naming the pip
+          extra when an SDK is missing;
+        * never wait without a deadline.
+
+        The default suits a backend without an address whose options are its constructor's
+        keywords: it refuses a location and returns ``cls(**overrides)``.
+        """
+        if uri.location not in ("", "/"):
+            raise BadInputError(f"{uri.text}: {uri.scheme}:// takes no host or path (got {uri.location!r})")
+        return cls(**overrides)
+
+    @classmethod
+    def discover(cls, *, locations: Sequence[str] = (), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+        """What this backend can see on this machine now, one :class:`DiscoveredDevice` per device,
+        each with the URI that opens it. ``hecal devices`` lists what every registered backend finds.
+
+        Args:
+            locations: addresses the user named for this scheme (``hecal devices --ur HOST``), for
+                devices that cannot be found by looking (a controller on the network). A backend
+                that scans may ignore them.
+            timeout_s: the longest wait for any one check (s).
+
+        An override must look without touching: enumerate, or probe with ``timeout_s`` on every
+        step; never open, move or reconfigure a device. A device that is there but cannot be used
+        now is an entry with status :data:`NOT_READY` whose description says what to do. When the
+        backend looked and found nothing, it returns one note (``uri="-"``, status
+        :data:`NONE_FOUND`, the description saying what to check), so a listing can tell "looked,
+        nothing there" from "does not look". It raises only ``BadInputError``, for bad arguments.
+
+        The default returns ``[]``: the backend does not look (the simulated devices).
+        """
+        return []
 
 
 class Clock:
@@ -66,7 +181,7 @@ class Clock:
         time.sleep(max(seconds, 0.0))
 
 
-class Arm(ABC):
+class Arm(Backend, ABC):
     """A robot arm that moves its flange to stations (``gripper2base``, 4x4, metres).
 
     Args:
@@ -76,8 +191,6 @@ class Arm(ABC):
         timeout_s: longest wait for a move to finish and settle.
     """
 
-    #: URI options this backend accepts: name -> type.
-    OPTIONS: dict = {}
     #: The plan index of the station being visited (set by acquisition), for drivers' messages.
     station_index: int | None = None
 
@@ -202,10 +315,8 @@ class Frame:
     timestamp_s: float
 
 
-class Camera(ABC):
+class Camera(Backend, ABC):
     """A camera that gives its intrinsics and the latest frame after a given time."""
-
-    OPTIONS: dict = {}
 
     def __init__(self, *, timeout_s: float = 5.0, clock: Clock | None = None):
         self.timeout_s = timeout_s
@@ -277,14 +388,28 @@ def parse_uri(text: str) -> DriverURI:
 
 
 def _typed_options(uri: DriverURI, cls) -> dict:
+    """``uri.options`` checked against ``cls.OPTIONS``, old names replaced, values typed."""
     allowed = getattr(cls, "OPTIONS", {})
-    unknown = sorted(set(uri.options) - set(allowed))
+    aliases = getattr(cls, "OPTION_ALIASES", {})
+    written_as: dict[str, str] = {}
+    unknown = []
+    for written in uri.options:
+        name = written if written in allowed else aliases.get(written, written)
+        if name not in allowed:
+            unknown.append(written)
+        elif name in written_as:
+            raise BadInputError(f"{uri.text}: {written_as[name]} and {written} are the same option ({name}, "
+                                f"{written if written != name else written_as[name]} is its old name): give it once")
+        else:
+            written_as[name] = written
     if unknown:
         known = ", ".join(sorted(allowed)) or "none"
-        raise BadInputError(f"{uri.text}: unknown option(s) {', '.join(unknown)} for {uri.scheme}:// (known: {known})")
+        raise BadInputError(
+            f"{uri.text}: unknown option(s) {', '.join(sorted(unknown))} for {uri.scheme}:// (known: {known})"
+        )
     out = {}
-    for name, value in uri.options.items():
-        kind = allowed[name]
+    for name, written in written_as.items():
+        kind, value = allowed[name], uri.options[written]
         try:
             if kind is bool:
                 if value.lower() not in ("1", "0", "true", "false", "yes", "no"):
@@ -293,39 +418,178 @@ def _typed_options(uri: DriverURI, cls) -> dict:
             else:
                 out[name] = kind(value)
         except ValueError:
-            raise BadInputError(f"{uri.text}: option {name}={value!r} is not a valid {kind.__name__}") from None
+            old = f" ({written}= is its old name)" if written != name else ""
+            raise BadInputError(f"{uri.text}: option {name}={value!r} is not a valid {kind.__name__}{old}") from None
     return out
 
 
-def _backend_class(uri: DriverURI, backends: dict, kind: str):
-    if uri.scheme not in backends:
-        raise DriverNotAvailableError(
-            f"no {kind} driver for {uri.scheme}:// (known: {', '.join(s + '://' for s in sorted(backends))})"
-        )
-    module_name, class_name = backends[uri.scheme]
+# ---------------------------------------------------------------------------------------- plugins
+_KINDS = ("arm", "camera")
+_SCHEME = re.compile(r"^[a-z][a-z0-9+-]*$")
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A backend that may serve a scheme: built in, or a ``hecal.drivers`` entry point."""
+
+    scheme: str
+    module: str
+    attr: str
+    origin: str | None  # who registered it; None: built in
+    kind: str | None  # "arm" or "camera"; None: a plugin whose class says
+
+
+_plugins_read: list[_Candidate] | None = None
+
+
+def _plugins() -> list[_Candidate]:
+    """The backends other installed packages add (read once per process; see :func:`reset_plugins`)."""
+    global _plugins_read
+    if _plugins_read is not None:
+        return _plugins_read
+    plugins = []
+    for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        dist = getattr(entry, "dist", None)
+        origin = f"the package {dist.name}" if dist is not None else "an installed package"
+        name, kind = entry.name.strip().lower(), None
+        for suffix in _KINDS:
+            if name.endswith("." + suffix):
+                name, kind = name[: -len(suffix) - 1], suffix
+        if not _SCHEME.match(name) or ":" not in entry.value:
+            warnings.warn(f"hecal: {origin} has a {ENTRY_POINT_GROUP} entry point {entry.name} = {entry.value}: the "
+                          "name must be a URI scheme (optionally SCHEME.arm / SCHEME.camera) and the value "
+                          "module:Class: ignored", RuntimeWarning, stacklevel=3)
+            continue
+        if name in ARM_BACKENDS or name in CAMERA_BACKENDS:
+            warnings.warn(f"hecal: {origin} registers {name}:// ({entry.value}) as a {ENTRY_POINT_GROUP} entry point, "
+                          f"but {name}:// is built into hecal: ignored, the built-in driver is used (give the "
+                          "plugin another scheme)", RuntimeWarning, stacklevel=3)
+            continue
+        plugins.append(_Candidate(name, entry.module, entry.attr, origin, kind))
+    _plugins_read = plugins
+    return plugins
+
+
+def reset_plugins() -> None:
+    """Forget the entry points read, so the next lookup reads them again (after a package was
+    installed or removed in this process; tests)."""
+    global _plugins_read
+    _plugins_read = None
+
+
+# ---------------------------------------------------------------------------------------- lookup
+def _candidates(kind: str, scheme: str | None = None) -> list[_Candidate]:
+    """The backends that may serve ``kind`` (for ``scheme``, or all): built in, then plugins."""
+    builtins = ARM_BACKENDS if kind == "arm" else CAMERA_BACKENDS
+    found = [_Candidate(s, module, attr, None, kind) for s, (module, attr) in builtins.items()
+             if scheme is None or s == scheme]
+    if scheme is None or scheme not in ARM_BACKENDS and scheme not in CAMERA_BACKENDS:
+        found += [p for p in _plugins() if p.kind in (None, kind) and (scheme is None or p.scheme == scheme)]
+    return found
+
+
+def _load(candidate: _Candidate, kind: str):
+    """The backend class of ``candidate``, or None if it is a plugin class of the other kind."""
+    scheme, module_name = candidate.scheme, candidate.module
+    by = f" (registered by {candidate.origin})" if candidate.origin else ""
     try:
         module = importlib.import_module(module_name)
+        cls = getattr(module, candidate.attr)  # a package may import the class on first use
     except ImportError as exc:
         if exc.name == module_name:
-            raise DriverNotAvailableError(
-                f"the {uri.scheme}:// {kind} driver is not part of this hecal yet: use sim:// (dry-run), or solve "
-                "recorded stations with hecal solve"
-            ) from None
-        extra = EXTRAS.get(module_name)
-        hint = f": pip install 'hecal[{extra}]'" if extra else ""
-        raise DriverNotAvailableError(f"the {uri.scheme}:// {kind} driver needs {exc.name or exc}{hint}") from None
-    return getattr(module, class_name)
+            if candidate.origin is None:
+                raise DriverNotAvailableError(
+                    f"the {scheme}:// {kind} driver is not part of this hecal yet: use sim:// (dry-run), or solve "
+                    "recorded stations with hecal solve"
+                ) from None
+            raise DriverNotAvailableError(f"the {scheme}:// {kind} driver{by} cannot be imported: there is no module "
+                                          f"{module_name}: reinstall that package") from None
+        extra = EXTRAS.get(module_name) if candidate.origin is None else None
+        hint = f": pip install 'hecal[{extra}]'" if extra else by
+        raise DriverNotAvailableError(f"the {scheme}:// {kind} driver needs {exc.name or exc}{hint}") from None
+    except AttributeError:
+        raise DriverNotAvailableError(f"the {scheme}:// {kind} driver{by}: {module_name} has no {candidate.attr}: "
+                                      "reinstall that package") from None
+    base = Arm if kind == "arm" else Camera
+    if isinstance(cls, type) and issubclass(cls, base):
+        return cls
+    if candidate.kind is None and isinstance(cls, type) and issubclass(cls, Arm if kind == "camera" else Camera):
+        return None  # a plugin's backend of the other kind under this scheme
+    raise DriverNotAvailableError(f"the {scheme}:// {kind} driver{by}: {module_name}:{candidate.attr} is not a "
+                                  f"subclass of hecal's {base.__name__}: fix or uninstall that package")
+
+
+def _backend_class(uri: DriverURI, kind: str):
+    found = [(c, cls) for c in _candidates(kind, uri.scheme) if (cls := _load(c, kind)) is not None]
+    if not found:
+        known = sorted({c.scheme for c in _candidates(kind)})
+        raise DriverNotAvailableError(
+            f"no {kind} driver for {uri.scheme}:// (known: {', '.join(s + '://' for s in known)})"
+        )
+    if len(found) > 1:
+        origins = ", ".join(sorted(c.origin or "hecal" for c, _ in found))
+        raise DriverNotAvailableError(f"{uri.scheme}:// has {len(found)} {kind} drivers, from {origins}: uninstall all "
+                                      "but one of those packages")
+    return found[0][1]
 
 
 def open_arm(uri: str, **overrides) -> Arm:
     """The arm for ``uri`` (``sim://``, ``ur://HOST?speed=0.1``, ``ptu:///dev/ttyUSB0``)."""
     parsed = parse_uri(uri)
-    cls = _backend_class(parsed, ARM_BACKENDS, "arm")
+    cls = _backend_class(parsed, "arm")
     return cls.from_uri(parsed, **_typed_options(parsed, cls), **overrides)
 
 
 def open_camera(uri: str, **overrides) -> Camera:
     """The camera for ``uri`` (``sim://``, ``oak://``, ``oak://MXID?socket=CAM_A``, ``uvc://0``)."""
     parsed = parse_uri(uri)
-    cls = _backend_class(parsed, CAMERA_BACKENDS, "camera")
+    cls = _backend_class(parsed, "camera")
     return cls.from_uri(parsed, **_typed_options(parsed, cls), **overrides)
+
+
+# ---------------------------------------------------------------------------------------- discovery
+def discover_devices(locations: dict | None = None, timeout_s: float = 2.0) -> list[DiscoveredDevice]:
+    """What every registered backend (built in, then the plugins') sees on this machine:
+    :meth:`Backend.discover` of each, in scheme order, those given ``locations`` last.
+
+    Args:
+        locations: scheme -> addresses to check there (``{"ur": ["192.168.1.10"]}``).
+        timeout_s: passed to each backend's ``discover``.
+
+    A backend that cannot be loaded (its SDK is missing) is one note with status
+    :data:`NOT_CHECKED` saying what to install; so is one whose ``discover`` fails.
+
+    Raises:
+        BadInputError: a bad ``timeout_s`` or location (from the backend), or locations for a
+            scheme no backend serves.
+    """
+    locations = {scheme.lower(): list(where) for scheme, where in (locations or {}).items()}
+    candidates = [(c, kind) for kind in ("camera", "arm") for c in _candidates(kind)]
+    unknown = sorted(set(locations) - {c.scheme for c, _ in candidates})
+    if unknown:
+        raise BadInputError(f"no driver for {', '.join(s + '://' for s in unknown)}: cannot check "
+                            f"{', '.join(w for s in unknown for w in locations[s])}")
+    candidates.sort(key=lambda pair: (pair[0].scheme in locations, pair[0].scheme))
+    found: list[DiscoveredDevice] = []
+    done: set = set()
+    for candidate, kind in candidates:
+        if (candidate.module, candidate.attr) in done:
+            continue
+        try:
+            cls = _load(candidate, kind)
+        except DriverNotAvailableError as exc:
+            done.add((candidate.module, candidate.attr))
+            found.append(DiscoveredDevice(candidate.scheme, "-", str(exc), NOT_CHECKED))
+            continue
+        if cls is None:
+            continue  # the other kind's pass discovers it
+        done.add((candidate.module, candidate.attr))
+        try:
+            found += cls.discover(locations=locations.get(candidate.scheme, ()), timeout_s=timeout_s)
+        except BadInputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - one backend's failure must not hide the others' devices
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            found.append(DiscoveredDevice(candidate.scheme, "-", f"looking for {candidate.scheme}:// devices failed: "
+                                          f"{text}", NOT_CHECKED))
+    return found
