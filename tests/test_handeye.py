@@ -163,17 +163,37 @@ def test_the_readme_main_job_command_runs(tmp_path):
 
 
 def test_a_real_cell_moves_only_after_consent(tmp_path):
+    """No --plan on a cell: the job locates from where the arm stands, asking twice: before the
+    probe, before the plan; a no to either moves nothing more and exits 4."""
     uri = "sim://?setup=eye-in-hand&seed=5"
-    args = ["handeye", "--robot", uri, "--camera", uri, "--out", str(tmp_path / "s"), "--stations", "8"]
+    out = tmp_path / "s"
+    args = ["handeye", "--robot", uri, "--camera", uri, "--out", str(out), "--stations", "8"]
     refused = CliRunner().invoke(app, args, input="n\n", env=ENV)
     assert refused.exit_code == 4  # "the user declined", not "bad input"
-    assert "Move the arm through them now?" in refused.output and "not confirmed" in refused.output
-    assert "plan: 8 stations" in refused.output
-    assert not (tmp_path / "s").exists()
+    assert "Probe: move the arm in small steps (at most 30 mm and 10 deg)" in refused.output
+    assert "not confirmed" in refused.output and "Move the arm through them now?" not in refused.output
+    assert not out.exists()  # nothing moved, nothing written
     sim.reset_cells()
-    agreed = CliRunner().invoke(app, args + ["--yes"], env=ENV)
-    assert agreed.exit_code == 0, agreed.output
-    assert "truth" not in json.loads((tmp_path / "s" / "result.json").read_text())  # not a dry-run
+    probed = CliRunner().invoke(app, args, input="y\nn\n", env=ENV)
+    assert probed.exit_code == 4, probed.output
+    planned = int(re.search(r"plan: (\d+) stations", probed.output).group(1))
+    assert 6 <= planned <= 8 and "Move the arm through them now?" in probed.output  # a refused station is left out
+    assert len(re.findall(r"warning: planned station \d+: .*: left out", probed.output)) == 8 - planned
+    with Session.open(out, readonly=True) as session:
+        probe = session.finished_indices()
+        assert probe == set(range(13))  # the start, 6 translations, 6 turns: only the probe moved
+    assert (out / "plan.json").is_file()
+    sim.reset_cells()
+    resumed = CliRunner().invoke(app, ["handeye", "--resume", "--out", str(out)], input="y\n", env=ENV)
+    assert resumed.exit_code == 0, resumed.output
+    assert "Move the arm through them now?" in resumed.output and "Probe:" not in resumed.output
+    assert f"acquiring {planned} of {13 + planned} stations" in resumed.output
+    with Session.open(out, readonly=True) as session:
+        indices = [r["index"] for r in session.records if r["status"] == "ok"]
+    assert sorted(indices) == list(range(13 + planned))  # no station taken twice
+    result = json.loads((out / "result.json").read_text())
+    assert "truth" not in result  # not a dry-run
+    assert len(result["stations_used"]) >= 11 + planned
 
 
 def test_cell_file_and_plan_file(tmp_path):

@@ -375,9 +375,11 @@ def test_not_a_session_folder_is_refused(tmp_path):
 
     session_dir = tmp_path / "s"
     Session.create(session_dir, metadata()).close()
-    with pytest.raises(BadInputFileError, match=f"already holds a hecal session: resume it with --resume {session_dir}"
-                       ):
+    with pytest.raises(BadInputFileError) as refused:
         Session.create(session_dir, metadata())
+    # the command it prints is the one that carries on
+    assert str(refused.value).startswith(f"{session_dir} already holds a hecal session: carry on with "
+                                         f"hecal handeye --resume --out {session_dir}, or give a new folder")
     empty = tmp_path / "empty"
     empty.mkdir()
     Session.create(empty, metadata()).close()  # an existing empty folder is fine

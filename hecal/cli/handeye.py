@@ -13,9 +13,10 @@ from rich.table import Table
 from hecal.acquisition.session import SESSION_FILE
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
-from hecal.errors import DriverOperationError
-from hecal.geometry.se3 import pose_vector_from_transform
-from hecal.jobs.handeye import load_cell_file, run_handeye
+from hecal.errors import BadInputError, DriverOperationError
+from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
+from hecal.jobs.handeye import MOVE_QUESTION, load_cell_file, run_handeye
+from hecal.jobs.locate import DEFAULT_MAX_TILT_RAD, DEFAULT_MAX_TRAVEL_M, Region
 
 
 def render_run(console, result: dict, session_dir) -> None:
@@ -85,9 +86,28 @@ def handeye_command(
     ] = None,
     cell: Annotated[
         Path | None,
-        typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, plan, target, intrinsics, out "
-                     "(flags override it).", show_default=False),
+        typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, plan, target, intrinsics, out, "
+                     "workspace_min_m, workspace_max_m, floor_z_m (flags override it).", show_default=False),
     ] = None,
+    guess: Annotated[
+        str | None,
+        typer.Option("--guess", help="Rough X as x,y,z,rx,ry,rz (m, rad; cam2gripper, or cam2base eye-to-hand, e.g. "
+                     "from CAD): replaces the probe's translations.", show_default=False),
+    ] = None,
+    max_travel_m: Annotated[
+        float | None, typer.Option("--max-travel-m", help="Without --plan: how far (m) the planned flange may go "
+                                   "from the start, per axis.", show_default=False)
+    ] = None,
+    max_tilt_deg: Annotated[
+        float | None, typer.Option("--max-tilt-deg", help="Without --plan: the largest view angle of a planned "
+                                   "station (deg from face-on).", show_default=False)
+    ] = None,
+    probe_max_deg: Annotated[
+        float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).")
+    ] = 10.0,
+    probe_max_mm: Annotated[
+        float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).")
+    ] = 30.0,
 ) -> None:
     """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
     console = stdout_console()
@@ -103,14 +123,27 @@ def handeye_command(
     out = out if "out" in explicit else Path(given.get("out", out))
     method_name = method.value if "method" in explicit else given.get("method", method.value)
 
-    def confirm(plan) -> bool:
-        table = Table(title=f"plan: {len(plan)} stations (flange pose in the base)", title_justify="left")
+    region = Region(
+        max_travel_m=float(max_travel_m if max_travel_m is not None
+                           else given.get("max_travel_m", DEFAULT_MAX_TRAVEL_M)),
+        max_tilt_rad=np.radians(float(max_tilt_deg if max_tilt_deg is not None
+                                      else given.get("max_tilt_deg", np.degrees(DEFAULT_MAX_TILT_RAD)))),
+        workspace_min_m=tuple(given["workspace_min_m"]) if "workspace_min_m" in given else None,
+        workspace_max_m=tuple(given["workspace_max_m"]) if "workspace_max_m" in given else None,
+        floor_z_m=given.get("floor_z_m"),
+        probe_rotation_rad=np.radians(probe_max_deg), probe_translation_m=probe_max_mm * 1e-3,
+    )
+    guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
+
+    def confirm(plan, question: str = MOVE_QUESTION) -> bool:
+        what = f"plan: {len(plan)} stations" if question == MOVE_QUESTION else "probe: around the start"
+        table = Table(title=f"{what} (flange pose in the base)", title_justify="left")
         for column in ("station", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"):
             table.add_column(column, justify="right")
         for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
             table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
         console.print(table)
-        return yes or typer.confirm("Every station is reachable. Move the arm through them now?", default=False)
+        return yes or typer.confirm(question, default=False)
 
     def on_step(line: str) -> None:
         console.print(line)
@@ -126,7 +159,7 @@ def handeye_command(
         run = run_handeye(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
-            on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
+            on_step=on_step, plan=plan, target=target, intrinsics=intrinsics, guess=guess_x, region=region,
         )
     except KeyboardInterrupt:
         print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
@@ -140,6 +173,20 @@ def handeye_command(
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+def parse_pose_option(text: str, flag: str) -> np.ndarray:
+    """``x,y,z,rx,ry,rz`` (m, rad) as a ``(4, 4)`` transform; one line saying what to give otherwise."""
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 6 or not np.all(np.isfinite(values)):
+        raise BadInputError(f"{flag} {text!r}: give six numbers x,y,z,rx,ry,rz (metres, then a rotation vector in "
+                            "radians), e.g. 0.05,-0.02,0.04,0,0,1.57")
+    if np.linalg.norm(values[:3]) > 2.0:
+        raise BadInputError(f"{flag}: a translation of {np.linalg.norm(values[:3]):.1f} m: give metres, not mm")
+    return transform_from_pose_vector(np.asarray(values))
 
 
 def resume_command(out: Path) -> str:

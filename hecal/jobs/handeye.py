@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 import hecal
 from hecal.acquisition.acquire import StationOutcome, acquire
@@ -25,6 +24,7 @@ from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
+from hecal.fileio import read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
 from hecal.geometry.se3 import (
     invert,
@@ -33,6 +33,19 @@ from hecal.geometry.se3 import (
     pose_vector_from_transform,
     transform_distance,
     transform_from_pose_vector,
+)
+from hecal.jobs.locate import (
+    LOCATED,
+    PLAN_FILE,
+    Region,
+    StartViewError,
+    check_start,
+    load_session_plan,
+    measured_stations,
+    plan_for_cell,
+    run_probe,
+    save_session_plan,
+    with_probe,
 )
 from hecal.outputs.forms import add_forms
 from hecal.planning.plans import Plan, default_plan, load_plan, plan_document, plan_from_dict
@@ -44,7 +57,8 @@ RESULT_SCHEMA_VERSION = 1
 #: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
 HANDEYE_BOOTSTRAP = 100
 #: Keys a cell file may hold (paths in it are relative to the file).
-CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method")
+CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method",
+             "workspace_min_m", "workspace_max_m", "floor_z_m", "max_travel_m", "max_tilt_deg")
 
 
 def load_cell_file(path) -> dict:
@@ -53,12 +67,7 @@ def load_cell_file(path) -> dict:
     ``plan``, ``target``, ``intrinsics`` and ``out`` are paths relative to the cell file.
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except FileNotFoundError:
-        raise BadInputFileError(f"{path}: cell file not found") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise BadInputFileError(f"{path}: not a readable YAML cell file ({exc})") from None
+    data = read_yaml_file(path, "cell file", f"give any of {', '.join(CELL_KEYS)}")
     if not isinstance(data, dict):
         raise BadInputFileError(f"{path}: a cell file is a mapping of {', '.join(CELL_KEYS)}")
     unknown = sorted(set(data) - set(CELL_KEYS))
@@ -69,6 +78,13 @@ def load_cell_file(path) -> dict:
     for key in ("plan", "target", "intrinsics", "out"):
         if isinstance(data.get(key), str):
             data[key] = str((path.parent / data[key]).resolve())
+    for key in ("workspace_min_m", "workspace_max_m"):
+        if key in data and not (isinstance(data[key], list) and len(data[key]) == 3
+                                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in data[key])):
+            raise BadInputFileError(f"{path}: {key} must be [x, y, z] in metres (base frame)")
+    for key in ("floor_z_m", "max_travel_m", "max_tilt_deg"):
+        if key in data and (isinstance(data[key], bool) or not isinstance(data[key], int | float)):
+            raise BadInputFileError(f"{path}: {key} must be a number")
     return data
 
 
@@ -115,17 +131,24 @@ def run_handeye(
     plan=None,
     target=None,
     intrinsics=None,
+    guess=None,
+    region: Region | None = None,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
     Args:
         robot, camera: driver URIs; ``dry_run`` uses the simulated cell (``sim://``) for both.
-        plan: a plan file or :class:`Plan` (its setup wins); default: :func:`default_plan` from the
-            simulated cell's nominal transforms (a real cell needs a plan).
+        plan: a plan file or :class:`Plan` (its setup wins); default on a dry-run:
+            :func:`default_plan` from the simulated world; default on a cell: located from where
+            the arm stands (:mod:`hecal.jobs.locate`: start view, probe, a plan for this cell).
+        guess: ``(4, 4)`` a rough X (``cam2gripper`` or ``cam2base``, e.g. from CAD) that replaces
+            the probe's translation stage; region: where the located plan may go
+            (:class:`hecal.jobs.locate.Region`: travel, tilt, workspace, floor, probe bounds).
         target: a target spec (file, dict or :class:`TargetSpec`); default: the simulated cell's.
         intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
-        confirm: asked with the validated plan before the first motion on a real cell; the run
-            stops without moving unless it returns True (the CLI prompts, or ``--yes``).
+        confirm: ``confirm(plan, question)``, asked with the validated stations before the first
+            motion on a real cell (a located run asks twice: before the probe, before the plan);
+            the run stops without moving unless it returns True (the CLI prompts, or ``--yes``).
         resume: carry on an existing session in ``out_dir`` without redoing finished stations;
             what is not given (robot, camera, plan, target, intrinsics) comes from the session.
         on_station: called after every station with its :class:`StationOutcome`.
@@ -134,10 +157,11 @@ def run_handeye(
     step = on_step or (lambda line: None)
     check_setup(setup)
     out_dir = Path(out_dir)
+    recorded = {}
     if resume:
-        robot, camera, plan, target, intrinsics, setup, recorded_dry_run = _from_session(
+        robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
             out_dir, robot, camera, plan, target, intrinsics, setup)
-        dry_run = dry_run or recorded_dry_run
+        dry_run = dry_run or recorded.get("kind") == "dry-run"
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
         robot, camera = robot or uri, camera or uri
@@ -159,6 +183,11 @@ def run_handeye(
             target = cell.target
         else:
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
+        if plan is None and (not dry_run or recorded.get("plan") == LOCATED):
+            return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
+                                region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
+                                {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
+                                confirm, on_station, step)
         if plan is None:
             step(f"planning {stations} stations for the {setup} cell")
             hand_eye, fixed = _nominal_cell(arm, setup)
@@ -180,8 +209,7 @@ def run_handeye(
         }
         if dry_run and cell is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": cell.truth(setup)[0].tolist()}
-        if not dry_run and (confirm is None or not confirm(plan)):
-            raise UserDeclinedError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
+        _ask(confirm, plan, MOVE_QUESTION, dry_run)
         with Session.create(out_dir, metadata, resume=resume) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
             step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
@@ -191,12 +219,84 @@ def run_handeye(
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
 
+MOVE_QUESTION = "Every station is reachable. Move the arm through them now?"
+PROBE_QUESTION = ("Probe: move the arm in small steps (at most {mm:.0f} mm and {deg:.0f} deg) around where it stands "
+                  "to locate the camera and the board?")
+
+
+def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
+    """Nothing moves on a real cell unless ``confirm(plan, question)`` says yes."""
+    if not dry_run and (confirm is None or not confirm(plan, question)):
+        raise UserDeclinedError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
+
+
+def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
+                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step) -> HandeyeRun:
+    """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
+    probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion."""
+    if resume and recorded.get("plan") == LOCATED:
+        start = transform_from_pose_vector(np.asarray(recorded["start_gripper2base"], dtype=float))
+        n_stations = int(recorded.get("stations", n_stations))
+        metadata = {k: recorded[k] for k in recorded if k != "kind"} | kind
+    else:
+        step("reading the start pose and looking for the board")
+        start, _ = check_start(arm, cam, target, intrinsics, thresholds)
+        metadata = {
+            **kind, "setup": setup, "method": method, "target": target.to_dict(),
+            "intrinsics": _intrinsics_dict(intrinsics), "plan": LOCATED,
+            "start_gripper2base": pose_vector_from_transform(start).tolist(), "stations": n_stations,
+            "region": region.to_dict(), "thresholds": thresholds.to_dict(),
+        }
+        if guess is not None:
+            metadata["guess"] = pose_vector_from_transform(guess).tolist()
+    if guess is None and recorded.get("guess") is not None:
+        guess = transform_from_pose_vector(np.asarray(recorded["guess"], dtype=float))
+    planned_already = resume and (out_dir / PLAN_FILE).is_file()
+    if not planned_already:  # the first question, before the session folder is made
+        probe_view = Plan(start[None], np.full((1, 4, 4), np.nan), setup, names=["start"])
+        question = PROBE_QUESTION.format(mm=region.probe_translation_m * 1e3, deg=np.degrees(region.probe_rotation_rad))
+        _ask(confirm, probe_view, question, kind["kind"] == "dry-run")
+    with Session.create(out_dir, metadata, resume=resume) as session:
+        plan = load_session_plan(session)
+        if plan is None:
+            start_view = measured_stations(session, [0])[1]
+            if len(start_view) == 0:  # the start station is the probe's first: measured where the arm stands
+                acquire(arm, cam, start[None], session, target, thresholds, on_station, intrinsics)
+                start_view = measured_stations(session, [0])[1]
+            if len(start_view) == 0:
+                raise StartViewError("the board was not measured at the start pose: jog the arm to a clear view")
+            estimate, probe = run_probe(arm, cam, session, target, intrinsics, setup, start, start_view[0], region,
+                                        guess=guess, thresholds=thresholds, on_station=on_station, step=step)
+            rms = [float(np.sqrt(np.mean(np.square(r)))) for r in (estimate.residual_rotation_rad,
+                                                                    estimate.residual_translation_m)]
+            step(f"probe: first {estimate.frames} from {estimate.stations} stations (residual RMS "
+                 f"{rms[0] * 1e3:.2f} mrad, {rms[1] * 1e3:.2f} mm), verdict {estimate.verdict}")
+            for warning in estimate.warnings:
+                step(f"warning: probe: {warning}")
+            planned, warnings = plan_for_cell(arm, estimate, start, start_view[0], n_stations, target, intrinsics,
+                                              setup, region, step)
+            for warning in warnings:
+                step(f"warning: {warning}")
+            plan = with_probe(planned, probe)
+            save_session_plan(session, plan)
+            shown = planned
+        else:
+            shown = plan
+        _ask(confirm, shown, MOVE_QUESTION, kind["kind"] == "dry-run")
+        remaining = len(plan) - len(set(session.finished_indices()))
+        step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
+        outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
+        step(f"solving and verifying on {len(session.pose_pairs())} stations")
+        run = solve_session(session)
+    return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
 def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):
     """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
     win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`)."""
     if not (out_dir / SESSION_FILE).is_file():
-        return robot, camera, plan, target, intrinsics, setup, False
+        return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
         meta = session.metadata
     robot = robot or meta.get("robot")
@@ -204,7 +304,7 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup)
     setup = meta.get("setup", setup)
     if plan is None and isinstance(meta.get("plan_document"), dict):
         plan = plan_from_dict(meta["plan_document"], f"{out_dir / SESSION_FILE}: plan_document")
-    elif plan is None and meta.get("plan") is not None:
+    elif plan is None and meta.get("plan") not in (None, LOCATED):
         gripper2base = transform_from_pose_vector(np.asarray(meta["plan"], dtype=float))
         plan = Plan(gripper2base, np.full_like(gripper2base, np.nan), setup)
     if target is None and isinstance(meta.get("target"), dict):
@@ -213,7 +313,7 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup)
         intr = meta["intrinsics"]
         intrinsics = CameraIntrinsics(np.asarray(intr["camera_matrix"], float), np.asarray(intr["dist_coeffs"], float),
                                       tuple(intr["image_size"]), source=f"{out_dir / SESSION_FILE}")
-    return robot, camera, plan, target, intrinsics, setup, meta.get("kind") == "dry-run"
+    return robot, camera, plan, target, intrinsics, setup, meta
 
 
 def _nominal_cell(arm, setup: str):
