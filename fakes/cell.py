@@ -235,8 +235,10 @@ class SimulatedCell:
         else:
             self.kinematics = None
             self._accuracy = _AccuracyField(accuracy_rng, self.world.robot.accuracy_m, self.world.robot.accuracy_rad)
-            self.home = self.gripper2base_for_view(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]))
-            start = self.home
+            start = self.world.robot.start_gripper2base
+            if start is None:
+                start = self.gripper2base_for_view(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]))
+            self.home = start = np.array(start, dtype=float)
         zero = np.zeros(2 if kind == "ptu" else 6)
         self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
 

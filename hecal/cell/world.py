@@ -83,6 +83,7 @@ class RobotModel:
     encoder_noise_rad: float
     speed_m_s: float
     kinematics: str | None = None  # a UR model of hecal.cell.ur_kinematics.ARM_MODELS: stations need its joint solution
+    start_gripper2base: np.ndarray | None = None  # (4, 4) where the arm stands at the start; None: a view of the board
 
     @property
     def reach(self) -> Reach:
@@ -208,6 +209,10 @@ def _pose(value) -> np.ndarray:
     return transform_from_pose_vector(np.array(values))
 
 
+def _optional_pose(value) -> np.ndarray | None:
+    return None if value is None else _pose(value)
+
+
 def _interval(value) -> tuple:
     lo, hi = _numbers(value, 2)
     if not lo < hi:
@@ -296,7 +301,7 @@ SCHEMA = {
         "workspace_max_m": _vector3, "floor_z_m": _any_number, "max_flange_elevation_rad": _any_number,
         "repeatability_m": _nonnegative, "repeatability_rad": _nonnegative, "accuracy_m": _nonnegative,
         "accuracy_rad": _nonnegative, "encoder_noise_m": _nonnegative, "encoder_noise_rad": _nonnegative,
-        "speed_m_s": _positive, "kinematics": _arm_model,
+        "speed_m_s": _positive, "kinematics": _arm_model, "start_gripper2base": _optional_pose,
     },
     "settle": {
         "lag_time_constant_s": _nonnegative, "ring_amplitude_m": _nonnegative, "ring_amplitude_rad": _nonnegative,

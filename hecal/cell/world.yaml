@@ -70,6 +70,8 @@ robot:
   encoder_noise_m: 2.0e-6   # a new error each read
   encoder_noise_rad: 5.0e-6
   speed_m_s: 0.10           # default move speed (the sim:// option speed= overrides it)
+  start_gripper2base: null  # where the arm stands at the start, [x, y, z, rx, ry, rz] (m, rad); null: the
+                            # flange pose from which the camera sees the board head-on from 0.42 m
 
 settle:
   # The reported pose trails the flange (first-order lag); the flange rings after every stop.

@@ -192,7 +192,26 @@ def run_probe(
     if not ok or ok[0] != 0:
         raise DegenerateMotionError("the start station was not measured: jog the arm to a clear view and start again")
     estimate = estimate_from_probe(g, c, setup, guess=guess)
+    _check_fit(estimate, setup)
     return estimate, stations
+
+
+#: A probe whose stations miss one hand-eye transform by more than this RMS (rad, m) is refused.
+PROBE_MAX_RESIDUAL_RAD = 5e-3
+PROBE_MAX_RESIDUAL_M = 3e-3
+
+
+def _check_fit(estimate: ProbeEstimate, setup: str) -> None:
+    """Refuse a probe that no single X explains: the wrong setup, square size or intrinsics."""
+    rot = float(np.sqrt(np.mean(np.square(estimate.residual_rotation_rad))))
+    trans = float(np.sqrt(np.mean(np.square(estimate.residual_translation_m))))
+    if rot > PROBE_MAX_RESIDUAL_RAD or trans > PROBE_MAX_RESIDUAL_M:
+        other = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
+        raise BadInputError(
+            f"the probe's stations do not fit one {estimate.frames} "
+            f"(RMS {rot * 1e3:.1f} mrad, {trans * 1e3:.1f} mm off): "
+            f"check --setup (is the cell {other}?), the target spec's square size and the intrinsics; nothing "
+            "more moved")
 
 
 def _constraints(region: Region, start: np.ndarray, distance_m: float, setup: str) -> Constraints:

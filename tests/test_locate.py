@@ -1,0 +1,108 @@
+"""hecal handeye from where the arm stands (hecal.jobs.locate), on random simulated cells: no plan,
+no guess, no measured geometry; the answer within 1 mrad / 1 mm of each world's truth, every
+probe station within its bounds, and bad start views refused before anything moves."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hecal.acquisition.session import Session
+from hecal.cell.world import load_world
+from hecal.cli import app
+from hecal.fakes import cell as sim
+from hecal.geometry.se3 import (
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    pose_vector_from_transform,
+    transform_distance,
+)
+from hecal.planning.views import pattern_corners
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _cells import random_world, write_world  # noqa: E402
+
+ENV = {"COLUMNS": "200"}
+CELLS = 8
+
+
+@pytest.fixture(autouse=True)
+def _fresh_cells():
+    sim.reset_cells()
+    yield
+    sim.reset_cells()
+
+
+def _run(world_path: Path, out: Path, *extra, stations: int = 12, setup: str = "eye-in-hand"):
+    uri = f"sim://?world={world_path}"
+    return CliRunner().invoke(app, ["handeye", "--robot", uri, "--camera", uri, "--out", str(out), "--setup", setup,
+                                    "--stations", str(stations), "--yes", *extra], env=ENV)
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_random_cells_calibrate_from_where_the_arm_stands(tmp_path, setup):
+    errors = []
+    for seed in range(CELLS):
+        sim.reset_cells()
+        world_path = write_world(tmp_path / f"w{seed}.yaml", random_world(seed, setup))
+        world = load_world(world_path)
+        out = tmp_path / f"s{seed}"
+        run = _run(world_path, out, setup=setup)
+        assert run.exit_code == 0, f"cell {seed}: {run.output[-1500:]}"
+        truth = world.geometry(setup)[0]
+        result = json.loads((out / "result.json").read_text())
+        rotation, translation = transform_distance(np.asarray(result["transform"]), truth)
+        errors.append((rotation * 1e3, translation * 1e3))
+        assert rotation < 1e-3 and translation < 1e-3, f"cell {seed}: {errors[-1]} mrad, mm"
+        # the probe: 13 stations, each within 10 deg and 30 mm of the start, all in the final solve
+        start = world.robot.start_gripper2base
+        with Session.open(out, readonly=True) as session:
+            probe = [r for r in session.records if r["index"] < 13]
+        rot, trans = transform_distance(np.array([r["gripper2base"] for r in probe]), start[None])
+        assert len(probe) == 13 and np.all(rot < math.radians(10) + 2e-3) and np.all(trans < 0.030 + 2e-3)
+        assert set(range(13)) <= {int(s) for s in result["stations_used"]} | set(
+            int(k) for k in result.get("stations_failed", {}))
+    print(f"{setup}: error mrad/mm per cell", [(round(r, 2), round(t, 2)) for r, t in errors])
+
+
+def _world_with_start(tmp_path, view_cam2target) -> Path:
+    """The default world with the arm standing where the camera sees the board from ``view_cam2target``."""
+    default = load_world()
+    start = default.target2base @ view_cam2target @ invert(default.cam2gripper)
+    return write_world(tmp_path / "w.yaml", {"schema_version": 1, "robot": {
+        "start_gripper2base": pose_vector_from_transform(start).tolist()}})
+
+
+def _look(distance, tilt_rad=0.0, shift=(0.0, 0.0)):
+    centre = pattern_corners(load_world().target).mean(axis=0) + [shift[0], shift[1], 0.0]
+    tilt = matrix_from_rotvec([tilt_rad, 0.0, 0.0])
+    return make_transform(tilt, centre - tilt[:, 2] * distance)
+
+
+@pytest.mark.parametrize("view, expected", [
+    (_look(0.4, 0.0, (0.2, 0.0)), "jog the arm until the camera sees the whole board: "),
+    (_look(1.3), "the board is too far or too small in the image"),
+    (_look(0.45, math.radians(64)), "the board is seen almost edge-on"),
+])
+def test_a_bad_start_is_refused_and_nothing_moves(tmp_path, view, expected):
+    run = _run(_world_with_start(tmp_path, view), tmp_path / "s")
+    assert run.exit_code == 2, run.output
+    last = [line for line in run.output.splitlines() if line.strip()][-1]
+    assert last.startswith(f"error: {expected}") and last.endswith("nothing moved"), last
+    assert not (tmp_path / "s").exists()
+    assert sim.get_cell(str(tmp_path / "w.yaml")).moves == 0
+
+
+def test_the_wrong_setup_is_refused_after_the_probe(tmp_path):
+    world_path = write_world(tmp_path / "w.yaml", random_world(0, "eye-to-hand"))
+    run = _run(world_path, tmp_path / "s", setup="eye-in-hand")  # the cell is eye-to-hand
+    assert run.exit_code == 2, run.output
+    last = [line for line in run.output.splitlines() if line.strip()][-1]
+    assert "do not fit one cam2gripper" in last and "is the cell eye-to-hand?" in last
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        assert session.finished_indices() == set(range(13))  # the probe only: no plan station moved
