@@ -3,17 +3,17 @@
 URI forms::
 
     oak://                                    the first OAK found
-    oak://MXID?socket=CAM_A&width=1920&height=1080&fps=10
+    oak://MXID?socket=CAM_A&width_px=1920&height_px=1080&fps=10
     oak://192.168.1.44                        a PoE device by IP (any DeviceInfo name works)
     oak://?replay=/path/video.avi&calibration=/path/calib.json   no device: host-side replay
 
-Live path: a ``dai.node.Camera`` on ``socket`` with one ``requestOutput`` of ``width`` x ``height``
+Live path: a ``dai.node.Camera`` on ``socket`` with one ``requestOutput`` of ``width_px`` x ``height_px``
 BGR888i (``ImgResizeMode.CROP``, on-device undistortion off: hecal wants the raw image that the
 calibration's distortion describes), read through an output queue of size 1, non-blocking.
 
 Host-side path (``replay=``): a host-only pipeline (``dai.Pipeline(False)``) whose
 ``dai.node.ReplayVideo`` plays the video in a loop at ``fps`` (the file's rate by default), BGR888i,
-resized to ``width`` x ``height`` if given; the intrinsics come from ``calibration=`` (a depthai
+resized to ``width_px`` x ``height_px`` if given; the intrinsics come from ``calibration=`` (a depthai
 calibration JSON, as ``device.readCalibration().eepromToJsonFile(path)`` writes it). The frames,
 timestamps and intrinsics go through the same code as on a device, so tests run it without hardware.
 
@@ -51,7 +51,7 @@ and is not comparable with host times. The offset from ``dai.Clock`` to the driv
 exposure started after that moment. Exposure start, not end: a frame that began exposing while the
 arm was still settling is never accepted.
 
-Device search polls ``dai.Device.getAllAvailableDevices`` for at most ``search_timeout`` s (depthai
+Device search polls ``dai.Device.getAllAvailableDevices`` for at most ``search_timeout_s`` (depthai
 itself waits 10 s) and then connects to the device it found; no device, or not the one asked for,
 is a one-line :class:`~hecal.errors.DriverInitError` that lists the devices seen and what to check.
 """
@@ -93,33 +93,38 @@ class OakCamera(Camera):
     Args:
         mxid: the device's MXID (device id) or DeviceInfo name (IP address, USB path); None: any.
         socket: the board socket, ``CAM_A`` (the colour camera on most OAKs) .. ``CAM_J``.
-        width, height: the streamed size (px). Default: the size the socket was calibrated at
+        width_px, height_px: the streamed size. Default: the size the socket was calibrated at
             (on a device), or the video's size (replay).
         fps: frame rate (frames/s); default: depthai's choice (device) or the video's rate (replay).
         focus: manual lens position 0..255; default: the calibration's lens position.
         exposure_us, iso: manual exposure time (us) and sensitivity (ISO), both or neither.
-        search_timeout: longest wait for the device to appear (s).
+        search_timeout_s: longest wait for the device to appear.
         replay: a video file to play on the host instead of a device (needs ``calibration``).
         calibration: a depthai calibration JSON whose intrinsics replace the device's.
         timeout_s, clock: see :class:`hecal.acquisition.devices.Camera`.
 
     Frames are ``(height, width, 3)`` BGR uint8, ``timestamp_s`` the exposure start on ``clock``.
+
+    URI options (:attr:`OPTIONS`): the arguments above from ``socket`` to ``calibration``, by the
+    same names; the old names ``width``, ``height`` and ``search_timeout`` still work
+    (:attr:`OPTION_ALIASES`).
     """
 
     OPTIONS = {
-        "socket": str, "width": int, "height": int, "fps": float, "focus": int, "exposure_us": int,
-        "iso": int, "search_timeout": float, "replay": str, "calibration": str,
+        "socket": str, "width_px": int, "height_px": int, "fps": float, "focus": int, "exposure_us": int,
+        "iso": int, "search_timeout_s": float, "replay": str, "calibration": str,
     }
+    OPTION_ALIASES = {"width": "width_px", "height": "height_px", "search_timeout": "search_timeout_s"}
 
-    def __init__(self, mxid: str | None = None, *, socket: str = "CAM_A", width: int | None = None,
-                 height: int | None = None, fps: float | None = None, focus: int | None = None,
+    def __init__(self, mxid: str | None = None, *, socket: str = "CAM_A", width_px: int | None = None,
+                 height_px: int | None = None, fps: float | None = None, focus: int | None = None,
                  exposure_us: int | None = None, iso: int | None = None,
-                 search_timeout: float = DEFAULT_SEARCH_TIMEOUT_S, replay: str | None = None,
+                 search_timeout_s: float = DEFAULT_SEARCH_TIMEOUT_S, replay: str | None = None,
                  calibration: str | None = None, **camera_options):
         super().__init__(**camera_options)
         self.mxid = mxid or None
         self.socket = _board_socket(socket)
-        size = _checked_size(width, height)
+        size = _checked_size(width_px, height_px)
         if fps is not None and not (np.isfinite(fps) and fps > 0):
             raise BadInputError(f"fps={fps!r} must be a positive number of frames per second")
         if focus is not None and not 0 <= focus <= 255:
@@ -128,8 +133,8 @@ class OakCamera(Camera):
             raise BadInputError("give exposure_us and iso together (manual exposure), or neither (auto, then locked)")
         if exposure_us is not None and not (1 <= exposure_us <= 1_000_000 and 50 <= iso <= 12_800):
             raise BadInputError(f"exposure_us={exposure_us}, iso={iso}: use 1..1000000 us and ISO 50..12800")
-        if not (np.isfinite(search_timeout) and search_timeout >= 0):
-            raise BadInputError(f"search_timeout={search_timeout!r} must be a number of seconds >= 0")
+        if not (np.isfinite(search_timeout_s) and search_timeout_s >= 0):
+            raise BadInputError(f"search_timeout_s={search_timeout_s!r} must be a number of seconds >= 0")
         self.device = None
         self.pipeline = None
         self.device_info = None
@@ -151,7 +156,7 @@ class OakCamera(Camera):
                     log.info("replay: focus, exposure_us and iso apply to a device's sensor and are ignored")
                 self._open_replay(Path(replay), Path(calibration), size, fps)
             else:
-                self._open_device(size, fps, focus, exposure_us, iso, search_timeout,
+                self._open_device(size, fps, focus, exposure_us, iso, search_timeout_s,
                                   None if calibration is None else Path(calibration))
         except BaseException:
             self._close()
@@ -184,7 +189,7 @@ class OakCamera(Camera):
         elif abs(size[0] * native[1] - size[1] * native[0]) > max(native):
             raise BadInputError(
                 f"replay={video} is {native[0]}x{native[1]} px: width x height {size[0]}x{size[1]} would stretch it "
-                "(another aspect ratio): keep its aspect ratio or drop width and height"
+                "(another aspect ratio): keep its aspect ratio or drop width_px and height_px"
             )
         self._intrinsics_value = calibration_intrinsics(calib, self.socket, size, f"{calibration}")
         self.pipeline = dai.Pipeline(False)
@@ -199,8 +204,8 @@ class OakCamera(Camera):
         self._start()
         log.info("replaying %s as %s at %dx%d px", video, self.socket.name, *size)
 
-    def _open_device(self, size, fps, focus, exposure_us, iso, search_timeout, calibration: Path | None) -> None:
-        self.device_info = find_device(self.mxid, search_timeout)
+    def _open_device(self, size, fps, focus, exposure_us, iso, search_timeout_s, calibration: Path | None) -> None:
+        self.device_info = find_device(self.mxid, search_timeout_s)
         name = self.device_info.deviceId or self.device_info.name
         try:
             self.device = dai.Device(self.device_info)
@@ -396,7 +401,7 @@ def find_device(mxid: str | None, timeout_s: float) -> dai.DeviceInfo:
         f"no {what} found within {timeout_s:g} s (found: {listing}): check "
         + ("the MXID, " if mxid else "")
         + "the cable (USB3) and power, the udev rules (Linux), and that no other program holds the device; "
-        "or raise search_timeout"
+        "or raise search_timeout_s"
     )
 
 
@@ -487,8 +492,9 @@ def _checked_size(width, height):
     if width is None and height is None:
         return None
     if width is None or height is None:
-        raise BadInputError("give width and height together (px), or neither for the calibrated size")
+        raise BadInputError("give width and height together (width_px= and height_px=), or neither for the calibrated "
+                            "size")
     if not (16 <= width <= 16384 and 16 <= height <= 16384):
-        raise BadInputError(f"width={width}, height={height}: give a frame size in px (16..16384)")
+        raise BadInputError(f"width_px={width}, height_px={height}: give a frame size in px (16..16384)")
     return int(width), int(height)
 

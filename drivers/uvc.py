@@ -2,7 +2,7 @@
 
 URI forms::
 
-    uvc://0?intrinsics=/path/cam.yaml&width=1280&height=720&fps=30    device index 0 (/dev/video0)
+    uvc://0?intrinsics=/path/cam.yaml&width_px=1280&height_px=720&fps=30    device index 0 (/dev/video0)
     uvc:///path/recording.avi?intrinsics=/path/cam.yaml                 a video file, replayed
 
 A UVC camera has no factory calibration, so ``intrinsics`` (a file :func:`hecal.vision.intrinsics.load_intrinsics`
@@ -62,19 +62,25 @@ class UVCCamera(Camera):
         source: a device index (``0``) or a video file path.
         intrinsics: a path :func:`~hecal.vision.intrinsics.load_intrinsics` reads, or a
             :class:`~hecal.vision.intrinsics.CameraIntrinsics`. Required.
-        width, height: the frame size to request from a device (px); a video file must already be it.
+        width_px, height_px: the frame size to request from a device; a video file must already be it.
         fps: the frame rate to request from a device, or to replay a file at (frames/s).
         rescale: accept frames of another size with the same aspect ratio and scale the intrinsics.
         loop: replay a video file from the start when it ends (default True).
         timeout_s, clock: see :class:`hecal.acquisition.devices.Camera`.
 
     Frames are ``(height, width, 3)`` BGR uint8 (as OpenCV decodes them), ``timestamp_s`` on ``clock``.
+
+    URI options (:attr:`OPTIONS`): the arguments above from ``intrinsics`` to ``loop`` (a path for
+    ``intrinsics``), by the same names; the old names ``width`` and ``height`` still work
+    (:attr:`OPTION_ALIASES`).
     """
 
-    OPTIONS = {"intrinsics": str, "width": int, "height": int, "fps": float, "rescale": bool, "loop": bool}
+    OPTIONS = {"intrinsics": str, "width_px": int, "height_px": int, "fps": float, "rescale": bool, "loop": bool}
+    OPTION_ALIASES = {"width": "width_px", "height": "height_px"}
 
-    def __init__(self, source: int | str, *, intrinsics=None, width: int | None = None, height: int | None = None,
-                 fps: float | None = None, rescale: bool = False, loop: bool = True, **camera_options):
+    def __init__(self, source: int | str, *, intrinsics=None, width_px: int | None = None,
+                 height_px: int | None = None, fps: float | None = None, rescale: bool = False, loop: bool = True,
+                 **camera_options):
         super().__init__(**camera_options)
         self.source = source
         self.name = f"uvc://{source}" if isinstance(source, int) else f"uvc://{Path(source)}"
@@ -85,8 +91,9 @@ class UVCCamera(Camera):
                 f"{self.name} needs intrinsics=PATH: a UVC camera has no factory calibration: calibrate it "
                 "(hecal.vision.intrinsics.calibrate_intrinsics, OpenCV's or ROS's camera calibration) and give the file"
             )
+        width, height = width_px, height_px
         if (width is None) != (height is None):
-            raise BadInputError("give width and height together (px), or neither")
+            raise BadInputError("give width and height together (width_px= and height_px=), or neither")
         if fps is not None and not (math.isfinite(fps) and fps > 0):
             raise BadInputError(f"fps={fps!r} must be a positive number of frames per second")
         calibrated = intrinsics if isinstance(intrinsics, CameraIntrinsics) else load_intrinsics(intrinsics)
@@ -115,18 +122,18 @@ class UVCCamera(Camera):
                     f"{self.name} opened but sent no frame within {self.timeout_s:g} s: "
                     + (self._error or "is another program using it? replug it and retry")
                 )
-            height_px, width_px = self._latest.image.shape[:2]
-            if width is not None and (width_px, height_px) != (width, height):
+            sent_height, sent_width = self._latest.image.shape[:2]
+            if width is not None and (sent_width, sent_height) != (width, height):
                 raise DriverInitError(
-                    f"{self.name} sends {width_px}x{height_px} px, not the {width}x{height} px asked for: "
-                    + ("a video file cannot be resized: drop width and height" if self.is_file else
+                    f"{self.name} sends {sent_width}x{sent_height} px, not the {width}x{height} px asked for: "
+                    + ("a video file cannot be resized: drop width_px and height_px" if self.is_file else
                        "pick a mode it supports (v4l2-ctl --list-formats-ext)")
                 )
-            self._intrinsics_value = _fitted(calibrated, (width_px, height_px), rescale, self.name)
+            self._intrinsics_value = _fitted(calibrated, (sent_width, sent_height), rescale, self.name)
         except BaseException:
             self._close()
             raise
-        log.info("%s streaming %dx%d px at %.3g frames/s", self.name, width_px, height_px, 1 / self._period_s)
+        log.info("%s streaming %dx%d px at %.3g frames/s", self.name, sent_width, sent_height, 1 / self._period_s)
 
     @classmethod
     def from_uri(cls, uri: DriverURI, **options) -> UVCCamera:
@@ -265,12 +272,12 @@ def _fitted(intrinsics: CameraIntrinsics, size: tuple[int, int], rescale: bool, 
     if scaling is None or scaling.mode != "resize":
         raise BadInputError(
             f"{what} (another aspect ratio, so another sensor crop): calibrate at {w}x{h} px, or stream "
-            f"width={w0}&height={h0}"
+            f"width_px={w0}&height_px={h0}"
         )
     if not rescale:
         raise BadInputError(
-            f"{what}: stream width={w0}&height={h0}, calibrate at {w}x{h} px, or give rescale=true if this mode is "
-            "a plain resize of the calibrated one"
+            f"{what}: stream width_px={w0}&height_px={h0}, calibrate at {w}x{h} px, or give rescale=true if this mode "
+            "is a plain resize of the calibrated one"
         )
     scaled = intrinsics.scaled_to(w, h)
     log.info("%s: intrinsics %s", name, scaled.source)

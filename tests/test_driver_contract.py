@@ -50,12 +50,12 @@ def arm_uri(request):
         reset_cells()
         yield "sim://?kind=ptu&settle_delay=0.02"
     elif kind == "ur-fake":
-        yield request.getfixturevalue("ur_controller").uri + "?speed=0.25&accel=0.5&settle_delay=0.02"
+        yield request.getfixturevalue("ur_controller").uri + "?speed_m_s=0.25&accel_m_s2=0.5&settle_delay_s=0.02"
     elif kind == "ptu-fake":
         with FakePTU() as ptu:
             yield ptu.uri
     elif kind == "ur-hardware":
-        yield f"ur://{os.environ['HECAL_TEST_UR']}?speed=0.05"
+        yield f"ur://{os.environ['HECAL_TEST_UR']}?speed_m_s=0.05"
     else:
         yield f"ptu://{os.environ['HECAL_TEST_PTU']}"
 
@@ -114,7 +114,7 @@ def test_an_arm_stops_and_closes_without_raising_twice(arm_uri):
     arm.close()
 
 
-@pytest.mark.parametrize("bad", ["speed=99", "colour=red"])
+@pytest.mark.parametrize("bad", ["speed=99", "colour=red", "settle_delay=0.1&settle_delay_s=0.1"])
 def test_an_arm_refuses_bad_options_with_one_line(arm_uri, bad):
     joiner = "&" if "?" in arm_uri else "?"
     with pytest.raises(BadInputError) as caught:

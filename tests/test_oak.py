@@ -148,7 +148,7 @@ def test_calibration_problems_are_one_line_errors(recording, tmp_path):
     with pytest.raises(BadInputFileError, match="no such video file"):
         open_camera(f"oak://?replay={tmp_path / 'missing.avi'}&calibration={calibration}")
     with pytest.raises(BadInputError, match="would stretch it"):
-        open_camera(replay_uri(recording, "&width=320&height=180"))
+        open_camera(replay_uri(recording, "&width_px=320&height_px=180"))
 
 
 @pytest.mark.parametrize("options, message", [
@@ -157,6 +157,10 @@ def test_calibration_problems_are_one_line_errors(recording, tmp_path):
     ("width=640", "give width and height together"),
     ("socket=CAM_Z", "not a depthai board socket"),
     ("fps=-5", "must be a positive number"),
+    ("height_px=480", "give width and height together"),
+    ("width_px=8&height_px=8", "width_px=8, height_px=8: give a frame size in px"),
+    ("search_timeout_s=-1", "search_timeout_s=-1.0 must be a number of seconds"),
+    ("width=640&width_px=640", "width and width_px are the same option"),
 ])
 def test_bad_options_are_refused_before_any_search(options, message):
     started = time.monotonic()

@@ -143,6 +143,10 @@ def test_spy_url_logs_the_traffic(unit, capsys):
     ("ptu://dev/ttyUSB0", BadInputError, r"write ptu:///dev/ttyUSB0 \(three slashes\)"),
     ("ptu:///dev/ttyUSB0?speed=2", BadInputError, "joint speed 2 rad/s is above the cap 0.5 rad/s"),
     ("ptu:///dev/ttyUSB0?timeout=0", BadInputError, "timeout 0.0 s must be a positive number"),
+    ("ptu:///dev/ttyUSB0?foo=1", BadInputError, r"\(known: baud, model, settle_delay_s, speed_rad_s, timeout_s\)$"),
+    ("ptu:///dev/ttyUSB0?speed_rad_s=2", BadInputError, "speed_rad_s=2: the joint speed 2 rad/s is above the cap"),
+    ("ptu:///dev/ttyUSB0?timeout_s=0", BadInputError, "timeout_s=0.0: the reply timeout 0.0 s must be a positive"),
+    ("ptu:///dev/ttyUSB0?speed=0.1&speed_rad_s=0.2", BadInputError, "speed and speed_rad_s are the same option"),
     ("ptu://bogus://x", BadInputError, "protocol 'bogus' not known.*loop://"),
     ("ptu:///dev/hecal-no-such-port", DriverInitError, "cannot open the pan-tilt unit's port /dev/hecal-no-such-port"),
 ])

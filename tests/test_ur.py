@@ -89,6 +89,14 @@ def test_a_tcp_offset_is_set_on_the_controller_and_stations_stay_flange_poses(co
     ("?watchdog=0.01", "must be 0"),
     ("?joint_speed=1.5", "speed cap"),
     ("?colour=red", "unknown option"),
+    # the options' names with their units; the old names above still work
+    ("?speed_m_s=3", "above the cap"),
+    ("?frequency_hz=0", r"frequency_hz=0 must be in \[10, 500\] Hz"),
+    ("?watchdog_hz=0.01", r"watchdog_hz=0.01 must be 0 \(off\) or in \[0.2, 50\] Hz"),
+    ("?timeout_s=0", r"timeout_s=0 must be in \(0, 60\] s"),
+    ("?timeout=61", r"timeout_s=61 must be in \(0, 60\] s"),
+    ("?joint_speed_rad_s=1.5", "joint_speed_rad_s=1.5 must be in .* rad/s .*speed cap"),
+    ("?watchdog=1&watchdog_hz=2", r"watchdog and watchdog_hz are the same option \(watchdog_hz, watchdog is its old"),
 ])
 def test_bad_options_are_one_line_errors_before_connecting(options, message):
     with pytest.raises(BadInputError, match=message):
@@ -96,10 +104,11 @@ def test_bad_options_are_one_line_errors_before_connecting(options, message):
 
 
 def test_no_controller_at_the_address_is_a_clear_error_within_the_timeout():
-    start = time.monotonic()
-    with pytest.raises(DriverInitError, match="refused the connection.*ping"):
-        open_arm("ur://127.0.0.1?timeout=0.5")  # nothing listens on 127.0.0.1's UR ports
-    assert time.monotonic() - start < 5
+    for timeout in ("timeout=0.5", "timeout_s=0.5"):
+        start = time.monotonic()
+        with pytest.raises(DriverInitError, match="refused the connection.*ping"):
+            open_arm(f"ur://127.0.0.1?{timeout}")  # nothing listens on 127.0.0.1's UR ports
+        assert time.monotonic() - start < 5
 
 
 def test_a_controller_that_accepts_and_never_answers_does_not_freeze_the_driver():
@@ -207,8 +216,10 @@ def test_fault_names_are_checked():
         parse_faults(["meltdown@2"])
 
 
-def test_move_joint_goes_to_the_joints_checked_before_motion(controller):
-    with open_arm(controller.uri + FAST + "&move=joint&joint_speed=0.25") as arm:
+@pytest.mark.parametrize("joint_speed", ["joint_speed=0.25", "joint_speed_rad_s=0.25"])
+def test_move_joint_goes_to_the_joints_checked_before_motion(controller, joint_speed):
+    with open_arm(controller.uri + FAST + "&move=joint&" + joint_speed) as arm:
+        assert arm.joint_speed_rad_s == 0.25
         assert arm.check_plan(STATIONS[:2]) == []
         checked = [list(q) for q in arm._joints.values()]
         for station, joints in zip(STATIONS[:2], checked):

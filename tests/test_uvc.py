@@ -117,8 +117,10 @@ def test_frames_of_another_size_than_the_intrinsics(tmp_path, files):
 
 def test_a_file_cannot_be_resized(files):
     video, calibration, _ = files
-    with pytest.raises(DriverInitError, match="sends 320x240 px, not the 640x480 px asked for: a video file"):
-        open_camera(f"uvc://{video}?intrinsics={calibration}&width=640&height=480")
+    for size in ("width=640&height=480", "width_px=640&height_px=480"):  # the old names and the new
+        with pytest.raises(DriverInitError, match="sends 320x240 px, not the 640x480 px asked for: a video file "
+                                                  "cannot be resized: drop width_px and height_px"):
+            open_camera(f"uvc://{video}?intrinsics={calibration}&{size}")
 
 
 def test_an_unopenable_device_or_file_is_a_quick_one_line_error(tmp_path, files):

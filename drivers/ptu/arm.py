@@ -13,7 +13,7 @@ limits (``PN``/``PX``/``TN``/``TX``, steps) and upper speeds (``PU``/``TU``), an
 (``PS``/``TS``, steps/s). Moves are ``PP<steps>`` then ``TP<steps>``; positions are read with
 ``PP``/``TP``; ``H`` halts; ``A`` (:meth:`PanTiltArm.await_completion`) waits for arrival.
 
-Every read has a deadline (``timeout``, s): a silent unit is a :class:`~hecal.errors.DriverTimeoutError`,
+Every read has a deadline (``timeout_s``): a silent unit is a :class:`~hecal.errors.DriverTimeoutError`,
 an answer that is not ``*``/``!`` a :class:`~hecal.errors.DriverOperationError` naming the baud rate
 and the cable, and a ``!`` answer a :class:`~hecal.errors.DriverOperationError` carrying the unit's
 own text; during open each is a :class:`~hecal.errors.DriverInitError` saying what to check.
@@ -54,7 +54,7 @@ log = logging.getLogger("hecal.drivers.ptu")
 
 #: Joint speed (rad/s) when the URI gives none.
 DEFAULT_SPEED_RAD_S = 0.3
-#: Longest wait (s) for one answer when the URI gives no ``timeout``.
+#: Longest wait (s) for one answer when the URI gives no ``timeout_s``.
 DEFAULT_REPLY_TIMEOUT_S = 1.0
 #: Longest wait (s) for a late answer to drain after a timeout or line noise, before the next command.
 RESYNC_S = 0.2
@@ -90,11 +90,12 @@ def _shown(data: bytes | str, limit: int = 40) -> str:
 class PanTiltArm(Arm):
     """A FLIR / Directed Perception pan-tilt unit on a serial port (``ptu://PORT``): an arm with two joints.
 
-    URI options (:attr:`OPTIONS`): ``baud`` (default 9600, the unit's factory setting), ``timeout``
-    (s, the longest wait for one answer, default 1), ``speed`` (joint speed, rad/s, default
-    :data:`DEFAULT_SPEED_RAD_S`, at most ``limits.max_angular_speed_rad_s`` and the unit's upper
-    speed), ``model`` (a YAML pan-tilt model, :func:`hecal.cell.pantilt.load_axes`; default the shipped
-    default world's unit, :func:`hecal.cell.pantilt.default_axes`), ``settle_delay`` (s).
+    URI options (:attr:`OPTIONS`): ``baud`` (default 9600, the unit's factory setting),
+    ``timeout_s`` (the longest wait for one answer, default 1), ``speed_rad_s`` (joint speed,
+    default :data:`DEFAULT_SPEED_RAD_S`, at most ``limits.max_angular_speed_rad_s`` and the unit's
+    upper speed), ``model`` (a YAML pan-tilt model, :func:`hecal.cell.pantilt.load_axes`; default the
+    shipped default world's unit, :func:`hecal.cell.pantilt.default_axes`), ``settle_delay_s``. The
+    old names ``timeout``, ``speed`` and ``settle_delay`` still work (:attr:`OPTION_ALIASES`).
 
     Stations must lie on the unit's 2-DOF manifold (make them with :meth:`pan_tilt_pose`) and within
     the joint limits: the model's, narrowed to the unit's own ``PN``/``PX``/``TN``/``TX``
@@ -117,7 +118,8 @@ class PanTiltArm(Arm):
             unit both allow.
     """
 
-    OPTIONS = {"baud": int, "timeout": float, "speed": float, "model": str, "settle_delay": float}
+    OPTIONS = {"baud": int, "timeout_s": float, "speed_rad_s": float, "model": str, "settle_delay_s": float}
+    OPTION_ALIASES = {"timeout": "timeout_s", "speed": "speed_rad_s", "settle_delay": "settle_delay_s"}
 
     def __init__(self, port: str, *, baud: int = 9600, reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S,
                  speed_rad_s: float | None = None, axes: PanTiltAxes | None = None, **arm_options):
@@ -125,14 +127,16 @@ class PanTiltArm(Arm):
         if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
             raise BadInputError(f"baud {baud!r} must be a positive whole number, like 9600")
         if not isinstance(reply_timeout_s, (int, float)) or not math.isfinite(reply_timeout_s) or reply_timeout_s <= 0:
-            raise BadInputError(f"timeout {reply_timeout_s!r} s must be a positive number of seconds, like 1")
+            raise BadInputError(f"timeout_s={reply_timeout_s!r}: the reply timeout {reply_timeout_s!r} s must be a "
+                                "positive number of seconds, like 1")
         speed = float(DEFAULT_SPEED_RAD_S if speed_rad_s is None else speed_rad_s)
         cap = self.limits.max_angular_speed_rad_s
         if not math.isfinite(speed) or speed <= 0:
-            raise BadInputError(f"joint speed {speed!r} rad/s must be a positive number")
+            raise BadInputError(f"speed_rad_s={speed!r}: the joint speed must be a positive number of rad/s")
         if speed > cap + 1e-12:
             raise BadInputError(
-                f"joint speed {speed:g} rad/s is above the cap {cap:g} rad/s: lower it or raise the cap knowingly"
+                f"speed_rad_s={speed:g}: the joint speed {speed:g} rad/s is above the cap {cap:g} rad/s: lower it or "
+                "raise the cap knowingly"
             )
         self.port, self.baud, self.reply_timeout_s = str(port), baud, float(reply_timeout_s)
         self.joint_speed_rad_s = speed
@@ -149,9 +153,10 @@ class PanTiltArm(Arm):
         self._open()
 
     @classmethod
-    def from_uri(cls, uri: DriverURI, *, baud: int = 9600, timeout: float | None = None, speed: float | None = None,
-                 model: str | None = None, settle_delay: float | None = None, **overrides) -> PanTiltArm:
-        """``ptu:///dev/ttyUSB0?baud=9600&timeout=1&speed=0.3&model=ptu.yaml&settle_delay=0.2``."""
+    def from_uri(cls, uri: DriverURI, *, baud: int = 9600, timeout_s: float | None = None,
+                 model: str | None = None, **overrides) -> PanTiltArm:
+        """``ptu:///dev/ttyUSB0?baud=9600&timeout_s=1&speed_rad_s=0.3&model=ptu.yaml&settle_delay_s=0.2``: the
+        URI's ``timeout_s`` is the wait for each answer (``reply_timeout_s``), ``model`` a file of axes."""
         location = uri.location
         if location in ("", "/"):
             raise BadInputError(f"{uri.text}: give the serial port, like ptu:///dev/ttyUSB0, ptu://COM3 or ptu://loop://")
@@ -159,11 +164,9 @@ class PanTiltArm(Arm):
             raise BadInputError(
                 f"{uri.text}: the port {location!r} is relative: write ptu:///{location} (three slashes)"
             )
-        if settle_delay is not None:
-            overrides["settle_delay_s"] = settle_delay
         axes = load_axes(model) if model else None
-        return cls(location, baud=baud, reply_timeout_s=DEFAULT_REPLY_TIMEOUT_S if timeout is None else timeout,
-                   speed_rad_s=speed, axes=axes, **overrides)
+        return cls(location, baud=baud, reply_timeout_s=DEFAULT_REPLY_TIMEOUT_S if timeout_s is None else timeout_s,
+                   axes=axes, **overrides)
 
     @classmethod
     def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
@@ -285,14 +288,14 @@ class PanTiltArm(Arm):
             if upper is not None and steps > upper:
                 raise BadInputError(
                     f"speed {self.joint_speed_rad_s:g} rad/s is {steps} steps/s on the {name} axis, above the unit's "
-                    f"upper speed {upper} steps/s ({upper * self.resolution_rad[name]:.3g} rad/s): lower speed="
+                    f"upper speed {upper} steps/s ({upper * self.resolution_rad[name]:.3g} rad/s): lower speed_rad_s="
                 )
             try:
                 self.command(f"{axis}S{steps}")
             except _Refused as exc:
                 raise DriverInitError(
-                    f"the pan-tilt unit refused the {name} speed {steps} steps/s ('! {exc.unit_text}'): give a speed= "
-                    "within its base and upper speeds"
+                    f"the pan-tilt unit refused the {name} speed {steps} steps/s ('! {exc.unit_text}'): give a "
+                    "speed_rad_s= within its base and upper speeds"
                 ) from None
             self.speed_steps_s[name] = steps
 

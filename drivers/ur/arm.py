@@ -1,4 +1,4 @@
-"""Universal Robots arms over ``ur_rtde``: ``ur://HOST?speed=0.1&accel=0.3&tcp=flange``.
+"""Universal Robots arms over ``ur_rtde``: ``ur://HOST?speed_m_s=0.1&accel_m_s2=0.3&tcp=flange``.
 
 Frames and units: a station is the flange pose ``gripper2base`` (4x4, m) in the robot base frame,
 whatever TCP is active; the controller speaks UR pose vectors ``[x, y, z, rx, ry, rz]`` (m, rad) of
@@ -53,7 +53,7 @@ from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_fro
 log = logging.getLogger("hecal.drivers.ur")
 
 #: A bound on the distance from the base axis to the tool (m), to turn the tool-speed cap into a
-#: joint-speed cap for moveJ (a UR5e's reach is 0.85 m, a UR10e's 1.3 m: use ``joint_speed``).
+#: joint-speed cap for moveJ (a UR5e's reach is 0.85 m, a UR10e's 1.3 m: use ``joint_speed_rad_s``).
 TOOL_RADIUS_M = 1.0
 #: Stops decelerate at these: joint moves (rad/s^2), linear moves (m/s^2).
 STOP_JOINT_DECELERATION, STOP_TOOL_DECELERATION = 2.0, 4.0
@@ -76,38 +76,55 @@ def _parse_tcp(text: str):
 class URArm(Arm):
     """A Universal Robots arm (e-Series with PolyScope 5.10+, CB3 with 3.15+) over ``ur_rtde``.
 
-    URI options (:attr:`OPTIONS`): ``speed`` (m/s, TCP speed of moveL; capped), ``accel`` (m/s^2),
+    URI options (:attr:`OPTIONS`): ``speed_m_s`` (TCP speed of moveL; capped), ``accel_m_s2``,
     ``tcp`` (``flange``: set the TCP to the flange, the default; ``keep``: keep the pendant's TCP;
     or ``x,y,z,rx,ry,rz`` in m and rad), ``move`` (``linear`` for moveL, ``joint`` for moveJ to the
-    checked joints), ``joint_speed`` (rad/s for moveJ; capped so that a tool :data:`TOOL_RADIUS_M`
-    from the base axis stays under the speed cap), ``timeout`` (s, for the probe and each controller
-    call), ``frequency`` (Hz of RTDE data, 10..500), ``watchdog`` (Hz: the controller stops the
-    program when hecal is silent for ``1 / watchdog`` s; 0 turns it off), ``settle_delay`` (s).
+    checked joints), ``joint_speed_rad_s`` (for moveJ; capped so that a tool :data:`TOOL_RADIUS_M`
+    from the base axis stays under the speed cap), ``timeout_s`` (for the probe and each controller
+    call), ``frequency_hz`` (of RTDE data, 10..500), ``watchdog_hz`` (the controller stops the
+    program when hecal is silent for ``1 / watchdog_hz`` s; 0 turns it off), ``settle_delay_s``.
+    The old names ``speed``, ``accel``, ``joint_speed``, ``timeout``, ``frequency``, ``watchdog``
+    and ``settle_delay`` still work (:attr:`OPTION_ALIASES`).
+
+    Args:
+        host: the controller's address.
+        tcp, move: as the URI options.
+        joint_speed_rad_s: moveJ's joint speed (rad/s).
+        reply_timeout_s: the longest wait for each port and dashboard answer of the probe; each
+            controller call waits at least 5 s (the URI's ``timeout_s``).
+        frequency_hz: the RTDE data rate. watchdog_hz: the RTDE watchdog's rate, 0 for none.
+        arm_options: :class:`hecal.acquisition.devices.Arm`'s (``speed_m_s``, ``accel_m_s2``,
+            ``settle_delay_s``, ``limits``, ``timeout_s`` (the settle timeout), ...).
     """
 
-    OPTIONS = {"speed": float, "accel": float, "tcp": str, "move": str, "joint_speed": float, "timeout": float,
-               "frequency": float, "watchdog": float, "settle_delay": float}
+    OPTIONS = {"speed_m_s": float, "accel_m_s2": float, "tcp": str, "move": str, "joint_speed_rad_s": float,
+               "timeout_s": float, "frequency_hz": float, "watchdog_hz": float, "settle_delay_s": float}
+    OPTION_ALIASES = {"speed": "speed_m_s", "accel": "accel_m_s2", "joint_speed": "joint_speed_rad_s",
+                      "timeout": "timeout_s", "frequency": "frequency_hz", "watchdog": "watchdog_hz",
+                      "settle_delay": "settle_delay_s"}
 
-    def __init__(self, host: str, *, tcp: str = "flange", move: str = "linear", joint_speed: float = 0.2,
-                 timeout: float = 2.0, frequency: float = 125.0, watchdog: float = 1.0, **arm_options):
+    def __init__(self, host: str, *, tcp: str = "flange", move: str = "linear", joint_speed_rad_s: float = 0.2,
+                 reply_timeout_s: float = 2.0, frequency_hz: float = 125.0, watchdog_hz: float = 1.0,
+                 **arm_options):
         super().__init__(**arm_options)
         if move not in ("linear", "joint"):
             raise BadInputError(f"move={move!r}: use linear (moveL) or joint (moveJ)")
         joint_cap = min(self.limits.max_angular_speed_rad_s, self.limits.max_speed_m_s / TOOL_RADIUS_M)
-        if not (0 < joint_speed <= joint_cap + 1e-12):
-            raise BadInputError(f"joint_speed {joint_speed:g} rad/s must be in (0, {joint_cap:g}] (the speed cap at "
-                                f"{TOOL_RADIUS_M:g} m from the base axis)")
-        if not (0 < timeout <= 60):
-            raise BadInputError(f"timeout {timeout:g} s must be in (0, 60]")
-        if not (10 <= frequency <= 500):
-            raise BadInputError(f"frequency {frequency:g} Hz must be in [10, 500] (125 for a CB3, up to 500 e-Series)")
-        if not (watchdog == 0 or 0.2 <= watchdog <= 50):
-            raise BadInputError(f"watchdog {watchdog:g} Hz must be 0 (off) or in [0.2, 50]")
+        if not (0 < joint_speed_rad_s <= joint_cap + 1e-12):
+            raise BadInputError(f"joint_speed_rad_s={joint_speed_rad_s:g} must be in (0, {joint_cap:g}] rad/s (the "
+                                f"speed cap at {TOOL_RADIUS_M:g} m from the base axis)")
+        if not (0 < reply_timeout_s <= 60):
+            raise BadInputError(f"timeout_s={reply_timeout_s:g} must be in (0, 60] s")
+        if not (10 <= frequency_hz <= 500):
+            raise BadInputError(f"frequency_hz={frequency_hz:g} must be in [10, 500] Hz (125 for a CB3, up to 500 "
+                                "e-Series)")
+        if not (watchdog_hz == 0 or 0.2 <= watchdog_hz <= 50):
+            raise BadInputError(f"watchdog_hz={watchdog_hz:g} must be 0 (off) or in [0.2, 50] Hz")
         self.host = host
-        self.move_kind, self.joint_speed = move, float(joint_speed)
-        self.joint_accel = min(2 * self.joint_speed, self.limits.max_accel_m_s2 / TOOL_RADIUS_M)
-        self.call_timeout_s = max(5.0, timeout)
-        self.stale_after_s = max(1.0, 20.0 / frequency)  # no new RTDE timestamp for this long: the link is lost
+        self.move_kind, self.joint_speed_rad_s = move, float(joint_speed_rad_s)
+        self.joint_accel_rad_s2 = min(2 * self.joint_speed_rad_s, self.limits.max_accel_m_s2 / TOOL_RADIUS_M)
+        self.call_timeout_s = max(5.0, reply_timeout_s)
+        self.stale_after_s = max(1.0, 20.0 / frequency_hz)  # no new RTDE timestamp for this long: the link is lost
         self.station = 0
         self._tcp_request = _parse_tcp(tcp)
         self._joints: dict[bytes, list] = {}  # checked station -> joints, for moveJ
@@ -123,16 +140,16 @@ class URArm(Arm):
             import rtde_receive
         except ImportError:
             raise DriverInitError("the ur:// driver needs ur_rtde: pip install 'hecal[ur]'") from None
-        self.status = probe_controller(host, timeout)
+        self.status = probe_controller(host, reply_timeout_s)
         problem = self.status.problem()
         if problem:
             raise DriverInitError(problem)
         try:
-            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency)
-            self.control = rtde_control.RTDEControlInterface(host, frequency)
+            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
+            self.control = rtde_control.RTDEControlInterface(host, frequency_hz)
             self.tcp2flange = self._setup_tcp()
-            if watchdog:
-                self._start_watchdog(watchdog)
+            if watchdog_hz:
+                self._start_watchdog(watchdog_hz)
         except RuntimeError as exc:
             self._close()
             raise DriverInitError(f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
@@ -141,17 +158,15 @@ class URArm(Arm):
             raise
 
     @classmethod
-    def from_uri(cls, uri: DriverURI, *, speed: float | None = None, accel: float | None = None,
-                 settle_delay: float | None = None, **options):
+    def from_uri(cls, uri: DriverURI, *, timeout_s: float | None = None, **options) -> URArm:
+        """``ur://HOST?speed_m_s=0.1&accel_m_s2=0.3&tcp=flange&move=linear&timeout_s=2&watchdog_hz=1``: the
+        URI's ``timeout_s`` is the probe's and each call's (``reply_timeout_s``); the other options
+        are constructor keywords as they are."""
         host = uri.location.strip("/")
         if not host or "/" in host:
             raise BadInputError(f"{uri.text}: give the controller's address, like ur://192.168.1.10")
-        if speed is not None:
-            options["speed_m_s"] = speed
-        if accel is not None:
-            options["accel_m_s2"] = accel
-        if settle_delay is not None:
-            options["settle_delay_s"] = settle_delay
+        if timeout_s is not None:
+            options["reply_timeout_s"] = timeout_s
         return cls(host, **options)
 
     @classmethod
@@ -329,7 +344,7 @@ class URArm(Arm):
         self.station += 1
         if self.move_kind == "joint":
             joints = self._joints[np.round(gripper2base, 9).tobytes()]  # move_to checked it just now
-            self._command("moveJ", self.control.moveJ, joints, self.joint_speed, self.joint_accel, True)
+            self._command("moveJ", self.control.moveJ, joints, self.joint_speed_rad_s, self.joint_accel_rad_s2, True)
         else:
             self._command("moveL", self.control.moveL, self._tcp_pose(gripper2base), speed_m_s, accel_m_s2, True)
 

@@ -16,7 +16,7 @@ device a URI names) and ``discover`` (what it can see on this machine, for ``hec
 
 Drivers are chosen by URI through a lazy registry of ``(module, class)`` names
 (:data:`ARM_BACKENDS`, :data:`CAMERA_BACKENDS`), so no SDK is imported until its scheme is used:
-``sim://``, ``ur://192.168.1.10?speed=0.1``, ``ptu:///dev/ttyUSB0?baud=9600``, ``oak://``,
+``sim://``, ``ur://192.168.1.10?speed_m_s=0.1``, ``ptu:///dev/ttyUSB0?baud=9600``, ``oak://``,
 ``oak://<mxid>``, ``uvc://0``. Each backend class declares its options in ``OPTIONS``
 (name -> type); an unknown option is an error, and a missing SDK is one line naming the extra.
 
@@ -534,7 +534,7 @@ def _backend_class(uri: DriverURI, kind: str):
 
 
 def open_arm(uri: str, **overrides) -> Arm:
-    """The arm for ``uri`` (``sim://``, ``ur://HOST?speed=0.1``, ``ptu:///dev/ttyUSB0``)."""
+    """The arm for ``uri`` (``sim://``, ``ur://HOST?speed_m_s=0.1``, ``ptu:///dev/ttyUSB0``)."""
     parsed = parse_uri(uri)
     cls = _backend_class(parsed, "arm")
     return cls.from_uri(parsed, **_typed_options(parsed, cls), **overrides)
