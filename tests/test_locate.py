@@ -4,6 +4,7 @@ probe station within its bounds, and bad start views refused before anything mov
 
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -106,3 +107,38 @@ def test_the_wrong_setup_is_refused_after_the_probe(tmp_path):
     assert "do not fit one cam2gripper" in last and "is the cell eye-to-hand?" in last
     with Session.open(tmp_path / "s", readonly=True) as session:
         assert session.finished_indices() == set(range(13))  # the probe only: no plan station moved
+
+
+def test_a_plan_travels_to_a_cell_where_the_board_lies_elsewhere(tmp_path):
+    """A plan made for one cell, saved relative to the target, runs on another cell with the board
+    0.2 m away and turned 40 deg: one detection at the start re-anchors it."""
+    from hecal.planning.plans import default_plan, load_plan, save_plan
+
+    here = load_world()
+    plan = default_plan(12, "eye-in-hand", here.cam2gripper, here.target2base, here.target, here.intrinsics(),
+                        robot=here.robot)
+    save_plan(tmp_path / "p.yaml", plan)
+    assert load_plan(tmp_path / "p.yaml").relative
+    centre = pattern_corners(here.target).mean(axis=0)
+    turn = make_transform(matrix_from_rotvec([0.0, 0.0, math.radians(40)]), [0.0, 0.0, 0.0])
+    board = here.target2base @ make_transform(np.eye(3), centre)  # the board centre's frame in the base
+    moved = make_transform(np.eye(3), [0.0, 0.2, 0.0]) @ board @ turn @ make_transform(np.eye(3), -centre)
+    start = moved @ _look(0.42) @ invert(here.cam2gripper)
+    world_path = write_world(tmp_path / "there.yaml", {
+        "schema_version": 1, "eye_in_hand": {"target2base": pose_vector_from_transform(moved).tolist()},
+        "robot": {"start_gripper2base": pose_vector_from_transform(start).tolist()}})
+    run = _run(world_path, tmp_path / "s", "--plan", str(tmp_path / "p.yaml"))
+    assert run.exit_code == 0, run.output[-2000:]
+    assert "the plan is relative to it" in run.output
+    result = json.loads((tmp_path / "s" / "result.json").read_text())
+    rotation, translation = transform_distance(np.asarray(result["transform"]), load_world(world_path).cam2gripper)
+    assert rotation < 1e-3 and translation < 1e-3
+    # the stations went around the moved board: each view as planned, to the accuracy of the plan's X
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        flange = np.array([r["gripper2base"] for r in session.ok_records()])
+    views = invert(moved) @ flange @ here.cam2gripper
+    left_out = [int(k) for k in re.findall(r"warning: planned station (\d+): .*: left out", run.output)]
+    kept = [k for k in range(12) if k not in left_out]
+    assert len(views) == len(kept) >= 9
+    rot, trans = transform_distance(views, plan.cam2target[kept])
+    assert np.all(rot < 5e-3) and np.all(trans < 5e-3)

@@ -21,7 +21,14 @@ from hecal.cli import app
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
 from hecal.fakes import cell as sim
 from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import invert, pose_vector_from_transform, rotation_angle, transform_from_pose_vector
+from hecal.geometry.se3 import (
+    invert,
+    pose_vector_from_transform,
+    rotation_angle,
+    transform_distance,
+    transform_from_pose_vector,
+)
+from hecal.jobs.handeye import run_handeye
 from hecal.planning.optimiser import (
     Constraints,
     PlannerNoise,
@@ -34,6 +41,7 @@ from hecal.planning.optimiser import (
 )
 from hecal.planning.plans import (
     Plan,
+    anchored_to_world,
     check_plan,
     default_plan,
     export_plan,
@@ -283,7 +291,7 @@ def test_plan_files_round_trip_and_version_1_is_still_read(tmp_path):
 
 
 @pytest.mark.parametrize(("edit", "message"), [
-    (lambda d: d.update(schema_version=3), "plan schema 3 is newer than this hecal reads (2): upgrade hecal"),
+    (lambda d: d.update(schema_version=4), "plan schema 4 is newer than this hecal reads (3): upgrade hecal"),
     (lambda d: d.update(stations_to_visit=[]), "unknown key(s) stations_to_visit"),
     (lambda d: d["stations"][1].update(gripper2base_m_rad=[0.1, 0.2]),
      "station 1 gripper2base_m_rad must be a list of 6"),
@@ -292,7 +300,8 @@ def test_plan_files_round_trip_and_version_1_is_still_read(tmp_path):
     (lambda d: d.update(stations=d["stations"][:2]), "2 station(s): a plan needs at least 3"),
 ])
 def test_bad_plan_files_are_refused_with_the_key(tmp_path, edit, message):
-    data = yaml.safe_load(save_plan(tmp_path / "p.yaml", make_plan(_arm_request(5), optimise=False)).read_text())
+    plan = make_plan(_arm_request(5), optimise=False)
+    data = yaml.safe_load(save_plan(tmp_path / "p.yaml", plan, relative=False).read_text())  # an absolute file
     edit(data)
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
     with pytest.raises(BadInputFileError) as raised:
@@ -378,13 +387,25 @@ def test_cli_plan_check_show_export(tmp_path):
     png = (tmp_path / "p.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     assert "s05" in shown.output
-    exported = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv"], env=ENV)
+    # the plan is relative to the target: a robot program needs an anchor, a session on the cell
+    assert yaml.safe_load((tmp_path / "p.yaml").read_text())["schema_version"] == 3
+    unanchored = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv"], env=ENV)
+    assert unanchored.exit_code == 2 and "hecal plan export PLAN --session DIR" in unanchored.output
+    session = run_handeye(tmp_path / "session", stations=6, dry_run=True).session_dir
+    exported = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv",
+                                   "--session", str(session)], env=ENV)
     assert exported.exit_code == 0 and exported.output.splitlines()[0] == "x_m,y_m,z_m,rx_rad,ry_rad,rz_rad"
     assert len(exported.output.splitlines()) == 7
+    # anchored on the session's cell (the default world), the stations are where the world puts them
+    rows = np.array([[float(v) for v in line.split(",")] for line in exported.output.splitlines()[1:]])
+    placed = anchored_to_world(load_plan(tmp_path / "p.yaml"), WORLD)
+    rot, trans = transform_distance(transform_from_pose_vector(rows), placed.gripper2base)
+    assert np.all(rot < 5e-3) and np.all(trans < 3e-3)  # the session's solved X, not the plan's guess
     script = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "-f", "urscript", "-o",
-                                 str(tmp_path / "p.script")], env=ENV)
+                                 str(tmp_path / "p.script"), "--session", str(session)], env=ENV)
     assert script.exit_code == 0 and (tmp_path / "p.script").read_text().count("movel(") == 6
     # a plan file the arm cannot reach: one line per problem, exit 2
+    save_plan(tmp_path / "p.yaml", placed, relative=False)
     data = yaml.safe_load((tmp_path / "p.yaml").read_text())
     data["stations"][3]["gripper2base_m_rad"][:3] = [1.2, 0.0, 0.3]
     (tmp_path / "far.yaml").write_text(yaml.safe_dump(data))

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from enum import Enum
 from pathlib import Path
@@ -21,12 +22,22 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from hecal.acquisition.session import Session
 from hecal.cli._app import Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.se3 import pose_vector_from_transform
-from hecal.planning.plans import Plan, check_plan, export_plan, load_plan, make_plan, plan_figure, save_plan
+from hecal.planning.plans import (
+    Plan,
+    anchor_plan,
+    check_plan,
+    export_plan,
+    load_plan,
+    make_plan,
+    plan_figure,
+    save_plan,
+)
 from hecal.planning.views import PAN_TILT
 
 
@@ -123,16 +134,42 @@ def run_check(path, cell=None):
 
 
 def run_export(
-    path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0
+    path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
+    session=None,
 ) -> str:
-    """The plan in ``fmt``; written to ``output`` when given."""
-    text = export_plan(load_plan(path), fmt, speed_m_s, accel_m_s2, pause_s)
+    """The plan in ``fmt``; written to ``output`` when given. A relative plan is anchored first by
+    ``session``, a session folder recorded on the cell (:func:`anchor_from_session`)."""
+    plan = load_plan(path)
+    if session is not None:
+        plan = anchor_from_session(plan, session)
+    text = export_plan(plan, fmt, speed_m_s, accel_m_s2, pause_s)
     if output is not None:
         try:
             Path(output).write_text(text, encoding="utf-8")
         except OSError as exc:
             raise BadInputFileError(f"{output}: cannot write it ({exc.strerror or exc})") from None
     return text
+
+
+def anchor_from_session(plan: Plan, directory) -> Plan:
+    """``plan`` anchored to the cell of the session in ``directory``: its first measured station is
+    the anchor (a flange pose and the target seen there), and its solved X, when it has one
+    (result.json), replaces the plan's estimate."""
+    if not plan.relative:
+        raise BadInputError("the plan holds flange poses already (schema version 2): export it without --session")
+    with Session.open(directory, readonly=True) as session:
+        pairs = session.pose_pairs()
+        solved = session.directory / "result.json"
+        result = json.loads(solved.read_text(encoding="utf-8")) if solved.is_file() else None
+        if session.metadata.get("setup") != plan.setup:
+            raise BadInputError(f"{directory} is an {session.metadata.get('setup')} session and the plan is "
+                                f"{plan.setup}: give a session of the same setup")
+    x = np.asarray(result["transform"], dtype=float) if result and "transform" in result else None
+    fixed = np.asarray(result["fixed_transform"]["transform"], dtype=float) if result and "fixed_transform" in result \
+        else None
+    return anchor_plan(plan, pairs.gripper2base[0], pairs.target2cam[0],
+                       hand_eye=x if plan.setup == "eye-in-hand" else None,
+                       fixed=fixed if plan.setup == "eye-to-hand" else None)
 
 
 def _print_prediction(console, plan: Plan) -> None:
@@ -252,10 +289,10 @@ def show_command(
     """Print the stations as a table and draw them around the target (PNG)."""
     loaded = load_plan(plan)
     console = stdout_console()
-    table = Table(
-        title=f"{plan}: {len(loaded)} stations ({loaded.setup}, {loaded.device}), flange pose in the base",
-        title_justify="left",
-    )
+    frame = "camera pose in the target frame (the plan is relative to the target)" if loaded.relative \
+        else "flange pose in the base"
+    table = Table(title=f"{plan}: {len(loaded)} stations ({loaded.setup}, {loaded.device}), {frame}",
+                  title_justify="left")
     columns = ["station", "name", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"]
     views = np.all(np.isfinite(loaded.cam2target))
     if views:
@@ -267,7 +304,8 @@ def show_command(
     from hecal.planning.views import view_geometry
 
     distance, angle = view_geometry(loaded.cam2target) if views else (None, None)
-    for k, (name, v) in enumerate(zip(loaded.station_names, pose_vector_from_transform(loaded.gripper2base))):
+    shown = loaded.cam2target if loaded.relative else loaded.gripper2base
+    for k, (name, v) in enumerate(zip(loaded.station_names, pose_vector_from_transform(shown))):
         row = [str(k), str(name), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:])]
         if views:
             row += [f"{distance[k] * 1e3:.0f}", f"{np.degrees(angle[k]):.1f}"]
@@ -291,9 +329,13 @@ def export_command(
     speed: Annotated[float, typer.Option("--speed", help="URScript movel speed (m/s, capped).")] = 0.1,
     accel: Annotated[float, typer.Option("--accel", help="URScript movel acceleration (m/s^2, capped).")] = 0.3,
     pause: Annotated[float, typer.Option("--pause", help="URScript pause at each station (s).")] = 1.0,
+    session: Annotated[
+        Path | None, typer.Option("--session", help="A session folder recorded on the cell: anchors a plan that is "
+                                  "relative to the target.", show_default=False)
+    ] = None,
 ) -> None:
     """Export a plan: CSV of UR pose vectors, JSON, or a URScript program."""
-    text = run_export(plan, fmt.value, output, speed, accel, pause)
+    text = run_export(plan, fmt.value, output, speed, accel, pause, session)
     if output is None:
         typer.echo(text, nl=False)
     else:

@@ -40,6 +40,7 @@ from hecal.jobs.locate import (
     Region,
     StartViewError,
     check_start,
+    leave_out_refused,
     load_session_plan,
     measured_stations,
     plan_for_cell,
@@ -48,7 +49,7 @@ from hecal.jobs.locate import (
     with_probe,
 )
 from hecal.outputs.forms import add_forms
-from hecal.planning.plans import Plan, default_plan, load_plan, plan_document, plan_from_dict
+from hecal.planning.plans import Plan, anchor_plan, default_plan, load_plan, plan_document, plan_from_dict
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
@@ -193,8 +194,17 @@ def run_handeye(
             hand_eye, fixed = _nominal_cell(arm, setup)
             plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
                                 robot=cell.world.robot)
-        step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
-        _refuse_bad_plan(arm, plan)
+        if plan.relative:
+            step("reading the start pose and looking for the board: the plan is relative to it")
+            start, start_view = check_start(arm, cam, target, intrinsics, thresholds)
+            plan = anchor_plan(plan, start, start_view, hand_eye=guess if setup == EYE_IN_HAND else None)
+            step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
+            plan, warnings = leave_out_refused(arm, plan)
+            for warning in warnings:
+                step(f"warning: {warning}")
+        else:
+            step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
+            _refuse_bad_plan(arm, plan)
         metadata = {
             "kind": "dry-run" if dry_run else "cell",
             "robot": robot,
@@ -204,7 +214,7 @@ def run_handeye(
             "target": target.to_dict(),
             "intrinsics": _intrinsics_dict(intrinsics),
             "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
-            "plan_document": plan_document(plan),
+            "plan_document": plan_document(plan, relative=False),
             "thresholds": thresholds.to_dict(),
         }
         if dry_run and cell is not None:

@@ -248,6 +248,17 @@ def plan_for_cell(arm, estimate: ProbeEstimate, start: np.ndarray, start_target2
     plan = default_plan(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics, distance_m=distance,
                         constraints=_constraints(region, start, distance, setup))
     step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
+    return leave_out_refused(arm, plan)
+
+
+def leave_out_refused(arm, plan: Plan) -> tuple[Plan, list[str]]:
+    """The plan without the stations the arm refuses (its own check: a UR's inverse kinematics and
+    safety limits), and a warning for each; refused when what is left cannot determine X.
+
+    For plans made for this cell from estimates (located, or a plan re-anchored here): their
+    stations come from a model of the arm that may not be this arm's, so a refused station is
+    left out rather than ending the run.
+    """
     problems = arm.check_plan(plan.gripper2base)
     warnings = []
     if problems:
@@ -258,7 +269,7 @@ def plan_for_cell(arm, estimate: ProbeEstimate, start: np.ndarray, start_target2
         if len(plan) < 3:
             raise DegenerateMotionError(f"the arm refuses {len(refused)} of the planned stations ({problems[0]}): "
                                         "jog the arm to a start with more room around it, or lower --max-travel-m")
-    verdict = analyze(plan.gripper2base, invert(robot_side(plan.gripper2base, setup)), setup)
+    verdict = analyze(plan.gripper2base, invert(robot_side(plan.gripper2base, plan.setup)), plan.setup)
     if not verdict.determined:
         raise DegenerateMotionError(f"the plan for this cell cannot determine the answer: {verdict.message}", verdict)
     return plan, warnings
@@ -283,7 +294,7 @@ def with_probe(plan: Plan, probe_stations: np.ndarray) -> Plan:
 
 
 def save_session_plan(session: Session, plan: Plan) -> None:
-    session.write_result(plan_document(plan), PLAN_FILE)
+    session.write_result(plan_document(plan, relative=False), PLAN_FILE)
 
 
 def load_session_plan(session: Session) -> Plan | None:

@@ -7,7 +7,24 @@ optimised to minimise the Cramer-Rao bound of the noise model under the cell's c
 (:func:`save_plan`, :func:`load_plan`), checked by :func:`check_plan` and exported for a robot by
 :func:`export_plan` (CSV of UR pose vectors, JSON, a URScript program).
 
-Plan file, ``schema_version: 2`` (lengths m, angles rad, as the key names say)::
+Plan file, ``schema_version: 3`` (lengths m, angles rad, as the key names say). An arm's plan
+stores its stations *relative to the target*, so that it travels: made on one cell (or shipped in
+plans/), it runs on another where the board lies elsewhere, re-anchored by one detection at the
+start pose (:func:`anchor_plan`)::
+
+    schema_version: 3
+    setup: eye-in-hand
+    device: arm
+    stations:
+      - name: s00
+        cam2target_m_rad: [x, y, z, rx, ry, rz]     # eye-in-hand: the camera in the target frame
+        # target2cam_m_rad: [...]                   # eye-to-hand: the target in the camera frame
+    made_for: {hand_eye_m_rad: ..., fixed_m_rad: ..., ...}   # the estimate the plan was made with
+    ...                                 # pairs, constraints, predicted, travel as below
+
+A relative plan has no flange poses until it is anchored (``Plan.relative``); exporting one for a
+robot needs an anchor. Absolute plans, ``schema_version: 2`` (a pan-tilt unit's plans, plans
+anchored to a cell, and every file written before version 3)::
 
     schema_version: 2
     setup: eye-in-hand                  # or eye-to-hand
@@ -46,7 +63,7 @@ import yaml
 
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable, read_yaml_file
-from hecal.geometry.motions import EYE_IN_HAND, FRAMES, SETUPS, check_setup, robot_side
+from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side
 from hecal.geometry.se3 import (
     check_transform,
     invert,
@@ -76,9 +93,11 @@ from hecal.planning.views import (
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
 
-PLAN_SCHEMA_VERSION = 2
+PLAN_SCHEMA_VERSION = 3
+#: The version of an absolute plan file (flange poses in the base frame of one cell).
+ABSOLUTE_SCHEMA_VERSION = 2
 #: Plan file versions this module reads.
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
 PLAN_KEYS = (
     "schema_version",
     "setup",
@@ -92,6 +111,8 @@ PLAN_KEYS = (
     "name",
 )
 STATION_KEYS = ("name", "gripper2base_m_rad", "joints_rad")
+#: A relative station's key (version 3), by setup: the camera in the target frame, or the target in the camera's.
+RELATIVE_KEYS = {EYE_IN_HAND: "cam2target_m_rad", EYE_TO_HAND: "target2cam_m_rad"}
 #: Export formats of :func:`export_plan`.
 EXPORT_FORMATS = ("csv", "json", "urscript")
 CSV_HEADER = ("x_m", "y_m", "z_m", "rx_rad", "ry_rad", "rz_rad")
@@ -130,6 +151,16 @@ class Plan:
 
     def __len__(self) -> int:
         return len(self.gripper2base)
+
+    @property
+    def relative(self) -> bool:
+        """True for a plan read from a relative file: views only, no flange poses until anchored."""
+        return not np.all(np.isfinite(self.gripper2base))
+
+    @property
+    def travels(self) -> bool:
+        """Whether the plan can be written relative to the target: an arm's, with its views known."""
+        return self.device == ARM and bool(np.all(np.isfinite(self.cam2target))) and self.nominal() is not None
 
     @property
     def target2cam(self) -> np.ndarray:
@@ -294,15 +325,27 @@ def default_plan(
 
 
 # ============================================================================================ files
-def plan_document(plan: Plan) -> dict:
-    """The plan as the plain dict of a ``schema_version: 2`` file (JSON- and YAML-ready)."""
+def plan_document(plan: Plan, relative: bool | None = None) -> dict:
+    """The plan as the plain dict of a plan file (JSON- and YAML-ready): ``schema_version: 3``, the
+    stations relative to the target, when ``relative`` (default: whenever the plan travels), else
+    ``schema_version: 2`` with the flange poses in the base frame."""
+    relative = plan.travels if relative is None else relative
+    if relative and not plan.travels:
+        raise BadInputError("this plan cannot be written relative to the target: it has no views "
+                            "(a pan-tilt unit's plan, or one that does not say what it was made for)")
+    if not relative and plan.relative:
+        raise BadInputError("a relative plan has no flange poses to write: anchor it to a cell first")
+    key = RELATIVE_KEYS[plan.setup]
+    rows = pose_vector_from_transform(plan.cam2target if plan.setup == EYE_IN_HAND else invert(plan.cam2target)) \
+        if relative else pose_vector_from_transform(plan.gripper2base)
     stations = []
-    for k, (name, row) in enumerate(zip(plan.station_names, pose_vector_from_transform(plan.gripper2base))):
-        station = {"name": str(name), "gripper2base_m_rad": [round(float(v), 9) for v in row]}
-        if plan.joints_rad is not None:
+    for k, (name, row) in enumerate(zip(plan.station_names, rows)):
+        station = {"name": str(name), (key if relative else "gripper2base_m_rad"): [round(float(v), 9) for v in row]}
+        if plan.joints_rad is not None and not relative:
             station["joints_rad"] = [round(float(v), 9) for v in plan.joints_rad[k]]
         stations.append(station)
-    data = {"schema_version": PLAN_SCHEMA_VERSION, "setup": plan.setup, "device": plan.device, "stations": stations}
+    version = PLAN_SCHEMA_VERSION if relative else ABSOLUTE_SCHEMA_VERSION
+    data = {"schema_version": version, "setup": plan.setup, "device": plan.device, "stations": stations}
     if plan.pairs is not None:
         data["pairs"] = [[int(i), int(j)] for i, j in plan.pairs]
     for key in ("made_for", "constraints", "predicted", "travel"):
@@ -312,10 +355,10 @@ def plan_document(plan: Plan) -> dict:
     return data
 
 
-def save_plan(path, plan: Plan) -> Path:
-    """Write a plan as YAML (``schema_version: 2``, see the module docstring)."""
+def save_plan(path, plan: Plan, relative: bool | None = None) -> Path:
+    """Write a plan as YAML (see the module docstring; :func:`plan_document` for ``relative``)."""
     path = Path(path)
-    text = yaml.safe_dump(plan_document(plan), sort_keys=False, default_flow_style=None, width=120)
+    text = yaml.safe_dump(plan_document(plan, relative), sort_keys=False, default_flow_style=None, width=120)
     try:
         path.write_text(text, encoding="utf-8")
     except OSError as exc:
@@ -375,17 +418,20 @@ def plan_from_dict(data, source: str = "plan") -> Plan:
         raise BadInputFileError(
             f"{source}: stations must be a list of mappings with gripper2base_m_rad [x, y, z, rx, ry, rz] (m, rad)"
         )
+    relative = version >= 3 and device == ARM
+    pose_key = RELATIVE_KEYS[setup] if relative else "gripper2base_m_rad"
+    station_keys = ("name", pose_key) if relative else STATION_KEYS
     poses, joints, names = [], [], []
     for k, station in enumerate(stations):
         where = f"{source}: station {k}"
-        if not isinstance(station, dict) or "gripper2base_m_rad" not in station:
-            raise BadInputFileError(f"{where} needs gripper2base_m_rad: [x, y, z, rx, ry, rz] (m, rad)")
-        extra = sorted(set(map(str, station)) - set(STATION_KEYS))
+        if not isinstance(station, dict) or pose_key not in station:
+            raise BadInputFileError(f"{where} needs {pose_key}: [x, y, z, rx, ry, rz] (m, rad)")
+        extra = sorted(set(map(str, station)) - set(station_keys))
         if extra:
             raise BadInputFileError(
-                f"{where}: unknown key(s) {', '.join(extra)}; a station has {', '.join(STATION_KEYS)}"
+                f"{where}: unknown key(s) {', '.join(extra)}; a station has {', '.join(station_keys)}"
             )
-        row = _numbers(station["gripper2base_m_rad"], 6, f"{where} gripper2base_m_rad")
+        row = _numbers(station[pose_key], 6, f"{where} {pose_key}")
         try:
             poses.append(check_transform(transform_from_pose_vector(row), "station", k))
         except BadInputError as exc:
@@ -426,6 +472,13 @@ def plan_from_dict(data, source: str = "plan") -> Plan:
             Constraints.from_dict(sections["constraints"], f"{source}: constraints")
         except BadInputError as exc:
             raise BadInputFileError(str(exc)) from None
+    if relative:
+        if "hand_eye_m_rad" not in made_for or "fixed_m_rad" not in made_for:
+            raise BadInputFileError(f"{source}: a relative plan needs made_for.hand_eye_m_rad and fixed_m_rad: the "
+                                    "estimate it was made with, to anchor it")
+        views = np.stack(poses) if setup == EYE_IN_HAND else invert(np.stack(poses))
+        return Plan(np.full((n, 4, 4), np.nan), views, setup, device, None, pairs, names, made_for,
+                    sections["constraints"], sections["predicted"], sections["travel"], version)
     gripper2base = np.stack(poses)
     plan = Plan(
         gripper2base,
@@ -445,6 +498,56 @@ def plan_from_dict(data, source: str = "plan") -> Plan:
     if nominal is not None:
         plan.cam2target = views_of(gripper2base, *nominal, setup)
     return plan
+
+
+def anchor_plan(plan: Plan, start_gripper2base, start_target2cam, hand_eye=None, fixed=None) -> Plan:
+    """The plan anchored to a cell by one detection at the start pose: flange poses ``(N, 4, 4)``.
+
+    Eye-in-hand, the target is located from the start, ``target2base = start @ X @ target2cam_0``,
+    and each station is ``target2base @ cam2target_k @ inv(X)``, with ``X`` (``cam2gripper``) the
+    plan's estimate or ``hand_eye``. Eye-to-hand, the camera is located, ``cam2base = start @ Y @
+    inv(target2cam_0)``, and each station is ``cam2base @ inv(cam2target_k) @ inv(Y)``, with ``Y``
+    (``target2gripper``) the plan's or ``fixed``. The anchored plan's ``made_for`` holds the located
+    transform; its views are unchanged.
+    """
+    nominal = plan.nominal()
+    if nominal is None or not np.all(np.isfinite(plan.cam2target)):
+        raise BadInputError("this plan does not say what it was made for (made_for.hand_eye_m_rad, fixed_m_rad): "
+                            "it cannot be anchored; plan one for this cell (hecal handeye with no --plan)")
+    start = check_transform(start_gripper2base, "start pose")
+    start_view = check_transform(start_target2cam, "start target2cam")
+    x = check_transform(hand_eye, "hand_eye") if hand_eye is not None else nominal[0]
+    y = check_transform(fixed, "fixed") if fixed is not None else nominal[1]
+    made_for = dict(plan.made_for)
+    if plan.setup == EYE_IN_HAND:
+        y = start @ x @ start_view  # target2base, located
+        gripper2base = y @ plan.cam2target @ invert(x)
+    else:
+        x = start @ y @ invert(start_view)  # cam2base, located
+        gripper2base = x @ invert(plan.cam2target) @ invert(y)
+    made_for["hand_eye_m_rad"] = [float(v) for v in pose_vector_from_transform(x)]
+    made_for["fixed_m_rad"] = [float(v) for v in pose_vector_from_transform(y)]
+    return Plan(gripper2base, plan.cam2target.copy(), plan.setup, plan.device, None, plan.pairs, plan.names,
+                made_for, plan.constraints, plan.predicted, plan.travel, ABSOLUTE_SCHEMA_VERSION)
+
+
+def anchored_to_world(plan: Plan, world) -> Plan:
+    """A relative plan placed in ``world`` (a :class:`hecal.cell.world.World`): the world's
+    target (eye-in-hand) or camera (eye-to-hand) and the plan's own estimate on the rig side."""
+    if not plan.relative:
+        return plan
+    x, y = plan.nominal()
+    if plan.setup == EYE_IN_HAND:
+        y = world.geometry(plan.setup)[1]
+        gripper2base = y @ plan.cam2target @ invert(x)
+    else:
+        x = world.geometry(plan.setup)[0]
+        gripper2base = x @ invert(plan.cam2target) @ invert(y)
+    made_for = dict(plan.made_for)
+    made_for["hand_eye_m_rad"] = [float(v) for v in pose_vector_from_transform(x)]
+    made_for["fixed_m_rad"] = [float(v) for v in pose_vector_from_transform(y)]
+    return Plan(gripper2base, plan.cam2target.copy(), plan.setup, plan.device, None, plan.pairs, plan.names,
+                made_for, plan.constraints, plan.predicted, plan.travel, plan.schema_version)
 
 
 def _check_made_for(made_for: dict, source: str) -> None:
@@ -523,6 +626,10 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
         world = load_world()
     kind = "ptu" if plan.device == PAN_TILT else "arm"
     notes.append(f"{len(plan)} stations, {plan.setup}, {plan.device}, schema version {plan.schema_version}")
+    if plan.relative:
+        notes.append(f"relative to the target: checked where {world.source or 'the world'} puts the "
+                     f"{'target' if plan.setup == EYE_IN_HAND else 'camera'}")
+        plan = anchored_to_world(plan, world)
     # reach: the cell's own model
     if kind == "ptu":
         from hecal.cell.pantilt import PanTiltKinematics
@@ -581,10 +688,14 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
 def export_plan(plan: Plan, fmt: str, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0) -> str:
     """The plan as text: ``csv`` (UR pose vectors, one station a row), ``json`` (the plan file's
     contents) or ``urscript`` (a program that visits each station with ``movel`` and pauses)."""
+    if plan.relative:
+        raise BadInputError("the plan is relative to the target: it has flange poses only once anchored to a cell; "
+                            "give an anchor: hecal plan export PLAN --session DIR takes the start of a session "
+                            "recorded on that cell")
     if fmt == "csv":
         return export_csv(plan)
     if fmt == "json":
-        return json.dumps(plan_document(plan), indent=2, allow_nan=False) + "\n"
+        return json.dumps(plan_document(plan, relative=False), indent=2, allow_nan=False) + "\n"
     if fmt == "urscript":
         return export_urscript(plan, speed_m_s, accel_m_s2, pause_s)
     raise BadInputError(f"export format {fmt!r} is unknown: use {', '.join(EXPORT_FORMATS)}")
