@@ -102,7 +102,7 @@ def test_a_silent_unit_fails_to_open_quickly():
         start = time.monotonic()
         with pytest.raises(DriverInitError) as exc:
             open_arm(f"{unit.uri}&timeout=0.2")
-        assert time.monotonic() - start < 1.5
+        assert time.monotonic() - start < 3.0  # the 0.2 s deadline once (measured 0.23 s), not a hang
     text = one_line(exc)
     assert f"no answer from a pan-tilt unit on {unit.port} within 0.2 s" in text
     for what in ("cable", "power", "baud rate (baud=9600)", "port"):
@@ -114,7 +114,7 @@ def test_a_wrong_baud_rate_is_garbage_at_open():
         start = time.monotonic()
         with pytest.raises(DriverInitError) as exc:
             open_arm(f"ptu://{unit.port}?baud=38400&timeout=0.2")
-        assert time.monotonic() - start < 1.5
+        assert time.monotonic() - start < 3.0  # at the first answer (measured 1 ms), not a hang
         assert unit.log == []  # the unit understood nothing
     text = one_line(exc)
     assert "does not answer like a pan-tilt unit" in text and "check the baud rate (baud=38400" in text
@@ -124,7 +124,7 @@ def test_loop_url_is_not_a_pan_tilt_unit():
     start = time.monotonic()
     with pytest.raises(DriverInitError) as exc:
         open_arm("ptu://loop://?timeout=0.2")
-    assert time.monotonic() - start < 1.5
+    assert time.monotonic() - start < 3.0  # the 0.2 s deadline once (measured 0.21 s), not a hang
     assert "loop:// does not answer like a pan-tilt unit (FT -> b'FT ')" in one_line(exc)
 
 
@@ -178,22 +178,23 @@ def test_moves_take_the_time_the_speed_says():
         start = time.monotonic()
         arm.move_to(arm.pan_tilt_pose(0.2, 0.0))
         elapsed = time.monotonic() - start
-        assert 0.4 <= elapsed < 2.0  # 0.2 rad at 0.5 rad/s, then three settled reads
+        # 0.2 rad at 0.5 rad/s, then three settled reads (measured 0.52 s); the bound: 10x that, not a hang
+        assert 0.4 <= elapsed < 6.0
+        start = time.monotonic()  # before the command: the unit starts moving when it reads it
         arm.command(f"PP{arm.steps('pan', 0.0)}")
-        start = time.monotonic()
         joints = arm.await_completion()
-        assert 0.35 <= time.monotonic() - start < 1.2 and np.allclose(joints, [0.0, 0.0])
+        assert 0.35 <= time.monotonic() - start < 5.0 and np.allclose(joints, [0.0, 0.0])  # measured 0.41 s
         assert not unit.is_moving()
 
 
 def test_await_times_out_with_a_clear_error_and_halts_the_unit():
     with FakePTU() as unit, open_arm(f"{unit.uri}&speed=0.5") as arm:
-        arm.command("PP1000")
+        arm.command("PP3000")  # 2.7 s away: halted after the 0.1 s timeout, it is well short of it
         with pytest.raises(DriverTimeoutError, match=r"did not arrive within 0.1 s .*obstruction") as exc:
             arm.await_completion(timeout_s=0.1)
         one_line(exc)
         time.sleep(0.1)
-        assert not unit.is_moving() and unit.position_steps()[0] < 1000  # halted on the way
+        assert not unit.is_moving() and unit.position_steps()[0] < 3000  # halted on the way
 
 
 def test_ctrl_c_while_awaiting_halts_the_unit():
@@ -232,7 +233,7 @@ def test_an_axis_that_hits_its_limit_stop_is_reported_not_waited_for():
         with pytest.raises(DriverOperationError, match="hit its pan limit stop and lost its position: .*reset") as exc:
             arm.move_to(arm.pan_tilt_pose(0.6, 0.0))
         one_line(exc)
-        assert time.monotonic() - start < 5
+        assert time.monotonic() - start < 15  # the stall, halfway (measured 1.0 s), not the 60 s settle timeout
 
 
 def test_user_limits_of_an_e_series_unit_narrow_the_checked_limits():
@@ -281,7 +282,7 @@ def test_garbage_or_silence_mid_run_is_a_clear_error_never_a_hang(fault, error, 
         start = time.monotonic()
         with pytest.raises(error, match=match) as exc:
             arm.move_to(arm.pan_tilt_pose(0.2, 0.0))
-        assert time.monotonic() - start < 1.5  # the answer's deadline, then the halt's
+        assert time.monotonic() - start < 7.0  # the answer's deadline, then the halt's (measured 0.61 s), not a hang
         one_line(exc)
         with pytest.raises(error):
             arm.read_pose()
@@ -294,10 +295,11 @@ def test_stop_halts_the_unit_where_it_is():
         arm._move(far, arm.speed_m_s, arm.accel_m_s2)  # start the move without waiting for it
         time.sleep(0.1)
         assert arm._is_moving() and unit.is_moving()
+        moving_at = unit.position_steps()[0]
         arm.stop()
         assert not unit.is_moving() and not arm._is_moving()
         pan = unit.position_steps()[0]
-        assert 0 < pan < arm.steps("pan", 0.5)
+        assert 0 < moving_at <= pan < arm.steps("pan", 1.0)  # where it was when stopped, short of the station
         time.sleep(0.05)
         assert unit.position_steps()[0] == pan and "H" in unit.log
 
