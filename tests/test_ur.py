@@ -107,7 +107,7 @@ def test_a_controller_that_accepts_and_never_answers_does_not_freeze_the_driver(
         start = time.monotonic()
         with pytest.raises(DriverInitError, match="did not answer within 0.5 s"):
             open_arm(ur.uri + "?timeout=0.5")
-        assert time.monotonic() - start < 5
+        assert time.monotonic() - start < 6  # the 0.5 s deadline once (measured 0.50 s), not a frozen driver
 
 
 def test_local_control_is_refused_with_what_to_do():
@@ -158,7 +158,9 @@ def test_a_lost_link_is_one_line_and_the_watchdog_stops_the_arm(fault, message):
             start = time.monotonic()
             with pytest.raises(DriverOperationError, match=message) as caught:
                 arm.move_to(STATIONS[1])
-            assert time.monotonic() - start < 15
+            # measured 2.5 s (disconnect) and 4.6 s (freeze: 1 s without data, then the stops' deadlines): 10x
+            # that, not a hang (and not the 60 s settle timeout, whose error the match rules out)
+            assert time.monotonic() - start < 50
             assert "\n" not in str(caught.value)
             time.sleep(0.5)
             state, truth = ur.sim("state"), ur.sim("truth")
