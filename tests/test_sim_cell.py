@@ -178,7 +178,7 @@ def test_a_move_takes_distance_over_speed_in_simulated_time_only():
     wall = time.perf_counter() - wall
     assert cell.move_end_s - t0 == pytest.approx(0.2 / 0.1, rel=1e-9)
     assert cell.clock.now() - t0 > 2.0 + arm.settle_delay_s  # the move, settling, then the delay
-    assert wall < 0.5
+    assert wall < 2.0  # measured 0.02 s; less than the simulated time just asserted: nothing waited for real
     assert transform_distance(settled, station)[1] < 3e-3
     # Rotation interpolated on the geodesic: halfway through a pure rotation the flange is turned half.
     turned = station @ make_transform(matrix_from_rotvec([0.0, 0.0, 0.4]), np.zeros(3))
