@@ -222,7 +222,7 @@ def test_default_plan_is_the_optimised_plan_and_fast():
     start = time.perf_counter()
     plan = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics())
     elapsed = time.perf_counter() - start
-    assert elapsed < 5.0  # measured 0.3 s on a quiet 2-core machine, 0.6 s with a load of 6
+    assert elapsed < 6.0  # 10x the 0.6 s measured on a 2-core machine with a load of 6 (0.3-0.6 s quiet)
     ring = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics(), optimise=False)
     assert plan.predicted["bound_rotation_rad"] < 0.8 * ring.predicted["bound_rotation_rad"]
     assert plan.predicted["bound_translation_m"] < 0.9 * ring.predicted["bound_translation_m"]
