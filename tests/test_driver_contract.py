@@ -103,15 +103,23 @@ def test_an_arm_refuses_an_unreachable_station_with_one_line_before_moving(arm_u
         problems = arm.check_plan([here, far])
         assert len(problems) == 1 and problems[0].startswith("station 1: ")
         assert "\n" not in problems[0]
+        with pytest.raises(Exception, match="^station not reachable: ") as refused:  # DriverOperationError
+            arm.move_to(far)
+        assert "\n" not in str(refused.value)
         assert transform_distance(arm.read_pose(), here)[1] < 1e-3  # nothing moved
 
 
-def test_an_arm_stops_and_closes_without_raising_twice(arm_uri):
+def test_an_arm_stops_and_closes_without_raising_twice(arm_uri, caplog):
     arm = open_arm(arm_uri)
+    here = arm.read_pose()
     arm.stop()
     arm.stop()
+    assert transform_distance(arm.read_pose(), here)[1] < 1e-4  # a stop at rest moves nothing
     arm.close()
     arm.close()
+    # stop() never raises: a failed stop is only an error in the log ("stopping the arm failed"), like a failed close
+    problems = [f"{r.name}: {r.getMessage()}" for r in caplog.records if r.levelno >= 30]  # logging.WARNING
+    assert problems == []
 
 
 @pytest.mark.parametrize("bad", ["speed=99", "colour=red"])
