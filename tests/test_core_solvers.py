@@ -230,6 +230,7 @@ def test_ml_estimated_translation_noise_is_close_to_the_truth():
 def test_solver_failures_are_hecal_errors(setup):
     # Whatever a solver does on a valid, non-degenerate station set, a failure must come out
     # as a HecalError (the CLI's one-line message), never as a cv2.error or LinAlgError.
+    failed = set()
     for seed in range(3):
         s = tsai_lenz_ring(12, np.radians(30), noise=TSAI_LENZ_NOISE, rng=seed, setup=setup)
         for method in hecal.METHODS:
@@ -237,8 +238,11 @@ def test_solver_failures_are_hecal_errors(setup):
                 result = hecal.calibrate(s.gripper2base, s.target2cam, setup=setup,
                                          method=method)
             except hecal.HecalError:
+                failed.add(method)
                 continue
             assert np.all(np.isfinite(result.transform))
+    # only andreff may fail on the ring (its null space, see NOISE_FREE_CASES); every other method solves it
+    assert failed <= {"andreff"}, failed
 
 
 # Closed forms under noise. The daniilidis/eye-to-hand and andreff/ring cases that fail are in
@@ -434,8 +438,8 @@ def test_eye_in_hand_data_solved_as_eye_to_hand_does_not_look_right(stations):
     # happens, the answer must not be mistaken for the truth.
     try:
         result = hecal.calibrate(stations.gripper2base, stations.target2cam, setup="eye-to-hand")
-    except hecal.HecalError:
-        return
+    except (hecal.DegenerateMotionError, hecal.SolverError):
+        return  # refused as motions that do not fit (not, say, a BadInputError about the data)
     assert np.max(result.residual_translation_m) > 1e-3 or result.stations_rejected
     rot, trans = error(result, stations.truth)
     assert rot > 1e-3 or trans > 1e-3
