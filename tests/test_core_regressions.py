@@ -59,7 +59,8 @@ def test_andreff_on_the_noisy_ring_is_accurate_or_refuses():
         try:
             result = hecal.calibrate(s.gripper2base, s.target2cam, setup=setup,
                                      method="andreff")
-        except hecal.HecalError:
+        except hecal.HecalError as exc:  # refused (every seed, measured): for the loop check that fixed it
+            assert isinstance(exc, hecal.SolverError) and "does not close the station loops" in str(exc), seed
             continue
         rot, trans = error(result, s.truth)
         assert rot < 1e-2 and trans < 6e-3, seed
