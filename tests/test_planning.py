@@ -362,7 +362,8 @@ def test_cli_plan_check_show_export(tmp_path):
     far = runner.invoke(app, ["plan", "check", str(tmp_path / "far.yaml")], env=ENV)
     assert far.exit_code == 2
     lines = far.output.strip().splitlines()
-    assert lines[-1].endswith("problem(s)") and all(line.startswith("station 3: ") for line in lines[:-1])
+    assert len(lines) >= 2 and lines[-1].endswith("problem(s)")
+    assert all(line.startswith("station 3: ") for line in lines[:-1])
     assert "beyond the reach of 0.850 m" in far.output
 
 
