@@ -270,6 +270,7 @@ def test_analyze_unique(tmp_path, setup):
     data = json.loads(cli("analyze", path, "--setup", setup, "--json").stdout)
     assert data["verdict"] == "unique" and data["setup"] == setup
     assert data["motion_kinds"] == {"screw": 36}
+    assert [len(pair) for pair in data["determining_pair"]] == [2, 2]  # two motions, each a station pair
     assert all(name.startswith("st") for pair in data["determining_pair"] for name in pair)
     assert run_analyze(path, setup=setup).determined
 
