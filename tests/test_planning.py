@@ -259,7 +259,7 @@ def test_default_plan_is_the_optimised_plan_and_fast():
     start = time.perf_counter()
     plan = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics())
     elapsed = time.perf_counter() - start
-    assert elapsed < 5.0  # measured 0.3 s on a quiet 2-core machine, 0.6 s with a load of 6
+    assert elapsed < 6.0  # 10x the 0.6 s measured on a 2-core machine with a load of 6 (0.3-0.6 s quiet)
     ring = default_plan(12, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics(), optimise=False)
     assert plan.predicted["bound_rotation_rad"] < 0.8 * ring.predicted["bound_rotation_rad"]
     assert plan.predicted["bound_translation_m"] < 0.9 * ring.predicted["bound_translation_m"]
@@ -412,7 +412,8 @@ def test_cli_plan_check_show_export(tmp_path):
     far = runner.invoke(app, ["plan", "check", str(tmp_path / "far.yaml")], env=ENV)
     assert far.exit_code == 2
     lines = far.output.strip().splitlines()
-    assert lines[-1].endswith("problem(s)") and all(line.startswith("station 3: ") for line in lines[:-1])
+    assert len(lines) >= 2 and lines[-1].endswith("problem(s)")
+    assert all(line.startswith("station 3: ") for line in lines[:-1])
     assert "beyond the reach of 0.850 m" in far.output
 
 
