@@ -64,7 +64,7 @@ def main() -> None:
             reset_cells()
             start = time.perf_counter()
             run_handeye(Path(tmp) / "ur", robot=ur.uri + "?speed=0.25&accel=0.5&settle_delay=0.05",
-                        camera=f"sim://?follow={ur.host}", plan=plan, confirm=lambda _: True)
+                        camera=f"sim://?follow={ur.host}", plan=plan, confirm=lambda plan, question=None: True)
             rows["ur:// + fake controller"] = figures(Path(tmp) / "ur", time.perf_counter() - start)
     print(f"{'run':26s} {'N':>3s} {'total s':>8s} {'move s':>7s} {'grab s':>7s} {'detect s':>8s} "
           f"{'err mrad':>8s} {'err mm':>7s} {'hold-out mrad (pred)':>21s} {'hold-out mm (pred)':>19s}")

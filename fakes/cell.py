@@ -54,7 +54,6 @@ interpolated along the geodesic; a pan-tilt move takes ``max |joint change| / jo
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,6 +63,7 @@ from hecal.acquisition.devices import Arm, Camera, Clock, DriverURI, Frame
 from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
+from hecal.fakes.faults import parse_fault as _parse_fault
 from hecal.fakes.render import render_view
 from hecal.geometry.motions import EYE_IN_HAND, check_setup
 from hecal.geometry.se3 import (
@@ -484,19 +484,9 @@ def _check_location(uri: DriverURI) -> None:
         )
 
 
-_FAULT_PATTERN = re.compile(r"^\s*([a-z-]+)\s*@\s*(\d+)\s*$")
-
-
 def parse_fault(text: str | None) -> tuple[str, int] | None:
-    """``"protective-stop@3"`` -> ``("protective-stop", 3)``; None or ``""`` -> None."""
-    if text is None or text == "":
-        return None
-    match = _FAULT_PATTERN.match(str(text).lower())
-    if not match or match.group(1) not in FAULTS:
-        raise BadInputError(
-            f"fault {text!r} is not NAME@STATION with NAME one of {', '.join(FAULTS)} (e.g. protective-stop@3)"
-        )
-    return match.group(1), int(match.group(2))
+    """``"protective-stop@3"`` -> ``("protective-stop", 3)``; None or ``""`` -> None (:mod:`hecal.fakes.faults`)."""
+    return _parse_fault(text, FAULTS, index="STATION")
 
 
 # ============================================================================================ devices
@@ -512,8 +502,9 @@ class _SimulatedMotion(Arm):
     """
 
     KIND = "arm"
-    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed": float, "fault": str,
-               "settle_delay": float}
+    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
+               "speed": float, "fault": str, "settle_delay_s": float}
+    OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
 
     def __init__(self, cell: SimulatedCell, *, fault: str | None = None, **arm_options):
         arm_options.pop("clock", None)  # the cell's clock is the only one
@@ -527,19 +518,25 @@ class _SimulatedMotion(Arm):
 
     @classmethod
     def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
-                 kind: str | None = None, speed: float | None = None, fault: str | None = None,
-                 settle_delay: float | None = None, **overrides):
-        """``sim://?world=PATH&setup=eye-to-hand&seed=3&kind=ptu&speed=0.2&fault=protective-stop@3&settle_delay=0.1``."""
+                 kind: str | None = None, speed: float | None = None, fault: str | None = None, **overrides):
+        """``sim://?world=PATH&setup=eye-to-hand&seed=3&speed_m_s=0.2&fault=protective-stop@3&settle_delay_s=0.1``,
+        ``sim://?kind=ptu&speed_rad_s=0.3``; ``speed`` is the old name of both (m/s, or rad/s for kind=ptu)."""
         _check_location(uri)
         kind = kind or cls.KIND
         if kind not in KINDS:
             raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
         parse_fault(fault)
+        own, other = ("speed_rad_s", "speed_m_s") if kind == "ptu" else ("speed_m_s", "speed_rad_s")
+        if other in overrides:
+            raise BadInputError(f"{uri.text}: {other} is the speed of the other kind: a kind={kind} device takes {own}")
+        if speed is not None:
+            if own in overrides:
+                raise BadInputError(f"{uri.text}: speed and {own} are the same option ({own}, speed is its old name): "
+                                    "give it once")
+            overrides[own] = speed
         cell = get_cell(world, setup, seed, kind)
         device = SimulatedPanTilt if kind == "ptu" else SimulatedArm
-        if settle_delay is not None:
-            overrides["settle_delay_s"] = settle_delay
-        return device(cell, speed=speed, fault=fault, **overrides)
+        return device(cell, fault=fault, **overrides)
 
     # ------------------------------------------------------------------ faults
     def clear_fault(self) -> None:
@@ -624,9 +621,10 @@ class SimulatedArm(_SimulatedMotion):
     """A simulated 6-DOF arm in a :class:`SimulatedCell` (``sim://``).
 
     URI options (:attr:`OPTIONS`): ``world`` (path of a world file), ``setup``, ``seed``, ``kind``
-    (``ptu`` opens a :class:`SimulatedPanTilt` instead), ``speed`` (m/s; default the world's
+    (``ptu`` opens a :class:`SimulatedPanTilt` instead), ``speed_m_s`` (default the world's
     ``robot.speed_m_s``; rotation at the arm's ``limits.max_angular_speed_rad_s``), ``fault``
-    (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay`` (s).
+    (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay_s``. The old names
+    ``speed`` and ``settle_delay`` still work.
 
     Stations are checked against the world's robot model (``world.robot.reach``, the
     :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,
@@ -635,13 +633,13 @@ class SimulatedArm(_SimulatedMotion):
 
     KIND = "arm"
 
-    def __init__(self, cell: SimulatedCell | None = None, *, speed: float | None = None, fault: str | None = None,
-                 **arm_options):
+    def __init__(self, cell: SimulatedCell | None = None, *, fault: str | None = None, **arm_options):
         cell = cell if cell is not None else get_cell()
         if cell.kind != "arm":
             raise BadInputError("SimulatedArm needs a cell with kind='arm' (use SimulatedPanTilt for a pan-tilt unit)")
-        arm_options.setdefault("speed_m_s", speed if speed is not None else cell.world.robot.speed_m_s)
+        arm_options.setdefault("speed_m_s", cell.world.robot.speed_m_s)
         super().__init__(cell, fault=fault, **arm_options)
+        self.arm_model = self.cell.world.robot.kinematics
 
     def _station_problem(self, gripper2base):
         return self.cell.world.robot.reach.problem(gripper2base)
@@ -655,19 +653,19 @@ class SimulatedPanTilt(_SimulatedMotion):
 
     Its flange pose is ``gripper2base(pan, tilt)`` (:class:`PanTiltKinematics`); stations must lie on
     that 2-DOF manifold (within :data:`PTU_MANIFOLD_TOLERANCE_M` / ``_RAD``) and within the joint
-    limits. ``speed`` is the joint speed (rad/s, default the world's ``pan_tilt.speed_rad_s``, at
+    limits. ``speed_rad_s`` is the joint speed (default the world's ``pan_tilt.speed_rad_s``, at
     most ``limits.max_angular_speed_rad_s``). Other options as :class:`SimulatedArm`.
     """
 
     KIND = "ptu"
 
-    def __init__(self, cell: SimulatedCell | None = None, *, speed: float | None = None, fault: str | None = None,
-                 **arm_options):
+    def __init__(self, cell: SimulatedCell | None = None, *, speed_rad_s: float | None = None,
+                 fault: str | None = None, **arm_options):
         cell = cell if cell is not None else get_cell(kind="ptu")
         if cell.kind != "ptu":
             raise BadInputError("SimulatedPanTilt needs a cell with kind='ptu'")
         super().__init__(cell, fault=fault, **arm_options)
-        self.joint_speed_rad_s = float(speed if speed is not None else cell.world.pan_tilt.speed_rad_s)
+        self.joint_speed_rad_s = float(speed_rad_s if speed_rad_s is not None else cell.world.pan_tilt.speed_rad_s)
         cap = self.limits.max_angular_speed_rad_s
         if not math.isfinite(self.joint_speed_rad_s) or self.joint_speed_rad_s <= 0:
             raise BadInputError(f"joint speed {self.joint_speed_rad_s!r} rad/s must be a positive number")

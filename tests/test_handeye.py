@@ -205,8 +205,9 @@ def test_cell_file_and_plan_file(tmp_path):
     plan = default_plan(7, "eye-to-hand", x, y, arm.cell.target, arm.cell.intrinsics)
     arm.close()
     save_plan(tmp_path / "plan.yaml", plan)
-    loaded = load_plan(tmp_path / "plan.yaml")
-    np.testing.assert_allclose(loaded.gripper2base, plan.gripper2base, atol=1e-8)
+    loaded = load_plan(tmp_path / "plan.yaml")  # relative to the target: anchored at the start of the run
+    assert loaded.relative and loaded.setup == "eye-to-hand"
+    np.testing.assert_allclose(loaded.cam2target, plan.cam2target, atol=1e-7)
     (tmp_path / "cell.yaml").write_text(
         "robot: sim://?setup=eye-to-hand&seed=6\ncamera: sim://?setup=eye-to-hand&seed=6\n"
         "plan: plan.yaml\nout: session\n"

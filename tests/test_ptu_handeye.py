@@ -19,7 +19,7 @@ PLAN = str(importlib.resources.files("hecal.plans") / "pan-tilt-eye-in-hand-8.ya
 
 def _run(unit, out, **options):
     return run_handeye(out, robot=unit.uri + "&settle_delay=0.05", camera=f"sim://?kind=ptu&follow=ptu://{unit.port}",
-                       plan=PLAN, confirm=lambda plan: True, **options)
+                       plan=PLAN, confirm=lambda plan, question=None: True, **options)
 
 
 def test_the_whole_job_on_the_fake_pan_tilt_unit(tmp_path):

@@ -193,6 +193,10 @@ class Arm(Backend, ABC):
 
     #: The plan index of the station being visited (set by acquisition), for drivers' messages.
     station_index: int | None = None
+    #: The UR model driven (a key of :data:`hecal.cell.ur_kinematics.ARM_MODELS`) when the driver
+    #: knows it: a plan made for this cell keeps its stations within that model's joint solutions.
+    #: None: the planner does not know the arm, and the arm's own check decides.
+    arm_model: str | None = None
 
     def __init__(self, *, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, limits: Limits = Limits(),
                  settle_reads: int = 3, settle_tolerance_m: float = 5e-5, settle_tolerance_rad: float = 1e-4,

@@ -214,9 +214,10 @@ def _check_fit(estimate: ProbeEstimate, setup: str) -> None:
             "more moved")
 
 
-def _constraints(region: Region, start: np.ndarray, distance_m: float, setup: str) -> Constraints:
+def _constraints(region: Region, start: np.ndarray, distance_m: float, arm_model: str | None) -> Constraints:
     """The planner's constraints for a located cell: the region around the start, the distance of
-    the start view (the planner keeps the camera 0.8-1.3 times as far), no arm model (the arm checks)."""
+    the start view (the planner keeps the camera 0.8-1.3 times as far), and the arm's joint
+    solutions when the driver knows its model (else the arm's own check decides)."""
     position = start[:3, 3]
     lo, hi = position - region.max_travel_m, position + region.max_travel_m
     if region.workspace_min_m is not None:
@@ -230,6 +231,7 @@ def _constraints(region: Region, start: np.ndarray, distance_m: float, setup: st
         max_view_angle_rad=region.max_tilt_rad,
         workspace_min_m=tuple(float(v) for v in lo), workspace_max_m=tuple(float(v) for v in hi),
         floor_z_m=region.floor_z_m, floor_clearance_m=0.02 if region.floor_z_m is not None else 0.0,
+        arm_kinematics=arm_model,
     )
 
 
@@ -246,7 +248,7 @@ def plan_for_cell(arm, estimate: ProbeEstimate, start: np.ndarray, start_target2
     step(f"planning {n_stations} stations around the start (camera {distance:.2f} m from the board, flange within "
          f"{region.max_travel_m * 1e3:.0f} mm, views within {math.degrees(region.max_tilt_rad):.0f} deg)")
     plan = default_plan(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics, distance_m=distance,
-                        constraints=_constraints(region, start, distance, setup))
+                        constraints=_constraints(region, start, distance, arm.arm_model))
     step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
     return leave_out_refused(arm, plan)
 
