@@ -545,9 +545,9 @@ class _SimulatedMotion(Arm):
 
     def _message(self, name: str, station: int) -> str:
         if name == "protective-stop":
-            return f"protective stop at station {station}: clear it on the pendant, then resume with --resume DIR"
+            return f"protective stop at station {station}: clear it on the pendant, then resume"
         return (f"connection to the controller lost at station {station}: check the network cable and the "
-                "controller, then resume with --resume DIR")
+                "controller, then resume")
 
     def _poll(self) -> None:
         if self._pending is not None and self.clock.now() >= self._pending[2]:
@@ -565,7 +565,7 @@ class _SimulatedMotion(Arm):
             name, station = self._latched
             raise DriverOperationError(
                 f"the protective stop of station {station} is still active: clear it on the pendant, "
-                "then resume with --resume DIR"
+                "then resume"
             )
 
     def check_plan(self, stations) -> list[str]:

@@ -316,7 +316,7 @@ def test_protective_stop_fires_at_its_station_and_stops_the_arm():
     t0 = cell.clock.now()
     with pytest.raises(DriverOperationError) as info:
         arm.move_to(stations[3])
-    assert str(info.value) == "protective stop at station 3: clear it on the pendant, then resume with --resume DIR"
+    assert str(info.value) == "protective stop at station 3: clear it on the pendant, then resume"
     assert not cell.is_moving()
     # It stopped halfway along the move from station 2 to station 3 (FAULT_AT_FRACTION).
     a, b = stations[2], stations[3]
@@ -342,7 +342,7 @@ def test_disconnect_fires_at_its_station(caplog):
     with pytest.raises(DriverOperationError) as info:
         arm.move_to(stations[1])
     message = str(info.value)
-    assert message.startswith("connection to the controller lost at station 1: ") and "--resume DIR" in message
+    assert message.startswith("connection to the controller lost at station 1: ") and message.endswith("then resume")
     assert "\n" not in message and not arm.cell.is_moving()
     assert "stopping the arm failed" in caplog.text  # the stop could not be sent; the base class logged it
     with pytest.raises(DriverOperationError, match="connection to the controller lost"):

@@ -348,7 +348,7 @@ class PanTiltArm(Arm):
         if axis is not None:
             raise DriverOperationError(
                 f"the pan-tilt unit on {self.port} hit its {axis} limit stop and lost its position: clear the "
-                "obstruction, reset the unit (R, or power-cycle it), then resume with --resume DIR"
+                "obstruction, reset the unit (R, or power-cycle it), then resume"
             )
 
     def _drain(self, seconds: float) -> None:
@@ -376,7 +376,7 @@ class PanTiltArm(Arm):
                     raise self._garbage(command, bytes(buffer), "an unfinished line")
                 raise _Silent(
                     f"no answer from the pan-tilt unit on {self.port} to {command!r} within {timeout_s:g} s: check "
-                    "the cable and the power, then resume with --resume DIR"
+                    "the cable and the power, then resume"
                 )
 
     def _garbage(self, command: str, data: bytes, what: str = "garbage") -> _Garbage:

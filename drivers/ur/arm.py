@@ -51,6 +51,8 @@ from hecal.errors import BadInputError, DriverInitError, DriverOperationError, D
 from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")
+#: ur_rtde interfaces of arms closed while a call was stuck inside them (never destroyed: see URArm._close).
+_ABANDONED_INTERFACES: list = []
 
 #: A bound on the distance from the base axis to the tool (m), to turn the tool-speed cap into a
 #: joint-speed cap for moveJ (a UR5e's reach is 0.85 m, a UR10e's 1.3 m: use ``joint_speed_rad_s``).
@@ -192,7 +194,7 @@ class URArm(Arm):
             raise DriverOperationError(self._broken)
         if not self._call_lock.acquire(timeout=deadline_s):
             raise DriverTimeoutError(f"ur://{self.host}: {what} waited {deadline_s:g} s for the previous call: "
-                                     "check the network and the pendant, then resume with --resume DIR")
+                                     "check the network and the pendant, then resume")
         result: list = []
         failure: list = []
 
@@ -213,7 +215,7 @@ class URArm(Arm):
         worker.join(deadline_s)
         if worker.is_alive():
             self._broken = (f"ur://{self.host}: the controller did not answer {what} within {deadline_s:g} s: check "
-                            "the network and the pendant, then resume with --resume DIR")
+                            "the network and the pendant, then resume")
             raise DriverTimeoutError(self._broken)
         if failure:
             raise DriverOperationError(f"ur://{self.host}: {what} failed: {one_line(failure[0])}") from None
@@ -225,8 +227,7 @@ class URArm(Arm):
         if ok is False:
             self._check_faults()
             raise DriverOperationError(
-                f"ur://{self.host}: the controller refused {what}: check the pendant's log, then resume with "
-                "--resume DIR"
+                f"ur://{self.host}: the controller refused {what}: check the pendant's log, then resume"
             )
         return ok
 
@@ -271,10 +272,12 @@ class URArm(Arm):
 
     def _check_faults(self) -> None:
         """Raise one line for a lost connection, a stop or a stopped program; else return."""
-        station, resume = self._station_label(), "then resume with --resume DIR"
+        station, resume = self._station_label(), "then resume"
         receive = self.receive
         if self._broken:
             raise DriverOperationError(self._broken)
+        if receive is None or self.control is None:
+            raise DriverOperationError(f"ur://{self.host}: the arm was closed: open it again to use it")
         if not receive.isConnected() or not self.control.isConnected():
             raise DriverOperationError(
                 f"connection to the UR controller ur://{self.host} lost{station}: check the network cable and the "
@@ -386,3 +389,11 @@ class URArm(Arm):
                 self._call("disconnect", interface.disconnect, timeout_s=3.0)
             except Exception as exc:  # noqa: BLE001 - closing must not mask the original error
                 log.warning("closing %s: %s", name, exc)
+        # Release the interfaces now rather than whenever the garbage collector gets to them: their
+        # destructors block for about a second, which must not fall inside another arm's watchdog
+        # window. Interfaces a call may still be stuck in are kept until the process exits.
+        released = [interface for interface in (self.control, self.receive) if interface is not None]
+        self.control = self.receive = None
+        if self._broken:
+            _ABANDONED_INTERFACES.extend(released)
+        del released
