@@ -22,7 +22,19 @@ serves, like a UR e-Series controller (PolyScope 5.11):
   popup, power on, brake release, get robot model, get serial number, quit).
 * **Simulator** on :data:`SIM_PORT` (not part of a real controller): JSON lines for tests and the
   simulated camera: ``{"op": "truth"}`` gives the true flange pose, ``{"op": "fault", "name": ...}``
-  injects a fault now, ``{"op": "state"}`` the controller's state.
+  injects a fault now, ``{"op": "state"}`` the controller's state, ``{"op": "targets"}`` every motion
+  command received so far (:attr:`hecal.fakes.ur_robot.SimulatedUR.targets`: where each one sends
+  the flange), ``{"op": "world"}`` the world the fake was started with (None: none).
+
+A world file (``--world W.yaml``, :mod:`hecal.cell.world`) sets where the arm starts: its flange at
+the world's ``robot.start_gripper2base``, reached by the fake's own UR5e inverse kinematics (the
+solution nearest :data:`hecal.fakes.ur_robot.HOME_Q`); without one, or without a start in it, the
+arm starts at ``HOME_Q``. The world's ``robot.accuracy_m`` / ``accuracy_rad`` (the RMS error of the
+reported flange pose) set the true arm's geometry error (:func:`hecal.fakes.ur_robot.dh_errors_for`),
+and its ``encoder_noise_rad`` the joint read noise, as the simulated cell takes them; without a
+world the fake is the default UR5e (about 0.2 mm and 0.4 mrad per DH parameter). A start it cannot
+reach ends the fake at startup with one line (``error: ...``, exit 2). A camera following the fake
+(``sim://?follow=HOST&world=W.yaml``) must take the same world, so that both observe one truth.
 
 Faults (``--fault NAME@K`` strikes halfway through move ``K``, counted from 0; ``--fault NAME``
 at once): ``protective-stop``, ``emergency-stop``, ``program-stopped`` (someone pressed stop),
@@ -36,7 +48,7 @@ pendant program running. The arm itself is :class:`hecal.fakes.ur_robot.Simulate
 Start it with :class:`FakeURController` (a context manager that spawns
 ``python -m hecal.fakes.ur_controller``) or from a shell::
 
-    python -m hecal.fakes.ur_controller --host 127.0.0.2 --time-scale 4
+    python -m hecal.fakes.ur_controller --host 127.0.0.2 --time-scale 4 --world cell.yaml
 """
 
 from __future__ import annotations
@@ -54,6 +66,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -90,9 +103,9 @@ from hecal.drivers.ur.protocol import (
     receive_rtde_frame,
     rtde_frame,
 )
-from hecal.errors import DriverInitError, DriverOperationError
+from hecal.errors import BadInputError, DriverInitError, DriverOperationError
 from hecal.fakes.faults import AT_ONCE, parse_fault
-from hecal.fakes.ur_robot import SimulatedUR
+from hecal.fakes.ur_robot import SimulatedUR, dh_errors_for
 
 log = logging.getLogger("hecal.fakes.ur_controller")
 
@@ -146,9 +159,23 @@ class Controller:
     """The controller's state shared by its servers: the arm, the registers, the faults."""
 
     def __init__(self, host: str, *, seed: int = 0, time_scale: float = 1.0, faults=(), silent: bool = False,
-                 remote_control: bool = True, pendant_program: str | None = None):
+                 remote_control: bool = True, pendant_program: str | None = None, world_path=None):
         self.host = host
-        self.robot = SimulatedUR(seed=seed, time_scale=time_scale)
+        self.world_path = None if world_path is None else str(Path(world_path).expanduser().resolve())
+        self.world = None
+        arm = {}
+        if world_path is not None:
+            from hecal.cell.world import load_world
+
+            self.world = load_world(self.world_path)
+            robot = self.world.robot
+            accuracy_m, accuracy_rad = dh_errors_for(robot.accuracy_m, robot.accuracy_rad)
+            arm = {"start_gripper2base": robot.start_gripper2base, "accuracy_m": accuracy_m,
+                   "accuracy_rad": accuracy_rad, "encoder_noise_rad": robot.encoder_noise_rad}
+        try:
+            self.robot = SimulatedUR(seed=seed, time_scale=time_scale, **arm)
+        except BadInputError as exc:
+            raise BadInputError(f"{world_path}: {exc}") from None
         self.robot.remote_control = remote_control
         self.registers = Registers()
         self.lock = self.robot.lock
@@ -314,6 +341,8 @@ CMD_GET_TCP_OFFSET, CMD_GET_FK_DEFAULT, CMD_GET_FK_ARGS = 40, 43, 44
 CMD_GET_IK_DEFAULT, CMD_IS_STEADY = 46, 47
 CMD_IK_HAS_SOLUTION = 61
 CMD_STOP_SCRIPT = 255
+#: The motion commands by number, as :attr:`SimulatedUR.targets` names them.
+MOVE_NAMES = {CMD_MOVEJ: "moveJ", CMD_MOVEJ_IK: "moveJ_IK", CMD_MOVEL: "moveL", CMD_MOVEL_FK: "moveL_FK"}
 READY, DONE = 1, 2
 
 
@@ -415,19 +444,22 @@ class ControlScript:
                 self._write_progress(False)
 
     def _move(self, q_target, joint_speed, joint_accel, tool_distance=0.0, tool_speed=0.0, tool_accel=0.0,
-              asynchronous=False) -> None:
+              asynchronous=False) -> float:
+        """Start the motion to ``q_target`` (and wait for it unless ``asynchronous``); return its duration (s)."""
         robot = self.controller.robot
         try:
-            robot.start_joint_move(q_target, joint_speed, joint_accel, tool_distance, tool_speed, tool_accel)
+            duration = robot.start_joint_move(q_target, joint_speed, joint_accel, tool_distance, tool_speed,
+                                              tool_accel)
         except ValueError as exc:
             raise ScriptError(str(exc)) from None
         if asynchronous:
             with robot.lock:
                 robot.async_running = True
                 self._write_progress(True, started=True)
-            return
+            return duration
         while robot.is_moving() and robot.program_running and not self.controller.disconnected:
             time.sleep(0.002)
+        return duration
 
     def _start_watchdog(self, min_frequency_hz: float) -> None:
         """``rtde_set_watchdog(input_int_register_N, f, "stop")``: the program stops when no client
@@ -469,16 +501,22 @@ class ControlScript:
             speed, accel = self._in_double(6), self._in_double(7)
             with robot.lock:
                 robot.last_move = {"command": cmd, "speed": speed, "acceleration": accel, "async": asynchronous}
+            entry = robot.record_target(MOVE_NAMES[cmd], values, joints=cmd in (CMD_MOVEJ, CMD_MOVEL_FK), speed=speed,
+                                        acceleration=accel, asynchronous=asynchronous)
             if cmd in (CMD_MOVEJ_IK, CMD_MOVEL):
                 q = self._ik(values)
             else:
                 q = values
+            with robot.lock:
+                entry["q"] = [float(v) for v in q]
             if cmd in (CMD_MOVEJ, CMD_MOVEJ_IK):
-                self._move(q, speed, accel, asynchronous=asynchronous)
+                duration = self._move(q, speed, accel, asynchronous=asynchronous)
             else:
                 target = robot.forward(q)
                 distance = float(np.linalg.norm(target[:3] - robot.reported_tcp_pose(robot.q())[:3]))
-                self._move(q, 1.05, 1.4, distance, speed, accel, asynchronous=asynchronous)
+                duration = self._move(q, 1.05, 1.4, distance, speed, accel, asynchronous=asynchronous)
+            with robot.lock:
+                entry["duration_s"] = duration
         elif cmd in (CMD_STOPL, CMD_STOPJ):
             robot.halt()
             self._write_progress(False)
@@ -785,9 +823,15 @@ def sim_handler(controller: Controller):
             with robot.lock:
                 return {"safety_mode": robot.safety_mode, "robot_mode": robot.robot_mode,
                         "program_running": robot.program_running, "moves_started": robot.moves_started,
-                        "last_move": robot.last_move,
+                        "last_move": robot.last_move, "targets_received": len(robot.targets),
                         "tcp_offset": list(robot.tcp_offset), "q": list(robot.q()),
                         "unknown_commands": controller.script.unknown_commands, "log": controller.log_lines[-50:]}
+        if op == "targets":
+            with robot.lock:
+                return {"targets": [dict(entry) for entry in robot.targets]}
+        if op == "world":
+            return {"source": controller.world_path,
+                    "world": None if controller.world is None else controller.world.to_dict()}
         if op == "set":
             with robot.lock:
                 if "remote_control" in request:
@@ -804,9 +848,18 @@ def sim_handler(controller: Controller):
                 response = answer(json.loads(line))
             except (ValueError, TypeError) as exc:
                 response = {"error": str(exc)}
-            sock.sendall(json.dumps(response).encode() + b"\n")
+            sock.sendall(json.dumps(response, default=_plain).encode() + b"\n")
 
     return handle
+
+
+def _plain(value):
+    """JSON for what the standard encoder refuses (numpy values in a world's data)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
 
 
 def serve(controller: Controller) -> None:
@@ -853,12 +906,17 @@ def main(argv=None) -> int:
     parser.add_argument("--no-remote", action="store_true", help="the pendant is in local control")
     parser.add_argument("--parent-pipe", action="store_true", help="exit when standard input closes")
     parser.add_argument("--pendant-program", help="a program the pendant runs, e.g. pick.urp")
+    parser.add_argument("--world", help="world file (YAML): the arm starts at its robot.start_gripper2base")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
-    scheduled, immediate = parse_faults(args.fault)
-    controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
-                            silent=args.silent, remote_control=not args.no_remote,
-                            pendant_program=args.pendant_program)
+    try:
+        scheduled, immediate = parse_faults(args.fault)
+        controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
+                                silent=args.silent, remote_control=not args.no_remote,
+                                pendant_program=args.pendant_program, world_path=args.world)
+    except BadInputError as exc:
+        print(f"error: {exc}", flush=True)
+        return 2
     try:
         serve(controller)
     except OSError as exc:
@@ -881,15 +939,19 @@ class FakeURController:
     """Run the fake controller in its own process on a free loopback address.
 
     ``with FakeURController(time_scale=4, faults=["protective-stop@2"]) as ur: open_arm(ur.uri)``.
-    :meth:`sim` talks to its simulator port (truth, fault injection, state).
+    :meth:`sim` talks to its simulator port (truth, fault injection, state, ``sim("targets")``).
+    ``world=PATH`` starts the arm at that world's ``robot.start_gripper2base``; a start the fake
+    cannot reach is a :class:`~hecal.errors.BadInputError` from :meth:`start` (one line).
     """
 
     def __init__(self, *, host: str | None = None, seed: int = 0, time_scale: float = 1.0, faults=(),
                  silent: bool = False, remote_control: bool = True, pendant_program: str | None = None,
-                 start_timeout_s: float = 20.0):
+                 world=None, start_timeout_s: float = 20.0):
         parse_faults(faults)
         self.requested_host = host
+        self.world = None if world is None else str(Path(world).expanduser().resolve())
         self.options = ["--seed", str(seed), "--time-scale", str(time_scale)]
+        self.options += ["--world", self.world] if self.world else []
         self.options += [arg for fault in faults for arg in ("--fault", fault)]
         self.options += ["--silent"] if silent else []
         self.options += [] if remote_control else ["--no-remote"]
@@ -916,6 +978,10 @@ class FakeURController:
                 return self
             process.kill()
             process.wait()
+            for pipe in (process.stdin, process.stdout):
+                pipe.close()
+            if line.startswith("error: "):  # the fake refused its options (a start it cannot reach)
+                raise BadInputError(line.removeprefix("error: "))
         raise RuntimeError(f"the fake UR controller did not start on {hosts[:3]}...: {line!r}")
 
     def stop(self) -> None:
@@ -927,7 +993,8 @@ class FakeURController:
             self.process = None
 
     def sim(self, op: str, **fields) -> dict:
-        """One request to the simulator port, e.g. ``sim("fault", name="protective-stop")``."""
+        """One request to the simulator port, e.g. ``sim("fault", name="protective-stop")``,
+        ``sim("targets")["targets"]`` (every motion command received, in order)."""
         with socket.create_connection((self.host, SIM_PORT), timeout=5) as sock:
             sock.sendall(json.dumps({"op": op, **fields}).encode() + b"\n")
             return json.loads(sock.makefile("rb").readline())
@@ -959,6 +1026,15 @@ class TruthLink:
         except (OSError, ValueError) as exc:
             raise DriverOperationError(f"sim://?follow={self.host}: the fake controller is gone ({exc})") from None
         return np.asarray(truth["flange2base"], dtype=float)
+
+    def world(self) -> tuple[str | None, dict | None]:
+        """``(path, data)`` of the world the fake controller was started with, ``(None, None)`` for none."""
+        try:
+            self._sock.sendall(b'{"op": "world"}\n')
+            answer = json.loads(self._reader.readline())
+        except (OSError, ValueError) as exc:
+            raise DriverOperationError(f"sim://?follow={self.host}: the fake controller is gone ({exc})") from None
+        return answer.get("source"), answer.get("world")
 
     def close(self) -> None:
         _close(self._sock)

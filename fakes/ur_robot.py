@@ -11,6 +11,11 @@ Motion is interpolated in joint space (a quintic time law) from the current join
 at the speed and acceleration the command asked for, divided by ``time_scale`` (tests run faster
 than life). Everything here is guarded by one lock; the servers in
 :mod:`hecal.fakes.ur_controller` call it from their threads.
+
+The arm starts at :data:`HOME_Q`, or at the joints that put its flange at a given start pose (a
+world's ``robot.start_gripper2base``: :func:`start_joints`, the controller's nominal inverse
+kinematics, the solution nearest :data:`HOME_Q`). Every motion command is recorded in
+:attr:`SimulatedUR.targets`, so a test can check where the controller was ever told to go.
 """
 
 from __future__ import annotations
@@ -21,7 +26,14 @@ import time
 
 import numpy as np
 
-from hecal.cell.ur_kinematics import JOINT_LIMIT_RAD, UR5E_A, UR5E_ALPHA, UR5E_D, URKinematics
+from hecal.cell.ur_kinematics import (
+    JOINT_LIMIT_RAD,
+    UR5E_A,
+    UR5E_ALPHA,
+    UR5E_D,
+    URKinematics,
+    joint_solution_problem,
+)
 from hecal.drivers.ur.protocol import (
     ROBOT_BIT_POWER_ON,
     ROBOT_BIT_PROGRAM_RUNNING,
@@ -38,34 +50,84 @@ from hecal.drivers.ur.protocol import (
     SAFETY_PROTECTIVE_STOP,
     SAFETY_ROBOT_EMERGENCY_STOP,
 )
-from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
+from hecal.errors import BadInputError
+from hecal.geometry.se3 import check_transform, invert, pose_vector_from_transform, transform_from_pose_vector
 
 #: The joints the fake starts at: the wrist over the table, tool pointing down.
 HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
+#: The fake's safety planes: the box the TCP must stay in (base frame, m).
+SAFETY_BOX_M = ((-0.9, -0.9, 0.02), (0.9, 0.9, 1.2))
 
+
+def dh_errors_for(flange_accuracy_m: float, flange_accuracy_rad: float) -> tuple[float, float]:
+    """``(accuracy_m, accuracy_rad)`` of :class:`SimulatedUR`, per DH parameter, that give the flange
+    a pose error whose RMS magnitude is about ``flange_accuracy_m`` and ``flange_accuracy_rad`` (a
+    world's ``robot.accuracy_m`` / ``accuracy_rad``): the error spread evenly over the 8 lengths
+    that matter (a2, a3, d1..d6) and the 12 angles (six alphas, six joint zeros)."""
+    return flange_accuracy_m / math.sqrt(8), flange_accuracy_rad / math.sqrt(12)
+
+
+def start_joints(flange2base, safety_box_m=SAFETY_BOX_M, kinematics: URKinematics | None = None) -> np.ndarray:
+    """The joints (6,) rad at which the fake's (nominal UR5e) flange is at ``flange2base`` (4, 4), m:
+    the inverse-kinematics solution nearest :data:`HOME_Q`.
+
+    Raises:
+        BadInputError: no solution within the joint limits, or the flange outside the safety box
+            (one line saying why).
+    """
+    kinematics = kinematics or URKinematics()
+    flange2base = check_transform(flange2base, "the start pose")
+    where = "[" + ", ".join(f"{v * 1e3:.0f}" for v in flange2base[:3, 3]) + "] mm"
+    box = np.asarray(safety_box_m, dtype=float)
+    position = flange2base[:3, 3]
+    if np.any(position < box[0]) or np.any(position > box[1]):
+        problem = (f"outside the fake's safety box [{', '.join(f'{v:g}' for v in box[0])}].."
+                   f"[{', '.join(f'{v:g}' for v in box[1])}] m")
+    else:
+        q = kinematics.inverse(flange2base, np.eye(4), HOME_Q)
+        if q is not None and np.abs(q).max() <= JOINT_LIMIT_RAD:
+            return q
+        problem = joint_solution_problem("ur5e", flange2base) or "no joint solution within the joint limits"
+    raise BadInputError(f"the fake UR5e cannot start with its flange at {where}: {problem}: "
+                        "give a start_gripper2base within its reach")
 
 
 class SimulatedUR:
     """The state of the fake controller's arm: joints over time, TCP, safety, program and registers.
 
     Args:
-        accuracy_m: RMS of the error in the true DH lengths (m); angles get ``accuracy_m / 0.5 m``.
+        accuracy_m: RMS of the error in each true DH length (m).
+        accuracy_rad: RMS of the error in each true DH angle and joint zero (rad); default
+            ``accuracy_m / 0.5 m``. :func:`dh_errors_for` gives the two for a flange accuracy.
         encoder_noise_rad: RMS of the independent error of each joint read (rad).
         time_scale: motion runs this many times faster than the commanded speed would take.
         safety_box_m: ``(min xyz, max xyz)`` the TCP must stay in (the fake's safety planes), base frame.
+        start_gripper2base: ``(4, 4)`` the flange pose to start at (m), or None for :data:`HOME_Q`;
+            one the fake cannot reach is a :class:`~hecal.errors.BadInputError`.
+
+    Attributes:
+        targets: every motion command received, in order: a dict with ``command`` (moveJ, moveL,
+            ...), ``flange_pose`` (where it sends the flange, ``[x, y, z, rx, ry, rz]`` m and rad,
+            nominal kinematics), ``tcp_pose``, ``q`` (the joints, or None when the target has no
+            inverse kinematics), ``speed``, ``acceleration``, ``async``, ``t`` (controller time,
+            s) and ``duration_s`` (wall time of the motion, None when it never started).
     """
 
-    def __init__(self, *, seed: int = 0, accuracy_m: float = 2e-4, encoder_noise_rad: float = 5e-6,
-                 time_scale: float = 1.0, safety_box_m=((-0.9, -0.9, 0.02), (0.9, 0.9, 1.2))):
+    def __init__(self, *, seed: int = 0, accuracy_m: float = 2e-4, accuracy_rad: float | None = None,
+                 encoder_noise_rad: float = 5e-6, time_scale: float = 1.0, safety_box_m=SAFETY_BOX_M,
+                 start_gripper2base=None):
         rng = np.random.default_rng(seed)
+        accuracy_rad = accuracy_m / 0.5 if accuracy_rad is None else accuracy_rad
         self.nominal = URKinematics()
         self.true = URKinematics(UR5E_A + rng.normal(0, accuracy_m, 6) * (UR5E_A != 0),
                                  UR5E_D + rng.normal(0, accuracy_m, 6),
-                                 UR5E_ALPHA + rng.normal(0, accuracy_m / 0.5, 6))
-        self.true_offsets = rng.normal(0, accuracy_m / 0.5, 6)  # joint zero offsets of the true arm (rad)
+                                 UR5E_ALPHA + rng.normal(0, accuracy_rad, 6))
+        self.true_offsets = rng.normal(0, accuracy_rad, 6)  # joint zero offsets of the true arm (rad)
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.time_scale = float(time_scale)
         self.safety_box = np.asarray(safety_box_m, dtype=float)
+        home = HOME_Q.copy() if start_gripper2base is None else start_joints(start_gripper2base, self.safety_box,
+                                                                             self.nominal)
         self._rng = np.random.default_rng([seed, 1])
         self.lock = threading.RLock()
         self.start_time = time.monotonic()
@@ -76,9 +138,10 @@ class SimulatedUR:
         self.remote_control = True
         self.moves_started = 0
         self.last_move: dict | None = None  # what the last move command asked for (speed, acceleration)
+        self.targets: list[dict] = []
         # motion: joints q(t) from _q0 at _t0 to _q1 at _t0 + _duration
-        self._q0 = HOME_Q.copy()
-        self._q1 = HOME_Q.copy()
+        self._q0 = home.copy()
+        self._q1 = home.copy()
         self._t0 = self.start_time
         self._duration = 0.0
         self.async_running = False
@@ -159,6 +222,27 @@ class SimulatedUR:
                     and self.pose_within_limits(self.forward(q)))
 
     # ------------------------------------------------------------------ motion
+    def record_target(self, command: str, values, *, joints: bool, speed: float, acceleration: float,
+                      asynchronous: bool) -> dict:
+        """Record motion command ``command`` as it arrives, before anything checks it: ``values`` are
+        the target joints (``joints=True``, rad) or the target TCP pose (UR pose vector). Returns the
+        entry of :attr:`targets`, which the caller completes (``q``, ``duration_s``)."""
+        with self.lock:
+            values = np.asarray(values, dtype=float)
+            entry = {"command": command, "flange_pose": None, "tcp_pose": None, "q": None, "speed": float(speed),
+                     "acceleration": float(acceleration), "async": bool(asynchronous), "t": self.elapsed(),
+                     "duration_s": None}
+            if np.all(np.isfinite(values)):
+                tcp2base = self.nominal.flange(values) @ self.tcp2flange() if joints else transform_from_pose_vector(
+                    values)
+                entry["tcp_pose"] = pose_vector_from_transform(tcp2base).tolist()
+                entry["flange_pose"] = pose_vector_from_transform(tcp2base @ invert(self.tcp2flange())).tolist()
+                entry["q"] = values.tolist() if joints else None
+            else:
+                entry["values"] = [float(v) for v in values]
+            self.targets.append(entry)
+            return entry
+
     @property
     def stopped_by_safety(self) -> bool:
         return self.safety_mode != SAFETY_NORMAL
