@@ -228,3 +228,15 @@ def test_move_joint_goes_to_the_joints_checked_before_motion(controller, joint_s
             settled = arm.move_to(station)
             assert transform_distance(settled, station)[1] < 2e-5
             assert np.allclose(controller.sim("state")["q"], joints, atol=1e-3)  # moveJ to those joints
+
+
+def test_the_driver_knows_an_e_series_arm_model_from_the_dashboard(controller):
+    """The dashboard's robot model and PolyScope 5 name the kinematics the planner keeps stations within."""
+    with open_arm(controller.uri + FAST) as arm:
+        assert arm.arm_model == "ur5e"  # the fake answers "UR5" on PolyScope 5
+    status = probe_controller(controller.host)
+    assert status.robot_model == "UR5" and status.arm_model == "ur5e"
+    status.controller_version = (3, 15, 8, 0)  # a CB3: no e-Series kinematics
+    assert status.arm_model is None
+    status.controller_version, status.robot_model = (5, 11, 0, 0), "UR7"  # a model hecal has no kinematics of
+    assert status.arm_model is None

@@ -143,6 +143,7 @@ class URArm(Arm):
         except ImportError:
             raise DriverInitError("the ur:// driver needs ur_rtde: pip install 'hecal[ur]'") from None
         self.status = probe_controller(host, reply_timeout_s)
+        self.arm_model = self.status.arm_model
         problem = self.status.problem()
         if problem:
             raise DriverInitError(problem)

@@ -23,6 +23,7 @@ from hecal.drivers.ur.protocol import (
     DASHBOARD_PROGRAM_STATE,
     DASHBOARD_REMOTE_CONTROL,
     DASHBOARD_ROBOT_MODE,
+    DASHBOARD_ROBOT_MODEL,
     DASHBOARD_SAFETY_STATUS,
     PORT_NAMES,
     ROBOT_MODE_ANSWER,
@@ -60,6 +61,18 @@ class ControllerStatus:
     program: str = ""
     rtde: str = ""
     controller_version: tuple = ()
+    robot_model: str = ""  # the dashboard's "get robot model" (UR3, UR5, UR10, UR16, ...)
+
+    @property
+    def arm_model(self) -> str | None:
+        """The arm as a key of :data:`hecal.cell.ur_kinematics.ARM_MODELS` (an e-Series: PolyScope 5),
+        or None when it is not one hecal has the kinematics of."""
+        from hecal.cell.ur_kinematics import ARM_MODELS
+
+        if not self.controller_version or self.controller_version[0] != 5:
+            return None
+        name = self.robot_model.strip().lower() + "e"
+        return name if name in ARM_MODELS else None
 
     def problem(self) -> str | None:
         """Why hecal cannot drive this controller now (one line saying what to do), or None."""
@@ -133,6 +146,7 @@ def probe_controller(host: str, timeout_s: float = 2.0) -> ControllerStatus:
             status.safety = dashboard_request(reader, sock, DASHBOARD_SAFETY_STATUS).removeprefix(SAFETY_STATUS_ANSWER)
             status.remote_control = dashboard_request(reader, sock, DASHBOARD_REMOTE_CONTROL)
             status.program = dashboard_request(reader, sock, DASHBOARD_PROGRAM_STATE)
+            status.robot_model = dashboard_request(reader, sock, DASHBOARD_ROBOT_MODEL)
     except TimeoutError:
         status.ports[DASHBOARD_PORT] = f"accepted but did not answer within {timeout_s:g} s"
         return status

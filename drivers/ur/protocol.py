@@ -98,6 +98,7 @@ DASHBOARD_SAFETY_STATUS, SAFETY_STATUS_ANSWER = "safetystatus", "Safetystatus: "
 DASHBOARD_SAFETY_MODE, SAFETY_MODE_ANSWER = "safetymode", "Safetymode: "
 DASHBOARD_REMOTE_CONTROL = "is in remote control"
 DASHBOARD_PROGRAM_STATE = "programState"
+DASHBOARD_ROBOT_MODEL = "get robot model"
 DASHBOARD_STOP = "stop"
 #: RTDE ``robot_mode`` and ``safety_mode`` values -> their names in dashboard answers.
 ROBOT_MODE_NAMES = {ROBOT_MODE_POWER_OFF: "POWER_OFF", ROBOT_MODE_IDLE: "IDLE", ROBOT_MODE_RUNNING: "RUNNING"}
