@@ -510,6 +510,7 @@ class _SimulatedMotion(Arm):
         arm_options.pop("clock", None)  # the cell's clock is the only one
         super().__init__(clock=cell.clock, **arm_options)
         self.cell = cell
+        self.world = cell.world
         self.fault = parse_fault(fault)
         self.station = 0
         self._pending: tuple[str, int, float] | None = None
@@ -675,6 +676,7 @@ class SimulatedPanTilt(_SimulatedMotion):
                 "the cap knowingly"
             )
         self.kinematics = cell.kinematics
+        self.pan_tilt = self.kinematics
 
     def pan_tilt_pose(self, pan_rad: float, tilt_rad: float) -> np.ndarray:
         """The station ``gripper2base`` ``(4, 4)`` of joint angles ``(pan, tilt)`` (rad)."""
@@ -716,6 +718,7 @@ class SimulatedCamera(Camera):
         camera_options.pop("clock", None)
         super().__init__(clock=cell.clock, **camera_options)
         self.cell = cell
+        self.world = cell.world
         self.frames_rendered = 0
         self._last: tuple[int, Frame] | None = None
 

@@ -280,6 +280,7 @@ class PanTiltArm(Arm):
                 )
             limits[name] = (lo, hi)
         self.kinematics = PanTiltKinematics(self.axes.with_limits(limits["pan"], limits["tilt"]))
+        self.pan_tilt = self.kinematics
 
     def _set_speed(self) -> None:
         for name, axis in AXES.items():

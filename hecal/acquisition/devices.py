@@ -118,6 +118,10 @@ class Backend:
 
     OPTIONS: dict = {}
     OPTION_ALIASES: dict = {}
+    #: The cell model (a :class:`hecal.cell.world.World`) a simulated device runs, whose truth a
+    #: dry-run is checked against and whose target and geometry its defaults come from. None for
+    #: real hardware: nothing above the drivers asks whether a device is simulated in any other way.
+    world = None
 
     @classmethod
     def from_uri(cls, uri: DriverURI, **overrides):
@@ -197,6 +201,9 @@ class Arm(Backend, ABC):
     #: knows it: a plan made for this cell keeps its stations within that model's joint solutions.
     #: None: the planner does not know the arm, and the arm's own check decides.
     arm_model: str | None = None
+    #: A pan-tilt unit's kinematics (:class:`hecal.cell.pantilt.PanTiltKinematics`, joint limits
+    #: included) when the arm is one: its stations lie on a two-joint manifold. None for an arm.
+    pan_tilt = None
 
     def __init__(self, *, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, limits: Limits = Limits(),
                  settle_reads: int = 3, settle_tolerance_m: float = 5e-5, settle_tolerance_rad: float = 1e-4,

@@ -177,11 +177,12 @@ def run_handeye(
             intrinsics = cam.intrinsics()
         elif not isinstance(intrinsics, CameraIntrinsics):
             intrinsics = load_intrinsics(intrinsics)
-        cell = getattr(arm, "cell", None) or getattr(cam, "cell", None)  # a simulated arm or camera knows its target
+        world = arm.world or cam.world  # a simulated arm or camera runs a world: its target, its truth
+        kind = "ptu" if arm.pan_tilt is not None else "arm"
         if target is not None:
             target = load_target(target)
-        elif cell is not None:
-            target = cell.target
+        elif world is not None:
+            target = world.target
         else:
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
         if plan is None and (not dry_run or recorded.get("plan") == LOCATED):
@@ -191,9 +192,12 @@ def run_handeye(
                                 confirm, on_station, step)
         if plan is None:
             step(f"planning {stations} stations for the {setup} cell")
-            hand_eye, fixed = _nominal_cell(arm, setup)
+            if world is None:
+                raise BadInputError("a real cell needs --plan PLAN.yaml, or no plan at all (a plan made from where "
+                                    "the arm stands)")
+            hand_eye, fixed = world.geometry(setup, kind)
             plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
-                                robot=cell.world.robot)
+                                robot=world.robot)
         if plan.relative:
             step("reading the start pose and looking for the board: the plan is relative to it")
             start, start_view = check_start(arm, cam, target, intrinsics, thresholds)
@@ -217,8 +221,8 @@ def run_handeye(
             "plan_document": plan_document(plan, relative=False),
             "thresholds": thresholds.to_dict(),
         }
-        if dry_run and cell is not None:
-            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": cell.truth(setup)[0].tolist()}
+        if dry_run and world is not None:
+            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
         _ask(confirm, plan, MOVE_QUESTION, dry_run)
         with Session.create(out_dir, metadata, resume=resume) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
@@ -324,18 +328,6 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup)
         intrinsics = CameraIntrinsics(np.asarray(intr["camera_matrix"], float), np.asarray(intr["dist_coeffs"], float),
                                       tuple(intr["image_size"]), source=f"{out_dir / SESSION_FILE}")
     return robot, camera, plan, target, intrinsics, setup, meta
-
-
-def _nominal_cell(arm, setup: str):
-    """The hand-eye and far-side transforms the default plan is made from.
-
-    The simulated cell knows them; a real cell needs a plan file (``--plan``).
-    """
-    cell = getattr(arm, "cell", None)
-    if cell is None:
-        raise BadInputError("a real cell needs --plan PLAN.yaml (the stations to visit): hecal cannot plan "
-                            "without rough hand-eye and target poses")
-    return cell.truth(setup)
 
 
 def _refuse_bad_plan(arm, plan: Plan) -> None:
