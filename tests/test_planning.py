@@ -441,3 +441,155 @@ def test_cli_infeasible_requests_are_one_line(tmp_path, args, message):
     assert out.output.startswith(message), out.output
     assert len(out.output.strip().splitlines()) == 1
     assert not (tmp_path / "p.yaml").exists()
+
+
+# ------------------------------------------------------------------------------------------ speed, progress, accuracy
+def test_pair_rows_fold_far_pairs_below_their_minimum_with_the_right_jacobian():
+    from hecal.geometry.motions import all_pairs
+    from hecal.planning.optimiser import _pair_rows
+
+    rng = np.random.default_rng(4)
+    n, k, h = 7, 3, 1e-6
+    pairs = all_pairs(n)
+    near = rng.random(len(pairs)) < 0.3
+
+    def margin(a, b):
+        return np.sum((a - b) ** 2, axis=-1) - 0.5
+
+    def rows(z):  # stations' "centres" are their parameters: (1 + 2k, n, 3) as the optimiser batches them
+        p = z.reshape(n, k)
+        steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
+        return _pair_rows(margin, p[None] + steps[:, None], pairs, near, h)
+
+    z = rng.normal(size=n * k)
+    values, jac = rows(z)
+    p = z.reshape(n, k)
+    exact = margin(p[pairs[:, 0]], p[pairs[:, 1]])
+    own = int(near.sum())
+    np.testing.assert_allclose(values[:own], exact[near])
+    far = pairs[~near]
+    for row, station in zip(values[own:], np.unique(far[:, 0])):  # one row per station, at most its minimum
+        assert row <= exact[~near][far[:, 0] == station].min() + 1e-12
+    numeric = np.stack([(rows(z + e)[0] - rows(z - e)[0]) / 2e-6 for e in 1e-6 * np.eye(n * k)], axis=1)
+    np.testing.assert_allclose(jac, numeric, atol=1e-5)
+
+
+def test_a_large_plan_keeps_every_constraint_where_the_optimiser_stopped_outside():
+    # 30 eye-to-hand stations: SLSQP stops outside the constraints (the previous planner stepped back
+    # towards the ring there, 0.191 mrad); the constraints are restored near where it stopped
+    request = _arm_request(30, "eye-to-hand", min_distance_m=0.38)
+    start = time.perf_counter()
+    planned = plan_stations(request)
+    elapsed = time.perf_counter() - start
+    _assert_keeps_constraints(planned, request)
+    assert elapsed < 30.0  # measured 1.4 s on a 2-core machine (the previous planner 4.1 s)
+    assert np.sqrt(np.trace(planned.covariance[:3, :3])) < 0.8 * np.sqrt(np.trace(planned.start_covariance[:3, :3]))
+    assert "stepped back" not in planned.optimiser["message"]
+    assert sim.SimulatedArm(sim.get_cell(setup="eye-to-hand")).check_plan(planned.gripper2base) == []
+
+
+def test_planning_reports_progress_lines(monkeypatch):
+    from hecal.planning import optimiser
+
+    lines = []
+    monkeypatch.setattr(optimiser, "PROGRESS_INTERVAL_S", 0.0)  # every iteration and every trial
+    plan = make_plan(_arm_request(6), monte_carlo_trials=3, on_progress=lines.append)
+    assert re.fullmatch(r"planning 6 stations: start ring: bound \d\.\d{3} mrad, \d\.\d{3} mm", lines[0])
+    assert lines[1] == "optimising the bound under the constraints (at most 100 iterations)"
+    iterations = [line for line in lines if line.startswith("iteration ")]
+    assert iterations and all(re.fullmatch(r"iteration \d+: bound \d\.\d{3} mrad, \d\.\d{3} mm", t) for t in iterations)
+    done = next(line for line in lines if line.startswith("optimised in "))
+    rot = plan.predicted["bound_rotation_rad"] * 1e3
+    assert done.startswith(f"optimised in {plan.predicted['optimiser']['iterations']} iterations: bound {rot:.3f}")
+    assert "ordering for short travel" in lines
+    assert lines[-4:] == ["Monte Carlo: 3 noisy solves of the plan (ml)", "Monte Carlo: 0/3 solves",
+                          "Monte Carlo: 1/3 solves", "Monte Carlo: 2/3 solves"]
+    assert all("\n" not in line and len(line) < 100 for line in lines)
+    # default_plan passes it on; the starting ring alone says so
+    x, y = WORLD.geometry("eye-in-hand")
+    ring = []
+    default_plan(5, "eye-in-hand", x, y, WORLD.target, WORLD.intrinsics(), optimise=False, on_progress=ring.append)
+    assert ring[0].startswith("planning 5 stations: start ring: bound ") and "ordering for short travel" in ring
+
+
+def test_plan_for_accuracy_finds_the_fewest_stations_that_meet_both_targets():
+    from hecal.planning.optimiser import bound_of, plan_for_accuracy
+
+    request = _arm_request(12, min_distance_m=0.38)
+    lines = []
+    # between the 8- and 12-station bounds (0.258 / 0.212 mrad, 0.196 / 0.161 mm)
+    planned = plan_for_accuracy(0.24e-3, 0.19e-3, request, on_progress=lines.append)
+    n = len(planned.gripper2base)
+    rot, trans = bound_of(planned.covariance)
+    assert 8 < n < 12 and rot <= 0.24e-3 and trans <= 0.19e-3
+    fewer = plan_stations(_arm_request(n - 1, min_distance_m=0.38))
+    assert not (bound_of(fewer.covariance)[0] <= 0.24e-3 and bound_of(fewer.covariance)[1] <= 0.19e-3)
+    tried = [int(m.group(1)) for m in map(re.compile(r"accuracy .*: trying (\d+) stations").fullmatch, lines) if m]
+    assert tried[0] == 6 and len(tried) <= 4, tried  # the 1/sqrt(N) guess, then its neighbours
+    assert lines[-1] == f"{n} stations is the fewest that meets 0.24 mrad, 0.19 mm"
+    assert request.n_stations == 12  # the request is not changed
+    # no count up to the cap meets it: what the cap reached, in one line
+    with pytest.raises(BadInputError) as raised:
+        plan_for_accuracy(0.1e-3, 0.1e-3, request, max_stations=8)
+    message = str(raised.value)
+    assert message.startswith("no plan of up to 8 stations meets 0.1 mrad, 0.1 mm: 8 stations reach 0.25")
+    assert "\n" not in message
+    for bad in (0.0, -1e-3, math.nan):
+        with pytest.raises(BadInputError, match="accuracy .* must be a positive number"):
+            plan_for_accuracy(bad, 1e-3, request)
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("0.5mrad,0.5mm", (0.5e-3, 0.5e-3)),
+    ("0.3mrad,0.2mm", (0.3e-3, 0.2e-3)),
+    (" 0.3 mrad , 0.2 mm ", (0.3e-3, 0.2e-3)),
+    ("0.2mm,0.3mrad", (0.3e-3, 0.2e-3)),
+    ("0.1deg,1e-4m", (math.radians(0.1), 1e-4)),
+])
+def test_accuracy_text_names_its_units(text, expected):
+    from hecal.cli.plan import parse_accuracy
+
+    assert parse_accuracy(text) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("text", ["0.5,0.5", "0.5mrad", "0.5mrad,0.5mm,1mm", "0.5mm,0.5mm", "0mrad,1mm",
+                                  "-1mrad,1mm", "0.5 furlong,1mm", "", "mrad,mm"])
+def test_bad_accuracy_text_is_one_line_with_the_form(text):
+    from hecal.cli.plan import parse_accuracy
+
+    with pytest.raises(BadInputError) as raised:
+        parse_accuracy(text)
+    assert "expected ROTATION,TRANSLATION with units, e.g. 0.5mrad,0.5mm" in str(raised.value)
+    assert "\n" not in str(raised.value)
+
+
+def test_cli_plan_prints_progress_and_plans_for_an_accuracy(tmp_path):
+    runner = CliRunner()
+    out = runner.invoke(app, ["plan", "--accuracy", "0.24mrad,0.2mm", "--trials", "5", "--min-distance", "0.38",
+                              "-o", str(tmp_path / "a.yaml")], env=ENV)
+    assert out.exit_code == 0, out.output
+    lines = out.output.splitlines()
+    assert lines[0] == "accuracy 0.24 mrad, 0.2 mm: trying 6 stations"
+    assert lines[1].startswith("planning 6 stations: start ring: bound ")
+    assert "ordering for short travel" in lines and "Monte Carlo: 5 noisy solves of the plan (ml)" in lines
+    n = len(load_plan(tmp_path / "a.yaml"))
+    assert f"{n} stations: the fewest whose predicted accuracy meets 0.24 mrad, 0.2 mm" in lines
+    assert f"wrote {n} stations (eye-in-hand, arm)" in out.output
+    data = yaml.safe_load((tmp_path / "a.yaml").read_text())
+    assert data["predicted"]["bound_rotation_rad"] <= 0.24e-3 and data["predicted"]["bound_translation_m"] <= 0.2e-3
+    # --stations prints the same lines as they come
+    plain = runner.invoke(app, ["plan", "-n", "5", "--trials", "0", "-o", str(tmp_path / "p.yaml")], env=ENV)
+    assert plain.exit_code == 0 and plain.output.startswith("planning 5 stations: start ring: bound ")
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--accuracy", "0.5,0.5"], "error: --accuracy '0.5,0.5': expected ROTATION,TRANSLATION with units"),
+    (["--accuracy", "0.5mrad,0.5mm", "-n", "8"], "error: give --stations N or --accuracy ROTATION,TRANSLATION, not"),
+    (["--accuracy", "0.01mrad,0.01mm"], "error: no plan of up to 40 stations meets 0.01 mrad, 0.01 mm: 40 stations"),
+])
+def test_cli_accuracy_errors_are_one_line(tmp_path, args, message):
+    out = CliRunner().invoke(app, ["plan", *args, "--trials", "0", "-o", str(tmp_path / "p.yaml")], env=ENV)
+    assert out.exit_code == 2
+    error = [line for line in out.output.splitlines() if line.startswith("error: ")]
+    assert len(error) == 1 and error[0].startswith(message), out.output
+    assert not (tmp_path / "p.yaml").exists()

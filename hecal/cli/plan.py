@@ -2,7 +2,9 @@
 
 * ``hecal plan [--stations N] [--distance M] [--setup ...] [--device arm|pan-tilt] [--cell WORLD] -o PLAN.yaml``
   plans stations for a cell (default: the simulated dry-run world, ``hecal.cell.world.load_world()``)
-  and prints the predicted accuracy;
+  and prints the predicted accuracy, with a line at each stage of the planning as it goes;
+  ``--accuracy 0.5mrad,0.5mm`` instead of ``--stations`` plans the fewest stations (6 to 40) whose
+  predicted bound meets both;
 * ``hecal plan check PLAN.yaml``: schema, reach, visibility, motion analysis, one line per problem;
 * ``hecal plan show PLAN.yaml``: a table of the stations and a PNG of them around the target;
 * ``hecal plan export PLAN.yaml --format csv|json|urscript``.
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -60,6 +64,32 @@ plan_app = typer.Typer(
 app.add_typer(plan_app, name="plan")
 
 
+#: Units of ``--accuracy``: rotation (to rad) and translation (to m).
+ROTATION_UNITS = {"rad": 1.0, "mrad": 1e-3, "urad": 1e-6, "deg": math.pi / 180}
+TRANSLATION_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6}
+_ACCURACY_PART = re.compile(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*([a-z]+)\s*")
+
+
+def parse_accuracy(text: str) -> tuple[float, float]:
+    """``(rotation_rad, translation_m)`` of ``--accuracy`` text such as ``0.5mrad,0.5mm`` (units
+    required, either order: rad, mrad, urad, deg; m, cm, mm, um; both positive)."""
+    form = "expected ROTATION,TRANSLATION with units, e.g. 0.5mrad,0.5mm"
+    parts = str(text).split(",")
+    values: dict[str, float] = {}
+    for part in parts if len(parts) == 2 else []:
+        match = _ACCURACY_PART.fullmatch(part.lower())
+        if match is None:
+            break
+        value, unit = float(match.group(1)), match.group(2)
+        kind = "rotation" if unit in ROTATION_UNITS else "translation" if unit in TRANSLATION_UNITS else None
+        if kind is None or kind in values or not (math.isfinite(value) and value > 0):
+            break
+        values[kind] = value * (ROTATION_UNITS if kind == "rotation" else TRANSLATION_UNITS)[unit]
+    if len(values) != 2:
+        raise BadInputError(f"--accuracy {text!r}: {form} (units: mrad, rad, urad or deg; mm, m, cm or um)")
+    return values["rotation"], values["translation"]
+
+
 def _world(cell):
     from hecal.cell.world import load_world
 
@@ -80,11 +110,25 @@ def run_plan(
     margin_px: float = 20.0,
     trials: int = 100,
     seed: int = 0,
+    accuracy: tuple[float, float] | None = None,
+    on_progress: Callable[[str], None] | None = None,
+    max_stations: int | None = None,
 ) -> Plan:
     """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
-    write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`)."""
+    write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`).
+
+    ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``stations``, the fewest stations
+    (6 to ``max_stations``, default 40) whose predicted bound meets both
+    (:func:`hecal.planning.optimiser.plan_for_accuracy`). ``on_progress`` gets a line at each stage.
+    """
     from hecal.cell.pantilt import PanTiltKinematics
-    from hecal.planning.optimiser import TRAVEL_JOINT_SPEED_RAD_S, Constraints, PlanRequest
+    from hecal.planning.optimiser import (
+        ACCURACY_MAX_STATIONS,
+        TRAVEL_JOINT_SPEED_RAD_S,
+        Constraints,
+        PlanRequest,
+        plan_for_accuracy,
+    )
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
@@ -123,7 +167,13 @@ def run_plan(
         pan_tilt=kinematics,
         travel_joint_speed_rad_s=joint_speed,
     )
-    plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world")
+    planned = None
+    if accuracy is not None:
+        planned = plan_for_accuracy(*accuracy, request, max_stations=max_stations or ACCURACY_MAX_STATIONS,
+                                    on_progress=on_progress)
+        request.n_stations = len(planned.gripper2base)
+    plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world",
+                     on_progress=on_progress, planned=planned)
     save_plan(output, plan)
     return plan
 
@@ -207,7 +257,18 @@ def plan_command(
     output: Annotated[
         Path | None, typer.Option("--output", "-o", help="Plan YAML to write.", show_default=False)
     ] = None,
-    stations: Annotated[int, typer.Option("--stations", "-n", help="Number of stations.")] = 12,
+    stations: Annotated[
+        int | None, typer.Option("--stations", "-n", help="Number of stations (default 12).", show_default=False)
+    ] = None,
+    accuracy: Annotated[
+        str | None,
+        typer.Option(
+            "--accuracy",
+            help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both targets, "
+            "e.g. 0.5mrad,0.5mm (units required); instead of --stations.",
+            show_default=False,
+        ),
+    ] = None,
     distance: Annotated[float, typer.Option("--distance", help="Camera-target distance to start from (m).")] = 0.4,
     setup: SetupOption = Setup.eye_in_hand,
     device: Annotated[Device, typer.Option("--device", help="arm (6 joints) or pan-tilt (2 joints).")] = Device.arm,
@@ -236,9 +297,13 @@ def plan_command(
         return
     if output is None:
         raise BadInputError("give -o PLAN.yaml (the plan file to write), or a command: check, show, export")
+    if accuracy is not None and stations is not None:
+        raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
+    target = parse_accuracy(accuracy) if accuracy is not None else None
+    console = stdout_console()
     plan = run_plan(
         output,
-        stations,
+        12 if stations is None else stations,
         distance,
         setup.value,
         device.value,
@@ -250,8 +315,15 @@ def plan_command(
         margin,
         trials,
         seed,
+        accuracy=target,
+        on_progress=lambda line: console.print(line, markup=False),
     )
-    console = stdout_console()
+    if target is not None:
+        console.print(
+            f"{len(plan)} stations: the fewest whose predicted accuracy meets {target[0] * 1e3:.3g} mrad, "
+            f"{target[1] * 1e3:.3g} mm",
+            markup=False,
+        )
     console.print(f"wrote {len(plan)} stations ({plan.setup}, {plan.device}) to {output}")
     _print_prediction(console, plan)
     console.print(f"check it: hecal plan check {output}; show it: hecal plan show {output}")

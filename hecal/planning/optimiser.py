@@ -12,8 +12,19 @@ margin, the camera-to-target distance in a range, the view angle (between the ta
 line of sight to the target origin) in a range, and the robot's reach, workspace box, floor
 clearance and wrist limit, or for a pan-tilt unit its joint limits. The optimiser is scipy's SLSQP.
 The Fisher information is a sum of one term per station, so every gradient needs only each
-station's own perturbations, evaluated in one vectorised batch (a 12-station plan takes well under
-a second).
+station's own perturbations, evaluated in one vectorised batch.
+
+SLSQP's work per iteration grows with its constraint rows (every bound is two more), so the rows
+are kept few without changing what is constrained: station pairs far from their separation and
+spacing limits at the start share one row per station (a smooth minimum, never above the true one);
+each range's two ends (distance, view angle) share a row; the box of an arm station's parameters is
+one row of its own instead of bounds, and the roll, periodic, is free. The starting ring is repaired
+one station at a time. SLSQP stops at its iteration limit wherever it is, often just outside the
+constraints: from there a few iterations find the nearest point inside. Measured on a shared 2-core
+machine, the default world (``benchmarks/planning.py``): 12 / 30 / 60 stations in 0.3 / 1.3 / 6-10 s
+(0.5 / 3.8 / 78-94 s before), the same bound within 0.2 %. ``on_progress`` callbacks get a line at
+each stage (:func:`plan_stations`), and :func:`plan_for_accuracy` finds the fewest stations that
+meet a rotation and a translation target.
 
 A station of an arm has six parameters: the in-plane tilt ``(wx, wy)`` (rad) about an axis through
 the aim point, the log of the distance, the roll about the optical axis (rad) and the aim point
@@ -39,7 +50,9 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import math
-from dataclasses import asdict, dataclass, fields
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -82,6 +95,21 @@ START_ROLLS_RAD = tuple(math.radians(a) for a in (90, -90, 180, 45, -45, 135, -1
 #: How far (m) planned wrist centres keep from a UR's shoulder cylinder (where it has no joint solution).
 SHOULDER_BUFFER_M = 0.03
 BUFFER_RAD = math.radians(0.3)
+#: Station pairs whose camera axes are more than this farther apart than the minimum separation, and
+#: whose camera centres more than this farther apart than the minimum spacing, at the start of the
+#: optimisation share one constraint row per station instead of one row each (see ``_pair_rows``).
+#: SLSQP's work per iteration grows with the rows; measured at 60 stations (1770 pairs): 3540 pair
+#: rows before, 432 with these screens, the bound within 0.2 % of the one with a row per pair.
+PAIR_SCREEN_RAD = math.radians(5.0)
+PAIR_SCREEN_M = 0.05
+#: The boxed parameters of an arm station (all but the roll, see box_of) and the scale of their
+#: margins in the constraint rows (rad and log distance x 10, aim dm x 1: 1 mm / 1 mrad is 0.01).
+BOXED = np.array([0, 1, 2, 4, 5])
+BOX_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0])
+#: Iterations of the step that restores the constraints when the optimiser ends outside them.
+RESTORE_ITERATIONS = 20
+#: Seconds between the optimiser's progress lines (``on_progress``).
+PROGRESS_INTERVAL_S = 2.0
 #: Aim-point parameters are in decimetres (keeps the optimiser's variables of similar size).
 AIM_SCALE_M = 0.1
 #: Closest a target corner may come to the camera plane (m) before it counts as behind the camera.
@@ -289,6 +317,20 @@ def arm_views(params: np.ndarray, distance_m: float) -> np.ndarray:
     return make_transform(tilt @ roll, position)
 
 
+def box_of(c: Constraints, distance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` ``(6,)`` of an arm station's parameters: the tilt up to 0.2 rad past the largest
+    view angle, the log distance 0.1 past the distance range, the aim point within 15 cm of the
+    target origin along each axis; the roll is free (it is periodic).
+
+    The optimiser keeps it as one smooth constraint row per station (a smooth minimum), not as
+    bounds: SLSQP makes two rows of its subproblem of every bound of every station (measured: the
+    60-station plan 1.7x faster this way, the bound the same within 0.1 %)."""
+    tilt = c.max_view_angle_rad + 0.2
+    log_lo = math.log(c.min_distance_m / distance_m) - 0.1
+    log_hi = math.log(c.max_distance_m / distance_m) + 0.1
+    return (np.array([-tilt, -tilt, log_lo, -np.inf, -1.5, -1.5]), np.array([tilt, tilt, log_hi, np.inf, 1.5, 1.5]))
+
+
 def ring_parameters(n: int, tilts_rad, rolls_rad) -> np.ndarray:
     """``(N, 6)`` arm parameters of Tsai & Lenz's ring: tilt about the in-plane axis at azimuth
     ``360 k / N`` degrees, alternating tilts and rolls. With an odd ``N`` the last station takes
@@ -348,6 +390,8 @@ class _Problem:
         self.n_params = 2 if self.ptu else 6
         w = request.translation_weight
         self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * 6)
+        if not self.ptu:
+            self.box = box_of(self.c, request.distance_m)
 
     # ------------------------------------------------------------------ stations
     def poses(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -390,22 +434,27 @@ class _Problem:
             (corners_cam[..., 2] - MIN_DEPTH_M) * 10,
         ]
         out = [_softmin(np.concatenate(image, axis=1))[:, None]]
+        # A range's two ends share a row: their smooth minimum is the nearer end's margin to within
+        # exp(-width / T) (the ranges are far wider than SOFTMIN_T), one row fewer for SLSQP each.
         distance, angle = view_geometry(cam2target)
-        out += [
-            (distance - c.min_distance_m - BUFFER_M)[:, None] * 10,
-            (c.max_distance_m - BUFFER_M - distance)[:, None] * 10,
-        ]
+        ends = [(distance - c.min_distance_m - BUFFER_M) * 10, (c.max_distance_m - BUFFER_M - distance) * 10]
+        out.append(_softmin(np.stack(ends, axis=1))[:, None])
         cos_angle = np.cos(angle)
-        out += [
-            (cos_angle - math.cos(c.max_view_angle_rad - BUFFER_RAD))[:, None] * 10,
-            (math.cos(c.min_view_angle_rad + BUFFER_RAD) - cos_angle)[:, None] * 10,
+        ends = [
+            (cos_angle - math.cos(c.max_view_angle_rad - BUFFER_RAD)) * 10,
+            (math.cos(c.min_view_angle_rad + BUFFER_RAD) - cos_angle) * 10,
         ]
+        out.append(_softmin(np.stack(ends, axis=1))[:, None])
         place = [c.reach.margins(gripper2base, BUFFER_M, BUFFER_RAD, SHOULDER_BUFFER_M) * 10]
         if self.ptu:
             place.append(joint_limit_margins(params, c.joint_limits, BUFFER_RAD))
         place = [m for m in place if m.shape[1]]
         if place:
             out.append(_softmin(np.concatenate(place, axis=1))[:, None])
+        if not self.ptu:  # the box of an arm station's parameters (see box_of), a row of its own
+            lo, hi = self.box[0][BOXED], self.box[1][BOXED]
+            boxed = params[:, BOXED]
+            out.append(_softmin(np.concatenate([(boxed - lo) * BOX_SCALE, (hi - boxed) * BOX_SCALE], axis=1))[:, None])
         return np.concatenate(out, axis=1)
 
     # ------------------------------------------------------------------ exact checks
@@ -512,11 +561,13 @@ def monte_carlo(
     trials: int = 50,
     seed: int = 0,
     method: str = "ml",
+    on_progress: Callable[[str], None] | None = None,
 ) -> dict:
     """RMS error of X over ``trials`` solves of noisy copies of the planned stations.
 
     Noise as :class:`PlannerNoise` (rotation ``R Exp(omega)``, translation ``t + v``, per-axis
     sigma / sqrt(3)); each trial is solved by ``hecal.calibrate(method, sigma=noise.model)``.
+    ``on_progress`` is called with a line at the start and every :data:`PROGRESS_INTERVAL_S` seconds.
     """
     from hecal.calibration.pipeline import calibrate
     from hecal.errors import HecalError
@@ -527,7 +578,13 @@ def monte_carlo(
     var = noise.model.per_axis_variances()
     var_cr, var_ct = noise.camera_variances(distance)
     n, errors, failed = len(gripper2base), [], 0
-    for _ in range(trials):
+    if on_progress is not None:
+        on_progress(f"Monte Carlo: {trials} noisy solves of the plan ({method})")
+    said = time.monotonic()
+    for trial in range(trials):
+        if on_progress is not None and time.monotonic() - said >= PROGRESS_INTERVAL_S:
+            said = time.monotonic()
+            on_progress(f"Monte Carlo: {trial}/{trials} solves")
         g = _perturb(gripper2base, np.sqrt(var[0]), np.sqrt(var[1]), rng)
         c = _perturb(target2cam, np.sqrt(var_cr)[:, None], np.sqrt(var_ct)[:, None], rng, n)
         try:
@@ -682,14 +739,23 @@ class PlannedStations:
     notes: list
 
 
-def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: int = 100) -> PlannedStations:
+def plan_stations(
+    request: PlanRequest,
+    optimise: bool = True,
+    max_iterations: int = 100,
+    on_progress: Callable[[str], None] | None = None,
+) -> PlannedStations:
     """Plan ``request.n_stations`` stations (see the module docstring).
+
+    ``on_progress`` is called with one short line at each stage (the start ring, the optimiser's
+    bound every :data:`PROGRESS_INTERVAL_S` seconds, the ordering), for a console to print.
 
     Raises:
         BadInputError: one line: too few stations, a distance out of reach, a target that does not
             fit the image, no station set that meets the constraints.
         DegenerateMotionError: the planned motions cannot determine X (Chen's verdict).
     """
+    say = on_progress or (lambda line: None)
     n = request.n_stations
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_STATIONS:
         raise BadInputError(
@@ -702,20 +768,26 @@ def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: i
     g0, v0 = problem.poses(start)
     start_cov = np.linalg.inv(problem.fisher(g0, v0).sum(axis=0))
     info["objective_start"] = float(np.trace(problem.weight @ start_cov))
+    say(f"planning {n} stations: start ring: bound {_bound_text(start_cov)}")
     if optimise:
+        say(f"optimising the bound under the constraints (at most {max_iterations} iterations)")
         with single_thread_blas():
-            params, info = _optimise(problem, start, max_iterations, info)
+            params, info = _optimise(problem, start, max_iterations, info, on_progress)
     gripper2base, cam2target = problem.poses(params)
     joints = params.copy() if problem.ptu else None
     problems = problem.station_problems(gripper2base, cam2target, joints)
     if problems:  # the optimiser ended outside: the furthest point towards it that is inside
+        say(f"stepping back inside the constraints ({len(problems)} problem(s) at the optimiser's end)")
         params, gripper2base, cam2target, joints = _back_inside(problem, start, params)
         info["message"] += "; stepped back inside the constraints"
     cov = np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
     info["objective"] = float(np.trace(problem.weight @ cov))
+    if optimise:
+        say(f"optimised in {info['iterations']} iterations: bound {_bound_text(cov)}")
     analysis = motion_verdict(gripper2base, cam2target, problem.setup)
     if not analysis.determined:
         raise DegenerateMotionError(f"the planned stations cannot determine the answer: {analysis.message}", analysis)
+    say("ordering for short travel")
     costs = move_costs(
         gripper2base,
         request.travel_speed_m_s,
@@ -742,6 +814,97 @@ def plan_stations(request: PlanRequest, optimise: bool = True, max_iterations: i
         info,
         notes,
     )
+
+
+#: Station counts :func:`plan_for_accuracy` tries by default.
+ACCURACY_MIN_STATIONS = 6
+ACCURACY_MAX_STATIONS = 40
+
+
+def plan_for_accuracy(
+    rotation_rad: float,
+    translation_m: float,
+    request: PlanRequest,
+    *,
+    min_stations: int = ACCURACY_MIN_STATIONS,
+    max_stations: int = ACCURACY_MAX_STATIONS,
+    max_iterations: int = 100,
+    on_progress: Callable[[str], None] | None = None,
+) -> PlannedStations:
+    """The plan of :func:`plan_stations` with the fewest stations (``min_stations`` to
+    ``max_stations``) whose predicted bound (:func:`bound_of`) is at most ``rotation_rad`` and
+    ``translation_m``; ``request.n_stations`` is not used.
+
+    The bound falls about as 1/sqrt(N). Until a count meets the targets, the next count tried is the
+    one that law predicts from the last plan, ``N max(bound / target)^2`` (at least doubling the step
+    past a count that missed). Then, between the largest count that misses and the smallest that
+    meets, the next is the one a power law through those two plans predicts (each of rotation and
+    translation), or the middle after two tries that did not halve the range. From 6 to 40 this
+    takes 2 to 4 plans when the law holds.
+
+    Raises:
+        BadInputError: a target that is not a positive number, a bad range of counts, or no count
+            up to ``max_stations`` that meets both (with the bound reached there).
+        DegenerateMotionError: as :func:`plan_stations`.
+    """
+    for name, value in (("rotation", rotation_rad), ("translation", translation_m)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise BadInputError(f"the {name} accuracy {value!r} must be a positive number")
+    if not MIN_STATIONS <= min_stations <= max_stations:
+        raise BadInputError(
+            f"station counts {min_stations} to {max_stations}: need {MIN_STATIONS} <= smallest <= largest"
+        )
+    say = on_progress or (lambda line: None)
+    target = f"{rotation_rad * 1e3:.3g} mrad, {translation_m * 1e3:.3g} mm"
+    planned: dict[int, PlannedStations] = {}
+
+    def needed(n: int, others: int | None = None) -> int:
+        """The count a power law predicts for both targets: through the plans of ``n`` and ``others``
+        stations, or with the exponent 1/2 from ``n`` alone."""
+        bound = np.array(bound_of(planned[n].covariance))
+        goal = np.array([rotation_rad, translation_m])
+        slope = np.full(2, 0.5)
+        if others is not None:
+            other = np.array(bound_of(planned[others].covariance))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                fitted = np.log(other / bound) / math.log(n / others)
+            slope = np.where(np.isfinite(fitted) & (fitted > 0.05), fitted, 0.5)
+        return math.ceil(float(np.max(n * (bound / goal) ** (1.0 / slope))) - 1e-9)
+
+    lo, hi, step, n = min_stations - 1, None, 1, min_stations  # counts <= lo miss; hi meets
+    slow = 0  # tries in a row that did not halve the range
+    while True:
+        say(f"accuracy {target}: trying {n} stations")
+        planned[n] = plan_stations(replace(request, n_stations=n), max_iterations=max_iterations,
+                                   on_progress=on_progress)
+        rot, trans = bound_of(planned[n].covariance)
+        ok = rot <= rotation_rad and trans <= translation_m
+        say(f"{n} stations: bound {_bound_text(planned[n].covariance)}: {'meets' if ok else 'misses'} {target}")
+        width = None if hi is None else hi - lo
+        lo, hi = (lo, n) if ok else (n, hi)
+        if hi is not None and hi - lo <= 1:
+            say(f"{hi} stations is the fewest that meets {target}")
+            return planned[hi]
+        if hi is None:
+            if lo >= max_stations:
+                raise BadInputError(
+                    f"no plan of up to {max_stations} stations meets {target}: {max_stations} stations reach "
+                    f"{rot * 1e3:.3f} mrad, {trans * 1e3:.3f} mm (about {needed(lo)} would, by 1/sqrt(N)); "
+                    "relax the targets, or plan from closer (the camera's noise grows with the distance)"
+                )
+            n = min(max_stations, max(needed(lo), lo + step))
+            step *= 2
+            continue
+        slow = slow + 1 if width is not None and 2 * (hi - lo) > width else 0
+        if slow >= 2:
+            n, slow = (lo + hi) // 2, 0
+        else:
+            n = min(hi - 1, max(lo + 1, needed(hi, lo)))
+
+
+def _bound_text(covariance: np.ndarray) -> str:
+    rot, trans = bound_of(covariance)
+    return f"{rot * 1e3:.3f} mrad, {trans * 1e3:.3f} mm"
 
 
 def _first_fit(problem: _Problem, views_at) -> tuple[np.ndarray | None, float | None]:
@@ -819,21 +982,42 @@ def _arm_start(problem: _Problem) -> np.ndarray:
 def _repaired_start(problem: _Problem, params: np.ndarray) -> np.ndarray:
     """The ring with each station that breaks a constraint (a UR's wrist in its shoulder cylinder, a
     view too close to another) rolled about the line of sight or tilted the other way, the first
-    variant that breaks none; stations that no variant repairs stay as they are."""
+    variant that breaks none; stations that no variant repairs stay as they are.
+
+    A variant is checked in its pairs with the other stations (vectorised), then alone (the exact
+    per-station checks): the rest of the ring does not change, so this is the whole check of the
+    ring at the cost of one station's (the whole ring per variant was O(N^2) reach checks).
+    """
     params = params.copy()
+    _, views = problem.poses(params)
     for k in sorted(problem.stations_breaking(*problem.poses(params))):
         for tilt_scale, roll in [(t, r) for t in (1.0, -1.0, 0.6, -0.6) for r in (params[k, 3], *START_ROLLS_RAD)]:
             trial = params[k].copy()
             trial[:2] *= tilt_scale
             trial[3] = roll
-            if problem.stations_breaking(*problem.poses(trial[None])):
-                continue  # this station alone already breaks a constraint
-            candidate = params.copy()
-            candidate[k] = trial
-            if k not in problem.stations_breaking(*problem.poses(candidate)):
-                params = candidate
+            g, v = problem.poses(trial[None])
+            if _pair_breaks(problem.c, v[0], np.delete(views, k, axis=0)):
+                continue  # too alike another station (the cheap check first)
+            if not problem.stations_breaking(g, v):  # and this station alone breaks nothing
+                params[k], views[k] = trial, v[0]
                 break
     return params
+
+
+def _pair_breaks(c: Constraints, view: np.ndarray, others: np.ndarray) -> bool:
+    """Whether ``view`` ``(4, 4)`` is too alike any of ``others`` ``(M, 4, 4)`` (``cam2target``): the
+    pair checks of :func:`indexed_station_problems`, for one station against the rest."""
+    if not len(others):
+        return False
+    if c.min_separation_rad > 0:
+        apart = rotation_angle(view[None, :3, :3].swapaxes(1, 2) @ others[:, :3, :3])
+        if np.any(apart < c.min_separation_rad - 1e-6):
+            return True
+    if c.min_spacing_m > 0:
+        gaps = np.linalg.norm(others[:, :3, 3] - view[None, :3, 3], axis=1)
+        if np.any(gaps < c.min_spacing_m - 1e-6):
+            return True
+    return False
 
 
 def _pan_tilt_start(problem: _Problem) -> np.ndarray:
@@ -872,15 +1056,13 @@ def _pan_tilt_start(problem: _Problem) -> np.ndarray:
     )
 
 
-def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: dict):
+def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: dict, on_progress=None):
     n, k = start.shape
     h = 1e-5
     cache = {}
     steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
-    pairs = all_pairs(n) if problem.c.min_separation_rad > 0 else np.zeros((0, 2), int)
-    min_cos = math.cos(problem.c.min_separation_rad + BUFFER_RAD)
-    spaced = all_pairs(n) if problem.c.min_spacing_m > 0 else np.zeros((0, 2), int)
-    spacing = problem.c.min_spacing_m + BUFFER_M
+    c = problem.c
+    pair_terms = _pair_terms(c, problem.poses(start)[1])
 
     def evaluate(z):
         key = z.tobytes()
@@ -901,54 +1083,33 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
         rows = cons.shape[-1]
         jac = np.zeros((n, rows, n, k))
         jac[np.arange(n), :, np.arange(n), :] = np.transpose(d_cons, (1, 2, 0))
-        jac = jac.reshape(n * rows, n * k)
-        values = cons[0].ravel()
-        if len(pairs):  # every pair's rotation apart, one row each, depending on its two stations
-            rot = v[:, :3, :3].reshape(1 + 2 * k, n, 3, 3)
-            cos_sep = lambda a, b: (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0  # noqa: E731
-            i, j = pairs[:, 0], pairs[:, 1]
-            values = np.concatenate([values, (min_cos - cos_sep(rot[0, i], rot[0, j])) * 10])
-            d_i = -(cos_sep(rot[1 : 1 + k, i], rot[0, j]) - cos_sep(rot[1 + k :, i], rot[0, j])) * 10 / (2 * h)
-            d_j = -(cos_sep(rot[0, i], rot[1 : 1 + k, j]) - cos_sep(rot[0, i], rot[1 + k :, j])) * 10 / (2 * h)
-            pair_jac = np.zeros((len(pairs), n, k))
-            pair_jac[np.arange(len(pairs)), i, :] = d_i.T
-            pair_jac[np.arange(len(pairs)), j, :] = d_j.T
-            jac = np.concatenate([jac, pair_jac.reshape(len(pairs), n * k)])
-        if len(spaced):  # every pair's camera centres apart: (|c_i - c_j|^2 - s^2) / s^2
-            centre = v[:, :3, 3].reshape(1 + 2 * k, n, 3)
-            i, j = spaced[:, 0], spaced[:, 1]
-            gap = lambda a, b: (np.sum((a - b) ** 2, axis=-1) - spacing**2) / spacing**2  # noqa: E731
-            values = np.concatenate([values, gap(centre[0, i], centre[0, j])])
-            d_i = (gap(centre[1 : 1 + k, i], centre[0, j]) - gap(centre[1 + k :, i], centre[0, j])) / (2 * h)
-            d_j = (gap(centre[0, i], centre[1 : 1 + k, j]) - gap(centre[0, i], centre[1 + k :, j])) / (2 * h)
-            pair_jac = np.zeros((len(spaced), n, k))
-            pair_jac[np.arange(len(spaced)), i, :] = d_i.T
-            pair_jac[np.arange(len(spaced)), j, :] = d_j.T
-            jac = np.concatenate([jac, pair_jac.reshape(len(spaced), n * k)])
-        out = (value, grad.ravel(), values, jac)
+        values, jacs = [cons[0].ravel()], [jac.reshape(n * rows, n * k)]
+        for quantity, margin, pairs, near in pair_terms:
+            x = v[:, :3, :3] if quantity == "rotation" else v[:, :3, 3]
+            pair_values, pair_jac = _pair_rows(margin, x.reshape((1 + 2 * k, n) + x.shape[1:]), pairs, near, h)
+            values.append(pair_values)
+            jacs.append(pair_jac)
+        out = (value, grad.ravel(), np.concatenate(values), np.concatenate(jacs), cov)
         cache.clear()
         cache[key] = out
         return out
 
     scale = evaluate(start.ravel())[0]
     if problem.ptu:
-        c = problem.c
         pan = c.pan_limits_rad if c.pan_limits_rad is not None else (-math.pi, math.pi)
         tilt = c.tilt_limits_rad if c.tilt_limits_rad is not None else (-math.pi / 2, math.pi / 2)
         bounds = [tuple(pan), tuple(tilt)] * n
-    else:
-        c = problem.c
-        tilt = c.max_view_angle_rad + 0.2
-        log_lo = math.log(c.min_distance_m / problem.r.distance_m) - 0.1
-        log_hi = math.log(c.max_distance_m / problem.r.distance_m) + 0.1
-        bounds = [
-            (-tilt, tilt),
-            (-tilt, tilt),
-            (log_lo, log_hi),
-            (-2 * math.pi, 2 * math.pi),
-            (-1.5, 1.5),
-            (-1.5, 1.5),
-        ] * n
+    else:  # the box of an arm's parameters is in the stations' constraint rows (see box_of)
+        bounds = None
+    progress = {"iteration": 0, "said": time.monotonic()}
+
+    def step(z):
+        progress["iteration"] += 1
+        now = time.monotonic()
+        if on_progress is not None and now - progress["said"] >= PROGRESS_INTERVAL_S:
+            progress["said"] = now
+            on_progress(f"iteration {progress['iteration']}: bound {_bound_text(evaluate(z)[4])}")
+
     fit = minimize(
         lambda q: (evaluate(q)[0] / scale, evaluate(q)[1] / scale),
         start.ravel(),
@@ -957,10 +1118,105 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
         bounds=bounds,
         constraints=[{"type": "ineq", "fun": lambda q: evaluate(q)[2], "jac": lambda q: evaluate(q)[3]}],
         options={"maxiter": max_iterations, "ftol": 1e-5},
+        callback=step,
     )
     z = fit.x
     info = dict(info, iterations=int(fit.nit), message=str(fit.message))
+    g, v = problem.poses(z.reshape(n, k))
+    broken = problem.station_problems(g, v, z.reshape(n, k) if problem.ptu else None)
+    if broken:
+        # SLSQP's iterates approach the constraints from outside (the buffers absorb that), and it
+        # stops at its iteration limit wherever it is: the nearest point that meets the smooth
+        # constraints, found from there in a few more iterations (the bound hardly changes).
+        if on_progress is not None:
+            on_progress(f"restoring the constraints ({len(broken)} problem(s) at the optimiser's end)")
+        end = z.copy()
+        fix = minimize(
+            lambda q: (0.5 * float(np.sum((q - end) ** 2)), q - end),
+            end,
+            jac=True,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=[{"type": "ineq", "fun": lambda q: evaluate(q)[2], "jac": lambda q: evaluate(q)[3]}],
+            options={"maxiter": RESTORE_ITERATIONS, "ftol": 1e-12},
+        )
+        if np.all(np.isfinite(fix.x)):
+            z = fix.x
+            info["message"] += f"; constraints restored in {int(fix.nit)} iterations"
     return z.reshape(n, k), info
+
+
+def _pair_terms(c: Constraints, views: np.ndarray) -> list:
+    """The pair constraints of stations ``views`` ``(N, 4, 4)`` (``cam2target``), each
+    ``(quantity, margin, pairs, near)``: ``margin(a, b) >= 0`` keeps two stations' rotations (or
+    camera centres) apart, and ``near`` marks the pairs within the screens
+    (:data:`PAIR_SCREEN_RAD`, :data:`PAIR_SCREEN_M`) of their limit, which get a row each.
+
+    The rotations are screened on the camera axes: the angle between two axes is at most the
+    rotation between the two views, whatever their rolls (and the optimiser turns the rolls a lot).
+    """
+    n, terms = len(views), []
+    if n < 2:
+        return terms
+    pairs = all_pairs(n)
+    i, j = pairs[:, 0], pairs[:, 1]
+    if c.min_separation_rad > 0:
+        min_cos = math.cos(c.min_separation_rad + BUFFER_RAD)
+        axes = views[:, :3, 2]
+        screen = math.cos(min(math.pi, c.min_separation_rad + BUFFER_RAD + PAIR_SCREEN_RAD))
+        near = np.einsum("pi,pi->p", axes[i], axes[j]) > screen
+
+        def apart(a, b):  # (min cos - cos angle) * 10: >= 0 when the angle between a and b is large enough
+            return (min_cos - (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0) * 10
+
+        terms.append(("rotation", apart, pairs, near))
+    if c.min_spacing_m > 0:
+        spacing = c.min_spacing_m + BUFFER_M
+        centres = views[:, :3, 3]
+        near = np.linalg.norm(centres[i] - centres[j], axis=1) < spacing + PAIR_SCREEN_M
+
+        def gap(a, b):  # (|a - b|^2 - s^2) / s^2
+            return (np.sum((a - b) ** 2, axis=-1) - spacing**2) / spacing**2
+
+        terms.append(("centre", gap, pairs, near))
+    return terms
+
+
+def _pair_rows(margin, x: np.ndarray, pairs: np.ndarray, near: np.ndarray, h: float):
+    """Values ``(R,)`` and Jacobian ``(R, n k)`` of pair constraints ``margin(x_i, x_j) >= 0``.
+
+    ``x`` is a per-station quantity ``(1 + 2k, n, ...)`` at the stations and at each of the ``k``
+    parameters perturbed by ``+h`` then ``-h``. Each ``near`` pair has a row of its own; the other
+    pairs of station ``i`` (with ``i < j``) share one row, their smooth minimum (:func:`_softmin`, at
+    most the true minimum, so still every pair is kept apart). Far pairs rarely come close, so the
+    rows are O(N) instead of O(N^2), and SLSQP's work per iteration, which grows with the rows, with
+    them.
+    """
+    k = (x.shape[0] - 1) // 2
+    n = x.shape[1]
+    i, j = pairs[:, 0], pairs[:, 1]
+    base = margin(x[0, i], x[0, j])
+    d_i = (margin(x[1 : 1 + k, i], x[0, j]) - margin(x[1 + k :, i], x[0, j])) / (2 * h)  # (k, P)
+    d_j = (margin(x[0, i], x[1 : 1 + k, j]) - margin(x[0, i], x[1 + k :, j])) / (2 * h)
+    own = np.flatnonzero(near)
+    jac = np.zeros((len(own), n, k))
+    jac[np.arange(len(own)), i[own], :] = d_i[:, own].T
+    jac[np.arange(len(own)), j[own], :] = d_j[:, own].T
+    values, jacs = [base[own]], [jac.reshape(len(own), n * k)]
+    far = np.flatnonzero(~near)  # sorted by i (all_pairs' order): groups are runs of one i
+    if len(far):
+        fi, fj, v = i[far], j[far], base[far]
+        stations, first, group = np.unique(fi, return_index=True, return_inverse=True)
+        low = np.minimum.reduceat(v, first)
+        e = np.exp(-(v - low[group]) / SOFTMIN_T)
+        total = np.add.reduceat(e, first)
+        weight = e / total[group]
+        folded = np.zeros((len(stations), n, k))
+        folded[np.arange(len(stations)), stations, :] = np.add.reduceat((weight * d_i[:, far]).T, first, axis=0)
+        folded[group, fj, :] = (weight * d_j[:, far]).T
+        values.append(low - SOFTMIN_T * np.log(total))
+        jacs.append(folded.reshape(len(stations), n * k))
+    return np.concatenate(values), np.concatenate(jacs)
 
 
 def _back_inside(problem: _Problem, start: np.ndarray, end: np.ndarray):

@@ -226,16 +226,30 @@ def ring_with_roll(
     return np.stack(views)
 
 
-def make_plan(request, optimise: bool = True, monte_carlo_trials: int = 0, seed: int = 0, cell: str = "") -> Plan:
+def make_plan(
+    request,
+    optimise: bool = True,
+    monte_carlo_trials: int = 0,
+    seed: int = 0,
+    cell: str = "",
+    *,
+    on_progress=None,
+    planned=None,
+) -> Plan:
     """Plan the stations of a :class:`hecal.planning.optimiser.PlanRequest` and say what it was made for.
 
     ``monte_carlo_trials`` > 0 adds a quick Monte Carlo of the solve to the prediction.
+    ``on_progress`` (``Callable[[str], None]``) is called with one short line at each stage of the
+    planning and the Monte Carlo. ``planned``: stations already planned for ``request`` (a
+    :class:`hecal.planning.optimiser.PlannedStations`, e.g. of :func:`hecal.planning.optimiser.plan_for_accuracy`),
+    made into the plan as they are.
 
     Raises:
         BadInputError: infeasible requests, one line each (see :func:`hecal.planning.optimiser.plan_stations`).
         DegenerateMotionError: the planned motions cannot determine X.
     """
-    planned = plan_stations(request, optimise=optimise)
+    if planned is None:
+        planned = plan_stations(request, optimise=optimise, on_progress=on_progress)
     monte = None
     if monte_carlo_trials > 0:
         monte = monte_carlo(
@@ -247,6 +261,7 @@ def make_plan(request, optimise: bool = True, monte_carlo_trials: int = 0, seed:
             request.noise,
             monte_carlo_trials,
             seed,
+            on_progress=on_progress,
         )
     made_for = {
         "target": request.target.to_dict(),
@@ -285,6 +300,7 @@ def default_plan(
     robot=None,
     constraints=None,
     optimise: bool = True,
+    on_progress=None,
 ) -> Plan:
     """The default plan for ``n_stations`` stations: :func:`make_plan` without the Monte Carlo.
 
@@ -298,6 +314,8 @@ def default_plan(
             simulated world's UR-class arm. ``constraints`` (:class:`hecal.planning.optimiser.Constraints`)
             replaces the constraints altogether.
         optimise: False gives the starting ring (Tsai & Lenz's, alternating tilt and roll).
+        on_progress: ``Callable[[str], None]`` called with one short line at each stage (see
+            :func:`hecal.planning.optimiser.plan_stations`).
     """
     check_setup(setup)
     if n_stations < MIN_STATIONS:
@@ -321,7 +339,7 @@ def default_plan(
         constraints=constraints,
         distance_m=distance_m,
     )
-    return make_plan(request, optimise=optimise)
+    return make_plan(request, optimise=optimise, on_progress=on_progress)
 
 
 # ============================================================================================ files
