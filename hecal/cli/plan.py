@@ -39,6 +39,7 @@ from hecal.planning.plans import (
     export_plan,
     load_plan,
     make_plan,
+    pan_tilt_constraints,
     plan_figure,
     save_plan,
 )
@@ -141,11 +142,8 @@ def run_plan(
         "max_distance_m": max_distance_m if max_distance_m is not None else max(0.8, 1.5 * distance_m),
     }
     if kind == "ptu":  # the views are fixed by the unit's mounting: only the limits the user gives
-        overrides["min_view_angle_rad"] = math.radians(min_view_angle_deg or 0.0)
-        overrides["max_view_angle_rad"] = math.radians(max_view_angle_deg or 75.0)
-        overrides["min_separation_rad"] = math.radians(3.0)  # two joints: a small patch of views
-        overrides["min_spacing_m"] = 0.0  # and the camera turns about the joints, hardly moving
-        constraints = Constraints.for_pan_tilt(world.pan_tilt, **overrides)
+        constraints = pan_tilt_constraints(world.pan_tilt, distance_m, math.radians(min_view_angle_deg or 0.0),
+                                           math.radians(max_view_angle_deg or 75.0), **overrides)
         kinematics, joint_speed = PanTiltKinematics(world.pan_tilt), world.pan_tilt.speed_rad_s
     else:
         if max_view_angle_deg is not None:

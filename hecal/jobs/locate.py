@@ -40,19 +40,20 @@ from hecal.calibration.analysis import analyze
 from hecal.errors import BadInputError, DegenerateMotionError
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import check_transform, invert
-from hecal.planning.optimiser import Constraints
-from hecal.planning.plans import Plan, default_plan, plan_document, plan_from_dict
+from hecal.planning.optimiser import Constraints, PlanRequest, pan_tilt_limitations
+from hecal.planning.plans import Plan, default_plan, make_plan, pan_tilt_constraints, plan_document, plan_from_dict
 from hecal.planning.probe import (
     PROBE_CAP_ROTATION_RAD,
     PROBE_CAP_TRANSLATION_M,
     ProbeEstimate,
     check_bounds,
+    check_probe_bounds,
     estimate_from_probe,
     rotation_from_translations,
     rotation_probe,
     translation_probe,
 )
-from hecal.planning.views import pattern_corners
+from hecal.planning.views import PAN_TILT, pattern_corners
 from hecal.vision.detect import TargetDetector
 from hecal.vision.frames import measure_frame, start_view_problem
 from hecal.vision.pose import QualityThresholds
@@ -167,6 +168,9 @@ def run_probe(
     """
     centre = pattern_corners(target).mean(axis=0)
     stations = start[None].copy()
+    if arm.pan_tilt is not None:
+        return _run_pan_tilt_probe(arm, camera, session, target, intrinsics, setup, start, region, guess,
+                                   thresholds, on_station, step)
     if guess is None:
         stations = np.concatenate([stations, translation_probe(start, setup, region.probe_translation_m)])
         _checked(arm, stations, "probe")
@@ -191,6 +195,49 @@ def run_probe(
     g, c, ok = measured_stations(session, range(len(stations)))
     if not ok or ok[0] != 0:
         raise DegenerateMotionError("the start station was not measured: jog the arm to a clear view and start again")
+    estimate = estimate_from_probe(g, c, setup, guess=guess)
+    _check_fit(estimate, setup)
+    return estimate, stations
+
+
+def pan_tilt_probe(kinematics, start: np.ndarray, region: Region) -> np.ndarray:
+    """A pan-tilt unit's probe ``(K, 4, 4)``: the start, then each joint alone and both together
+    turned by up to the probe's rotation bound, within the joint limits.
+
+    One joint alone turns about one axis (pan: the base's; tilt: the plate's at that pan), so its
+    motions are coaxial; both together give the non-parallel axes that determine X (Chen 1991,
+    Sec. 5). A combined turn rotates by about sqrt(2) times each joint's, so each joint then turns
+    ``1 / sqrt(2)`` as far, and the bound holds.
+    """
+    joints, _, _ = kinematics.joints(start)
+    pan0, tilt0 = (float(v) for v in joints)
+    step = 0.98 * region.probe_rotation_rad
+    offsets = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
+    offsets += [(a * step / math.sqrt(2), b * step / math.sqrt(2)) for a, b in ((1, 1), (-1, -1), (1, -1), (-1, 1))]
+    (pan_lo, pan_hi), (tilt_lo, tilt_hi) = (limits for _, limits in kinematics.joint_limits)
+    stations = [start]
+    for d_pan, d_tilt in offsets:
+        pan, tilt = pan0 + d_pan, tilt0 + d_tilt
+        if pan_lo <= pan <= pan_hi and tilt_lo <= tilt <= tilt_hi:
+            stations.append(kinematics.gripper2base(pan, tilt))
+    stations = np.array(stations)
+    return check_probe_bounds(start, stations, region.probe_rotation_rad, region.probe_translation_m)
+
+
+def _run_pan_tilt_probe(arm, camera, session, target, intrinsics, setup, start, region, guess, thresholds,
+                        on_station, step):
+    """:func:`run_probe` for a pan-tilt unit: no translations (two joints cannot make one), turns of
+    each joint and of both; says what two joints cannot determine."""
+    for line in pan_tilt_limitations(setup):
+        step(f"note: {line}")
+    stations = pan_tilt_probe(arm.pan_tilt, start, region)
+    _checked(arm, stations, "probe")
+    step(f"probe: {len(stations) - 1} turns of the pan and tilt joints, up to "
+         f"{math.degrees(region.probe_rotation_rad):.0f} deg from where the unit stands")
+    acquire(arm, camera, stations, session, target, thresholds, on_station, intrinsics)
+    g, c, ok = measured_stations(session, range(len(stations)))
+    if not ok or ok[0] != 0:
+        raise DegenerateMotionError("the start station was not measured: turn the unit to a clear view and start again")
     estimate = estimate_from_probe(g, c, setup, guess=guess)
     _check_fit(estimate, setup)
     return estimate, stations
@@ -245,10 +292,26 @@ def plan_for_cell(arm, estimate: ProbeEstimate, start: np.ndarray, start_target2
     """
     centre = pattern_corners(target).mean(axis=0)
     distance = float(np.linalg.norm(start_target2cam[:3, :3] @ centre + start_target2cam[:3, 3]))
-    step(f"planning {n_stations} stations around the start (camera {distance:.2f} m from the board, flange within "
-         f"{region.max_travel_m * 1e3:.0f} mm, views within {math.degrees(region.max_tilt_rad):.0f} deg)")
-    plan = default_plan(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics, distance_m=distance,
-                        constraints=_constraints(region, start, distance, arm.arm_model))
+    if arm.pan_tilt is not None:
+        step(f"planning {n_stations} pan-tilt stations (camera {distance:.2f} m from the board)")
+        kinematics = arm.pan_tilt
+        request = PlanRequest(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics,
+                              constraints=pan_tilt_constraints(kinematics.model, distance),
+                              distance_m=distance, device=PAN_TILT, pan_tilt=kinematics)
+        plan = make_plan(request)
+    else:
+        step(f"planning {n_stations} stations around the start (camera {distance:.2f} m from the board, flange "
+             f"within {region.max_travel_m * 1e3:.0f} mm, views within {math.degrees(region.max_tilt_rad):.0f} deg)")
+        plan = None
+        for arm_model in dict.fromkeys([arm.arm_model, None]):  # the arm's joint solutions if known, else its check
+            try:
+                plan = default_plan(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics,
+                                    distance_m=distance, constraints=_constraints(region, start, distance, arm_model))
+                break
+            except BadInputError as exc:
+                if arm_model is None:
+                    raise
+                step(f"planning again without the {arm_model}'s joint model ({exc}); the arm checks every station")
     step(f"checking the plan's {len(plan)} stations on the arm before the first motion")
     return leave_out_refused(arm, plan)
 

@@ -288,6 +288,20 @@ def make_plan(
     )
 
 
+def pan_tilt_constraints(model, distance_m: float, min_view_angle_rad: float = 0.0,
+                         max_view_angle_rad: float = math.radians(75.0), **overrides) -> Constraints:
+    """Constraints for a pan-tilt unit ``model`` (a ``PanTiltModel`` or ``PanTiltAxes``): its joint
+    limits, and the views its mounting allows. Two joints cannot change the camera's distance or
+    roll, so only the view angles the user gives bound the views; the stations lie on a small
+    patch of views (3 deg apart at least) and the camera hardly moves (no spacing)."""
+    values = {
+        "min_distance_m": min(0.25, 0.75 * distance_m), "max_distance_m": max(0.8, 1.5 * distance_m),
+        "min_view_angle_rad": min_view_angle_rad, "max_view_angle_rad": max_view_angle_rad,
+        "min_separation_rad": math.radians(3.0), "min_spacing_m": 0.0,
+    }
+    return Constraints.for_pan_tilt(model, **{**values, **overrides})
+
+
 def default_plan(
     n_stations: int,
     setup: str,
