@@ -65,7 +65,7 @@ SETUP = "eye-in-hand"
 WORLD = load_world()
 X, Y = WORLD.geometry(SETUP)
 INTRINSICS = WORLD.intrinsics()
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: The last commit of the optimiser before issue 11's speed-up (since: far station pairs, the box of
 #: the parameters and each range's two ends in fewer SLSQP rows, the ring repaired one station at a
 #: time, the constraints restored when SLSQP stops outside them).

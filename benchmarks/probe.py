@@ -1,6 +1,6 @@
 """The probe's accuracy on random synthetic cells (hecal.planning.probe, issue 11).
 
-The cells are those of tests/test_probe.py (``Cell``: board anywhere at any yaw, camera bracket up
+The cells are those of tests/planning/test_probe.py (``Cell``: board anywhere at any yaw, camera bracket up
 to 80 mm and 30 deg off its nominal mount, start pose 0.3-0.6 m from the board eye-in-hand,
 0.5-1.0 m eye-to-hand; noise ``PROBE_NOISE``: robot 0.1 mm / 0.1 mrad, camera 0.1 mm / 0.5 mrad).
 For each setup and seed: start -> translation probe -> R_X -> rotation probe -> estimate, and,
@@ -27,7 +27,7 @@ from hecal.planning.probe import PROBE_NOISE, estimate_from_probe, rotation_prob
 
 
 def _test_module():
-    path = Path(__file__).resolve().parents[1] / "tests" / "test_probe.py"
+    path = Path(__file__).resolve().parents[2] / "tests" / "test_probe.py"
     spec = importlib.util.spec_from_file_location("_test_probe", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -37,7 +37,7 @@ from hecal.geometry.noise import TSAI_LENZ_NOISE  # noqa: E402
 from hecal.jobs.handeye import run_handeye  # noqa: E402
 from hecal.jobs.verify_folder import verify_session  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MOVEIT = REPO / "tests" / "data" / "moveit-eye-to-hand" / "pose_samples.json"
 MIL_MM = 0.0254
 #: Tsai & Lenz's verification table (1989, Sec. IV-B), its ends: N -> (rotation mrad, translation mil).

@@ -33,7 +33,7 @@ from hecal.vision.detect import Detection
 from hecal.vision.pose import PoseEstimate
 from hecal.vision.targets import load_target
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.04, "marker_size_m": 0.03,
           "dictionary": "DICT_5X5_100"}
 

@@ -5,11 +5,11 @@ probe station within its bounds, and bad start views refused before anything mov
 import json
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _cells import random_world, write_world  # noqa: E402
 from typer.testing import CliRunner
 
 from hecal.acquisition.session import Session
@@ -24,9 +24,6 @@ from hecal.geometry.se3 import (
     transform_distance,
 )
 from hecal.planning.views import pattern_corners
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _cells import random_world, write_world  # noqa: E402
 
 ENV = {"COLUMNS": "200"}
 CELLS = 8

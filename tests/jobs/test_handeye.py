@@ -22,7 +22,7 @@ from hecal.fakes import cell as sim
 from hecal.jobs.handeye import run_handeye, solve_session
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 
 
 @pytest.fixture(autouse=True)

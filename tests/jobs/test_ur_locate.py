@@ -14,7 +14,7 @@ of it (about 3 s at :data:`TIME_SCALE`), the rest is the rendering, the settling
 probe's estimate, the planning and the final solve. Much of it is waiting, so the cells run two at
 a time (:data:`WORKERS`), each with its own controller and command: about 24 s for two cells. The
 suite runs :data:`CELLS` per setup; ``HECAL_UR_LOCATE_CELLS=8`` runs the issue's 8
-(tests/test_locate.py runs 8 per setup on the simulated arm).
+(tests/jobs/test_locate.py runs 8 per setup on the simulated arm).
 """
 
 import json
@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from _cells import random_world, write_world  # noqa: E402
 
 from hecal.acquisition.devices import open_camera
 from hecal.cell.world import load_world
@@ -45,9 +46,6 @@ from hecal.jobs.locate import DEFAULT_MAX_TRAVEL_M, PLAN_FILE
 from hecal.planning.plans import plan_from_dict
 from hecal.planning.probe import PROBE_CAP_ROTATION_RAD, PROBE_CAP_TRANSLATION_M
 from hecal.planning.views import pattern_corners
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _cells import random_world, write_world  # noqa: E402
 
 HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
 CELLS = int(os.environ.get("HECAL_UR_LOCATE_CELLS", "2"))
