@@ -66,8 +66,7 @@ import depthai as dai
 import numpy as np
 
 from hecal.acquisition.devices import NONE_FOUND, Camera, DiscoveredDevice, DriverURI, Frame
-from hecal.drivers.messages import one_line
-from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError
+from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, one_line
 from hecal.vision.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
 
 log = logging.getLogger("hecal.drivers.oak")

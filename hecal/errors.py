@@ -10,6 +10,15 @@ Each message says what went wrong *and* what to do about it.
 from __future__ import annotations
 
 
+def one_line(value) -> str:
+    """``value`` (an exception or any text) on one line, runs of whitespace collapsed; an exception
+    with no text gives its type's name, so a message never ends in an empty ``()``."""
+    text = " ".join(str(value).split())
+    if not text and isinstance(value, BaseException):
+        return type(value).__name__
+    return text
+
+
 class HecalError(Exception):
     """Base of every error hecal raises on purpose."""
 

@@ -35,7 +35,6 @@ import time
 import numpy as np
 
 from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, DriverURI
-from hecal.drivers.messages import one_line
 from hecal.drivers.ur.probe import probe_controller
 from hecal.drivers.ur.protocol import (
     DASHBOARD_STOP,
@@ -47,7 +46,7 @@ from hecal.drivers.ur.protocol import (
     dashboard_connection,
     dashboard_request,
 )
-from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
+from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError, one_line
 from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")

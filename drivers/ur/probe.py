@@ -16,7 +16,6 @@ import socket
 import struct
 from dataclasses import dataclass, field
 
-from hecal.drivers.messages import one_line
 from hecal.drivers.ur.protocol import (
     DASHBOARD_POLYSCOPE_VERSION,
     DASHBOARD_PORT,
@@ -41,7 +40,7 @@ from hecal.drivers.ur.protocol import (
     receive_rtde_frame,
     rtde_request,
 )
-from hecal.errors import BadInputError
+from hecal.errors import BadInputError, one_line
 
 #: The oldest controllers with every call the driver makes (``get_inverse_kin_has_solution``):
 #: PolyScope 5.10 (e-Series) and 3.15 (CB3).

@@ -9,7 +9,7 @@ import yaml
 from rich.console import Console
 from rich.text import Text
 
-from hecal.errors import BadInputFileError, HecalError
+from hecal.errors import BadInputFileError, HecalError, one_line
 from hecal.fileio import jsonable
 
 
@@ -18,14 +18,10 @@ def stdout_console() -> Console:
     return Console(highlight=False, soft_wrap=True)
 
 
-def one_line(message: str) -> str:
-    return " ".join(str(message).split())
-
-
 def print_error(error: BaseException) -> None:
     """``error: <message>`` as one red line on stderr, never wrapped."""
     console = Console(stderr=True, highlight=False, soft_wrap=True)
-    message = one_line(error) or type(error).__name__
+    message = one_line(error)
     console.print(Text("error: ", style="bold red") + Text(message))
 
 
