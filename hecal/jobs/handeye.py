@@ -377,7 +377,8 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
         "rms_px_before": float(np.sqrt(np.mean(refinement.rms_px_before**2))),
         "rms_px_after": float(np.sqrt(np.mean(refinement.rms_px_after**2))),
     }
-    data["stations_failed"] = {str(r["index"]): r.get("reason") for r in session.records if r.get("status") != "ok"}
+    # a station's last record counts: one redone after a stop or a resume is not a failure
+    data["stations_failed"] = {str(k): r.get("reason") for k, r in session.latest().items() if r.get("status") != "ok"}
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
         report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,

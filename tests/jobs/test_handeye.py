@@ -93,6 +93,10 @@ def test_protective_stop_keeps_finished_stations_and_resume_finishes(tmp_path):
         assert session.finished_indices() == set(range(9))
         indices = [r["index"] for r in session.records if r["status"] == "ok"]
         assert sorted(indices) == list(range(9))  # no station taken twice
+        assert any(r["status"] != "ok" for r in session.records)  # station 4's interrupted attempt is kept
+    result = json.loads((tmp_path / "s" / "result.json").read_text())
+    assert result["stations_failed"] == {}  # redone after the resume: not a failure
+    assert not any("station 4" in w for w in result.get("warnings", []))
 
 
 def test_sigkill_mid_run_loses_at_most_the_station_in_progress(tmp_path):
