@@ -49,7 +49,15 @@ from hecal.jobs.locate import (
     with_probe,
 )
 from hecal.outputs.forms import add_forms
-from hecal.planning.plans import Plan, anchor_plan, default_plan, load_plan, plan_document, plan_from_dict
+from hecal.planning.plans import (
+    Plan,
+    anchor_plan,
+    default_plan,
+    load_plan,
+    plan_document,
+    plan_figure,
+    plan_from_dict,
+)
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
@@ -293,6 +301,8 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
                 step(f"warning: {warning}")
             plan = with_probe(planned, probe)
             save_session_plan(session, plan)
+            picture = plan_figure(planned, out_dir / "plan.png")
+            step(f"the plan's stations around the board: {picture}")
             shown = planned
         else:
             shown = plan

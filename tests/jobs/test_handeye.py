@@ -187,6 +187,8 @@ def test_a_real_cell_moves_only_after_consent(tmp_path):
         probe = session.finished_indices()
         assert probe == set(range(13))  # the start, 6 translations, 6 turns: only the probe moved
     assert (out / "plan.json").is_file()
+    assert (out / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the stations, drawn before they move
+    assert f"the plan's stations around the board: {out / 'plan.png'}" in probed.output
     sim.reset_cells()
     resumed = CliRunner().invoke(app, ["handeye", "--resume", "--out", str(out)], input="y\n", env=ENV)
     assert resumed.exit_code == 0, resumed.output
