@@ -166,11 +166,11 @@ def run_probe(
     Returns the estimate and the probe's stations ``(K, 4, 4)`` (commanded ``gripper2base``), in
     the session's order. Stations already in the session (a resumed run) are not taken again.
     """
-    centre = pattern_corners(target).mean(axis=0)
-    stations = start[None].copy()
     if arm.pan_tilt is not None:
         return _run_pan_tilt_probe(arm, camera, session, target, intrinsics, setup, start, region, guess,
                                    thresholds, on_station, step)
+    centre = pattern_corners(target).mean(axis=0)
+    stations = start[None].copy()
     if guess is None:
         stations = np.concatenate([stations, translation_probe(start, setup, region.probe_translation_m)])
         _checked(arm, stations, "probe")
@@ -191,10 +191,18 @@ def run_probe(
     _checked(arm, stations, "probe")
     step(f"probe: {len(turns)} turns about the board, up to {math.degrees(region.probe_rotation_rad):.0f} deg and "
          f"{region.probe_translation_m * 1e3:.0f} mm from the start")
+    return _take_and_estimate(arm, camera, session, target, intrinsics, setup, stations, guess, thresholds,
+                              on_station, "jog the arm")
+
+
+def _take_and_estimate(arm, camera, session, target, intrinsics, setup, stations, guess, thresholds, on_station,
+                       jog: str) -> tuple[ProbeEstimate, np.ndarray]:
+    """Take the probe's last stage (checked already) and estimate X and Y from every probe station
+    the session holds; ``jog`` is what the user moves to a clearer start (the arm, the unit)."""
     acquire(arm, camera, stations, session, target, thresholds, on_station, intrinsics)
     g, c, ok = measured_stations(session, range(len(stations)))
     if not ok or ok[0] != 0:
-        raise DegenerateMotionError("the start station was not measured: jog the arm to a clear view and start again")
+        raise DegenerateMotionError(f"the start station was not measured: {jog} to a clear view and start again")
     estimate = estimate_from_probe(g, c, setup, guess=guess)
     _check_fit(estimate, setup)
     return estimate, stations
@@ -234,13 +242,8 @@ def _run_pan_tilt_probe(arm, camera, session, target, intrinsics, setup, start, 
     _checked(arm, stations, "probe")
     step(f"probe: {len(stations) - 1} turns of the pan and tilt joints, up to "
          f"{math.degrees(region.probe_rotation_rad):.0f} deg from where the unit stands")
-    acquire(arm, camera, stations, session, target, thresholds, on_station, intrinsics)
-    g, c, ok = measured_stations(session, range(len(stations)))
-    if not ok or ok[0] != 0:
-        raise DegenerateMotionError("the start station was not measured: turn the unit to a clear view and start again")
-    estimate = estimate_from_probe(g, c, setup, guess=guess)
-    _check_fit(estimate, setup)
-    return estimate, stations
+    return _take_and_estimate(arm, camera, session, target, intrinsics, setup, stations, guess, thresholds,
+                              on_station, "turn the unit")
 
 
 #: A probe whose stations miss one hand-eye transform by more than this RMS (rad, m) is refused.
