@@ -174,6 +174,20 @@ class Backend:
         """
         return []
 
+    _closed = False
+
+    def close(self) -> None:
+        """Release the device (once; later calls do nothing)."""
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    def __enter__(self):
+        return self
+
+    def _close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
+        return None
+
 
 class Clock:
     """Wall-clock time; simulated drivers substitute one whose ``sleep`` advances simulated time."""
@@ -281,14 +295,6 @@ class Arm(Backend, ABC):
         except Exception as exc:  # noqa: BLE001 - stopping must not mask the original error
             log.error("stopping the arm failed: %s", exc)
 
-    def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            self._close()
-
-    def __enter__(self):
-        return self
-
     def __exit__(self, exc_type, exc, tb):
         if exc_type is not None:
             self.stop()
@@ -311,9 +317,6 @@ class Arm(Backend, ABC):
         return False
 
     def _check_station(self, gripper2base: np.ndarray) -> str | None:
-        return None
-
-    def _close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
         return None
 
 
@@ -351,14 +354,6 @@ class Camera(Backend, ABC):
                 )
             self.clock.sleep(0.005)
 
-    def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            self._close()
-
-    def __enter__(self):
-        return self
-
     def __exit__(self, exc_type, exc, tb):
         self.close()
 
@@ -369,9 +364,6 @@ class Camera(Backend, ABC):
     @abstractmethod
     def _intrinsics(self):
         """The camera's intrinsics."""
-
-    def _close(self) -> None:  # noqa: B027 - optional hook, nothing to release by default
-        return None
 
 
 # ---------------------------------------------------------------------------------------- registry
