@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hecal.cell.world import load_world
+from hecal.cell.world import START_VIEW_DISTANCE_M, load_world
 from hecal.errors import HecalError
-from hecal.fakes.cell import HOME_VIEW_DISTANCE_M, reset_cells
+from hecal.fakes.cell import reset_cells
 from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec
 from hecal.jobs.handeye import run_handeye
 from hecal.planning import plans
@@ -94,7 +94,7 @@ def tsai_ring(n: int, tilt_deg: float = 30.0, distance_m: float = 0.4) -> np.nda
 
 
 def easy_handeye(n: int) -> np.ndarray:
-    start = flange_poses(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]), X, Y, SETUP)
+    start = flange_poses(make_transform(np.eye(3), [0.0, 0.0, -START_VIEW_DISTANCE_M]), X, Y, SETUP)
     poses = [start]
     for axis in np.eye(3):
         for angle in (25.0, -25.0, 12.5, -12.5):

@@ -90,8 +90,6 @@ RING_FULL_RAD = 0.1
 ACCURACY_LENGTH_M = 0.1
 ACCURACY_ANGLE_RAD = 0.3
 ACCURACY_TERMS = 8
-#: Distance (m) from the camera to the target centre of the home pose the cell starts in.
-HOME_VIEW_DISTANCE_M = 0.42
 
 # Random streams: np.random.default_rng([seed, STREAM, ...]).
 _READ_STREAM, _MOVE_STREAM, _ACCURACY_STREAM, _FRAME_STREAM = 1, 2, 3, 4
@@ -235,10 +233,7 @@ class SimulatedCell:
         else:
             self.kinematics = None
             self._accuracy = _AccuracyField(accuracy_rng, self.world.robot.accuracy_m, self.world.robot.accuracy_rad)
-            start = self.world.robot.start_gripper2base
-            if start is None:
-                start = self.gripper2base_for_view(make_transform(np.eye(3), [0.0, 0.0, -HOME_VIEW_DISTANCE_M]))
-            self.home = start = np.array(start, dtype=float)
+            self.home = start = self.world.start_pose(self.setup)
         zero = np.zeros(2 if kind == "ptu" else 6)
         self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
 

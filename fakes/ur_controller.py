@@ -28,8 +28,10 @@ serves, like a UR e-Series controller (PolyScope 5.11):
 
 A world file (``--world W.yaml``, :mod:`hecal.cell.world`) sets where the arm starts: its flange at
 the world's ``robot.start_gripper2base``, reached by the fake's own UR5e inverse kinematics (the
-solution nearest :data:`hecal.fakes.ur_robot.HOME_Q`); without one, or without a start in it, the
-arm starts at ``HOME_Q``. The world's ``robot.accuracy_m`` / ``accuracy_rad`` (the RMS error of the
+solution nearest :data:`hecal.fakes.ur_robot.HOME_Q`); without a start in it, or without a world
+file, where the camera of the world's setup (the default world's: eye-in-hand) sees the board
+head-on (:meth:`hecal.cell.world.World.start_pose`), so a located run or a plan relative to the
+target starts there. The world's ``robot.accuracy_m`` / ``accuracy_rad`` (the RMS error of the
 reported flange pose) set the true arm's geometry error (:func:`hecal.fakes.ur_robot.dh_errors_for`),
 and its ``encoder_noise_rad`` the joint read noise, as the simulated cell takes them; without a
 world the fake is the default UR5e (about 0.2 mm and 0.4 mrad per DH parameter). A start it cannot
@@ -163,14 +165,15 @@ class Controller:
         self.host = host
         self.world_path = None if world_path is None else str(Path(world_path).expanduser().resolve())
         self.world = None
-        arm = {}
-        if world_path is not None:
-            from hecal.cell.world import load_world
+        from hecal.cell.world import load_world
 
+        if world_path is None:
+            arm = {"start_gripper2base": load_world().start_pose()}
+        else:
             self.world = load_world(self.world_path)
             robot = self.world.robot
             accuracy_m, accuracy_rad = dh_errors_for(robot.accuracy_m, robot.accuracy_rad)
-            arm = {"start_gripper2base": robot.start_gripper2base, "accuracy_m": accuracy_m,
+            arm = {"start_gripper2base": self.world.start_pose(), "accuracy_m": accuracy_m,
                    "accuracy_rad": accuracy_rad, "encoder_noise_rad": robot.encoder_noise_rad}
         try:
             self.robot = SimulatedUR(seed=seed, time_scale=time_scale, **arm)
@@ -906,7 +909,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-remote", action="store_true", help="the pendant is in local control")
     parser.add_argument("--parent-pipe", action="store_true", help="exit when standard input closes")
     parser.add_argument("--pendant-program", help="a program the pendant runs, e.g. pick.urp")
-    parser.add_argument("--world", help="world file (YAML): the arm starts at its robot.start_gripper2base")
+    parser.add_argument("--world", help="world file (YAML): the arm starts at its robot.start_gripper2base, "
+                        "else where the camera of its setup sees the board")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
     try:
@@ -940,7 +944,7 @@ class FakeURController:
 
     ``with FakeURController(time_scale=4, faults=["protective-stop@2"]) as ur: open_arm(ur.uri)``.
     :meth:`sim` talks to its simulator port (truth, fault injection, state, ``sim("targets")``).
-    ``world=PATH`` starts the arm at that world's ``robot.start_gripper2base``; a start the fake
+    ``world=PATH`` starts the arm at that world's start (:meth:`hecal.cell.world.World.start_pose`); a start the fake
     cannot reach is a :class:`~hecal.errors.BadInputError` from :meth:`start` (one line).
     """
 

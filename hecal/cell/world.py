@@ -25,7 +25,7 @@ from hecal.cell.reach import Reach
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fileio import parse_yaml, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
-from hecal.geometry.se3 import check_transform, transform_from_pose_vector
+from hecal.geometry.se3 import check_transform, invert, transform_from_pose_vector
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
 
@@ -35,6 +35,8 @@ SCHEMA_VERSION = 1
 DEFAULT_WORLD = "world.yaml"
 #: Source name of the shipped default world.
 DEFAULT_WORLD_SOURCE = f"hecal.cell/{DEFAULT_WORLD}"
+#: Without ``robot.start_gripper2base`` the arm starts where the camera sees the board head-on from this far (m).
+START_VIEW_DISTANCE_M = 0.42
 
 # ============================================================================================ world
 @dataclass(frozen=True, eq=False)
@@ -158,6 +160,24 @@ class World:
 
     def intrinsics(self) -> CameraIntrinsics:
         return self.camera.intrinsics(f"simulated camera of {self.source or 'the default world'}")
+
+    def start_pose(self, setup: str | None = None) -> np.ndarray:
+        """Where the arm stands at the start: ``(4, 4)`` flange pose in the base (m).
+
+        ``robot.start_gripper2base`` when the file gives one; else the flange pose from which the
+        camera sees the board head-on from :data:`START_VIEW_DISTANCE_M`, in ``setup`` (default
+        the world's own): eye-in-hand ``target2base @ cam2target @ inv(cam2gripper)``, eye-to-hand
+        ``cam2base @ inv(cam2target) @ inv(target2gripper)``.
+        """
+        if self.robot.start_gripper2base is not None:
+            return np.array(self.robot.start_gripper2base, dtype=float)
+        setup = setup or self.setup
+        x, y = self.geometry(setup)
+        cam2target = np.eye(4)
+        cam2target[2, 3] = -START_VIEW_DISTANCE_M
+        if setup == EYE_IN_HAND:
+            return y @ cam2target @ invert(x)
+        return x @ invert(cam2target) @ invert(y)
 
     def to_dict(self) -> dict:
         """The world as a plain dict (the merged file contents), ready for ``yaml.safe_dump``."""

@@ -7,7 +7,7 @@ import pytest
 
 from hecal.cell.ur_kinematics import ARM_MODELS, joint_solution_problem
 from hecal.cell.world import load_world
-from hecal.planning.plans import default_plan, load_plan
+from hecal.planning.plans import anchored_to_world, default_plan, load_plan
 from hecal.plans import plan_path
 
 WORLD = load_world()
@@ -41,7 +41,9 @@ def test_a_wrist_in_the_shoulder_cylinder_or_out_of_reach_has_no_solution():
 @pytest.mark.parametrize("name", ["eye-in-hand-12.yaml", "eye-to-hand-12.yaml"])
 def test_the_shipped_arm_plans_have_a_ur5e_joint_solution_at_every_station(name):
     plan = load_plan(plan_path(name))
-    assert [joint_solution_problem("ur5e", g) for g in plan.gripper2base] == [None] * len(plan)
+    assert plan.relative  # shipped plans travel: anchored where the default world puts the board
+    stations = anchored_to_world(plan, WORLD).gripper2base
+    assert [joint_solution_problem("ur5e", g) for g in stations] == [None] * len(plan)
 
 
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
