@@ -13,6 +13,7 @@ from rich.table import Table
 from hecal.acquisition.session import SESSION_FILE
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
+from hecal.cli.plan import parse_accuracy
 from hecal.errors import BadInputError, DriverOperationError
 from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
 from hecal.jobs.handeye import MOVE_QUESTION, load_cell_file, run_handeye
@@ -86,8 +87,9 @@ def handeye_command(
     ] = None,
     cell: Annotated[
         Path | None,
-        typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, plan, target, intrinsics, out, "
-                     "workspace_min_m, workspace_max_m, floor_z_m (flags override it).", show_default=False),
+        typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, accuracy, plan, target, "
+                     "intrinsics, out, workspace_min_m, workspace_max_m, floor_z_m, max_travel_m, max_tilt_deg "
+                     "(flags override it).", show_default=False),
     ] = None,
     guess: Annotated[
         str | None,
@@ -108,11 +110,16 @@ def handeye_command(
     probe_max_mm: Annotated[
         float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).")
     ] = 30.0,
+    accuracy: Annotated[
+        str | None,
+        typer.Option("--accuracy", help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both, "
+                     "e.g. 0.5mrad,0.5mm (units required); instead of --stations.", show_default=False),
+    ] = None,
 ) -> None:
     """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
     console = stdout_console()
     given = load_cell_file(cell) if cell is not None else {}
-    explicit = {k for k in ("stations", "setup", "out", "method") if _from_command_line(ctx, k)}
+    explicit = {k for k in ("stations", "setup", "out", "method", "accuracy") if _from_command_line(ctx, k)}
     robot = robot or given.get("robot")
     camera = camera or given.get("camera")
     plan = plan or given.get("plan")
@@ -134,6 +141,10 @@ def handeye_command(
         probe_rotation_rad=np.radians(probe_max_deg), probe_translation_m=probe_max_mm * 1e-3,
     )
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
+    accuracy = accuracy if "accuracy" in explicit else given.get("accuracy")
+    if accuracy is not None and "stations" in explicit:
+        raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
+    wanted = parse_accuracy(accuracy) if accuracy is not None else None
 
     def confirm(plan, question: str = MOVE_QUESTION) -> bool:
         what = f"plan: {len(plan)} stations" if question == MOVE_QUESTION else "probe: around the start"
@@ -160,6 +171,7 @@ def handeye_command(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
             on_step=on_step, plan=plan, target=target, intrinsics=intrinsics, guess=guess_x, region=region,
+            accuracy=wanted,
         )
     except KeyboardInterrupt:
         print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "

@@ -124,7 +124,6 @@ def run_plan(
     """
     from hecal.cell.pantilt import PanTiltKinematics
     from hecal.planning.optimiser import (
-        ACCURACY_MAX_STATIONS,
         TRAVEL_JOINT_SPEED_RAD_S,
         Constraints,
         PlanRequest,
@@ -166,12 +165,11 @@ def run_plan(
         travel_joint_speed_rad_s=joint_speed,
     )
     planned = None
-    if accuracy is not None:
-        planned = plan_for_accuracy(*accuracy, request, max_stations=max_stations or ACCURACY_MAX_STATIONS,
-                                    on_progress=on_progress)
+    if accuracy is not None and max_stations is not None:
+        planned = plan_for_accuracy(*accuracy, request, max_stations=max_stations, on_progress=on_progress)
         request.n_stations = len(planned.gripper2base)
     plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world",
-                     on_progress=on_progress, planned=planned)
+                     on_progress=on_progress, planned=planned, accuracy=accuracy)
     save_plan(output, plan)
     return plan
 

@@ -66,7 +66,7 @@ RESULT_SCHEMA_VERSION = 1
 #: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
 HANDEYE_BOOTSTRAP = 100
 #: Keys a cell file may hold (paths in it are relative to the file).
-CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method",
+CELL_KEYS = ("robot", "camera", "setup", "stations", "accuracy", "plan", "target", "intrinsics", "out", "method",
              "workspace_min_m", "workspace_max_m", "floor_z_m", "max_travel_m", "max_tilt_deg")
 
 
@@ -91,6 +91,8 @@ def load_cell_file(path) -> dict:
         if key in data and not (isinstance(data[key], list) and len(data[key]) == 3
                                 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in data[key])):
             raise BadInputFileError(f"{path}: {key} must be [x, y, z] in metres (base frame)")
+    if "accuracy" in data and not isinstance(data["accuracy"], str):
+        raise BadInputFileError(f"{path}: accuracy must be text such as 0.5mrad,0.5mm (rotation, translation)")
     for key in ("floor_z_m", "max_travel_m", "max_tilt_deg"):
         if key in data and (isinstance(data[key], bool) or not isinstance(data[key], int | float)):
             raise BadInputFileError(f"{path}: {key} must be a number")
@@ -142,6 +144,7 @@ def run_handeye(
     intrinsics=None,
     guess=None,
     region: Region | None = None,
+    accuracy: tuple[float, float] | None = None,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
@@ -155,6 +158,8 @@ def run_handeye(
             (:class:`hecal.jobs.locate.Region`: travel, tilt, workspace, floor, probe bounds).
         target: a target spec (file, dict or :class:`TargetSpec`); default: the simulated cell's.
         intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
+        accuracy: ``(rotation_rad, translation_m)``: plan the fewest stations whose predicted bound
+            meets both, instead of ``stations`` (not with ``plan``).
         confirm: ``confirm(plan, question)``, asked with the validated stations before the first
             motion on a real cell (a located run asks twice: before the probe, before the plan);
             the run stops without moving unless it returns True (the CLI prompts, or ``--yes``).
@@ -180,6 +185,8 @@ def run_handeye(
         plan = load_plan(plan)
     if plan is not None:
         setup = plan.setup
+        if accuracy is not None and not resume:
+            raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
     with open_arm(robot) as arm, open_camera(camera) as cam:
         if intrinsics is None:
             intrinsics = cam.intrinsics()
@@ -197,15 +204,17 @@ def run_handeye(
             return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
                                 region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
                                 {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
-                                confirm, on_station, step)
+                                confirm, on_station, step, accuracy)
         if plan is None:
-            step(f"planning {stations} stations for the {setup} cell")
+            step(f"planning {stations} stations for the {setup} cell" if accuracy is None else
+                 f"planning the fewest stations that meet {accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm "
+                 f"for the {setup} cell")
             if world is None:
                 raise BadInputError("a real cell needs --plan PLAN.yaml, or no plan at all (a plan made from where "
                                     "the arm stands)")
             hand_eye, fixed = world.geometry(setup, kind)
             plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
-                                robot=world.robot)
+                                robot=world.robot, accuracy=accuracy, on_progress=step if accuracy else None)
         if plan.relative:
             step("reading the start pose and looking for the board: the plan is relative to it")
             start, start_view = check_start(arm, cam, target, intrinsics, thresholds)
@@ -253,12 +262,15 @@ def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
 
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
-                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step) -> HandeyeRun:
+                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step,
+                 accuracy=None) -> HandeyeRun:
     """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
     probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion."""
     if resume and recorded.get("plan") == LOCATED:
         start = transform_from_pose_vector(np.asarray(recorded["start_gripper2base"], dtype=float))
         n_stations = int(recorded.get("stations", n_stations))
+        if accuracy is None and recorded.get("accuracy") is not None:
+            accuracy = tuple(float(v) for v in recorded["accuracy"])
         metadata = {k: recorded[k] for k in recorded if k != "kind"} | kind
     else:
         step("reading the start pose and looking for the board")
@@ -271,6 +283,8 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         }
         if guess is not None:
             metadata["guess"] = pose_vector_from_transform(guess).tolist()
+        if accuracy is not None:
+            metadata["accuracy"] = [float(v) for v in accuracy]  # rotation (rad), translation (m)
     if guess is None and recorded.get("guess") is not None:
         guess = transform_from_pose_vector(np.asarray(recorded["guess"], dtype=float))
     planned_already = resume and (out_dir / PLAN_FILE).is_file()
@@ -296,7 +310,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             for warning in estimate.warnings:
                 step(f"warning: probe: {warning}")
             planned, warnings = plan_for_cell(arm, estimate, start, start_view[0], n_stations, target, intrinsics,
-                                              setup, region, step)
+                                              setup, region, step, accuracy)
             for warning in warnings:
                 step(f"warning: {warning}")
             plan = with_probe(planned, probe)

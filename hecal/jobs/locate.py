@@ -287,29 +287,36 @@ def _constraints(region: Region, start: np.ndarray, distance_m: float, arm_model
 
 def plan_for_cell(arm, estimate: ProbeEstimate, start: np.ndarray, start_target2cam: np.ndarray, n_stations: int,
                   target, intrinsics, setup: str, region: Region,
-                  step: Callable[[str], None] = lambda line: None) -> tuple[Plan, list[str]]:
+                  step: Callable[[str], None] = lambda line: None,
+                  accuracy: tuple[float, float] | None = None) -> tuple[Plan, list[str]]:
     """A plan of up to ``n_stations`` for the located cell, every station checked on the arm.
+
+    ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``n_stations``, the fewest stations
+    whose predicted bound meets both (:func:`hecal.planning.plans.make_plan`).
 
     Returns the plan and a warning per station the arm refused (left out). Raises
     :class:`DegenerateMotionError` when what is left cannot determine X.
     """
+    how_many = (f"the fewest stations that meet {accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm"
+                if accuracy is not None else f"{n_stations} stations")
     centre = pattern_corners(target).mean(axis=0)
     distance = float(np.linalg.norm(start_target2cam[:3, :3] @ centre + start_target2cam[:3, 3]))
     if arm.pan_tilt is not None:
-        step(f"planning {n_stations} pan-tilt stations (camera {distance:.2f} m from the board)")
+        step(f"planning {how_many} for the pan-tilt unit (camera {distance:.2f} m from the board)")
         kinematics = arm.pan_tilt
         request = PlanRequest(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics,
                               constraints=pan_tilt_constraints(kinematics.model, distance),
                               distance_m=distance, device=PAN_TILT, pan_tilt=kinematics)
-        plan = make_plan(request)
+        plan = make_plan(request, accuracy=accuracy, on_progress=step if accuracy is not None else None)
     else:
-        step(f"planning {n_stations} stations around the start (camera {distance:.2f} m from the board, flange "
+        step(f"planning {how_many} around the start (camera {distance:.2f} m from the board, flange "
              f"within {region.max_travel_m * 1e3:.0f} mm, views within {math.degrees(region.max_tilt_rad):.0f} deg)")
         plan = None
         for arm_model in dict.fromkeys([arm.arm_model, None]):  # the arm's joint solutions if known, else its check
             try:
                 plan = default_plan(n_stations, setup, estimate.hand_eye, estimate.fixed, target, intrinsics,
-                                    distance_m=distance, constraints=_constraints(region, start, distance, arm_model))
+                                    distance_m=distance, constraints=_constraints(region, start, distance, arm_model),
+                                    accuracy=accuracy, on_progress=step if accuracy is not None else None)
                 break
             except BadInputError as exc:
                 if arm_model is None:

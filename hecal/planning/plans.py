@@ -77,6 +77,7 @@ from hecal.planning.optimiser import (
     Constraints,
     PlanRequest,
     monte_carlo,
+    plan_for_accuracy,
     plan_stations,
     pose_vectors,
     station_problems,
@@ -235,19 +236,25 @@ def make_plan(
     *,
     on_progress=None,
     planned=None,
+    accuracy: tuple[float, float] | None = None,
 ) -> Plan:
     """Plan the stations of a :class:`hecal.planning.optimiser.PlanRequest` and say what it was made for.
 
     ``monte_carlo_trials`` > 0 adds a quick Monte Carlo of the solve to the prediction.
     ``on_progress`` (``Callable[[str], None]``) is called with one short line at each stage of the
     planning and the Monte Carlo. ``planned``: stations already planned for ``request`` (a
-    :class:`hecal.planning.optimiser.PlannedStations`, e.g. of :func:`hecal.planning.optimiser.plan_for_accuracy`),
-    made into the plan as they are.
+    :class:`hecal.planning.optimiser.PlannedStations`), made into the plan as they are.
+    ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``request.n_stations``, the fewest
+    stations whose predicted bound meets both (:func:`hecal.planning.optimiser.plan_for_accuracy`,
+    6 to 40); ``request.n_stations`` becomes that count.
 
     Raises:
         BadInputError: infeasible requests, one line each (see :func:`hecal.planning.optimiser.plan_stations`).
         DegenerateMotionError: the planned motions cannot determine X.
     """
+    if planned is None and accuracy is not None:
+        planned = plan_for_accuracy(*accuracy, request, on_progress=on_progress)
+        request.n_stations = len(planned.gripper2base)
     if planned is None:
         planned = plan_stations(request, optimise=optimise, on_progress=on_progress)
     monte = None
@@ -315,8 +322,10 @@ def default_plan(
     constraints=None,
     optimise: bool = True,
     on_progress=None,
+    accuracy: tuple[float, float] | None = None,
 ) -> Plan:
-    """The default plan for ``n_stations`` stations: :func:`make_plan` without the Monte Carlo.
+    """The default plan for ``n_stations`` stations (or, with ``accuracy``, the fewest that meet it:
+    see :func:`make_plan`): :func:`make_plan` without the Monte Carlo.
 
     Args:
         hand_eye: nominal ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand), 4x4 (m).
@@ -353,7 +362,7 @@ def default_plan(
         constraints=constraints,
         distance_m=distance_m,
     )
-    return make_plan(request, optimise=optimise, on_progress=on_progress)
+    return make_plan(request, optimise=optimise, on_progress=on_progress, accuracy=accuracy)
 
 
 # ============================================================================================ files

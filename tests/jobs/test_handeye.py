@@ -227,3 +227,16 @@ def test_cell_file_and_plan_file(tmp_path):
     bad.write_text("robots: sim://\n")
     wrong = CliRunner().invoke(app, ["handeye", "--cell", str(bad)], env=ENV)
     assert wrong.exit_code == 2 and "unknown key(s) robots" in wrong.output
+
+
+def test_dry_run_with_accuracy_takes_the_fewest_stations_that_meet_it(tmp_path):
+    run = CliRunner().invoke(app, ["handeye", "--dry-run", "--accuracy", "0.5mrad,0.4mm", "-o", str(tmp_path / "s")],
+                             env=ENV)
+    assert run.exit_code == 0, run.output[-2000:]
+    fewest = re.search(r"^(\d+) stations is the fewest that meets 0.5 mrad, 0.4 mm$", run.output, re.M)
+    assert fewest, run.output[-2000:]
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        planned = session.metadata["plan_document"]
+    assert len(planned["stations"]) == int(fewest.group(1)) < 12
+    predicted = planned["predicted"]
+    assert predicted["bound_rotation_rad"] <= 0.5e-3 and predicted["bound_translation_m"] <= 0.4e-3

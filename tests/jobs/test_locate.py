@@ -139,3 +139,41 @@ def test_a_plan_travels_to_a_cell_where_the_board_lies_elsewhere(tmp_path):
     assert len(views) == len(kept) >= 9
     rot, trans = transform_distance(views, plan.cam2target[kept])
     assert np.all(rot < 5e-3) and np.all(trans < 5e-3)
+
+
+def test_accuracy_plans_the_fewest_stations_that_meet_it_from_where_the_arm_stands(tmp_path):
+    world_path = write_world(tmp_path / "w.yaml", random_world(3, "eye-in-hand"))
+    uri = f"sim://?world={world_path}"
+    run = CliRunner().invoke(app, ["handeye", "--robot", uri, "--camera", uri, "--out", str(tmp_path / "s"),
+                                   "--accuracy", "0.4mrad,0.3mm", "--yes"], env=ENV)
+    assert run.exit_code == 0, run.output[-2000:]
+    fewest = re.search(r"^(\d+) stations is the fewest that meets 0.4 mrad, 0.3 mm$", run.output, re.M)
+    assert fewest, run.output[-2000:]
+    n = int(fewest.group(1))
+    assert re.search(rf"^{n - 1} stations: bound .*: misses 0.4 mrad, 0.3 mm$", run.output, re.M) or n == 6
+    plan = json.loads((tmp_path / "s" / "plan.json").read_text())
+    predicted = plan["predicted"]
+    assert predicted["bound_rotation_rad"] <= 0.4e-3 and predicted["bound_translation_m"] <= 0.3e-3
+    planned = [s for s in plan["stations"] if not s["name"].startswith("probe-")]
+    left_out = len(re.findall(r"warning: planned station \d+: .*: left out", run.output))
+    assert len(planned) == n - left_out
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        assert session.metadata["accuracy"] == [0.4e-3, 0.3e-3]
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--stations", "12"], "give --stations N or --accuracy ROTATION,TRANSLATION, not both"),
+    (["--plan", "PLAN"], "--accuracy plans the stations: give it without --plan"),
+    ([], "--accuracy '0.4': expected ROTATION,TRANSLATION with units"),
+])
+def test_accuracy_refuses_what_it_cannot_go_with(tmp_path, extra, expected):
+    from hecal.plans import plan_path
+
+    uri = "sim://"
+    extra = [str(plan_path("eye-in-hand-12")) if a == "PLAN" else a for a in extra]
+    accuracy = "0.4" if not extra else "0.4mrad,0.3mm"
+    run = CliRunner().invoke(app, ["handeye", "--robot", uri, "--camera", uri, "--out", str(tmp_path / "s"),
+                                   "--accuracy", accuracy, "--yes", *extra], env=ENV)
+    assert run.exit_code == 2, run.output
+    assert expected in run.output
+    assert not (tmp_path / "s").exists()
