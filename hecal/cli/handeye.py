@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shlex
 from pathlib import Path
 from typing import Annotated
 
@@ -10,14 +9,28 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from hecal.acquisition.session import SESSION_FILE
 from hecal.cli._app import Method, Setup, SetupOption, app
-from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
+from hecal.cli._cell import (
+    AccuracyOption,
+    CameraOption,
+    GuessOption,
+    IntrinsicsOption,
+    MaxTiltOption,
+    MaxTravelOption,
+    ProbeMaxDegOption,
+    ProbeMaxMmOption,
+    RobotOption,
+    TargetOption,
+    asker,
+    parse_pose_option,
+    region_of,
+    station_printer,
+    stops_kept,
+)
+from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.cli.plan import parse_accuracy
-from hecal.errors import BadInputError, DriverOperationError
-from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
-from hecal.jobs.handeye import MOVE_QUESTION, load_cell_file, run_handeye
-from hecal.jobs.locate import DEFAULT_MAX_TILT_RAD, DEFAULT_MAX_TRAVEL_M, Region
+from hecal.errors import BadInputError
+from hecal.jobs.handeye import load_cell_file, run_handeye
 
 
 def render_run(console, result: dict, session_dir) -> None:
@@ -65,12 +78,8 @@ def render_run(console, result: dict, session_dir) -> None:
 def handeye_command(
     ctx: typer.Context,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Simulated arm and camera on the default world.")] = False,
-    robot: Annotated[
-        str | None, typer.Option("--robot", envvar="HECAL_ROBOT", help="Arm URI, e.g. ur://192.168.1.10")
-    ] = None,
-    camera: Annotated[
-        str | None, typer.Option("--camera", envvar="HECAL_CAMERA", help="Camera URI, e.g. oak://")
-    ] = None,
+    robot: RobotOption = None,
+    camera: CameraOption = None,
     stations: Annotated[int, typer.Option("--stations", "-n", help="Stations in the default plan.")] = 12,
     setup: SetupOption = Setup.eye_in_hand,
     out: Annotated[Path, typer.Option("--out", "-o", help="Session folder to write.")] = Path("hecal-session"),
@@ -81,40 +90,20 @@ def handeye_command(
     plan: Annotated[
         Path | None, typer.Option("--plan", help="Plan YAML (stations to visit).", show_default=False)
     ] = None,
-    target: Annotated[Path | None, typer.Option("--target", help="Target spec YAML.", show_default=False)] = None,
-    intrinsics: Annotated[
-        Path | None, typer.Option("--intrinsics", help="Intrinsics file overriding the camera's.", show_default=False)
-    ] = None,
+    target: TargetOption = None,
+    intrinsics: IntrinsicsOption = None,
     cell: Annotated[
         Path | None,
         typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, accuracy, plan, target, "
                      "intrinsics, out, workspace_min_m, workspace_max_m, floor_z_m, max_travel_m, max_tilt_deg "
                      "(flags override it).", show_default=False),
     ] = None,
-    guess: Annotated[
-        str | None,
-        typer.Option("--guess", help="Rough X as x,y,z,rx,ry,rz (m, rad; cam2gripper, or cam2base eye-to-hand, e.g. "
-                     "from CAD): replaces the probe's translations.", show_default=False),
-    ] = None,
-    max_travel_m: Annotated[
-        float | None, typer.Option("--max-travel-m", help="Without --plan: how far (m) the planned flange may go "
-                                   "from the start, per axis.", show_default=False)
-    ] = None,
-    max_tilt_deg: Annotated[
-        float | None, typer.Option("--max-tilt-deg", help="Without --plan: the largest view angle of a planned "
-                                   "station (deg from face-on).", show_default=False)
-    ] = None,
-    probe_max_deg: Annotated[
-        float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).")
-    ] = 10.0,
-    probe_max_mm: Annotated[
-        float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).")
-    ] = 30.0,
-    accuracy: Annotated[
-        str | None,
-        typer.Option("--accuracy", help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both, "
-                     "e.g. 0.5mrad,0.5mm (units required); instead of --stations.", show_default=False),
-    ] = None,
+    guess: GuessOption = None,
+    max_travel_m: MaxTravelOption = None,
+    max_tilt_deg: MaxTiltOption = None,
+    probe_max_deg: ProbeMaxDegOption = 10.0,
+    probe_max_mm: ProbeMaxMmOption = 30.0,
+    accuracy: AccuracyOption = None,
 ) -> None:
     """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
     console = stdout_console()
@@ -130,80 +119,26 @@ def handeye_command(
     out = out if "out" in explicit else Path(given.get("out", out))
     method_name = method.value if "method" in explicit else given.get("method", method.value)
 
-    region = Region(
-        max_travel_m=float(max_travel_m if max_travel_m is not None
-                           else given.get("max_travel_m", DEFAULT_MAX_TRAVEL_M)),
-        max_tilt_rad=np.radians(float(max_tilt_deg if max_tilt_deg is not None
-                                      else given.get("max_tilt_deg", np.degrees(DEFAULT_MAX_TILT_RAD)))),
-        workspace_min_m=tuple(given["workspace_min_m"]) if "workspace_min_m" in given else None,
-        workspace_max_m=tuple(given["workspace_max_m"]) if "workspace_max_m" in given else None,
-        floor_z_m=given.get("floor_z_m"),
-        probe_rotation_rad=np.radians(probe_max_deg), probe_translation_m=probe_max_mm * 1e-3,
-    )
+    region = region_of(given, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm)
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     accuracy = accuracy if "accuracy" in explicit else given.get("accuracy")
     if accuracy is not None and "stations" in explicit:
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     wanted = parse_accuracy(accuracy) if accuracy is not None else None
 
-    def confirm(plan, question: str = MOVE_QUESTION) -> bool:
-        what = f"plan: {len(plan)} stations" if question == MOVE_QUESTION else "probe: around the start"
-        table = Table(title=f"{what} (flange pose in the base)", title_justify="left")
-        for column in ("station", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"):
-            table.add_column(column, justify="right")
-        for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
-            table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
-        console.print(table)
-        return yes or typer.confirm(question, default=False)
-
     def on_step(line: str) -> None:
         console.print(line)
 
-    def on_station(outcome) -> None:
-        where = f"station {outcome.index} ({outcome.index + 1}/{outcome.total})"
-        if outcome.ok:
-            console.print(f"  {where}: {outcome.features} features, PnP RMS {outcome.rms_px:.2f} px")
-        else:
-            console.print(f"  {where} skipped: {outcome.reason}")
-
-    try:
+    with stops_kept(out):
         run = run_handeye(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
-            resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
-            on_step=on_step, plan=plan, target=target, intrinsics=intrinsics, guess=guess_x, region=region,
-            accuracy=wanted,
+            resume=resume, method=method_name, seed=seed, confirm=asker(console, yes),
+            on_station=station_printer(console), on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
+            guess=guess_x, region=region, accuracy=wanted,
         )
-    except KeyboardInterrupt:
-        print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
-                    f"carry on with {resume_command(out)}")
-        raise typer.Exit(130) from None
-    except DriverOperationError as exc:
-        if not (out / SESSION_FILE).is_file():
-            raise
-        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
-        raise typer.Exit(exc.exit_code) from None
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
-
-
-def parse_pose_option(text: str, flag: str) -> np.ndarray:
-    """``x,y,z,rx,ry,rz`` (m, rad) as a ``(4, 4)`` transform; one line saying what to give otherwise."""
-    try:
-        values = [float(v) for v in text.replace(" ", "").split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 6 or not np.all(np.isfinite(values)):
-        raise BadInputError(f"{flag} {text!r}: give six numbers x,y,z,rx,ry,rz (metres, then a rotation vector in "
-                            "radians), e.g. 0.05,-0.02,0.04,0,0,1.57")
-    if np.linalg.norm(values[:3]) > 2.0:
-        raise BadInputError(f"{flag}: a translation of {np.linalg.norm(values[:3]):.1f} m: give metres, not mm")
-    return transform_from_pose_vector(np.asarray(values))
-
-
-def resume_command(out: Path) -> str:
-    """The command that carries on the session in ``out``, as the user can paste it."""
-    return f"hecal handeye --resume --out {shlex.quote(str(out))}"
 
 
 def _from_command_line(ctx: typer.Context, name: str) -> bool:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shlex
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
@@ -28,6 +29,22 @@ from rich.table import Table
 
 from hecal.acquisition.session import Session
 from hecal.cli._app import Setup, SetupOption, app
+from hecal.cli._cell import (
+    GuessOption,
+    IntrinsicsOption,
+    LiveCameraOption,
+    LiveRobotOption,
+    MaxTiltOption,
+    MaxTravelOption,
+    ProbeMaxDegOption,
+    ProbeMaxMmOption,
+    TargetOption,
+    asker,
+    parse_pose_option,
+    region_of,
+    station_printer,
+    stops_kept,
+)
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.geometry.motions import EYE_IN_HAND
@@ -174,6 +191,28 @@ def run_plan(
     return plan
 
 
+def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE_IN_HAND, stations: int = 12,
+                  accuracy: tuple[float, float] | None = None, intrinsics=None, guess=None, region=None,
+                  probe_out=None, confirm=None, on_station=None, on_step=None):
+    """Plan on a live cell from where the arm stands: only the probe moves (after ``confirm``).
+
+    The probe is recorded as a session in ``probe_out`` (default: ``PLAN-probe`` beside the plan
+    file), with the plan made for this cell (``plan.json``), so ``hecal handeye --resume`` there
+    carries on into the calibration; the plan is written to ``output`` relative to the target
+    (schema 3), so it also runs on another cell. Returns the run (:class:`hecal.jobs.handeye.HandeyeRun`,
+    ``run.plan`` the plan).
+    """
+    from hecal.jobs.handeye import run_handeye
+
+    output = Path(output)
+    probe_out = Path(probe_out) if probe_out is not None else output.with_name(f"{output.stem}-probe")
+    run = run_handeye(probe_out, robot=robot, camera=camera, setup=setup, stations=stations, accuracy=accuracy,
+                      target=target, intrinsics=intrinsics, guess=guess, region=region, confirm=confirm,
+                      on_station=on_station, on_step=on_step, plan_only=True)
+    save_plan(output, run.plan)
+    return run
+
+
 def run_check(path, cell=None):
     """:func:`hecal.planning.plans.check_plan` against the cell ``cell`` (default: the dry-run world)."""
     return check_plan(path, _world(cell))
@@ -287,8 +326,23 @@ def plan_command(
     margin: Annotated[float, typer.Option("--margin", help="Target corners this far inside the image (px).")] = 20.0,
     trials: Annotated[int, typer.Option("--trials", help="Monte Carlo solves of the prediction (0: none).")] = 100,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo.")] = 0,
+    robot: LiveRobotOption = None,
+    camera: LiveCameraOption = None,
+    target_spec: TargetOption = None,
+    intrinsics: IntrinsicsOption = None,
+    guess: GuessOption = None,
+    max_travel_m: MaxTravelOption = None,
+    max_tilt_deg: MaxTiltOption = None,
+    probe_max_deg: ProbeMaxDegOption = 10.0,
+    probe_max_mm: ProbeMaxMmOption = 30.0,
+    probe_out: Annotated[
+        Path | None, typer.Option("--probe-out", help="With --robot: the session folder of the probe (default: "
+                                  "PLAN-probe beside the plan).", show_default=False)
+    ] = None,
+    yes: Annotated[bool, typer.Option("--yes", help="With --robot: move the probe without asking.")] = False,
 ) -> None:
-    """Plan stations for a cell and predict the accuracy before anything moves."""
+    """Plan stations for a cell and predict the accuracy before anything moves; with --robot and
+    --camera, on the live cell from where the arm stands (only the probe moves, after a yes)."""
     if ctx.invoked_subcommand is not None:
         return
     if output is None:
@@ -297,6 +351,10 @@ def plan_command(
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     target = parse_accuracy(accuracy) if accuracy is not None else None
     console = stdout_console()
+    if robot is not None or camera is not None:
+        _plan_live(console, output, robot, camera, target_spec, setup.value, stations, target, intrinsics, guess,
+                   region_of({}, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm), probe_out, yes)
+        return
     plan = run_plan(
         output,
         12 if stations is None else stations,
@@ -323,6 +381,24 @@ def plan_command(
     console.print(f"wrote {len(plan)} stations ({plan.setup}, {plan.device}) to {output}")
     _print_prediction(console, plan)
     console.print(f"check it: hecal plan check {output}; show it: hecal plan show {output}")
+
+
+def _plan_live(console, output: Path, robot, camera, target_spec, setup, stations, accuracy, intrinsics, guess,
+               region, probe_out, yes) -> None:
+    if robot is None or camera is None:
+        raise BadInputError("planning on a live cell needs both --robot URI and --camera URI")
+    guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
+    with stops_kept(probe_out or output.with_name(f"{output.stem}-probe")):
+        run = run_live_plan(output, robot, camera, target_spec, setup, 12 if stations is None else stations, accuracy,
+                            intrinsics, guess_x, region, probe_out, asker(console, yes), station_printer(console),
+                            lambda line: console.print(line, markup=False))
+    folder = shlex.quote(str(run.session_dir))
+    console.print(f"wrote {len(run.plan)} stations ({run.plan.setup}, relative to the target) to {output}, made from "
+                  f"the probe in {run.session_dir}; nothing but the probe moved", markup=False)
+    _print_prediction(console, run.plan)
+    console.print(f"calibrate with it here: hecal handeye --resume --out {folder}; on another cell: hecal handeye "
+                  f"--robot URI --camera URI --target SPEC --plan {shlex.quote(str(output))}; a robot program: "
+                  f"hecal plan export {shlex.quote(str(output))} --session {folder} -f urscript", markup=False)
 
 
 @plan_app.command("check")

@@ -46,6 +46,7 @@ from hecal.jobs.locate import (
     plan_for_cell,
     run_probe,
     save_session_plan,
+    subset_plan,
     with_probe,
 )
 from hecal.outputs.forms import add_forms
@@ -107,6 +108,7 @@ class HandeyeRun:
     session_dir: Path
     outcomes: list
     warnings: list = field(default_factory=list)
+    plan: Plan | None = None  # with ``plan_only``: the plan made for this cell (not yet moved)
 
 
 def _intrinsics_dict(intrinsics: CameraIntrinsics) -> dict:
@@ -145,6 +147,7 @@ def run_handeye(
     guess=None,
     region: Region | None = None,
     accuracy: tuple[float, float] | None = None,
+    plan_only: bool = False,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
@@ -160,6 +163,10 @@ def run_handeye(
         intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
         accuracy: ``(rotation_rad, translation_m)``: plan the fewest stations whose predicted bound
             meets both, instead of ``stations`` (not with ``plan``).
+        plan_only: from where the arm stands (no ``plan``), stop once the plan for this cell is
+            made and saved in the session folder, before its first motion: only the probe moves
+            (``hecal plan --robot``). The run's ``plan`` is the plan without the probe's stations;
+            ``hecal handeye --resume`` on the folder carries on with it.
         confirm: ``confirm(plan, question)``, asked with the validated stations before the first
             motion on a real cell (a located run asks twice: before the probe, before the plan);
             the run stops without moving unless it returns True (the CLI prompts, or ``--yes``).
@@ -200,11 +207,14 @@ def run_handeye(
             target = world.target
         else:
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
+        if plan_only and (plan is not None or dry_run):
+            raise BadInputError("planning on the cell starts from where the arm stands: give --robot and --camera, "
+                                "no plan and no --dry-run")
         if plan is None and (not dry_run or recorded.get("plan") == LOCATED):
             return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
                                 region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
                                 {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
-                                confirm, on_station, step, accuracy)
+                                confirm, on_station, step, accuracy, plan_only)
         if plan is None:
             step(f"planning {stations} stations for the {setup} cell" if accuracy is None else
                  f"planning the fewest stations that meet {accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm "
@@ -263,9 +273,10 @@ def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
                  region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step,
-                 accuracy=None) -> HandeyeRun:
+                 accuracy=None, plan_only: bool = False) -> HandeyeRun:
     """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
-    probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion."""
+    probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion
+    (and the run ends there with ``plan_only``)."""
     if resume and recorded.get("plan") == LOCATED:
         start = transform_from_pose_vector(np.asarray(recorded["start_gripper2base"], dtype=float))
         n_stations = int(recorded.get("stations", n_stations))
@@ -319,7 +330,9 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             step(f"the plan's stations around the board: {picture}")
             shown = planned
         else:
-            shown = plan
+            shown = _without_probe(plan)
+        if plan_only:
+            return HandeyeRun({}, out_dir, [], list(session.warnings), shown)
         _ask(confirm, shown, MOVE_QUESTION, kind["kind"] == "dry-run")
         remaining = len(plan) - len(set(session.finished_indices()))
         step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
@@ -327,6 +340,12 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         step(f"solving and verifying on {len(session.pose_pairs())} stations")
         run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
+def _without_probe(plan: Plan) -> Plan:
+    """A located session's plan without the probe's stations (named ``probe-NN``)."""
+    keep = [k for k, name in enumerate(plan.station_names) if not str(name).startswith("probe-")]
+    return subset_plan(plan, keep)
 
 
 def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):

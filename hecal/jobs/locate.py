@@ -340,7 +340,7 @@ def leave_out_refused(arm, plan: Plan) -> tuple[Plan, list[str]]:
         refused = sorted({int(p.split(":")[0].split()[-1]) for p in problems if p.startswith("station ")})
         keep = [k for k in range(len(plan)) if k not in refused]
         warnings = [f"planned {p}: left out" for p in problems]
-        plan = _subset(plan, keep)
+        plan = subset_plan(plan, keep)
         if len(plan) < 3:
             raise DegenerateMotionError(f"the arm refuses {len(refused)} of the planned stations ({problems[0]}): "
                                         "jog the arm to a start with more room around it, or lower --max-travel-m")
@@ -350,7 +350,7 @@ def leave_out_refused(arm, plan: Plan) -> tuple[Plan, list[str]]:
     return plan, warnings
 
 
-def _subset(plan: Plan, keep: list[int]) -> Plan:
+def subset_plan(plan: Plan, keep: list[int]) -> Plan:
     """The plan with only the stations ``keep`` (pairs dropped: the solver chooses its own)."""
     return Plan(
         plan.gripper2base[keep], plan.cam2target[keep], plan.setup, plan.device,

@@ -1,0 +1,143 @@
+"""What ``hecal handeye`` and ``hecal plan`` share on a live cell: the pose option, the region the
+located plan may use, the consent question with its table of stations, the progress lines, and
+the one line (with the command that carries on) when a run stops."""
+
+from __future__ import annotations
+
+import shlex
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from hecal.acquisition.session import SESSION_FILE
+from hecal.cli._output import print_error
+from hecal.errors import BadInputError, DriverOperationError
+from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
+from hecal.jobs.handeye import MOVE_QUESTION
+from hecal.jobs.locate import DEFAULT_MAX_TILT_RAD, DEFAULT_MAX_TRAVEL_M, Region
+
+RobotOption = Annotated[
+    str | None, typer.Option("--robot", envvar="HECAL_ROBOT", help="Arm URI, e.g. ur://192.168.1.10")
+]
+CameraOption = Annotated[str | None, typer.Option("--camera", envvar="HECAL_CAMERA", help="Camera URI, e.g. oak://")]
+#: ``hecal plan`` plans for the simulated world unless the command line names a live cell.
+LiveRobotOption = Annotated[
+    str | None, typer.Option("--robot", help="Arm URI: plan on this live cell from where the arm stands.",
+                             show_default=False)
+]
+LiveCameraOption = Annotated[
+    str | None, typer.Option("--camera", help="Camera URI of the live cell.", show_default=False)
+]
+TargetOption = Annotated[Path | None, typer.Option("--target", help="Target spec YAML.", show_default=False)]
+IntrinsicsOption = Annotated[
+    Path | None, typer.Option("--intrinsics", help="Intrinsics file overriding the camera's.", show_default=False)
+]
+GuessOption = Annotated[
+    str | None,
+    typer.Option("--guess", help="Rough X as x,y,z,rx,ry,rz (m, rad; cam2gripper, or cam2base eye-to-hand, e.g. "
+                 "from CAD): replaces the probe's translations.", show_default=False),
+]
+MaxTravelOption = Annotated[
+    float | None, typer.Option("--max-travel-m", help="Without --plan: how far (m) the planned flange may go "
+                               "from the start, per axis (default 0.3).", show_default=False)
+]
+MaxTiltOption = Annotated[
+    float | None, typer.Option("--max-tilt-deg", help="Without --plan: the largest view angle of a planned "
+                               "station (deg from face-on, default 40).", show_default=False)
+]
+ProbeMaxDegOption = Annotated[
+    float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).")
+]
+ProbeMaxMmOption = Annotated[
+    float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).")
+]
+AccuracyOption = Annotated[
+    str | None,
+    typer.Option("--accuracy", help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both, "
+                 "e.g. 0.5mrad,0.5mm (units required); instead of --stations.", show_default=False),
+]
+
+
+def parse_pose_option(text: str, flag: str) -> np.ndarray:
+    """``x,y,z,rx,ry,rz`` (m, rad) as a ``(4, 4)`` transform; one line saying what to give otherwise."""
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 6 or not np.all(np.isfinite(values)):
+        raise BadInputError(f"{flag} {text!r}: give six numbers x,y,z,rx,ry,rz (metres, then a rotation vector in "
+                            "radians), e.g. 0.05,-0.02,0.04,0,0,1.57")
+    if np.linalg.norm(values[:3]) > 2.0:
+        raise BadInputError(f"{flag}: a translation of {np.linalg.norm(values[:3]):.1f} m: give metres, not mm")
+    return transform_from_pose_vector(np.asarray(values))
+
+
+def region_of(given: dict, max_travel_m: float | None, max_tilt_deg: float | None, probe_max_deg: float,
+              probe_max_mm: float) -> Region:
+    """The :class:`Region` of the flags (which win) and of a cell file's keys ``given``."""
+    return Region(
+        max_travel_m=float(max_travel_m if max_travel_m is not None
+                           else given.get("max_travel_m", DEFAULT_MAX_TRAVEL_M)),
+        max_tilt_rad=np.radians(float(max_tilt_deg if max_tilt_deg is not None
+                                      else given.get("max_tilt_deg", np.degrees(DEFAULT_MAX_TILT_RAD)))),
+        workspace_min_m=tuple(given["workspace_min_m"]) if "workspace_min_m" in given else None,
+        workspace_max_m=tuple(given["workspace_max_m"]) if "workspace_max_m" in given else None,
+        floor_z_m=given.get("floor_z_m"),
+        probe_rotation_rad=np.radians(probe_max_deg), probe_translation_m=probe_max_mm * 1e-3,
+    )
+
+
+def asker(console, yes: bool):
+    """``confirm(plan, question)`` for the jobs: the stations as a table (flange poses in the base,
+    mm and deg), then the question, answered by ``--yes`` or at the prompt (default no)."""
+
+    def confirm(plan, question: str = MOVE_QUESTION) -> bool:
+        what = f"plan: {len(plan)} stations" if question == MOVE_QUESTION else "probe: around the start"
+        table = Table(title=f"{what} (flange pose in the base)", title_justify="left")
+        for column in ("station", "x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)"):
+            table.add_column(column, justify="right")
+        for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
+            table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
+        console.print(table)
+        return yes or typer.confirm(question, default=False)
+
+    return confirm
+
+
+def station_printer(console):
+    """``on_station(outcome)``: one line per station, with the reason when it is skipped."""
+
+    def on_station(outcome) -> None:
+        where = f"station {outcome.index} ({outcome.index + 1}/{outcome.total})"
+        if outcome.ok:
+            console.print(f"  {where}: {outcome.features} features, PnP RMS {outcome.rms_px:.2f} px")
+        else:
+            console.print(f"  {where} skipped: {outcome.reason}")
+
+    return on_station
+
+
+def resume_command(out: Path) -> str:
+    """The command that carries on the session in ``out``, as the user can paste it."""
+    return f"hecal handeye --resume --out {shlex.quote(str(out))}"
+
+
+@contextmanager
+def stops_kept(out: Path):
+    """Ctrl-C (exit 130) and a device that stops mid-run (its own exit code) become one line that
+    says the finished stations are kept in ``out`` and prints the command that carries on."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
+                    f"carry on with {resume_command(out)}")
+        raise typer.Exit(130) from None
+    except DriverOperationError as exc:
+        if not (Path(out) / SESSION_FILE).is_file():
+            raise
+        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
+        raise typer.Exit(exc.exit_code) from None
