@@ -393,7 +393,8 @@ def _plan_live(console, output: Path, robot, camera, target_spec, setup, station
                             intrinsics, guess_x, region, probe_out, asker(console, yes), station_printer(console),
                             lambda line: console.print(line, markup=False))
     folder = shlex.quote(str(run.session_dir))
-    console.print(f"wrote {len(run.plan)} stations ({run.plan.setup}, relative to the target) to {output}, made from "
+    kind = "relative to the target" if run.plan.travels else "flange poses of this unit"
+    console.print(f"wrote {len(run.plan)} stations ({run.plan.setup}, {kind}) to {output}, made from "
                   f"the probe in {run.session_dir}; nothing but the probe moved", markup=False)
     _print_prediction(console, run.plan)
     console.print(f"calibrate with it here: hecal handeye --resume --out {folder}; on another cell: hecal handeye "
