@@ -7,14 +7,14 @@ Per random cell (tests/_cells.py), eye-in-hand and eye-to-hand: exit 0, the answ
 1 mm of the world's truth, and every target the controller was ever sent (``ur.sim("targets")``)
 inside its bounds: the probe's 13 stations (the start, 6 translations, 6 turns) within 10 deg and
 30 mm of the start, the plan's within its box of +-0.3 m about the start flange position. A start
-that sees only part of the board is refused in one line before anything moves.
+that sees only part of the board, sees it too far away or edge-on is refused in one line before anything moves.
 
 A cell costs about 22 s of wall time on its own here (2 cores): the fake's motion is a small part
 of it (about 3 s at :data:`TIME_SCALE`), the rest is the rendering, the settling reads, the
 probe's estimate, the planning and the final solve. Much of it is waiting, so the cells run two at
 a time (:data:`WORKERS`), each with its own controller and command: about 24 s for two cells. The
-suite runs :data:`CELLS` per setup; ``HECAL_UR_LOCATE_CELLS=8`` runs the issue's 8
-(tests/jobs/test_locate.py runs 8 per setup on the simulated arm).
+suite runs :data:`CELLS` (8) per setup; ``HECAL_UR_LOCATE_CELLS=2`` runs fewer while developing
+(tests/jobs/test_locate.py runs more on the simulated arm, which is faster).
 """
 
 import json
@@ -38,6 +38,7 @@ from hecal.fakes.ur_controller import FakeURController
 from hecal.geometry.se3 import (
     invert,
     make_transform,
+    matrix_from_rotvec,
     pose_vector_from_transform,
     transform_distance,
     transform_from_pose_vector,
@@ -48,7 +49,7 @@ from hecal.planning.probe import PROBE_CAP_ROTATION_RAD, PROBE_CAP_TRANSLATION_M
 from hecal.planning.views import pattern_corners
 
 HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
-CELLS = int(os.environ.get("HECAL_UR_LOCATE_CELLS", "2"))
+CELLS = int(os.environ.get("HECAL_UR_LOCATE_CELLS", "8"))
 SETUPS = ("eye-in-hand", "eye-to-hand")
 WORKERS = max(1, min(2, os.cpu_count() or 1))
 TIME_SCALE = 10.0
@@ -130,24 +131,41 @@ def test_a_random_cell_calibrates_from_where_the_arm_stands(cell_runs, setup, se
     assert np.all(offset <= DEFAULT_MAX_TRAVEL_M + READ_SLACK), offset.max()
 
 
-def _world_with_start_beside_the_board(tmp_path) -> Path:
-    """The default world with the arm where the camera looks 0.2 m beside the board's centre."""
+#: A board 75 x 60 mm: 0.6 m away it covers 1 % of the image.
+SMALL_BOARD = {"type": "charuco", "columns": 5, "rows": 4, "square_size_m": 0.015, "marker_size_m": 0.011,
+               "dictionary": "DICT_5X5_100", "origin": "center"}
+
+
+def _world_with_start(tmp_path, view: np.ndarray, target: dict | None = None) -> Path:
+    """The default world (with ``target`` when given) and the arm where the camera sees the board
+    from ``view`` (cam2target)."""
     default = load_world()
-    centre = pattern_corners(default.target).mean(axis=0)
-    view = make_transform(np.eye(3), centre + [0.2, 0.0, -0.4])  # cam2target: 0.4 m away, shifted 0.2 m
     start = default.target2base @ view @ invert(default.cam2gripper)
     return write_world(tmp_path / "w.yaml", {"schema_version": 1, "setup": "eye-in-hand", "robot": {
-        "start_gripper2base": pose_vector_from_transform(start).tolist()}})
+        "start_gripper2base": pose_vector_from_transform(start).tolist()}} | ({"target": target} if target else {}))
 
 
-def test_a_start_that_cuts_the_board_is_refused_and_nothing_moves(tmp_path):
-    world_path = _world_with_start_beside_the_board(tmp_path)
+def _look(distance_m: float, tilt_rad: float = 0.0, shift_m=(0.0, 0.0)) -> np.ndarray:
+    """cam2target: the camera ``distance_m`` from a point ``shift_m`` beside the board's centre,
+    tilted by ``tilt_rad`` about the board's x axis."""
+    centre = pattern_corners(load_world().target).mean(axis=0) + [shift_m[0], shift_m[1], 0.0]
+    tilt = matrix_from_rotvec([tilt_rad, 0.0, 0.0])
+    return make_transform(tilt, centre - tilt[:, 2] * distance_m)
+
+
+@pytest.mark.parametrize("view, target, expected", [
+    (_look(0.4, 0.0, (0.2, 0.0)), None, "jog the arm until the camera sees the whole board: "),
+    (make_transform(np.eye(3), [0.0, 0.0, -0.6]), SMALL_BOARD, "the board is too far or too small in the image"),
+    (_look(0.45, math.radians(64)), None, "the board is seen almost edge-on"),
+], ids=["cut", "too-small", "edge-on"])
+def test_a_bad_start_is_refused_in_one_line_and_nothing_moves(tmp_path, view, target, expected):
+    world_path = _world_with_start(tmp_path, view, target)
     with FakeURController(world=world_path, time_scale=TIME_SCALE) as ur:
         run = _handeye(ur, world_path, tmp_path / "s", "eye-in-hand")
         state, targets = ur.sim("state"), ur.sim("targets")["targets"]
     assert run.returncode == 2, run.stdout[-2000:] + run.stderr[-2000:]
     lines = [line for line in (run.stdout + run.stderr).splitlines() if line.strip()]
-    assert lines[-1].startswith("error: jog the arm until the camera sees the whole board: "), lines[-1]
+    assert lines[-1].startswith(f"error: {expected}"), lines[-1]
     assert lines[-1].endswith("nothing moved") and sum(line.startswith("error:") for line in lines) == 1
     assert targets == [] and state["moves_started"] == 0
     assert not (tmp_path / "s").exists()
