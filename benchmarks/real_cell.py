@@ -77,7 +77,7 @@ def figures(folder: Path, total: float, truth: np.ndarray | None = None, targets
 def random_start(folder: Path, setup: str, seed: int = RANDOM_CELL) -> dict:
     """A calibration with no plan from the start of random cell ``seed`` (tests/_cells.py), the fake
     controller's arm standing there and the camera taking the same world."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from _cells import random_world, write_world
 
     folder.mkdir()

@@ -6,12 +6,11 @@ relative to the target, so it runs on another cell where the board lies 0.2 m aw
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 from _cells import write_world  # noqa: E402
+from test_ur_locate import ARM_OPTIONS, HECAL, PROBE_STATIONS, READ_SLACK, TIME_SCALE, _flange_poses, _target_file
 
 from hecal.acquisition.session import Session
 from hecal.cell.world import load_world
@@ -21,25 +20,14 @@ from hecal.geometry.se3 import (
     matrix_from_rotvec,
     pose_vector_from_transform,
     transform_distance,
-    transform_from_pose_vector,
 )
 from hecal.planning.plans import load_plan
 from hecal.planning.probe import PROBE_CAP_ROTATION_RAD, PROBE_CAP_TRANSLATION_M
 from hecal.planning.views import pattern_corners
 
-HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
-ARM_OPTIONS = "?speed_m_s=0.25&accel_m_s2=0.5&settle_delay_s=0.05"
-TIME_SCALE = 10.0
-PROBE_STATIONS = 13  # the start, 6 translations, 6 turns
-READ_SLACK = 1e-4  # the driver plans from the pose the controller reports (encoder noise)
-
 
 def _run(*args, stdin=None) -> subprocess.CompletedProcess:
     return subprocess.run(HECAL + list(args), capture_output=True, text=True, input=stdin, timeout=300)
-
-
-def _flange_poses(targets: list) -> np.ndarray:
-    return transform_from_pose_vector(np.array([t["flange_pose"] for t in targets], dtype=float))
 
 
 def _moved_board_world(path: Path) -> Path:
@@ -57,8 +45,7 @@ def _moved_board_world(path: Path) -> Path:
 
 
 def test_plan_on_a_live_cell_moves_only_the_probe_after_a_yes_and_the_plan_travels(tmp_path):
-    target = tmp_path / "board.yaml"
-    target.write_text(yaml.safe_dump(load_world().target.to_dict(), sort_keys=False), encoding="utf-8")
+    target = _target_file(write_world(tmp_path / "default.yaml", {"schema_version": 1}))
     plan_file, probe = tmp_path / "here.yaml", tmp_path / "here-probe"
     with FakeURController(time_scale=TIME_SCALE) as ur:  # the default world; the arm sees the board
         live = ["plan", "--robot", ur.uri + ARM_OPTIONS, "--camera", f"sim://?follow={ur.host}",
