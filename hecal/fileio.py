@@ -2,12 +2,19 @@
 
 Reading errors are one line naming the file. A YAML syntax error always reads
 ``FILE, line N: not valid YAML (PROBLEM)`` (:func:`parse_yaml`), like a JSON one
-(``FILE, line N: not valid JSON (PROBLEM)``); :func:`read_yaml_file` reads and parses a file.
+(``FILE, line N: not valid JSON (PROBLEM)``, :func:`parse_json`); :func:`read_yaml_file` and
+:func:`read_json_file` read and parse a file. Every text file people hand in is read by
+:func:`read_text_file`: in bounded pieces, with a size limit, and one message for a file that is not
+UTF-8 text. :func:`check_output_path` keeps a command from writing over its input or an existing file.
 """
 
 from __future__ import annotations
 
+import codecs
+import json
 import math
+import os
+import stat
 from pathlib import Path, PurePath
 
 import numpy as np
@@ -15,24 +22,83 @@ import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
 
+#: The largest text file hecal reads (bytes). A million pose-CSV stations fit in it; anything
+#: bigger is not a file a person handed in, and is refused before it is read.
+MAX_TEXT_BYTES = 64 * 2**20
+#: Text is read and decoded in pieces of this many bytes, so a bad file is refused at its first piece.
+_CHUNK_BYTES = 2**20
+_UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
 
-def read_text_file(path: Path, kind: str, empty_hint: str, missing: str | None = None) -> str:
+
+def read_text_file(path: Path, kind: str, empty_hint: str, missing: str | None = None,
+                   max_bytes: int = MAX_TEXT_BYTES) -> str:
     """The text of ``path`` (UTF-8, BOM allowed), or a one-line error naming it.
 
     ``kind`` says what the file should be ("a pose file"); ``empty_hint`` what to do when it is empty;
     ``missing``, if given, names the file when it does not exist (``FILE: MISSING not found``).
+    The file is read in pieces of at most 1 MiB and refused at the first piece that is not UTF-8
+    text (binary, UTF-16: one message for all) or once it passes ``max_bytes``; a regular file
+    larger than that is refused from its size, before anything is read (``/dev/zero``, a FIFO and
+    a huge file all stop early).
     """
+    path = Path(path)
+    not_text = f"{path} is not a UTF-8 text file (binary, or UTF-16): give {kind}, saved as UTF-8"
+    too_big = f"{path} is larger than {max_bytes / 2**20:g} MiB, more than {kind} ever holds: give {kind}"
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        with path.open("rb") as stream:
+            if stat.S_ISREG(os.fstat(stream.fileno()).st_mode) and os.fstat(stream.fileno()).st_size > max_bytes:
+                raise BadInputFileError(too_big)
+            decoder = codecs.getincrementaldecoder("utf-8-sig")()
+            pieces, size = [], 0
+            while chunk := stream.read(_CHUNK_BYTES):
+                if (size == 0 and chunk.startswith(_UTF16_BOMS)) or b"\0" in chunk:
+                    raise BadInputFileError(not_text)  # NUL: binary, or UTF-16 without its BOM
+                size += len(chunk)
+                if size > max_bytes:
+                    raise BadInputFileError(too_big)
+                pieces.append(decoder.decode(chunk))
+            pieces.append(decoder.decode(b"", final=True))
     except UnicodeDecodeError:
-        raise BadInputFileError(f"{path} is not a UTF-8 text file: give {kind}") from None
+        raise BadInputFileError(not_text) from None
     except OSError as exc:
         if missing is not None and isinstance(exc, FileNotFoundError):
             raise BadInputFileError(f"{path}: {missing} not found") from None
         raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    text = "".join(pieces)
     if not text.strip():
         raise BadInputFileError(f"{path} is empty: {empty_hint}")
     return text
+
+
+def parse_json(text: str, source, advice: str = ""):
+    """``json.loads(text)``; a syntax error is one line naming ``source`` and the line (+ ``advice``):
+    ``SOURCE, line N: not valid JSON (PROBLEM)ADVICE``."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise BadInputFileError(f"{source}, line {exc.lineno}: not valid JSON ({exc.msg}){advice}") from None
+    except RecursionError:
+        raise BadInputFileError(f"{source}: not valid JSON (nested too deeply){advice}") from None
+
+
+def read_json_file(path: Path, kind: str, empty_hint: str, missing: str | None = None, advice: str = ""):
+    """The parsed contents of the JSON file ``path``: :func:`read_text_file` (same arguments), then
+    :func:`parse_json` (+ ``advice``)."""
+    return parse_json(read_text_file(path, kind, empty_hint, missing), path, advice)
+
+
+def check_output_path(path, force: bool = False, inputs=(), option: str = "--force") -> Path:
+    """``path`` as a :class:`Path`, once it is safe to write: never one of ``inputs`` (the files the
+    command reads), and an existing file only with ``force``. Each refusal is one line."""
+    path = Path(path)
+    for given in inputs:
+        if given is not None and path.exists() and Path(given).exists() and os.path.samefile(path, given):
+            raise BadInputFileError(f"{path} is an input of this command: write the output to another file")
+    if path.is_dir():
+        raise BadInputFileError(f"{path} is a directory: give a file name to write")
+    if path.exists() and not force:
+        raise BadInputFileError(f"{path} exists: pick another name or pass {option} to overwrite it")
+    return path
 
 
 def jsonable(value, strict: bool = False):

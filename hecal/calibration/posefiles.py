@@ -49,7 +49,6 @@ station, and what to do.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import re
 from dataclasses import dataclass
@@ -58,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import open_filestorage, parse_yaml, read_text_file
+from hecal.fileio import open_filestorage, parse_json, parse_yaml, read_text_file
 from hecal.geometry.se3 import (
     check_transform,
     check_transforms,
@@ -444,13 +443,7 @@ def _matrix_from_rows(value, name: str, station, where: str, scale: float) -> np
 
 
 def _load_json(path: Path, text: str, units: str) -> PosePairs:
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BadInputFileError(
-            f"{path}, line {exc.lineno}: not valid JSON ({exc.msg}): fix the file or pass the "
-            "right --format"
-        ) from None
+    data = parse_json(text, path, ": fix the file or pass the right --format")
     if not isinstance(data, list):
         raise BadInputFileError(
             f"{path}: expected a JSON list of stations ([gripper2base, target2cam] pairs or "

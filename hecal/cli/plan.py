@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Callable
@@ -30,6 +29,7 @@ from hecal.acquisition.session import Session
 from hecal.cli._app import Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import read_json_file
 from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.se3 import pose_vector_from_transform
 from hecal.planning.plans import (
@@ -208,7 +208,8 @@ def anchor_from_session(plan: Plan, directory) -> Plan:
     with Session.open(directory, readonly=True) as session:
         pairs = session.pose_pairs()
         solved = session.directory / "result.json"
-        result = json.loads(solved.read_text(encoding="utf-8")) if solved.is_file() else None
+        result = read_json_file(solved, "a hecal result (JSON)", "solve the session again",
+                                advice=": solve the session again") if solved.is_file() else None
         if session.metadata.get("setup") != plan.setup:
             raise BadInputError(f"{directory} is an {session.metadata.get('setup')} session and the plan is "
                                 f"{plan.setup}: give a session of the same setup")

@@ -76,7 +76,7 @@ def load_cell_file(path) -> dict:
     ``plan``, ``target``, ``intrinsics`` and ``out`` are paths relative to the cell file.
     """
     path = Path(path)
-    data = read_yaml_file(path, "cell file", f"give any of {', '.join(CELL_KEYS)}")
+    data = read_yaml_file(path, "a cell file (YAML)", f"give any of {', '.join(CELL_KEYS)}")
     if not isinstance(data, dict):
         raise BadInputFileError(f"{path}: a cell file is a mapping of {', '.join(CELL_KEYS)}")
     unknown = sorted(set(data) - set(CELL_KEYS))

@@ -370,6 +370,7 @@ def load_session_plan(session: Session) -> Plan | None:
     path = session.directory / PLAN_FILE
     if not path.is_file():
         return None
-    import json
+    from hecal.fileio import read_json_file
 
-    return plan_from_dict(json.loads(path.read_text(encoding="utf-8")), str(path))
+    data = read_json_file(path, "a plan (JSON)", "run the session again", advice=": the session's plan is damaged")
+    return plan_from_dict(data, str(path))

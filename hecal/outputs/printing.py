@@ -55,6 +55,8 @@ INFO_HEIGHT_MM = 15.0
 #: Least white space between the pattern and the information block.
 MIN_GAP_MM = 3.0
 SCALE_BAR_MM = 100.0
+#: The most pixels a PNG preview may have (its float32 coverage buffer is 4 bytes a pixel).
+MAX_PREVIEW_PIXELS = 64e6
 PT_PER_MM = 72.0 / 25.4
 FONT = "Helvetica"
 
@@ -357,7 +359,7 @@ def preview_png(spec, path, pixels_per_mm: float = 4.0) -> Path:
     if not np.isfinite(pixels_per_mm) or pixels_per_mm <= 0:
         raise BadInputError(f"pixels per mm = {pixels_per_mm!r} must be a positive number")
     w, h = ((spec.pattern_size_m + 2 * spec.margin_m) * pixels_per_mm * 1e3).tolist()
-    if max(w, h) > 20000:
+    if max(w, h) > 20000 or w * h > MAX_PREVIEW_PIXELS:
         raise BadInputError(f"a {w:.0f} x {h:.0f} px preview is too large: use fewer pixels per mm")
     image, _ = texture_image(spec, pixels_per_mm * 1e3)
     path = Path(path)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -33,6 +32,7 @@ import numpy as np
 import hecal
 from hecal.acquisition.session import Session
 from hecal.errors import BadInputError, BadInputFileError, HecalError
+from hecal.fileio import read_json_file
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_from_pose_vector
 from hecal.outputs.forms import FrameNames, forms_from_result, urdf_rpy_from_matrix
@@ -70,12 +70,9 @@ class Report:
 def load_result(session_dir) -> dict:
     """``SESSION_DIR/result.json`` as a dict; a one-line error when it is missing or unreadable."""
     path = Path(session_dir) / "result.json"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInputFileError(f"{path} not found: solve the session first (hecal solve {session_dir})") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise BadInputFileError(f"{path} is not a readable JSON result ({exc}): solve the session again") from None
+    if not path.exists():
+        raise BadInputFileError(f"{path} not found: solve the session first (hecal solve {session_dir})")
+    data = read_json_file(path, "a hecal result (JSON)", "solve the session again", advice=": solve the session again")
     if not isinstance(data, dict) or "transform" not in data or "frames" not in data:
         raise BadInputFileError(f"{path} is not a hecal result (no transform and frames): solve the session again")
     return data

@@ -57,7 +57,6 @@ per-view errors, warnings about too few, too alike or badly spread views).
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 from dataclasses import dataclass, field, replace
@@ -66,7 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import open_filestorage, opencv_message, parse_yaml, read_text_file
+from hecal.fileio import open_filestorage, opencv_message, parse_json, parse_yaml, read_text_file
 
 FORMATS = ("opencv", "ros", "depthai", "industrial-calibration")
 
@@ -867,10 +866,7 @@ def _socket_name(socket: int) -> str:
 
 
 def _load_depthai(path: Path, text: str, camera, native_size) -> CameraIntrinsics:
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BadInputFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    data = parse_json(text, path)
     if not isinstance(data, dict) or "cameraData" not in data:
         raise BadInputFileError(
             f"{path}: not a depthai calibration (no cameraData): save one with "

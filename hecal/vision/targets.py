@@ -42,6 +42,11 @@ from hecal.fileio import read_yaml_file
 
 TARGET_TYPES = ("charuco", "chessboard", "circles", "asymmetric-circles", "aruco-grid", "apriltag-grid")
 ORIGINS = ("corner", "center")
+#: The most squares, circles or markers along one side of a target. Checked from the spec, before
+#: any feature point, shape or image is made, so a mistyped size is one line instead of a MemoryError.
+MAX_GRID_SIDE = 200
+#: The largest printed pattern side (m): a target larger than this is not one a cell is calibrated with.
+MAX_PATTERN_SIDE_M = 5.0
 _KNOWN_KEYS = {
     "type", "columns", "rows", "square_size_m", "marker_size_m", "marker_separation_m",
     "circle_diameter_m", "dictionary", "legacy_pattern", "origin", "margin_m", "name",
@@ -234,6 +239,9 @@ def _validate(spec: TargetSpec) -> None:
         value = getattr(spec, name)
         if not isinstance(value, int) or isinstance(value, bool) or value < 2:
             raise BadInputError(f"target {name} = {value!r} must be a whole number >= 2")
+        if value > MAX_GRID_SIDE:
+            raise BadInputError(f"target {name} = {value} is more than {MAX_GRID_SIDE}: no printed target has that "
+                                f"many; check {name} in the spec")
     if spec.type == "chessboard" and (spec.columns < 3 or spec.rows < 3):
         raise BadInputError("a chessboard needs at least 3x3 squares (2x2 inner corners)")
     if spec.type == "charuco" and spec.columns * spec.rows < 6:
@@ -254,6 +262,12 @@ def _validate(spec: TargetSpec) -> None:
             raise BadInputError(
                 f"target {name} = {value:g} is more than a metre: lengths are metres (did you give millimetres?)"
             )
+    side = _pattern_side_m(spec)
+    if side > MAX_PATTERN_SIDE_M:
+        raise BadInputError(
+            f"the pattern would be {side:.3g} m across, more than {MAX_PATTERN_SIDE_M:g} m: check columns, rows and "
+            "the lengths (metres) in the spec"
+        )
     if spec.type == "charuco" and spec.marker_size_m >= spec.square_size_m:
         raise BadInputError(
             f"marker_size_m ({spec.marker_size_m:g}) must be smaller than square_size_m ({spec.square_size_m:g})"
@@ -279,6 +293,16 @@ def _validate(spec: TargetSpec) -> None:
         needed = spec.columns * spec.rows // (2 if spec.type == "charuco" else 1)
         if needed > markers:
             raise BadInputError(f"{name} has {markers} markers but the board needs {needed}: use a larger dictionary")
+
+
+def _pattern_side_m(spec: TargetSpec) -> float:
+    """The longer side (m) of the pattern, from the spec's numbers alone (nothing allocated); an upper
+    bound of :attr:`TargetSpec.pattern_size_m` within a circle's diameter."""
+    if spec.type in ("aruco-grid", "apriltag-grid"):
+        pitch = spec.marker_size_m + spec.marker_separation_m
+    else:
+        pitch = spec.square_size_m
+    return max(spec.columns, spec.rows) * pitch + (spec.circle_diameter_m or 0.0)
 
 
 def load_target(spec) -> TargetSpec:
