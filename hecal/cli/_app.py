@@ -67,3 +67,4 @@ SetupOption = Annotated[
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Print one JSON object (metres, radians) instead of text.")
 ]
+ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite the output file if it exists.")]

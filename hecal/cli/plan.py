@@ -26,10 +26,10 @@ import typer
 from rich.table import Table
 
 from hecal.acquisition.session import Session
-from hecal.cli._app import Setup, SetupOption, app
+from hecal.cli._app import ForceOption, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import read_json_file
+from hecal.fileio import check_output_path, read_json_file
 from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.se3 import pose_vector_from_transform
 from hecal.planning.plans import (
@@ -114,6 +114,7 @@ def run_plan(
     accuracy: tuple[float, float] | None = None,
     on_progress: Callable[[str], None] | None = None,
     max_stations: int | None = None,
+    force: bool = False,
 ) -> Plan:
     """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
     write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`).
@@ -121,6 +122,7 @@ def run_plan(
     ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``stations``, the fewest stations
     (6 to ``max_stations``, default 40) whose predicted bound meets both
     (:func:`hecal.planning.optimiser.plan_for_accuracy`). ``on_progress`` gets a line at each stage.
+    An existing ``output`` is replaced only with ``force`` (checked before anything is planned).
     """
     from hecal.cell.pantilt import PanTiltKinematics
     from hecal.planning.optimiser import (
@@ -133,6 +135,7 @@ def run_plan(
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
+    check_output_path(output, force, inputs=[cell])
     world = _world(cell)
     kind = "ptu" if device == PAN_TILT else "arm"
     x, y = world.geometry(setup, kind)
@@ -183,13 +186,22 @@ def run_check(path, cell=None):
 
 def run_export(
     path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
-    session=None,
+    session=None, force: bool = False, cell=None,
 ) -> str:
-    """The plan in ``fmt``; written to ``output`` when given. A relative plan is anchored first by
-    ``session``, a session folder recorded on the cell (:func:`anchor_from_session`)."""
+    """The plan in ``fmt``; written to ``output`` when given (never over the plan; over an existing
+    file only with ``force``). A relative plan is anchored first by ``session``, a session folder
+    recorded on the cell (:func:`anchor_from_session`).
+
+    The plan is checked first, as ``hecal plan check`` does against ``cell`` (a world file; default
+    the dry-run world): a plan the check refuses is never exported, so no motion program holds a
+    station out of reach, below the floor, out of view or in a motion set that cannot determine X.
+    """
+    if output is not None:
+        check_output_path(output, force, inputs=[path, cell])
     plan = load_plan(path)
     if session is not None:
         plan = anchor_from_session(plan, session)
+    refuse_unchecked(plan, path, cell)
     text = export_plan(plan, fmt, speed_m_s, accel_m_s2, pause_s)
     if output is not None:
         try:
@@ -197,6 +209,19 @@ def run_export(
         except OSError as exc:
             raise BadInputFileError(f"{output}: cannot write it ({exc.strerror or exc})") from None
     return text
+
+
+def refuse_unchecked(plan: Plan, path, cell=None) -> None:
+    """A one-line :class:`BadInputError` when :func:`check_plan` finds a problem in ``plan`` (read
+    from ``path``) against the cell ``cell``, naming the first and the command that lists them all."""
+    if plan.relative:
+        return  # nothing to check until anchored; export_plan says how to anchor it
+    report = check_plan(plan, _world(cell))
+    if report.problems:
+        where = "" if cell is None else f" --cell {cell}"
+        more = f" (and {len(report.problems) - 1} more)" if len(report.problems) > 1 else ""
+        raise BadInputError(f"{path}: the plan check refuses it, so it is not exported: {report.problems[0]}{more}; "
+                            f"see every problem with hecal plan check {path}{where}")
 
 
 def anchor_from_session(plan: Plan, directory) -> Plan:
@@ -290,6 +315,7 @@ def plan_command(
     margin: Annotated[float, typer.Option("--margin", help="Target corners this far inside the image (px).")] = 20.0,
     trials: Annotated[int, typer.Option("--trials", help="Monte Carlo solves of the prediction (0: none).")] = 100,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo.")] = 0,
+    force: ForceOption = False,
 ) -> None:
     """Plan stations for a cell and predict the accuracy before anything moves."""
     if ctx.invoked_subcommand is not None:
@@ -316,6 +342,7 @@ def plan_command(
         seed,
         accuracy=target,
         on_progress=lambda line: console.print(line, markup=False),
+        force=force,
     )
     if target is not None:
         console.print(
@@ -404,9 +431,15 @@ def export_command(
         Path | None, typer.Option("--session", help="A session folder recorded on the cell: anchors a plan that is "
                                   "relative to the target.", show_default=False)
     ] = None,
+    cell: Annotated[
+        Path | None,
+        typer.Option("--cell", help="World file of the cell the plan is checked against first (default: the dry-run "
+                     "world).", show_default=False),
+    ] = None,
+    force: ForceOption = False,
 ) -> None:
-    """Export a plan: CSV of UR pose vectors, JSON, or a URScript program."""
-    text = run_export(plan, fmt.value, output, speed, accel, pause, session)
+    """Export a plan that passes the plan check: CSV of UR pose vectors, JSON, or a URScript program."""
+    text = run_export(plan, fmt.value, output, speed, accel, pause, session, force, cell)
     if output is None:
         typer.echo(text, nl=False)
     else:

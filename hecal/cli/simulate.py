@@ -14,10 +14,11 @@ import numpy as np
 import typer
 
 from hecal.calibration.posefiles import write_pose_csv
-from hecal.cli._app import Setup, SetupOption, app
+from hecal.cli._app import ForceOption, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, stdout_console
 from hecal.errors import BadInputError
 from hecal.fakes.synthetic import SyntheticStations, random_stations, tsai_lenz_ring
+from hecal.fileio import check_output_path
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES
 from hecal.geometry.noise import TSAI_LENZ_NOISE
 from hecal.geometry.se3 import pose_vector_from_transform
@@ -30,8 +31,10 @@ class Layout(str, Enum):
 
 def run_simulate(output, stations: int = 12, setup: str = EYE_IN_HAND, seed: int = 0,
                  layout: str = "random", noise_scale: float = 1.0,
-                 tilt_deg: float = 30.0) -> SyntheticStations:
-    """Write a synthetic station set to ``output`` (hecal CSV) and return it with its truth."""
+                 tilt_deg: float = 30.0, force: bool = False) -> SyntheticStations:
+    """Write a synthetic station set to ``output`` (hecal CSV) and return it with its truth; an
+    existing ``output`` is replaced only with ``force``."""
+    check_output_path(output, force)
     if stations < 3:
         raise BadInputError(f"--stations {stations}: a calibration needs at least 3 stations")
     if not np.isfinite(noise_scale) or noise_scale < 0:
@@ -67,9 +70,10 @@ def simulate_command(
     noise_scale: Annotated[
         float, typer.Option("--noise-scale", help="Multiple of Tsai & Lenz's noise (0: noise-free).")
     ] = 1.0,
+    force: ForceOption = False,
 ) -> None:
     """Write a noisy synthetic station set with a known answer (try: hecal solve FILE)."""
-    sim = run_simulate(output, stations, setup.value, seed, layout.value, noise_scale)
+    sim = run_simulate(output, stations, setup.value, seed, layout.value, noise_scale, force=force)
     console = stdout_console()
     x_name = FRAMES[setup.value][0]
     t_mm = sim.truth[:3, 3] * 1e3

@@ -22,6 +22,7 @@ from hecal.acquisition.session import is_session
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
+    ForceOption,
     FormatOption,
     JsonOption,
     Method,
@@ -42,6 +43,7 @@ from hecal.cli._output import (
 from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, HecalError
+from hecal.fileio import check_output_path
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import rotvec_from_matrix
@@ -247,8 +249,11 @@ def solve_command(
                      "e.g. 1.5,0.13,1.5,0.08; without it ml estimates the noise.",
                      show_default=False),
     ] = None,
+    force: ForceOption = False,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    if output is not None:  # before the solve: no answer is computed only to be refused
+        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics])
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
                              keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)

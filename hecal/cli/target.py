@@ -15,9 +15,10 @@ from typing import Annotated
 import typer
 import yaml
 
-from hecal.cli._app import JsonOption, app
+from hecal.cli._app import ForceOption, JsonOption, app
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import check_output_path
 from hecal.outputs.printing import PrintedTarget, page_layout, preview_png, print_target
 from hecal.vision.targets import TARGET_TYPES, TargetSpec, load_target
 
@@ -148,9 +149,7 @@ def spec_file_text(spec: TargetSpec) -> str:
 def run_target_new(target_type: str, output, force: bool = False, **sizes) -> TargetSpec:
     """Write a valid, commented spec of ``target_type`` to ``output`` (sizes in mm, see :func:`new_spec`)."""
     spec = new_spec(target_type, **sizes)
-    path = Path(output)
-    if path.exists() and not force:
-        raise BadInputFileError(f"{path} exists: pick another name or pass --force to overwrite it")
+    path = check_output_path(output, force)
     try:
         path.write_text(spec_file_text(spec), encoding="utf-8")
     except OSError as exc:
@@ -211,8 +210,10 @@ def run_target_show(spec, output=None, pixels_per_mm: float = 4.0) -> dict:
     return summary
 
 
-def run_target_print(spec, output, page: str = "auto") -> PrintedTarget:
-    """Write the spec at exact scale to ``output`` (.svg or .pdf) on ``page``."""
+def run_target_print(spec, output, page: str = "auto", force: bool = False) -> PrintedTarget:
+    """Write the spec at exact scale to ``output`` (.svg or .pdf) on ``page``; never over the spec, and
+    over an existing file only with ``force``."""
+    check_output_path(output, force, inputs=[spec] if isinstance(spec, (str, Path)) else ())
     return print_target(load_target(spec), output, page)
 
 
@@ -237,7 +238,7 @@ def new_command(
         bool, typer.Option("--legacy-pattern", help="ChArUco layout of OpenCV < 4.6 (even rows).")] = False,
     origin: Annotated[Origin, typer.Option("--origin", help="Target frame origin.")] = Origin.corner,
     margin_mm: Annotated[float, typer.Option("--margin-mm", help="White border (mm).")] = 10.0,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    force: ForceOption = False,
 ) -> None:
     """Write a valid target spec to edit (millimetres here, metres in the file)."""
     spec = run_target_new(type.value, output, force=force, columns=columns, rows=rows, square_mm=square_mm,
@@ -290,9 +291,10 @@ def print_command(
     page: Annotated[
         str, typer.Option("--page", help="A4, A3, Letter, auto, or WIDTHxHEIGHT in mm (e.g. 600x800).")
     ] = "auto",
+    force: ForceOption = False,
 ) -> None:
     """Write a printable target at exact scale (vector SVG or PDF) with a 100 mm scale bar."""
-    printed = run_target_print(spec, output, page)
+    printed = run_target_print(spec, output, page, force)
     for warning in printed.warnings:
         print_warning(warning)
     console = stdout_console()

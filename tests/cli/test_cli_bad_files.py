@@ -7,8 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 from test_cli import assert_one_line_error, cli
 
+import hecal.plans
+
+PLANS = Path(hecal.plans.__file__).parent
 SPEC = "type: charuco\ncolumns: 5\nrows: 7\nsquare_size_m: 0.03\nmarker_size_m: 0.022\n"
 ROBOT_CSV = (
     "image,gripper2base_x_m,gripper2base_y_m,gripper2base_z_m,gripper2base_rx_rad,gripper2base_ry_rad,"
@@ -78,3 +82,96 @@ def test_solve_refuses_an_endless_or_huge_input_early(tmp_path):
     with open(huge, "wb") as f:
         f.truncate(200 * 2**20)
     assert_one_line_error(cli("solve", huge), 2, says=[str(huge), "is larger than 64 MiB"])
+
+
+# ------------------------------------------------------------------------------ row 4: outputs
+
+
+def test_solve_never_writes_over_its_input(tmp_path):
+    poses = tmp_path / "X.csv"
+    assert cli("simulate", "-o", poses).exit_code == 0
+    recorded = poses.read_bytes()
+    for args in (("-o", poses), ("-o", poses, "--force"), ("-o", tmp_path / "." / "X.csv", "--force")):
+        assert_one_line_error(cli("solve", poses, *args), 2, says="is an input of this command")
+    assert poses.read_bytes() == recorded
+
+
+def test_every_output_needs_force_to_replace_a_file(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC, encoding="utf-8")
+    poses = tmp_path / "poses.csv"
+    commands = {
+        "simulate": ("simulate", "-o", poses, "-n", "6"),
+        "solve": ("solve", poses, "-o", tmp_path / "result.json"),
+        "target print": ("target", "print", spec, "-o", tmp_path / "t.svg"),
+        "plan": ("plan", "-n", "6", "--trials", "0", "-o", tmp_path / "plan.yaml"),
+        "plan export": ("plan", "export", PLANS / "eye-in-hand-12.yaml", "-f", "urscript", "-o", tmp_path / "p.script"),
+    }
+    for name, command in commands.items():
+        first = cli(*command)
+        assert first.exit_code == 0, (name, first.output)
+        output = Path(command[command.index("-o") + 1])
+        output.write_text("kept\n", encoding="utf-8")  # the file the user has there now
+        assert_one_line_error(cli(*command), 2, says=[str(output), "exists", "--force"])
+        assert output.read_text(encoding="utf-8") == "kept\n", name
+        again = cli(*command, "--force")
+        assert again.exit_code == 0, (name, again.output)
+        assert output.read_text(encoding="utf-8") != "kept\n", name
+
+
+def test_target_print_and_plan_export_never_write_over_their_input(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC, encoding="utf-8")
+    assert_one_line_error(cli("target", "print", spec, "-o", spec, "--force"), 2, says="is an input")
+    plan = tmp_path / "plan.yaml"
+    plan.write_bytes((PLANS / "eye-in-hand-12.yaml").read_bytes())
+    assert_one_line_error(cli("plan", "export", plan, "-f", "json", "-o", plan, "--force"), 2, says="is an input")
+    assert spec.read_text(encoding="utf-8") == SPEC
+    assert plan.read_bytes() == (PLANS / "eye-in-hand-12.yaml").read_bytes()
+
+
+# ------------------------------------------------------------------------------ row 6: export is checked
+
+
+def _edited_plan(tmp_path, edit) -> Path:
+    data = yaml.safe_load((PLANS / "eye-in-hand-12.yaml").read_text(encoding="utf-8"))
+    for k, station in enumerate(data["stations"]):
+        edit(k, station["gripper2base_m_rad"])
+    path = tmp_path / "edited.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _far(k, pose):
+    if k == 3:
+        pose[:3] = [10000.0, 0.0, 0.3]
+
+
+def _mm(k, pose):
+    pose[:3] = [v * 1e3 for v in pose[:3]]
+
+
+def _below_floor(k, pose):
+    if k == 5:
+        pose[2] = -0.5
+
+
+def _identical(k, pose):
+    pose[:] = [0.4, 0.1, 0.3, 3.1, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("edit", [_far, _mm, _below_floor, _identical])
+@pytest.mark.parametrize("fmt", ["urscript", "csv", "json"])
+def test_export_refuses_what_the_plan_check_refuses(tmp_path, edit, fmt):
+    plan = _edited_plan(tmp_path, edit)
+    assert cli("plan", "check", plan).exit_code == 2
+    out = tmp_path / "out.txt"
+    line = assert_one_line_error(cli("plan", "export", plan, "-f", fmt, "-o", out), 2,
+                                 says=[str(plan), "the plan check refuses it", f"hecal plan check {plan}"])
+    assert not out.exists(), line
+    assert_one_line_error(cli("plan", "export", plan, "-f", fmt), 2)  # nothing on stdout either
+
+
+def test_export_of_a_plan_that_passes_the_check(tmp_path):
+    out = cli("plan", "export", PLANS / "eye-in-hand-12.yaml", "-f", "urscript")
+    assert out.exit_code == 0 and out.output.count("movel(") == 12
