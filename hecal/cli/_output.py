@@ -12,10 +12,18 @@ from rich.text import Text
 from hecal.errors import BadInputFileError, HecalError, one_line
 from hecal.fileio import jsonable
 
+#: The width of the output when stdout is not a terminal (a pipe, a file): wide enough that no table
+#: cell is cut to ``…``; rich's default there is 80 columns (or $COLUMNS), which truncates numbers.
+PIPED_WIDTH = 1000
+
 
 def stdout_console() -> Console:
-    """A console on the current ``sys.stdout`` (so test runners that swap it capture the output)."""
-    return Console(highlight=False, soft_wrap=True)
+    """A console on the current ``sys.stdout`` (so test runners that swap it capture the output);
+    piped, it is :data:`PIPED_WIDTH` wide, so tables are as wide as their contents."""
+    console = Console(highlight=False, soft_wrap=True)
+    if not console.is_terminal:
+        console.width = PIPED_WIDTH
+    return console
 
 
 def print_error(error: BaseException) -> None:

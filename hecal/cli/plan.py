@@ -36,6 +36,7 @@ from hecal.planning.plans import (
     Plan,
     anchor_plan,
     check_plan,
+    current_prediction,
     export_plan,
     load_plan,
     make_plan,
@@ -246,14 +247,15 @@ def anchor_from_session(plan: Plan, directory) -> Plan:
                        fixed=fixed if plan.setup == "eye-to-hand" else None)
 
 
-def _print_prediction(console, plan: Plan) -> None:
-    p = plan.predicted or {}
+def _print_prediction(console, plan: Plan, predicted: dict | None = None, travel: bool = True) -> None:
+    """The prediction (``predicted``, default the plan's own) and, with ``travel``, the travel time."""
+    p = (plan.predicted if predicted is None else predicted) or {}
     if "bound_rotation_rad" in p:
+        ring = (f" (starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
+                f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)") if "start_ring_bound_rotation_rad" in p else ""
         console.print(
             f"predicted accuracy of {plan.made_for.get('frames', ['X'])[0]} (Cramer-Rao bound of the noise model): "
-            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm "
-            f"(starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
-            f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)"
+            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm{ring}"
         )
     mc = p.get("monte_carlo")
     if mc:
@@ -266,7 +268,7 @@ def _print_prediction(console, plan: Plan) -> None:
         console.print(f"motion analysis: {p['message']}")
     for line in p.get("cannot_determine", []):
         print_warning(line, console, label="two joints")
-    if plan.travel:
+    if plan.travel and travel:
         t = plan.travel
         console.print(
             f"travel: {t['time_s']:.1f} s ({t['translation_m']:.2f} m, {math.degrees(t['rotation_rad']):.0f} deg)"
@@ -411,7 +413,17 @@ def show_command(
             row += [", ".join(f"{np.degrees(j):.1f}" for j in loaded.joints_rad[k])]
         table.add_row(*row)
     console.print(table)
-    _print_prediction(console, loaded)
+    prediction = current_prediction(loaded)
+    stale = prediction is not None and prediction.stale
+    _print_prediction(console, loaded, prediction.values if prediction else None, travel=not stale)
+    if stale:
+        old = prediction.stored
+        print_warning(
+            f"{plan} was edited after it was planned: its stored prediction ({old['bound_rotation_rad'] * 1e3:.3f} "
+            f"mrad, {old['bound_translation_m'] * 1e3:.3f} mm, verdict {old.get('verdict')}, with its Monte Carlo and "
+            "travel) was for other stations; the bound and motion analysis above are recomputed for the stations in "
+            "the file; plan again (hecal plan -o PLAN.yaml) for a new Monte Carlo and travel time",
+            console, label="stale")
     picture = plan_figure(loaded, png or Path(plan).with_suffix(".png"))
     console.print(f"picture written to {picture}")
 

@@ -64,6 +64,7 @@ import yaml
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side
+from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import (
     check_transform,
     invert,
@@ -75,10 +76,13 @@ from hecal.geometry.se3 import (
 from hecal.planning.optimiser import (
     MIN_STATIONS,
     Constraints,
+    PlannerNoise,
     PlanRequest,
+    bound_of,
     monte_carlo,
     plan_stations,
     pose_vectors,
+    predicted_covariance,
     station_problems,
     summary_of,
 )
@@ -714,6 +718,73 @@ def check_plan(path_or_plan, world=None) -> PlanCheck:
         problems.append(f"motions: {warning}")
     notes.append(f"motion analysis: {analysis.verdict}")
     return PlanCheck(problems, notes, analysis)
+
+
+# ============================================================================================ prediction
+#: Relative difference between a stored and a recomputed bound above which the stations are not the
+#: ones the prediction was made for (a plan file rounds poses to 1e-9: the bound moves by ~1e-9).
+STALE_BOUND_RTOL = 1e-6
+#: What the prediction of a plan holds that only planning again can redo (Monte Carlo, the ring it started from).
+_REPLANNED_ONLY = ("monte_carlo", "start_ring_bound_rotation_rad", "start_ring_bound_translation_m", "optimiser",
+                   "cannot_determine")
+
+
+@dataclass
+class Prediction:
+    """A plan's ``predicted`` section checked against its stations (:func:`current_prediction`).
+
+    ``values``: the section, with the Cramer-Rao bound and the motion analysis recomputed for the
+    stations in the file; ``stale``: the stored numbers were for other stations (a hand-edited plan),
+    so what only planning can redo (Monte Carlo, start ring, travel) is left out of ``values``;
+    ``stored``: the section as the file holds it.
+    """
+
+    values: dict
+    stale: bool
+    stored: dict
+
+
+def current_prediction(plan: Plan) -> Prediction | None:
+    """The prediction of ``plan`` for the stations it holds now, or None when it has none.
+
+    The bound is :func:`hecal.planning.optimiser.predicted_covariance` of the stations under the
+    plan's noise model and nominal X, Y (``made_for``); the motion analysis is Chen's (as
+    :func:`check_plan`). A relative plan's flange poses are placed with its nominal Y (the bound
+    does not depend on where the base is). When the file says too little to recompute (no noise
+    model or nominal X), the stored section is returned as it is, not stale.
+    """
+    from hecal.calibration.analysis import analyze
+
+    stored = dict(plan.predicted or {})
+    if not stored:
+        return None
+    nominal = plan.nominal()
+    noise = stored.get("noise")
+    if nominal is None or not isinstance(noise, dict) or "bound_rotation_rad" not in stored:
+        return Prediction(stored, False, stored)
+    x, y = nominal
+    gripper2base = plan.gripper2base
+    if plan.relative:
+        gripper2base = y @ plan.cam2target @ invert(x) if plan.setup == EYE_IN_HAND \
+            else x @ invert(plan.cam2target) @ invert(y)
+    try:
+        sigmas = {k: float(v) for k, v in noise.items() if k != "camera_noise_reference_distance_m"}
+        reference = noise.get("camera_noise_reference_distance_m")
+        model = PlannerNoise(NoiseModel(**sigmas), None if reference is None else float(reference))
+        rotation, translation = bound_of(predicted_covariance(gripper2base, plan.cam2target, x, y, plan.setup, model))
+    except (TypeError, ValueError, np.linalg.LinAlgError):
+        rotation = translation = math.inf  # the stations determine nothing: certainly not what was predicted
+    analysis = analyze(gripper2base, invert(robot_side(gripper2base, plan.setup)), plan.setup)
+    values = {**stored, "bound_rotation_rad": rotation, "bound_translation_m": translation,
+              "verdict": analysis.verdict, "message": analysis.message,
+              "axis_separation_rad": float(analysis.axis_separation_rad)}
+    stale = analysis.verdict != stored.get("verdict") or not all(
+        isinstance(stored.get(key), (int, float)) and math.isclose(values[key], stored[key], rel_tol=STALE_BOUND_RTOL)
+        for key in ("bound_rotation_rad", "bound_translation_m"))
+    if stale:
+        for key in _REPLANNED_ONLY:
+            values.pop(key, None)
+    return Prediction(values, stale, stored)
 
 
 # ============================================================================================ export

@@ -4,13 +4,16 @@ hand-edited plans, piped tables, and each command taking what its siblings take.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 import yaml
-from test_cli import assert_one_line_error, cli
+from test_cli import PLAIN_ENV, assert_one_line_error, cli
+from typer.testing import CliRunner
 
 import hecal.plans
+from hecal.cli import app
 
 PLANS = Path(hecal.plans.__file__).parent
 SPEC = "type: charuco\ncolumns: 5\nrows: 7\nsquare_size_m: 0.03\nmarker_size_m: 0.022\n"
@@ -175,3 +178,53 @@ def test_export_refuses_what_the_plan_check_refuses(tmp_path, edit, fmt):
 def test_export_of_a_plan_that_passes_the_check(tmp_path):
     out = cli("plan", "export", PLANS / "eye-in-hand-12.yaml", "-f", "urscript")
     assert out.exit_code == 0 and out.output.count("movel(") == 12
+
+
+# ------------------------------------------------------------------------------ row 12: edited plans
+
+
+def _nudge(k, pose):
+    if k == 2:
+        pose[0] += 0.05
+
+
+def test_plan_show_of_an_edited_plan_recomputes_the_prediction_and_says_it_is_stale(tmp_path):
+    plan = _edited_plan(tmp_path, _nudge)
+    out = cli("plan", "show", plan, "--png", tmp_path / "p.png")
+    assert out.exit_code == 0, out.output
+    stored = yaml.safe_load(plan.read_text(encoding="utf-8"))["predicted"]
+    assert f"stale: {plan} was edited after it was planned" in out.output
+    assert f"{stored['bound_rotation_rad'] * 1e3:.3f} mrad, {stored['bound_translation_m'] * 1e3:.3f} mm, verdict" \
+        in out.output
+    shown = [line for line in out.output.splitlines() if line.startswith("predicted accuracy")]
+    assert len(shown) == 1 and "0.197 mrad" in shown[0] and "starting ring" not in shown[0]
+    assert "Monte Carlo (" not in out.output and "travel:" not in out.output  # for other stations: not shown
+
+
+def test_plan_show_of_an_unedited_plan_is_not_stale(tmp_path):
+    out = cli("plan", "show", PLANS / "eye-in-hand-12.yaml", "--png", tmp_path / "p.png")
+    assert out.exit_code == 0, out.output
+    assert "stale" not in out.output
+    assert "0.196 mrad, 0.160 mm (starting ring: 0.302 mrad" in out.output and "Monte Carlo (100" in out.output
+
+
+def test_a_plan_edited_into_one_that_cannot_determine_x_is_stale(tmp_path):
+    plan = _edited_plan(tmp_path, lambda k, pose: pose.__setitem__(slice(3, 6), [3.1, 0.0, 0.0]))
+    out = cli("plan", "show", plan, "--png", tmp_path / "p.png")
+    assert out.exit_code == 0, out.output
+    assert "stale:" in out.output and "motion analysis: unique" not in out.output
+
+
+# ------------------------------------------------------------------------------ row 13: piped tables
+
+
+@pytest.mark.parametrize("columns", [None, "60"])
+def test_piped_tables_keep_every_number_whole(tmp_path, columns):
+    out = CliRunner().invoke(app, ["plan", "show", str(PLANS / "pan-tilt-eye-in-hand-8.yaml"), "--png",
+                                   str(tmp_path / "p.png")], env={**PLAIN_ENV, "COLUMNS": columns})
+    assert out.exit_code == 0, out.output
+    assert "…" not in out.output
+    data = yaml.safe_load((PLANS / "pan-tilt-eye-in-hand-8.yaml").read_text(encoding="utf-8"))
+    pan, tilt = data["stations"][0]["joints_rad"]
+    assert f"{math.degrees(pan):.1f}, {math.degrees(tilt):.1f}" in out.output
+    assert "view angle (deg)" in out.output
