@@ -39,7 +39,7 @@ from pathlib import Path
 
 import cv2
 
-from hecal.acquisition.devices import PRESENT, Camera, DiscoveredDevice, DriverURI, Frame
+from hecal.acquisition.devices import NONE_FOUND, PRESENT, Camera, DiscoveredDevice, DriverURI, Frame
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics
 
@@ -150,13 +150,15 @@ class UVCCamera(Camera):
     @classmethod
     def discover(cls, *, locations=(), timeout_s: float = 2.0) -> list[DiscoveredDevice]:
         """The V4L2 device nodes ``/dev/video<N>``, each ``uvc://N?intrinsics=FILE`` (the intrinsics are
-        for the user to give); nothing is opened, so a node may be a metadata one that gives no frames."""
+        for the user to give), or one :data:`NONE_FOUND` row; nothing is opened, so a node may be a
+        metadata one that gives no frames."""
         found = []
         for path in sorted(glob.glob("/dev/video*")):
             index = path.removeprefix("/dev/video")
             if index.isdigit():
                 found.append(DiscoveredDevice("uvc", f"uvc://{index}?intrinsics=FILE", path, PRESENT))
-        return found
+        return found or [DiscoveredDevice("uvc", "-", "no /dev/video* device: plug in a USB camera (a recorded video "
+                                          "plays as uvc:///path/video.avi?intrinsics=FILE)", NONE_FOUND)]
 
     # ------------------------------------------------------------------ capture
     def _configure(self, width, height, fps) -> None:

@@ -40,8 +40,8 @@ Method = Enum("Method", [(m.replace("-", "_"), m) for m in METHODS], type=str)
 PosesArgument = Annotated[
     Path,
     typer.Argument(
-        help="Pose-pair file (hecal CSV, MoveIt JSON, OpenCV FileStorage YAML/XML) or a "
-        "directory of per-station YAML files.",
+        help="A session folder (hecal handeye wrote it), a pose-pair file (hecal CSV, MoveIt JSON, OpenCV "
+        "FileStorage YAML/XML) or a directory of per-station YAML files.",
         show_default=False,
     ),
 ]

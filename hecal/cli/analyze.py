@@ -5,11 +5,14 @@
 3 (:class:`~hecal.errors.DegenerateMotionError`'s code) otherwise, after printing the analysis.
 """
 
+from pathlib import Path
+
 import numpy as np
 import typer
 from rich.console import Console
 from rich.text import Text
 
+from hecal.acquisition.session import Session, is_session
 from hecal.calibration.analysis import MotionAnalysis, analyze
 from hecal.calibration.pipeline import check_stations
 from hecal.calibration.posefiles import PosePairs
@@ -35,17 +38,27 @@ def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_
     """Load pose pairs and run the motion analysis only (what ``hecal analyze`` prints).
 
     Args:
-        poses: a pose file or directory (see :mod:`hecal.calibration.posefiles`), or :class:`PosePairs`.
+        poses: a session folder (``hecal handeye`` wrote it; it knows its own setup), a pose file or
+            directory (see :mod:`hecal.calibration.posefiles`), or :class:`PosePairs`.
         format, units: how to read the file (``load_pose_pairs``).
-        setup: ``"eye-in-hand"`` or ``"eye-to-hand"``.
+        setup: ``"eye-in-hand"`` or ``"eye-to-hand"`` (a session folder's own setup wins).
         sigma: optional noise model (:class:`hecal.NoiseModel`).
 
     Raises:
         BadInputFileError, BadInputError: unreadable or implausible poses, too few stations.
     """
-    pairs = load_poses(poses, format, units)
+    pairs, setup = analysis_input(poses, format, units, setup)
     check_stations(pairs.gripper2base, pairs.target2cam)
     return analyze(pairs.gripper2base, pairs.target2cam, setup, sigma, pairs.station_names)
+
+
+def analysis_input(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND) -> tuple[PosePairs, str]:
+    """The pose pairs to analyse and their setup: a session folder's ok stations and its own setup
+    (read-only, as ``hecal solve DIR`` and ``hecal verify DIR`` take it), else the pose file's with ``setup``."""
+    if isinstance(poses, (str, Path)) and is_session(poses):
+        with Session.open(poses, readonly=True) as session:
+            return session.pose_pairs(), session.metadata.get("setup", setup)
+    return load_poses(poses, format, units), setup
 
 
 def analysis_dict(analysis: MotionAnalysis, pairs: PosePairs) -> dict:
@@ -109,8 +122,8 @@ def analyze_command(
     json_output: JsonOption = False,
 ) -> None:
     """Check whether the motions determine the transform (exit 3 if not), without solving."""
-    pairs = load_poses(poses, format.value, units.value)
-    analysis = run_analyze(pairs, setup=setup.value)
+    pairs, setup_name = analysis_input(poses, format.value, units.value, setup.value)
+    analysis = run_analyze(pairs, setup=setup_name)
     if json_output:
         typer.echo(dumps_json(analysis_dict(analysis, pairs)))
     else:

@@ -25,6 +25,10 @@ from hecal.outputs.report import build_report, load_result
 SessionArgument = Annotated[
     Path, typer.Argument(help="A solved session folder (with result.json).", show_default=False)
 ]
+ResultArgument = Annotated[
+    Path, typer.Argument(help="A solved session folder (with result.json), or the file hecal solve -o wrote.",
+                         show_default=False)
+]
 BaseFrameOption = Annotated[str, typer.Option("--base-frame", help="tf name of the robot base frame.")]
 FlangeFrameOption = Annotated[str, typer.Option("--flange-frame", help="tf name of the flange (tool) frame.")]
 CameraFrameOption = Annotated[str, typer.Option("--camera-frame", help="tf name of the camera's optical frame.")]
@@ -47,7 +51,8 @@ def run_report(session_dir, out=None, base_frame: str = DEFAULT_BASE_FRAME, flan
 
 def run_forms(session_dir, form: str = "all", base_frame: str = DEFAULT_BASE_FRAME,
               flange_frame: str = DEFAULT_FLANGE_FRAME, camera_frame: str = DEFAULT_CAMERA_FRAME) -> str:
-    """The ready-to-paste form(s) of a solved session's result as text (``form``: a :class:`Form` value)."""
+    """The ready-to-paste form(s) of a solved session's result, or of a result file ``hecal solve -o``
+    wrote, as text (``form``: a :class:`Form` value)."""
     forms = forms_from_result(load_result(session_dir), FrameNames(base_frame, flange_frame, camera_frame))
     ur = "[" + ", ".join(f"{v:.3f}" for v in forms["ur_pendant_pose_mm_rad"][:3]) + ", " + ", ".join(
         f"{v:.6f}" for v in forms["ur_pendant_pose_mm_rad"][3:]) + "]"
@@ -92,7 +97,7 @@ def report_command(
 @app.command("forms")
 @handle_errors
 def forms_command(
-    session_dir: SessionArgument,
+    session_dir: ResultArgument,
     form: Annotated[Form, typer.Option("--form", "-f", help="Which form to print.")] = Form.all,
     base_frame: BaseFrameOption = DEFAULT_BASE_FRAME,
     flange_frame: FlangeFrameOption = DEFAULT_FLANGE_FRAME,

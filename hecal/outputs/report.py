@@ -32,7 +32,7 @@ import numpy as np
 import hecal
 from hecal.acquisition.session import Session
 from hecal.errors import BadInputError, BadInputFileError, HecalError
-from hecal.fileio import read_json_file
+from hecal.fileio import read_json_file, read_yaml_file
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_from_pose_vector
 from hecal.outputs.forms import FrameNames, forms_from_result, urdf_rpy_from_matrix
@@ -67,14 +67,24 @@ class Report:
 # ------------------------------------------------------------------------------ reading
 
 
-def load_result(session_dir) -> dict:
-    """``SESSION_DIR/result.json`` as a dict; a one-line error when it is missing or unreadable."""
-    path = Path(session_dir) / "result.json"
+def load_result(source) -> dict:
+    """A solved result as a dict: ``SOURCE/result.json`` of a session folder, or the file ``SOURCE``
+    that ``hecal solve ... -o FILE`` wrote (JSON; YAML when it ends .yaml/.yml). A one-line error
+    when it is missing, unreadable or not a hecal result."""
+    source = Path(source)
+    if not source.exists():
+        raise BadInputFileError(f"{source}: no such session folder or result file: check the path")
+    path = source if source.is_file() else source / "result.json"
     if not path.exists():
-        raise BadInputFileError(f"{path} not found: solve the session first (hecal solve {session_dir})")
-    data = read_json_file(path, "a hecal result (JSON)", "solve the session again", advice=": solve the session again")
+        raise BadInputFileError(f"{path} not found: solve the session first (hecal solve {source})")
+    advice = (": give a solved session folder, or the result file that hecal solve -o wrote" if path == source
+              else ": solve the session again")
+    if path.suffix.lower() in (".yaml", ".yml"):
+        data = read_yaml_file(path, "a hecal result (YAML)", advice[2:], advice=advice)
+    else:
+        data = read_json_file(path, "a hecal result (JSON)", advice[2:], advice=advice)
     if not isinstance(data, dict) or "transform" not in data or "frames" not in data:
-        raise BadInputFileError(f"{path} is not a hecal result (no transform and frames): solve the session again")
+        raise BadInputFileError(f"{path} is not a hecal result (no transform and frames){advice}")
     return data
 
 

@@ -660,8 +660,8 @@ def _load_opencv(path: Path, native_size) -> CameraIntrinsics:
         if size is None:
             if native_size is None:
                 raise BadInputFileError(
-                    f"{path} does not say its image size (no image_width/image_height): pass "
-                    "native_size=(width, height), the resolution it was calibrated at"
+                    f"{path} does not say its image size: add image_width and image_height (px, the resolution "
+                    "it was calibrated at) to the file (from Python: load_intrinsics(..., native_size=(w, h)))"
                 )
             size = native_size
         try:
@@ -965,8 +965,9 @@ def _load_industrial(path: Path, data: dict, native_size) -> CameraIntrinsics:
         size = _first_image_size(path, data)
         if size is None:
             raise BadInputFileError(
-                f"{path} does not say its image size and none of the images in its data list can be "
-                "read: pass native_size=(width, height), the resolution it was calibrated at"
+                f"{path} does not say its image size and none of the images of its data list can be read: "
+                "put one where the list says (relative to the file), or save the intrinsics as an OpenCV "
+                "file with image_width and image_height (px) (from Python: load_intrinsics(..., native_size=(w, h)))"
             )
     k = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
     return _made(path, str(path), None, camera_matrix=k, dist_coeffs=[], image_size=size)

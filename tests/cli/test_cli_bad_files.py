@@ -4,6 +4,7 @@ hand-edited plans, piped tables, and each command taking what its siblings take.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -228,3 +229,70 @@ def test_piped_tables_keep_every_number_whole(tmp_path, columns):
     pan, tilt = data["stations"][0]["joints_rad"]
     assert f"{math.degrees(pan):.1f}, {math.degrees(tilt):.1f}" in out.output
     assert "view angle (deg)" in out.output
+
+
+# ------------------------------------------------------------------------------ row 14: siblings
+
+
+@pytest.fixture(scope="module")
+def solved_session(tmp_path_factory):
+    from hecal.jobs.handeye import run_handeye
+
+    return run_handeye(tmp_path_factory.mktemp("session") / "s", stations=6, dry_run=True).session_dir
+
+
+def test_analyze_takes_a_session_folder_like_solve_and_verify(solved_session, tmp_path):
+    out = cli("analyze", solved_session, "--json")
+    assert out.exit_code == 0, out.output
+    data = json.loads(out.stdout)
+    assert data["verdict"] == "unique" and data["source"] == str(solved_session) and len(data["stations"]) == 6
+    assert data["setup"] == "eye-in-hand"
+    text = cli("analyze", solved_session, "--setup", "eye-to-hand")  # the folder knows its own setup
+    assert text.exit_code == 0 and f"6 stations from {solved_session} (eye-in-hand)" in text.output
+
+
+def test_forms_reads_the_file_solve_o_wrote(solved_session, tmp_path):
+    from_folder = cli("forms", solved_session, "-f", "ros2")
+    assert from_folder.exit_code == 0, from_folder.output
+    for name in ("result.json", "result.yaml"):
+        written = tmp_path / name
+        assert cli("solve", solved_session, "-o", written).exit_code == 0
+        from_file = cli("forms", written, "-f", "ros2")
+        assert from_file.exit_code == 0, from_file.output
+        assert from_file.output == from_folder.output
+    poses = tmp_path / "poses.csv"
+    assert cli("simulate", "-o", poses).exit_code == 0
+    assert cli("solve", poses, "-o", tmp_path / "pose-result.json").exit_code == 0
+    assert "static_transform_publisher" in cli("forms", tmp_path / "pose-result.json").output
+    assert_one_line_error(cli("forms", poses), 2, says="give a solved session folder, or the result file that "
+                                                       "hecal solve -o wrote")
+    assert_one_line_error(cli("forms", tmp_path / "nothing"), 2, says="no such session folder or result file")
+
+
+def test_devices_has_a_uvc_row_when_none_is_found(monkeypatch):
+    import glob
+
+    real_glob = glob.glob
+    monkeypatch.setattr(glob, "glob", lambda pattern, **kw: [] if pattern.startswith("/dev/video")
+                        else real_glob(pattern, **kw))
+    out = cli("devices", "--json")
+    assert out.exit_code == 0, out.output
+    (uvc,) = [row for row in json.loads(out.stdout)["devices"] if row["kind"] == "uvc"]
+    assert uvc["state"] == "none found" and "plug in a USB camera" in uvc["detail"]
+
+
+def test_intrinsics_without_an_image_size_names_a_field_the_user_can_add(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC, encoding="utf-8")
+    robot = tmp_path / "robot.csv"
+    robot.write_text(ROBOT_CSV, encoding="utf-8")
+    (tmp_path / "imgs").mkdir()
+    intrinsics = tmp_path / "cam.yaml"
+    body = "camera_matrix: [[800, 0, 320], [0, 800, 240], [0, 0, 1]]\ndist_coeffs: [0, 0, 0, 0, 0]\n"
+    intrinsics.write_text(body, encoding="utf-8")
+    command = ("solve", "--images", tmp_path / "imgs", "--poses", robot, "--target", spec, "--intrinsics", intrinsics)
+    line = assert_one_line_error(cli(*command), 2, says=[str(intrinsics), "add image_width and image_height"])
+    assert "pass native_size" not in line
+    intrinsics.write_text(body + "image_width: 640\nimage_height: 480\n", encoding="utf-8")  # as the message says
+    after = cli(*command)
+    assert "image size" not in after.output and str(intrinsics) not in after.output

@@ -354,7 +354,8 @@ def test_opencv_file_without_image_size_needs_native_size(tmp_path):
         "   data: [ 1.6937855053015685e-01, -2.5426237142534358e-01,\n"
         "       -7.3673501139877818e-03, 4.7851360233426175e-03,\n       2.1140655641981909e-01 ]\n"
     )
-    assert "pass native_size=(width, height)" in load_error(path)
+    assert "add image_width and image_height (px, the resolution it was calibrated at) to the file" \
+        in load_error(path)
     intrinsics = load_intrinsics(path, native_size=(640, 480))
     assert intrinsics.fx == pytest.approx(623.98834031973831, rel=1e-15)
     assert intrinsics.dist_coeffs[4] == pytest.approx(0.21140655641981909, rel=1e-15)
@@ -550,7 +551,8 @@ def test_industrial_calibration_real_dataset():
 
 def test_industrial_calibration_without_images_needs_native_size(tmp_path):
     copy = shutil.copy(ROSI / "cal_data.yaml", tmp_path / "cal_data.yaml")
-    assert "pass native_size=(width, height)" in load_error(copy)
+    assert "put one where the list says (relative to the file), or save the intrinsics as an OpenCV file with " \
+        "image_width and image_height" in load_error(copy)
     assert load_intrinsics(copy, native_size=(1600, 1200)).cy == ROSI_CY
     data = yaml.safe_load((ROSI / "cal_data.yaml").read_text())
     del data["intrinsics"]["cy"]
