@@ -67,6 +67,7 @@ import numpy as np
 
 from hecal.acquisition.devices import NONE_FOUND, Camera, DiscoveredDevice, DriverURI, Frame
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, one_line
+from hecal.fileio import read_text_file
 from hecal.vision.intrinsics import CameraIntrinsics, depthai_socket, trimmed_dist
 
 log = logging.getLogger("hecal.drivers.oak")
@@ -460,6 +461,8 @@ def _load_calibration(path: Path) -> dai.CalibrationHandler:
     if not path.is_file():
         raise BadInputFileError(f"calibration={path}: no such file: save one with "
                                 "device.readCalibration().eepromToJsonFile(path)")
+    read_text_file(path, "a depthai calibration (JSON)",  # depthai's own reader raises UnicodeDecodeError
+                   "save one with device.readCalibration().eepromToJsonFile(path)")
     try:
         return dai.CalibrationHandler(path.resolve())
     except RuntimeError as exc:

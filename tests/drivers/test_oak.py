@@ -7,6 +7,7 @@ device does; the device search runs against the real (empty) USB/network scan.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import cv2
 import depthai as dai
@@ -148,6 +149,10 @@ def test_calibration_problems_are_one_line_errors(recording, tmp_path):
         open_camera(f"oak://?replay={video}")
     with pytest.raises(BadInputFileError, match="no such file"):
         open_camera(f"oak://?replay={video}&calibration={tmp_path / 'missing.json'}")
+    utf16 = tmp_path / "utf16.json"
+    utf16.write_bytes(Path(calibration).read_text(encoding="utf-8").encode("utf-16"))
+    with pytest.raises(BadInputFileError, match="is not a UTF-8 text file"):
+        open_camera(f"oak://?replay={video}&calibration={utf16}")
     with pytest.raises(BadInputFileError, match="no such video file"):
         open_camera(f"oak://?replay={tmp_path / 'missing.avi'}&calibration={calibration}")
     with pytest.raises(BadInputError, match="would stretch it"):
