@@ -50,30 +50,36 @@ def test_a_huge_regular_file_is_refused_from_its_size(tmp_path):
                              "holds: give a thing"
 
 
-def test_an_endless_stream_is_refused_at_its_first_piece():
-    assert error_of("/dev/zero") == f"/dev/zero {NOT_TEXT}"
-
-
-def test_a_stream_of_text_stops_at_the_size_limit(tmp_path):
+def _fifo_feeding(tmp_path, piece: bytes, total: int):
+    """A FIFO in ``tmp_path`` and the thread that writes ``piece`` into it until ``total`` bytes or the
+    reader leaves (a stream of known length: a reader without a limit ends too, and the test fails)."""
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
-    stop = threading.Event()
 
     def write():
         try:
             with open(fifo, "wb") as out:
-                while not stop.is_set():
-                    out.write(b"a,b,c\n" * 1000)
+                for _ in range(total // len(piece)):
+                    out.write(piece)
         except BrokenPipeError:
             pass
 
     writer = threading.Thread(target=write, daemon=True)
     writer.start()
-    try:
-        assert "is larger than 0.0625 MiB" in error_of(fifo, max_bytes=2**16)
-    finally:
-        stop.set()
-        writer.join(timeout=10)
+    return fifo, writer
+
+
+def test_a_stream_of_nul_bytes_is_refused_at_its_first_piece(tmp_path):
+    fifo, writer = _fifo_feeding(tmp_path, bytes(2**16), 8 * 2**20)
+    assert error_of(fifo) == f"{fifo} {NOT_TEXT}"
+    writer.join(timeout=30)
+    assert not writer.is_alive()
+
+
+def test_a_stream_of_text_stops_at_the_size_limit(tmp_path):
+    fifo, writer = _fifo_feeding(tmp_path, b"a,b,c\n" * 1000, 8 * 2**20)
+    assert "is larger than 0.0625 MiB" in error_of(fifo, max_bytes=2**16)
+    writer.join(timeout=30)
     assert not writer.is_alive()
 
 

@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import resource
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -80,8 +84,15 @@ def test_a_large_preview_is_refused_before_it_is_drawn(tmp_path):
     assert not (tmp_path / "p.png").exists()
 
 
+def _limit_memory():
+    resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))  # an unbounded reader fails, not the machine
+
+
 def test_solve_refuses_an_endless_or_huge_input_early(tmp_path):
-    assert_one_line_error(cli("solve", "/dev/zero"), 2, says=["/dev/zero", NOT_TEXT])
+    run = subprocess.run([sys.executable, "-m", "hecal", "solve", "/dev/zero"], capture_output=True, text=True,
+                         timeout=300, preexec_fn=_limit_memory, env={**os.environ, "NO_COLOR": "1"})
+    assert run.returncode == 2, run.stderr
+    assert run.stdout == "" and run.stderr.strip() == f"error: /dev/zero {NOT_TEXT}: give a pose file, saved as UTF-8"
     huge = tmp_path / "huge.csv"
     with open(huge, "wb") as f:
         f.truncate(200 * 2**20)
