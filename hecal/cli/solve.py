@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from hecal.acquisition.session import is_session
+from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
@@ -253,7 +253,9 @@ def solve_command(
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
     if output is not None:  # before the solve: no answer is computed only to be refused
-        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics])
+        recorded = [poses / name for name in (SESSION_FILE, STATIONS_FILE, TORN_FILE)] \
+            if poses is not None and is_session(poses) else []
+        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics, *recorded])
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
                              keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)

@@ -307,3 +307,11 @@ def test_intrinsics_without_an_image_size_names_a_field_the_user_can_add(tmp_pat
     intrinsics.write_text(body + "image_width: 640\nimage_height: 480\n", encoding="utf-8")  # as the message says
     after = cli(*command)
     assert "image size" not in after.output and str(intrinsics) not in after.output
+
+
+def test_solve_of_a_session_never_writes_over_what_it_recorded(solved_session):
+    for name in ("session.yaml", "stations.jsonl"):
+        recorded = (solved_session / name).read_bytes()
+        assert_one_line_error(cli("solve", solved_session, "-o", solved_session / name, "--force"), 2,
+                              says="is an input of this command")
+        assert (solved_session / name).read_bytes() == recorded
