@@ -47,7 +47,7 @@ import hecal
 from hecal.calibration.posefiles import PosePairs
 from hecal.errors import BadInputError, BadInputFileError, SessionLockedError
 from hecal.fileio import jsonable as _jsonable
-from hecal.fileio import parse_yaml
+from hecal.fileio import parse_yaml, read_text_file
 from hecal.geometry.se3 import check_transform, pose_vector_from_transform
 
 log = logging.getLogger("hecal.acquisition.session")
@@ -504,12 +504,7 @@ class Session:
             raise BadInputFileError(
                 f"{directory} is not a hecal session (no {SESSION_FILE}): give the folder an acquisition wrote"
             )
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            raise BadInputFileError(f"{path} is not a UTF-8 text file: the session file is damaged") from None
-        except OSError as exc:
-            raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+        text = read_text_file(path, "the session file hecal wrote", "the session file is damaged")
         data = parse_yaml(text, path, ": the session file is damaged")
         if not isinstance(data, dict):
             raise BadInputFileError(f"{path}: expected a mapping with schema_version, found {type(data).__name__}: "

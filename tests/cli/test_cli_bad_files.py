@@ -315,3 +315,13 @@ def test_solve_of_a_session_never_writes_over_what_it_recorded(solved_session):
         assert_one_line_error(cli("solve", solved_session, "-o", solved_session / name, "--force"), 2,
                               says="is an input of this command")
         assert (solved_session / name).read_bytes() == recorded
+
+
+def test_a_session_file_saved_as_utf16_is_one_line_for_every_command_that_takes_a_folder(solved_session, tmp_path):
+    import shutil
+
+    copy = Path(shutil.copytree(solved_session, tmp_path / "copy"))
+    text = (copy / "session.yaml").read_text(encoding="utf-8")
+    utf16_file(copy / "session.yaml", text)  # an editor's "save as Unicode", without a BOM
+    for command in ("solve", "verify", "analyze", "report"):
+        assert_one_line_error(cli(command, copy), 2, says=[str(copy / "session.yaml"), NOT_TEXT])
