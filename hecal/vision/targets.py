@@ -241,7 +241,7 @@ def _validate(spec: TargetSpec) -> None:
             raise BadInputError(f"target {name} = {value!r} must be a whole number >= 2")
         if value > MAX_GRID_SIDE:
             raise BadInputError(f"target {name} = {value} is more than {MAX_GRID_SIDE}: no printed target has that "
-                                f"many; check {name} in the spec")
+                                f"many; give at most {MAX_GRID_SIDE}")
     if spec.type == "chessboard" and (spec.columns < 3 or spec.rows < 3):
         raise BadInputError("a chessboard needs at least 3x3 squares (2x2 inner corners)")
     if spec.type == "charuco" and spec.columns * spec.rows < 6:
@@ -265,8 +265,8 @@ def _validate(spec: TargetSpec) -> None:
     side = _pattern_side_m(spec)
     if side > MAX_PATTERN_SIDE_M:
         raise BadInputError(
-            f"the pattern would be {side:.3g} m across, more than {MAX_PATTERN_SIDE_M:g} m: check columns, rows and "
-            "the lengths (metres) in the spec"
+            f"the pattern would be {side:.3g} m across, more than {MAX_PATTERN_SIDE_M:g} m: use fewer columns or "
+            "rows, or smaller squares or markers (lengths are metres)"
         )
     if spec.type == "charuco" and spec.marker_size_m >= spec.square_size_m:
         raise BadInputError(

@@ -73,7 +73,10 @@ def test_a_huge_target_is_refused_from_its_spec(tmp_path, body):
     spec.write_text(body, encoding="utf-8")
     for command in (("target", "show", spec), ("target", "print", spec, "-o", tmp_path / "t.pdf"),
                     ("target", "show", spec, "-o", tmp_path / "p.png")):
-        assert_one_line_error(cli(*command), 2, says=[str(spec), "check"])
+        assert_one_line_error(cli(*command), 2, says=[str(spec), "more than"])
+    assert_one_line_error(cli("target", "new", "chessboard", "--columns", "10000", "-o", tmp_path / "n.yaml"), 2,
+                          says="target columns = 10000 is more than 200")
+    assert not (tmp_path / "n.yaml").exists()
 
 
 def test_a_large_preview_is_refused_before_it_is_drawn(tmp_path):
