@@ -22,7 +22,7 @@ import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
 
-#: The largest text file hecal reads (bytes). A million pose-CSV stations fit in it; anything
+#: The largest text file hecal reads (bytes). A pose CSV of 100 000 stations (about 20 MB) fits; anything
 #: bigger is not a file a person handed in, and is refused before it is read.
 MAX_TEXT_BYTES = 64 * 2**20
 #: Text is read and decoded in pieces of this many bytes, so a bad file is refused at its first piece.

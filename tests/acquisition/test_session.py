@@ -345,7 +345,7 @@ def test_newer_schema_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("text, match", [
-    ("", "found NoneType"),
+    ("", "session.yaml is empty: the session file is damaged"),
     ("schema_version: [1\n", "line 2: not valid YAML"),
     ("- 1\n- 2\n", "found list"),
     ("hecal_version: 0.1.0\n", "schema_version is None"),
