@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import shlex
@@ -28,7 +27,7 @@ import typer
 from rich.table import Table
 
 from hecal.acquisition.session import Session
-from hecal.cli._app import Setup, SetupOption, app
+from hecal.cli._app import ForceOption, Setup, SetupOption, app
 from hecal.cli._cell import (
     GuessOption,
     IntrinsicsOption,
@@ -47,12 +46,14 @@ from hecal.cli._cell import (
 )
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
+from hecal.fileio import check_output_path, read_json_file
 from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.se3 import pose_vector_from_transform
 from hecal.planning.plans import (
     Plan,
     anchor_plan,
     check_plan,
+    current_prediction,
     export_plan,
     load_plan,
     make_plan,
@@ -131,6 +132,7 @@ def run_plan(
     accuracy: tuple[float, float] | None = None,
     on_progress: Callable[[str], None] | None = None,
     max_stations: int | None = None,
+    force: bool = False,
 ) -> Plan:
     """Plan ``stations`` stations for the cell ``cell`` (a world file; default the dry-run world),
     write them to ``output`` and return the plan (see :mod:`hecal.planning.optimiser`).
@@ -138,6 +140,7 @@ def run_plan(
     ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``stations``, the fewest stations
     (6 to ``max_stations``, default 40) whose predicted bound meets both
     (:func:`hecal.planning.optimiser.plan_for_accuracy`). ``on_progress`` gets a line at each stage.
+    An existing ``output`` is replaced only with ``force`` (checked before anything is planned).
     """
     from hecal.cell.pantilt import PanTiltKinematics
     from hecal.planning.optimiser import (
@@ -149,6 +152,7 @@ def run_plan(
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
+    check_output_path(output, force, inputs=[cell])
     world = _world(cell)
     kind = "ptu" if device == PAN_TILT else "arm"
     x, y = world.geometry(setup, kind)
@@ -193,18 +197,19 @@ def run_plan(
 
 def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE_IN_HAND, stations: int = 12,
                   accuracy: tuple[float, float] | None = None, intrinsics=None, guess=None, region=None,
-                  probe_out=None, confirm=None, on_station=None, on_step=None):
+                  probe_out=None, confirm=None, on_station=None, on_step=None, force: bool = False):
     """Plan on a live cell from where the arm stands: only the probe moves (after ``confirm``).
 
     The probe is recorded as a session in ``probe_out`` (default: ``PLAN-probe`` beside the plan
     file), with the plan made for this cell (``plan.json``), so ``hecal handeye --resume`` there
     carries on into the calibration; the plan is written to ``output`` relative to the target
-    (schema 3), so it also runs on another cell. Returns the run (:class:`hecal.jobs.handeye.HandeyeRun`,
+    (schema 3), so it also runs on another cell; an existing ``output`` only with ``force``
+    (checked before anything moves). Returns the run (:class:`hecal.jobs.handeye.HandeyeRun`,
     ``run.plan`` the plan).
     """
     from hecal.jobs.handeye import run_handeye
 
-    output = Path(output)
+    output = check_output_path(output, force, inputs=[target, intrinsics])
     probe_out = Path(probe_out) if probe_out is not None else output.with_name(f"{output.stem}-probe")
     run = run_handeye(probe_out, robot=robot, camera=camera, setup=setup, stations=stations, accuracy=accuracy,
                       target=target, intrinsics=intrinsics, guess=guess, region=region, confirm=confirm,
@@ -220,13 +225,22 @@ def run_check(path, cell=None):
 
 def run_export(
     path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
-    session=None,
+    session=None, force: bool = False, cell=None,
 ) -> str:
-    """The plan in ``fmt``; written to ``output`` when given. A relative plan is anchored first by
-    ``session``, a session folder recorded on the cell (:func:`anchor_from_session`)."""
+    """The plan in ``fmt``; written to ``output`` when given (never over the plan; over an existing
+    file only with ``force``). A relative plan is anchored first by ``session``, a session folder
+    recorded on the cell (:func:`anchor_from_session`).
+
+    The plan is checked first, as ``hecal plan check`` does against ``cell`` (a world file; default
+    the dry-run world): a plan the check refuses is never exported, so no motion program holds a
+    station out of reach, below the floor, out of view or in a motion set that cannot determine X.
+    """
+    if output is not None:
+        check_output_path(output, force, inputs=[path, cell])
     plan = load_plan(path)
     if session is not None:
         plan = anchor_from_session(plan, session)
+    refuse_unchecked(plan, path, cell)
     text = export_plan(plan, fmt, speed_m_s, accel_m_s2, pause_s)
     if output is not None:
         try:
@@ -234,6 +248,19 @@ def run_export(
         except OSError as exc:
             raise BadInputFileError(f"{output}: cannot write it ({exc.strerror or exc})") from None
     return text
+
+
+def refuse_unchecked(plan: Plan, path, cell=None) -> None:
+    """A one-line :class:`BadInputError` when :func:`check_plan` finds a problem in ``plan`` (read
+    from ``path``) against the cell ``cell``, naming the first and the command that lists them all."""
+    if plan.relative:
+        return  # nothing to check until anchored; export_plan says how to anchor it
+    report = check_plan(plan, _world(cell))
+    if report.problems:
+        where = "" if cell is None else f" --cell {cell}"
+        more = f" (and {len(report.problems) - 1} more)" if len(report.problems) > 1 else ""
+        raise BadInputError(f"{path}: the plan check refuses it, so it is not exported: {report.problems[0]}{more}; "
+                            f"see every problem with hecal plan check {path}{where}")
 
 
 def anchor_from_session(plan: Plan, directory) -> Plan:
@@ -245,7 +272,8 @@ def anchor_from_session(plan: Plan, directory) -> Plan:
     with Session.open(directory, readonly=True) as session:
         pairs = session.pose_pairs()
         solved = session.directory / "result.json"
-        result = json.loads(solved.read_text(encoding="utf-8")) if solved.is_file() else None
+        result = read_json_file(solved, "a hecal result (JSON)", "solve the session again",
+                                advice=": solve the session again") if solved.is_file() else None
         if session.metadata.get("setup") != plan.setup:
             raise BadInputError(f"{directory} is an {session.metadata.get('setup')} session and the plan is "
                                 f"{plan.setup}: give a session of the same setup")
@@ -257,14 +285,15 @@ def anchor_from_session(plan: Plan, directory) -> Plan:
                        fixed=fixed if plan.setup == "eye-to-hand" else None)
 
 
-def _print_prediction(console, plan: Plan) -> None:
-    p = plan.predicted or {}
+def _print_prediction(console, plan: Plan, predicted: dict | None = None, travel: bool = True) -> None:
+    """The prediction (``predicted``, default the plan's own) and, with ``travel``, the travel time."""
+    p = (plan.predicted if predicted is None else predicted) or {}
     if "bound_rotation_rad" in p:
+        ring = (f" (starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
+                f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)") if "start_ring_bound_rotation_rad" in p else ""
         console.print(
             f"predicted accuracy of {plan.made_for.get('frames', ['X'])[0]} (Cramer-Rao bound of the noise model): "
-            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm "
-            f"(starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
-            f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)"
+            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm{ring}"
         )
     mc = p.get("monte_carlo")
     if mc:
@@ -277,7 +306,7 @@ def _print_prediction(console, plan: Plan) -> None:
         console.print(f"motion analysis: {p['message']}")
     for line in p.get("cannot_determine", []):
         print_warning(line, console, label="two joints")
-    if plan.travel:
+    if plan.travel and travel:
         t = plan.travel
         console.print(
             f"travel: {t['time_s']:.1f} s ({t['translation_m']:.2f} m, {math.degrees(t['rotation_rad']):.0f} deg)"
@@ -326,6 +355,7 @@ def plan_command(
     margin: Annotated[float, typer.Option("--margin", help="Target corners this far inside the image (px).")] = 20.0,
     trials: Annotated[int, typer.Option("--trials", help="Monte Carlo solves of the prediction (0: none).")] = 100,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo.")] = 0,
+    force: ForceOption = False,
     robot: LiveRobotOption = None,
     camera: LiveCameraOption = None,
     target_spec: TargetOption = None,
@@ -353,7 +383,7 @@ def plan_command(
     console = stdout_console()
     if robot is not None or camera is not None:
         _plan_live(console, output, robot, camera, target_spec, setup.value, stations, target, intrinsics, guess,
-                   region_of({}, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm), probe_out, yes)
+                   region_of({}, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm), probe_out, yes, force)
         return
     plan = run_plan(
         output,
@@ -371,6 +401,7 @@ def plan_command(
         seed,
         accuracy=target,
         on_progress=lambda line: console.print(line, markup=False),
+        force=force,
     )
     if target is not None:
         console.print(
@@ -384,14 +415,14 @@ def plan_command(
 
 
 def _plan_live(console, output: Path, robot, camera, target_spec, setup, stations, accuracy, intrinsics, guess,
-               region, probe_out, yes) -> None:
+               region, probe_out, yes, force) -> None:
     if robot is None or camera is None:
         raise BadInputError("planning on a live cell needs both --robot URI and --camera URI")
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     with stops_kept(probe_out or output.with_name(f"{output.stem}-probe")):
         run = run_live_plan(output, robot, camera, target_spec, setup, 12 if stations is None else stations, accuracy,
                             intrinsics, guess_x, region, probe_out, asker(console, yes), station_printer(console),
-                            lambda line: console.print(line, markup=False))
+                            lambda line: console.print(line, markup=False), force)
     folder = shlex.quote(str(run.session_dir))
     kind = "relative to the target" if run.plan.travels else "flange poses of this unit"
     console.print(f"wrote {len(run.plan)} stations ({run.plan.setup}, {kind}) to {output}, made from "
@@ -458,7 +489,17 @@ def show_command(
             row += [", ".join(f"{np.degrees(j):.1f}" for j in loaded.joints_rad[k])]
         table.add_row(*row)
     console.print(table)
-    _print_prediction(console, loaded)
+    prediction = current_prediction(loaded)
+    stale = prediction is not None and prediction.stale
+    _print_prediction(console, loaded, prediction.values if prediction else None, travel=not stale)
+    if stale:
+        old = prediction.stored
+        print_warning(
+            f"{plan} was edited after it was planned: its stored prediction ({old['bound_rotation_rad'] * 1e3:.3f} "
+            f"mrad, {old['bound_translation_m'] * 1e3:.3f} mm, verdict {old.get('verdict')}, with its Monte Carlo and "
+            "travel) was for other stations; the bound and motion analysis above are recomputed for the stations in "
+            "the file; plan again (hecal plan -o PLAN.yaml) for a new Monte Carlo and travel time",
+            console, label="stale")
     picture = plan_figure(loaded, png or Path(plan).with_suffix(".png"))
     console.print(f"picture written to {picture}")
 
@@ -478,9 +519,15 @@ def export_command(
         Path | None, typer.Option("--session", help="A session folder recorded on the cell: anchors a plan that is "
                                   "relative to the target.", show_default=False)
     ] = None,
+    cell: Annotated[
+        Path | None,
+        typer.Option("--cell", help="World file of the cell the plan is checked against first (default: the dry-run "
+                     "world).", show_default=False),
+    ] = None,
+    force: ForceOption = False,
 ) -> None:
-    """Export a plan: CSV of UR pose vectors, JSON, or a URScript program."""
-    text = run_export(plan, fmt.value, output, speed, accel, pause, session)
+    """Export a plan that passes the plan check: CSV of UR pose vectors, JSON, or a URScript program."""
+    text = run_export(plan, fmt.value, output, speed, accel, pause, session, force, cell)
     if output is None:
         typer.echo(text, nl=False)
     else:

@@ -18,10 +18,11 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from hecal.acquisition.session import is_session
+from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
+    ForceOption,
     FormatOption,
     JsonOption,
     Method,
@@ -42,6 +43,7 @@ from hecal.cli._output import (
 from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, HecalError
+from hecal.fileio import check_output_path
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import rotvec_from_matrix
@@ -247,8 +249,13 @@ def solve_command(
                      "e.g. 1.5,0.13,1.5,0.08; without it ml estimates the noise.",
                      show_default=False),
     ] = None,
+    force: ForceOption = False,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    if output is not None:  # before the solve: no answer is computed only to be refused
+        recorded = [poses / name for name in (SESSION_FILE, STATIONS_FILE, TORN_FILE)] \
+            if poses is not None and is_session(poses) else []
+        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics, *recorded])
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
                              keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)
