@@ -21,6 +21,18 @@ import hecal.plans
 from hecal.cli import app
 
 PLANS = Path(hecal.plans.__file__).parent
+
+
+def _absolute_plan(folder: Path) -> Path:
+    """The shipped eye-in-hand plan anchored where the default world puts the board, written as
+    flange poses (schema 2): what ``plan export`` writes without an anchor."""
+    from hecal.cell.world import load_world
+    from hecal.planning.plans import anchored_to_world, load_plan, save_plan
+
+    path = folder / "absolute-12.yaml"
+    if not path.exists():
+        save_plan(path, anchored_to_world(load_plan(PLANS / "eye-in-hand-12.yaml"), load_world()), relative=False)
+    return path
 SPEC = "type: charuco\ncolumns: 5\nrows: 7\nsquare_size_m: 0.03\nmarker_size_m: 0.022\n"
 ROBOT_CSV = (
     "image,gripper2base_x_m,gripper2base_y_m,gripper2base_z_m,gripper2base_rx_rad,gripper2base_ry_rad,"
@@ -123,7 +135,7 @@ def test_every_output_needs_force_to_replace_a_file(tmp_path):
         "solve": ("solve", poses, "-o", tmp_path / "result.json"),
         "target print": ("target", "print", spec, "-o", tmp_path / "t.svg"),
         "plan": ("plan", "-n", "6", "--trials", "0", "-o", tmp_path / "plan.yaml"),
-        "plan export": ("plan", "export", PLANS / "eye-in-hand-12.yaml", "-f", "urscript", "-o", tmp_path / "p.script"),
+        "plan export": ("plan", "export", _absolute_plan(tmp_path), "-f", "urscript", "-o", tmp_path / "p.script"),
     }
     for name, command in commands.items():
         first = cli(*command)
@@ -152,7 +164,7 @@ def test_target_print_and_plan_export_never_write_over_their_input(tmp_path):
 
 
 def _edited_plan(tmp_path, edit) -> Path:
-    data = yaml.safe_load((PLANS / "eye-in-hand-12.yaml").read_text(encoding="utf-8"))
+    data = yaml.safe_load(_absolute_plan(tmp_path).read_text(encoding="utf-8"))
     for k, station in enumerate(data["stations"]):
         edit(k, station["gripper2base_m_rad"])
     path = tmp_path / "edited.yaml"
@@ -191,7 +203,7 @@ def test_export_refuses_what_the_plan_check_refuses(tmp_path, edit, fmt):
 
 
 def test_export_of_a_plan_that_passes_the_check(tmp_path):
-    out = cli("plan", "export", PLANS / "eye-in-hand-12.yaml", "-f", "urscript")
+    out = cli("plan", "export", _absolute_plan(tmp_path), "-f", "urscript")
     assert out.exit_code == 0 and out.output.count("movel(") == 12
 
 
