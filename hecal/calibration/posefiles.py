@@ -57,6 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.calibration.pipeline import MAX_PLAUSIBLE_TRANSLATION_M
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fileio import open_filestorage, parse_yaml, read_text_file
 from hecal.geometry.se3 import (
@@ -87,6 +88,8 @@ CSV_HEADER = _csv_header(FRAMES, "station")
 #: Unit suffixes accepted in CSV headers, with their factor to metres / radians.
 _CSV_UNITS = {"m": 1.0, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180.0}
 _QUATERNION_KEYS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+#: How far (rad) above pi a rotation vector's angle may be from rounding in the file.
+ANGLE_ROUNDING_RAD = 1e-4
 _YAML_SUFFIXES = (".yaml", ".yml")
 
 
@@ -318,13 +321,50 @@ def _read_csv_rows(path: Path, text: str, units: str, frames, key_column: str):
                         f"re-record station {name} or remove the line"
                     )
                 vector.append(value * factor)
+            _refuse_degrees(vector, header, frame, f"{path}, line {line}")
             pose = transform_from_pose_vector(vector)
             poses.append(_checked(pose, frame, name, f"{path}, line {line}"))
         names.append(name)
     if header is None:
         raise BadInputFileError(f"{path} has no header line: the first line must be "
                                 + ",".join(_csv_header(frames, key_column)))
+    for frame, poses in zip(frames, poses_by_frame):
+        _refuse_implausible_lengths(path, header, frame, poses)
     return names, poses_by_frame
+
+
+def _refuse_degrees(vector: list, header: dict, frame: str, where: str) -> None:
+    """Refuse a rotation vector in ``_rad`` columns whose angle is above pi: it is in degrees.
+
+    A rotation vector's angle is in [0, pi] (docs/conventions.md); in degrees it is above pi for
+    every rotation of more than 3.14 deg.
+    """
+    columns = [header[(frame, field)][2] for field in ("rx", "ry", "rz")]
+    angle = math.hypot(*vector[3:])
+    if angle <= math.pi + ANGLE_ROUNDING_RAD or not all(name.endswith("_rad") for name in columns):
+        return
+    raise BadInputFileError(
+        f"{where}: the {frame} rotation vector turns by {angle:.6g} rad, more than pi: it looks like degrees: "
+        "name the columns " + ", ".join(c[: -len("rad")] + "deg" for c in columns)
+        + " (or write radians, the angle in [0, pi])"
+    )
+
+
+def _refuse_implausible_lengths(path: Path, header: dict, frame: str, poses: list) -> None:
+    """Refuse translations no robot cell has: a CSV header names its unit, so ``--units`` cannot fix them."""
+    if not poses:
+        return
+    largest = float(np.max(np.abs(np.stack(poses)[:, :3, 3])))
+    if largest <= MAX_PLAUSIBLE_TRANSLATION_M:
+        return
+    columns = [header[(frame, field)][2] for field in _TRANSLATION_FIELDS]
+    if all(name.endswith("_m") for name in columns):
+        fix = ("if the file holds millimetres, name its translation columns "
+               + ", ".join(c[:-2] + "_mm" for c in columns) + " instead of _m")
+    else:
+        fix = "that is not a robot cell even in the units of the header: check the file"
+    raise BadInputFileError(f"{path}: {frame} translations reach {largest:g} m, which is not metres for a "
+                            f"robot cell: {fix}")
 
 
 #: The header of a robot-pose CSV for image input (``hecal solve --images DIR --poses FILE``).
@@ -615,6 +655,13 @@ def _pose_from_yaml(value, name: str, station: str, where: str, scale: float) ->
         isinstance(v, list) for v in value
     ):
         _require_numbers(value, name, where)
+        angle = math.hypot(*value[3:])
+        if angle > math.pi + ANGLE_ROUNDING_RAD:
+            raise BadInputFileError(
+                f"{where}: the {name} rotation vector turns by {angle:.6g} rad, more than pi: it looks like "
+                "degrees: a pose vector is [x, y, z, rx, ry, rz] in metres and radians (angle in [0, pi]); "
+                "convert it, or give the mapping x, y, z, qx, qy, qz, qw"
+            )
         pose = transform_from_pose_vector([*(v * scale for v in value[:3]), *value[3:]])
     elif isinstance(value, list) and len(value) == 4:
         return _matrix_from_rows(value, name, station, where, scale)

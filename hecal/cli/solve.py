@@ -251,7 +251,8 @@ def solve_command(
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
-                             keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)
+                             keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output,
+                             units=units.value)
         return
     if poses is None:
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
@@ -286,14 +287,14 @@ def solve_command(
 
 
 def solve_images_command(images, robot_poses, target, intrinsics, setup, method, keep_outliers, sigma,
-                         refine, json_output, output) -> None:
+                         refine, json_output, output, units: str = "m") -> None:
     """``hecal solve --images``: the checks of its options, the solve, the output."""
     missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
                                         ("--target SPEC.yaml", target)) if value is None]
     if missing:
         raise BadInputError(f"solving from images needs {', '.join(missing)} as well")
     calibration = solve_images(images, robot_poses, target, intrinsics, setup=setup, method=method, sigma=sigma,
-                               refine=refine, reject_outliers=not keep_outliers)
+                               refine=refine, reject_outliers=not keep_outliers, units=units)
     data = calibration.to_dict()
     if output is not None:
         write_data_file(output, data)

@@ -118,7 +118,7 @@ class ImageCalibration:
 
 def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand", method: str = "ml",
                  thresholds: QualityThresholds = QualityThresholds(), sigma=None, refine: bool = True,
-                 reject_outliers: bool = True) -> ImageCalibration:
+                 reject_outliers: bool = True, units: str = "m") -> ImageCalibration:
     """Detect the target in recorded images, solve AX = XB, and refine on the pixels.
 
     Args:
@@ -128,8 +128,10 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
             file, or None to calibrate the camera from these images (with warnings on its quality).
         setup, method, sigma, reject_outliers: as :func:`hecal.calibrate`.
         thresholds: frame quality limits; refine: run the pixel refinement.
+        units: ``"m"`` or ``"mm"``, as :func:`~hecal.calibration.posefiles.load_robot_poses` (the
+            CSV header names its own unit, which wins).
     """
-    robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses)
+    robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses, units)
     target = load_target(target)
     camera = intrinsics if intrinsics is None or isinstance(intrinsics, CameraIntrinsics) else \
         load_intrinsics(intrinsics)

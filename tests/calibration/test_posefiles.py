@@ -200,11 +200,59 @@ def test_csv_empty_station_cell_gets_the_index(tmp_path, stations):
     assert load_pose_pairs(write_rows(tmp_path / "b.csv", rows)).station_names[1] == "1"
 
 
-def test_csv_rotation_vector_longer_than_pi_is_still_a_rotation(tmp_path):
-    # A rotation vector always gives a rotation (NaN is checked above); 7 rad is 7 - 2 pi.
-    row = ["s", "0", "0", "0", "7", "0", "0", "0", "0", "0.5", "0", "0", "0"]
-    pairs = load_pose_pairs(write_rows(tmp_path / "big.csv", [CSV_HEADER, row]))
-    np.testing.assert_allclose(pairs.gripper2base[0][:3, :3], matrix_from_rotvec([7, 0, 0]))
+def moveit_rows(rotation_scale=1.0, translation_scale=1.0):
+    """The MoveIt stations as CSV rows (hecal header), rotation vectors and translations scaled."""
+    pairs = load_pose_pairs(MOVEIT)
+    rows = [list(CSV_HEADER)]
+    for k in range(len(pairs)):
+        values = []
+        for a2b in (pairs.gripper2base[k], pairs.target2cam[k]):
+            vector = pose_vector_from_transform(a2b)
+            values += [*(vector[:3] * translation_scale), *(vector[3:] * rotation_scale)]
+        rows.append([str(k)] + [f"{v:.9f}" for v in values])
+    return rows
+
+
+def renamed(rows, old, new):
+    return [[c.replace(old, new) for c in rows[0]]] + rows[1:]
+
+
+def test_csv_degrees_in_rad_columns_are_named_as_degrees(tmp_path):
+    rows = moveit_rows(rotation_scale=180 / np.pi)
+    message = load_error(write_rows(tmp_path / "deg.csv", rows))
+    assert "looks like degrees" in message and "line 2" in message
+    assert "gripper2base_rx_deg, gripper2base_ry_deg, gripper2base_rz_deg" in message
+    # The fix as the message gives it: the same numbers under _deg headers read as the real poses.
+    fixed = load_pose_pairs(write_rows(tmp_path / "fixed.csv", renamed(rows, "_rad", "_deg")))
+    np.testing.assert_allclose(fixed.target2cam, load_pose_pairs(MOVEIT).target2cam, atol=1e-7)
+
+
+def test_csv_rotation_angle_above_pi_is_refused_pi_itself_is_not(tmp_path):
+    big = ["s", "0", "0", "0", "7", "0", "0", "0", "0", "0.5", "0", "0", "0"]
+    assert "more than pi" in load_error(write_rows(tmp_path / "big.csv", [CSV_HEADER, big]))
+    half_turn = ["s", "0", "0", "0", "3.141593", "0", "0", "0", "0", "0.5", "0", "0", "0"]
+    pairs = load_pose_pairs(write_rows(tmp_path / "pi.csv", [CSV_HEADER, half_turn]))
+    np.testing.assert_allclose(pairs.gripper2base[0][:3, :3], matrix_from_rotvec([np.pi, 0, 0]), atol=1e-6)
+
+
+def test_csv_millimetres_under_metre_headers_name_the_mm_headers(tmp_path):
+    rows = moveit_rows(translation_scale=1000.0)
+    message = load_error(write_rows(tmp_path / "mm.csv", rows))
+    assert "gripper2base_x_mm, gripper2base_y_mm, gripper2base_z_mm instead of _m" in message
+    assert "--units" not in message  # a CSV header states its own unit: the flag cannot fix it
+    header = [c.replace("_x_m", "_x_mm").replace("_y_m", "_y_mm").replace("_z_m", "_z_mm") for c in rows[0]]
+    fixed = load_pose_pairs(write_rows(tmp_path / "fixed.csv", [header] + rows[1:]))
+    np.testing.assert_allclose(fixed.gripper2base, load_pose_pairs(MOVEIT).gripper2base, atol=1e-9)
+
+
+def test_pose_yaml_vector_in_degrees_is_named_as_degrees(tmp_path, stations):
+    directory = tmp_path / "deg"
+    directory.mkdir()
+    in_degrees = [0.1, 0.0, 0.6, 10.0, -20.0, 30.0]  # 37 deg, written as degrees
+    (directory / "0.yaml").write_text(yaml.safe_dump(
+        {"gripper2base": stations.gripper2base[0].tolist(), "target2cam": in_degrees}))
+    message = load_error(directory)
+    assert "looks like degrees" in message and "qx, qy, qz, qw" in message
 
 
 # -------------------------------------------------------------------------------------- JSON

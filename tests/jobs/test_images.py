@@ -160,6 +160,33 @@ def test_cli_image_errors_are_one_line(rosi, tmp_path):
                                           "--target", tmp_path / "none.yaml")
 
 
+def test_cli_images_millimetres_under_metre_headers_suggest_a_fix_that_works(rosi, tmp_path):
+    lines = rosi["robot"].read_text().splitlines()
+    header, rows = lines[0].split(","), [line.split(",") for line in lines[1:]]
+    mm_rows = [[r[0], *(f"{float(v) * 1000:.9f}" for v in r[1:4]), *r[4:]] for r in rows]
+    mm_under_m = tmp_path / "mm_under_m.csv"
+    mm_under_m.write_text("\n".join(",".join(r) for r in [header, *mm_rows]) + "\n")
+    common = ["--images", ROSI / "images", "--target", rosi["target"], "--intrinsics", rosi["intrinsics"],
+              "--setup", "eye-to-hand", "--no-pixel-refinement"]
+
+    def run(poses, *extra):
+        return CliRunner().invoke(app, ["solve", *map(str, [*common, "--poses", poses, *extra])], env=ENV)
+
+    line = run(mm_under_m).output.strip()
+    assert line.startswith("error: ") and "gripper2base_x_mm, gripper2base_y_mm, gripper2base_z_mm" in line
+    assert "--units mm" not in line  # the header names the unit: the flag cannot fix it
+    # --units reaches the robot-pose CSV: against _m headers it says so instead of being ignored.
+    assert "drop --units mm, or rename the columns to _mm" in run(mm_under_m, "--units", "mm").output
+    renamed = tmp_path / "renamed.csv"
+    fixed_header = [h.replace("_x_m", "_x_mm").replace("_y_m", "_y_mm").replace("_z_m", "_z_mm") for h in header]
+    renamed.write_text("\n".join(",".join(r) for r in [fixed_header, *mm_rows]) + "\n")
+    for extra in ((), ("--units", "mm")):
+        done = run(renamed, "--json", *extra)
+        assert done.exit_code == 0, done.output
+        translation = np.array(json.loads(done.stdout)["translation_m"])
+        np.testing.assert_allclose(translation, ROSI_PARK[:3, 3], atol=0.02)
+
+
 def test_bad_robot_pose_file_names_the_line(tmp_path):
     from hecal.calibration.posefiles import ROBOT_CSV_HEADER, load_robot_poses
 
