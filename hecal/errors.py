@@ -35,6 +35,12 @@ class BadInputFileError(BadInputError):
     """A file that cannot be read or does not have the expected contents."""
 
 
+class InconsistentPosesError(BadInputError):
+    """Poses that no camera or robot noise explains together: a convention or units error (an
+    inverted side, the other setup, millimetres). Bad input, not bad motions: more stations
+    would not help, fixing the file or the flag does."""
+
+
 class DegenerateMotionError(HecalError):
     """The robot motions cannot determine the hand-eye transform (Chen 1991, Sec. 5)."""
 

@@ -76,6 +76,9 @@ class MotionAnalysis:
         outliers: station index -> reason, for stations that break the invariants.
         warnings: lines worth telling the user (weak conditioning, outliers found).
         noise_rotation_rad, noise_translation_m: the invariant noise scales used.
+        theta_difference_rad, d_difference_m: ``(P,)`` how far each motion breaks Chen's
+            invariants: ``|theta_A - theta_B|`` (rad) and ``|d_A - d_B|`` (m; ``||t_A| - |t_B||``
+            for a near-pure translation, see :class:`_SecondInvariant`).
     """
 
     verdict: str
@@ -95,6 +98,8 @@ class MotionAnalysis:
     noise_rotation_rad: float = 0.0
     noise_translation_m: float = 0.0
     station_names: list | None = None
+    theta_difference_rad: np.ndarray | None = None
+    d_difference_m: np.ndarray | None = None
 
     @property
     def determined(self) -> bool:
@@ -195,6 +200,8 @@ def analyze(
         noise_rotation_rad=float(noise_rot),
         noise_translation_m=float(noise_trans),
         station_names=names,
+        theta_difference_rad=np.abs(sa.theta - sb.theta),
+        d_difference_m=invariant.difference(),
     )
 
 

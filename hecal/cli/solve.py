@@ -19,6 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 from hecal.acquisition.session import is_session
+from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
@@ -41,8 +42,8 @@ from hecal.cli._output import (
 )
 from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
-from hecal.errors import BadInputError, HecalError
-from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND
+from hecal.errors import BadInputError
+from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import rotvec_from_matrix
 from hecal.jobs.handeye import solve_session
@@ -53,14 +54,10 @@ DESCRIPTIONS = {
     "cam2gripper": "the camera pose in the flange frame (maps camera points into the gripper frame)",
     "cam2base": "the camera pose in the robot base frame (maps camera points into the base frame)",
 }
-#: The other setup must fit this many times better before ``solve`` suggests it.
-SETUP_HINT_RATIO = 5.0
-#: ... and the asked setup must fit worse than this (median station residual, m).
-SETUP_HINT_FLOOR_M = 1e-3
 
 
 def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND,
-              method: str = "ml", keep_outliers: bool = False, sigma=None) -> CalibrationResult:
+              method: str = "ml", keep_outliers: bool = False, sigma=None, force: bool = False) -> CalibrationResult:
     """Load pose pairs and solve AX = XB (what ``hecal solve`` prints).
 
     Args:
@@ -70,16 +67,28 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         method: one of :data:`hecal.METHODS`.
         keep_outliers: solve on every station, even those that break the screw invariants.
         sigma: optional noise model for :func:`hecal.calibrate`.
+        force: solve poses that do not fit together (:func:`diagnose_mismatch`) anyway; the
+            diagnosis goes into the result's warnings.
+
+    A wrong ``setup`` that still fits within the noise limits gets a hint in the warnings.
 
     Raises:
         BadInputFileError, BadInputError: unreadable or implausible poses.
+        InconsistentPosesError: poses no noise explains (a convention or units error), unless ``force``.
         DegenerateMotionError: the motions cannot determine the transform.
     """
     pairs = load_poses(poses, format, units)
-    return calibrate(
+    result = calibrate(
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
         reject_outliers=not keep_outliers, station_names=pairs.station_names,
     )
+    used = result.stations_used
+    diagnosis = diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, result)
+    require_consistent(diagnosis, force, result.warnings)
+    hint = None if diagnosis else setup_hint(pairs.gripper2base, pairs.target2cam, setup)
+    if hint:
+        result.warnings.append(hint)
+    return result
 
 
 def parse_sigma(text: str | None) -> NoiseModel | None:
@@ -96,30 +105,6 @@ def parse_sigma(text: str | None) -> NoiseModel | None:
             "camera rotation (mrad), camera translation (mm), e.g. --sigma 1.5,0.13,1.5,0.08"
         )
     return NoiseModel(values[0] * 1e-3, values[1] * 1e-3, values[2] * 1e-3, values[3] * 1e-3)
-
-
-def setup_hint(pairs: PosePairs, setup: str) -> str | None:
-    """A hint when the poses fit the other setup far better (a wrong ``--setup``), else None.
-
-    Both setups have the same rotation angles, so only the fit tells them apart: the median
-    station residual of a quick closed-form solve (Tsai-Lenz) under each setup.
-    """
-    other = EYE_TO_HAND if setup == EYE_IN_HAND else EYE_IN_HAND
-    residual = {}
-    for name in (setup, other):
-        try:
-            quick = calibrate(pairs.gripper2base, pairs.target2cam, setup=name, method="tsai",
-                              reject_outliers=False)
-        except HecalError:
-            return None
-        residual[name] = float(np.median(quick.residual_translation_m))
-    if residual[setup] > SETUP_HINT_FLOOR_M and residual[other] * SETUP_HINT_RATIO < residual[setup]:
-        return (
-            f"these poses fit {other} far better than {setup} (median station residual "
-            f"{residual[other] * 1e3:.1f} mm against {residual[setup] * 1e3:.1f} mm): "
-            f"did you mean --setup {other}?"
-        )
-    return None
 
 
 def _vector(values, digits: int) -> str:
@@ -247,12 +232,17 @@ def solve_command(
                      "e.g. 1.5,0.13,1.5,0.08; without it ml estimates the noise.",
                      show_default=False),
     ] = None,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Solve even poses that do not fit together (a convention or units "
+                     "error is suspected); the diagnosis stays in the warnings."),
+    ] = False,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
                              keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output,
-                             units=units.value)
+                             units=units.value, force=force)
         return
     if poses is None:
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
@@ -268,33 +258,29 @@ def solve_command(
         return
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
-                       sigma=parse_sigma(sigma))
+                       sigma=parse_sigma(sigma), force=force)
     data = result.to_dict(pairs.station_names)
     if output is not None:
         write_data_file(output, data)
-    hint = setup_hint(pairs, setup.value)
     if json_output:
         typer.echo(dumps_json(data))
-        if hint:
-            print_warning(hint, label="hint")  # stderr: stdout stays one JSON object
         return
     console = stdout_console()
     render_result(console, result, pairs)
-    if hint:
-        print_warning(hint, console, label="hint")
     if output is not None:
         console.print(f"result written to {output}")
 
 
 def solve_images_command(images, robot_poses, target, intrinsics, setup, method, keep_outliers, sigma,
-                         refine, json_output, output, units: str = "m") -> None:
+                         refine, json_output, output, units: str = "m", force: bool = False) -> None:
     """``hecal solve --images``: the checks of its options, the solve, the output."""
     missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
                                         ("--target SPEC.yaml", target)) if value is None]
     if missing:
         raise BadInputError(f"solving from images needs {', '.join(missing)} as well")
     calibration = solve_images(images, robot_poses, target, intrinsics, setup=setup, method=method, sigma=sigma,
-                               refine=refine, reject_outliers=not keep_outliers, units=units)
+                               refine=refine, reject_outliers=not keep_outliers, units=units,
+                               force=force)
     data = calibration.to_dict()
     if output is not None:
         write_data_file(output, data)

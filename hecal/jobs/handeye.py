@@ -20,6 +20,7 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
+from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
@@ -377,6 +378,9 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     )
     detections = session.detections()
     used = poses_result.stations_used
+    # hecal wrote the session itself, so a mismatch (a wrong setup on the cell) is told, not refused
+    require_consistent(diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, poses_result),
+                       True, poses_result.warnings)
     result, refinement = refine_result_on_pixels(
         poses_result, pairs.gripper2base[used], [detections[i] for i in used], camera, pairs.target2cam[used]
     )

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.posefiles import RobotPoses, load_robot_poses
@@ -118,7 +119,7 @@ class ImageCalibration:
 
 def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand", method: str = "ml",
                  thresholds: QualityThresholds = QualityThresholds(), sigma=None, refine: bool = True,
-                 reject_outliers: bool = True, units: str = "m") -> ImageCalibration:
+                 reject_outliers: bool = True, units: str = "m", force: bool = False) -> ImageCalibration:
     """Detect the target in recorded images, solve AX = XB, and refine on the pixels.
 
     Args:
@@ -130,6 +131,9 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
         thresholds: frame quality limits; refine: run the pixel refinement.
         units: ``"m"`` or ``"mm"``, as :func:`~hecal.calibration.posefiles.load_robot_poses` (the
             CSV header names its own unit, which wins).
+        force: solve robot and target poses that do not fit together anyway (the diagnosis of
+            :func:`~hecal.calibration.mismatch.diagnose_mismatch` is then a warning); without it
+            they raise :class:`~hecal.errors.InconsistentPosesError`.
     """
     robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses, units)
     target = load_target(target)
@@ -161,6 +165,9 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     names = [frames[i].name for i in used]
     poses_result = calibrate(g, target2cam, setup=setup, method=method, sigma=sigma,
                              reject_outliers=reject_outliers, station_names=names)
+    used_stations = poses_result.stations_used
+    diagnosis = diagnose_mismatch(g[used_stations], target2cam[used_stations], setup, poses_result)
+    require_consistent(diagnosis, force, warnings)
     for k, reason in poses_result.stations_rejected.items():
         frames[used[k]].rejected = f"station outlier: {reason}"
     kept = [used[k] for k in poses_result.stations_used]

@@ -236,14 +236,32 @@ def test_moveit_real_data_eye_to_hand():
     assert result.stderr == ""  # no hint: eye-to-hand is the right setup
 
 
-def test_wrong_setup_gets_a_hint():
-    result = cli("solve", MOVEIT, "--setup", "eye-in-hand")
-    assert result.exit_code == 0, result.output
-    hint = [line for line in result.stdout.splitlines() if line.startswith("hint:")]
-    assert len(hint) == 1 and "did you mean --setup eye-to-hand?" in hint[0]
-    as_json = cli("solve", MOVEIT, "--setup", "eye-in-hand", "--method", "tsai", "--json")
-    json.loads(as_json.stdout)  # stdout stays pure JSON; the hint goes to stderr
-    assert as_json.stderr.startswith("hint:") and "--setup eye-to-hand" in as_json.stderr
+def test_wrong_setup_is_refused_naming_the_setup_and_force_keeps_it_in_the_warnings():
+    line = assert_one_line_error(cli("solve", MOVEIT, "--setup", "eye-in-hand"), 2,
+                                 ("do not fit together as eye-in-hand", "did you mean --setup eye-to-hand?",
+                                  "pass --force to solve anyway"))
+    assert "cam2target" in line  # or one side inverted: the same fit
+    assert_one_line_error(cli("solve", MOVEIT, "--setup", "eye-in-hand", "--json"), 2)
+    forced = cli("solve", MOVEIT, "--setup", "eye-in-hand", "--json", "--force")
+    assert forced.exit_code == 0, forced.output
+    warnings = json.loads(forced.stdout)["warnings"]  # the diagnosis is in the JSON, not only on stderr
+    assert any("did you mean --setup eye-to-hand?" in w for w in warnings)
+    text = cli("solve", MOVEIT, "--setup", "eye-in-hand", "--force")
+    assert text.exit_code == 0 and "warning: these poses do not fit together" in text.stdout
+
+
+def test_inverted_or_zero_target_poses_are_refused_naming_the_fix(tmp_path):
+    pairs = load_pose_pairs(MOVEIT)
+    inverted = write_pose_csv(tmp_path / "inverted.csv", pairs.gripper2base, invert(pairs.target2cam))
+    assert_one_line_error(cli("solve", inverted, "--setup", "eye-to-hand"), 2,
+                          ("one side is inverted: cam2target given as target2cam", "--force"))
+    zero = pairs.target2cam.copy()
+    zero[:, :3, 3] = 0.0
+    no_position = write_pose_csv(tmp_path / "zero.csv", pairs.gripper2base, zero)
+    assert_one_line_error(cli("solve", no_position, "--setup", "eye-to-hand", "--json"), 2,
+                          "every target2cam translation is zero")
+    forced = json.loads(cli("solve", no_position, "--setup", "eye-to-hand", "--json", "--force").stdout)
+    assert any("every target2cam translation is zero" in w for w in forced["warnings"])
 
 
 def test_solve_degenerate_is_exit_3(tmp_path):

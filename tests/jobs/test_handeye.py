@@ -53,6 +53,7 @@ def test_dry_run_recovers_the_simulated_truth_and_the_folder_reproduces_it(tmp_p
     assert result["error"]["translation_mm"] < min(trans_bound, 2.0)
     v = result["verification"]
     assert 0 < v["rms_rotation_mrad"] < 10 and 0 < v["rms_translation_mm"] < 5
+    assert not any("do not fit together" in w for w in result["warnings"])  # no convention error diagnosed
     on_disk = json.loads((tmp_path / "s" / "result.json").read_text())
     assert on_disk["schema_version"] == 1 and on_disk["truth"]["frames"] == result["frames"]
     # the folder alone reproduces the result

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from hecal.calibration.posefiles import write_robot_poses
 from hecal.cli import app
-from hecal.errors import BadInputError, BadInputFileError
+from hecal.errors import BadInputError, BadInputFileError, InconsistentPosesError
 from hecal.fakes.render import render_view
 from hecal.fakes.synthetic import random_stations
 from hecal.geometry.noise import NoiseModel
@@ -185,6 +185,15 @@ def test_cli_images_millimetres_under_metre_headers_suggest_a_fix_that_works(ros
         assert done.exit_code == 0, done.output
         translation = np.array(json.loads(done.stdout)["translation_m"])
         np.testing.assert_allclose(translation, ROSI_PARK[:3, 3], atol=0.02)
+
+
+def test_rosi_real_images_fit_and_the_wrong_setup_is_refused_unless_forced(rosi, rosi_solved):
+    assert not any("do not fit together" in w for w in rosi_solved.to_dict()["warnings"])
+    args = (ROSI / "images", rosi["robot"], rosi["target"], rosi["intrinsics"])
+    with pytest.raises(InconsistentPosesError, match="did you mean --setup eye-to-hand"):
+        solve_images(*args, setup="eye-in-hand", refine=False)
+    forced = solve_images(*args, setup="eye-in-hand", refine=False, force=True)
+    assert any("did you mean --setup eye-to-hand" in w for w in forced.to_dict()["warnings"])
 
 
 def test_bad_robot_pose_file_names_the_line(tmp_path):
