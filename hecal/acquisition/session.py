@@ -396,17 +396,22 @@ class Session:
         self._line_count = 0
         self._lock: _Lock | None = None
         self._fd: int | None = None
+        self._stations_missing = False
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def create(cls, directory, metadata: dict, resume: bool = False) -> Session:
+    def create(cls, directory, metadata: dict, resume: bool = False, force: bool = False) -> Session:
         """Start a new session in ``directory`` (made if missing; an existing one must be empty).
 
         With ``resume=True`` an existing session there is opened instead (``--resume``), after
-        :meth:`check_resumable` against ``metadata``; a folder that is not a session is refused.
+        :meth:`check_resumable` against ``metadata``; a folder that is not a session is refused,
+        and so is one whose evidence is damaged (:meth:`damage`) unless ``force``: then its frames
+        without a record are moved aside (:meth:`set_aside_unrecorded`) and the damage is in
+        :attr:`warnings`.
 
         Raises:
-            BadInputFileError: the folder is a session already (resume it), or not empty.
+            BadInputFileError: the folder is a session already (resume it), or not empty; resuming
+                a session whose evidence is damaged without ``force``.
             BadInputError: resuming with a different setup, plan or target.
             SessionLockedError: another hecal holds the folder.
         """
@@ -415,6 +420,7 @@ class Session:
             session = cls.open(directory)
             try:
                 session.check_resumable(metadata)
+                session._check_evidence(force)
             except BaseException:
                 session.close()
                 raise
@@ -538,7 +544,8 @@ class Session:
         try:
             data = path.read_bytes()
         except FileNotFoundError:
-            return  # a crash right after session.yaml was written: no station yet
+            self._stations_missing = True  # a crash right after session.yaml was written, or deleted
+            return
         except OSError as exc:
             raise BadInputFileError(f"{path}: cannot read it ({exc.strerror or exc})") from None
         lines = data.split(b"\n")
@@ -737,6 +744,87 @@ class Session:
     def failed_records(self) -> list[dict]:
         """The latest record of every station that failed, by index."""
         return [r for r in self.latest().values() if r["status"] == "failed"]
+
+    def damage(self) -> tuple[list[str], list[Path]]:
+        """What is wrong with the evidence on disk: sentences, and the frames no record names.
+
+        A record's frame must exist and decode to the size its detection recorded. A frame with no
+        record is left by a crash between writing the frame and its record (at most one: the
+        station in progress, which resume redoes over it) or by a damaged or deleted
+        ``stations.jsonl`` (then resuming would shoot over recorded frames).
+        """
+        import cv2
+
+        problems, named = [], set()
+        for record in self.records:
+            relative = record.get("frame")
+            if not isinstance(relative, str):
+                continue
+            path = self.directory / relative
+            named.add(path.name)
+            where = f"station {record['index']}'s frame {relative}"
+            if not path.is_file():
+                problems.append(f"{where} is missing")
+                continue
+            try:
+                image = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+            except (OSError, cv2.error):
+                image = None
+            if image is None:
+                problems.append(f"{where} is damaged (not a readable PNG)")
+                continue
+            size = (record.get("detection") or {}).get("image_size_px")
+            if size and [image.shape[1], image.shape[0]] != list(size):
+                problems.append(f"{where} is {image.shape[1]}x{image.shape[0]} px, recorded as {size[0]}x{size[1]}")
+        frames = self.directory / FRAMES_DIR
+        unrecorded = sorted(p for p in frames.glob("station-*.png") if p.name not in named) if frames.is_dir() else []
+        if self._stations_missing and unrecorded:
+            problems.append(f"{STATIONS_FILE} is missing but {FRAMES_DIR}/ holds {len(unrecorded)} frame(s): the "
+                            "records of those stations are lost")
+        elif len(unrecorded) > 1:
+            listed = ", ".join(p.name for p in unrecorded[:3]) + (", ..." if len(unrecorded) > 3 else "")
+            problems.append(f"{len(unrecorded)} frames have no station record ({listed}): {STATIONS_FILE} lost "
+                            "their lines")
+        else:
+            unrecorded = []  # the station in progress at a crash: redone over its own frame
+        return problems, unrecorded
+
+    def _check_evidence(self, force: bool) -> None:
+        problems, unrecorded = self.damage()
+        if not problems:
+            return
+        damage = "; ".join(problems[:4]) + ("; ..." if len(problems) > 4 else "")
+        if not force:
+            stations = self.directory / STATIONS_FILE
+            if self._stations_missing and stations.is_file() and stations.stat().st_size == 0:
+                stations.unlink()  # opened for appending just now: leave the folder as it was found
+            raise BadInputFileError(
+                f"{self.directory}: the session's evidence is damaged: {damage}: resuming would re-shoot over it; "
+                "restore the files if you can, or carry on with hecal handeye --resume --out "
+                f"{shlex.quote(str(self.directory))} --force (frames without a record are moved aside, not overwritten)"
+            )
+        kept = self.set_aside_unrecorded(unrecorded)
+        note = f" (frames without a record moved to {kept})" if kept else ""
+        self.warnings.append(f"{self.directory}: the session's evidence is damaged: {damage}; resumed anyway{note}")
+        log.warning(self.warnings[-1])
+
+    def set_aside_unrecorded(self, frames: list[Path]) -> Path | None:
+        """Move ``frames`` into a new ``set-aside-<UTC time>/`` folder of the session, so that no
+        station shot again overwrites them; returns that folder (None if there was nothing to move)."""
+        if not frames:
+            return None
+        stamp = utc_now().replace(":", "").replace("-", "")
+        folder = self.directory / f"set-aside-{stamp}"
+        try:
+            folder.mkdir()
+            for frame in frames:
+                os.replace(frame, folder / frame.name)
+            _fsync_dir(folder)
+            _fsync_dir(frames[0].parent)
+        except OSError as exc:
+            raise BadInputFileError(f"{folder}: cannot move the unrecorded frames there ({exc.strerror or exc}): "
+                                    "check the disk and permissions") from None
+        return folder
 
     def check_resumable(self, metadata: dict, keys=RESUME_KEYS) -> None:
         """Refuse to resume with different ``keys`` of metadata than the session was started with."""

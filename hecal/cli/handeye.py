@@ -74,6 +74,10 @@ def handeye_command(
     setup: SetupOption = Setup.eye_in_hand,
     out: Annotated[Path, typer.Option("--out", "-o", help="Session folder to write.")] = Path("hecal-session"),
     resume: Annotated[bool, typer.Option("--resume", help="Carry on the session in --out.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="With --resume: carry on a session whose frames or records are damaged "
+                           "(frames without a record are moved aside, never overwritten).")
+    ] = False,
     method: Annotated[Method, typer.Option("--method", "-m", help="Solver.")] = Method("ml"),
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated cell (dry-run).")] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
@@ -160,6 +164,7 @@ def handeye_command(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=confirm, on_station=on_station,
             on_step=on_step, plan=plan, target=target, intrinsics=intrinsics, guess=guess_x, region=region,
+            force=force,
         )
     except KeyboardInterrupt:
         print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "

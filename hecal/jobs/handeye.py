@@ -143,6 +143,7 @@ def run_handeye(
     intrinsics=None,
     guess=None,
     region: Region | None = None,
+    force: bool = False,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
@@ -163,6 +164,8 @@ def run_handeye(
             what is not given (robot, camera, plan, target, intrinsics) comes from the session.
         on_station: called after every station with its :class:`StationOutcome`.
         on_step: called with one line as each step starts (planning, acquisition, solving).
+        force: resume a session whose evidence is damaged (missing or unreadable frames, lost
+            records: :meth:`Session.damage`); its frames without a record are moved aside first.
     """
     step = on_step or (lambda line: None)
     check_setup(setup)
@@ -198,7 +201,7 @@ def run_handeye(
             return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
                                 region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
                                 {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
-                                confirm, on_station, step)
+                                confirm, on_station, step, force)
         if plan is None:
             step(f"planning {stations} stations for the {setup} cell")
             if world is None:
@@ -233,7 +236,7 @@ def run_handeye(
         if dry_run and world is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
         _ask(confirm, plan, MOVE_QUESTION, dry_run)
-        with Session.create(out_dir, metadata, resume=resume) as session:
+        with Session.create(out_dir, metadata, resume=resume, force=force) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
             step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
             outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
@@ -254,7 +257,8 @@ def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
 
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
-                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step) -> HandeyeRun:
+                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step,
+                 force: bool = False) -> HandeyeRun:
     """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
     probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion."""
     if resume and recorded.get("plan") == LOCATED:
@@ -279,7 +283,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         probe_view = Plan(start[None], np.full((1, 4, 4), np.nan), setup, names=["start"])
         question = PROBE_QUESTION.format(mm=region.probe_translation_m * 1e3, deg=np.degrees(region.probe_rotation_rad))
         _ask(confirm, probe_view, question, kind["kind"] == "dry-run")
-    with Session.create(out_dir, metadata, resume=resume) as session:
+    with Session.create(out_dir, metadata, resume=resume, force=force) as session:
         plan = load_session_plan(session)
         if plan is None:
             start_view = measured_stations(session, [0])[1]
@@ -393,6 +397,9 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     }
     # a station's last record counts: one redone after a stop or a resume is not a failure
     data["stations_failed"] = {str(k): r.get("reason") for k, r in session.latest().items() if r.get("status") != "ok"}
+    damage = session.damage()[0]
+    if damage:
+        data["warnings"] = list(data.get("warnings", [])) + [f"the session's evidence is damaged: {'; '.join(damage)}"]
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
         report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,

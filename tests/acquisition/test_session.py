@@ -427,6 +427,72 @@ def test_finished_indices_for_resume(tmp_path, stations):
         session.close()
 
 
+def recorded_session(folder, stations, n: int = 4) -> list[bytes]:
+    """A session of ``n`` ok stations, each with its frame and detection; returns the frames' bytes."""
+    image = np.random.default_rng(1).integers(0, 255, size=(800, 1280), dtype=np.uint8)
+    with Session.create(folder, metadata()) as session:
+        for i in range(n):
+            frame = session.save_frame(i, image)
+            session.append_station(ok_record(stations, i, frame=frame, detection=fake_detection(seed=i)))
+    return [(folder / "frames" / f"station-{i:04d}.png").read_bytes() for i in range(n)]
+
+
+def test_intact_session_and_one_unrecorded_frame_resume_without_complaint(tmp_path, stations):
+    folder = tmp_path / "s"
+    recorded_session(folder, stations)
+    with Session.create(folder, metadata(), resume=True) as session:
+        assert session.damage() == ([], [])
+        # a crash between a frame and its record leaves one frame without a record: resume redoes it
+        session.save_frame(3, np.zeros((800, 1280), np.uint8))
+    lines = (folder / "stations.jsonl").read_text().splitlines()
+    (folder / "stations.jsonl").write_text("\n".join(lines[:3]) + "\n")
+    with Session.create(folder, metadata(), resume=True) as session:
+        assert session.damage() == ([], [])
+        assert session.remaining() == [3]
+
+
+def test_resume_refuses_a_session_whose_records_are_lost_and_force_keeps_the_frames(tmp_path, stations):
+    folder = tmp_path / "s"
+    frames = recorded_session(folder, stations)
+    (folder / "stations.jsonl").unlink()
+    with pytest.raises(BadInputFileError) as info:
+        Session.create(folder, metadata(), resume=True)
+    message = one_line(info)
+    assert "evidence is damaged: stations.jsonl is missing but frames/ holds 4 frame(s)" in message
+    assert f"hecal handeye --resume --out {folder} --force" in message
+    assert not (folder / "stations.jsonl").exists() and not (folder / ".lock").exists()  # left as found
+    with Session.create(folder, metadata(), resume=True, force=True) as session:
+        assert session.remaining() == [0, 1, 2, 3]
+        assert any("resumed anyway" in w for w in session.warnings)
+        session.save_frame(0, np.zeros((800, 1280), np.uint8))  # re-shooting overwrites nothing recorded
+    kept = sorted(folder.glob("set-aside-*/station-*.png"))
+    assert [p.read_bytes() for p in kept] == frames
+
+
+def test_resume_refuses_missing_damaged_and_resized_frames(tmp_path, stations):
+    folder = tmp_path / "s"
+    recorded_session(folder, stations)
+    frames = folder / "frames"
+    (frames / "station-0001.png").unlink()
+    (frames / "station-0002.png").write_bytes((frames / "station-0002.png").read_bytes()[:200])
+    ok, small = cv2.imencode(".png", np.zeros((400, 640), np.uint8))
+    (frames / "station-0003.png").write_bytes(small.tobytes())
+    with pytest.raises(BadInputFileError) as info:
+        Session.create(folder, metadata(), resume=True)
+    message = one_line(info)
+    for text in ("station 1's frame frames/station-0001.png is missing",
+                 "station 2's frame frames/station-0002.png is damaged (not a readable PNG)",
+                 "station 3's frame frames/station-0003.png is 640x400 px, recorded as 1280x800"):
+        assert text in message
+    assert "station 0" not in message
+    # lines lost from stations.jsonl leave several frames without a record
+    (folder / "stations.jsonl").write_text((folder / "stations.jsonl").read_text().splitlines()[0] + "\n")
+    with Session.open(folder, readonly=True) as session:
+        problems, unrecorded = session.damage()
+    assert any("2 frames have no station record (station-0002.png, station-0003.png)" in p for p in problems)
+    assert [p.name for p in unrecorded] == ["station-0002.png", "station-0003.png"]
+
+
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
 def test_pose_pairs_solve_to_truth(tmp_path, setup):
     truth = random_stations(8, setup=setup, rng=21)

@@ -125,6 +125,32 @@ def test_sigkill_mid_run_loses_at_most_the_station_in_progress(tmp_path):
     assert json.loads((folder / "result.json").read_text())["error"]["translation_mm"] < 2.0
 
 
+def test_resume_with_lost_records_or_frames_says_so_and_overwrites_nothing_without_force(tmp_path):
+    folder = tmp_path / "s"
+    run_handeye(folder, stations=6, dry_run=True)
+    frames = {p.name: p.read_bytes() for p in (folder / "frames").glob("*.png")}
+    (folder / "stations.jsonl").unlink()
+    refused = CliRunner().invoke(app, ["handeye", "--resume", "--out", str(folder)], env=ENV)
+    assert refused.exit_code == 2, refused.output
+    error = refused.output.strip().splitlines()[-1]
+    assert error.startswith("error: ") and "stations.jsonl is missing but frames/ holds 6 frame(s)" in error
+    assert {p.name: p.read_bytes() for p in (folder / "frames").glob("*.png")} == frames  # nothing re-shot
+    command = error.split("carry on with ")[1].split(" (")[0]
+    assert command == f"hecal handeye --resume --out {folder} --force"
+    sim.reset_cells()
+    forced = CliRunner().invoke(app, command.split()[1:], env=ENV)  # the command as printed
+    assert forced.exit_code == 0, forced.output
+    assert "warning: " in forced.output and "resumed anyway" in forced.output
+    kept = {p.name: p.read_bytes() for p in folder.glob("set-aside-*/*.png")}
+    assert kept == frames  # the old frames are kept beside the new ones
+    # a frame deleted afterwards: hecal solve DIR says so in its warnings
+    (folder / "frames" / "station-0002.png").unlink()
+    solved = CliRunner().invoke(app, ["solve", str(folder), "--json"], env=ENV)
+    assert solved.exit_code == 0, solved.output
+    assert any("station 2's frame frames/station-0002.png is missing" in w
+               for w in json.loads(solved.stdout)["warnings"])
+
+
 def test_session_from_a_newer_hecal_is_refused(tmp_path):
     run_handeye(tmp_path / "s", stations=6, dry_run=True)
     meta = yaml.safe_load((tmp_path / "s" / "session.yaml").read_text())
