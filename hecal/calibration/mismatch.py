@@ -119,7 +119,7 @@ def _zero_translations(gripper2base, target2cam) -> str | None:
     return None
 
 
-def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None) -> str | None:
+def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None, analysis=None) -> str | None:
     """One line naming a systematic mismatch of the poses and its likely fix, or None if they fit.
 
     Args:
@@ -127,7 +127,10 @@ def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None) -> str 
         target2cam: ``(N, 4, 4)`` target poses in the camera frame (m), validated.
         setup: the setup they were solved as.
         result: the :class:`~hecal.calibration.pipeline.CalibrationResult` of these stations (its
-            residuals and motion analysis); without it a quick Tsai solve gives the residuals.
+            residuals and motion analysis); without it and without ``analysis`` a quick Tsai solve
+            gives the residuals.
+        analysis: a :class:`~hecal.calibration.analysis.MotionAnalysis` of stations that could not
+            be solved (a :class:`~hecal.errors.DegenerateMotionError`'s): only the invariants judge.
     """
     g = np.asarray(gripper2base, dtype=float)
     c = np.asarray(target2cam, dtype=float)
@@ -136,18 +139,18 @@ def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None) -> str 
         return f"these poses cannot be one cell's: {zero}"
     if result is not None:
         given = (float(np.median(result.residual_rotation_rad)), float(np.median(result.residual_translation_m)))
-    else:
+        analysis = result.analysis
+    elif analysis is None:
         given = median_residuals(g, c, setup)
-        if given is None:
-            return None
+    else:
+        given = None
     evidence = []
-    if _score(given) > 1.0:
+    if given is not None and _score(given) > 1.0:
         evidence.append(
             f"the median station residual is {given[0] * 1e3:.1f} mrad / {given[1] * 1e3:.1f} mm, far above any "
             f"camera's or robot's noise (at most {MISMATCH_ROTATION_RAD * 1e3:.0f} mrad / "
             f"{MISMATCH_TRANSLATION_M * 1e3:.0f} mm)"
         )
-    analysis = getattr(result, "analysis", None)
     if analysis is not None and analysis.theta_difference_rad is not None and len(analysis.pairs):
         broken = (analysis.theta_difference_rad > INVARIANT_ROTATION_RAD) | \
             (analysis.d_difference_m > INVARIANT_TRANSLATION_M)

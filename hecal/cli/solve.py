@@ -42,7 +42,7 @@ from hecal.cli._output import (
 )
 from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
-from hecal.errors import BadInputError
+from hecal.errors import BadInputError, DegenerateMotionError
 from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import rotvec_from_matrix
@@ -78,10 +78,17 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         DegenerateMotionError: the motions cannot determine the transform.
     """
     pairs = load_poses(poses, format, units)
-    result = calibrate(
-        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
-        reject_outliers=not keep_outliers, station_names=pairs.station_names,
-    )
+    try:
+        result = calibrate(
+            pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
+            reject_outliers=not keep_outliers, station_names=pairs.station_names,
+        )
+    except DegenerateMotionError as exc:
+        # a verdict on poses that break Chen's invariants is no verdict: name the mismatch instead
+        if not force:
+            require_consistent(diagnose_mismatch(pairs.gripper2base, pairs.target2cam, setup, analysis=exc.analysis),
+                               False, [])
+        raise
     used = result.stations_used
     diagnosis = diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, result)
     require_consistent(diagnosis, force, result.warnings)

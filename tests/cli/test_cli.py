@@ -264,6 +264,20 @@ def test_inverted_or_zero_target_poses_are_refused_naming_the_fix(tmp_path):
     assert any("every target2cam translation is zero" in w for w in forced["warnings"])
 
 
+def test_degenerate_motions_that_break_the_invariants_are_a_mismatch_not_a_verdict(tmp_path):
+    # screws about one line (degenerate), with the camera side 1000 times too short
+    n = 8
+    rotations = matrix_from_rotvec(np.outer(np.linspace(0.0, 1.5, n), [0, 0, 1]))
+    g = make_transform(rotations, np.column_stack([np.full(n, 0.3), np.full(n, 0.1), np.linspace(0.2, 0.6, n)]))
+    c = invert(stations().truth) @ invert(g) @ make_transform(matrix_from_rotvec([0, 0, 0.3]), [0.5, 0.1, 0.0])
+    assert_one_line_error(cli("solve", write_pose_csv(tmp_path / "screws.csv", g, c)), 3, "undetermined")
+    c[:, :3, 3] *= 1e-3
+    path = write_pose_csv(tmp_path / "short.csv", g, c)
+    assert_one_line_error(cli("solve", path), 2, ("motions break Chen's invariants",
+                                                  "target2cam translations look 1000 times too short"))
+    assert_one_line_error(cli("solve", path, "--force"), 3, "undetermined")
+
+
 def test_solve_degenerate_is_exit_3(tmp_path):
     g, c = degenerate_stations()
     path = write_pose_csv(tmp_path / "one_axis.csv", g, c)
