@@ -420,7 +420,7 @@ class Session:
             session = cls.open(directory)
             try:
                 session.check_resumable(metadata)
-                session._check_evidence(force)
+                session.check_evidence(force)
             except BaseException:
                 session.close()
                 raise
@@ -789,9 +789,16 @@ class Session:
             unrecorded = []  # the station in progress at a crash: redone over its own frame
         return problems, unrecorded
 
-    def _check_evidence(self, force: bool) -> None:
+    def check_evidence(self, force: bool = False) -> None:
+        """Refuse to carry on a session whose evidence is damaged (:meth:`damage`) unless ``force``;
+        with ``force`` a writable session moves its frames without a record aside and warns.
+
+        Raises:
+            BadInputFileError: damaged evidence and no ``force``; the message names the damage and
+                the command that carries on anyway.
+        """
         problems, unrecorded = self.damage()
-        if not problems:
+        if not problems or (force and self.readonly):
             return
         damage = "; ".join(problems[:4]) + ("; ..." if len(problems) > 4 else "")
         if not force:

@@ -173,7 +173,7 @@ def run_handeye(
     recorded = {}
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
-            out_dir, robot, camera, plan, target, intrinsics, setup)
+            out_dir, robot, camera, plan, target, intrinsics, setup, force)
         dry_run = dry_run or recorded.get("kind") == "dry-run"
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
@@ -320,13 +320,15 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
 
-def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):
+def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False):
     """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
-    win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`)."""
+    win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`).
+    Damaged evidence is refused here, before anything connects or asks (unless ``force``)."""
     if not (out_dir / SESSION_FILE).is_file():
         return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
+        session.check_evidence(force)
         meta = session.metadata
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
