@@ -461,6 +461,11 @@ def test_resume_refuses_a_session_whose_records_are_lost_and_force_keeps_the_fra
     assert "evidence is damaged: stations.jsonl is missing but frames/ holds 4 frame(s)" in message
     assert f"hecal handeye --resume --out {folder} --force" in message
     assert not (folder / "stations.jsonl").exists() and not (folder / ".lock").exists()  # left as found
+    with Session.open(folder, readonly=True) as session:  # what --resume checks before it connects or asks
+        with pytest.raises(BadInputFileError, match="evidence is damaged"):
+            session.check_evidence()
+        session.check_evidence(force=True)
+    assert not list(folder.glob("set-aside-*"))  # a read-only look moves nothing
     with Session.create(folder, metadata(), resume=True, force=True) as session:
         assert session.remaining() == [0, 1, 2, 3]
         assert any("resumed anyway" in w for w in session.warnings)
