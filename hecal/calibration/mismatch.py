@@ -180,13 +180,14 @@ def _likely_fix(g, c, setup: str) -> str:
             "the flange pose in the base frame and target2cam the target pose in the camera frame, in metres")
 
 
-def require_consistent(diagnosis: str | None, force: bool, warnings: list) -> None:
+def require_consistent(diagnosis: str | None, force: bool, warnings: list, action: str = "solve") -> None:
     """Refuse a mismatched station set (:class:`InconsistentPosesError`) unless ``force``; with
-    ``force`` the diagnosis goes into ``warnings`` (the result's, so ``--json`` has it too)."""
+    ``force`` the diagnosis goes into ``warnings`` (the result's, so ``--json`` has it too).
+    ``action`` is what ``--force`` then does anyway (``"solve"``, ``"verify"``)."""
     if diagnosis is None:
         return
     if not force:
-        raise InconsistentPosesError(f"{diagnosis}; pass --force to solve anyway")
+        raise InconsistentPosesError(f"{diagnosis}; pass --force to {action} anyway")
     warnings.append(diagnosis)
 
 

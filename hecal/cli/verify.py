@@ -20,6 +20,7 @@ from rich.table import Table
 from rich.text import Text
 
 from hecal.acquisition.session import is_session
+from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.uncertainty import BOOTSTRAP_RESAMPLES
 from hecal.calibration.verify import DEFAULT_FOLDS, Verification, verify_pose_pairs
 from hecal.cli._app import (
@@ -43,7 +44,7 @@ from hecal.jobs.verify_folder import verify_session
 
 def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND, method: str | None = None,
                sigma=None, folds: int | None = DEFAULT_FOLDS, leave_one_out: bool = True,
-               bootstrap: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> Verification:
+               bootstrap: int = BOOTSTRAP_RESAMPLES, seed: int = 0, force: bool = False) -> Verification:
     """Verify a session folder or a pose-pair file (what ``hecal verify`` prints).
 
     Args:
@@ -52,17 +53,23 @@ def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_
         method: the solver (default: the session's, else ``ml``); sigma: optional noise model.
         folds: k of the k-fold cross-validation (None: none); leave_one_out: run it too.
         bootstrap: resamples of the bootstrap check (0: none); seed: its seed.
+        force: verify pose pairs that do not fit together (a convention or units error,
+            :func:`~hecal.calibration.mismatch.diagnose_mismatch`) anyway, the diagnosis in the warnings.
 
     Raises:
         BadInputError: unreadable input, or too few stations for any hold-out (the message says
             how many are needed).
+        InconsistentPosesError: pose pairs no noise explains, unless ``force``.
     """
     options = {"folds": folds, "leave_one_out": leave_one_out, "bootstrap": bootstrap, "seed": seed}
     if isinstance(source, (str, Path)) and is_session(source):
         report = verify_session(source, method, sigma, **options)
     else:
         pairs = load_poses(source, format, units)
+        diagnosis = []
+        require_consistent(diagnose_mismatch(pairs.gripper2base, pairs.target2cam, setup), force, diagnosis, "verify")
         report = verify_pose_pairs(pairs, setup, method or "ml", sigma, **options)
+        report.warnings[:0] = diagnosis
     if report.holdout is None:
         raise BadInputError(f"cannot verify: {report.skipped['holdout']}")
     return report
@@ -196,12 +203,16 @@ def verify_command(
         int, typer.Option("--bootstrap", help="Resamples of the bootstrap over stations (0: none).")
     ] = BOOTSTRAP_RESAMPLES,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap (same seed, same numbers).")] = 0,
+    force: Annotated[
+        bool, typer.Option("--force", help="Verify even poses that do not fit together (a convention or units error "
+                           "is suspected); the diagnosis stays in the warnings.")
+    ] = False,
 ) -> None:
     """Verify a calibration: predict the camera pose at held-out stations from robot poses alone."""
     if folds < 0 or bootstrap < 0:
         raise BadInputError("--folds and --bootstrap must be >= 0")
     report = run_verify(source, format.value, units.value, setup.value, None if method is None else method.value,
-                        parse_sigma(sigma), folds or None, not no_leave_one_out, bootstrap, seed)
+                        parse_sigma(sigma), folds or None, not no_leave_one_out, bootstrap, seed, force)
     data = report.to_dict()
     if output is not None:
         write_data_file(output, data)

@@ -32,7 +32,7 @@ from hecal.errors import BadInputError
 from hecal.fakes import cell as sim
 from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import make_transform, matrix_from_quaternion
+from hecal.geometry.se3 import invert, make_transform, matrix_from_quaternion
 from hecal.jobs.handeye import HANDEYE_BOOTSTRAP, run_handeye
 from hecal.jobs.images import measure_frames
 from hecal.vision.intrinsics import load_intrinsics
@@ -114,6 +114,20 @@ def test_cli_verify_on_the_session_folder_prints_every_part(dry_run):
                  "outlier stations:", "bootstrap over stations (20 resamples, seed 0)", "ml+pixels covariance"):
         assert text in out.output, text
     assert "Traceback" not in out.output
+
+
+def test_cli_verify_refuses_inverted_target_poses_unless_forced(tmp_path):
+    pairs = load_pose_pairs(MOVEIT)
+    path = write_pose_csv(tmp_path / "inverted.csv", pairs.gripper2base[:20], invert(pairs.target2cam[:20]))
+    quick = ["--setup", "eye-to-hand", "--bootstrap", "0", "--folds", "0", "--no-leave-one-out"]
+    out = CliRunner().invoke(app, ["verify", str(path), *quick], env=ENV)
+    assert out.exit_code == 2 and out.stdout == "", out.output
+    line = out.output.strip()
+    assert line.startswith("error: ") and "\n" not in line
+    assert "one side is inverted: cam2target given as target2cam" in line and "pass --force to verify anyway" in line
+    forced = CliRunner().invoke(app, ["verify", str(path), *quick, "--json", "--force"], env=ENV)
+    assert forced.exit_code == 0, forced.output
+    assert "do not fit together" in json.loads(forced.stdout)["warnings"][0]
 
 
 # ---------------------------------------------------------------- exactly known noise
