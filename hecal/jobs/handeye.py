@@ -20,6 +20,7 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
+from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
@@ -148,6 +149,7 @@ def run_handeye(
     region: Region | None = None,
     accuracy: tuple[float, float] | None = None,
     plan_only: bool = False,
+    force: bool = False,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
@@ -174,6 +176,8 @@ def run_handeye(
             what is not given (robot, camera, plan, target, intrinsics) comes from the session.
         on_station: called after every station with its :class:`StationOutcome`.
         on_step: called with one line as each step starts (planning, acquisition, solving).
+        force: resume a session whose evidence is damaged (missing or unreadable frames, lost
+            records: :meth:`Session.damage`); its frames without a record are moved aside first.
     """
     step = on_step or (lambda line: None)
     check_setup(setup)
@@ -181,7 +185,7 @@ def run_handeye(
     recorded = {}
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
-            out_dir, robot, camera, plan, target, intrinsics, setup)
+            out_dir, robot, camera, plan, target, intrinsics, setup, force)
         dry_run = dry_run or recorded.get("kind") == "dry-run"
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
@@ -214,7 +218,7 @@ def run_handeye(
             return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
                                 region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
                                 {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
-                                confirm, on_station, step, accuracy, plan_only)
+                                confirm, on_station, step, accuracy, plan_only, force)
         if plan is None:
             step(f"planning {stations} stations for the {setup} cell" if accuracy is None else
                  f"planning the fewest stations that meet {accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm "
@@ -251,7 +255,7 @@ def run_handeye(
         if dry_run and world is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
         _ask(confirm, plan, MOVE_QUESTION, dry_run)
-        with Session.create(out_dir, metadata, resume=resume) as session:
+        with Session.create(out_dir, metadata, resume=resume, force=force) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
             step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
             outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
@@ -273,7 +277,7 @@ def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
                  region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step,
-                 accuracy=None, plan_only: bool = False) -> HandeyeRun:
+                 accuracy=None, plan_only: bool = False, force: bool = False) -> HandeyeRun:
     """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
     probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion
     (and the run ends there with ``plan_only``)."""
@@ -303,7 +307,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         probe_view = Plan(start[None], np.full((1, 4, 4), np.nan), setup, names=["start"])
         question = PROBE_QUESTION.format(mm=region.probe_translation_m * 1e3, deg=np.degrees(region.probe_rotation_rad))
         _ask(confirm, probe_view, question, kind["kind"] == "dry-run")
-    with Session.create(out_dir, metadata, resume=resume) as session:
+    with Session.create(out_dir, metadata, resume=resume, force=force) as session:
         plan = load_session_plan(session)
         if plan is None:
             start_view = measured_stations(session, [0])[1]
@@ -348,13 +352,15 @@ def _without_probe(plan: Plan) -> Plan:
     return subset_plan(plan, keep)
 
 
-def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):
+def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False):
     """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
-    win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`)."""
+    win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`).
+    Damaged evidence is refused here, before anything connects or asks (unless ``force``)."""
     if not (out_dir / SESSION_FILE).is_file():
         return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
+        session.check_evidence(force)
         meta = session.metadata
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
@@ -410,6 +416,9 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     )
     detections = session.detections()
     used = poses_result.stations_used
+    # hecal wrote the session itself, so a mismatch (a wrong setup on the cell) is told, not refused
+    require_consistent(diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, poses_result),
+                       True, poses_result.warnings)
     result, refinement = refine_result_on_pixels(
         poses_result, pairs.gripper2base[used], [detections[i] for i in used], camera, pairs.target2cam[used]
     )
@@ -422,6 +431,9 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     }
     # a station's last record counts: one redone after a stop or a resume is not a failure
     data["stations_failed"] = {str(k): r.get("reason") for k, r in session.latest().items() if r.get("status") != "ok"}
+    damage = session.damage()[0]
+    if damage:
+        data["warnings"] = list(data.get("warnings", [])) + [f"the session's evidence is damaged: {'; '.join(damage)}"]
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
         report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
