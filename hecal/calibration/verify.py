@@ -17,7 +17,8 @@ What is here:
   station, their RMS and max, the predicted error beside them (:mod:`hecal.calibration.uncertainty`:
   the error of a camera pose predicted at a new station, from hecal's noise model; Tsai & Lenz's
   eqs. 28-32 give the error of X itself, and Sec. IV-B notes the measured error also holds the
-  robot's own positioning error) and, for image sessions, the
+  robot's own positioning error), Tsai & Lenz's own prediction of the error of X beside it
+  (:mod:`hecal.calibration.tsai_lenz_errors`), both also as a ratio to the measured RMS, and, for image sessions, the
   reprojection error (px) of the target features predicted at the held-out stations, which needs
   no ground truth and is what a vision task on the calibrated cell will feel;
 * :func:`table_against_n`: the paper's table: calibrate on N = 4, 6, 8, ... stations (up to half
@@ -43,6 +44,7 @@ import numpy as np
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.solvers.reprojection import frame_rms
+from hecal.calibration.tsai_lenz_errors import TsaiLenzPrediction, predict_tsai_lenz
 from hecal.calibration.uncertainty import (
     BOOTSTRAP_RESAMPLES,
     Uncertainty,
@@ -105,6 +107,8 @@ class HoldoutVerification:
             detected features under its predicted camera pose (image sessions), or None.
         noise: the noise model of the prediction; noise_estimated: estimated on the training stations.
         warnings: sentences for the user (a measured error far above the prediction).
+        tsai_lenz: Tsai & Lenz's predicted error of X on the training stations under the same noise
+            (:mod:`hecal.calibration.tsai_lenz_errors`), or None.
     """
 
     train: list
@@ -118,10 +122,21 @@ class HoldoutVerification:
     noise: NoiseModel | None = None
     noise_estimated: bool = False
     warnings: list = field(default_factory=list)
+    tsai_lenz: TsaiLenzPrediction | None = None
 
     @property
     def rms_rotation_mrad(self) -> float:
         return float(np.sqrt(np.mean(self.rotation_mrad**2)))
+
+    def ratios_to_measured(self, rotation_mrad: float | None, translation_mm: float | None) -> dict:
+        """``{"rotation": r, "translation": t}``: a predicted RMS error over the measured hold-out RMS
+        (above 1: the prediction is the larger); None where either is missing or the measured is 0."""
+        def ratio(predicted, measured):
+            ok = predicted is not None and np.isfinite(predicted) and measured > 0
+            return float(predicted / measured) if ok else None
+
+        return {"rotation": ratio(rotation_mrad, self.rms_rotation_mrad),
+                "translation": ratio(translation_mm, self.rms_translation_mm)}
 
     @property
     def rms_translation_mm(self) -> float:
@@ -158,7 +173,13 @@ class HoldoutVerification:
                 "predicted_translation_mm": _list(self.predicted_translation_mm),
                 "predicted_rms_rotation_mrad": self.predicted_rms_rotation_mrad,
                 "predicted_rms_translation_mm": self.predicted_rms_translation_mm,
+                "predicted_ratio_to_measured": self.ratios_to_measured(self.predicted_rms_rotation_mrad,
+                                                                       self.predicted_rms_translation_mm),
             })
+        if self.tsai_lenz is not None:
+            tl = self.tsai_lenz.to_dict()
+            out["tsai_lenz"] = {**tl, "ratio_to_measured": self.ratios_to_measured(tl["rotation_mrad"],
+                                                                                   tl["translation_mm"])}
         if self.noise is not None:
             out["prediction_noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated}
         if self.reprojection_rms_px is not None:
@@ -289,6 +310,7 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
         train, test, e["rotation_mrad"], e["translation_mm"], method, e["predicted_rotation_mrad"],
         e["predicted_translation_mm"], e["reprojection_rms_px"], fit.noise,
         fit.noise_estimated, [warning] if warning else [],
+        predict_tsai_lenz(gripper2base[train], target2cam[train], setup, fit.noise),
     )
 
 

@@ -76,6 +76,20 @@ def _vector(values, digits: int = 3) -> str:
     return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ")"
 
 
+def _ratio_line(h) -> str:
+    """hecal's and Tsai & Lenz's predictions, each over the measured hold-out RMS."""
+    ours = h.ratios_to_measured(h.predicted_rms_rotation_mrad, h.predicted_rms_translation_mm)
+    text = (f"predicted / measured: hecal (first order, the held-out camera pose) {_f(ours['rotation'])} rotation, "
+            f"{_f(ours['translation'])} translation")
+    if h.tsai_lenz is not None:
+        tl = h.tsai_lenz.to_dict()
+        theirs = h.ratios_to_measured(tl["rotation_mrad"], tl["translation_mm"])
+        text += (f"; Tsai & Lenz eqs. 29, 31 (the error of X alone) {_f(tl['rotation_mrad'])} mrad, "
+                 f"{_f(tl['translation_mm'])} mm: {_f(theirs['rotation'])} rotation, {_f(theirs['translation'])} "
+                 "translation")
+    return text
+
+
 def render_verification(console: Console, report: Verification) -> None:
     """The people's view of a verification: hold-out, table against N, cross-validation, uncertainty."""
     names = report.station_names
@@ -100,6 +114,7 @@ def render_verification(console: Console, report: Verification) -> None:
     if with_px:
         line += f"; reprojection RMS {_f(h.rms_reprojection_px)} px"
     console.print(line)
+    console.print(_ratio_line(h))
     if h.noise is not None:
         n = h.noise
         kind = "estimated on the training stations" if h.noise_estimated else "given"

@@ -442,6 +442,27 @@ def _kv_table(pairs) -> str:
     return f"<table>{rows}</table>"
 
 
+def _ratio_text(ratios) -> str:
+    ratios = ratios if isinstance(ratios, dict) else {}
+    return ", ".join(f"{_fmt(ratios.get(k), 3)} {k}" for k in ("rotation", "translation"))
+
+
+def _prediction_checks(v: dict) -> list[str]:
+    """hecal's and Tsai & Lenz's predicted errors beside the measured hold-out RMS, as ratios."""
+    out = []
+    if "predicted_rms_rotation_mrad" in v:
+        out.append(f"predicted by hecal (first order, the held-out camera pose): "
+                   f"{_fmt(v['predicted_rms_rotation_mrad'])} mrad, {_fmt(v.get('predicted_rms_translation_mm'))} mm; "
+                   "predicted / measured "
+                   f"{_ratio_text(v.get('predicted_ratio_to_measured'))}")
+    tl = v.get("tsai_lenz")
+    if isinstance(tl, dict):
+        out.append(f"predicted by Tsai & Lenz ({tl.get('equations', 'eqs. 29, 31')}; the error of X alone): "
+                   f"{_fmt(tl.get('rotation_mrad'))} mrad, {_fmt(tl.get('translation_mm'))} mm; predicted / measured "
+                   f"{_ratio_text(tl.get('ratio_to_measured'))}")
+    return out
+
+
 def _verdict_html(result: dict) -> str:
     analysis = result.get("analysis") or {}
     word = analysis.get("verdict", "unknown")
@@ -454,6 +475,7 @@ def _verdict_html(result: dict) -> str:
             f"pose at {len(v.get('stations_predicted', []))}: RMS {v['rms_rotation_mrad']:.3f} mrad, "
             f"{v['rms_translation_mm']:.3f} mm (max {v.get('max_rotation_mrad', float('nan')):.3f} mrad, "
             f"{v.get('max_translation_mm', float('nan')):.3f} mm)")
+        checks.extend(_prediction_checks(v))
     elif "error" in v:
         checks.append(f"held-out verification not done: {v['error']}")
     else:
