@@ -420,3 +420,24 @@ def test_report_renders_in_headless_chromium(session_dir, tmp_path):
     image = _decode_png((tmp_path / "broken.png").read_bytes())
     for colour in (BLUE_BGR, ORANGE_BGR):
         assert np.mean(np.all(np.abs(image.astype(int) - colour) <= 12, axis=2)) < 0.0005
+
+
+def test_report_gives_hecals_and_tsai_lenzs_predictions_as_ratios_to_the_measured_error(session_dir, tmp_path):
+    result = json.loads((session_dir / "result.json").read_text())
+    v = result["verification"]
+    tl = v["tsai_lenz"]
+    assert tl["ratio_to_measured"]["rotation"] == pytest.approx(tl["rotation_mrad"] / v["rms_rotation_mrad"])
+    assert v["predicted_ratio_to_measured"]["translation"] == pytest.approx(
+        v["predicted_rms_translation_mm"] / v["rms_translation_mm"])
+    text = " ".join(" ".join(_parse(build_report(_copy_session(session_dir, tmp_path)).html_path).text).split())
+    assert "predicted by hecal (first order, the held-out camera pose)" in text
+    assert f"{tl['ratio_to_measured']['translation']:.3g} translation" in text
+    assert "predicted by Tsai & Lenz (Tsai & Lenz 1989, eq. 29" in text and "the error of X alone" in text
+
+    def older(result):  # a result.json written before the predictions were added still renders
+        result["verification"].pop("tsai_lenz")
+        result["verification"].pop("predicted_ratio_to_measured")
+
+    page = " ".join(" ".join(_parse(build_report(_copy_session(session_dir, tmp_path / "b", older)).html_path)
+                             .text).split())
+    assert "predicted by Tsai & Lenz" not in page and "predicted / measured null rotation" in page
