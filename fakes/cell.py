@@ -61,10 +61,12 @@ import numpy as np
 
 from hecal.acquisition.devices import Arm, Camera, Clock, DriverURI, Frame
 from hecal.cell.pantilt import PanTiltKinematics
+from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
 from hecal.fakes.faults import parse_fault as _parse_fault
 from hecal.fakes.render import render_view
+from hecal.fakes.ur_robot import HOME_Q
 from hecal.geometry.motions import EYE_IN_HAND, check_setup
 from hecal.geometry.se3 import (
     check_transform,
@@ -236,6 +238,8 @@ class SimulatedCell:
             self.home = start = self.world.start_pose(self.setup)
         zero = np.zeros(2 if kind == "ptu" else 6)
         self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
+        #: Pan-tilt unit: the joints ``(2,)`` (rad) behind the latest :meth:`reported_gripper2base`.
+        self.reported_joints: np.ndarray | None = None
 
     def __repr__(self) -> str:
         return (f"SimulatedCell({self.setup}, kind={self.kind}, seed={self.seed}, "
@@ -325,7 +329,8 @@ class SimulatedCell:
         if self.kind == "ptu":
             model = self.world.pan_tilt
             encoder = self._read_rng.normal(scale=model.encoder_noise_rad, size=2) if noise else np.zeros(2)
-            return self.kinematics.gripper2base(*(self._config(s) + ring + self._zero_offsets + repeat + encoder))
+            self.reported_joints = self._config(s) + ring + self._zero_offsets + repeat + encoder
+            return self.kinematics.gripper2base(*self.reported_joints)
         robot = self.world.robot
         nominal = _perturbed(self._config(s), ring[:3], ring[3:])
         error = self._accuracy(nominal) + repeat
@@ -511,6 +516,7 @@ class _SimulatedMotion(Arm):
         self._pending: tuple[str, int, float] | None = None
         self._latched: tuple[str, int] | None = None
         self._plan_index = None
+        self._reported: np.ndarray | None = None  # the latest flange pose read
 
     @classmethod
     def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
@@ -592,7 +598,8 @@ class _SimulatedMotion(Arm):
 
     def _read_pose(self) -> np.ndarray:
         self._poll()
-        return self.cell.reported_gripper2base()
+        self._reported = self.cell.reported_gripper2base()
+        return self._reported
 
     def _is_moving(self) -> bool:
         self._poll()
@@ -636,9 +643,22 @@ class SimulatedArm(_SimulatedMotion):
         arm_options.setdefault("speed_m_s", cell.world.robot.speed_m_s)
         super().__init__(cell, fault=fault, **arm_options)
         self.arm_model = self.cell.world.robot.kinematics
+        self._joints_near = HOME_Q
 
     def _station_problem(self, gripper2base):
         return self.cell.world.robot.reach.problem(gripper2base)
+
+    def _read_joints(self) -> np.ndarray | None:
+        """The joints of the latest pose read, by the world's UR model's inverse kinematics nearest the
+        previous joints (from :data:`hecal.fakes.ur_robot.HOME_Q`), as a controller reports both from
+        one state; None when the world names no UR model."""
+        if self.arm_model is None:
+            return None
+        pose = self._reported if self._reported is not None else self._read_pose()
+        joints = ARM_MODELS[self.arm_model].inverse(pose, np.eye(4), self._joints_near)
+        if joints is not None:
+            self._joints_near = joints
+        return joints
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_move(gripper2base, speed_m_s, self.limits.max_angular_speed_rad_s)
@@ -683,6 +703,11 @@ class SimulatedPanTilt(_SimulatedMotion):
 
     def _station_problem(self, gripper2base):
         return self.kinematics.station_problem(gripper2base)
+
+    def _read_joints(self) -> np.ndarray:
+        if self._reported is None:
+            self._read_pose()
+        return self.cell.reported_joints.copy()
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_joint_move(self.kinematics.joints(gripper2base)[0], self.joint_speed_rad_s)

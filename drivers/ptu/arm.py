@@ -493,6 +493,9 @@ class PanTiltArm(Arm):
         pan, tilt = self.joints()
         return self.kinematics.gripper2base(pan, tilt)
 
+    def _read_joints(self) -> np.ndarray:
+        return self.joints()
+
     def _is_moving(self) -> bool:
         if self._target_steps is None:
             return False

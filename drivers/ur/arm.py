@@ -356,6 +356,10 @@ class URArm(Arm):
         tcp2base = transform_from_pose_vector(np.asarray(self.receive.getActualTCPPose(), dtype=float))
         return tcp2base @ invert(self.tcp2flange)
 
+    def _read_joints(self) -> list:
+        self._check_faults()
+        return list(self.receive.getActualQ())
+
     def _is_moving(self) -> bool:
         self._check_faults()
         if self.control.getAsyncOperationProgress() >= 0:

@@ -1,7 +1,8 @@
 """Acquisition: drive the arm through a plan and record every station as it is taken.
 
-Per station: move -> settle -> grab the first frame after the settle -> read the flange pose ->
-detect -> write (frame PNG, then one flushed line of ``stations.jsonl``). A station that fails
+Per station: move -> settle -> grab the first frame after the settle -> read the flange pose and,
+where the driver can, the joints -> detect -> write (frame PNG, then one flushed line of
+``stations.jsonl``). A station that fails
 (unreachable, target not found, bad quality) is recorded with its reason and skipped; anything
 else (a protective stop, a lost connection, Ctrl-C) stops the arm first, and what is on disk is
 complete up to the last finished station, so ``--resume`` can carry on.
@@ -89,6 +90,7 @@ def _station(index, station, arm, camera, session, detector, intrinsics, thresho
     frame = camera.grab(after_s=settled_at)
     timings["grab"] = time.perf_counter() - t
     gripper2base = arm.read_pose()
+    joints_rad = arm.read_joints()  # None when the driver cannot read joints
     t = time.perf_counter()
     frame_path = session.save_frame(index, frame.image)
     timings["write_frame"] = time.perf_counter() - t
@@ -100,6 +102,7 @@ def _station(index, station, arm, camera, session, detector, intrinsics, thresho
         index,
         reason=reason,
         gripper2base=gripper2base,
+        joints_rad=joints_rad,
         frame=frame_path,
         detection=detection,
         estimate=pose,

@@ -288,6 +288,18 @@ class Arm(Backend, ABC):
         except BadInputError as exc:
             raise DriverOperationError(f"{exc}: the controller reported garbage") from None
 
+    def read_joints(self) -> np.ndarray | None:
+        """The joint angles (rad) the controller reports with the latest flange pose: ``(6,)`` for a
+        UR arm, ``(pan, tilt)`` ``(2,)`` for a pan-tilt unit; None when the driver cannot read joints."""
+        joints = self._read_joints()
+        if joints is None:
+            return None
+        joints = np.asarray(joints, dtype=float).reshape(-1)
+        if joints.size == 0 or not np.all(np.isfinite(joints)):
+            raise DriverOperationError(f"joint angles reported by the arm are {joints.tolist()}: the controller "
+                                       "reported garbage")
+        return joints
+
     def stop(self) -> None:
         """Stop any motion now (never raises: it is called on the way out of errors)."""
         try:
@@ -315,6 +327,10 @@ class Arm(Backend, ABC):
 
     def _is_moving(self) -> bool:
         return False
+
+    def _read_joints(self):
+        """The joint angles (rad) now, or None: this driver cannot read them."""
+        return None
 
     def _check_station(self, gripper2base: np.ndarray) -> str | None:
         return None

@@ -64,7 +64,7 @@ STATUSES = ("ok", "failed")
 HEADER_KEYS = ("schema_version", "hecal_version", "started_utc")
 #: Keys of a station record, in the order they are written (extra keys follow).
 RECORD_KEYS = (
-    "index", "status", "reason", "final", "time_utc", "gripper2base", "gripper2base_pose_m_rad",
+    "index", "status", "reason", "final", "time_utc", "gripper2base", "gripper2base_pose_m_rad", "joints_rad",
     "frame", "detection", "target2cam", "quality", "timings_s",
 )
 #: Metadata that must be the same to resume a session (:meth:`Session.check_resumable`).
@@ -120,6 +120,7 @@ def station_record(
     index: int,
     *,
     gripper2base=None,
+    joints_rad=None,
     frame=None,
     detection=None,
     estimate=None,
@@ -136,6 +137,8 @@ def station_record(
     Args:
         index: the station's index in the plan (0-based).
         gripper2base: ``(4, 4)`` flange pose in the robot base frame (m), as the robot reported it.
+        joints_rad: the arm's joint angles (rad) read with that pose (:meth:`hecal.acquisition.devices.Arm.read_joints`:
+            ``(6,)`` for a UR arm, ``(pan, tilt)`` for a pan-tilt unit), or None: the driver cannot read them.
         frame: the frame's path relative to the session folder (from :meth:`Session.save_frame`).
         detection: the :class:`hecal.vision.detect.Detection` in the frame (ids, image points, size).
         estimate: the :class:`hecal.vision.pose.PoseEstimate`: gives ``target2cam`` and ``quality``.
@@ -145,7 +148,7 @@ def station_record(
             ``False`` for an interruption or a driver error, which resume redoes.
         timings_s: seconds spent per phase: ``move``, ``settle``, ``grab``, ``detect``, ``write``.
         time_utc: when the station ended (default: now).
-        extra: further JSON-able fields (joint angles, a station name, ...).
+        extra: further JSON-able fields (a station name, ...).
 
     Returns:
         A JSON-ready dict with the keys :data:`RECORD_KEYS` then ``extra``.
@@ -169,6 +172,7 @@ def station_record(
     if clash:
         raise BadInputError(f"station {index}: {', '.join(clash)} are record fields, pass them by their own argument")
     g = None if gripper2base is None else _raw_transform(gripper2base, "gripper2base", index)
+    joints = None if joints_rad is None else _joints(joints_rad, f"station {index}")
     c = None if target2cam is None else _raw_transform(target2cam, "target2cam", index)
     record = {
         "index": index,
@@ -178,6 +182,7 @@ def station_record(
         "time_utc": time_utc or utc_now(),
         "gripper2base": None if g is None else g.tolist(),
         "gripper2base_pose_m_rad": None if g is None else pose_vector_from_transform(g).tolist(),
+        "joints_rad": joints,
         "frame": None if frame is None else PurePath(frame).as_posix(),
         "detection": None if detection is None else detection_dict(detection),
         "target2cam": None if c is None else c.tolist(),
@@ -186,6 +191,17 @@ def station_record(
         **extra,
     }
     return jsonable(record)
+
+
+def _joints(joints_rad, where: str) -> list:
+    """Joint angles (rad) as a list of finite numbers, or a one-line error naming ``where``."""
+    try:
+        joints = np.asarray(joints_rad, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        joints = np.array([np.nan])
+    if joints.size == 0 or not np.all(np.isfinite(joints)):
+        raise BadInputError(f"{where}: joints_rad must be a list of finite angles (rad), got {joints_rad!r}")
+    return joints.tolist()
 
 
 def _raw_transform(a2b, name: str, index: int) -> np.ndarray:
@@ -769,6 +785,19 @@ class Session:
             raise BadInputFileError(f"{self.directory / STATIONS_FILE}: two stations have the same name: "
                                     "give every station its own name")
         return PosePairs(np.stack(g), np.stack(c), names, str(self.directory), "session")
+
+    def joints_rad(self) -> list:
+        """The joint angles (rad) of every ok station, in :meth:`pose_pairs` order: an ``(n,)`` array
+        each (6 for a UR arm, pan and tilt for a pan-tilt unit), or None where none were recorded (a
+        driver that cannot read joints, or a session written before hecal recorded them)."""
+        out = []
+        for record in self._ok_or_raise():
+            value = record.get("joints_rad")
+            try:
+                out.append(None if value is None else np.asarray(_joints(value, f"station {record['index']}")))
+            except BadInputError as exc:
+                raise BadInputFileError(f"{self._where(record)}: {exc}") from None
+        return out
 
     def detections(self) -> list:
         """The :class:`~hecal.vision.detect.Detection` of every ok station, in :meth:`pose_pairs` order.

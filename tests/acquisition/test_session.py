@@ -124,9 +124,9 @@ def test_create_append_open_round_trip(tmp_path, stations):
         assert session.schema_version == 1 and session.hecal_version == hecal.__version__
         assert session.records == [first, session.records[1]]
         r0, r1 = session.records
-        assert list(r0)[:12] == ["index", "status", "reason", "final", "time_utc", "gripper2base",
-                                 "gripper2base_pose_m_rad", "frame", "detection", "target2cam", "quality",
-                                 "timings_s"]
+        assert list(r0)[:13] == ["index", "status", "reason", "final", "time_utc", "gripper2base",
+                                 "gripper2base_pose_m_rad", "joints_rad", "frame", "detection", "target2cam",
+                                 "quality", "timings_s"]
         assert r0["status"] == "ok" and r0["reason"] is None and r0["joints_rad"] == pytest.approx(np.arange(6) * 0.1)
         np.testing.assert_array_equal(r0["gripper2base"], stations.gripper2base[0])
         np.testing.assert_allclose(r0["gripper2base_pose_m_rad"], pose_vector_from_transform(stations.gripper2base[0]),
