@@ -339,3 +339,14 @@ def test_answers_parse_with_echo_and_verbose_feedback_and_refusals_carry_the_uni
             arm.command("XYZ")
         assert one_line(exc) == ("the pan-tilt unit refused 'XYZ': '! Illegal Command': check the command, the unit's "
                                  "limits (PN/PX/TN/TX) and its mode")
+
+
+def test_the_joints_are_the_units_own_pan_and_tilt_positions(unit):
+    with fast_arm(unit) as arm:
+        pan, tilt = arm.joints_of(arm.read_pose())
+        target = arm.pan_tilt_pose(pan + 0.05, tilt - 0.04)
+        arm.move_to(target)
+        joints = arm.read_joints()
+        assert joints.shape == (2,)
+        np.testing.assert_allclose(joints, arm.joints(), atol=0)  # the PP / TP positions, in rad
+        np.testing.assert_allclose(joints, [pan + 0.05, tilt - 0.04], atol=2 * max(arm.resolution_rad.values()))

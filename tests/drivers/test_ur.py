@@ -240,3 +240,20 @@ def test_the_driver_knows_an_e_series_arm_model_from_the_dashboard(controller):
     assert status.arm_model is None
     status.controller_version, status.robot_model = (5, 11, 0, 0), "UR7"  # a model hecal has no kinematics of
     assert status.arm_model is None
+
+
+def test_the_joints_are_read_with_getactualq_and_match_the_reported_flange_pose(controller):
+    from hecal.cell.ur_kinematics import ARM_MODELS
+
+    with open_arm(controller.uri + FAST) as arm:
+        joints = []
+        for station in STATIONS[:2]:
+            settled = arm.move_to(station)
+            q = arm.read_joints()
+            assert q.shape == (6,)
+            # actual_q and actual_TCP_pose come from one controller: the nominal UR5e kinematics of the joints
+            # is the flange pose it reports, to its encoder noise (two reads, two noise draws)
+            rot, trans = transform_distance(ARM_MODELS["ur5e"].flange(q), settled)
+            assert trans < 5e-5 and rot < 1e-4
+            joints.append(q)
+        assert np.abs(joints[1] - joints[0]).max() > 0.05  # read afresh at each station, not a cached value
