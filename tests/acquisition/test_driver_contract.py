@@ -80,6 +80,16 @@ def test_an_arm_reads_a_valid_flange_pose(arm_uri):
         assert np.linalg.norm(pose[:3, 3]) < 3.0  # metres, not millimetres
 
 
+def test_an_arm_reads_its_joints_with_its_pose(arm_uri):
+    """Six joints for a UR arm, pan and tilt for a pan-tilt unit, in radians (a driver that cannot read
+    them returns None; every backend here can)."""
+    with open_arm(arm_uri) as arm:
+        arm.read_pose()
+        joints = arm.read_joints()
+        assert joints is not None and joints.shape == ((2,) if arm.pan_tilt is not None else (6,))
+        assert np.all(np.abs(joints) <= 2 * np.pi + 1e-9)
+
+
 def test_an_arm_checks_the_whole_plan_and_moves_to_each_station(arm_uri):
     with open_arm(arm_uri) as arm:
         stations = nearby_stations(arm)
