@@ -448,19 +448,18 @@ def _ratio_text(ratios) -> str:
 
 
 def _prediction_checks(v: dict) -> list[str]:
-    """hecal's and Tsai & Lenz's predicted errors beside the measured hold-out RMS, as ratios."""
-    out = []
+    """hecal's and Tsai & Lenz's predicted errors over the measured hold-out RMS, in one line (under the
+    held-out verification plot: a line in the verdict would push the plots down the page)."""
+    parts = []
     if "predicted_rms_rotation_mrad" in v:
-        out.append(f"predicted by hecal (first order, the held-out camera pose): "
-                   f"{_fmt(v['predicted_rms_rotation_mrad'])} mrad, {_fmt(v.get('predicted_rms_translation_mm'))} mm; "
-                   "predicted / measured "
-                   f"{_ratio_text(v.get('predicted_ratio_to_measured'))}")
+        parts.append(f"hecal {_ratio_text(v.get('predicted_ratio_to_measured'))} (the held-out camera pose, "
+                     f"first order: {_fmt(v['predicted_rms_rotation_mrad'], 3)} mrad, "
+                     f"{_fmt(v.get('predicted_rms_translation_mm'), 3)} mm)")
     tl = v.get("tsai_lenz")
     if isinstance(tl, dict):
-        out.append(f"predicted by Tsai & Lenz ({tl.get('equations', 'eqs. 29, 31')}; the error of X alone): "
-                   f"{_fmt(tl.get('rotation_mrad'))} mrad, {_fmt(tl.get('translation_mm'))} mm; predicted / measured "
-                   f"{_ratio_text(tl.get('ratio_to_measured'))}")
-    return out
+        parts.append(f"Tsai & Lenz {_ratio_text(tl.get('ratio_to_measured'))} (eqs. 29, 31, the error of X alone: "
+                     f"{_fmt(tl.get('rotation_mrad'), 3)} mrad, {_fmt(tl.get('translation_mm'), 3)} mm)")
+    return ["predicted / measured: " + "; ".join(parts)] if parts else []
 
 
 def _verdict_html(result: dict) -> str:
@@ -475,7 +474,6 @@ def _verdict_html(result: dict) -> str:
             f"pose at {len(v.get('stations_predicted', []))}: RMS {v['rms_rotation_mrad']:.3f} mrad, "
             f"{v['rms_translation_mm']:.3f} mm (max {v.get('max_rotation_mrad', float('nan')):.3f} mrad, "
             f"{v.get('max_translation_mm', float('nan')):.3f} mm)")
-        checks.extend(_prediction_checks(v))
     elif "error" in v:
         checks.append(f"held-out verification not done: {v['error']}")
     else:
@@ -670,8 +668,10 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
         if key in images:
             data = base64.b64encode(images[key]).decode("ascii")
             file_note = f" (also {images_base}-{key}.png)" if images_base else ""
+            lines = _prediction_checks(verification) if key == "verification" else []
+            note = "".join(f". {_e(line)}" for line in lines)
             figures.append(f'<figure id="plot-{key}"><img alt="{_e(plot_title)}" src="data:image/png;base64,{data}">'
-                           f"<figcaption>{_e(plot_title)}{_e(file_note)}</figcaption></figure>")
+                           f"<figcaption>{_e(plot_title)}{_e(file_note)}{note}</figcaption></figure>")
         else:
             figures.append(f'<p class="absent" id="absent-{key}">{_e(missing[key])}</p>')
     now = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")

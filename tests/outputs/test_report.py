@@ -430,9 +430,9 @@ def test_report_gives_hecals_and_tsai_lenzs_predictions_as_ratios_to_the_measure
     assert v["predicted_ratio_to_measured"]["translation"] == pytest.approx(
         v["predicted_rms_translation_mm"] / v["rms_translation_mm"])
     text = " ".join(" ".join(_parse(build_report(_copy_session(session_dir, tmp_path)).html_path).text).split())
-    assert "predicted by hecal (first order, the held-out camera pose)" in text
-    assert f"{tl['ratio_to_measured']['translation']:.3g} translation" in text
-    assert "predicted by Tsai & Lenz (Tsai & Lenz 1989, eq. 29" in text and "the error of X alone" in text
+    assert "predicted / measured: hecal " in text and "(the held-out camera pose, first order: " in text
+    assert f"Tsai & Lenz {tl['ratio_to_measured']['rotation']:.3g} rotation, " in text
+    assert f"{tl['ratio_to_measured']['translation']:.3g} translation (eqs. 29, 31, the error of X alone" in text
 
     def older(result):  # a result.json written before the predictions were added still renders
         result["verification"].pop("tsai_lenz")
@@ -440,4 +440,4 @@ def test_report_gives_hecals_and_tsai_lenzs_predictions_as_ratios_to_the_measure
 
     page = " ".join(" ".join(_parse(build_report(_copy_session(session_dir, tmp_path / "b", older)).html_path)
                              .text).split())
-    assert "predicted by Tsai & Lenz" not in page and "predicted / measured null rotation" in page
+    assert "Tsai & Lenz" not in page and "predicted / measured: hecal null rotation" in page
