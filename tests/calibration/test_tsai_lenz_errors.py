@@ -21,7 +21,7 @@ from hecal.cli import app
 from hecal.errors import BadInputError
 from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import transform_distance
+from hecal.geometry.se3 import invert, modified_rodrigues_from_matrix, rotation_angle, transform_distance
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 TILT = np.radians(30)
@@ -50,6 +50,14 @@ def test_the_formulas_predict_the_monte_carlo_error_on_the_papers_setup(n_statio
     prediction = predict_tsai_lenz(clean.gripper2base, clean.target2cam, "eye-in-hand", TSAI_LENZ_NOISE)
     assert 1.0 < prediction.rotation_rad / rotation < 1.8
     assert 1.5 < prediction.translation_m / translation < 4.5
+    if n_stations == 3:  # the three-station form, eq. 28a, on motions 0 -> 1 and 1 -> 2 (measured 1.37x)
+        g = clean.gripper2base
+        motions = [invert(g[1]) @ g[0], invert(g[2]) @ g[1]]
+        theta = rotation_angle(np.stack([m[:3, :3] for m in motions]))
+        axes = modified_rodrigues_from_matrix(np.stack([m[:3, :3] for m in motions]))
+        axis_angle = np.arccos(axes[0] @ axes[1] / np.prod(np.linalg.norm(axes, axis=1)))
+        sigma = np.sqrt(2) * TSAI_LENZ_NOISE.robot_rotation_rad  # eq. 25a; the camera's is the same here
+        assert 1.0 < rotation_error_three_stations(sigma, sigma, *theta, axis_angle) / rotation < 1.8
 
 
 def test_the_prediction_falls_as_one_over_sqrt_n():
