@@ -58,6 +58,11 @@ def interstation_sigma(sigma_i: float, sigma_j: float | None = None) -> float:
     return float(np.hypot(sigma_i, sigma_j))
 
 
+def _degenerate(theta12: float, theta23: float, axis_angle: float) -> bool:
+    """No rotation, or parallel axes: the three-station formulas divide by zero (X is not determined)."""
+    return min(abs(theta12), abs(theta23), abs(np.sin(axis_angle))) < 1e-12
+
+
 def rotation_error_three_stations(sigma_rg12: float, sigma_rc12: float, theta12: float, theta23: float,
                                   axis_angle: float) -> float:
     """Eq. 28a: ``sigma_Rcg`` (rad) of three stations.
@@ -67,6 +72,8 @@ def rotation_error_three_stations(sigma_rg12: float, sigma_rc12: float, theta12:
         theta12, theta23: the two interstation rotation angles (rad).
         axis_angle: the angle between their axes, ``angle(P_g12, P_g23)`` (rad).
     """
+    if _degenerate(theta12, theta23, axis_angle):
+        return float("inf")
     total = sigma_rg12**2 + sigma_rc12**2
     return float(np.sqrt(2.0 / 3.0 * total * (1.0 / theta12**2 + 1.0 / theta23**2)) / abs(np.sin(axis_angle)))
 
@@ -79,7 +86,7 @@ def rotation_error_redundant(sigma_rg12: float, sigma_rc12: float, p_c) -> float
     lam = np.linalg.svd(np.asarray(p_c, dtype=float).reshape(-1, 3), compute_uv=False)
     lam = np.concatenate([lam, np.zeros(3 - len(lam))])
     sums = np.array([lam[0] ** 2 + lam[1] ** 2, lam[1] ** 2 + lam[2] ** 2, lam[2] ** 2 + lam[0] ** 2])
-    if np.any(sums <= 0.0):
+    if lam[0] == 0.0 or np.any(sums <= 1e-12 * lam[0] ** 2):
         return float("inf")
     return float(np.sqrt((sigma_rg12**2 + sigma_rc12**2) * np.sum(1.0 / sums)))
 
@@ -97,6 +104,8 @@ def translation_error_three_stations(noise: NoiseModel, theta12: float, theta23:
             frame's origin moves (m).
         cond_a: the condition number of ``A = [R_g12 - I; R_g23 - I]``.
     """
+    if _degenerate(theta12, theta23, axis_angle) or not np.isfinite(cond_a):
+        return float("inf")
     s_rg, s_tg = noise.robot_rotation_rad, noise.robot_translation_m
     s_rc, s_tc = noise.camera_rotation_rad, noise.camera_translation_m
     s_rg12, s_rc12 = interstation_sigma(s_rg), interstation_sigma(s_rc)
@@ -143,7 +152,11 @@ class TsaiLenzPrediction:
     noise: NoiseModel
 
     def to_dict(self) -> dict:
-        return {"rotation_mrad": self.rotation_rad * 1e3, "translation_mm": self.translation_m * 1e3,
+        """JSON form (mrad, mm); None for a figure the geometry leaves unbounded (parallel axes, no rotation)."""
+        def finite(value):
+            return float(value) if np.isfinite(value) else None
+
+        return {"rotation_mrad": finite(self.rotation_rad * 1e3), "translation_mm": finite(self.translation_m * 1e3),
                 "stations": self.n_stations, "equations": EQUATIONS}
 
 

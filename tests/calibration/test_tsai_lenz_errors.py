@@ -21,7 +21,14 @@ from hecal.cli import app
 from hecal.errors import BadInputError
 from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import invert, modified_rodrigues_from_matrix, rotation_angle, transform_distance
+from hecal.geometry.se3 import (
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    modified_rodrigues_from_matrix,
+    rotation_angle,
+    transform_distance,
+)
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 TILT = np.radians(30)
@@ -132,3 +139,15 @@ def test_cli_verify_shows_both_predictions_in_text_and_json(tmp_path):
     holdout = data["holdout"]
     assert holdout["tsai_lenz"]["ratio_to_measured"]["rotation"] > 0
     assert holdout["predicted_ratio_to_measured"]["translation"] > 0
+
+
+def test_motions_about_one_axis_leave_the_formulas_unbounded_and_say_so_as_null():
+    """Parallel axes (Chen's translation-free case) or no rotation: eqs. 28a, 29 and 31 divide by zero."""
+    g = np.stack([make_transform(matrix_from_rotvec([0.0, 0.0, a]), [0.1 * a, 0.0, 0.0]) for a in (0, 0.3, 0.6, 1)])
+    with np.errstate(all="raise"):  # no division warnings on the way
+        prediction = predict_tsai_lenz(g, g.copy(), "eye-in-hand", TSAI_LENZ_NOISE)
+        assert rotation_error_three_stations(1e-3, 1e-3, 0.4, 0.0, np.pi / 3) == np.inf
+    assert prediction.rotation_rad == np.inf and prediction.translation_m == np.inf
+    out = prediction.to_dict()
+    assert out["rotation_mrad"] is None and out["translation_mm"] is None
+    json.dumps(out, allow_nan=False)
