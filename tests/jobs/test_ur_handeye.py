@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from hecal.acquisition.session import Session
+from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.fakes.cell import get_cell
 from hecal.fakes.ur_controller import FakeURController
 from hecal.geometry.se3 import transform_distance
@@ -48,6 +49,12 @@ def test_the_whole_job_on_the_fake_ur_controller(reachable_plan, tmp_path):
     assert len(result["stations_used"]) == 12
     assert result["verification"]["rms_rotation_mrad"] < 3 * result["verification"]["predicted_rms_rotation_mrad"]
     assert "verdict: unique" in run.stdout
+    # every station holds the six joints getActualQ gave with its flange pose (UR5e nominal kinematics)
+    with Session.open(out, readonly=True) as session:
+        pairs, joints = session.pose_pairs(), session.joints_rad()
+    assert len(joints) == 12
+    for q, g in zip(joints, pairs.gripper2base, strict=True):
+        assert transform_distance(ARM_MODELS["ur5e"].flange(q), g)[1] < 5e-5
 
 
 def test_without_consent_the_arm_does_not_move(reachable_plan, tmp_path):
