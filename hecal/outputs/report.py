@@ -449,6 +449,26 @@ def _kv_table(pairs) -> str:
     return f"<table>{rows}</table>"
 
 
+def _ratio_text(ratios) -> str:
+    ratios = ratios if isinstance(ratios, dict) else {}
+    return ", ".join(f"{_fmt(ratios.get(k), 3)} {k}" for k in ("rotation", "translation"))
+
+
+def _prediction_checks(v: dict) -> list[str]:
+    """hecal's and Tsai & Lenz's predicted errors over the measured hold-out RMS, in one line (under the
+    held-out verification plot: a line in the verdict would push the plots down the page)."""
+    parts = []
+    if "predicted_rms_rotation_mrad" in v:
+        parts.append(f"hecal {_ratio_text(v.get('predicted_ratio_to_measured'))} (the held-out camera pose, "
+                     f"first order: {_fmt(v['predicted_rms_rotation_mrad'], 3)} mrad, "
+                     f"{_fmt(v.get('predicted_rms_translation_mm'), 3)} mm)")
+    tl = v.get("tsai_lenz")
+    if isinstance(tl, dict):
+        parts.append(f"Tsai & Lenz {_ratio_text(tl.get('ratio_to_measured'))} (eqs. 29, 31, the error of X alone: "
+                     f"{_fmt(tl.get('rotation_mrad'), 3)} mrad, {_fmt(tl.get('translation_mm'), 3)} mm)")
+    return ["predicted / measured: " + "; ".join(parts)] if parts else []
+
+
 def _verdict_html(result: dict) -> str:
     analysis = result.get("analysis") or {}
     word = analysis.get("verdict", "unknown")
@@ -655,8 +675,10 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
         if key in images:
             data = base64.b64encode(images[key]).decode("ascii")
             file_note = f" (also {images_base}-{key}.png)" if images_base else ""
+            lines = _prediction_checks(verification) if key == "verification" else []
+            note = "".join(f". {_e(line)}" for line in lines)
             figures.append(f'<figure id="plot-{key}"><img alt="{_e(plot_title)}" src="data:image/png;base64,{data}">'
-                           f"<figcaption>{_e(plot_title)}{_e(file_note)}</figcaption></figure>")
+                           f"<figcaption>{_e(plot_title)}{_e(file_note)}{note}</figcaption></figure>")
         else:
             figures.append(f'<p class="absent" id="absent-{key}">{_e(missing[key])}</p>')
     now = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
