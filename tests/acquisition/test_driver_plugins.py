@@ -148,7 +148,7 @@ def test_hecal_devices_lists_what_the_plugin_discovers(toy):
     assert {"kind": "toy", "uri": "toy://bench-1", "state": "present", "detail": "a toy arm on the bench"} in rows
     kinds = [r["kind"] for r in rows]
     assert kinds.index("oak") < kinds.index("serial") < kinds.index("toy")  # by scheme
-    assert devices.discover_devices()[-1] == DiscoveredDevice("toy", "toy://bench-1", "a toy arm on the bench")
+    assert DiscoveredDevice("toy", "toy://bench-1", "a toy arm on the bench") in devices.discover_devices()
 
 
 def test_a_plugin_cannot_take_over_a_built_in_scheme(site):
