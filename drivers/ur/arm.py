@@ -74,6 +74,20 @@ def _parse_tcp(text: str):
     return np.array(values)
 
 
+
+def _release_once(lock: threading.Lock):
+    """A function that releases ``lock`` the first time it is called and does nothing after."""
+    guard = threading.Lock()
+    done = []
+
+    def release() -> None:
+        with guard:
+            if not done:
+                done.append(True)
+                lock.release()
+
+    return release
+
 class URArm(Arm):
     """A Universal Robots arm (e-Series with PolyScope 5.10+, CB3 with 3.15+) over ``ur_rtde``.
 
@@ -197,20 +211,26 @@ class URArm(Arm):
                                      "check the network and the pendant, then resume")
         result: list = []
         failure: list = []
+        entered = threading.Event()
+        release = _release_once(self._call_lock)
 
         def run():
+            entered.set()
             try:
                 result.append(function(*args))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
                 failure.append(exc)
             finally:
-                self._call_lock.release()
+                release()
 
         worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
         try:
             worker.start()
-        except BaseException:
-            self._call_lock.release()
+        except BaseException as exc:
+            # Ctrl-C while start() waits for the new thread: the worker runs and releases the lock
+            # itself; it never ran only if the thread could not be made (or Ctrl-C came first).
+            if not entered.wait(0.5 if isinstance(exc, KeyboardInterrupt) else 0.0):
+                release()
             raise
         worker.join(deadline_s)
         if worker.is_alive():

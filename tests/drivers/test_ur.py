@@ -257,3 +257,30 @@ def test_the_joints_are_read_with_getactualq_and_match_the_reported_flange_pose(
             assert trans < 5e-5 and rot < 1e-4
             joints.append(q)
         assert np.abs(joints[1] - joints[0]).max() > 0.05  # read afresh at each station, not a cached value
+
+
+def test_ctrl_c_while_a_call_thread_starts_releases_the_call_lock_once(controller, monkeypatch):
+    """Ctrl-C can land while ``Thread.start`` waits for the new worker: the worker still runs the
+    call and releases the one-at-a-time lock; the caller must not release it a second time (that
+    raised 'release unlocked lock' in the worker and let two calls overlap)."""
+    import threading
+
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: errors.append(args.exc_value))
+    real_start = threading.Thread.start
+
+    def start_then_ctrl_c(thread):
+        real_start(thread)
+        if thread.name.startswith("ur-getActualTCPPose"):
+            raise KeyboardInterrupt
+
+    with open_arm(controller.uri + FAST) as arm:
+        monkeypatch.setattr(threading.Thread, "start", start_then_ctrl_c)
+        with pytest.raises(KeyboardInterrupt):
+            arm._call("getActualTCPPose", arm.receive.getActualTCPPose)
+        monkeypatch.setattr(threading.Thread, "start", real_start)
+        time.sleep(0.2)
+        assert errors == []
+        assert arm._call_lock.acquire(timeout=2.0)  # free again: the worker released it, once
+        arm._call_lock.release()
+        assert len(arm._call("getActualTCPPose", arm.receive.getActualTCPPose)) == 6
