@@ -43,7 +43,10 @@ more is sent or answered: a pulled cable). After a disconnect or a freeze the ar
 move, as a real one does, unless the client set the RTDE watchdog (``setWatchdog``): then the program
 stops when the command register goes unwritten for a period. ``--silent`` accepts connections and
 never answers; ``--no-remote`` reports local control; ``--pendant-program pick.urp`` reports a
-pendant program running. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
+pendant program running; ``--held-registers lower`` (``upper``, ``all``) has another RTDE client
+(an EtherNet/IP or PROFINET adapter, a URCap) hold those input registers, so an input recipe naming
+one is answered ``IN_USE``; ``--polyscope-x`` is a PolyScope X (10.x) controller, which reports
+version 10 over RTDE and has no dashboard server. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
 
 Start it with :class:`FakeURController` (a context manager that spawns
 ``python -m hecal.fakes.ur_controller``) or from a shell::
@@ -93,6 +96,7 @@ from hecal.drivers.ur.protocol import (
     RTDE_GET_URCONTROL_VERSION,
     RTDE_PORT,
     RTDE_REQUEST_PROTOCOL_VERSION,
+    REGISTER_RANGES,
     RTDE_TEXT_MESSAGE,
     SAFETY_MODE_ANSWER,
     SAFETY_MODE_NAMES,
@@ -114,6 +118,8 @@ SIM_PORT = 30299
 #: The highest data-package rate (Hz): an e-Series controller's; a CB3 streams at most 125 Hz.
 MAX_STREAM_HZ = 500.0
 CONTROLLER_VERSION = (5, 11, 1, 108318)
+#: What a PolyScope X controller (``--polyscope-x``) gives as its version; it has no dashboard server.
+POLYSCOPE_X_VERSION = (10, 7, 0, 1047)
 POLYSCOPE_VERSION = "URSoftware 5.11.1.108318 (Dec 06 2021)"
 FAULT_NAMES = ("protective-stop", "emergency-stop", "program-stopped", "disconnect", "freeze")
 REGISTERS = 48
@@ -135,6 +141,16 @@ def _input_types() -> dict:
 
 
 INPUT_TYPES = _input_types()
+#: The owner of the inputs another RTDE client holds (``--held-registers``): no connection of ours.
+OTHER_CLIENT = 0
+
+
+def held_inputs(register_range: str) -> list[str]:
+    """The input registers a fieldbus adapter or a URCap holds when it takes range ``register_range``
+    (``lower``: 0-23, ``upper``: 24-47; ``all`` both)."""
+    ranges = (REGISTER_RANGES.values() if register_range == "all" else (REGISTER_RANGES[register_range],))
+    return [f"input_{kind}_register_{offset + k}" for offset in ranges for kind in ("int", "double")
+            for k in range(REGISTERS // 2)]
 
 
 @dataclass
@@ -159,8 +175,11 @@ class Controller:
     """The controller's state shared by its servers: the arm, the registers, the faults."""
 
     def __init__(self, host: str, *, seed: int = 0, time_scale: float = 1.0, faults=(), silent: bool = False,
-                 remote_control: bool = True, pendant_program: str | None = None, world_path=None):
+                 remote_control: bool = True, pendant_program: str | None = None, world_path=None,
+                 held_registers: str | None = None, polyscope_x: bool = False):
         self.host = host
+        self.polyscope_x = polyscope_x
+        self.version = POLYSCOPE_X_VERSION if polyscope_x else CONTROLLER_VERSION
         self.world_path = None if world_path is None else str(Path(world_path).expanduser().resolve())
         self.world = None
         arm = {}
@@ -189,6 +208,8 @@ class Controller:
         self.listeners: list[socket.socket] = []
         self.input_written: dict[str, float] = {}  # input name -> when a client last wrote it (monotonic s)
         self.claimed_inputs: dict[str, int] = {}  # input name -> id of the connection that writes it
+        if held_registers:  # an EtherNet/IP or PROFINET adapter, or a URCap, writes these
+            self.claimed_inputs |= {name: OTHER_CLIENT for name in held_inputs(held_registers)}
         self.robot.on_move_started = self._schedule_fault
         self.log_lines: list[str] = []
 
@@ -361,7 +382,9 @@ class ControlScript:
         self.unknown_commands: list[int] = []
 
     def start(self, text: str) -> None:
-        offsets = re.findall(r"reg_offset_(int|float)\s*=\s*(\d+)", text)
+        # ur_rtde fills the offset in after the line's comment ("reg_offset_int = # ...\n24 ..."):
+        # URScript skips the comment, and the assignment takes the number on the next line
+        offsets = re.findall(r"reg_offset_(int|float)\s*=\s*(?:#[^\n]*\n)?\s*(\d+)", text)
         for kind, value in offsets:
             setattr(self, f"{kind}_offset", int(value))
         robot = self.controller.robot
@@ -650,7 +673,7 @@ def rtde_handler(controller: Controller):
                     (version,) = struct.unpack(">H", payload[:2])
                     _send_rtde(sock, kind, struct.pack(">B", version in (1, 2)), send_lock)
                 elif kind == RTDE_GET_URCONTROL_VERSION:
-                    _send_rtde(sock, kind, struct.pack(">IIII", *CONTROLLER_VERSION), send_lock)
+                    _send_rtde(sock, kind, struct.pack(">IIII", *controller.version), send_lock)
                 elif kind == RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS:
                     (hz,) = struct.unpack(">d", payload[:8])
                     names = [n for n in payload[8:].decode("ascii").split(",") if n]
@@ -863,8 +886,9 @@ def _plain(value):
 
 
 def serve(controller: Controller) -> None:
-    """Open the four ports of ``controller.host``; servers run in daemon threads."""
-    Server(controller, DASHBOARD_PORT, dashboard_handler(controller))
+    """Open the four ports of ``controller.host`` (PolyScope X: no dashboard); servers run in daemon threads."""
+    if not controller.polyscope_x:
+        Server(controller, DASHBOARD_PORT, dashboard_handler(controller))
     Server(controller, SCRIPT_PORT, script_handler(controller))
     Server(controller, RTDE_PORT, rtde_handler(controller))
     Server(_SimPortView(controller), SIM_PORT, sim_handler(controller))
@@ -907,13 +931,17 @@ def main(argv=None) -> int:
     parser.add_argument("--parent-pipe", action="store_true", help="exit when standard input closes")
     parser.add_argument("--pendant-program", help="a program the pendant runs, e.g. pick.urp")
     parser.add_argument("--world", help="world file (YAML): the arm starts at its robot.start_gripper2base")
+    parser.add_argument("--held-registers", choices=("lower", "upper", "all"),
+                        help="another RTDE client (a fieldbus adapter, a URCap) holds these input registers")
+    parser.add_argument("--polyscope-x", action="store_true", help="a PolyScope X (10.x) controller: no dashboard")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
     try:
         scheduled, immediate = parse_faults(args.fault)
         controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
                                 silent=args.silent, remote_control=not args.no_remote,
-                                pendant_program=args.pendant_program, world_path=args.world)
+                                pendant_program=args.pendant_program, world_path=args.world,
+                                held_registers=args.held_registers, polyscope_x=args.polyscope_x)
     except BadInputError as exc:
         print(f"error: {exc}", flush=True)
         return 2
@@ -946,7 +974,8 @@ class FakeURController:
 
     def __init__(self, *, host: str | None = None, seed: int = 0, time_scale: float = 1.0, faults=(),
                  silent: bool = False, remote_control: bool = True, pendant_program: str | None = None,
-                 world=None, start_timeout_s: float = 20.0):
+                 world=None, held_registers: str | None = None, polyscope_x: bool = False,
+                 start_timeout_s: float = 20.0):
         parse_faults(faults)
         self.requested_host = host
         self.world = None if world is None else str(Path(world).expanduser().resolve())
@@ -956,6 +985,8 @@ class FakeURController:
         self.options += ["--silent"] if silent else []
         self.options += [] if remote_control else ["--no-remote"]
         self.options += ["--pendant-program", pendant_program] if pendant_program else []
+        self.options += ["--held-registers", held_registers] if held_registers else []
+        self.options += ["--polyscope-x"] if polyscope_x else []
         self.start_timeout_s = start_timeout_s
         self.process: subprocess.Popen | None = None
         self.host: str | None = None

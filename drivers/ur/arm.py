@@ -38,6 +38,7 @@ from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, D
 from hecal.drivers.ur.probe import probe_controller
 from hecal.drivers.ur.protocol import (
     DASHBOARD_STOP,
+    REGISTER_RANGES,
     ROBOT_MODE_RUNNING,
     SAFETY_BIT_PROTECTIVE_STOP,
     SAFETY_BIT_ROBOT_EMERGENCY_STOP,
@@ -83,7 +84,10 @@ class URArm(Arm):
     checked joints), ``joint_speed_rad_s`` (for moveJ; capped so that a tool :data:`TOOL_RADIUS_M`
     from the base axis stays under the speed cap), ``timeout_s`` (for the probe and each controller
     call), ``frequency_hz`` (of RTDE data, 10..500), ``watchdog_hz`` (the controller stops the
-    program when hecal is silent for ``1 / watchdog_hz`` s; 0 turns it off), ``settle_delay_s``.
+    program when hecal is silent for ``1 / watchdog_hz`` s; 0 turns it off), ``settle_delay_s``,
+    ``registers`` (``lower``, the default, or ``upper``: the general-purpose registers from 24 on,
+    for a controller whose lower ones an EtherNet/IP or PROFINET adapter or a URCap holds; ur_rtde's
+    ``FLAG_UPPER_RANGE_REGISTERS`` and ``use_upper_range_registers``).
     The old names ``speed``, ``accel``, ``joint_speed``, ``timeout``, ``frequency``, ``watchdog``
     and ``settle_delay`` still work (:attr:`OPTION_ALIASES`).
 
@@ -99,14 +103,15 @@ class URArm(Arm):
     """
 
     OPTIONS = {"speed_m_s": float, "accel_m_s2": float, "tcp": str, "move": str, "joint_speed_rad_s": float,
-               "timeout_s": float, "frequency_hz": float, "watchdog_hz": float, "settle_delay_s": float}
+               "timeout_s": float, "frequency_hz": float, "watchdog_hz": float, "settle_delay_s": float,
+               "registers": str}
     OPTION_ALIASES = {"speed": "speed_m_s", "accel": "accel_m_s2", "joint_speed": "joint_speed_rad_s",
                       "timeout": "timeout_s", "frequency": "frequency_hz", "watchdog": "watchdog_hz",
                       "settle_delay": "settle_delay_s"}
 
     def __init__(self, host: str, *, tcp: str = "flange", move: str = "linear", joint_speed_rad_s: float = 0.2,
                  reply_timeout_s: float = 2.0, frequency_hz: float = 125.0, watchdog_hz: float = 1.0,
-                 **arm_options):
+                 registers: str = "lower", **arm_options):
         super().__init__(**arm_options)
         if move not in ("linear", "joint"):
             raise BadInputError(f"move={move!r}: use linear (moveL) or joint (moveJ)")
@@ -121,7 +126,10 @@ class URArm(Arm):
                                 "e-Series)")
         if not (watchdog_hz == 0 or 0.2 <= watchdog_hz <= 50):
             raise BadInputError(f"watchdog_hz={watchdog_hz:g} must be 0 (off) or in [0.2, 50] Hz")
-        self.host = host
+        if registers not in REGISTER_RANGES:
+            raise BadInputError(f"registers={registers!r}: use lower (the default) or upper (the registers from 24 "
+                                "on, when a fieldbus adapter or a URCap holds the lower ones)")
+        self.host, self.registers = host, registers
         self.move_kind, self.joint_speed_rad_s = move, float(joint_speed_rad_s)
         self.joint_accel_rad_s2 = min(2 * self.joint_speed_rad_s, self.limits.max_accel_m_s2 / TOOL_RADIUS_M)
         self.call_timeout_s = max(5.0, reply_timeout_s)
@@ -141,20 +149,26 @@ class URArm(Arm):
             import rtde_receive
         except ImportError:
             raise DriverInitError("the ur:// driver needs ur_rtde: pip install 'hecal[ur]'") from None
-        self.status = probe_controller(host, reply_timeout_s)
+        self.status = probe_controller(host, reply_timeout_s, registers)
         self.arm_model = self.status.arm_model
         problem = self.status.problem()
         if problem:
             raise DriverInitError(problem)
+        upper = registers == "upper"
+        flags = int(rtde_control.RTDEControlInterface.Flags.FLAG_UPLOAD_SCRIPT)
+        if upper:
+            flags |= int(rtde_control.RTDEControlInterface.Flags.FLAG_UPPER_RANGE_REGISTERS)
         try:
-            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
-            self.control = rtde_control.RTDEControlInterface(host, frequency_hz)
+            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz, [], False, upper)
+            self.control = rtde_control.RTDEControlInterface(host, frequency_hz, flags)
             self.tcp2flange = self._setup_tcp()
             if watchdog_hz:
                 self._start_watchdog(watchdog_hz)
         except RuntimeError as exc:
             self._close()
-            raise DriverInitError(f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
+            # another client may have taken the registers since the probe: ur_rtde then fails the input setup
+            problem = probe_controller(host, reply_timeout_s, registers).problem()
+            raise DriverInitError(problem or f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
         except BaseException:
             self._close()
             raise

@@ -41,6 +41,44 @@ TYPE_FORMATS = {
     "VECTOR3D": "3d", "VECTOR6D": "6d", "VECTOR6INT32": "6i", "VECTOR6UINT32": "6I",
 }
 
+#: The input registers ``ur_rtde``'s control script reads (``RTDEControlInterface``'s input recipes,
+#: ur_rtde 1.6): integer registers 0-7 and double registers 0-17 from the range's first register.
+CONTROL_INT_REGISTERS, CONTROL_DOUBLE_REGISTERS = 8, 18
+#: The first general-purpose register of each range: ``lower`` (0-23, which fieldbus adapters such as
+#: EtherNet/IP and PROFINET use) and ``upper`` (24-47, left to external RTDE clients; PolyScope 5.3+,
+#: ur_rtde's ``FLAG_UPPER_RANGE_REGISTERS`` / ``use_upper_range_registers``).
+REGISTER_RANGES = {"lower": 0, "upper": 24}
+#: What the controller answers, in place of a type, for an input another client already writes.
+IN_USE = "IN_USE"
+
+
+def control_input_registers(register_range: str = "lower") -> list[str]:
+    """The RTDE input variable names the control script of ``register_range`` reads."""
+    offset = REGISTER_RANGES[register_range]
+    return ([f"input_int_register_{offset + k}" for k in range(CONTROL_INT_REGISTERS)]
+            + [f"input_double_register_{offset + k}" for k in range(CONTROL_DOUBLE_REGISTERS)])
+
+
+def register_span(names) -> str:
+    """``input_int_register_0..7, input_double_register_0..17``: register names, runs joined."""
+    runs: dict[str, list[int]] = {}
+    for name in names:
+        stem, _, index = name.rpartition("_")
+        runs.setdefault(stem, []).append(int(index))
+    parts = []
+    for stem, indices in runs.items():
+        indices = sorted(indices)
+        start = previous = indices[0]
+        for index in indices[1:] + [None]:
+            if index is not None and index == previous + 1:
+                previous = index
+                continue
+            parts.append(f"{stem}_{start}" if start == previous else f"{stem}_{start}..{previous}")
+            if index is not None:
+                start = previous = index
+    return ", ".join(parts)
+
+
 # RTDE ``robot_mode`` values.
 ROBOT_MODE_POWER_OFF, ROBOT_MODE_IDLE, ROBOT_MODE_RUNNING = 3, 5, 7
 # RTDE ``safety_mode`` values.
