@@ -90,7 +90,8 @@ class ControllerStatus:
         if self.controller_version and self.controller_version[0] not in MIN_VERSION:
             version = ".".join(str(v) for v in self.controller_version)
             name = "PolyScope X" if self.controller_version[0] >= 10 else "PolyScope"
-            return f"{where}: {name} {version} is not supported (ur_rtde's control script needs PolyScope 5 or 3): {WHAT_WORKS}"
+            return (f"{where}: {name} {version} is not supported (ur_rtde's control script needs PolyScope 5 or 3): "
+                    f"{WHAT_WORKS}")
         for port, state in self.ports.items():
             if state != "open":
                 return (f"{where}: the {PORT_NAMES[port]} port {port} {state}: check that the controller is on and "
