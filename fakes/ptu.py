@@ -36,6 +36,11 @@ Faults (``fault=``) make the unit misbehave from power-on (``"silence"``) or fro
 * ``stall``: halfway through move ``K`` the pan axis hits its limit stop: it halts and the unit
   reports ``!P`` unasked, as a real one does when it loses its position.
 
+``homing_s=4`` powers the unit on into its reset: for that long (wall-clock seconds) it finds its
+axes' limits and prints its reset output, ``!T`` ``!T`` ``!P`` ``!P`` (each axis to one stop and the
+other) and ``*`` when done, with no line ends between, and takes no command meanwhile (what it
+receives is dropped, as a busy unit drops it).
+
 ``user_limits_steps=((pan_lo, pan_hi), (tilt_lo, tilt_hi))`` makes it an E-series unit with user
 limits enabled (``PNU``/``PXU``/``TNU``/``TXU``); without it, those commands are illegal (a D46).
 """
@@ -124,6 +129,7 @@ class FakePTU:
         fault: ``garbage``, ``silence`` or ``limit``, optionally ``@K`` (from move ``K``).
         time_scale: simulated seconds per wall-clock second (motion only).
         echo, verbose, slaved: the power-on modes (the driver turns echo off and feedback terse).
+        homing_s: how long the power-on reset lasts (wall-clock s; 0: the unit is ready at once).
 
     Attributes:
         port: the serial port path (the pty's slave side); uri: ``ptu://<port>?baud=<baud>``.
@@ -134,7 +140,7 @@ class FakePTU:
                  tilt_resolution_arcsec: float = 46.2857, pan_limits_steps=(-6180, 6180),
                  tilt_limits_steps=(-3650, 2410), upper_speed_steps_s=(4000, 8000), speed_steps_s=(1000, 1000),
                  position_steps=(0, 0), fault: str | None = None, time_scale: float = 1.0, echo: bool = True,
-                 verbose: bool = True, slaved: bool = False, user_limits_steps=None):
+                 verbose: bool = True, slaved: bool = False, user_limits_steps=None, homing_s: float = 0.0):
         if baud not in _BAUD_CONSTANTS.values():
             raise BadInputError(f"baud {baud!r} is not one the unit supports: {sorted(_BAUD_CONSTANTS.values())}")
         self.baud = baud
@@ -159,6 +165,11 @@ class FakePTU:
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
         self.uri = f"ptu://{self.port}?baud={baud}"
+        self._homing = threading.Event()
+        if homing_s > 0:
+            self._homing.set()
+            threading.Thread(target=self._reset, args=(float(homing_s),), name=f"FakePTU reset {self.port}",
+                             daemon=True).start()
         self._thread = threading.Thread(target=self._serve, name=f"FakePTU {self.port}", daemon=True)
         self._thread.start()
         RUNNING[self.port] = self
@@ -220,6 +231,18 @@ class FakePTU:
             self.fault = parse_fault(fault)
 
     # ------------------------------------------------------------------ serving
+    #: The reset's output: ``(fraction of the reset's time, bytes)``.
+    RESET_OUTPUT = ((0.15, b"!T"), (0.35, b"!T"), (0.6, b"!P"), (0.8, b"!P"), (1.0, b"*\r\n"))
+
+    def _reset(self, homing_s: float) -> None:
+        """The power-on reset: its output over ``homing_s`` (s), then ready."""
+        start = time.monotonic()
+        for fraction, output in self.RESET_OUTPUT:
+            if self._stopping.wait(max(0.0, start + fraction * homing_s - time.monotonic())):
+                return
+            self._write(output)
+        self._homing.clear()
+
     def _active(self, name: str) -> bool:
         return self.fault is not None and self.fault[0] == name and self.moves > self.fault[1]
 
@@ -266,6 +289,8 @@ class FakePTU:
         text = word.decode("ascii", errors="replace").upper()
         with self._lock:
             self.log.append(text)
+            if self._homing.is_set():
+                return
             echo = self.echo
             if text.startswith("PP") and len(text) > 2:
                 self.moves += 1

@@ -61,6 +61,9 @@ RESYNC_S = 0.2
 #: pyserial's read granularity (s): reads are polled in slices of this until the deadline.
 _READ_SLICE_S = 0.02
 
+#: Longest wait (s) for a unit still in its power-on reset (homing its axes) to finish.
+HOMING_TIMEOUT_S = 30.0
+
 #: How close (steps) an axis must be to its target to count as arrived, and the polling period (s).
 ARRIVED_STEPS = 1
 AWAIT_POLL_S = 0.05
@@ -209,7 +212,9 @@ class PanTiltArm(Arm):
         step = "setup"
         try:
             self._serial.write(b" ")  # end any half-sent command
-            for command in ("FT", "ED", "I"):
+            step = "FT"
+            self._first_contact()
+            for command in ("ED", "I"):
                 step = command
                 self.command(command)
             step = "CI"
@@ -266,6 +271,51 @@ class PanTiltArm(Arm):
             raise DriverInitError(
                 f"the port {self.port} failed during setup ({exc}): check the cable and that nothing else uses the port"
             ) from None
+
+    def _first_contact(self) -> None:
+        """Send ``FT``, the first command. A unit still in its power-on reset prints ``!T``/``!P``
+        as it finds each axis' stops, ``*`` when it is done, and takes no command meanwhile: then
+        wait for the reset to end (up to :data:`HOMING_TIMEOUT_S`, with a line saying so) and send
+        ``FT`` again. Otherwise the answer is read as :meth:`command` reads it."""
+        deadline = time.monotonic() + self.reply_timeout_s
+        buffer = bytearray()
+        with self._lock:
+            self._serial.write(encode_command("FT"))
+            while time.monotonic() < deadline and b"\n" not in buffer and limit_hit_axis(bytes(buffer)) is None:
+                buffer += self._serial.read(max(1, min(self._serial.in_waiting, MAX_LINE_BYTES)))
+        if limit_hit_axis(bytes(buffer)) is not None:
+            self._await_reset(buffer)
+            self._resync = True  # the unit dropped FT; whatever else comes late is stale
+            self.command("FT")
+            return
+        line, newline, _ = bytes(buffer).lstrip().partition(b"\n")
+        if not newline:
+            self._resync = True
+            if buffer.strip():
+                raise self._garbage("FT", bytes(buffer).lstrip(), "an unfinished line")
+            raise _Silent(f"no answer from the pan-tilt unit on {self.port} to 'FT' within {self.reply_timeout_s:g} s")
+        self._parse("FT", line)
+
+    def _await_reset(self, output: bytearray) -> None:
+        """Read the power-on reset's output until its final ``*`` (after the last ``!T``/``!P``)."""
+        def finished() -> bool:
+            last = bytes(output).rfind(b"!")
+            return b"*" in output[last:]
+
+        if finished():
+            return
+        log.warning("the pan-tilt unit on %s is still homing after power-up (its reset: %s so far): waiting up to "
+                    "%g s for it to finish", self.port, _shown(bytes(output).strip()), HOMING_TIMEOUT_S)
+        deadline = time.monotonic() + HOMING_TIMEOUT_S
+        with self._lock:
+            while not finished():
+                if time.monotonic() > deadline:
+                    raise DriverInitError(
+                        f"the pan-tilt unit on {self.port} did not finish its power-up reset within "
+                        f"{HOMING_TIMEOUT_S:g} s ({_shown(bytes(output).strip())}): check that nothing blocks its "
+                        "axes, power-cycle it, then open it again")
+                output += self._serial.read(max(1, min(self._serial.in_waiting, MAX_LINE_BYTES)))
+        log.info("the pan-tilt unit on %s finished its reset", self.port)
 
     def _narrow_limits(self) -> None:
         limits = {}

@@ -52,7 +52,8 @@ from hecal.errors import BadInputError, one_line
 MIN_VERSION = {5: (5, 10), 3: (3, 15)}
 #: What drives an arm hecal cannot: said by every refusal of an unsupported controller.
 WHAT_WORKS = ("hecal drives e-Series arms with PolyScope 5.10+ and CB3 arms with 3.15+; on this arm, record the "
-              "flange poses and images yourself and solve them with hecal solve")
+              "images and flange poses yourself and run "
+              "hecal solve --images DIR --poses POSES.csv --target TARGET.yaml")
 
 
 @dataclass

@@ -339,3 +339,23 @@ def test_answers_parse_with_echo_and_verbose_feedback_and_refusals_carry_the_uni
             arm.command("XYZ")
         assert one_line(exc) == ("the pan-tilt unit refused 'XYZ': '! Illegal Command': check the command, the unit's "
                                  "limits (PN/PX/TN/TX) and its mode")
+
+
+def test_a_unit_still_homing_after_power_up_is_waited_for_with_a_line_saying_so(caplog):
+    """Its reset output (!T!T!P!P*) is neither a lost position nor a silent unit: open waits for it."""
+    with FakePTU(homing_s=1.5, time_scale=20.0) as unit:
+        start = time.monotonic()
+        with caplog.at_level("WARNING", logger="hecal.drivers.ptu"), open_arm(unit.uri) as arm:
+            assert time.monotonic() - start >= 1.2  # the reset ran its course first
+            assert np.allclose(arm.joints(), 0.0)
+        lines = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        assert len(lines) == 1 and "still homing after power-up" in lines[0] and "up to 30 s" in lines[0]
+
+
+def test_a_reset_that_never_finishes_is_one_line_after_the_wait(monkeypatch):
+    from hecal.drivers.ptu import arm as ptu_arm
+
+    monkeypatch.setattr(ptu_arm, "HOMING_TIMEOUT_S", 0.3)
+    with FakePTU(homing_s=5.0) as unit:  # its first mark within the reply timeout, its end after the wait
+        with pytest.raises(DriverInitError, match="did not finish its power-up reset within 0.3 s .*power-cycle"):
+            open_arm(unit.uri)
