@@ -22,6 +22,12 @@ Size: the frames must be the size the intrinsics were calibrated at. Another siz
 aspect ratio is accepted with ``rescale=true`` (the mode is a plain resize of the calibrated one,
 which only you can know: many cameras crop for small modes); another aspect ratio is refused.
 
+Focus and exposure: on a device, autofocus (``CAP_PROP_AUTOFOCUS``) and auto-exposure
+(``CAP_PROP_AUTO_EXPOSURE``) are turned off and read back (:attr:`UVCCamera.controls`). A focus that
+moves changes the focal length, and an exposure that moves changes the blur and the timing, so a
+control that cannot be locked is a warning (:attr:`UVCCamera.warnings`): ``hecal handeye`` records
+it in the session, and the result says the intrinsics cannot be trusted across stations.
+
 Errors: a camera that cannot be opened, or that ignores the requested size, is a
 :class:`~hecal.errors.DriverInitError`; one that stops delivering frames (unplugged, or a video that
 ended with ``loop=false``) is a :class:`~hecal.errors.DriverTimeoutError`.
@@ -53,6 +59,11 @@ LATENCY_PERIODS = 2.0
 MAX_LATENCY_S = 0.5
 #: Consecutive failed reads for this long mean the camera stopped delivering (s).
 STALL_S = 1.0
+#: The automatic controls turned off on a device: name -> (OpenCV property, what it is, the values that
+#: turn it off, tried in order). OpenCV's V4L2 backend takes V4L2's own menu values (1: manual
+#: exposure); DirectShow and older V4L2 builds take 0.25.
+LOCKS = {"autofocus": (cv2.CAP_PROP_AUTOFOCUS, "focus", (0.0,)),
+         "auto-exposure": (cv2.CAP_PROP_AUTO_EXPOSURE, "exposure", (1.0, 0.25))}
 
 
 class UVCCamera(Camera):
@@ -77,6 +88,8 @@ class UVCCamera(Camera):
 
     OPTIONS = {"intrinsics": str, "width_px": int, "height_px": int, "fps": float, "rescale": bool, "loop": bool}
     OPTION_ALIASES = {"width": "width_px", "height": "height_px"}
+    #: What opens the source (``cv2.VideoCapture``); :class:`hecal.fakes.uvc.FakeUVCDevice` stands in for a device.
+    capture_factory = cv2.VideoCapture
 
     def __init__(self, source: int | str, *, intrinsics=None, width_px: int | None = None,
                  height_px: int | None = None, fps: float | None = None, rescale: bool = False, loop: bool = True,
@@ -108,7 +121,9 @@ class UVCCamera(Camera):
         self._error: str | None = None
         self._thread = None
         self._release_when_done = False
-        self._capture = cv2.VideoCapture(str(source) if self.is_file else source)
+        self.controls: dict[str, str] = {}  # autofocus / auto-exposure -> "off", or why it is not
+        self.warnings: list[str] = []
+        self._capture = type(self).capture_factory(str(source) if self.is_file else source)
         try:
             if not self._capture.isOpened():
                 hint = ("is it a video OpenCV/ffmpeg can decode?" if self.is_file else
@@ -169,12 +184,34 @@ class UVCCamera(Camera):
                 capture.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
             if fps is not None:
                 capture.set(cv2.CAP_PROP_FPS, fps)
+            self._lock_controls()
         reported = capture.get(cv2.CAP_PROP_FPS)
         rate = fps if (self.is_file and fps is not None) else reported
         if not (math.isfinite(rate) and rate > 0):
             rate = fps or DEFAULT_FPS
         self._period_s = 1.0 / rate
         self._latency_s = 0.0 if self.is_file else LATENCY_PERIODS * self._period_s
+
+    def _lock_controls(self) -> None:
+        """Turn autofocus and auto-exposure off and read them back; one warning per control that stays on."""
+        for name, (prop, what, values) in LOCKS.items():
+            accepted, reading = False, -1.0
+            for value in values:
+                accepted = bool(self._capture.set(prop, value))
+                reading = float(self._capture.get(prop))
+                if accepted and reading == value:
+                    break
+            if accepted and reading in values:
+                self.controls[name] = "off"
+                continue
+            why = ("the camera offers no such control" if not accepted and reading < 0 else
+                   f"it still reads {reading:g} after being set off")
+            self.controls[name] = why
+            warning = (f"{self.name}: {name} could not be turned off ({why}): the {what} may change between stations, "
+                       f"so the intrinsics cannot be trusted across stations: lock it with the camera's controls "
+                       f"(v4l2-ctl -d /dev/video{self.source} --list-ctrls) or use a camera that can")
+            log.warning(warning)
+            self.warnings.append(warning)
 
     def _run(self) -> None:
         try:

@@ -332,6 +332,10 @@ class Frame:
 class Camera(Backend, ABC):
     """A camera that gives its intrinsics and the latest frame after a given time."""
 
+    #: What the camera could not guarantee (a focus or an exposure it cannot lock), one sentence each:
+    #: the session records them and the result repeats them.
+    warnings: tuple = ()
+
     def __init__(self, *, timeout_s: float = 5.0, clock: Clock | None = None):
         self.timeout_s = timeout_s
         self.clock = clock or Clock()

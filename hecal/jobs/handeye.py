@@ -228,6 +228,7 @@ def run_handeye(
             "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
             "plan_document": plan_document(plan, relative=False),
             "thresholds": thresholds.to_dict(),
+            **_camera_warnings(cam, step),
         }
         if dry_run and world is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
@@ -240,6 +241,18 @@ def run_handeye(
             run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
+
+def _camera_warnings(cam, step) -> dict:
+    """The camera's warnings (a focus or an exposure it could not lock) for the session's metadata,
+    each also shown as a step line; empty when it has none."""
+    warnings = [str(w) for w in getattr(cam, "warnings", ())]
+    for warning in warnings:
+        step(f"warning: {warning}")
+    return {CAMERA_WARNINGS: warnings} if warnings else {}
+
+
+#: The session metadata key of the camera's warnings (see :attr:`hecal.acquisition.devices.Camera.warnings`).
+CAMERA_WARNINGS = "camera_warnings"
 
 MOVE_QUESTION = "Every station is reachable. Move the arm through them now?"
 PROBE_QUESTION = ("Probe: move the arm in small steps (at most {mm:.0f} mm and {deg:.0f} deg) around where it stands "
@@ -267,7 +280,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             **kind, "setup": setup, "method": method, "target": target.to_dict(),
             "intrinsics": _intrinsics_dict(intrinsics), "plan": LOCATED,
             "start_gripper2base": pose_vector_from_transform(start).tolist(), "stations": n_stations,
-            "region": region.to_dict(), "thresholds": thresholds.to_dict(),
+            "region": region.to_dict(), "thresholds": thresholds.to_dict(), **_camera_warnings(cam, step),
         }
         if guess is not None:
             metadata["guess"] = pose_vector_from_transform(guess).tolist()
@@ -389,6 +402,9 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     }
     # a station's last record counts: one redone after a stop or a resume is not a failure
     data["stations_failed"] = {str(k): r.get("reason") for k, r in session.latest().items() if r.get("status") != "ok"}
+    if meta.get(CAMERA_WARNINGS):  # focus or exposure not locked: the intrinsics may differ from station to station
+        data["intrinsics_trusted_across_stations"] = False
+        data["warnings"] = list(data.get("warnings", [])) + [f"camera: {w}" for w in meta[CAMERA_WARNINGS]]
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
         report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,

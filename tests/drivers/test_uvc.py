@@ -148,3 +148,38 @@ def test_a_closed_camera_says_so(files):
     camera.close()
     with pytest.raises(DriverOperationError, match="is closed: open it again"):
         camera.grab()
+
+
+def open_fake_device(monkeypatch, files, **modes):
+    """uvc://0 on a fake device (the recording, with a device's focus and exposure controls)."""
+    from hecal.fakes.uvc import FakeUVCDevice
+
+    video, calibration, _ = files
+    factory = FakeUVCDevice.factory(video, **modes)
+    monkeypatch.setattr(UVCCamera, "capture_factory", factory)
+    return open_camera(f"uvc://0?intrinsics={calibration}"), factory
+
+
+def test_a_device_has_autofocus_and_auto_exposure_turned_off_and_read_back(monkeypatch, files):
+    camera, factory = open_fake_device(monkeypatch, files)
+    with camera:
+        assert not camera.is_file and camera.controls == {"autofocus": "off", "auto-exposure": "off"}
+        assert camera.warnings == []
+        device = factory.last
+        assert (cv2.CAP_PROP_AUTOFOCUS, 0.0) in device.sets and (cv2.CAP_PROP_AUTO_EXPOSURE, 1.0) in device.sets
+        assert device.get(cv2.CAP_PROP_AUTOFOCUS) == 0 and device.get(cv2.CAP_PROP_AUTO_EXPOSURE) == 1
+        assert camera.grab().image.shape == (SIZE[1], SIZE[0], 3)
+
+
+@pytest.mark.parametrize("modes, control, why", [
+    ({"autofocus": "ignored"}, "autofocus", "it still reads 1 after being set off"),
+    ({"auto_exposure": "absent"}, "auto-exposure", "the camera offers no such control"),
+])
+def test_a_control_that_cannot_be_locked_is_a_warning_about_the_intrinsics(monkeypatch, files, modes, control, why):
+    camera, _ = open_fake_device(monkeypatch, files, **modes)
+    with camera:
+        assert camera.controls[control] == why
+        (warning,) = camera.warnings
+        assert f"{control} could not be turned off ({why})" in warning
+        assert "intrinsics cannot be trusted across stations" in warning and "v4l2-ctl -d /dev/video0" in warning
+        assert "\n" not in warning

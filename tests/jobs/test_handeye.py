@@ -227,3 +227,17 @@ def test_cell_file_and_plan_file(tmp_path):
     bad.write_text("robots: sim://\n")
     wrong = CliRunner().invoke(app, ["handeye", "--cell", str(bad)], env=ENV)
     assert wrong.exit_code == 2 and "unknown key(s) robots" in wrong.output
+
+
+def test_a_camera_that_cannot_lock_its_focus_is_recorded_in_the_session_and_the_result(tmp_path, monkeypatch):
+    warning = "uvc://0: autofocus could not be turned off (...): the intrinsics cannot be trusted across stations"
+    monkeypatch.setattr(sim.SimulatedCamera, "warnings", (warning,))
+    steps = []
+    run = run_handeye(tmp_path / "s", stations=6, dry_run=True, on_step=steps.append)
+    assert f"warning: {warning}" in steps
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        assert session.metadata["camera_warnings"] == [warning]
+    assert run.result["intrinsics_trusted_across_stations"] is False
+    assert f"camera: {warning}" in run.result["warnings"]
+    assert solve_session(tmp_path / "s").result["intrinsics_trusted_across_stations"] is False  # from the folder
+
