@@ -24,10 +24,12 @@ Intrinsics: the socket's calibration from the device EEPROM (or ``calibration=PA
 :func:`hecal.vision.intrinsics.load_intrinsics` applies to the same JSON, so ``oak://`` and a saved
 calibration file agree; depthai's ``getCameraIntrinsics(socket, w, h)`` omits the half-pixel terms
 and differs from it by ``0.5 * (s - 1)`` px in ``cx``, ``cy`` (``s`` the scale). On a device, the
-first frame's ``ImgTransformation`` (depthai's own account of the sensor mode and crop) is compared
-with that: if it differs by more than :data:`TRANSFORM_TOLERANCE_PX`, the sensor mode is not a
-centred crop of the calibrated one and depthai's matrix is used, with a warning in
-``intrinsics().warnings``. Fisheye and other non-perspective calibrations are refused.
+first frame's ``ImgTransformation`` (depthai's own account of the sensor mode and crop) is checked
+(:func:`first_frame_intrinsics`): an invalid one, or one of another size than asked for, is a
+one-line error saying what to do; one whose matrix differs from the scaled calibration by more than
+:data:`TRANSFORM_TOLERANCE_PX` means the sensor mode is not a centred crop of the calibrated one,
+and depthai's matrix is used, with a warning in ``intrinsics().warnings``. Fisheye and other
+non-perspective calibrations are refused.
 
 Focus and exposure are locked before the first frame is handed out (autofocus moves the lens and
 changes the intrinsics):
@@ -251,11 +253,7 @@ class OakCamera(Camera):
         if calibration is not None:
             self.pipeline.setCalibrationData(calib)  # so depthai's own frame intrinsics come from the same file
         cam = self.pipeline.create(dai.node.Camera).build(self.socket)
-        control = cam.initialControl
-        control.setAutoFocusMode(dai.CameraControl.AutoFocusMode.OFF)
-        control.setManualFocus(int(focus))
-        if exposure_us is not None:
-            control.setManualExposure(int(exposure_us), int(iso))
+        lock_focus_and_exposure(cam.initialControl, focus, exposure_us, iso)
         out = cam.requestOutput(size=size, type=dai.ImgFrame.Type.BGR888i, resizeMode=dai.ImgResizeMode.CROP,
                                 fps=fps, enableUndistortion=False)
         self._queue = out.createOutputQueue(maxSize=1, blocking=False)
@@ -264,7 +262,7 @@ class OakCamera(Camera):
         self._start()
         if exposure_us is None:
             self._lock_auto_exposure()
-        try:  # the first frame settles the intrinsics (_compare_transformation) before anyone reads them
+        try:  # the first frame settles the intrinsics (first_frame_intrinsics) before anyone reads them
             self.grab()
         except DriverOperationError as exc:
             raise DriverInitError(f"OAK {name} opened but sent no frame: {exc}") from None
@@ -294,10 +292,7 @@ class OakCamera(Camera):
         while time.monotonic() < deadline:  # let AE/AWB converge on the scene; keep the queue drained
             self._poll()
             time.sleep(0.02)
-        lock = dai.CameraControl()
-        lock.setAutoExposureLock(True)
-        lock.setAutoWhiteBalanceLock(True)
-        self._control.send(lock)
+        self._control.send(auto_exposure_lock())
         self._floor_s = self.clock.now() + AE_LOCK_LATENCY_S
         self._last = None
 
@@ -333,33 +328,13 @@ class OakCamera(Camera):
                     )
                 if self._check_transform:
                     self._check_transform = False
-                    self._compare_transformation(message)
+                    self._intrinsics_value = first_frame_intrinsics(message, self._intrinsics_value, self._name())
                 self._last = Frame(image, timestamp_s)
         return self._last
 
-    def _compare_transformation(self, message) -> None:
-        """Use depthai's per-frame intrinsics where its sensor crop differs from a centred crop."""
-        try:
-            transformation = message.getTransformation()
-            if not transformation.isValid():
-                return
-            theirs = np.asarray(transformation.getIntrinsicMatrix(), dtype=float)
-        except RuntimeError:
-            return
-        ours = self._intrinsics_value
-        if theirs.shape != (3, 3) or np.max(np.abs(theirs - ours.camera_matrix)) <= TRANSFORM_TOLERANCE_PX:
-            return
-        note = (f"depthai's frame intrinsics (fx {theirs[0, 0]:.6g}, cx {theirs[0, 2]:.6g}, cy {theirs[1, 2]:.6g}) "
-                f"differ from the calibration scaled to {ours.width}x{ours.height} px (fx {ours.fx:.6g}, "
-                f"cx {ours.cx:.6g}, cy {ours.cy:.6g}): the sensor mode crops differently; using depthai's")
-        log.warning(note)
-        try:
-            self._intrinsics_value = CameraIntrinsics(
-                theirs, ours.dist_coeffs, ours.image_size, source=f"{ours.source}; depthai frame transformation",
-                warnings=[*ours.warnings, note],
-            )
-        except BadInputError as exc:
-            log.warning("depthai's frame intrinsics are not usable (%s): keeping the scaled calibration", exc)
+    def _name(self) -> str:
+        info = self.device_info
+        return f"OAK {info.deviceId or info.name}" if info is not None else "OAK replay"
 
     def _stopped_hint(self) -> str:
         if self.device is None:
@@ -377,6 +352,71 @@ class OakCamera(Camera):
 
 
 # ---------------------------------------------------------------------------------------- helpers
+def lock_focus_and_exposure(control: dai.CameraControl, focus: int, exposure_us: int | None = None,
+                            iso: int | None = None) -> dai.CameraControl:
+    """Set ``control`` (a Camera node's ``initialControl``) so the sensor never autofocuses: autofocus
+    off, the lens at ``focus`` (0..255); with ``exposure_us`` (us) and ``iso``, manual exposure from
+    the first frame. Returns ``control``."""
+    control.setAutoFocusMode(dai.CameraControl.AutoFocusMode.OFF)
+    control.setManualFocus(int(focus))
+    if exposure_us is not None:
+        control.setManualExposure(int(exposure_us), int(iso))
+    return control
+
+
+def auto_exposure_lock() -> dai.CameraControl:
+    """The control message that locks auto-exposure and auto-white-balance where they converged."""
+    lock = dai.CameraControl()
+    lock.setAutoExposureLock(True)
+    lock.setAutoWhiteBalanceLock(True)
+    return lock
+
+
+def first_frame_intrinsics(message: dai.ImgFrame, ours: CameraIntrinsics, name: str = "OAK") -> CameraIntrinsics:
+    """The intrinsics for a device's frames, checked on its first ``message`` (an ``ImgFrame``).
+
+    Its ``ImgTransformation`` is depthai's account of the sensor mode and crop. It must be valid and
+    of the size asked for (``ours.image_size``), else the frames are not what the intrinsics
+    describe: a one-line :class:`~hecal.errors.DriverInitError` saying what to do. Where its matrix
+    differs from ``ours`` (the calibration scaled to that size) by more than
+    :data:`TRANSFORM_TOLERANCE_PX`, the sensor mode is not a centred crop of the calibrated one and
+    depthai's matrix is returned, with a warning in its ``warnings``.
+    """
+    width, height = ours.image_size
+    try:
+        transformation = message.getTransformation()
+        valid = transformation.isValid()
+        size = tuple(int(v) for v in transformation.getSize())
+        theirs = np.asarray(transformation.getIntrinsicMatrix(), dtype=float)
+    except RuntimeError as exc:
+        valid, size, theirs = False, (0, 0), None
+        log.debug("the first frame's ImgTransformation cannot be read: %s", exc)
+    if not valid:
+        raise DriverInitError(
+            f"{name}: the first frame's ImgTransformation is not valid, so depthai cannot say which part of the sensor "
+            "it shows and the intrinsics cannot be checked: update depthai and the device's firmware "
+            "(pip install -U depthai), then open it again"
+        )
+    if size != (width, height):
+        raise DriverInitError(
+            f"{name}: the first frame is {size[0]}x{size[1]} px by its ImgTransformation, not the {width}x{height} px "
+            "asked for: the sensor has no such output: give width_px and height_px of a size it streams (drop them "
+            "for its calibrated size)"
+        )
+    if theirs.shape != (3, 3) or np.max(np.abs(theirs - ours.camera_matrix)) <= TRANSFORM_TOLERANCE_PX:
+        return ours
+    note = (f"depthai's frame intrinsics (fx {theirs[0, 0]:.6g}, cx {theirs[0, 2]:.6g}, cy {theirs[1, 2]:.6g}) "
+            f"differ from the calibration scaled to {width}x{height} px (fx {ours.fx:.6g}, "
+            f"cx {ours.cx:.6g}, cy {ours.cy:.6g}): the sensor mode crops differently; using depthai's")
+    log.warning(note)
+    try:
+        return CameraIntrinsics(theirs, ours.dist_coeffs, ours.image_size,
+                                source=f"{ours.source}; depthai frame transformation", warnings=[*ours.warnings, note])
+    except BadInputError as exc:
+        raise DriverInitError(f"{name}: depthai's frame intrinsics are not usable ({exc}): update depthai "
+                              "(pip install -U depthai), or give calibration=PATH") from None
+
+
 def find_device(mxid: str | None, timeout_s: float) -> dai.DeviceInfo:
     """The :class:`dai.DeviceInfo` of ``mxid`` (device id or name; None: the first), polled for ``timeout_s``.
 

@@ -200,3 +200,66 @@ def test_no_device_is_a_quick_one_line_error_listing_what_was_found(uri, what):
     assert message.startswith(what)
     assert "(found: none)" in message and "raise search_timeout" in message
     assert "\n" not in message
+
+
+# ---------------------------------------------------------------------------- the live path on depthai's objects
+def device_calibration():
+    """A 1920x1080 calibration of CAM_A, as an OAK's EEPROM holds one."""
+    calib = dai.CalibrationHandler()
+    calib.setCameraIntrinsics(dai.CameraBoardSocket.CAM_A, [[1500.0, 0, 959.5], [0, 1500.0, 539.5], [0, 0, 1]],
+                              1920, 1080)
+    calib.setDistortionCoefficients(dai.CameraBoardSocket.CAM_A, DIST + [0.0] * 9)
+    return calib
+
+
+@pytest.mark.parametrize("size", [(960, 540), (640, 480)])  # a resize, a centred crop
+def test_a_good_first_frame_keeps_the_scaled_calibration(size):
+    from hecal.drivers.oak import first_frame_intrinsics
+    from hecal.fakes.oak import sensor_frame
+
+    calib = device_calibration()
+    ours = calibration_intrinsics(calib, dai.CameraBoardSocket.CAM_A, size, "EEPROM")
+    frame = sensor_frame(calib, dai.CameraBoardSocket.CAM_A, size)
+    assert first_frame_intrinsics(frame, ours) is ours
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("invalid", r"OAK: the first frame's ImgTransformation is not valid.*pip install -U depthai"),
+    ("size", r"the first frame is 1920x1080 px by its ImgTransformation, not the 960x540 px asked for: .*width_px"),
+])
+def test_a_bad_first_frame_is_an_error_that_says_how_to_fix_it(fault, message):
+    from hecal.drivers.oak import first_frame_intrinsics
+    from hecal.fakes.oak import sensor_frame
+
+    calib = device_calibration()
+    ours = calibration_intrinsics(calib, dai.CameraBoardSocket.CAM_A, (960, 540), "EEPROM")
+    with pytest.raises(DriverInitError, match=message):
+        first_frame_intrinsics(sensor_frame(calib, dai.CameraBoardSocket.CAM_A, (960, 540), fault=fault), ours)
+
+
+def test_a_sensor_mode_cut_off_centre_takes_depthais_intrinsics_with_a_warning():
+    from hecal.drivers.oak import first_frame_intrinsics
+    from hecal.fakes.oak import sensor_frame
+
+    calib = device_calibration()
+    ours = calibration_intrinsics(calib, dai.CameraBoardSocket.CAM_A, (960, 540), "EEPROM")
+    frame = sensor_frame(calib, dai.CameraBoardSocket.CAM_A, (960, 540), fault="offset-crop")
+    used = first_frame_intrinsics(frame, ours)
+    assert np.allclose(used.camera_matrix, frame.getTransformation().getIntrinsicMatrix())
+    assert used.cx == pytest.approx(ours.cx - 96, abs=1) and "crops differently" in used.warnings[-1]
+
+
+def test_the_camera_nodes_initial_control_locks_focus_and_exposure():
+    from hecal.drivers.oak import auto_exposure_lock, lock_focus_and_exposure
+
+    command = dai.CameraControl.Command
+    control = lock_focus_and_exposure(dai.CameraControl(), 135)
+    assert control.getCommand(command.AF_MODE) and control.autoFocusMode == dai.CameraControl.AutoFocusMode.OFF
+    assert control.getCommand(command.MOVE_LENS) and control.getLensPosition() == 135
+    assert not control.getCommand(command.AE_MANUAL)  # auto-exposure converges, then auto_exposure_lock()
+    manual = lock_focus_and_exposure(dai.CameraControl(), 90, exposure_us=8000, iso=400)
+    assert manual.getCommand(command.AE_MANUAL)
+    assert manual.getExposureTime().total_seconds() == pytest.approx(0.008) and manual.getSensitivity() == 400
+    lock = auto_exposure_lock()
+    assert lock.getCommand(command.AE_LOCK) and lock.getCommand(command.AWB_LOCK)
+    assert lock.aeLockMode and lock.awbLockMode
