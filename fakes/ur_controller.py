@@ -289,7 +289,7 @@ OUTPUTS = {
     "actual_current": ("VECTOR6D", _zeros(6)),
     "joint_control_output": ("VECTOR6D", _zeros(6)),
     "actual_TCP_pose": ("VECTOR6D", lambda r: list(r.reported_tcp_pose())),
-    "actual_TCP_speed": ("VECTOR6D", lambda r: [0.0] * 6 if not r.is_moving() else [0.01] + [0.0] * 5),
+    "actual_TCP_speed": ("VECTOR6D", lambda r: r.tcp_speed()),
     "actual_TCP_force": ("VECTOR6D", _zeros(6)),
     "target_TCP_pose": ("VECTOR6D", lambda r: list(r.target_tcp_pose())),
     "target_TCP_speed": ("VECTOR6D", _zeros(6)),
@@ -462,7 +462,7 @@ class ControlScript:
     def _update_async_progress(self) -> None:
         robot = self.controller.robot
         with robot.lock:
-            if robot.async_running and not robot.is_moving():
+            if robot.async_running and robot.trajectory_done():  # the command is done; the overshoot rings on
                 robot.async_running = False
                 self._write_progress(False)
 
@@ -480,7 +480,7 @@ class ControlScript:
                 robot.async_running = True
                 self._write_progress(True, started=True)
             return duration
-        while robot.is_moving() and robot.program_running and not self.controller.disconnected:
+        while not robot.trajectory_done() and robot.program_running and not self.controller.disconnected:
             time.sleep(0.002)
         return duration
 

@@ -51,7 +51,13 @@ from hecal.drivers.ur.protocol import (
     SAFETY_ROBOT_EMERGENCY_STOP,
 )
 from hecal.errors import BadInputError
-from hecal.geometry.se3 import check_transform, invert, pose_vector_from_transform, transform_from_pose_vector
+from hecal.geometry.se3 import (
+    check_transform,
+    invert,
+    pose_vector_from_transform,
+    rotvec_from_matrix,
+    transform_from_pose_vector,
+)
 
 #: The joints the fake starts at: the wrist over the table, tool pointing down.
 HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
@@ -99,7 +105,13 @@ class SimulatedUR:
         accuracy_m: RMS of the error in each true DH length (m).
         accuracy_rad: RMS of the error in each true DH angle and joint zero (rad); default
             ``accuracy_m / 0.5 m``. :func:`dh_errors_for` gives the two for a flange accuracy.
-        encoder_noise_rad: RMS of the independent error of each joint read (rad).
+        encoder_noise_rad: RMS of the independent error of each joint read (rad); it is the noise of
+            ``actual_TCP_pose`` (a few um at the TCP).
+        speed_noise_m_s: RMS of the noise on each axis of ``actual_TCP_speed`` (m/s): an e-Series at
+            rest reports a few 1e-4 m/s.
+        overshoot: each stop overshoots: the joints pass the target by this fraction of the move
+            (at most :data:`MAX_OVERSHOOT_RAD` per joint) and ring back, damped, with time
+            constant :data:`RING_TAU_S` and frequency :data:`RING_HZ` (both sped up by ``time_scale``).
         time_scale: motion runs this many times faster than the commanded speed would take.
         safety_box_m: ``(min xyz, max xyz)`` the TCP must stay in (the fake's safety planes), base frame.
         start_gripper2base: ``(4, 4)`` the flange pose to start at (m), or None for :data:`HOME_Q`;
@@ -115,7 +127,7 @@ class SimulatedUR:
 
     def __init__(self, *, seed: int = 0, accuracy_m: float = 2e-4, accuracy_rad: float | None = None,
                  encoder_noise_rad: float = 5e-6, time_scale: float = 1.0, safety_box_m=SAFETY_BOX_M,
-                 start_gripper2base=None):
+                 start_gripper2base=None, speed_noise_m_s: float = 3e-4, overshoot: float = 1e-3):
         rng = np.random.default_rng(seed)
         accuracy_rad = accuracy_m / 0.5 if accuracy_rad is None else accuracy_rad
         self.nominal = URKinematics()
@@ -124,6 +136,7 @@ class SimulatedUR:
                                  UR5E_ALPHA + rng.normal(0, accuracy_rad, 6))
         self.true_offsets = rng.normal(0, accuracy_rad, 6)  # joint zero offsets of the true arm (rad)
         self.encoder_noise_rad = float(encoder_noise_rad)
+        self.speed_noise_m_s, self.overshoot = float(speed_noise_m_s), float(overshoot)
         self.time_scale = float(time_scale)
         self.safety_box = np.asarray(safety_box_m, dtype=float)
         home = HOME_Q.copy() if start_gripper2base is None else start_joints(start_gripper2base, self.safety_box,
@@ -161,20 +174,53 @@ class SimulatedUR:
         s = min(max((t - self._t0) / self._duration, 0.0), 1.0)
         return s**3 * (10 - 15 * s + 6 * s * s)  # quintic: zero speed and acceleration at both ends
 
+    def _ring(self) -> tuple[np.ndarray, float, float]:
+        """The overshoot after a stop: amplitude per joint (rad), time constant (s), frequency (Hz)."""
+        amplitude = np.clip((self._q1 - self._q0) * self.overshoot, -MAX_OVERSHOOT_RAD, MAX_OVERSHOOT_RAD)
+        return amplitude, RING_TAU_S / self.time_scale, RING_HZ * self.time_scale
+
     def q(self, t: float | None = None) -> np.ndarray:
-        """The true joints (6,) rad at time ``t`` (monotonic; default now)."""
+        """The true joints (6,) rad at time ``t`` (monotonic; default now): the planned motion, then
+        the overshoot ringing down around the target."""
         with self.lock:
-            s = self._progress(self.now() if t is None else t)
-            return self._q0 + s * (self._q1 - self._q0)
+            t = self.now() if t is None else t
+            s = self._progress(t)
+            q = self._q0 + s * (self._q1 - self._q0)
+            after = t - (self._t0 + self._duration)
+            if self._duration > 0 and after > 0:
+                amplitude, tau, hz = self._ring()
+                q = q + amplitude * math.exp(-after / tau) * math.sin(2 * math.pi * hz * after)
+            return q
 
     def qd(self) -> np.ndarray:
         with self.lock:
             t = self.now()
             return (self.q(t + 1e-3) - self.q(t - 1e-3)) / 2e-3
 
-    def is_moving(self) -> bool:
+    def tcp_speed(self) -> list:
+        """``actual_TCP_speed``: the TCP's linear and angular velocity (m/s, rad/s), nominal
+        kinematics, with the noise an e-Series reports on the linear part."""
         with self.lock:
-            return self._duration > 0 and self.now() < self._t0 + self._duration
+            t, h = self.now(), 1e-3
+            before, after = (self.nominal.flange(self.q(t + d)) @ self.tcp2flange() for d in (-h, h))
+        linear = (after[:3, 3] - before[:3, 3]) / (2 * h) + self._rng.normal(0, self.speed_noise_m_s, 3)
+        angular = rotvec_from_matrix(after[:3, :3] @ before[:3, :3].T) / (2 * h)
+        return [float(v) for v in (*linear, *angular)]
+
+    def trajectory_done(self) -> bool:
+        """The planned motion is over (the controller's move command is done; the overshoot may still ring)."""
+        with self.lock:
+            return self._duration <= 0 or self.now() >= self._t0 + self._duration
+
+    def is_moving(self) -> bool:
+        """The arm really moves: the planned motion, or an overshoot still above :data:`RING_END_M` at the TCP."""
+        with self.lock:
+            if self._duration <= 0:
+                return False
+            amplitude, tau, _ = self._ring()
+            peak_m = float(np.abs(amplitude).max()) * REACH_M
+            ring_s = tau * math.log(peak_m / RING_END_M) if peak_m > RING_END_M else 0.0
+            return self.now() < self._t0 + self._duration + ring_s
 
     def measured_q(self) -> np.ndarray:
         """What the encoders report: the true joints plus read noise (rad)."""
@@ -317,6 +363,13 @@ class SimulatedUR:
     def runtime_state(self) -> int:
         with self.lock:
             return RUNTIME_PLAYING if self.program_running else RUNTIME_STOPPED
+
+
+#: The overshoot of a stop: at most this much per joint (rad), ringing down with this time constant
+#: (s) at this frequency (Hz), before ``time_scale``; it counts as over below RING_END_M at the TCP,
+#: taken REACH_M from the joints (m).
+MAX_OVERSHOOT_RAD, RING_TAU_S, RING_HZ = 4e-4, 0.08, 4.0
+RING_END_M, REACH_M = 1e-6, 0.8
 
 
 def _move_time(distance: float, speed: float, accel: float) -> float:

@@ -48,7 +48,7 @@ from hecal.drivers.ur.protocol import (
     dashboard_request,
 )
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError, one_line
-from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
+from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_distance, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")
 #: ur_rtde interfaces of arms closed while a call was stuck inside them (never destroyed: see URArm._close).
@@ -59,6 +59,13 @@ _ABANDONED_INTERFACES: list = []
 TOOL_RADIUS_M = 1.0
 #: Stops decelerate at these: joint moves (rad/s^2), linear moves (m/s^2).
 STOP_JOINT_DECELERATION, STOP_TOOL_DECELERATION = 2.0, 4.0
+#: Reads of ``actual_TCP_pose`` and ``actual_TCP_speed`` at rest, at the RTDE rate, that measure their
+#: noise when the arm is opened; the settle thresholds are this many times the noise of a read's
+#: difference from the first read, within the floors and caps below.
+NOISE_READS, SETTLE_NOISE_FACTOR = 25, 4.0
+#: (translation m, rotation rad, TCP speed m/s): the settle thresholds are never below SETTLE_FLOOR
+#: (a noiseless controller) nor above SETTLE_CAP (the arm moved while the noise was measured).
+SETTLE_FLOOR, SETTLE_CAP = (5e-6, 2e-5, 5e-5), (5e-4, 2e-3, 5e-3)
 
 
 def _parse_tcp(text: str):
@@ -143,6 +150,8 @@ class URArm(Arm):
         self._call_lock = threading.Lock()
         self._broken: str | None = None  # why the interface must not be used again
         self._kicking = threading.Event()
+        self.speed_threshold_m_s = SETTLE_FLOOR[2]  # set from the measured noise (_measure_noise)
+        self.noise: dict[str, float] = {}
         self.control = self.receive = None
         try:
             import rtde_control
@@ -162,6 +171,7 @@ class URArm(Arm):
             self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz, [], False, upper)
             self.control = rtde_control.RTDEControlInterface(host, frequency_hz, flags)
             self.tcp2flange = self._setup_tcp()
+            self._measure_noise(frequency_hz)
             if watchdog_hz:
                 self._start_watchdog(watchdog_hz)
         except RuntimeError as exc:
@@ -279,6 +289,34 @@ class URArm(Arm):
 
         threading.Thread(target=kick, name="ur-watchdog", daemon=True).start()
 
+    def _measure_noise(self, frequency_hz: float) -> None:
+        """Set the settle thresholds from the noise of the controller's reads at rest.
+
+        :data:`NOISE_READS` reads of ``actual_TCP_pose`` and ``actual_TCP_speed``, one per RTDE
+        period: each pose's distance from the first (translation m, rotation rad) and each linear
+        speed (m/s), as RMS. ``settle_tolerance_m`` / ``settle_tolerance_rad`` (how far the settle
+        window's reads may be from the last) and ``speed_threshold_m_s`` (below it the arm counts as
+        still) are :data:`SETTLE_NOISE_FACTOR` times those, within :data:`SETTLE_FLOOR` and
+        :data:`SETTLE_CAP`. :attr:`noise` keeps the measured RMS.
+        """
+        poses, speeds = [], []
+        for _ in range(NOISE_READS):
+            poses.append(transform_from_pose_vector(np.asarray(self.receive.getActualTCPPose(), dtype=float)))
+            speeds.append(float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])))
+            time.sleep(1.0 / frequency_hz)
+        rotation, translation = transform_distance(np.stack(poses), poses[0][None])
+        rms = [float(np.sqrt(np.mean(np.square(values)))) for values in (translation[1:], rotation[1:], speeds)]
+        self.noise = dict(zip(("translation_m", "rotation_rad", "speed_m_s"), rms))
+        thresholds = [min(max(SETTLE_NOISE_FACTOR * value, floor), cap)
+                      for value, floor, cap in zip(rms, SETTLE_FLOOR, SETTLE_CAP)]
+        self.settle_tolerance_m, self.settle_tolerance_rad, self.speed_threshold_m_s = thresholds
+        if any(SETTLE_NOISE_FACTOR * value > cap for value, cap in zip(rms, SETTLE_CAP)):
+            log.warning("ur://%s: the pose or speed reads vary more at rest than an e-Series' (%s): the arm moved or "
+                        "shook while hecal measured them; the settle thresholds are capped", self.host,
+                        ", ".join(f"{k} {v:.3g}" for k, v in self.noise.items()))
+        log.info("ur://%s: read noise %s; settled within %.3g mm, %.3g mrad, below %.3g mm/s", self.host, self.noise,
+                 thresholds[0] * 1e3, thresholds[1] * 1e3, thresholds[2] * 1e3)
+
     # ------------------------------------------------------------------ faults
     def _station_label(self) -> str:
         index = self.station_index if self.station_index is not None else self.station - 1
@@ -374,7 +412,7 @@ class URArm(Arm):
         self._check_faults()
         if self.control.getAsyncOperationProgress() >= 0:
             return True
-        return float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])) > 1e-4
+        return float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])) > self.speed_threshold_m_s
 
     def _stop(self) -> None:
         if self.control is not None and not self._broken:

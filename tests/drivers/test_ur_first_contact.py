@@ -1,8 +1,10 @@
 """What a real UR controller does that the plain fake does not: input registers another RTDE client
-holds, PolyScope X. Through the real ur_rtde client against the fake controller (its own process)."""
+holds, PolyScope X, settling against sensor noise. Through the real ur_rtde client against the fake
+controller (its own process)."""
 
 import time
 
+import numpy as np
 import pytest
 
 from hecal.acquisition.devices import open_arm
@@ -59,3 +61,46 @@ def test_polyscope_x_is_refused_by_name_with_what_works():
         with pytest.raises(DriverInitError, match="PolyScope X 10.7.0.1047 is not supported"):
             open_arm(ur.uri)
         assert time.monotonic() - start < 5
+
+
+STATIONS = [transform_from_pose_vector(p) for p in (
+    [0.35, -0.20, 0.30, 2.9, 0.4, 0.1],
+    [0.45, 0.05, 0.25, 2.6, -0.6, 0.3],
+)]
+
+
+def test_settling_against_real_sensor_noise_neither_times_out_nor_settles_early():
+    """The fake reports actual_TCP_speed with an e-Series' noise (a few 1e-4 m/s, above the old fixed
+    1e-4 m/s) and each stop overshoots; the thresholds come from the noise measured at open."""
+    with FakeURController(time_scale=4) as ur, open_arm(f"{ur.uri}?{FAST}") as arm:
+        assert 1e-4 < arm.noise["speed_m_s"] < 2e-3 and arm.noise["translation_m"] < 2e-5
+        assert arm.speed_threshold_m_s == pytest.approx(4 * arm.noise["speed_m_s"])
+        arm.timeout_s = 5.0  # a settle that never ends fails here, not after 60 s
+        for station in STATIONS:
+            settled = arm.move_to(station)
+            at_return = np.asarray(ur.sim("truth")["flange2base"])
+            time.sleep(0.3)  # the overshoot has long rung down by now
+            at_rest = np.asarray(ur.sim("truth")["flange2base"])
+            assert transform_distance(at_return, at_rest)[1] < arm.settle_tolerance_m  # it had stopped already
+            assert transform_distance(settled, station)[1] < 3e-5
+        targets = ur.sim("targets")["targets"]
+        assert len(targets) == 2 and all(t["duration_s"] > 0 for t in targets)
+
+
+def test_the_fake_overshoots_each_stop_and_rings_down():
+    from hecal.fakes.ur_robot import SimulatedUR
+
+    robot = SimulatedUR(time_scale=4)
+    start = robot.q()
+    duration = robot.start_joint_move(start + 0.3, 1.0, 2.0)
+    time.sleep(duration)
+    while not robot.trajectory_done():
+        time.sleep(0.001)
+    peak = 0.0
+    while robot.is_moving():
+        peak = max(peak, float(np.abs(robot.q() - (start + 0.3)).max()))
+        time.sleep(0.001)
+    assert 1e-4 < peak <= 4e-4  # past the target by a fraction of a mrad per joint
+    assert np.abs(robot.q() - (start + 0.3)).max() < 2e-6  # then at rest on it
+    speeds = np.array([robot.tcp_speed()[:3] for _ in range(200)])
+    assert 2e-4 < speeds.std() < 4e-4  # the noise of actual_TCP_speed at rest
