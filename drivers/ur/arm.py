@@ -23,6 +23,10 @@ and so the arm, when this process stops talking to it: a pulled cable, a hung or
 While waiting, every read checks that data still arrives (the getters keep returning stale values
 after a drop, so the RTDE timestamp must advance), and for protective, emergency and safeguard
 stops, a stopped program and a powered-off arm; each becomes one line that says what to do.
+
+The probe also refuses, in one line, input registers another RTDE client holds (the controller's
+``IN_USE``; ``registers=upper`` moves to the upper range) and PolyScope X. The settle thresholds
+come from the noise of the pose and speed reads, measured at open (:meth:`URArm._measure_noise`).
 """
 
 from __future__ import annotations
