@@ -187,12 +187,20 @@ def probe_controller(host: str, timeout_s: float = 2.0, registers: str = "lower"
     return status
 
 
+def _rtde_hello(sock) -> tuple:
+    """Ask for protocol version 2, then the controller version: ``(major, minor, bugfix, build)``,
+    or ``()`` when the controller refuses version 2."""
+    accepted = rtde_request(sock, RTDE_REQUEST_PROTOCOL_VERSION, struct.pack(">H", RTDE_PROTOCOL_VERSION))
+    if not accepted[:1] == b"\x01":
+        return ()
+    return struct.unpack(">IIII", rtde_request(sock, RTDE_GET_URCONTROL_VERSION)[:16])
+
+
 def _rtde_version(host: str, timeout_s: float) -> tuple:
-    """The controller version RTDE gives (``(major, minor, bugfix, build)``), or ``()``."""
+    """The controller version RTDE gives, or ``()``."""
     try:
         with socket.create_connection((host, RTDE_PORT), timeout=timeout_s) as sock:
-            rtde_request(sock, RTDE_REQUEST_PROTOCOL_VERSION, struct.pack(">H", RTDE_PROTOCOL_VERSION))
-            return struct.unpack(">IIII", rtde_request(sock, RTDE_GET_URCONTROL_VERSION)[:16])
+            return _rtde_hello(sock)
     except (OSError, ValueError, struct.error):
         return ()
 
@@ -213,10 +221,9 @@ def _probe_rtde(host: str, timeout_s: float, status: ControllerStatus) -> tuple[
     version: tuple = ()
     try:
         with socket.create_connection((host, RTDE_PORT), timeout=timeout_s) as sock:
-            accepted = rtde_request(sock, RTDE_REQUEST_PROTOCOL_VERSION, struct.pack(">H", RTDE_PROTOCOL_VERSION))
-            if not accepted[:1] == b"\x01":
+            version = _rtde_hello(sock)
+            if not version:
                 return "refused protocol version 2 (a controller older than 3.4?)", version
-            version = struct.unpack(">IIII", rtde_request(sock, RTDE_GET_URCONTROL_VERSION)[:16])
             types = rtde_request(sock, RTDE_CONTROL_PACKAGE_SETUP_OUTPUTS, struct.pack(">d", 10.0) + b"timestamp")[1:]
             if types != b"DOUBLE":
                 return f"does not offer the timestamp output ({types!r})", version
