@@ -46,7 +46,9 @@ never answers; ``--no-remote`` reports local control; ``--pendant-program pick.u
 pendant program running; ``--held-registers lower`` (``upper``, ``all``) has another RTDE client
 (an EtherNet/IP or PROFINET adapter, a URCap) hold those input registers, so an input recipe naming
 one is answered ``IN_USE``; ``--polyscope-x`` is a PolyScope X (10.x) controller, which reports
-version 10 over RTDE and has no dashboard server. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
+version 10 over RTDE and has no dashboard server. Like an e-Series, ``actual_TCP_speed`` carries a few
+1e-4 m/s of noise and each stop overshoots and rings down (:class:`hecal.fakes.ur_robot.SimulatedUR`);
+``--quiet-sensors`` turns both off. The arm itself is :class:`hecal.fakes.ur_robot.SimulatedUR`.
 
 Start it with :class:`FakeURController` (a context manager that spawns
 ``python -m hecal.fakes.ur_controller``) or from a shell::
@@ -176,7 +178,7 @@ class Controller:
 
     def __init__(self, host: str, *, seed: int = 0, time_scale: float = 1.0, faults=(), silent: bool = False,
                  remote_control: bool = True, pendant_program: str | None = None, world_path=None,
-                 held_registers: str | None = None, polyscope_x: bool = False):
+                 held_registers: str | None = None, polyscope_x: bool = False, quiet_sensors: bool = False):
         self.host = host
         self.polyscope_x = polyscope_x
         self.version = POLYSCOPE_X_VERSION if polyscope_x else CONTROLLER_VERSION
@@ -191,6 +193,8 @@ class Controller:
             accuracy_m, accuracy_rad = dh_errors_for(robot.accuracy_m, robot.accuracy_rad)
             arm = {"start_gripper2base": robot.start_gripper2base, "accuracy_m": accuracy_m,
                    "accuracy_rad": accuracy_rad, "encoder_noise_rad": robot.encoder_noise_rad}
+        if quiet_sensors:  # the fake before it had an e-Series' speed noise and overshoot
+            arm |= {"speed_noise_m_s": 0.0, "overshoot": 0.0}
         try:
             self.robot = SimulatedUR(seed=seed, time_scale=time_scale, **arm)
         except BadInputError as exc:
@@ -934,6 +938,8 @@ def main(argv=None) -> int:
     parser.add_argument("--held-registers", choices=("lower", "upper", "all"),
                         help="another RTDE client (a fieldbus adapter, a URCap) holds these input registers")
     parser.add_argument("--polyscope-x", action="store_true", help="a PolyScope X (10.x) controller: no dashboard")
+    parser.add_argument("--quiet-sensors", action="store_true",
+                        help="no noise on actual_TCP_speed and no overshoot at stops (unlike an e-Series)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="fake-ur %(message)s", stream=sys.stderr)
     try:
@@ -941,7 +947,8 @@ def main(argv=None) -> int:
         controller = Controller(args.host, seed=args.seed, time_scale=args.time_scale, faults=scheduled,
                                 silent=args.silent, remote_control=not args.no_remote,
                                 pendant_program=args.pendant_program, world_path=args.world,
-                                held_registers=args.held_registers, polyscope_x=args.polyscope_x)
+                                held_registers=args.held_registers, polyscope_x=args.polyscope_x,
+                                quiet_sensors=args.quiet_sensors)
     except BadInputError as exc:
         print(f"error: {exc}", flush=True)
         return 2
@@ -975,7 +982,7 @@ class FakeURController:
     def __init__(self, *, host: str | None = None, seed: int = 0, time_scale: float = 1.0, faults=(),
                  silent: bool = False, remote_control: bool = True, pendant_program: str | None = None,
                  world=None, held_registers: str | None = None, polyscope_x: bool = False,
-                 start_timeout_s: float = 20.0):
+                 quiet_sensors: bool = False, start_timeout_s: float = 20.0):
         parse_faults(faults)
         self.requested_host = host
         self.world = None if world is None else str(Path(world).expanduser().resolve())
@@ -987,6 +994,7 @@ class FakeURController:
         self.options += ["--pendant-program", pendant_program] if pendant_program else []
         self.options += ["--held-registers", held_registers] if held_registers else []
         self.options += ["--polyscope-x"] if polyscope_x else []
+        self.options += ["--quiet-sensors"] if quiet_sensors else []
         self.start_timeout_s = start_timeout_s
         self.process: subprocess.Popen | None = None
         self.host: str | None = None
