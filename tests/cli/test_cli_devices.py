@@ -54,3 +54,12 @@ def test_a_missing_sdk_is_a_row_naming_the_extra(monkeypatch):
     rows = {r.kind: r for r in run_devices()}
     assert rows["oak"].state == rows["ptu"].state == "not checked"
     assert rows["oak"].detail == "the oak:// camera driver needs depthai: pip install 'hecal[oak]'"
+
+
+def test_registers_another_client_holds_are_one_row_saying_which_and_what_to_do():
+    with FakeURController(held_registers="lower") as held:
+        result = CliRunner().invoke(app, ["devices", "--json", "--ur", held.host, "--timeout", "1"])
+    assert result.exit_code == 1
+    (ur,) = [r for r in json.loads(result.stdout)["devices"] if r["kind"] == "ur"]
+    assert ur["state"] == "not ready" and "input_int_register_0..7" in ur["detail"]
+    assert f"use ur://{held.host}?registers=upper" in ur["detail"] and "\n" not in ur["detail"]
