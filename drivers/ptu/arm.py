@@ -46,6 +46,7 @@ from hecal.drivers.ptu.protocol import (
     first_number,
     limit_hit_axis,
     parse_answer,
+    reset_output,
 )
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.geometry.se3 import check_transform
@@ -274,16 +275,16 @@ class PanTiltArm(Arm):
 
     def _first_contact(self) -> None:
         """Send ``FT``, the first command. A unit still in its power-on reset prints ``!T``/``!P``
-        as it finds each axis' stops, ``*`` when it is done, and takes no command meanwhile: then
-        wait for the reset to end (up to :data:`HOMING_TIMEOUT_S`, with a line saying so) and send
-        ``FT`` again. Otherwise the answer is read as :meth:`command` reads it."""
+        as it finds each axis' stops, ``*`` when it is done (no line ends between), and takes no
+        command meanwhile: then wait for the reset to end (up to :data:`HOMING_TIMEOUT_S`, with a
+        line saying so) and send ``FT`` again. Otherwise the answer is read as :meth:`command` reads it."""
         deadline = time.monotonic() + self.reply_timeout_s
         buffer = bytearray()
         with self._lock:
             self._serial.write(encode_command("FT"))
-            while time.monotonic() < deadline and b"\n" not in buffer and limit_hit_axis(bytes(buffer)) is None:
+            while time.monotonic() < deadline and b"\n" not in buffer and reset_output(bytes(buffer)) is None:
                 buffer += self._serial.read(max(1, min(self._serial.in_waiting, MAX_LINE_BYTES)))
-        if limit_hit_axis(bytes(buffer)) is not None:
+        if reset_output(bytes(buffer)) is not None:
             self._await_reset(buffer)
             self._resync = True  # the unit dropped FT; whatever else comes late is stale
             self.command("FT")
@@ -297,24 +298,30 @@ class PanTiltArm(Arm):
         self._parse("FT", line)
 
     def _await_reset(self, output: bytearray) -> None:
-        """Read the power-on reset's output until its final ``*`` (after the last ``!T``/``!P``)."""
-        def finished() -> bool:
-            last = bytes(output).rfind(b"!")
-            return b"*" in output[last:]
+        """Read the power-on reset's output until its final ``*``. Marks that end a line are a
+        limit-hit report (the unit lost its position), not a reset."""
+        def more():
+            output.extend(self._serial.read(max(1, min(self._serial.in_waiting, MAX_LINE_BYTES))))
 
-        if finished():
-            return
-        log.warning("the pan-tilt unit on %s is still homing after power-up (its reset: %s so far): waiting up to "
-                    "%g s for it to finish", self.port, _shown(bytes(output).strip()), HOMING_TIMEOUT_S)
         deadline = time.monotonic() + HOMING_TIMEOUT_S
+        warned = False
         with self._lock:
-            while not finished():
+            more()  # one more read slice: a limit-hit report's line end comes right after its mark
+            while (state := reset_output(bytes(output))) != "done":
+                if state is None:
+                    self._raise_limit_hit(bytes(output))
+                    raise self._garbage("FT", bytes(output).lstrip(), "neither a reset nor an answer")
+                if not warned:
+                    log.warning("the pan-tilt unit on %s is still homing after power-up (its reset: %s so far): "
+                                "waiting up to %g s for it to finish", self.port, _shown(bytes(output).strip()),
+                                HOMING_TIMEOUT_S)
+                    warned = True
                 if time.monotonic() > deadline:
                     raise DriverInitError(
                         f"the pan-tilt unit on {self.port} did not finish its power-up reset within "
                         f"{HOMING_TIMEOUT_S:g} s ({_shown(bytes(output).strip())}): check that nothing blocks its "
                         "axes, power-cycle it, then open it again")
-                output += self._serial.read(max(1, min(self._serial.in_waiting, MAX_LINE_BYTES)))
+                more()
         log.info("the pan-tilt unit on %s finished its reset", self.port)
 
     def _narrow_limits(self) -> None:

@@ -43,6 +43,9 @@ POSITION_COMMAND = re.compile(r"^([PT])P([-+]?\d+)$")
 #: A limit-hit report ``!P`` / ``!T`` (a refusal is ``! text``, with a space).
 LIMIT_HIT = re.compile(rb"!([PTpt])(?![A-Za-z])")
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+#: The power-on reset's output: ``!T`` / ``!P`` as each axis finds its stops, ``*`` when it is done,
+#: with no line end between (a limit-hit report ``!P`` ends its line).
+RESET_OUTPUT = re.compile(rb"\A\s*(?:![PT])+(?:(\*)|!?\Z)")  # a mark may be half read
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,15 @@ def limit_hit_axis(data: bytes) -> str | None:
     if match is None:
         return None
     return "pan" if match.group(1).upper() == b"P" else "tilt"
+
+
+def reset_output(data: bytes) -> str | None:
+    """``"homing"`` while ``data`` is the power-on reset's output so far, ``"done"`` once its ``*``
+    came, None when it is not reset output (an answer, a limit-hit report, noise)."""
+    match = RESET_OUTPUT.match(data)
+    if match is None:
+        return None
+    return "homing" if match.group(1) is None else "done"
 
 
 # ---------------------------------------------------------------------------------------- the unit's side

@@ -359,3 +359,14 @@ def test_a_reset_that_never_finishes_is_one_line_after_the_wait(monkeypatch):
     with FakePTU(homing_s=5.0) as unit:  # its first mark within the reply timeout, its end after the wait
         with pytest.raises(DriverInitError, match="did not finish its power-up reset within 0.3 s .*power-cycle"):
             open_arm(unit.uri)
+
+
+def test_reset_output_is_told_from_a_limit_hit_report():
+    from hecal.drivers.ptu.protocol import reset_output
+
+    assert reset_output(b"!T!T") == "homing" and reset_output(b" !T!T!P") == "homing"
+    assert reset_output(b"!T!") == "homing"  # the next mark half read
+    assert reset_output(b"!T!T!P!P*") == "done" and reset_output(b"!T!T!P!P*\r\n* ") == "done"
+    assert reset_output(b"!P\r\n") is None  # a limit-hit report ends its line
+    assert reset_output(b"* ") is None and reset_output(b"! Illegal Command") is None
+
