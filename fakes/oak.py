@@ -45,3 +45,13 @@ def sensor_frame(calib: dai.CalibrationHandler, socket: dai.CameraBoardSocket, s
         transformation.addCrop(left, top, width, height)
     frame.setTransformation(transformation)
     return frame
+
+
+class SensorQueue:
+    """An output queue of a device's Camera node: ``tryGet()`` hands out ``frames`` in order, then None."""
+
+    def __init__(self, frames):
+        self.frames = list(frames)
+
+    def tryGet(self):  # noqa: N802 - depthai's name
+        return self.frames.pop(0) if self.frames else None

@@ -263,3 +263,20 @@ def test_the_camera_nodes_initial_control_locks_focus_and_exposure():
     lock = auto_exposure_lock()
     assert lock.getCommand(command.AE_LOCK) and lock.getCommand(command.AWB_LOCK)
     assert lock.aeLockMode and lock.awbLockMode
+
+
+def test_the_first_grab_of_a_device_stream_runs_the_check(recording):
+    """The driver's own grab on a device's first frame (a Camera node's queue, stood in for by
+    fakes.oak.SensorQueue on a replay camera's running pipeline) refuses a bad ImgTransformation."""
+    from hecal.fakes.oak import SensorQueue, sensor_frame
+
+    calib = dai.CalibrationHandler(str(recording[1]))
+    for fault, expected in ((None, None), ("invalid", "ImgTransformation is not valid")):
+        with open_camera(replay_uri(recording)) as camera:
+            camera._queue = SensorQueue([sensor_frame(calib, dai.CameraBoardSocket.CAM_A, SIZE, fault=fault)])
+            camera._check_transform = True  # what a device's stream sets (_open_device)
+            if expected is None:
+                assert camera.grab().image.shape == (SIZE[1], SIZE[0], 3)
+            else:
+                with pytest.raises(DriverInitError, match=expected):
+                    camera.grab()
