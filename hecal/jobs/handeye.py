@@ -46,6 +46,7 @@ from hecal.jobs.locate import (
     plan_for_cell,
     run_probe,
     save_session_plan,
+    subset_plan,
     with_probe,
 )
 from hecal.outputs.forms import add_forms
@@ -66,7 +67,7 @@ RESULT_SCHEMA_VERSION = 1
 #: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
 HANDEYE_BOOTSTRAP = 100
 #: Keys a cell file may hold (paths in it are relative to the file).
-CELL_KEYS = ("robot", "camera", "setup", "stations", "plan", "target", "intrinsics", "out", "method",
+CELL_KEYS = ("robot", "camera", "setup", "stations", "accuracy", "plan", "target", "intrinsics", "out", "method",
              "workspace_min_m", "workspace_max_m", "floor_z_m", "max_travel_m", "max_tilt_deg")
 
 
@@ -76,7 +77,7 @@ def load_cell_file(path) -> dict:
     ``plan``, ``target``, ``intrinsics`` and ``out`` are paths relative to the cell file.
     """
     path = Path(path)
-    data = read_yaml_file(path, "cell file", f"give any of {', '.join(CELL_KEYS)}")
+    data = read_yaml_file(path, "a cell file (YAML)", f"give any of {', '.join(CELL_KEYS)}")
     if not isinstance(data, dict):
         raise BadInputFileError(f"{path}: a cell file is a mapping of {', '.join(CELL_KEYS)}")
     unknown = sorted(set(data) - set(CELL_KEYS))
@@ -91,6 +92,8 @@ def load_cell_file(path) -> dict:
         if key in data and not (isinstance(data[key], list) and len(data[key]) == 3
                                 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in data[key])):
             raise BadInputFileError(f"{path}: {key} must be [x, y, z] in metres (base frame)")
+    if "accuracy" in data and not isinstance(data["accuracy"], str):
+        raise BadInputFileError(f"{path}: accuracy must be text such as 0.5mrad,0.5mm (rotation, translation)")
     for key in ("floor_z_m", "max_travel_m", "max_tilt_deg"):
         if key in data and (isinstance(data[key], bool) or not isinstance(data[key], int | float)):
             raise BadInputFileError(f"{path}: {key} must be a number")
@@ -105,6 +108,7 @@ class HandeyeRun:
     session_dir: Path
     outcomes: list
     warnings: list = field(default_factory=list)
+    plan: Plan | None = None  # with ``plan_only``: the plan made for this cell (not yet moved)
 
 
 def _intrinsics_dict(intrinsics: CameraIntrinsics) -> dict:
@@ -142,6 +146,8 @@ def run_handeye(
     intrinsics=None,
     guess=None,
     region: Region | None = None,
+    accuracy: tuple[float, float] | None = None,
+    plan_only: bool = False,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
@@ -155,6 +161,12 @@ def run_handeye(
             (:class:`hecal.jobs.locate.Region`: travel, tilt, workspace, floor, probe bounds).
         target: a target spec (file, dict or :class:`TargetSpec`); default: the simulated cell's.
         intrinsics: a file or :class:`CameraIntrinsics` overriding the camera driver's own.
+        accuracy: ``(rotation_rad, translation_m)``: plan the fewest stations whose predicted bound
+            meets both, instead of ``stations`` (not with ``plan``).
+        plan_only: from where the arm stands (no ``plan``), stop once the plan for this cell is
+            made and saved in the session folder, before its first motion: only the probe moves
+            (``hecal plan --robot``). The run's ``plan`` is the plan without the probe's stations;
+            ``hecal handeye --resume`` on the folder carries on with it.
         confirm: ``confirm(plan, question)``, asked with the validated stations before the first
             motion on a real cell (a located run asks twice: before the probe, before the plan);
             the run stops without moving unless it returns True (the CLI prompts, or ``--yes``).
@@ -180,6 +192,8 @@ def run_handeye(
         plan = load_plan(plan)
     if plan is not None:
         setup = plan.setup
+        if accuracy is not None and not resume:
+            raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
     with open_arm(robot) as arm, open_camera(camera) as cam:
         if intrinsics is None:
             intrinsics = cam.intrinsics()
@@ -193,19 +207,24 @@ def run_handeye(
             target = world.target
         else:
             raise BadInputError("give --target SPEC.yaml: the target the camera will see")
+        if plan_only and (plan is not None or dry_run):
+            raise BadInputError("planning on the cell starts from where the arm stands: give --robot and --camera, "
+                                "no plan and no --dry-run")
         if plan is None and (not dry_run or recorded.get("plan") == LOCATED):
             return _run_located(arm, cam, out_dir, setup, target, intrinsics, stations, method, thresholds,
                                 region or Region.from_dict(recorded.get("region", {})), guess, resume, recorded,
                                 {"kind": "dry-run" if dry_run else "cell", "robot": robot, "camera": camera},
-                                confirm, on_station, step)
+                                confirm, on_station, step, accuracy, plan_only)
         if plan is None:
-            step(f"planning {stations} stations for the {setup} cell")
+            step(f"planning {stations} stations for the {setup} cell" if accuracy is None else
+                 f"planning the fewest stations that meet {accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm "
+                 f"for the {setup} cell")
             if world is None:
                 raise BadInputError("a real cell needs --plan PLAN.yaml, or no plan at all (a plan made from where "
                                     "the arm stands)")
             hand_eye, fixed = world.geometry(setup, kind)
             plan = default_plan(stations, setup, _plan_guess(hand_eye, dry_run), fixed, target, intrinsics,
-                                robot=world.robot)
+                                robot=world.robot, accuracy=accuracy, on_progress=step if accuracy else None)
         if plan.relative:
             step("reading the start pose and looking for the board: the plan is relative to it")
             start, start_view = check_start(arm, cam, target, intrinsics, thresholds)
@@ -266,12 +285,16 @@ def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
 
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
-                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step) -> HandeyeRun:
+                 region: Region, guess, resume, recorded: dict, kind: dict, confirm, on_station, step,
+                 accuracy=None, plan_only: bool = False) -> HandeyeRun:
     """The job from where the arm stands (:mod:`hecal.jobs.locate`), into a session holding the
-    probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion."""
+    probe's stations and then the plan's, with ``plan.json`` saved before the plan's first motion
+    (and the run ends there with ``plan_only``)."""
     if resume and recorded.get("plan") == LOCATED:
         start = transform_from_pose_vector(np.asarray(recorded["start_gripper2base"], dtype=float))
         n_stations = int(recorded.get("stations", n_stations))
+        if accuracy is None and recorded.get("accuracy") is not None:
+            accuracy = tuple(float(v) for v in recorded["accuracy"])
         metadata = {k: recorded[k] for k in recorded if k != "kind"} | kind
     else:
         step("reading the start pose and looking for the board")
@@ -284,6 +307,8 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         }
         if guess is not None:
             metadata["guess"] = pose_vector_from_transform(guess).tolist()
+        if accuracy is not None:
+            metadata["accuracy"] = [float(v) for v in accuracy]  # rotation (rad), translation (m)
     if guess is None and recorded.get("guess") is not None:
         guess = transform_from_pose_vector(np.asarray(recorded["guess"], dtype=float))
     planned_already = resume and (out_dir / PLAN_FILE).is_file()
@@ -309,7 +334,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             for warning in estimate.warnings:
                 step(f"warning: probe: {warning}")
             planned, warnings = plan_for_cell(arm, estimate, start, start_view[0], n_stations, target, intrinsics,
-                                              setup, region, step)
+                                              setup, region, step, accuracy)
             for warning in warnings:
                 step(f"warning: {warning}")
             plan = with_probe(planned, probe)
@@ -318,7 +343,9 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             step(f"the plan's stations around the board: {picture}")
             shown = planned
         else:
-            shown = plan
+            shown = _without_probe(plan)
+        if plan_only:
+            return HandeyeRun({}, out_dir, [], list(session.warnings), shown)
         _ask(confirm, shown, MOVE_QUESTION, kind["kind"] == "dry-run")
         remaining = len(plan) - len(set(session.finished_indices()))
         step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
@@ -326,6 +353,12 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         step(f"solving and verifying on {len(session.pose_pairs())} stations")
         run = solve_session(session)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
+def _without_probe(plan: Plan) -> Plan:
+    """A located session's plan without the probe's stations (named ``probe-NN``)."""
+    keep = [k for k, name in enumerate(plan.station_names) if not str(name).startswith("probe-")]
+    return subset_plan(plan, keep)
 
 
 def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup):

@@ -57,7 +57,6 @@ per-view errors, warnings about too few, too alike or badly spread views).
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 from dataclasses import dataclass, field, replace
@@ -66,7 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import open_filestorage, opencv_message, parse_yaml, read_text_file
+from hecal.fileio import open_filestorage, opencv_message, parse_json, parse_yaml, read_text_file
 
 FORMATS = ("opencv", "ros", "depthai", "industrial-calibration")
 
@@ -661,8 +660,8 @@ def _load_opencv(path: Path, native_size) -> CameraIntrinsics:
         if size is None:
             if native_size is None:
                 raise BadInputFileError(
-                    f"{path} does not say its image size (no image_width/image_height): pass "
-                    "native_size=(width, height), the resolution it was calibrated at"
+                    f"{path} does not say its image size: add image_width and image_height (px, the resolution "
+                    "it was calibrated at) to the file (from Python: load_intrinsics(..., native_size=(w, h)))"
                 )
             size = native_size
         try:
@@ -867,10 +866,7 @@ def _socket_name(socket: int) -> str:
 
 
 def _load_depthai(path: Path, text: str, camera, native_size) -> CameraIntrinsics:
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BadInputFileError(f"{path}, line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    data = parse_json(text, path)
     if not isinstance(data, dict) or "cameraData" not in data:
         raise BadInputFileError(
             f"{path}: not a depthai calibration (no cameraData): save one with "
@@ -969,8 +965,9 @@ def _load_industrial(path: Path, data: dict, native_size) -> CameraIntrinsics:
         size = _first_image_size(path, data)
         if size is None:
             raise BadInputFileError(
-                f"{path} does not say its image size and none of the images in its data list can be "
-                "read: pass native_size=(width, height), the resolution it was calibrated at"
+                f"{path} does not say its image size and none of the images of its data list can be read: "
+                "put one where the list says (relative to the file), or save the intrinsics as an OpenCV "
+                "file with image_width and image_height (px) (from Python: load_intrinsics(..., native_size=(w, h)))"
             )
     k = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
     return _made(path, str(path), None, camera_matrix=k, dist_coeffs=[], image_size=size)
