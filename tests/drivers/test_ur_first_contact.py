@@ -92,15 +92,11 @@ def test_the_fake_overshoots_each_stop_and_rings_down():
 
     robot = SimulatedUR(time_scale=4)
     start = robot.q()
-    duration = robot.start_joint_move(start + 0.3, 1.0, 2.0)
-    time.sleep(duration)
-    while not robot.trajectory_done():
-        time.sleep(0.001)
-    peak = 0.0
-    while robot.is_moving():
-        peak = max(peak, float(np.abs(robot.q() - (start + 0.3)).max()))
-        time.sleep(0.001)
-    assert 1e-4 < peak <= 4e-4  # past the target by a fraction of a mrad per joint
-    assert np.abs(robot.q() - (start + 0.3)).max() < 2e-6  # then at rest on it
-    speeds = np.array([robot.tcp_speed()[:3] for _ in range(200)])
-    assert 2e-4 < speeds.std() < 4e-4  # the noise of actual_TCP_speed at rest
+    before = robot.now()
+    end = before + robot.start_joint_move(start + 0.3, 1.0, 2.0)  # when the planned motion ends
+    past = np.array([np.abs(robot.q(t) - (start + 0.3)).max() for t in end + np.linspace(0.0, 0.3, 3001)])
+    assert 1e-4 < past.max() <= 4e-4  # past the target by a fraction of a mrad per joint
+    assert past[-1] < 1e-6  # then at rest on it
+    time.sleep(max(0.0, end + 0.3 - robot.now()))
+    speeds = np.array([robot.tcp_speed()[:3] for _ in range(200)])  # at rest
+    assert 2e-4 < speeds.std() < 4e-4  # the noise of actual_TCP_speed
