@@ -344,9 +344,8 @@ def test_answers_parse_with_echo_and_verbose_feedback_and_refusals_carry_the_uni
 def test_a_unit_still_homing_after_power_up_is_waited_for_with_a_line_saying_so(caplog):
     """Its reset output (!T!T!P!P*) is neither a lost position nor a silent unit: open waits for it."""
     with FakePTU(homing_s=1.5, time_scale=20.0) as unit:
-        start = time.monotonic()
         with caplog.at_level("WARNING", logger="hecal.drivers.ptu"), open_arm(unit.uri) as arm:
-            assert time.monotonic() - start >= 1.2  # the reset ran its course first
+            assert unit.log[:4] == ["FT", "FT", "ED", "I"]  # the first FT went unanswered in the reset, then again
             assert np.allclose(arm.joints(), 0.0)
         lines = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
         assert len(lines) == 1 and "still homing after power-up" in lines[0] and "up to 30 s" in lines[0]

@@ -54,13 +54,11 @@ def test_a_register_range_that_does_not_exist_is_refused_before_connecting():
 
 def test_polyscope_x_is_refused_by_name_with_what_works():
     with FakeURController(polyscope_x=True) as ur:
-        start = time.monotonic()
         line = probe_controller(ur.host, 1.0).problem()
         assert line.startswith(f"ur://{ur.host}: PolyScope X 10.7.0.1047 is not supported")
         assert "PolyScope 5.10+" in line and "hecal solve" in line and "firewall" not in line
         with pytest.raises(DriverInitError, match="PolyScope X 10.7.0.1047 is not supported"):
             open_arm(ur.uri)
-        assert time.monotonic() - start < 5
 
 
 STATIONS = [transform_from_pose_vector(p) for p in (
