@@ -23,6 +23,10 @@ and so the arm, when this process stops talking to it: a pulled cable, a hung or
 While waiting, every read checks that data still arrives (the getters keep returning stale values
 after a drop, so the RTDE timestamp must advance), and for protective, emergency and safeguard
 stops, a stopped program and a powered-off arm; each becomes one line that says what to do.
+
+The probe also refuses, in one line, input registers another RTDE client holds (the controller's
+``IN_USE``; ``registers=upper`` moves to the upper range) and PolyScope X. The settle thresholds
+come from the noise of the pose and speed reads, measured at open (:meth:`URArm._measure_noise`).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, D
 from hecal.drivers.ur.probe import probe_controller
 from hecal.drivers.ur.protocol import (
     DASHBOARD_STOP,
+    REGISTER_RANGES,
     ROBOT_MODE_RUNNING,
     SAFETY_BIT_PROTECTIVE_STOP,
     SAFETY_BIT_ROBOT_EMERGENCY_STOP,
@@ -47,7 +52,7 @@ from hecal.drivers.ur.protocol import (
     dashboard_request,
 )
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError, DriverTimeoutError, one_line
-from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_from_pose_vector
+from hecal.geometry.se3 import invert, pose_vector_from_transform, transform_distance, transform_from_pose_vector
 
 log = logging.getLogger("hecal.drivers.ur")
 #: ur_rtde interfaces of arms closed while a call was stuck inside them (never destroyed: see URArm._close).
@@ -58,6 +63,13 @@ _ABANDONED_INTERFACES: list = []
 TOOL_RADIUS_M = 1.0
 #: Stops decelerate at these: joint moves (rad/s^2), linear moves (m/s^2).
 STOP_JOINT_DECELERATION, STOP_TOOL_DECELERATION = 2.0, 4.0
+#: Reads of ``actual_TCP_pose`` and ``actual_TCP_speed`` at rest, at the RTDE rate, that measure their
+#: noise when the arm is opened; the settle thresholds are this many times the noise of a read's
+#: difference from the first read, within the floors and caps below.
+NOISE_READS, SETTLE_NOISE_FACTOR = 25, 4.0
+#: (translation m, rotation rad, TCP speed m/s): the settle thresholds are never below SETTLE_FLOOR
+#: (a noiseless controller) nor above SETTLE_CAP (the arm moved while the noise was measured).
+SETTLE_FLOOR, SETTLE_CAP = (5e-6, 2e-5, 5e-5), (5e-4, 2e-3, 5e-3)
 
 
 def _parse_tcp(text: str):
@@ -97,7 +109,10 @@ class URArm(Arm):
     checked joints), ``joint_speed_rad_s`` (for moveJ; capped so that a tool :data:`TOOL_RADIUS_M`
     from the base axis stays under the speed cap), ``timeout_s`` (for the probe and each controller
     call), ``frequency_hz`` (of RTDE data, 10..500), ``watchdog_hz`` (the controller stops the
-    program when hecal is silent for ``1 / watchdog_hz`` s; 0 turns it off), ``settle_delay_s``.
+    program when hecal is silent for ``1 / watchdog_hz`` s; 0 turns it off), ``settle_delay_s``,
+    ``registers`` (``lower``, the default, or ``upper``: the general-purpose registers from 24 on,
+    for a controller whose lower ones an EtherNet/IP or PROFINET adapter or a URCap holds; ur_rtde's
+    ``FLAG_UPPER_RANGE_REGISTERS`` and ``use_upper_range_registers``).
     The old names ``speed``, ``accel``, ``joint_speed``, ``timeout``, ``frequency``, ``watchdog``
     and ``settle_delay`` still work (:attr:`OPTION_ALIASES`).
 
@@ -113,14 +128,15 @@ class URArm(Arm):
     """
 
     OPTIONS = {"speed_m_s": float, "accel_m_s2": float, "tcp": str, "move": str, "joint_speed_rad_s": float,
-               "timeout_s": float, "frequency_hz": float, "watchdog_hz": float, "settle_delay_s": float}
+               "timeout_s": float, "frequency_hz": float, "watchdog_hz": float, "settle_delay_s": float,
+               "registers": str}
     OPTION_ALIASES = {"speed": "speed_m_s", "accel": "accel_m_s2", "joint_speed": "joint_speed_rad_s",
                       "timeout": "timeout_s", "frequency": "frequency_hz", "watchdog": "watchdog_hz",
                       "settle_delay": "settle_delay_s"}
 
     def __init__(self, host: str, *, tcp: str = "flange", move: str = "linear", joint_speed_rad_s: float = 0.2,
                  reply_timeout_s: float = 2.0, frequency_hz: float = 125.0, watchdog_hz: float = 1.0,
-                 **arm_options):
+                 registers: str = "lower", **arm_options):
         super().__init__(**arm_options)
         if move not in ("linear", "joint"):
             raise BadInputError(f"move={move!r}: use linear (moveL) or joint (moveJ)")
@@ -135,7 +151,10 @@ class URArm(Arm):
                                 "e-Series)")
         if not (watchdog_hz == 0 or 0.2 <= watchdog_hz <= 50):
             raise BadInputError(f"watchdog_hz={watchdog_hz:g} must be 0 (off) or in [0.2, 50] Hz")
-        self.host = host
+        if registers not in REGISTER_RANGES:
+            raise BadInputError(f"registers={registers!r}: use lower (the default) or upper (the registers from 24 "
+                                "on, when a fieldbus adapter or a URCap holds the lower ones)")
+        self.host, self.registers = host, registers
         self.move_kind, self.joint_speed_rad_s = move, float(joint_speed_rad_s)
         self.joint_accel_rad_s2 = min(2 * self.joint_speed_rad_s, self.limits.max_accel_m_s2 / TOOL_RADIUS_M)
         self.call_timeout_s = max(5.0, reply_timeout_s)
@@ -149,26 +168,35 @@ class URArm(Arm):
         self._call_lock = threading.Lock()
         self._broken: str | None = None  # why the interface must not be used again
         self._kicking = threading.Event()
+        self.speed_threshold_m_s = SETTLE_FLOOR[2]  # set from the measured noise (_measure_noise)
+        self.noise: dict[str, float] = {}
         self.control = self.receive = None
         try:
             import rtde_control
             import rtde_receive
         except ImportError:
             raise DriverInitError("the ur:// driver needs ur_rtde: pip install 'hecal[ur]'") from None
-        self.status = probe_controller(host, reply_timeout_s)
+        self.status = probe_controller(host, reply_timeout_s, registers)
         self.arm_model = self.status.arm_model
         problem = self.status.problem()
         if problem:
             raise DriverInitError(problem)
+        upper = registers == "upper"
+        flags = int(rtde_control.RTDEControlInterface.Flags.FLAG_UPLOAD_SCRIPT)
+        if upper:
+            flags |= int(rtde_control.RTDEControlInterface.Flags.FLAG_UPPER_RANGE_REGISTERS)
         try:
-            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
-            self.control = rtde_control.RTDEControlInterface(host, frequency_hz)
+            self.receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz, [], False, upper)
+            self.control = rtde_control.RTDEControlInterface(host, frequency_hz, flags)
             self.tcp2flange = self._setup_tcp()
+            self._measure_noise(frequency_hz)
             if watchdog_hz:
                 self._start_watchdog(watchdog_hz)
         except RuntimeError as exc:
             self._close()
-            raise DriverInitError(f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
+            # another client may have taken the registers since the probe: ur_rtde then fails the input setup
+            problem = probe_controller(host, reply_timeout_s, registers).problem()
+            raise DriverInitError(problem or f"ur://{host}: ur_rtde could not connect: {one_line(exc)}") from None
         except BaseException:
             self._close()
             raise
@@ -285,6 +313,34 @@ class URArm(Arm):
 
         threading.Thread(target=kick, name="ur-watchdog", daemon=True).start()
 
+    def _measure_noise(self, frequency_hz: float) -> None:
+        """Set the settle thresholds from the noise of the controller's reads at rest.
+
+        :data:`NOISE_READS` reads of ``actual_TCP_pose`` and ``actual_TCP_speed``, one per RTDE
+        period: each pose's distance from the first (translation m, rotation rad) and each linear
+        speed (m/s), as RMS. ``settle_tolerance_m`` / ``settle_tolerance_rad`` (how far the settle
+        window's reads may be from the last) and ``speed_threshold_m_s`` (below it the arm counts as
+        still) are :data:`SETTLE_NOISE_FACTOR` times those, within :data:`SETTLE_FLOOR` and
+        :data:`SETTLE_CAP`. :attr:`noise` keeps the measured RMS.
+        """
+        poses, speeds = [], []
+        for _ in range(NOISE_READS):
+            poses.append(transform_from_pose_vector(np.asarray(self.receive.getActualTCPPose(), dtype=float)))
+            speeds.append(float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])))
+            time.sleep(1.0 / frequency_hz)
+        rotation, translation = transform_distance(np.stack(poses), poses[0][None])
+        rms = [float(np.sqrt(np.mean(np.square(values)))) for values in (translation[1:], rotation[1:], speeds)]
+        self.noise = dict(zip(("translation_m", "rotation_rad", "speed_m_s"), rms))
+        thresholds = [min(max(SETTLE_NOISE_FACTOR * value, floor), cap)
+                      for value, floor, cap in zip(rms, SETTLE_FLOOR, SETTLE_CAP)]
+        self.settle_tolerance_m, self.settle_tolerance_rad, self.speed_threshold_m_s = thresholds
+        if any(SETTLE_NOISE_FACTOR * value > cap for value, cap in zip(rms, SETTLE_CAP)):
+            log.warning("ur://%s: the pose or speed reads vary more at rest than an e-Series' (%s): the arm moved or "
+                        "shook while hecal measured them; the settle thresholds are capped", self.host,
+                        ", ".join(f"{k} {v:.3g}" for k, v in self.noise.items()))
+        log.info("ur://%s: read noise %s; settled within %.3g mm, %.3g mrad, below %.3g mm/s", self.host, self.noise,
+                 thresholds[0] * 1e3, thresholds[1] * 1e3, thresholds[2] * 1e3)
+
     # ------------------------------------------------------------------ faults
     def _station_label(self) -> str:
         index = self.station_index if self.station_index is not None else self.station - 1
@@ -384,7 +440,7 @@ class URArm(Arm):
         self._check_faults()
         if self.control.getAsyncOperationProgress() >= 0:
             return True
-        return float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])) > 1e-4
+        return float(np.linalg.norm(self.receive.getActualTCPSpeed()[:3])) > self.speed_threshold_m_s
 
     def _stop(self) -> None:
         if self.control is not None and not self._broken:

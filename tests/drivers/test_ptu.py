@@ -350,3 +350,33 @@ def test_the_joints_are_the_units_own_pan_and_tilt_positions(unit):
         assert joints.shape == (2,)
         np.testing.assert_allclose(joints, arm.joints(), atol=0)  # the PP / TP positions, in rad
         np.testing.assert_allclose(joints, [pan + 0.05, tilt - 0.04], atol=2 * max(arm.resolution_rad.values()))
+
+
+def test_a_unit_still_homing_after_power_up_is_waited_for_with_a_line_saying_so(caplog):
+    """Its reset output (!T!T!P!P*) is neither a lost position nor a silent unit: open waits for it."""
+    with FakePTU(homing_s=1.5, time_scale=20.0) as unit:
+        with caplog.at_level("WARNING", logger="hecal.drivers.ptu"), open_arm(unit.uri) as arm:
+            assert unit.log[:4] == ["FT", "FT", "ED", "I"]  # the first FT went unanswered in the reset, then again
+            assert np.allclose(arm.joints(), 0.0)
+        lines = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        assert len(lines) == 1 and "still homing after power-up" in lines[0] and "up to 30 s" in lines[0]
+
+
+def test_a_reset_that_never_finishes_is_one_line_after_the_wait(monkeypatch):
+    from hecal.drivers.ptu import arm as ptu_arm
+
+    monkeypatch.setattr(ptu_arm, "HOMING_TIMEOUT_S", 0.3)
+    with FakePTU(homing_s=5.0) as unit:  # its first mark within the reply timeout, its end after the wait
+        with pytest.raises(DriverInitError, match="did not finish its power-up reset within 0.3 s .*power-cycle"):
+            open_arm(unit.uri)
+
+
+def test_reset_output_is_told_from_a_limit_hit_report():
+    from hecal.drivers.ptu.protocol import reset_output
+
+    assert reset_output(b"!T!T") == "homing" and reset_output(b" !T!T!P") == "homing"
+    assert reset_output(b"!T!") == "homing"  # the next mark half read
+    assert reset_output(b"!T!T!P!P*") == "done" and reset_output(b"!T!T!P!P*\r\n* ") == "done"
+    assert reset_output(b"!P\r\n") is None  # a limit-hit report ends its line
+    assert reset_output(b"* ") is None and reset_output(b"! Illegal Command") is None
+
