@@ -1,8 +1,16 @@
-"""A pose-based calibration refined on the pixels of its frames (:mod:`hecal.calibration.solvers.reprojection`)."""
+"""A pose-based calibration refined on the pixels of its frames (:mod:`hecal.calibration.solvers.reprojection`).
+
+A board with hundreds of features gives the refinement hundreds of nearly redundant rows per frame
+(the robot's pose error, one 6-vector per frame, dominates): each frame keeps at most
+:data:`MAX_FEATURES_PER_FRAME` of them, spread over the board (:func:`spread_features`).
+benchmarks/images.py shows that the held-out reprojection error does not change.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+
+import numpy as np
 
 from hecal.calibration.pipeline import CalibrationResult
 from hecal.calibration.solvers.reprojection import PixelRefinement, refine_on_pixels
@@ -11,22 +19,49 @@ from hecal.geometry.se3 import invert, transform_distance
 from hecal.vision.frames import camera_for
 from hecal.vision.intrinsics import CameraIntrinsics
 
+#: The pixel refinement uses at most this many features of each frame.
+MAX_FEATURES_PER_FRAME = 100
+
+
+def spread_features(object_points, count: int) -> np.ndarray:
+    """Indices of ``count`` of the features ``(K, 3)`` (target frame, m) spread over the board.
+
+    Farthest-point sampling from the four extreme features (those of least and greatest
+    ``x + y`` and ``x - y`` in the board plane: a full board's corners): each next one is the feature
+    farthest from those already taken, so the outline comes first and the rest fill the board
+    evenly. All ``K`` (in order) when ``K <= count``.
+    """
+    points = np.asarray(object_points, dtype=float)
+    if len(points) <= count:
+        return np.arange(len(points))
+    diagonals = (points[:, 0] + points[:, 1], points[:, 0] - points[:, 1])
+    taken = list(dict.fromkeys(int(f(d)) for d in diagonals for f in (np.argmin, np.argmax)))[:count]
+    distance = np.min(np.linalg.norm(points[:, None] - points[taken][None], axis=2), axis=1)
+    while len(taken) < count:
+        taken.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.linalg.norm(points - points[taken[-1]], axis=1))
+    return np.sort(taken)
+
 
 def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detections, camera: CameraIntrinsics,
-                            measured_target2cam) -> tuple[CalibrationResult, PixelRefinement]:
+                            measured_target2cam, max_features: int = MAX_FEATURES_PER_FRAME,
+                            ) -> tuple[CalibrationResult, PixelRefinement]:
     """The pose-based ``poses_result`` refined on the detections' pixels (its used stations only).
 
     ``gripper2base`` ``(N, 4, 4)``, ``detections`` and ``measured_target2cam`` ``(N, 4, 4)`` are those of
     the stations the result used, in its order. The robot-pose prior is the noise the result
-    estimated (or was given). Returns the refined result (``method`` ends ``+pixels``) and the
+    estimated (or was given). Each frame contributes at most ``max_features`` features
+    (:func:`spread_features`). Returns the refined result (``method`` ends ``+pixels``) and the
     :class:`PixelRefinement`.
     """
     setup = poses_result.setup
     cam = camera_for(camera, detections[0].image_size)
     noise = poses_result.noise
     robot_sigma = (noise.robot_rotation_rad, noise.robot_translation_m) if noise is not None else (1e-3, 1e-3)
+    kept = [spread_features(d.object_points, max_features) for d in detections]
     refinement = refine_on_pixels(
-        gripper2base, [d.object_points for d in detections], [d.image_points for d in detections],
+        gripper2base, [d.object_points[k] for d, k in zip(detections, kept)],
+        [d.image_points[k] for d, k in zip(detections, kept)],
         cam.camera_matrix, cam.dist_coeffs, setup, poses_result.transform, poses_result.fixed,
         robot_sigma=(max(robot_sigma[0], 1e-5), max(robot_sigma[1], 1e-5)),
     )

@@ -1,0 +1,114 @@
+"""The pixel refinement: its analytic sparse Jacobian, and the bounded features per frame."""
+
+import numpy as np
+import pytest
+from scipy.optimize._numdiff import approx_derivative
+
+from hecal.calibration.pipeline import calibrate
+from hecal.calibration.pixels import refine_result_on_pixels, spread_features
+from hecal.calibration.solvers import reprojection
+from hecal.fakes.render import project_points
+from hecal.fakes.synthetic import random_stations
+from hecal.geometry.noise import NoiseModel
+from hecal.geometry.se3 import transform_distance
+from hecal.vision.detect import Detection
+from hecal.vision.intrinsics import CameraIntrinsics
+from hecal.vision.targets import TargetSpec
+
+K = np.array([[900.0, 0, 640], [0, 900.0, 400], [0, 0, 1]])
+DIST = np.array([-0.2, 0.05, 1e-3, -5e-4, 0.01])
+BOARD = TargetSpec(type="chessboard", columns=6, rows=5, square_size_m=0.03)
+#: The issue's board: 28 x 17 inner corners of 20 mm.
+LARGE = TargetSpec(type="chessboard", columns=29, rows=18, square_size_m=0.02)
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_analytic_pixel_jacobian_matches_finite_differences(setup):
+    sim = random_stations(4, setup=setup, noise=NoiseModel(1e-3, 1e-3, 0, 0), rng=3)
+    points = [BOARD.object_points] * 4
+    features = reprojection._Features(points, [np.zeros((len(p), 2)) for p in points])
+    params = np.random.default_rng(0).normal(scale=0.05, size=12 + 24)
+
+    def unpack(p):
+        return (reprojection._oplus(sim.truth, p[:6]), reprojection._oplus(sim.fixed, p[6:12]),
+                reprojection._oplus(sim.gripper2base, p[12:].reshape(4, 6)))
+
+    def pixels(p):
+        x, y, g = unpack(p)
+        return reprojection._project(reprojection._chain(features, g, x, y, setup)[2], K, DIST).ravel()
+
+    numeric = approx_derivative(pixels, params, method="3-point")
+    x, y, g = unpack(params)
+    _, d_pixel_d_p = reprojection._project(reprojection._chain(features, g, x, y, setup)[2], K, DIST, jacobian=True)
+    blocks = reprojection._pixel_jacobian(features, g, x, y, setup, params, d_pixel_d_p, True)
+    analytic = np.zeros_like(numeric)
+    for i, frame in enumerate(features.frame):
+        analytic[2 * i:2 * i + 2, :12] = blocks[i, :, :12]
+        analytic[2 * i:2 * i + 2, 12 + 6 * frame:18 + 6 * frame] = blocks[i, :, 12:]
+    # 3-point differences of pixels of ~1e3 px/rad: agreement to 1e-5 px per unit is exact
+    np.testing.assert_allclose(analytic, numeric, atol=1e-4)
+
+
+def test_spread_features_keeps_the_board_corners_and_fills_it_evenly():
+    points = LARGE.object_points
+    kept = spread_features(points, 100)
+    assert len(kept) == 100 and len(set(kept.tolist())) == 100
+    extremes = {int(np.argmin(points[:, 0] + points[:, 1])), int(np.argmax(points[:, 0] + points[:, 1])),
+                int(np.argmin(points[:, 0] - points[:, 1])), int(np.argmax(points[:, 0] - points[:, 1]))}
+    assert extremes <= set(kept.tolist())
+    # every feature of the board lies within 1.5 squares of a kept one
+    gaps = np.linalg.norm(points[:, None, :2] - points[kept][None, :, :2], axis=2).min(axis=1)
+    assert gaps.max() < 1.5 * LARGE.square_size_m
+    np.testing.assert_array_equal(spread_features(points[:50], 100), np.arange(50))
+
+
+def _detections(sim, target, size, noise_px, rng):
+    out = []
+    for target2cam in sim.target2cam_true:
+        pixels = project_points(target.object_points, target2cam, K, DIST)
+        pixels = pixels + rng.normal(scale=noise_px, size=pixels.shape)
+        out.append(Detection(np.arange(target.feature_count), pixels, target.object_points, size))
+    return out
+
+
+def test_bounded_features_per_frame_give_the_answer_of_all_features(monkeypatch):
+    sim = random_stations(12, noise=NoiseModel(5e-4, 2e-4, 1e-9, 1e-9), rng=7)
+    rng = np.random.default_rng(1)
+    detections = _detections(sim, LARGE, (1280, 800), 0.2, rng)
+    camera = CameraIntrinsics(K, DIST, (1280, 800))
+    c = np.stack([reprojection.predicted_target2cam(sim.gripper2base_true[[i]], sim.truth, sim.fixed,
+                                                    sim.setup)[0] for i in range(12)])
+    poses_result = calibrate(sim.gripper2base, c, reject_outliers=False)
+    sizes = []
+    solve = reprojection.refine_on_pixels
+
+    def counting(gripper2base, object_points, *args, **kwargs):
+        sizes.append([len(o) for o in object_points])
+        return solve(gripper2base, object_points, *args, **kwargs)
+
+    monkeypatch.setattr("hecal.calibration.pixels.refine_on_pixels", counting)
+    bounded, _ = refine_result_on_pixels(poses_result, sim.gripper2base, detections, camera, c, max_features=60)
+    full, _ = refine_result_on_pixels(poses_result, sim.gripper2base, detections, camera, c, max_features=10_000)
+    assert sizes == [[60] * 12, [LARGE.feature_count] * 12]
+    # the robot's error dominates: the bounded answer is the full one within the full one's sigma,
+    # and as close to the truth
+    rotation, translation = transform_distance(bounded.transform, full.transform)
+    std = np.sqrt(np.diag(full.covariance))
+    assert rotation < np.linalg.norm(std[:3]) and translation < np.linalg.norm(std[3:])
+    for answer in (bounded, full):
+        rotation, translation = transform_distance(answer.transform, sim.truth)
+        assert rotation < 3e-4 and translation < 1e-4
+
+
+def test_the_sparse_solver_for_large_problems_reaches_the_dense_ones_answer(monkeypatch):
+    sim = random_stations(8, setup="eye-to-hand", noise=NoiseModel(5e-4, 2e-4, 1e-9, 1e-9), rng=2)
+    detections = _detections(sim, BOARD, (1280, 800), 0.2, np.random.default_rng(3))
+    start = calibrate(sim.gripper2base, sim.target2cam_true, setup="eye-to-hand", reject_outliers=False)
+    args = (sim.gripper2base, [d.object_points for d in detections], [d.image_points for d in detections], K, DIST,
+            "eye-to-hand", start.transform, start.fixed)
+    dense = reprojection.refine_on_pixels(*args)
+    monkeypatch.setattr(reprojection, "DENSE_JACOBIAN_ENTRIES", 0)
+    sparse = reprojection.refine_on_pixels(*args)
+    rotation, translation = transform_distance(sparse.transform, dense.transform)
+    assert rotation < 2e-5 and translation < 2e-5  # a tenth of the robot noise: LSMR steps are inexact
+    assert np.mean(dense.rms_px_after) < 0.8 * np.mean(dense.rms_px_before)  # down to the 0.2 px noise
