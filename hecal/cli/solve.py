@@ -9,6 +9,7 @@ directly::
     cam2base = result.transform
 """
 
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -53,6 +54,13 @@ DESCRIPTIONS = {
     "cam2gripper": "the camera pose in the flange frame (maps camera points into the gripper frame)",
     "cam2base": "the camera pose in the robot base frame (maps camera points into the base frame)",
 }
+class Corners(str, Enum):
+    """``--corners``: how ``solve --images`` finds corners (:data:`hecal.vision.detect.CORNER_MODES`)."""
+
+    fast = "fast"
+    accurate = "accurate"
+
+
 #: The other setup must fit this many times better before ``solve`` suggests it.
 SETUP_HINT_RATIO = 5.0
 #: ... and the asked setup must fit worse than this (median station residual, m).
@@ -240,6 +248,11 @@ def solve_command(
     no_pixel_refinement: Annotated[
         bool, typer.Option("--no-pixel-refinement", help="With --images: keep the solve on PnP poses.")
     ] = False,
+    corners: Annotated[
+        Corners,
+        typer.Option("--corners", help="With --images: fast finds chessboard corners on a downscaled copy, "
+                     "then refines them at full size; accurate uses OpenCV's slower sector-based detector."),
+    ] = Corners.fast,
     sigma: Annotated[
         str | None,
         typer.Option("--sigma", help="Noise model for ml, four RMS values: robot rotation (mrad), "
@@ -251,7 +264,8 @@ def solve_command(
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
-                             keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output)
+                             keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output,
+                             corners.value)
         return
     if poses is None:
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
@@ -285,15 +299,31 @@ def solve_command(
         console.print(f"result written to {output}")
 
 
+def frame_line(frame, index: int, total: int) -> str:
+    """The progress line of one image: its features and PnP RMS, or why it was rejected."""
+    where = f"  {frame.name} ({index}/{total})"
+    if frame.rejected is not None:
+        return f"{where} rejected: {frame.rejected}"
+    pose = f", PnP RMS {frame.pose.rms_px:.2f} px" if frame.pose is not None else ""
+    return f"{where}: {len(frame.detection)} features{pose}"
+
+
 def solve_images_command(images, robot_poses, target, intrinsics, setup, method, keep_outliers, sigma,
-                         refine, json_output, output) -> None:
+                         refine, json_output, output, corners: str = "fast") -> None:
     """``hecal solve --images``: the checks of its options, the solve, the output."""
     missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
                                         ("--target SPEC.yaml", target)) if value is None]
     if missing:
         raise BadInputError(f"solving from images needs {', '.join(missing)} as well")
+    # one line per image as it is measured; on stderr with --json, so stdout stays one JSON object
+    lines = Console(stderr=True, highlight=False, soft_wrap=True) if json_output else stdout_console()
+
+    def progress(frame, index: int, total: int) -> None:
+        lines.print(Text(frame_line(frame, index, total)))
+
     calibration = solve_images(images, robot_poses, target, intrinsics, setup=setup, method=method, sigma=sigma,
-                               refine=refine, reject_outliers=not keep_outliers)
+                               refine=refine, reject_outliers=not keep_outliers, corners=corners,
+                               progress=progress)
     data = calibration.to_dict()
     if output is not None:
         write_data_file(output, data)

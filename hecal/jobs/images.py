@@ -1,13 +1,17 @@
 """Calibration from recorded images and robot poses.
 
-``measure_frames`` detects the target in every image and estimates its pose, rejecting frames
-that do not meet the quality thresholds (with the reason); ``solve_images`` then solves the hand-eye
-transform from the usable stations and refines it on the pixels of every frame
-(:mod:`hecal.calibration.solvers.reprojection`), since pixels are the real measurement.
+``measure_frames`` reads, detects and judges the images one at a time (in a process pool when there
+are several), rejecting frames that do not meet the quality thresholds or the intrinsics' image size
+(with the reason); ``solve_images`` then solves the hand-eye transform from the usable stations and
+refines it on the pixels of every frame (:mod:`hecal.calibration.solvers.reprojection`), since pixels
+are the real measurement.
 """
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,42 +28,104 @@ from hecal.vision.intrinsics import CameraIntrinsics, calibrate_intrinsics, load
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import TargetSpec, load_target
 
+#: Frames are measured by a pool of threads from this many on (fewer do not repay starting it).
+POOL_MIN_FRAMES = 6
 
-def _frames(image_dir, names):
-    """``(name, frame or None, reason)`` for every image, reading each file once."""
-    for name in names:
-        path = Path(image_dir) / name
-        if not path.is_file():
-            yield name, None, f"image {path} not found"
-            continue
-        try:
-            yield name, read_frame(path), None
-        except BadInputFileError as exc:
-            yield name, None, str(exc)
+
+def size_problem(size: tuple[int, int], intrinsics: CameraIntrinsics) -> str | None:
+    """Why a frame of ``size`` ``(width, height)`` px cannot use ``intrinsics``; None when it can.
+
+    Recorded images are one camera mode: every frame must be at the size the intrinsics were
+    calibrated at. (A frame at another size would get intrinsics rescaled to it, which fits no
+    frame of that mode: one odd image moved the answer by 10 mm and 30 mrad, issue 13.)
+    """
+    width, height = (int(v) for v in intrinsics.image_size)
+    if tuple(size) == (width, height):
+        return None
+    return (f"image is {size[0]}x{size[1]} px but the intrinsics are for {width}x{height}: record every image at "
+            f"{width}x{height}, or give intrinsics calibrated at {size[0]}x{size[1]}")
+
+
+def measure_file(path, name: str, detector: TargetDetector, intrinsics: CameraIntrinsics | None,
+                 thresholds: QualityThresholds) -> FrameMeasurement:
+    """Read, check, detect and (given ``intrinsics``) judge one image; the image is dropped on return.
+
+    A missing or unreadable file, a frame of the wrong size (:func:`size_problem`), a target not
+    found or a pose that fails ``thresholds`` is a rejection with its reason, never an error.
+    Without intrinsics the frame is detected only (its pose needs the camera calibrated first).
+    """
+    path = Path(path)
+    if not path.is_file():
+        return FrameMeasurement(name, rejected=f"image {path} not found")
+    try:
+        frame = read_frame(path)
+    except BadInputFileError as exc:
+        return FrameMeasurement(name, rejected=str(exc))
+    problem = None if intrinsics is None else size_problem((frame.shape[1], frame.shape[0]), intrinsics)
+    if problem is not None:
+        return FrameMeasurement(name, rejected=problem)
+    try:
+        measured = FrameMeasurement(name, detection=detector.detect(frame))
+    except HecalError as exc:
+        return FrameMeasurement(name, rejected=f"target not found: {exc}")
+    del frame
+    return measured if intrinsics is None else judge_frame(measured, intrinsics, thresholds)
+
+
+def default_workers() -> int:
+    """The cores this process may run on (the pool's size)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def measure_frames(image_dir, names, target: TargetSpec, intrinsics: CameraIntrinsics | None,
-                   thresholds: QualityThresholds = QualityThresholds()):
-    """:func:`measure_frame` for every image ``names`` in ``image_dir`` (missing files rejected).
+                   thresholds: QualityThresholds = QualityThresholds(), corners: str = "accurate",
+                   workers: int | None = None, progress=None):
+    """:func:`measure_file` for every image ``names`` in ``image_dir``, in that order.
+
+    Frames are independent, so from :data:`POOL_MIN_FRAMES` on they are measured by a pool of
+    ``workers`` threads (default :func:`default_workers`; 1: one after the other). OpenCV releases
+    the GIL in its calls (imread, the corner finders, cornerSubPix, solvePnP), so the threads run
+    on every core. A process pool was measured and refused: forked workers deadlocked (a child
+    inherits a lock another thread of the parent held), and spawned ones re-import numpy, scipy,
+    OpenCV and hecal (6.9 s against 1.5 s for 28 frames on 2 cores). Each worker holds one decoded
+    image at a time, and only the measurements are kept. ``progress(frame, k, n)`` is
+    called with each :class:`FrameMeasurement` as it is done, in order (``k`` of ``n``, from 1).
+    ``corners``: ``"fast"`` or ``"accurate"`` (:class:`TargetDetector`).
 
     With ``intrinsics=None`` the camera is first calibrated from these frames' own detections
-    (:func:`hecal.vision.intrinsics.calibrate_intrinsics`). Returns ``(frames, intrinsics)``.
+    (:func:`hecal.vision.intrinsics.calibrate_intrinsics`), then every frame is judged. Returns
+    ``(frames, intrinsics)``.
     """
-    detector = TargetDetector(target)
+    paths = [(str(Path(image_dir) / name), name) for name in names]
+    workers = default_workers() if workers is None else max(1, int(workers))
     found = []
-    for name, frame, reason in _frames(image_dir, names):
-        if frame is None:
-            found.append(FrameMeasurement(name, rejected=reason))
-            continue
-        try:
-            found.append(FrameMeasurement(name, detection=detector.detect(frame)))
-        except HecalError as exc:
-            found.append(FrameMeasurement(name, rejected=f"target not found: {exc}"))
+    if workers > 1 and len(paths) >= POOL_MIN_FRAMES:
+        detectors = threading.local()  # OpenCV's detector objects are not shared between threads
+
+        def measure(job):
+            if not hasattr(detectors, "detector"):
+                detectors.detector = TargetDetector(target, corners=corners)
+            return measure_file(*job, detectors.detector, intrinsics, thresholds)
+
+        with ThreadPoolExecutor(min(workers, len(paths))) as pool:
+            for measured in pool.map(measure, paths):
+                found.append(measured)
+                if progress is not None:
+                    progress(measured, len(found), len(paths))
+    else:
+        detector = TargetDetector(target, corners=corners)
+        for path, name in paths:
+            found.append(measure_file(path, name, detector, intrinsics, thresholds))
+            if progress is not None:
+                progress(found[-1], len(found), len(paths))
     if intrinsics is None:
         intrinsics = self_calibrate(found)
-    for frame in found:
-        if frame.detection is not None:
-            judge_frame(frame, intrinsics, thresholds)
+        for frame in found:
+            if frame.detection is not None:
+                judge_frame(frame, intrinsics, thresholds)
     return found, intrinsics
 
 
@@ -118,7 +184,8 @@ class ImageCalibration:
 
 def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand", method: str = "ml",
                  thresholds: QualityThresholds = QualityThresholds(), sigma=None, refine: bool = True,
-                 reject_outliers: bool = True) -> ImageCalibration:
+                 reject_outliers: bool = True, corners: str = "fast", workers: int | None = None,
+                 progress=None) -> ImageCalibration:
     """Detect the target in recorded images, solve AX = XB, and refine on the pixels.
 
     Args:
@@ -128,6 +195,7 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
             file, or None to calibrate the camera from these images (with warnings on its quality).
         setup, method, sigma, reject_outliers: as :func:`hecal.calibrate`.
         thresholds: frame quality limits; refine: run the pixel refinement.
+        corners, workers, progress: as :func:`measure_frames` (``progress(frame, k, n)`` after each image).
     """
     robot = poses if isinstance(poses, RobotPoses) else load_robot_poses(poses)
     target = load_target(target)
@@ -135,7 +203,8 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
         load_intrinsics(intrinsics)
     if not Path(image_dir).is_dir():
         raise BadInputFileError(f"{image_dir}: image directory not found")
-    frames, camera = measure_frames(image_dir, robot.images, target, camera, thresholds)
+    frames, camera = measure_frames(image_dir, robot.images, target, camera, thresholds, corners=corners,
+                                    workers=workers, progress=progress)
     used = [i for i, f in enumerate(frames) if f.usable]
     warnings = []
     if intrinsics is None:

@@ -14,6 +14,13 @@ for the square ones). Asymmetric circle grids need an odd number of rows (OpenCV
 an even number, ``cv2.findCirclesGrid`` numbers about half the views' rows in swapped pairs (a
 mirrored grid, whose pose fails the RMS check).
 
+Corners (``corners=``): ``accurate`` finds chessboards with ``findChessboardCornersSB`` (exhaustive,
+with its accuracy flag) on the full frame; ``fast`` finds them with the classic
+``findChessboardCorners`` on a copy reduced to at most :data:`CHESSBOARD_SEARCH_WIDTH` px, then refines
+each corner with ``cornerSubPix`` on the full frame (falling back to ``accurate`` when the coarse find
+fails), and leaves a ChArUco board's marker corners unrefined, since ``detectBoard`` refines the
+ChArUco corners themselves. benchmarks/detection.py measures both against the renderer's truth.
+
 Speed: on large frames ArUco markers are searched on a downscaled copy (their corners are then
 refined at full resolution); ChArUco corners are interpolated from the markers and refined with
 ``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame. The copy is
@@ -40,6 +47,11 @@ MARKER_SEARCH_WIDTH = 1000
 SMALL_MARKER_PX = 28.0
 #: The one adaptive-threshold window (px) of the quick first search (OpenCV's middle one).
 QUICK_WINDOW_PX = 13
+#: How corners are found: ``fast`` (a coarse find on a downscaled copy, then ``cornerSubPix`` at
+#: full size) or ``accurate`` (OpenCV's sector-based chessboard detector at full size).
+CORNER_MODES = ("fast", "accurate")
+#: ``fast`` chessboards: the coarse find runs on a copy reduced by a whole factor to at most this width (px).
+CHESSBOARD_SEARCH_WIDTH = 1000
 
 
 @dataclass
@@ -102,9 +114,13 @@ def read_frame(path) -> np.ndarray:
 class TargetDetector:
     """Detects one target type; reuse it across frames (it keeps OpenCV's detector objects)."""
 
-    def __init__(self, target: TargetSpec, marker_search_width: int = MARKER_SEARCH_WIDTH):
+    def __init__(self, target: TargetSpec, marker_search_width: int = MARKER_SEARCH_WIDTH,
+                 corners: str = "accurate"):
+        if corners not in CORNER_MODES:
+            raise BadInputError(f"corners {corners!r}: give one of {', '.join(CORNER_MODES)}")
         self.target = target
         self.marker_search_width = marker_search_width
+        self.corners = corners
         if target.is_aruco:
             # (quick, full) searches of the frame itself, with OpenCV's minimum marker perimeter
             # (3 % of the larger side: 14 px markers at 1920 px, which decode), and of the
@@ -165,6 +181,8 @@ class TargetDetector:
         stacked = np.concatenate(corners, axis=1).reshape(-1, 1, 2).astype(np.float32)
         if scale != 1.0:
             stacked = (stacked + 0.5) / scale - 0.5  # pixel centres: full = (small + 0.5) / s - 0.5
+        if self.corners == "fast" and self.target.type == "charuco":
+            return tuple(stacked.reshape(-1, 1, 4, 2)), ids  # detectBoard refines the ChArUco corners
         side = np.median(np.linalg.norm(stacked[0::4] - stacked[1::4], axis=2))
         window = int(np.clip(side / 10, 2, 8))
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -244,6 +262,41 @@ class TargetDetector:
     # ------------------------------------------------------------------ classic patterns
     def _detect_chessboard(self, grey):
         size = (self.target.columns - 1, self.target.rows - 1)
+        points = self._chessboard_fast(grey, size) if self.corners == "fast" else None
+        if points is None:
+            points = self._chessboard_accurate(grey, size)
+        if points is None:
+            return np.zeros(0, int), np.zeros((0, 2)), 0
+        if self._starts_on_white(grey, points, size[0]):
+            points = points[::-1]  # the same grid numbered from the opposite corner
+        return self._upright_ids(points), points, 0
+
+    @staticmethod
+    def _chessboard_fast(grey, size) -> np.ndarray | None:
+        """``(K, 2)`` corners: the classic finder on a copy reduced by a whole factor, then
+        ``cornerSubPix`` on the full frame in a window of 0.4 squares (3-15 px half-side); None
+        when the copy shows no board."""
+        k = int(np.ceil(grey.shape[1] / CHESSBOARD_SEARCH_WIDTH))
+        small = grey
+        if k >= 2:
+            h, w = grey.shape[0] // k, grey.shape[1] // k
+            small = cv2.resize(grey[: h * k, : w * k], (w, h), interpolation=cv2.INTER_AREA)
+        found, corners = cv2.findChessboardCorners(small, size,
+                                                   flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not found:
+            return None
+        corners = ((corners + 0.5) * k - 0.5).astype(np.float32)  # pixel centres, as in _markers
+        grid = corners.reshape(size[1], size[0], 2)
+        side = min(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)),
+                   np.median(np.linalg.norm(np.diff(grid, axis=0), axis=2)))
+        window = int(np.clip(0.4 * side, 3, 15))
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        cv2.cornerSubPix(grey, corners, (window, window), (-1, -1), criteria)
+        return corners.reshape(-1, 2).astype(float)
+
+    @staticmethod
+    def _chessboard_accurate(grey, size) -> np.ndarray | None:
+        """``(K, 2)`` corners of ``findChessboardCornersSB`` on the full frame, or None."""
         # CALIB_CB_NORMALIZE_IMAGE equalises the histogram, and the corners are then refined on
         # that distorted profile (rendered 9x6 board, 1280 x 800: p95 0.20 px against 0.076
         # without it); it is only the fallback, for frames not found without it.
@@ -251,12 +304,7 @@ class TargetDetector:
         found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags)
         if not found:
             found, corners = cv2.findChessboardCornersSB(grey, size, flags=flags | cv2.CALIB_CB_NORMALIZE_IMAGE)
-        if not found:
-            return np.zeros(0, int), np.zeros((0, 2)), 0
-        points = corners.reshape(-1, 2).astype(float)
-        if self._starts_on_white(grey, points, size[0]):
-            points = points[::-1]  # the same grid numbered from the opposite corner
-        return self._upright_ids(points), points, 0
+        return corners.reshape(-1, 2).astype(float) if found else None
 
     @staticmethod
     def _starts_on_white(grey, points, per_row: int) -> bool:
@@ -351,6 +399,6 @@ def _aruco_detector(target: TargetSpec, min_perimeter_rate: float, quick: bool =
     return cv2.aruco.ArucoDetector(target.aruco_dictionary, params)
 
 
-def detect_target(frame, target: TargetSpec) -> Detection:
+def detect_target(frame, target: TargetSpec, corners: str = "accurate") -> Detection:
     """One-off :meth:`TargetDetector.detect` (build a :class:`TargetDetector` for many frames)."""
-    return TargetDetector(target).detect(frame)
+    return TargetDetector(target, corners=corners).detect(frame)

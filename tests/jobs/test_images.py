@@ -19,7 +19,7 @@ from hecal.fakes.synthetic import random_stations
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import make_transform, matrix_from_quaternion, transform_distance
 from hecal.jobs.images import solve_images
-from hecal.vision.intrinsics import CameraIntrinsics
+from hecal.vision.intrinsics import CameraIntrinsics, save_intrinsics
 from hecal.vision.targets import TargetSpec
 
 ROSI = DATA / "rosi-charuco-eye-to-hand"
@@ -170,3 +170,50 @@ def test_bad_robot_pose_file_names_the_line(tmp_path):
     path.write_text(",".join(ROBOT_CSV_HEADER) + "\n0.png,0.1,0.2,0.3,0,0,0\n0.png,0.1,0.2,0.3,0,0,0\n")
     with pytest.raises(BadInputFileError, match="listed twice"):
         load_robot_poses(path)
+
+
+def test_a_frame_of_another_size_than_the_intrinsics_is_rejected_with_its_reason(tmp_path):
+    """Issue 13, row 5: one image at half size (the same aspect ratio, so the intrinsics could be
+    rescaled to it) among good ones is not used; the others give the answer."""
+    sim, spec, robot, camera = _rendered_session(tmp_path, n=8)
+    full = cv2.imread(str(tmp_path / "04.png"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(tmp_path / "04.png"), cv2.resize(full, (640, 400), interpolation=cv2.INTER_AREA))
+    r = solve_images(tmp_path, robot, spec, camera)
+    reasons = {f.name: f.rejected for f in r.frames}
+    assert reasons["04.png"] == ("image is 640x400 px but the intrinsics are for 1280x800: record every image at "
+                                 "1280x800, or give intrinsics calibrated at 640x400")
+    assert r.frames[4].detection is None and sum(f.usable for f in r.frames) == 7
+    assert "04.png" not in r.station_names
+    rot, trans = transform_distance(r.result.transform, sim.truth)
+    assert rot < 1e-3 and trans < 1e-3
+    # the command prints it on the image's own progress line, and uses the other 7
+    spec.save(tmp_path / "spec.yaml")
+    save_intrinsics(tmp_path / "camera.yaml", camera)
+    out = CliRunner().invoke(app, ["solve", "--images", str(tmp_path), "--poses", str(robot), "--target",
+                                   str(tmp_path / "spec.yaml"), "--intrinsics", str(tmp_path / "camera.yaml")],
+                             env=ENV)
+    assert out.exit_code == 0, out.output
+    lines = out.stdout.splitlines()
+    assert f"  04.png (5/8) rejected: {reasons['04.png']}" in lines
+    assert sum(line.startswith("  0") and "features, PnP RMS" in line for line in lines) == 7
+    assert "frames (7 of 8 used)" in out.stdout
+
+
+def test_frames_are_measured_in_a_pool_with_one_progress_call_each_in_order(tmp_path):
+    from hecal.jobs.images import measure_frames
+
+    sim, spec, robot, camera = _rendered_session(tmp_path, n=8)
+    (tmp_path / "02.png").unlink()
+    names = [f"{i:02d}.png" for i in range(8)]
+    calls = {1: [], 2: []}
+    results = {}
+    for workers in calls:
+        results[workers], _ = measure_frames(tmp_path, names, spec, camera, corners="fast", workers=workers,
+                                             progress=lambda f, k, n, w=workers: calls[w].append((f.name, k, n)))
+    assert calls[1] == calls[2] == [(name, k + 1, 8) for k, name in enumerate(names)]
+    for serial, pooled in zip(results[1], results[2]):
+        assert serial.rejected == pooled.rejected
+        if serial.detection is not None:
+            np.testing.assert_array_equal(serial.detection.image_points, pooled.detection.image_points)
+            np.testing.assert_array_equal(serial.pose.target2cam, pooled.pose.target2cam)
+    assert "not found" in results[2][2].rejected and sum(f.usable for f in results[2]) == 7

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import pytest
 
-from hecal.errors import TargetNotFoundError
+from hecal.errors import BadInputError, TargetNotFoundError
 from hecal.fakes.render import project_points, render_view
 from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec, transform_distance
 from hecal.vision.detect import TargetDetector
@@ -397,3 +397,39 @@ def test_no_target_is_target_not_found_saying_what_to_check(name):
         assert target.describe() in message
         assert "check that the target is in view, in focus and well lit, and that the spec matches it" in message
         assert "\n" not in message
+
+
+@pytest.mark.parametrize("lens", LENSES)
+@pytest.mark.parametrize("name", ["chessboard", "charuco"])
+def test_fast_corners_are_as_true_as_the_bounds_of_accurate_ones(name, lens, monkeypatch):
+    """``corners="fast"``: the chessboard's coarse find is the classic finder (the sector-based one
+    is not called), then ``cornerSubPix`` at full size; the ChArUco markers are not refined."""
+    target, dist = TARGETS[name], LENSES[lens]
+    (median_px, max_px), (max_deg, max_mm) = BOUNDS[name]
+    detector = TargetDetector(target, corners="fast")
+    if name == "chessboard":
+        monkeypatch.setattr(cv2, "findChessboardCornersSB", lambda *a, **k: pytest.fail("accurate path used"))
+    for tilt, roll, azimuth, distance in VIEWS:
+        target2cam = view(target, tilt, roll, azimuth, distance)
+        detection = detector.detect(render_view(target, target2cam, K, dist, SIZE))
+        check_detection(detection, target)
+        assert len(detection) == target.feature_count
+        errors = feature_errors(detection, target2cam, dist)
+        assert np.median(errors) < median_px and errors.max() < max_px, (roll, np.median(errors), errors.max())
+        rotation_deg, translation_mm = pose_errors(estimate_pose(detection, K, dist), target2cam)
+        assert rotation_deg < max_deg and translation_mm < max_mm
+
+
+def test_fast_chessboard_falls_back_to_the_accurate_finder(monkeypatch):
+    target = TARGETS["chessboard"]
+    target2cam = view(target, *VIEWS[0])
+    frame = render_view(target, target2cam, K, DISTORTED, SIZE)
+    monkeypatch.setattr(cv2, "findChessboardCorners", lambda *a, **k: (False, None))
+    detection = TargetDetector(target, corners="fast").detect(frame)
+    assert len(detection) == target.feature_count
+    assert np.median(feature_errors(detection, target2cam, DISTORTED)) < 0.1
+
+
+def test_an_unknown_corner_mode_is_one_line():
+    with pytest.raises(BadInputError, match="give one of fast, accurate"):
+        TargetDetector(TARGETS["chessboard"], corners="quick")
