@@ -1,10 +1,12 @@
 """Detection speed and accuracy of hecal against the plain OpenCV calls, on the same rendered frames.
 
-Part 1, for each target type at 1280 x 800 (fx = fy = 900 px) and 1920 x 1080 (1350 px), lens
+Part 1, for each target type at 1280 x 800 (fx = fy = 900 px), 1920 x 1080 (1350 px) and 2448 x 2048
+(1721 px), lens
 k1 = -0.25, k2 = 0.08, p1 = 1e-3, p2 = -5e-4: ``--frames`` random views (``random_views``: tilt up
 to 35 deg, any roll, 0.4-0.6 m so the whole pattern is in view, the pattern centred), rendered
 exactly (``render_view``, supersample 2). Per frame, the wall time of hecal's
-``TargetDetector.detect`` + ``estimate_pose`` and of the plain path:
+``TargetDetector.detect`` + ``estimate_pose`` (accurate corners, and for chessboards and ChArUco also
+``corners="fast"``: "hecal fast") and of the plain path:
 
 * charuco: ``cv2.aruco.CharucoDetector(board).detectBoard(frame)`` + ``cv2.solvePnP``;
 * chessboard: ``cv2.findChessboardCornersSB(frame, size)`` + ``cv2.solvePnP``;
@@ -13,7 +15,7 @@ exactly (``render_view``, supersample 2). Per frame, the wall time of hecal's
   which do not refine corners; ``plain+subpix`` adds ``CORNER_REFINE_SUBPIX``) + ``cv2.solvePnP``.
 
 Times are the fastest of ``--repeats`` runs of each frame (hecal and plain interleaved, so load
-from other processes hits both alike), then the median over the frames; "x" is plain / hecal.
+from other processes hits both alike), then the median over the frames; "x" is plain / that row.
 Accuracy: every detected feature against ``project_points`` of its object point (px, median and
 95th percentile) and the pose against the rendered ``target2cam`` (rotation mrad, translation mm,
 median and max). The chessboard and circle-grid calls may number a pattern from another corner
@@ -60,7 +62,10 @@ DIST = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
 CAMERAS = {  # (width, height): camera matrix, f scaled with the width (~70 deg horizontal field)
     (1280, 800): np.array([[900.0, 0, 639.5], [0, 900.0, 399.5], [0, 0, 1]]),
     (1920, 1080): np.array([[1350.0, 0, 959.5], [0, 1350.0, 539.5], [0, 0, 1]]),
+    (2448, 2048): np.array([[1721.25, 0, 1223.5], [0, 1721.25, 1023.5], [0, 0, 1]]),
 }
+#: Targets whose corners ``corners="fast"`` finds another way (part 1 adds a "hecal fast" row).
+FAST_TARGETS = ("chessboard", "charuco")
 TARGETS = {
     "charuco": TargetSpec(type="charuco", columns=7, rows=5, square_size_m=0.03, marker_size_m=0.022),
     "chessboard": TargetSpec(type="chessboard", columns=9, rows=6, square_size_m=0.025, margin_m=0.015),
@@ -210,6 +215,9 @@ def part1(frames: int, repeats: int, targets) -> None:
             detector = TargetDetector(target)
             methods = {"hecal": lambda f, d=detector, k=camera_matrix: run_hecal(d, f, k),
                        "plain": lambda f, p=Plain(target), k=camera_matrix: p.run_with_pose(f, k)}
+            if name in FAST_TARGETS:
+                methods["hecal fast"] = lambda f, d=TargetDetector(target, corners="fast"), k=camera_matrix: \
+                    run_hecal(d, f, k)
             if target.is_aruco and target.type != "charuco":
                 methods["plain+subpix"] = lambda f, p=Plain(target, subpix=True), k=camera_matrix: p.run_with_pose(f, k)
             stats = {m: {"t": [], "err": [], "rot": [], "trans": [], "found": 0, "feat": 0, "turned": 0, "mirror": 0}
@@ -232,19 +240,19 @@ def part1(frames: int, repeats: int, targets) -> None:
                     if rotation is not None:
                         s["rot"].append(rotation * 1e3)
                         s["trans"].append(translation * 1e3)
-            hecal_ms = np.median(stats["hecal"]["t"]) * 1e3
+            plain_ms = np.median(stats["plain"]["t"]) * 1e3
             for method, s in stats.items():
                 ms = np.median(s["t"]) * 1e3
                 err = np.concatenate(s["err"]) if s["err"] else np.full(1, np.nan)
                 rot, trans = (np.array(s[k]) if s[k] else np.full(1, np.nan) for k in ("rot", "trans"))
-                ratio = "" if method == "hecal" else f"{ms / hecal_ms:.2f}"
+                ratio = "" if method.startswith("plain") else f"{plain_ms / ms:.2f}"
                 print(f"{name:<19} {size[0]:>4}x{size[1]:<4} {method:<13} {s['found']:>3}/{frames:<2} {s['feat']:>6} "
                       f"{ms:>7.2f} {ratio:>5} {np.median(err):>7.3f} {np.percentile(err, 95):>7.3f} "
                       f"{np.median(rot):>8.3f} {rot.max():>8.3f} {np.median(trans):>7.3f} {trans.max():>7.3f} "
                       f"{s['turned']:>6} {s['mirror']:>6}")
         print()
-    print("x: plain ms / hecal ms (above 1: hecal is faster). turned / mirror: frames numbered from another "
-          "corner than the printed one / mirrored (see the module docstring).\n")
+    print("x: plain ms / this row's ms (above 1: faster than plain OpenCV). turned / mirror: frames numbered from "
+          "another corner than the printed one / mirrored (see the module docstring).\n")
 
 
 def part2(n_views: int) -> None:
