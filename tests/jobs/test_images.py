@@ -217,3 +217,26 @@ def test_frames_are_measured_in_a_pool_with_one_progress_call_each_in_order(tmp_
             np.testing.assert_array_equal(serial.detection.image_points, pooled.detection.image_points)
             np.testing.assert_array_equal(serial.pose.target2cam, pooled.pose.target2cam)
     assert "not found" in results[2][2].rejected and sum(f.usable for f in results[2]) == 7
+
+
+def test_cli_corners_option_reaches_the_detector(rosi, monkeypatch):
+    import hecal.cli.solve as solve_module
+
+    seen = []
+
+    def solve(*args, **kwargs):
+        seen.append(kwargs["corners"])
+        return solve_images(*args, **kwargs)
+
+    monkeypatch.setattr(solve_module, "solve_images", solve)
+    base = ["solve", "--images", str(ROSI / "images"), "--poses", str(rosi["robot"]), "--target", str(rosi["target"]),
+            "--intrinsics", str(rosi["intrinsics"]), "--setup", "eye-to-hand", "--json"]
+    for extra in ([], ["--corners", "accurate"]):
+        out = CliRunner().invoke(app, base + extra, env=ENV)
+        assert out.exit_code == 0, out.output
+        assert len(json.loads(out.stdout)["frames"]) == 13
+        # --json: the per-image progress lines go to stderr, so stdout stays one JSON object
+        assert out.stderr.count(" features, PnP RMS ") == 13
+    assert seen == ["fast", "accurate"]
+    out = CliRunner().invoke(app, base + ["--corners", "quick"], env=ENV)
+    assert out.exit_code == 2
