@@ -273,8 +273,8 @@ class TargetDetector:
 
     @staticmethod
     def _chessboard_fast(grey, size) -> np.ndarray | None:
-        """``(K, 2)`` corners: the classic finder on a copy reduced by a whole factor, then
-        ``cornerSubPix`` on the full frame in a window of 0.4 squares (3-15 px half-side); None
+        """``(K, 2)`` corners: the classic finder (then the sector-based one) on a copy reduced by a
+        whole factor, then ``cornerSubPix`` on the full frame in a window of 0.4 squares (3-15 px half-side); None
         when the copy shows no board."""
         k = int(np.ceil(grey.shape[1] / CHESSBOARD_SEARCH_WIDTH))
         small = grey
@@ -283,6 +283,11 @@ class TargetDetector:
             small = cv2.resize(grey[: h * k, : w * k], (w, h), interpolation=cv2.INTER_AREA)
         found, corners = cv2.findChessboardCorners(small, size,
                                                    flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not found and k >= 2:
+            # a board cut by the image's edge: the sector-based finder on the copy, without its
+            # exhaustive and accuracy flags (0.3 s and ~90 MB at 964 px, against ~2 s and ~500 MB
+            # for the full-size accurate search)
+            found, corners = cv2.findChessboardCornersSB(small, size)
         if not found:
             return None
         corners = ((corners + 0.5) * k - 0.5).astype(np.float32)  # pixel centres, as in _markers
