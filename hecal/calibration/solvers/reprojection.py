@@ -226,5 +226,9 @@ def refine_on_pixels(
     information = (jac.T @ jac).toarray() if hasattr(jac, "toarray") else jac.T @ jac
     dof = max(len(fit.fun) - n_params, 1)
     scale = max(2 * fit.cost / dof, 1.0)  # inflate when the pixel noise was underestimated
-    covariance = np.linalg.pinv(information)[:12, :12] * scale
+    # Jacobi-scaled (unit diagonal): the SVD of the raw matrix, whose entries span ~12 orders of
+    # magnitude (px per rad against px per m, and the priors), took 1 s at 192 parameters
+    d = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))
+    covariance = (d[:, None] * np.linalg.pinv(d[:, None] * information * d[None, :], hermitian=True)
+                  * d[None, :])[:12, :12] * scale
     return PixelRefinement(x, y, before, after, deltas, float(pixel_sigma), covariance)
