@@ -54,6 +54,8 @@ DESCRIPTIONS = {
     "cam2gripper": "the camera pose in the flange frame (maps camera points into the gripper frame)",
     "cam2base": "the camera pose in the robot base frame (maps camera points into the base frame)",
 }
+
+
 class Corners(str, Enum):
     """``--corners``: how ``solve --images`` finds corners (:data:`hecal.vision.detect.CORNER_MODES`)."""
 

@@ -1,7 +1,7 @@
 """Calibration from recorded images and robot poses.
 
-``measure_frames`` reads, detects and judges the images one at a time (in a process pool when there
-are several), rejecting frames that do not meet the quality thresholds or the intrinsics' image size
+``measure_frames`` reads, detects and judges the images one at a time (by a pool of threads when
+there are several), rejecting frames that do not meet the quality thresholds or the intrinsics' image size
 (with the reason); ``solve_images`` then solves the hand-eye transform from the usable stations and
 refines it on the pixels of every frame (:mod:`hecal.calibration.solvers.reprojection`), since pixels
 are the real measurement.
