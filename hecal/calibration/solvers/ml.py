@@ -16,7 +16,14 @@ N = 1000 stays fast. The eliminated robot poses come back as ``S_r J_r^T Sigma_i
 
 Without a noise model the variance components (robot rotation, camera rotation, translation) are
 estimated from the residuals by maximising their Gaussian likelihood (Helmert's variance-component
-estimation), alternating with the solve.
+estimation), alternating with the solve. Two other forms fix what the residuals cannot tell apart:
+
+* ``split = (p_rot, p_trans)``: the robot's share of the rotation and of the translation variance;
+  only the total rotation and translation variances are estimated (a candidate of
+  :mod:`hecal.calibration.noise_choice`);
+* ``camera_covariance`` ``(N, 6, 6)``: each station's measured target-pose covariance (the PnP
+  covariance of :mod:`hecal.vision.pose`), so ``Sigma_i = J_r S_r J_r^T + J_c C_i J_c^T`` and only the
+  robot's rotation and translation variances are estimated.
 """
 
 from __future__ import annotations
@@ -42,7 +49,8 @@ class MLSolution:
         fixed: ``(4, 4)`` Y, the transform on the far side of the loop.
         covariance: ``(12, 12)`` covariance of ``(X rot, X trans, Y rot, Y trans)``, local
             perturbations ``R Exp(omega)``, ``t + v`` (rad^2, m^2).
-        noise: the noise model used (given, or estimated from the data).
+        noise: the noise model used (given, or estimated from the data). With a measured
+            ``camera_covariance`` its camera part is the RMS over the stations of that covariance.
         noise_estimated: True when ``noise`` came from the data.
         robot_corrections: ``(N, 6)`` estimated flange-pose errors (rad, m) that the solve removed.
         cost: final sum of squared whitened residuals (chi-square with ``6 N - 12`` dof).
@@ -124,21 +132,40 @@ def noise_jacobians(gripper2base, target2cam, x, y, setup):
 
 def _components(j_r, j_c) -> np.ndarray:
     """``(3, N, 6, 6)`` covariance per unit per-axis variance: robot rot, camera rot, translation."""
-
-    def outer(j):
-        return j @ np.swapaxes(j, -1, -2)
-
     return np.stack(
-        [outer(j_r[..., :3]), outer(j_c[..., :3]), outer(j_r[..., 3:]) + outer(j_c[..., 3:])]
+        [_outer(j_r[..., :3]), _outer(j_c[..., :3]), _outer(j_r[..., 3:]) + _outer(j_c[..., 3:])]
     )
 
 
-def _covariances(j_r, j_c, variances: np.ndarray) -> np.ndarray:
-    """``Sigma_i`` ``(N, 6, 6)`` for per-axis variances (robot rot, robot trans, cam rot, cam trans)."""
+def _covariances(j_r, j_c, variances: np.ndarray, camera_covariance=None) -> np.ndarray:
+    """``Sigma_i`` ``(N, 6, 6)`` for per-axis variances (robot rot, robot trans, cam rot, cam trans);
+    a measured ``camera_covariance`` ``(N, 6, 6)`` replaces the camera's two."""
     s_r = np.diag(np.repeat(variances[:2], 3))
-    s_c = np.diag(np.repeat(variances[2:], 3))
-    sigma = j_r @ s_r @ np.swapaxes(j_r, -1, -2) + j_c @ s_c @ np.swapaxes(j_c, -1, -2)
+    sigma = j_r @ s_r @ np.swapaxes(j_r, -1, -2)
+    if camera_covariance is None:
+        s_c = np.diag(np.repeat(variances[2:], 3))
+        sigma = sigma + j_c @ s_c @ np.swapaxes(j_c, -1, -2)
+    else:
+        sigma = sigma + j_c @ camera_covariance @ np.swapaxes(j_c, -1, -2)
     return _regularised(sigma)
+
+
+def _outer(j) -> np.ndarray:
+    return j @ np.swapaxes(j, -1, -2)
+
+
+def _split_components(j_r, j_c, split) -> np.ndarray:
+    """``(2, N, 6, 6)`` per unit rotation and translation variance, the robot taking ``split``'s shares."""
+    p_rot, p_trans = split
+    return np.stack([p_rot * _outer(j_r[..., :3]) + (1 - p_rot) * _outer(j_c[..., :3]),
+                     p_trans * _outer(j_r[..., 3:]) + (1 - p_trans) * _outer(j_c[..., 3:])])
+
+
+def camera_variances(camera_covariance) -> np.ndarray:
+    """``(2,)`` per-axis rotation and translation variance of measured ``(N, 6, 6)`` camera covariances
+    (the mean over stations and axes: the camera part of a summarising :class:`NoiseModel`)."""
+    diag = np.diagonal(np.asarray(camera_covariance, dtype=float), axis1=-2, axis2=-1)
+    return np.array([np.mean(diag[:, :3]), np.mean(diag[:, 3:])])
 
 
 def _regularised(sigma: np.ndarray) -> np.ndarray:
@@ -201,18 +228,20 @@ def cramer_rao_bound(gripper2base, target2cam, x, y, setup, sigma: NoiseModel) -
     return np.linalg.inv(info)
 
 
-def _estimate_variances(e, components, n_params: int, start: np.ndarray) -> np.ndarray:
-    """Per-axis variances (robot rot, camera rot, translation) maximising the likelihood of ``e``.
+def _estimate_variances(e, components, n_params: int, start: np.ndarray, fixed=None) -> np.ndarray:
+    """Variance components ``s_k`` maximising the likelihood of ``e`` under ``sum_k s_k K_k + F``.
 
-    ``components`` ``(3, N, 6, 6)`` are the covariances per unit variance; the gradient of the
-    negative log-likelihood in ``log s_k`` is ``s_k / 2 sum_i tr(Sigma_i^-1 K_ki) -
+    ``components`` ``(K, N, 6, 6)`` are the covariances per unit variance (by default robot rot,
+    camera rot, translation), ``fixed`` an ``(N, 6, 6)`` known part ``F`` (or None); the gradient of
+    the negative log-likelihood in ``log s_k`` is ``s_k / 2 sum_i tr(Sigma_i^-1 K_ki) -
     (Sigma_i^-1 e_i)^T K_ki (Sigma_i^-1 e_i)``.
     """
     n = len(e)
+    known = 0.0 if fixed is None else fixed
 
     def objective(log_s):
         s = np.exp(log_s)
-        sigma = _regularised(np.einsum("k,knij->nij", s, components))
+        sigma = _regularised(np.einsum("k,knij->nij", s, components) + known)
         inv = np.linalg.inv(sigma)
         w = np.einsum("nij,nj->ni", inv, e)
         _, logdet = np.linalg.slogdet(sigma)
@@ -226,25 +255,68 @@ def _estimate_variances(e, components, n_params: int, start: np.ndarray) -> np.n
         np.log(start),
         jac=True,
         method="L-BFGS-B",
-        bounds=[(np.log(1e-16), np.log(1.0))] * 3,
+        bounds=[(np.log(1e-16), np.log(1.0))] * len(components),
     )
     dof_correction = 6 * n / max(6 * n - n_params, 1)
     return np.exp(fit.x) * dof_correction
 
 
+def _variance_model(j_r, j_c, split, camera_covariance):
+    """What the residuals estimate: ``(components (K, N, 6, 6), fixed part or None, to_variances)``.
+
+    ``to_variances`` maps the ``K`` estimated components to the 4 per-axis variances (robot rot,
+    robot trans, camera rot, camera trans).
+    """
+    if camera_covariance is not None:
+        cam = camera_variances(camera_covariance)
+        return (np.stack([_outer(j_r[..., :3]), _outer(j_r[..., 3:])]), _outer_with(j_c, camera_covariance),
+                lambda s: np.array([s[0], s[1], cam[0], cam[1]]))
+    if split is not None:
+        p_rot, p_trans = split
+        return (_split_components(j_r, j_c, split), None,
+                lambda s: np.array([p_rot * s[0], p_trans * s[1], (1 - p_rot) * s[0], (1 - p_trans) * s[1]]))
+    # robot and camera translation noise cannot be told apart: both get the common value
+    return _components(j_r, j_c), None, lambda s: np.array([s[0], s[2], s[1], s[2]])
+
+
+def _outer_with(j, covariance) -> np.ndarray:
+    return j @ covariance @ np.swapaxes(j, -1, -2)
+
+
+def _components_of(variances, split, camera_covariance) -> np.ndarray:
+    """The estimated components' starting values from 4 per-axis variances (see :func:`_variance_model`)."""
+    if camera_covariance is not None:
+        return variances[:2]
+    if split is not None:
+        return np.array([variances[0] + variances[2], variances[1] + variances[3]])
+    return np.array([variances[0], variances[2], (variances[1] + variances[3]) / 2])
+
+
 def refine_ml(
-    gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 4
+    gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 4,
+    split=None, camera_covariance=None,
 ) -> MLSolution:
     """Maximum-likelihood X from measured ``gripper2base`` and ``target2cam`` ``(N, 4, 4)``.
 
     ``start`` is a ``(4, 4)`` closed-form X. ``sigma`` is a :class:`NoiseModel`; without it the
-    noise is estimated from the data (see the module docstring).
+    noise is estimated from the data (see the module docstring): all three components, or with
+    ``split`` ``(p_rot, p_trans)`` (the robot's shares, each in [0, 1]) the total rotation and
+    translation variances only. ``camera_covariance`` ``(N, 6, 6)`` (rad^2, m^2, local
+    perturbation of ``target2cam``) replaces the camera part of the noise, given or estimated;
+    then only the robot's two variances are estimated.
     """
     x = np.asarray(start, dtype=float)
     robot = gripper2base if setup == EYE_IN_HAND else invert(gripper2base)
     y = average_transforms(robot @ x @ target2cam)
+    if camera_covariance is not None:
+        camera_covariance = np.asarray(camera_covariance, dtype=float)
+        if camera_covariance.shape != (len(gripper2base), 6, 6) or \
+                not np.all(np.isfinite(camera_covariance)):
+            raise BadInputError(f"camera_covariance must be {len(gripper2base)} finite 6x6 covariances, one a station")
     if sigma is not None:
         variances = sigma.per_axis_variances()
+        if camera_covariance is not None:
+            variances[2:] = camera_variances(camera_covariance)
         if variances[0] + variances[2] <= 0 or variances[1] + variances[3] <= 0:
             raise BadInputError(
                 "the noise model needs a non-zero rotation sigma and a non-zero translation sigma"
@@ -254,27 +326,28 @@ def refine_ml(
         rot = max(np.mean(e[:, :3] ** 2), 1e-14)
         trans = max(np.mean(e[:, 3:] ** 2), 1e-14)
         variances = np.array([rot / 2, trans / 2, rot / 2, trans / 2])
+        if split is not None:
+            variances = np.array([split[0] * rot, split[1] * trans, (1 - split[0]) * rot, (1 - split[1]) * trans])
     fit = None
     for _ in range(max_rounds):
         j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-        whitener = _whitener(_covariances(j_r, j_c, variances))
+        whitener = _whitener(_covariances(j_r, j_c, variances, camera_covariance))
         x_new, y_new, fit = _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)
         moved = np.max(np.abs(fit.x))
         x, y = x_new, y_new
         if sigma is None:
             e = loop_discrepancy(gripper2base, target2cam, x, y, setup)
-            start3 = np.array([variances[0], variances[2], (variances[1] + variances[3]) / 2])
-            s = _estimate_variances(e, _components(j_r, j_c), 12, np.maximum(start3, 1e-16))
-            # robot and camera translation noise cannot be told apart: both get the common value
-            new = np.array([s[0], s[2], s[1], s[2]])
-            change = np.max(np.abs(np.log(new / np.maximum(variances, 1e-300))))
+            components, fixed, to_variances = _variance_model(j_r, j_c, split, camera_covariance)
+            start_k = np.maximum(_components_of(variances, split, camera_covariance), 1e-16)
+            new = to_variances(_estimate_variances(e, components, 12, start_k, fixed))
+            change = np.max(np.abs(np.log(np.maximum(new, 1e-300) / np.maximum(variances, 1e-300))))
             variances = new
             if change < 0.05 and moved < 1e-9:
                 break
         elif moved < 1e-9:
             break
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-    covariance_i = _covariances(j_r, j_c, variances)
+    covariance_i = _covariances(j_r, j_c, variances, camera_covariance)
     whitener = _whitener(covariance_i)
     x, y, fit = _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)
     jtj = fit.jac.T @ fit.jac
@@ -284,5 +357,6 @@ def refine_ml(
     corrections = np.einsum(
         "ij,nkj,nk->ni", s_r, j_r, np.linalg.solve(covariance_i, e[..., None])[..., 0]
     )
-    noise = NoiseModel.from_per_axis_variances(variances) if sigma is None else sigma
+    noise = NoiseModel.from_per_axis_variances(variances) if sigma is None or camera_covariance is not None \
+        else sigma
     return MLSolution(x, y, covariance, noise, sigma is None, corrections, float(2 * fit.cost))

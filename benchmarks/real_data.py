@@ -1,0 +1,92 @@
+"""Held-out prediction on the real datasets: hecal's default beside OpenCV's five methods.
+
+Two real eye-to-hand sets in ``tests/data/``: MoveIt Calibration's 50 pose pairs, and the
+ROS-Industrial ChArUco images (13 frames, detected here). Every method is cross-validated
+leave-one-out (:func:`hecal.calibration.verify.cross_validate`): each station's camera pose is
+predicted from its robot pose by a calibration of the other stations, and compared with the
+measured one (rotation mrad, translation mm; on the images also the reprojection RMS of the
+detected corners under the predicted pose, px). OpenCV's methods are ``cv2.calibrateHandEye``
+through ``hecal.calibrate`` (which refuses an answer that does not close the station loops: such
+folds are counted as failed). All methods run in this process on the same inputs.
+
+The combined figure for pose pairs is ``sqrt(rot^2 + (trans / reach)^2)`` in mrad, with ``reach``
+the median camera-target distance: the displacement of the target centre over its distance,
+the quantity the default's noise choice ranks by.
+
+Run: ``python benchmarks/real_data.py``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+import hecal  # noqa: F401  (pins BLAS to one thread before numpy does work)
+from hecal.calibration.posefiles import load_pose_pairs
+from hecal.calibration.verify import cross_validate
+from hecal.geometry.se3 import make_transform, matrix_from_quaternion
+from hecal.jobs.images import measure_frames
+from hecal.vision.intrinsics import load_intrinsics
+from hecal.vision.pose import QualityThresholds
+from hecal.vision.targets import load_target
+
+DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
+MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
+ROSI = DATA / "rosi-charuco-eye-to-hand"
+ROSI_TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195, "marker_size_m": 0.018256,
+               "dictionary": "DICT_6X6_250"}
+METHODS = ("ml", "opencv-tsai", "park", "horaud", "andreff", "daniilidis")
+
+
+def rosi_stations():
+    """``(gripper2base, target2cam, detections, camera)`` of the ChArUco set, every frame detected here."""
+    names, poses = [], []
+    for entry in yaml.safe_load((ROSI / "cal_data_subset.yaml").read_text())["data"]:
+        p = yaml.safe_load((ROSI / entry["pose"]).read_text())
+        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
+                                    [p["x"], p["y"], p["z"]]))
+        names.append(entry["image"].split("/")[-1])
+    frames, camera = measure_frames(ROSI / "images", names, load_target(ROSI_TARGET),
+                                    load_intrinsics(ROSI / "cal_data.yaml"), QualityThresholds())
+    used = [i for i, f in enumerate(frames) if f.usable]
+    return (np.stack(poses)[used], np.stack([frames[i].pose.target2cam for i in used]),
+            [frames[i].detection for i in used], camera)
+
+
+def table(title, g, c, setup, detections=None, camera=None) -> dict:
+    reach = float(np.median(np.linalg.norm(c[:, :3, 3], axis=1)))
+    print(f"\n{title}: {len(g)} stations, leave-one-out, reach {reach:.3f} m")
+    header = f"{'method':<12} {'rot mrad':>9} {'trans mm':>9} {'combined':>9}"
+    header += f" {'reproj px':>10}" if detections is not None else ""
+    print(header + f" {'failed':>7} {'s':>6}")
+    out = {}
+    for method in METHODS:
+        start = time.perf_counter()
+        cv = cross_validate(g, c, setup, method, detections=detections, camera=camera)
+        seconds = time.perf_counter() - start
+        combined = float(np.sqrt(np.nanmean(cv.rotation_mrad**2 + (cv.translation_mm / reach) ** 2)))
+        out[method] = (cv.rms_rotation_mrad, cv.rms_translation_mm, combined, cv.rms_reprojection_px)
+        line = f"{method:<12} {cv.rms_rotation_mrad:>9.3f} {cv.rms_translation_mm:>9.3f} {combined:>9.3f}"
+        line += f" {cv.rms_reprojection_px:>10.3f}" if detections is not None else ""
+        print(line + f" {len(cv.failed):>7} {seconds:>6.2f}")
+    column = 3 if detections is not None else 2
+    best = min((m for m in METHODS[1:] if np.isfinite(out[m][column])), key=lambda m: out[m][column])
+    print(f"default / best of OpenCV's ({best}): {out['ml'][column] / out[best][column]:.3f} "
+          f"({'reprojection px' if detections is not None else 'combined'})")
+    return out
+
+
+def main() -> None:
+    pairs = load_pose_pairs(MOVEIT)
+    table("MoveIt eye-to-hand pose pairs", pairs.gripper2base, pairs.target2cam, "eye-to-hand")
+    g, c, detections, camera = rosi_stations()
+    table("ROS-Industrial ChArUco images (poses from PnP)", g, c, "eye-to-hand", detections, camera)
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
