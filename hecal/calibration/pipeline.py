@@ -11,6 +11,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hecal.calibration.analysis import MotionAnalysis, analyze, require_unique
+from hecal.calibration.noise_choice import MIN_STATIONS as CHOICE_MIN_STATIONS
+from hecal.calibration.noise_choice import (
+    SPLIT_CHOSEN_OVER_MEASURED,
+    SPLIT_NOT_IDENTIFIED,
+    NoiseChoice,
+    PoseNoise,
+    choose_noise,
+)
 from hecal.calibration.solvers import CLOSED_FORMS, METHODS, OPENCV_METHODS, solve_closed_form
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.solvers.tsai import solve_tsai
@@ -59,6 +67,11 @@ class CalibrationResult:
             local perturbation), ``ml`` only.
         noise: the noise model used or estimated (``ml`` only).
         robot_corrections: ``(N_used, 6)`` flange-pose errors the ``ml`` solve removed (rad, m).
+        noise_choice: which candidate noise model the ``ml`` solve used and why
+            (:mod:`hecal.calibration.noise_choice`), when it was chosen by held-out prediction.
+        camera_noise_measured: the camera side of ``noise`` came from the stations' pose covariances.
+        noise_split: a sentence when the robot/camera split of ``noise`` is not measured (pose
+            pairs without covariance), else None.
     """
 
     transform: np.ndarray
@@ -78,6 +91,9 @@ class CalibrationResult:
     noise_estimated: bool = False
     robot_corrections: np.ndarray | None = None
     warnings: list = field(default_factory=list)
+    noise_choice: NoiseChoice | None = None
+    camera_noise_measured: bool = False
+    noise_split: str | None = None
 
     @property
     def quaternion_xyzw(self) -> np.ndarray:
@@ -115,7 +131,13 @@ class CalibrationResult:
             out["std_rotation_rad"] = std[:3].tolist()
             out["std_translation_m"] = std[3:].tolist()
         if self.noise is not None:
-            out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated}
+            out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated,
+                            "camera_measured": self.camera_noise_measured,
+                            "split_identified": self.noise_split is None}
+            if self.noise_split is not None:
+                out["noise"]["split"] = self.noise_split
+        if self.noise_choice is not None:
+            out["noise_choice"] = self.noise_choice.to_dict()
         return out
 
 
@@ -127,6 +149,7 @@ def calibrate(
     sigma=None,
     reject_outliers: bool = True,
     station_names=None,
+    pose_noise: PoseNoise | None = None,
 ) -> CalibrationResult:
     """Solve AX = XB for the hand-eye transform.
 
@@ -141,6 +164,11 @@ def calibrate(
         reject_outliers: drop stations that break the screw invariants, or whose camera pose the
             other stations mispredict (:func:`loop_outliers`); they are named in the result.
         station_names: optional names for messages and output (default: indices).
+        pose_noise: the stations' measured target-pose noise (:class:`PoseNoise`, image data): without
+            ``sigma`` the ``ml`` solve takes the camera's noise from it and estimates the robot's.
+
+    Without ``sigma``, ``ml`` chooses its noise model among candidates by leave-one-out prediction
+    (:func:`hecal.calibration.noise_choice.choose_noise`) from :data:`CHOICE_MIN_STATIONS` stations on.
 
     Raises:
         BadInputError: malformed or implausible poses, too few stations.
@@ -175,10 +203,23 @@ def calibrate(
         )
 
     robot = robot_side(g, setup)
-    covariance = noise = corrections = None
+    covariance = noise = corrections = choice = None
+    if pose_noise is not None and len(pose_noise) != n:
+        raise BadInputError(f"pose_noise holds {len(pose_noise)} stations, the poses {n}")
+    measured = method == "ml" and sigma is None and pose_noise is not None
+    split = None
     if method == "ml":
         x, pairs = _best_closed_form(g, c, setup)
-        solution = refine_ml(g, c, setup, x, sigma)
+        used_noise = pose_noise.subset(used) if measured else None
+        if sigma is None and len(used) >= CHOICE_MIN_STATIONS:
+            solution, choice = choose_noise(g, c, setup, x, used_noise)
+            measured = measured and choice.chosen == choice.own
+        else:
+            solution = refine_ml(g, c, setup, x, sigma,
+                                 camera_covariance=None if used_noise is None else used_noise.covariance)
+        if sigma is None and not measured:
+            split = SPLIT_CHOSEN_OVER_MEASURED if pose_noise is not None else SPLIT_NOT_IDENTIFIED.format(
+                how="chosen by held-out prediction" if choice is not None else "the likelihood's guess")
         x, fixed = solution.transform, solution.fixed
         covariance, noise, corrections = (
             solution.covariance[:6, :6],
@@ -210,6 +251,9 @@ def calibrate(
         noise_estimated=method == "ml" and sigma is None,
         robot_corrections=corrections,
         warnings=warnings,
+        noise_choice=choice,
+        camera_noise_measured=measured,
+        noise_split=split,
     )
 
 

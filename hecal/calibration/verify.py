@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.solvers.reprojection import frame_rms
@@ -197,9 +198,9 @@ class _Fit:
     noise_estimated: bool
 
 
-def _fit(gripper2base, target2cam, train, setup, method, sigma) -> _Fit:
+def _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise=None) -> _Fit:
     result = calibrate(gripper2base[train], target2cam[train], setup=setup, method=method, sigma=sigma,
-                       reject_outliers=False)
+                       reject_outliers=False, pose_noise=None if pose_noise is None else pose_noise.subset(train))
     noise, estimated = result.noise, result.noise_estimated
     if noise is None:  # a closed form: the noise of the ml solve from its answer
         noise = NoiseModel.from_any(sigma)
@@ -207,6 +208,11 @@ def _fit(gripper2base, target2cam, train, setup, method, sigma) -> _Fit:
         if noise is None:
             noise = refine_ml(gripper2base[train], target2cam[train], setup, result.transform).noise
     return _Fit(result, noise, estimated)
+
+
+def _pose_noise(detections, camera) -> PoseNoise | None:
+    """The stations' measured pose noise on image data (the camera side of the ``ml`` solve's noise), else None."""
+    return None if detections is None or camera is None else PoseNoise.from_detections(detections, camera)
 
 
 def _predicted_target2cam(gripper2base, x, y, setup) -> np.ndarray:
@@ -280,7 +286,7 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
             f"a hold-out needs at least {MIN_TRAIN} stations to solve on and 1 to predict: got {len(train)} and "
             f"{len(test)}"
         )
-    fit = _fit(gripper2base, target2cam, train, setup, method, sigma)
+    fit = _fit(gripper2base, target2cam, train, setup, method, sigma, _pose_noise(detections, camera))
     e = _errors(gripper2base, target2cam, fit, train, test, setup, detections, camera)
     warning = far_above_warning(_rms(e["rotation_mrad"]), _rms(e["translation_mm"]),
                                 _rms(e["predicted_rotation_mrad"]), _rms(e["predicted_translation_mm"]),
@@ -382,6 +388,7 @@ def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: 
     n = len(g)
     sizes = sizes_against_n(n) if sizes is None else [int(s) for s in sizes]
     rows = []
+    pose_noise = _pose_noise(detections, camera)
     for size in sizes:
         if size < MIN_TRAIN or size >= n:
             raise BadInputError(f"N = {size}: the table solves on {MIN_TRAIN} to {n - 1} of the {n} stations")
@@ -391,7 +398,7 @@ def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: 
         for train in spread_subsets(n, size, subsets):
             test = [i for i in range(n) if i not in train]
             try:
-                fit = _fit(g, c, train, setup, method, sigma)
+                fit = _fit(g, c, train, setup, method, sigma, pose_noise)
             except HecalError as exc:
                 failed.append(f"stations {train}: {exc}")
                 continue
@@ -542,9 +549,10 @@ def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: s
     values = {key: np.full(n, np.nan) for key in keys}
     reprojection = np.full(n, np.nan) if detections is not None and camera is not None else None
     failed = {}
+    pose_noise = _pose_noise(detections, camera)
     for f, (train, test) in enumerate(splits):
         try:
-            fit = _fit(g, c, train, setup, method, sigma)
+            fit = _fit(g, c, train, setup, method, sigma, pose_noise)
         except HecalError as exc:
             failed[f] = str(exc)
             continue
@@ -736,7 +744,8 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
     else:
         out.skipped["leave_one_out"] = "not asked for"
     if result is None:
-        result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names)
+        result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
+                           pose_noise=_pose_noise(detections, camera))
     out.uncertainty = result_uncertainty(result, g, c, bootstrap, seed, sigma)
     for part in (out.holdout, out.k_fold, out.leave_one_out, out.uncertainty):
         if part is not None:
@@ -758,7 +767,7 @@ def verify_pose_pairs(pairs, setup: str = EYE_IN_HAND, method: str = "ml", sigma
     """
     names = [str(s) for s in pairs.station_names]
     result = calibrate(pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
-                       reject_outliers=reject_outliers, station_names=names)
+                       reject_outliers=reject_outliers, station_names=names, pose_noise=_pose_noise(detections, camera))
     used = list(result.stations_used)
     g, c = pairs.gripper2base[used], pairs.target2cam[used]
     used_detections = None if detections is None else [detections[i] for i in used]

@@ -20,6 +20,7 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
@@ -405,10 +406,11 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     camera = CameraIntrinsics(
         np.asarray(intr["camera_matrix"]), np.asarray(intr["dist_coeffs"]), tuple(intr["image_size"])
     )
-    poses_result = calibrate(
-        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names
-    )
     detections = session.detections()
+    poses_result = calibrate(
+        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,
+        pose_noise=PoseNoise.from_detections(detections, camera),
+    )
     used = poses_result.stations_used
     result, refinement = refine_result_on_pixels(
         poses_result, pairs.gripper2base[used], [detections[i] for i in used], camera, pairs.target2cam[used]

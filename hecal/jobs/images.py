@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.posefiles import RobotPoses, load_robot_poses
@@ -158,7 +159,8 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     target2cam = np.stack([frames[i].pose.target2cam for i in used])
     names = [frames[i].name for i in used]
     poses_result = calibrate(g, target2cam, setup=setup, method=method, sigma=sigma,
-                             reject_outliers=reject_outliers, station_names=names)
+                             reject_outliers=reject_outliers, station_names=names,
+                             pose_noise=PoseNoise.from_poses([frames[i].pose for i in used]))
     for k, reason in poses_result.stations_rejected.items():
         frames[used[k]].rejected = f"station outlier: {reason}"
     kept = [used[k] for k in poses_result.stations_used]
