@@ -56,8 +56,9 @@ MIN_GAIN = 0.005
 #: The statement for pose pairs with no measured camera noise.
 SPLIT_NOT_IDENTIFIED = (
     "the robot/camera noise split cannot be identified from pose pairs alone (the loop residuals give the "
-    "total rotation and translation noise, not whose it is): the split shown is {how}, not measured; solve "
-    "from images (hecal solve --images, or a session) to measure the camera's noise"
+    "total rotation and translation noise, not whose it is): the split shown is {how}, not measured; a "
+    "solve from the images themselves (hecal solve with --images, or a session folder) measures the camera's "
+    "noise from each frame"
 )
 #: The statement when the measured camera noise lost to a chosen split (image data).
 SPLIT_CHOSEN_OVER_MEASURED = (
@@ -192,11 +193,6 @@ def score(gripper2base, target2cam, setup, solution: MLSolution, pose_noise: Pos
     return float(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1) + np.sum(e[:, 3:] ** 2, axis=1) / reach**2)) * 1e3)
 
 
-def _sigmas_text(noise) -> str:
-    return (f"robot {noise.robot_rotation_rad * 1e3:.3g} mrad / {noise.robot_translation_m * 1e3:.3g} mm, "
-            f"camera {noise.camera_rotation_rad * 1e3:.3g} mrad / {noise.camera_translation_m * 1e3:.3g} mm")
-
-
 def choose_noise(gripper2base, target2cam, setup, start, pose_noise: PoseNoise | None = None
                  ) -> tuple[MLSolution, NoiseChoice]:
     """The ``ml`` solve under the candidate noise model that predicts held-out stations best.
@@ -241,5 +237,20 @@ def choose_noise(gripper2base, target2cam, setup, start, pose_noise: PoseNoise |
         reason = (f"{best} predicts the held-out stations best: {scores[best]:.4g} {unit} against "
                   f"{scores[own]:.4g} {unit} for the {own} model (leave-one-out)" if own in scores else
                   f"{best} predicts the held-out stations best: {scores[best]:.4g} {unit} (leave-one-out)")
-    reason += f"; noise {_sigmas_text(solutions[best].noise)}"
     return solutions[best], NoiseChoice(best, reason, metric, scores, noise, measured, failed)
+
+
+def noise_summary(noise: dict | None, choice: dict | None) -> list[str]:
+    """Lines for people from a result's ``noise`` and ``noise_choice`` entries (``to_dict`` forms)."""
+    if not noise:
+        return []
+    kind = ("camera measured, robot estimated" if noise.get("camera_measured") else
+            "estimated" if noise.get("estimated") else "given")
+    lines = [f"noise ({kind}, RMS): robot {noise['robot_rotation_rad'] * 1e3:.3f} mrad, "
+             f"{noise['robot_translation_m'] * 1e3:.3f} mm; camera {noise['camera_rotation_rad'] * 1e3:.3f} mrad, "
+             f"{noise['camera_translation_m'] * 1e3:.3f} mm"]
+    if choice and "chosen" in choice:
+        lines.append(f"noise model: {choice['chosen']}, by {choice['by']}: {choice['reason']}")
+    if noise.get("split"):
+        lines.append(f"noise split: {noise['split']}")
+    return lines

@@ -8,7 +8,9 @@ from typing import Annotated
 import numpy as np
 import typer
 from rich.table import Table
+from rich.text import Text
 
+from hecal.calibration.noise_choice import noise_summary
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._cell import (
     AccuracyOption,
@@ -50,6 +52,8 @@ def render_run(console, result: dict, session_dir) -> None:
     t = np.asarray(result["translation_m"]) * 1e3
     console.print(f"quaternion (x, y, z, w): ({q[0]:.6f}, {q[1]:.6f}, {q[2]:.6f}, {q[3]:.6f})")
     console.print(f"translation (mm): ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f})")
+    for line in noise_summary(result.get("noise"), result.get("noise_choice")):
+        console.print(Text(line))
     v = result.get("verification", {})
     if "rms_rotation_mrad" in v:
         console.print(

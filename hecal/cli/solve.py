@@ -19,6 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 from hecal.acquisition.session import is_session
+from hecal.calibration.noise_choice import noise_summary
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
@@ -155,14 +156,9 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
             f"1-sigma uncertainty: rotation (mrad) {_vector(std[:3] * 1e3, 3)}, "
             f"translation (mm) {_vector(std[3:] * 1e3, 3)}"
         )
-    if result.noise is not None:
-        n = result.noise
-        kind = "estimated" if result.noise_estimated else "given"
-        console.print(
-            f"noise ({kind}, RMS): robot {n.robot_rotation_rad * 1e3:.3f} mrad, "
-            f"{n.robot_translation_m * 1e3:.3f} mm; camera {n.camera_rotation_rad * 1e3:.3f} mrad, "
-            f"{n.camera_translation_m * 1e3:.3f} mm"
-        )
+    data = result.to_dict()
+    for line in noise_summary(data.get("noise"), data.get("noise_choice")):
+        console.print(Text(line))
     console.print(
         f"{result.fixed_frames} translation (mm): {_vector(result.fixed[:3, 3] * 1e3, 2)}"
     )

@@ -591,6 +591,9 @@ def _settings_html(metadata: dict, result: dict, names: FrameNames) -> str:
         rows.append((f"quality threshold {key}", _fmt(value, 6)))
     for key, value in (result.get("noise") or {}).items():
         rows.append((f"noise model {key}", _fmt(value, 4)))
+    choice = result.get("noise_choice") or {}
+    if "chosen" in choice:
+        rows.append(("noise model chosen", f"{choice['chosen']}: {choice.get('reason', '')}"))
     rows.append(("forms: frame names", f"base {names.base}, flange {names.flange}, camera {names.camera}"))
     rows.append(("result hecal version", result.get("hecal_version", "")))
     return _kv_table(rows)
