@@ -132,8 +132,9 @@ class CalibrationResult:
             out["std_translation_m"] = std[3:].tolist()
         if self.noise is not None:
             out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated,
-                            "camera_measured": self.camera_noise_measured,
-                            "split_identified": self.noise_split is None}
+                            "camera_measured": self.camera_noise_measured}
+            if self.noise_estimated:  # a given model's split is the user's
+                out["noise"]["split_identified"] = self.noise_split is None
             if self.noise_split is not None:
                 out["noise"]["split"] = self.noise_split
         if self.noise_choice is not None:
