@@ -7,7 +7,9 @@ predicted from its robot pose by a calibration of the other stations, and compar
 measured one (rotation mrad, translation mm; on the images also the reprojection RMS of the
 detected corners under the predicted pose, px). OpenCV's methods are ``cv2.calibrateHandEye``
 through ``hecal.calibrate`` (which refuses an answer that does not close the station loops: such
-folds are counted as failed). All methods run in this process on the same inputs.
+folds are counted as failed). All methods run in this process on the same inputs; the last row,
+``ml, no choice``, is the default with the noise model the residuals give alone (camera measured on
+the images, the likelihood's split on pose pairs), without the choice by held-out prediction.
 
 The combined figure for pose pairs is ``sqrt(rot^2 + (trans / reach)^2)`` in mrad, with ``reach``
 the median camera-target distance: the displacement of the target centre over its distance,
@@ -20,12 +22,14 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 import hecal  # noqa: F401  (pins BLAS to one thread before numpy does work)
+from hecal.calibration import pipeline
 from hecal.calibration.posefiles import load_pose_pairs
 from hecal.calibration.verify import cross_validate
 from hecal.geometry.se3 import make_transform, matrix_from_quaternion
@@ -40,6 +44,8 @@ ROSI = DATA / "rosi-charuco-eye-to-hand"
 ROSI_TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195, "marker_size_m": 0.018256,
                "dictionary": "DICT_6X6_250"}
 METHODS = ("ml", "opencv-tsai", "park", "horaud", "andreff", "daniilidis")
+#: The baseline row: the default with its noise model left to the residuals (no choice by held-out prediction).
+OWN_MODEL = "ml, no choice"
 
 
 def rosi_stations():
@@ -64,9 +70,13 @@ def table(title, g, c, setup, detections=None, camera=None) -> dict:
     header += f" {'reproj px':>10}" if detections is not None else ""
     print(header + f" {'failed':>7} {'s':>6}")
     out = {}
-    for method in METHODS:
+    for method in (*METHODS, OWN_MODEL):
         start = time.perf_counter()
-        cv = cross_validate(g, c, setup, method, detections=detections, camera=camera)
+        if method == OWN_MODEL:
+            with _no_noise_choice():
+                cv = cross_validate(g, c, setup, "ml", detections=detections, camera=camera)
+        else:
+            cv = cross_validate(g, c, setup, method, detections=detections, camera=camera)
         seconds = time.perf_counter() - start
         combined = float(np.sqrt(np.nanmean(cv.rotation_mrad**2 + (cv.translation_mm / reach) ** 2)))
         out[method] = (cv.rms_rotation_mrad, cv.rms_translation_mm, combined, cv.rms_reprojection_px)
@@ -75,9 +85,21 @@ def table(title, g, c, setup, detections=None, camera=None) -> dict:
         print(line + f" {len(cv.failed):>7} {seconds:>6.2f}")
     column = 3 if detections is not None else 2
     best = min((m for m in METHODS[1:] if np.isfinite(out[m][column])), key=lambda m: out[m][column])
-    print(f"default / best of OpenCV's ({best}): {out['ml'][column] / out[best][column]:.3f} "
-          f"({'reprojection px' if detections is not None else 'combined'})")
+    what = "reprojection px" if detections is not None else "combined"
+    print(f"default / best of OpenCV's ({best}): {out['ml'][column] / out[best][column]:.4f} ({what}); "
+          f"default / {OWN_MODEL}: {out['ml'][column] / out[OWN_MODEL][column]:.4f}")
     return out
+
+
+@contextmanager
+def _no_noise_choice():
+    """The default ``ml`` with its noise model left to the residuals, as before the choice."""
+    saved = pipeline.CHOICE_MIN_STATIONS
+    pipeline.CHOICE_MIN_STATIONS = sys.maxsize
+    try:
+        yield
+    finally:
+        pipeline.CHOICE_MIN_STATIONS = saved
 
 
 def main() -> None:

@@ -52,7 +52,7 @@ TRANSLATION_SHARE = 0.5
 #: Fewest stations for a choice by leave-one-out (fewer: the residuals' own model is used).
 MIN_STATIONS = 8
 #: Another candidate replaces the residuals' own model only when it predicts this much better.
-MIN_GAIN = 0.005
+MIN_GAIN = 0.02
 #: The statement for pose pairs with no measured camera noise.
 SPLIT_NOT_IDENTIFIED = (
     "the robot/camera noise split cannot be identified from pose pairs alone (the loop residuals give the "
