@@ -129,3 +129,40 @@ def test_measured_camera_noise_leaves_only_the_robot_to_estimate():
     assert "cannot be identified" in hecal.calibrate(s.gripper2base, c).to_dict()["noise"]["split"]
     with pytest.raises(hecal.BadInputError, match="pose_noise holds 6 stations"):
         hecal.calibrate(s.gripper2base, c, pose_noise=pose_noise.subset(range(6)))
+
+
+def test_on_the_charuco_images_the_default_predicts_held_out_frames_better_than_opencv():
+    import yaml
+
+    from hecal.calibration.verify import cross_validate
+    from hecal.geometry.se3 import make_transform, matrix_from_quaternion
+    from hecal.jobs.images import measure_frames
+    from hecal.vision.intrinsics import load_intrinsics
+    from hecal.vision.pose import QualityThresholds
+    from hecal.vision.targets import load_target
+
+    rosi = DATA / "rosi-charuco-eye-to-hand"
+    names, poses = [], []
+    for entry in yaml.safe_load((rosi / "cal_data_subset.yaml").read_text())["data"]:
+        p = yaml.safe_load((rosi / entry["pose"]).read_text())
+        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
+                                    [p["x"], p["y"], p["z"]]))
+        names.append(entry["image"].split("/")[-1])
+    target = load_target({"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195,
+                          "marker_size_m": 0.018256, "dictionary": "DICT_6X6_250"})
+    frames, camera = measure_frames(rosi / "images", names, target, load_intrinsics(rosi / "cal_data.yaml"),
+                                    QualityThresholds())
+    g, c = np.stack(poses), np.stack([f.pose.target2cam for f in frames])
+    detections = [f.detection for f in frames]
+    result = hecal.calibrate(g, c, setup="eye-to-hand", pose_noise=PoseNoise.from_poses([f.pose for f in frames]))
+    choice = result.to_dict()["noise_choice"]
+    assert choice["by"] == "leave-one-out prediction, reprojection px" and choice["camera_noise_measured"] is True
+    # measured (benchmarks/real_data.py): the PnP covariances predict held-out frames at 7.19 px, a split with the
+    # rotation noise on the camera side at 4.85 px; the result says the split is chosen, not measured
+    assert choice["chosen"] == split_name(0.01)
+    assert "chosen, not measured" in result.noise_split
+    # leave-one-out, every fold choosing again: 6.56 px against OpenCV's best (Daniilidis) 6.97 px, 7.08 px before
+    # the choice
+    default = cross_validate(g, c, "eye-to-hand", "ml", detections=detections, camera=camera)
+    daniilidis = cross_validate(g, c, "eye-to-hand", "daniilidis", detections=detections, camera=camera)
+    assert default.rms_reprojection_px < daniilidis.rms_reprojection_px
