@@ -53,6 +53,10 @@ def test_dry_run_recovers_the_simulated_truth_and_the_folder_reproduces_it(tmp_p
     assert result["error"]["translation_mm"] < min(trans_bound, 2.0)
     v = result["verification"]
     assert 0 < v["rms_rotation_mrad"] < 10 and 0 < v["rms_translation_mm"] < 5
+    # the camera's noise from each frame's pose covariance, against the splits, ranked in pixels
+    choice = result["noise_choice"]
+    assert choice["camera_noise_measured"] is True and choice["by"] == "leave-one-out prediction, reprojection px"
+    assert choice["candidates"][0]["name"] == "camera measured, robot estimated"
     on_disk = json.loads((tmp_path / "s" / "result.json").read_text())
     assert on_disk["schema_version"] == 1 and on_disk["truth"]["frames"] == result["frames"]
     # the folder alone reproduces the result
@@ -63,7 +67,8 @@ def test_dry_run_recovers_the_simulated_truth_and_the_folder_reproduces_it(tmp_p
 def test_cli_dry_run_prints_the_result_and_hecal_solve_dir_agrees(tmp_path):
     out = CliRunner().invoke(app, ["handeye", "--dry-run", "--out", str(tmp_path / "s"), "--stations", "10"], env=ENV)
     assert out.exit_code == 0, out.output
-    for text in ("cam2gripper", "quaternion", "translation (mm)", "verification", "dry-run error", "verdict: unique"):
+    for text in ("cam2gripper", "quaternion", "translation (mm)", "noise model:", "verification", "dry-run error",
+                 "verdict: unique"):
         assert text in out.output
     solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json"], env=ENV)
     assert solved.exit_code == 0, solved.output
