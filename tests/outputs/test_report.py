@@ -289,6 +289,7 @@ def test_report_is_one_page_with_sections_embedded_plots_and_png_files(session_d
     assert f"RMS {result['verification']['rms_rotation_mrad']:.3f} mrad" in text
     assert "dry-run error against the simulated truth" in text
     assert "quality threshold max_rms_px" in text and "sim://" in text  # the settings
+    assert f"noise model chosen {result['noise_choice']['chosen']}: {result['noise_choice']['reason']}" in text
     t_mm = np.asarray(result["translation_m"]) * 1e3
     assert ", ".join(f"{v:.3f}" for v in t_mm) in text
 
