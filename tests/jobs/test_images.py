@@ -68,6 +68,10 @@ def test_rosi_images_solve_close_to_source_md_and_pixels_fit(rosi_solved):
     # the detection noise, far below the PnP-pose solve's predictions
     assert np.all(r.refinement.rms_px_after < 1.7)
     assert np.sqrt(np.mean(r.refinement.rms_px_after**2)) < 0.5 * np.sqrt(np.mean(r.refinement.rms_px_before**2))
+    # the frames' pose covariances enter the noise choice, ranked by held-out reprojection error
+    noise = r.to_dict()
+    assert noise["noise_choice"]["camera_noise_measured"] is True
+    assert noise["noise_choice"]["by"] == "leave-one-out prediction, reprojection px"
 
 
 def test_rosi_json_output_has_per_image_quality(rosi, tmp_path):
