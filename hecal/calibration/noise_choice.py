@@ -181,10 +181,14 @@ def held_out_discrepancies(gripper2base, target2cam, setup, solution: MLSolution
     return e + np.einsum("nij,nj->ni", j, delta), j_c
 
 
-def score(gripper2base, target2cam, setup, solution: MLSolution, pose_noise: PoseNoise | None = None) -> float:
-    """Leave-one-out score of a solve (module docstring): px with ``pose_noise``, else mrad."""
-    covariance = None if pose_noise is None else pose_noise.covariance
-    e, j_c = held_out_discrepancies(gripper2base, target2cam, setup, solution, covariance)
+def score(gripper2base, target2cam, setup, solution: MLSolution, pose_noise: PoseNoise | None = None,
+          camera_covariance=None) -> float:
+    """Leave-one-out score of a solve (module docstring): px with ``pose_noise``, else mrad.
+
+    ``camera_covariance`` ``(N, 6, 6)`` if the solve weighted by it (the measured model), else None:
+    the held-out solves keep the solve's own weights.
+    """
+    e, j_c = held_out_discrepancies(gripper2base, target2cam, setup, solution, camera_covariance)
     if pose_noise is not None:
         xi = np.linalg.solve(j_c, e[..., None])[..., 0]  # the camera-pose error of each prediction
         squared = pose_noise.rms_px**2 + np.einsum("ni,nij,nj->n", xi, pose_noise.information, xi)
@@ -209,12 +213,13 @@ def choose_noise(gripper2base, target2cam, setup, start, pose_noise: PoseNoise |
     for name, split in candidates(measured):
         try:
             # a split candidate spreads the camera's share as sigmas: the measured covariance is not used
+            weights = covariance if split is None else None
             if split is None:
-                solution = refine_ml(g, c, setup, start, camera_covariance=covariance)
+                solution = refine_ml(g, c, setup, start, camera_covariance=weights)
                 start = solution.transform
             else:  # from the own model's answer, one round of estimating the two totals is enough
                 solution = refine_ml(g, c, setup, start, split=split, max_rounds=1)
-            value = score(g, c, setup, solution, pose_noise)
+            value = score(g, c, setup, solution, pose_noise, weights)
         except (HecalError, np.linalg.LinAlgError, ValueError) as exc:
             failed[name] = str(exc)
             continue

@@ -158,10 +158,10 @@ def test_on_the_charuco_images_the_default_predicts_held_out_frames_better_than_
     choice = result.to_dict()["noise_choice"]
     assert choice["by"] == "leave-one-out prediction, reprojection px" and choice["camera_noise_measured"] is True
     # measured (benchmarks/real_data.py): the PnP covariances predict held-out frames at 7.19 px, a split with the
-    # rotation noise on the camera side at 4.85 px; the result says the split is chosen, not measured
+    # rotation noise on the camera side at 6.61 px; the result says the split is chosen, not measured
     assert choice["chosen"] == split_name(0.01)
     assert "chosen, not measured" in result.noise_split
-    # leave-one-out, every fold choosing again: 6.56 px against OpenCV's best (Daniilidis) 6.97 px, 7.08 px before
+    # leave-one-out, every fold choosing again: 6.62 px against OpenCV's best (Daniilidis) 6.97 px, 7.08 px before
     # the choice
     default = cross_validate(g, c, "eye-to-hand", "ml", detections=detections, camera=camera)
     daniilidis = cross_validate(g, c, "eye-to-hand", "daniilidis", detections=detections, camera=camera)
