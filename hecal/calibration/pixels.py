@@ -49,15 +49,20 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     """The pose-based ``poses_result`` refined on the detections' pixels (its used stations only).
 
     ``gripper2base`` ``(N, 4, 4)``, ``detections`` and ``measured_target2cam`` ``(N, 4, 4)`` are those of
-    the stations the result used, in its order. The robot-pose prior is the noise the result
-    estimated (or was given). Each frame contributes at most ``max_features`` features
-    (:func:`spread_features`). Returns the refined result (``method`` ends ``+pixels``) and the
-    :class:`PixelRefinement`.
+    the stations the result used, in its order. The robot-pose prior is the robot noise the result
+    estimated (or was given) when the camera's was measured from the pixels; otherwise the camera
+    side of the noise is not pixel noise, which the refinement models itself, and the prior takes
+    the whole loop noise (robot and camera in quadrature), the only slack the pixels leave. Each
+    frame contributes at most ``max_features`` features (:func:`spread_features`). Returns the
+    refined result (``method`` ends ``+pixels``) and the :class:`PixelRefinement`.
     """
     setup = poses_result.setup
     cam = camera_for(camera, detections[0].image_size)
     noise = poses_result.noise
     robot_sigma = (noise.robot_rotation_rad, noise.robot_translation_m) if noise is not None else (1e-3, 1e-3)
+    if noise is not None and poses_result.noise_split is not None:
+        robot_sigma = (float(np.hypot(noise.robot_rotation_rad, noise.camera_rotation_rad)),
+                       float(np.hypot(noise.robot_translation_m, noise.camera_translation_m)))
     kept = [spread_features(d.object_points, max_features) for d in detections]
     refinement = refine_on_pixels(
         gripper2base, [d.object_points[k] for d, k in zip(detections, kept)],
