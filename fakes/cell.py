@@ -34,9 +34,12 @@ with, in this order of origin:
   (``settle.lag_time_constant_s``), so it arrives a little after the flange;
 * the ringing: after every stop the flange itself oscillates along the direction of the move and
   about its rotation axis, ``A exp(-dt / ring_decay_s) sin(2 pi f dt)`` (seen by the camera too);
-* a systematic accuracy error (``robot.accuracy_m`` / ``accuracy_rad``): a smooth random field of
-  the pose, fixed by the seed, so the same commanded pose always gets the same error and nearby
-  poses get similar ones (what a kinematic model's errors do);
+* the arm's kinematic error (``robot.accuracy_m`` / ``accuracy_rad``, the RMS magnitude of the
+  flange error over the poses around the start): joint zero offsets and DH length and twist errors
+  of the world's UR model (:class:`hecal.cell.ur_kinematics.KinematicError`, the fake UR
+  controller's too), fixed by the seed. The encoders read the joints at which the *true*
+  kinematics put the flange where it is; the controller reports the *nominal* kinematics of those
+  joints, so the error depends on the joints, as on a real arm;
 * a repeatability error drawn for each move (``robot.repeatability_m`` / ``_rad``);
 * encoder noise drawn for each read (``robot.encoder_noise_m`` / ``_rad``).
 
@@ -61,7 +64,7 @@ import numpy as np
 
 from hecal.acquisition.devices import Arm, Camera, Clock, DriverURI, Frame
 from hecal.cell.pantilt import PanTiltKinematics
-from hecal.cell.ur_kinematics import ARM_MODELS
+from hecal.cell.ur_kinematics import ARM_MODELS, KinematicError
 from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
 from hecal.fakes.faults import parse_fault as _parse_fault
@@ -87,11 +90,13 @@ FAULT_AT_FRACTION = 0.5
 #: A move of this length (m) or angle (rad) or more rings with the full amplitude; shorter ones less.
 RING_FULL_M = 0.05
 RING_FULL_RAD = 0.1
-#: Length (m) and angle (rad) over which the systematic accuracy error changes by about one radian
-#: of phase: the correlation scale of the error field.
-ACCURACY_LENGTH_M = 0.1
-ACCURACY_ANGLE_RAD = 0.3
-ACCURACY_TERMS = 8
+#: The kinematic error's RMS is scaled to the world's ``robot.accuracy_m`` / ``accuracy_rad`` over
+#: this many reachable views of the target: tilted up to ACCURACY_VIEW_TILT_RAD, rolled up to
+#: ACCURACY_VIEW_ROLL_RAD, ACCURACY_VIEW_DISTANCE_M away (the poses a calibration visits).
+ACCURACY_VIEWS = 64
+ACCURACY_VIEW_TILT_RAD = 0.6
+ACCURACY_VIEW_ROLL_RAD = 1.0
+ACCURACY_VIEW_DISTANCE_M = (0.35, 0.5)
 
 # Random streams: np.random.default_rng([seed, STREAM, ...]).
 _READ_STREAM, _MOVE_STREAM, _ACCURACY_STREAM, _FRAME_STREAM = 1, 2, 3, 4
@@ -174,27 +179,30 @@ class _Segment:
         return self.ring * (math.exp(-dt / settle.ring_decay_s) * math.sin(2 * math.pi * settle.ring_frequency_hz * dt))
 
 
-class _AccuracyField:
-    """A smooth random error field of the flange pose: ``(v (3,) m, omega (3,) rad)``.
+class _KinematicErrorField:
+    """The arm's kinematic error as a function of the true flange pose: ``(v (3,) m, omega (3,) rad)``,
+    reported minus true (``R_true @ Exp(omega)``, ``t_true + v``).
 
-    Each of the six components is ``a * sum_k sin(w_k . phi(pose) + phase_k)`` over
-    :data:`ACCURACY_TERMS` terms, with features ``phi = (t / ACCURACY_LENGTH_M, R.ravel() /
-    ACCURACY_ANGLE_RAD)`` and standard-normal ``w_k``, so that over poses spread wider than those
-    scales each axis has RMS ``sigma / sqrt(3)`` (``a = sigma sqrt(2 / (3 K))``).
-    """
+    The encoder joints of a pose are tracked from the previous ones (the nearest inverse-kinematics
+    branch, as the arm's joint readings are), and the last poses asked for are remembered."""
 
-    def __init__(self, rng, sigma_m: float, sigma_rad: float):
-        self.weights = rng.normal(size=(6, ACCURACY_TERMS, 12))
-        self.phases = rng.uniform(0.0, 2 * math.pi, size=(6, ACCURACY_TERMS))
-        scale = math.sqrt(2.0 / (3.0 * ACCURACY_TERMS))
-        self.amplitudes = np.repeat([sigma_m * scale, sigma_rad * scale], 3)
+    def __init__(self, error: KinematicError, start_joints):
+        self.error = error
+        self.joints = np.asarray(start_joints, dtype=float)
+        self._cache: dict[bytes, np.ndarray] = {}
 
     def __call__(self, gripper2base: np.ndarray) -> np.ndarray:
-        if not np.any(self.amplitudes):
-            return np.zeros(6)
-        phi = np.concatenate([gripper2base[:3, 3] / ACCURACY_LENGTH_M,
-                              gripper2base[:3, :3].ravel() / ACCURACY_ANGLE_RAD])
-        return self.amplitudes * np.sin(self.weights @ phi + self.phases).sum(axis=1)
+        key = np.asarray(gripper2base, dtype=float).tobytes()
+        if key not in self._cache:
+            joints = self.error.encoder_joints(gripper2base, self.joints)
+            if joints is None:
+                return np.zeros(6)
+            self.joints = joints
+            omega, v = self.error.flange_errors(joints[None])
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = np.concatenate([v[0], omega[0]])
+        return self._cache[key]
 
 
 # ============================================================================================ the cell
@@ -204,7 +212,7 @@ class SimulatedCell:
     Args:
         world: a :class:`World` (default: the shipped one).
         setup: ``eye-in-hand`` or ``eye-to-hand`` (default: the world's).
-        seed: seeds every random draw (accuracy field, per-move, per-read and per-frame noise).
+        seed: seeds every random draw (kinematic error, per-move, per-read and per-frame noise).
         kind: ``"arm"`` or ``"ptu"`` (a pan-tilt unit, with the world's ``pan_tilt`` geometry).
 
     Attributes:
@@ -234,12 +242,42 @@ class SimulatedCell:
             self.home = self.kinematics.gripper2base(*start)
         else:
             self.kinematics = None
-            self._accuracy = _AccuracyField(accuracy_rng, self.world.robot.accuracy_m, self.world.robot.accuracy_rad)
             self.home = start = self.world.start_pose(self.setup)
+            self._accuracy = self._kinematic_error(accuracy_rng)
         zero = np.zeros(2 if kind == "ptu" else 6)
         self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
         #: Pan-tilt unit: the joints ``(2,)`` (rad) behind the latest :meth:`reported_gripper2base`.
         self.reported_joints: np.ndarray | None = None
+
+    def _kinematic_error(self, rng) -> _KinematicErrorField:
+        robot = self.world.robot
+        model = ARM_MODELS[robot.kinematics or "ur5e"]
+        start = model.inverse(self.home, np.eye(4), HOME_Q)
+        start = HOME_Q if start is None else start
+        #: The arm's :class:`KinematicError` (a UR5e's when the world names no UR model).
+        self.arm_error = KinematicError.for_flange_accuracy(rng, model, robot.accuracy_m, robot.accuracy_rad,
+                                                            self._view_joints(model, start, rng))
+        return _KinematicErrorField(self.arm_error, start)
+
+    def _view_joints(self, model, start, rng) -> np.ndarray:
+        """Joints ``(M, 6)`` rad of up to :data:`ACCURACY_VIEWS` random reachable views of the target
+        (the start joints alone when none is reachable)."""
+        joints = [start]
+        for _ in range(4 * ACCURACY_VIEWS):
+            if len(joints) > ACCURACY_VIEWS:
+                break
+            axis_angle, tilt = rng.uniform(0, 2 * math.pi), rng.uniform(0, ACCURACY_VIEW_TILT_RAD)
+            axis = np.array([math.cos(axis_angle), math.sin(axis_angle), 0.0])
+            cam2target = (make_transform(matrix_from_rotvec(axis * tilt), np.zeros(3))
+                          @ make_transform(np.eye(3), [0.0, 0.0, -rng.uniform(*ACCURACY_VIEW_DISTANCE_M)])
+                          @ make_transform(matrix_from_rotvec([0.0, 0.0, rng.uniform(-1, 1) * ACCURACY_VIEW_ROLL_RAD]),
+                                           np.zeros(3)))
+            flange2base = self.gripper2base_for_view(cam2target)
+            reachable = self.world.robot.reach.problem(flange2base) is None
+            q = model.inverse(flange2base, np.eye(4), start) if reachable else None
+            if q is not None:
+                joints.append(q)
+        return np.array(joints)
 
     def __repr__(self) -> str:
         return (f"SimulatedCell({self.setup}, kind={self.kind}, seed={self.seed}, "
@@ -340,8 +378,9 @@ class SimulatedCell:
         return _perturbed(nominal, error[:3], error[3:])
 
     def systematic_error(self, gripper2base) -> tuple[np.ndarray, np.ndarray]:
-        """Arm only: the accuracy error ``(v (3,) m, omega (3,) rad)`` the controller reports at rest
-        at ``gripper2base`` (deterministic from the seed and the pose)."""
+        """Arm only: the kinematic error ``(v (3,) m, omega (3,) rad)`` the controller reports at rest
+        with the true flange at ``gripper2base`` (deterministic from the seed, the pose and the
+        inverse-kinematics branch the arm is on)."""
         if self.kind == "ptu":
             raise BadInputError("systematic_error: a pan-tilt unit's systematic error is its joint zero offsets")
         error = self._accuracy(check_transform(gripper2base, "gripper2base"))

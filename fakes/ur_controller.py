@@ -32,7 +32,7 @@ solution nearest :data:`hecal.fakes.ur_robot.HOME_Q`); without a start in it, or
 file, where the camera of the world's setup (the default world's: eye-in-hand) sees the board
 head-on (:meth:`hecal.cell.world.World.start_pose`), so a located run or a plan relative to the
 target starts there. The world's ``robot.accuracy_m`` / ``accuracy_rad`` (the RMS error of the
-reported flange pose) set the true arm's geometry error (:func:`hecal.fakes.ur_robot.dh_errors_for`),
+reported flange pose) set the true arm's geometry error (:func:`hecal.cell.ur_kinematics.dh_errors_for`),
 and its ``encoder_noise_rad`` the joint read noise, as the simulated cell takes them; without a
 world the fake is the default UR5e (about 0.2 mm and 0.4 mrad per DH parameter). A start it cannot
 reach ends the fake at startup with one line (``error: ...``, exit 2). A camera following the fake
@@ -72,6 +72,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hecal.cell.ur_kinematics import dh_errors_for
 from hecal.drivers.ur.protocol import (
     DASHBOARD_GREETING,
     DASHBOARD_POLYSCOPE_VERSION,
@@ -107,7 +108,7 @@ from hecal.drivers.ur.protocol import (
 )
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError
 from hecal.fakes.faults import AT_ONCE, parse_fault
-from hecal.fakes.ur_robot import SimulatedUR, dh_errors_for
+from hecal.fakes.ur_robot import SimulatedUR
 
 log = logging.getLogger("hecal.fakes.ur_controller")
 

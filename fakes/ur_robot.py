@@ -28,9 +28,7 @@ import numpy as np
 
 from hecal.cell.ur_kinematics import (
     JOINT_LIMIT_RAD,
-    UR5E_A,
-    UR5E_ALPHA,
-    UR5E_D,
+    KinematicError,
     URKinematics,
     joint_solution_problem,
 )
@@ -57,14 +55,6 @@ from hecal.geometry.se3 import check_transform, invert, pose_vector_from_transfo
 HOME_Q = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
 #: The fake's safety planes: the box the TCP must stay in (base frame, m).
 SAFETY_BOX_M = ((-0.9, -0.9, 0.02), (0.9, 0.9, 1.2))
-
-
-def dh_errors_for(flange_accuracy_m: float, flange_accuracy_rad: float) -> tuple[float, float]:
-    """``(accuracy_m, accuracy_rad)`` of :class:`SimulatedUR`, per DH parameter, that give the flange
-    a pose error whose RMS magnitude is about ``flange_accuracy_m`` and ``flange_accuracy_rad`` (a
-    world's ``robot.accuracy_m`` / ``accuracy_rad``): the error spread evenly over the 8 lengths
-    that matter (a2, a3, d1..d6) and the 12 angles (six alphas, six joint zeros)."""
-    return flange_accuracy_m / math.sqrt(8), flange_accuracy_rad / math.sqrt(12)
 
 
 def start_joints(flange2base, safety_box_m=SAFETY_BOX_M, kinematics: URKinematics | None = None) -> np.ndarray:
@@ -98,7 +88,9 @@ class SimulatedUR:
     Args:
         accuracy_m: RMS of the error in each true DH length (m).
         accuracy_rad: RMS of the error in each true DH angle and joint zero (rad); default
-            ``accuracy_m / 0.5 m``. :func:`dh_errors_for` gives the two for a flange accuracy.
+            ``accuracy_m / 0.5 m``. :func:`hecal.cell.ur_kinematics.dh_errors_for` gives the two for a
+            flange accuracy. The error is a :class:`~hecal.cell.ur_kinematics.KinematicError` (``error``),
+            the one the simulated cell's arm has too.
         encoder_noise_rad: RMS of the independent error of each joint read (rad).
         time_scale: motion runs this many times faster than the commanded speed would take.
         safety_box_m: ``(min xyz, max xyz)`` the TCP must stay in (the fake's safety planes), base frame.
@@ -119,10 +111,8 @@ class SimulatedUR:
         rng = np.random.default_rng(seed)
         accuracy_rad = accuracy_m / 0.5 if accuracy_rad is None else accuracy_rad
         self.nominal = URKinematics()
-        self.true = URKinematics(UR5E_A + rng.normal(0, accuracy_m, 6) * (UR5E_A != 0),
-                                 UR5E_D + rng.normal(0, accuracy_m, 6),
-                                 UR5E_ALPHA + rng.normal(0, accuracy_rad, 6))
-        self.true_offsets = rng.normal(0, accuracy_rad, 6)  # joint zero offsets of the true arm (rad)
+        self.error = KinematicError.draw(rng, self.nominal, accuracy_m, accuracy_rad)
+        self.true, self.true_offsets = self.error.true, self.error.offsets
         self.encoder_noise_rad = float(encoder_noise_rad)
         self.time_scale = float(time_scale)
         self.safety_box = np.asarray(safety_box_m, dtype=float)
@@ -195,7 +185,7 @@ class SimulatedUR:
 
     def true_flange(self, t: float | None = None) -> np.ndarray:
         """The flange pose ``flange2base`` (4, 4) of the true arm: what a camera on it really sees."""
-        return self.true.flange(self.q(t) + self.true_offsets)
+        return self.error.true_flange(self.q(t))
 
     def inverse(self, pose, qnear=None) -> np.ndarray | None:
         qnear = self.q() if qnear is None or not np.any(qnear) else np.asarray(qnear, dtype=float)

@@ -32,6 +32,10 @@ MIN_STATIONS = 3
 LOOP_OUTLIER_RATIO = 7.5
 LOOP_SUSPECT_RATIO = 3.0
 LOOP_MIN_STATIONS = 6
+#: A held-out station missed by less than this (rad, m) is no outlier, whatever the others' median:
+#: an arm's own kinematic error makes stations far from a tight cluster (a probe's) miss by that much.
+LOOP_MIN_MISS_ROT_RAD = 5e-3
+LOOP_MIN_MISS_TRANS_M = 2e-3
 #: An OpenCV answer whose loops spread this many times more than Tsai's is refused.
 OPENCV_SANITY_RATIO = 5.0
 #: Residual floors (rad, m) so that noise-free data never yields outliers from rounding.
@@ -266,8 +270,8 @@ def loop_outliers(gripper2base, target2cam, setup: str, names, excluded=frozense
         others = [i for i in keep if i != k and i not in outliers]
         rot, trans = residuals(others)
         med_rot, med_trans = np.median(rot[others]), np.median(trans[others])
-        if rot[k] > LOOP_OUTLIER_RATIO * med_rot + floor_rot or \
-                trans[k] > LOOP_OUTLIER_RATIO * med_trans + floor_trans:
+        if rot[k] > max(LOOP_OUTLIER_RATIO * med_rot, LOOP_MIN_MISS_ROT_RAD) + floor_rot or \
+                trans[k] > max(LOOP_OUTLIER_RATIO * med_trans, LOOP_MIN_MISS_TRANS_M) + floor_trans:
             outliers[int(k)] = (
                 f"station {names[k]} does not fit the others: held out, its camera pose is "
                 f"predicted {rot[k] * 1e3:.2f} mrad / {trans[k] * 1e3:.2f} mm off, against a "

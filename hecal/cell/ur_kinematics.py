@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from hecal.geometry.dh import dh_chain, dh_links
 from hecal.geometry.se3 import invert
 
 #: UR5e Denavit-Hartenberg parameters (m, rad), as Universal Robots publishes them.
@@ -23,12 +25,6 @@ UR5E_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
 JOINT_LIMIT_RAD = 2 * math.pi
 
 
-def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
-    """One Denavit-Hartenberg link: ``Rz(theta) Tz(d) Tx(a) Rx(alpha)`` (4, 4)."""
-    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
-
-
 class URKinematics:
     """Forward and inverse kinematics of a UR arm with DH parameters ``a``, ``d``, ``alpha`` (6,)."""
 
@@ -37,10 +33,7 @@ class URKinematics:
 
     def flange(self, q) -> np.ndarray:
         """``flange2base`` (4, 4) of joints ``q`` (6,) rad."""
-        out = np.eye(4)
-        for k in range(6):
-            out = out @ _dh(q[k], self.d[k], self.a[k], self.alpha[k])
-        return out
+        return dh_chain(np.asarray(q, dtype=float), self.d, self.a, self.alpha)
 
     def inverse(self, tcp2base: np.ndarray, tcp2flange: np.ndarray, qnear) -> np.ndarray | None:
         """Joints (6,) rad putting the TCP at ``tcp2base`` nearest ``qnear``, or None when out of reach."""
@@ -92,7 +85,7 @@ class URKinematics:
         return out
 
     def _link(self, k: int, theta: float) -> np.ndarray:
-        return _dh(theta, self.d[k], self.a[k], self.alpha[k])
+        return dh_links(theta, self.d[k], self.a[k], self.alpha[k])
 
     @staticmethod
     def _nearest_branch(q, qnear) -> np.ndarray:
@@ -127,3 +120,109 @@ def joint_solution_problem(model: str, flange2base: np.ndarray) -> str | None:
         return (f"the {model.upper()}'s wrist would be {radial * 1e3:.0f} mm from the base axis, inside the "
                 f"shoulder's {abs(kinematics.d[3]) * 1e3:.0f} mm cylinder: no joint solution")
     return f"out of the {model.upper()}'s reach: no joint solution for this flange pose"
+
+
+def dh_errors_for(flange_accuracy_m: float, flange_accuracy_rad: float) -> tuple[float, float]:
+    """``(length_sigma_m, angle_sigma_rad)`` per DH parameter that give the flange a pose error whose
+    RMS magnitude is about ``flange_accuracy_m`` and ``flange_accuracy_rad`` (a world's
+    ``robot.accuracy_m`` / ``accuracy_rad``): the error spread evenly over the 8 lengths that matter
+    (a2, a3, d1..d6) and the 12 angles (six alphas, six joint zeros)."""
+    return flange_accuracy_m / math.sqrt(8), flange_accuracy_rad / math.sqrt(12)
+
+
+class KinematicError:
+    """A UR arm whose true geometry differs from the nominal one its controller computes with.
+
+    The encoders read joints ``q`` (6,) rad. The controller reports ``nominal.flange(q)``; the
+    flange really is at ``true.flange(q + offsets)``: DH lengths ``a``, ``d`` and twists ``alpha``
+    off by what a factory calibration leaves behind, and each joint's zero off by ``offsets``
+    (rad). The difference between the two depends on the joints, as on a real arm.
+
+    Attributes:
+        nominal: the controller's :class:`URKinematics`.
+        true: the arm's real :class:`URKinematics`.
+        offsets: ``(6,)`` rad, the true joint angle minus the encoder reading.
+    """
+
+    def __init__(self, nominal: URKinematics, true: URKinematics, offsets):
+        self.nominal, self.true = nominal, true
+        self.offsets = np.asarray(offsets, dtype=float)
+
+    @classmethod
+    def draw(cls, rng, nominal: URKinematics, length_sigma_m: float, angle_sigma_rad: float) -> KinematicError:
+        """Normal errors of RMS ``length_sigma_m`` on each non-zero ``a`` and every ``d``, and of
+        ``angle_sigma_rad`` on every ``alpha`` and joint zero, drawn from ``rng`` in that order
+        (a, d, alpha, offsets)."""
+        true = URKinematics(nominal.a + rng.normal(0, length_sigma_m, 6) * (nominal.a != 0),
+                            nominal.d + rng.normal(0, length_sigma_m, 6),
+                            nominal.alpha + rng.normal(0, angle_sigma_rad, 6))
+        return cls(nominal, true, rng.normal(0, angle_sigma_rad, 6))
+
+    @classmethod
+    def for_flange_accuracy(cls, rng, nominal: URKinematics, accuracy_m: float, accuracy_rad: float,
+                            joints_rad) -> KinematicError:
+        """An error drawn as :meth:`draw` with :func:`dh_errors_for`'s sizes, then its length errors and
+        its angle errors each scaled so that over the joint configurations ``joints_rad`` (M, 6) the
+        flange error has RMS magnitude ``accuracy_m`` (m) and ``accuracy_rad`` (rad): a world's
+        ``robot.accuracy_m`` / ``accuracy_rad`` then mean what they say for every seed.
+
+        Lengths move the flange without turning it, so the angles are scaled first to give the
+        rotation, then the lengths to make up the translation the angles leave (none when the angles
+        alone already exceed it)."""
+        drawn = cls.draw(rng, nominal, *dh_errors_for(accuracy_m, accuracy_rad))
+        joints = np.asarray(joints_rad, dtype=float)
+        rot, t_angles = cls(nominal, URKinematics(nominal.a, nominal.d, drawn.true.alpha),
+                            drawn.offsets).flange_errors(joints)
+        _, t_lengths = cls(nominal, URKinematics(drawn.true.a, drawn.true.d, nominal.alpha),
+                           np.zeros(6)).flange_errors(joints)
+        rot_rms = math.sqrt(np.mean(np.sum(rot**2, axis=1)))
+        angle_scale = accuracy_rad / rot_rms if rot_rms > 0 else 0.0
+        t_angles = angle_scale * t_angles
+        # mean |t_angles + s t_lengths|^2 = accuracy_m^2, a quadratic in the length scale s
+        qa, qb = np.mean(np.sum(t_lengths**2, axis=1)), 2 * np.mean(np.sum(t_angles * t_lengths, axis=1))
+        qc = np.mean(np.sum(t_angles**2, axis=1)) - accuracy_m**2
+        discriminant = qb**2 - 4 * qa * qc
+        length_scale = max((-qb + math.sqrt(discriminant)) / (2 * qa), 0.0) if qa > 0 and discriminant >= 0 else 0.0
+        n, t = nominal, drawn.true
+        return cls(n, URKinematics(n.a + length_scale * (t.a - n.a), n.d + length_scale * (t.d - n.d),
+                                   n.alpha + angle_scale * (t.alpha - n.alpha)), angle_scale * drawn.offsets)
+
+    def true_flange(self, q) -> np.ndarray:
+        """``flange2base`` (4, 4) where the flange really is with the encoders reading ``q`` (6,) rad."""
+        return self.true.flange(np.asarray(q, dtype=float) + self.offsets)
+
+    def flange_errors(self, joints_rad) -> tuple[np.ndarray, np.ndarray]:
+        """``(omega (M, 3) rad, v (M, 3) m)``: the reported flange pose against the true one at each
+        encoder reading ``joints_rad`` (M, 6), reported ``R_true @ Exp(omega)``, ``t_true + v``."""
+        q = np.asarray(joints_rad, dtype=float)
+        reported = dh_chain(q, self.nominal.d, self.nominal.a, self.nominal.alpha)
+        true = dh_chain(q + self.offsets, self.true.d, self.true.a, self.true.alpha)
+        omega = Rotation.from_matrix(np.swapaxes(true[:, :3, :3], 1, 2) @ reported[:, :3, :3]).as_rotvec()
+        return omega, reported[:, :3, 3] - true[:, :3, 3]
+
+    def encoder_joints(self, true_flange2base, qnear) -> np.ndarray | None:
+        """The encoder reading ``q`` (6,) rad at which the true flange is at ``true_flange2base`` (4, 4):
+        the nominal inverse nearest ``qnear`` refined by Newton steps on the true kinematics; None
+        when the pose has no joint solution."""
+        goal = np.asarray(true_flange2base, dtype=float)
+        q = self.nominal.inverse(goal, np.eye(4), qnear)
+        if q is None:
+            return None
+        for _ in range(3):
+            residual = _pose_difference(goal, self.true_flange(q))
+            if np.abs(residual).max() < 1e-13:
+                break
+            step = 1e-7
+            jacobian = np.stack([(_pose_difference(self.true_flange(q + step * e), self.true_flange(q))) / step
+                                 for e in np.eye(6)], axis=1)
+            q = q + np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+        return q
+
+
+def _pose_difference(a2b: np.ndarray, c2b: np.ndarray) -> np.ndarray:
+    """``(6,)``: the translation ``t_a - t_c`` (m) and the small rotation ``omega`` (rad) with
+    ``R_a ~ Exp(omega) R_c`` (base frame), first order."""
+    relative = a2b[:3, :3] @ c2b[:3, :3].T
+    omega = 0.5 * np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
+                            relative[1, 0] - relative[0, 1]])
+    return np.concatenate([a2b[:3, 3] - c2b[:3, 3], omega])

@@ -96,3 +96,35 @@ def test_garbage_joints_are_refused_in_one_line(tmp_path, cell_arm):
     with Session.open(tmp_path / "s", readonly=True) as session:
         with pytest.raises(BadInputFileError, match=r"stations.jsonl, line 1: station 0: joints_rad"):
             session.joints_rad()
+
+
+def test_the_simulated_arms_error_is_its_kinematics_at_the_recorded_joints(tmp_path, cell_arm):
+    arm, camera = cell_arm
+    cell, robot = arm.cell, arm.cell.world.robot
+    home = cell.home
+    stations = [home @ make_transform(matrix_from_rotvec(w), v) for w, v in
+                (([0, 0, 0], [0, 0, 0]), ([0, 0.25, 0], [0.05, 0, 0]), ([0.25, 0, 0.3], [0, 0.04, 0.02]))]
+    pairs, joints, _ = _run(tmp_path, arm, camera, stations)
+    error = cell.arm_error
+    shifts = []
+    for q, reported, station in zip(joints, pairs.gripper2base, stations, strict=True):
+        # the flange really is where the true kinematics put it at the encoders' joints: only the
+        # repeatability, encoder noise and settle tolerance (tens of micrometres) are left
+        true = error.true_flange(q)
+        assert np.linalg.norm(true[:3, 3] - station[:3, 3]) < 1e-4
+        shift = np.linalg.norm(reported[:3, 3] - station[:3, 3])
+        assert shift > 3 * robot.repeatability_m  # the kinematic error, well above the other errors
+        shifts.append(reported[:3, 3] - station[:3, 3])
+    # the error depends on the joints: not one fixed offset for every station
+    assert np.linalg.norm(shifts[1] - shifts[2]) > 3 * robot.repeatability_m
+
+
+def test_the_kinematic_error_has_the_worlds_rms_for_every_seed():
+    for seed in (0, 1, 2):
+        cell = sim.SimulatedCell(seed=seed)
+        joints = cell._view_joints(ARM_MODELS["ur5e"], cell._accuracy.joints, np.random.default_rng(99))
+        omega, v = cell.arm_error.flange_errors(joints)
+        robot = cell.world.robot
+        assert np.sqrt(np.mean(np.sum(v**2, axis=1))) == pytest.approx(robot.accuracy_m, rel=0.2)
+        assert np.sqrt(np.mean(np.sum(omega**2, axis=1))) == pytest.approx(robot.accuracy_rad, rel=0.2)
+        assert np.abs(cell.arm_error.offsets).max() > 0  # joint zero offsets, not only a pose error
