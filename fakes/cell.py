@@ -377,6 +377,11 @@ class SimulatedCell:
                                             _draw(self._read_rng, robot.encoder_noise_rad)])
         return _perturbed(nominal, error[:3], error[3:])
 
+    def encoder_joints_near(self) -> np.ndarray:
+        """Arm only: the encoder joints ``(6,)`` rad behind the latest reported pose, tracked along the
+        flange's path (the branch of the arm's kinematic error)."""
+        return self._accuracy.joints.copy()
+
     def systematic_error(self, gripper2base) -> tuple[np.ndarray, np.ndarray]:
         """Arm only: the kinematic error ``(v (3,) m, omega (3,) rad)`` the controller reports at rest
         with the true flange at ``gripper2base`` (deterministic from the seed, the pose and the
@@ -682,22 +687,20 @@ class SimulatedArm(_SimulatedMotion):
         arm_options.setdefault("speed_m_s", cell.world.robot.speed_m_s)
         super().__init__(cell, fault=fault, **arm_options)
         self.arm_model = self.cell.world.robot.kinematics
-        self._joints_near = HOME_Q
 
     def _station_problem(self, gripper2base):
         return self.cell.world.robot.reach.problem(gripper2base)
 
     def _read_joints(self) -> np.ndarray | None:
         """The joints of the latest pose read, by the world's UR model's inverse kinematics nearest the
-        previous joints (from :data:`hecal.fakes.ur_robot.HOME_Q`), as a controller reports both from
-        one state; None when the world names no UR model."""
+        encoder joints the cell tracks along the flange's path (from the start's, nearest
+        :data:`hecal.fakes.ur_robot.HOME_Q`), as a controller reports both from one state; None when
+        the world names no UR model."""
         if self.arm_model is None:
             return None
         pose = self._reported if self._reported is not None else self._read_pose()
-        joints = ARM_MODELS[self.arm_model].inverse(pose, np.eye(4), self._joints_near)
-        if joints is not None:
-            self._joints_near = joints
-        return joints
+        # nearest the encoder joints the cell's arm error tracks along the flange's path: one branch for both
+        return ARM_MODELS[self.arm_model].inverse(pose, np.eye(4), self.cell.encoder_joints_near())
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_move(gripper2base, speed_m_s, self.limits.max_angular_speed_rad_s)

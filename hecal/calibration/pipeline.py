@@ -82,6 +82,7 @@ class CalibrationResult:
     noise_estimated: bool = False
     robot_corrections: np.ndarray | None = None
     warnings: list = field(default_factory=list)
+    arm_error: object | None = None  # an ArmErrorFit (hecal.calibration.arm_error) when one was asked for
 
     @property
     def quaternion_xyzw(self) -> np.ndarray:
@@ -120,6 +121,8 @@ class CalibrationResult:
             out["std_translation_m"] = std[3:].tolist()
         if self.noise is not None:
             out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated}
+        if self.arm_error is not None:
+            out["arm_error"] = self.arm_error.to_dict()
         return out
 
 
@@ -131,6 +134,9 @@ def calibrate(
     sigma=None,
     reject_outliers: bool = True,
     station_names=None,
+    joints_rad=None,
+    arm_kinematics=None,
+    arm_error: str = "none",
 ) -> CalibrationResult:
     """Solve AX = XB for the hand-eye transform.
 
@@ -145,6 +151,9 @@ def calibrate(
         reject_outliers: drop stations that break the screw invariants, or whose camera pose the
             other stations mispredict (:func:`loop_outliers`); they are named in the result.
         station_names: optional names for messages and output (default: indices).
+        joints_rad, arm_kinematics, arm_error: the encoder joints ``(N, 6)`` rad, the arm's nominal
+            DH table (:data:`hecal.cell.ur_kinematics.ARM_MODELS`) and ``joint-offsets`` or
+            ``auto`` to solve the arm's kinematic error too (:mod:`hecal.calibration.arm_error`).
 
     Raises:
         BadInputError: malformed or implausible poses, too few stations.
@@ -196,7 +205,7 @@ def calibrate(
         fixed = average_transforms(robot @ x @ c)
     rot_res, trans_res = transform_distance(c, invert(x) @ invert(robot) @ fixed)
     used_idx = np.asarray(used)
-    return CalibrationResult(
+    result = CalibrationResult(
         transform=x,
         frames=FRAMES[setup][0],
         setup=setup,
@@ -215,6 +224,15 @@ def calibrate(
         robot_corrections=corrections,
         warnings=warnings,
     )
+    if arm_error == "none":
+        return result
+    from hecal.calibration.arm_error import with_arm_error
+
+    def solve_x(train):
+        subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False)
+        return subset.transform, subset.fixed
+
+    return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x)
 
 
 def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:

@@ -19,9 +19,11 @@ from rich.table import Table
 from rich.text import Text
 
 from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
+from hecal.calibration.arm_error import ARM_ERROR_MODES, report_lines
 from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.posefiles import PosePairs
+from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -245,8 +247,19 @@ def solve_command(
         typer.Option("--force", help="Overwrite the output file if it exists, and solve even poses that do not fit "
                      "together (a convention or units error is suspected; the diagnosis stays in the warnings)."),
     ] = False,
+    arm_error: Annotated[
+        str,
+        typer.Option("--arm-error", help="Session folders: also solve the arm's kinematic error (joint zero "
+                     "offsets, the link errors the stations identify) from the recorded joints: joint-offsets, "
+                     "auto (only when 4-fold held-out prediction says it helps) or none."),
+    ] = "none",
+    arm_model: Annotated[
+        str, typer.Option("--arm-model", help="The arm's nominal kinematics for --arm-error: ur3e, ur5e, ur10e, "
+                          "ur16e."),
+    ] = "ur5e",
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    check_arm_error_options(arm_error, arm_model, poses)
     if output is not None:  # before the solve: no answer is computed only to be refused
         recorded = [poses / name for name in (SESSION_FILE, STATIONS_FILE, TORN_FILE)] \
             if poses is not None and is_session(poses) else []
@@ -260,13 +273,14 @@ def solve_command(
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
                             "--target and --intrinsics")
     if is_session(poses):
-        run = solve_session(poses, None if method.value == "ml" else method.value)
+        run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model)
         if output is not None:
             write_data_file(output, run.result)
         if json_output:
             typer.echo(dumps_json(run.result))
         else:
             render_run(stdout_console(), run.result, run.session_dir)
+            print_arm_error(run.result)
         return
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
@@ -324,3 +338,26 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
         print_warning(warning, console)
     if output is not None:
         console.print(f"result written to {output}")
+
+
+def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
+    """One line for an unknown ``--arm-error`` or ``--arm-model``, or ``--arm-error`` without joints."""
+    if arm_error not in ARM_ERROR_MODES:
+        raise BadInputError(f"--arm-error {arm_error}: choose one of {', '.join(ARM_ERROR_MODES)}")
+    if arm_model not in ARM_MODELS:
+        raise BadInputError(f"--arm-model {arm_model}: choose one of {', '.join(ARM_MODELS)}")
+    if arm_error != "none" and (poses is None or not is_session(poses)):
+        raise BadInputError("--arm-error needs the joints a session folder records: hecal solve SESSION_DIR "
+                            f"--arm-error {arm_error}")
+
+
+def print_arm_error(result: dict) -> None:
+    """The arm error's choice and its identifiability report, when one was solved."""
+    fit = result.get("arm_error")
+    if not fit:
+        return
+    for note in fit["notes"]:
+        typer.echo(note)
+    typer.echo("arm kinematic error (deviation from nominal; std from the Jacobian):")
+    for line in report_lines(fit):
+        typer.echo("  " + line)

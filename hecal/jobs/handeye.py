@@ -20,10 +20,12 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
+from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
 from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.verify import verify
+from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
 from hecal.fileio import read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
@@ -393,11 +395,16 @@ def _refuse_bad_plan(arm, plan: Plan) -> None:
         )
 
 
-def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
-    """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``."""
+def solve_session(session_or_dir, method: str | None = None, arm_error: str = "none",
+                  arm_model: str = "ur5e") -> HandeyeRun:
+    """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
+
+    ``arm_error`` (:data:`hecal.calibration.arm_error.ARM_ERROR_MODES`) also solves the arm's
+    kinematic error from the recorded joints through ``arm_model``'s nominal kinematics; ``auto``
+    does so only where every station has its joints and held-out prediction says it helps."""
     if not isinstance(session_or_dir, Session):
         with Session.open(session_or_dir) as session:
-            return solve_session(session, method)
+            return solve_session(session, method, arm_error, arm_model)
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
@@ -411,16 +418,23 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
     camera = CameraIntrinsics(
         np.asarray(intr["camera_matrix"]), np.asarray(intr["dist_coeffs"]), tuple(intr["image_size"])
     )
+    joints = session.joints_rad()
+    if arm_error == "auto" and (any(q is None or len(q) != 6 for q in joints) or len(pairs) < ARM_MIN_STATIONS):
+        arm_error = "none"
     poses_result = calibrate(
-        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names
+        pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,
+        joints_rad=joints, arm_kinematics=ARM_MODELS.get(arm_model), arm_error=arm_error,
     )
     detections = session.detections()
     used = poses_result.stations_used
+    flange = pairs.gripper2base.copy()
+    if poses_result.arm_error is not None and poses_result.arm_error.used:
+        flange[used] = poses_result.arm_error.gripper2base  # the flange poses the arm error corrects
     # hecal wrote the session itself, so a mismatch (a wrong setup on the cell) is told, not refused
     require_consistent(diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, poses_result),
                        True, poses_result.warnings)
     result, refinement = refine_result_on_pixels(
-        poses_result, pairs.gripper2base[used], [detections[i] for i in used], camera, pairs.target2cam[used]
+        poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used]
     )
     data = result.to_dict(pairs.station_names)
     data["schema_version"] = RESULT_SCHEMA_VERSION
@@ -436,7 +450,7 @@ def solve_session(session_or_dir, method: str | None = None) -> HandeyeRun:
         data["warnings"] = list(data.get("warnings", [])) + [f"the session's evidence is damaged: {'; '.join(damage)}"]
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
-        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
+        report = verify(flange[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
                         station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
                         camera=camera, result=result)
         data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out

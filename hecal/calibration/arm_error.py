@@ -1,0 +1,317 @@
+"""The arm's own kinematic error, estimated jointly with X and the far-side transform.
+
+A UR arm reports its flange at the *nominal* forward kinematics of its encoder joints ``q`` (6,)
+rad; the flange really is at the kinematics of ``q + dq`` with slightly different DH lengths and
+twists. With the joints recorded at every station, the loop of each station (conventions.md,
+``M_i X C_i = Y`` with ``M_i`` the robot side of ``flange2base(q_i; p)``) is solved for X, Y and
+the kinematic parameters ``p`` together, by :func:`scipy.optimize.least_squares`:
+
+* parameters: six joint zero offsets ``dq``, the link lengths ``a2, a3, d1..d6`` (m) and the
+  twists ``alpha1..alpha6`` (rad), each a deviation from the nominal table;
+* residuals: each station's loop error ``Y^-1 M_i X C_i`` as a rotation vector (rad) and a
+  translation (m), divided by the RMS loop spread of the hand-eye answer without the arm error
+  (rotation and translation each), plus a prior row ``p_k / prior_k`` per parameter (a factory
+  calibration leaves errors of about :data:`PRIOR_LENGTH_M` and :data:`PRIOR_ANGLE_RAD`);
+* identifiability, as kinematic calibration tools report it: the covariance from the Jacobian at
+  the answer, ``(J^T J)^-1`` scaled by the residual variance, each parameter's std, its largest
+  correlation with another unknown, and whether the stations shrink its std below
+  :data:`IDENTIFIABLE_RATIO` of its prior. A parameter the stations cannot see (joint 1's zero
+  about the base axis is a turn of Y eye-in-hand; d6 and joint 6's zero move X) is not
+  identifiable; the solve is redone with those held at their nominal value.
+
+:func:`cross_validated_gain` decides whether the arm error helps: k-fold held-out prediction of the
+camera pose at stations not solved on, with and without it.
+
+Frames and shapes: ``gripper2base`` (N, 4, 4) m, ``target2cam`` (N, 4, 4) m, ``joints_rad`` (N, 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from hecal.errors import BadInputError
+from hecal.geometry.dh import dh_chain
+from hecal.geometry.motions import robot_side
+from hecal.geometry.se3 import invert
+
+#: Estimation modes of ``hecal solve --arm-error``: off, on, or on when held-out prediction says so.
+ARM_ERROR_MODES = ("none", "joint-offsets", "auto")
+#: Parameter deviations a UR's factory calibration leaves behind, the prior's scale (m, rad).
+PRIOR_LENGTH_M = 1e-3
+PRIOR_ANGLE_RAD = 1e-3
+#: A parameter is identifiable when the stations bring its std below this fraction of its prior.
+IDENTIFIABLE_RATIO = 0.5
+#: Fewest stations for the estimate, and the folds of the cross-validation.
+MIN_STATIONS = 6
+FOLDS = 4
+#: ``auto`` uses the arm error when its held-out prediction is this much better (ratio) or more.
+AUTO_GAIN = 1.05
+
+PARAMETER_NAMES = ([f"joint{k + 1}_offset" for k in range(6)] + ["a2", "a3"]
+                   + [f"d{k + 1}" for k in range(6)] + [f"alpha{k + 1}" for k in range(6)])
+_A_INDEX = (1, 2)  # the UR's non-zero link lengths a2, a3 (the others stay zero)
+_IS_LENGTH = np.array([False] * 6 + [True] * 8 + [False] * 6)
+
+
+@dataclass
+class ArmParameter:
+    """One kinematic parameter: its estimated deviation from nominal (m or rad), its std, its
+    largest correlation with another unknown (named), and whether the stations identify it."""
+
+    name: str
+    estimate: float
+    std: float
+    max_correlation: float
+    correlated_with: str
+    identifiable: bool
+    unit: str
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "estimate": self.estimate, "std": self.std, "unit": self.unit,
+                "max_correlation": self.max_correlation, "correlated_with": self.correlated_with,
+                "identifiable": self.identifiable}
+
+
+@dataclass
+class ArmErrorFit:
+    """The joint solve: X (``transform``), the far-side ``fixed``, the kinematic parameters
+    ``deviations`` (20,) in :data:`PARAMETER_NAMES` order (zero where not identifiable), the
+    per-parameter report, the corrected flange poses ``gripper2base`` (N, 4, 4) and the loop
+    residual RMS ``(rad, m)`` before and after."""
+
+    transform: np.ndarray
+    fixed: np.ndarray
+    deviations: np.ndarray
+    parameters: list[ArmParameter]
+    gripper2base: np.ndarray
+    residual_before: tuple[float, float]
+    residual_after: tuple[float, float]
+    notes: list[str] = field(default_factory=list)
+    used: bool = False
+
+    @property
+    def joint_offsets_rad(self) -> np.ndarray:
+        return self.deviations[:6].copy()
+
+    def to_dict(self) -> dict:
+        return {"used": self.used, "joint_offsets_rad": self.joint_offsets_rad.tolist(), "notes": list(self.notes),
+                "parameters": [p.to_dict() for p in self.parameters],
+                "residual_before": {"rotation_rad": self.residual_before[0], "translation_m": self.residual_before[1]},
+                "residual_after": {"rotation_rad": self.residual_after[0], "translation_m": self.residual_after[1]}}
+
+
+def report_lines(fit: dict) -> list[str]:
+    """The identifiability report of an :meth:`ArmErrorFit.to_dict`, one line per parameter (mm, mrad)."""
+    lines = [f"{'parameter':<15}{'estimate':>13}{'std':>8}  {'max corr.':>9} {'with':<16}identifiable"]
+    for p in fit["parameters"]:
+        unit = "mm" if p["unit"] == "m" else "mrad"
+        lines.append(f"{p['name']:<15}{p['estimate'] * 1e3:>8.3f} {unit:<4}{p['std'] * 1e3:>8.3f}  "
+                     f"{p['max_correlation']:>9.2f} {p['correlated_with']:<16}{'yes' if p['identifiable'] else 'no'}")
+    return lines
+
+
+def flange_poses(kinematics, joints_rad, deviations) -> np.ndarray:
+    """``flange2base`` (N, 4, 4) of joints ``joints_rad`` (N, 6) through the DH table of
+    ``kinematics`` (an object with nominal ``a``, ``d``, ``alpha`` (6,), e.g.
+    :class:`hecal.cell.ur_kinematics.URKinematics`) changed by ``deviations`` (20,)."""
+    dev = np.asarray(deviations, dtype=float)
+    a = np.asarray(kinematics.a, dtype=float).copy()
+    a[list(_A_INDEX)] += dev[6:8]
+    d = np.asarray(kinematics.d, dtype=float) + dev[8:14]
+    alpha = np.asarray(kinematics.alpha, dtype=float) + dev[14:20]
+    return dh_chain(np.asarray(joints_rad, dtype=float) + dev[:6], d, a, alpha)
+
+
+def _perturbed(a2b, delta) -> np.ndarray:
+    out = a2b.copy()
+    out[:3, :3] = a2b[:3, :3] @ Rotation.from_rotvec(delta[:3]).as_matrix()
+    out[:3, 3] = a2b[:3, 3] + delta[3:]
+    return out
+
+
+def _loop_errors(robot, x, c, y) -> np.ndarray:
+    """``(N, 6)``: rotation vector (rad) and translation (m) of ``Y^-1 M_i X C_i``."""
+    loops = invert(y)[None] @ robot @ x[None] @ c
+    return np.concatenate([Rotation.from_matrix(loops[:, :3, :3]).as_rotvec(), loops[:, :3, 3]], axis=1)
+
+
+def _rms(errors) -> tuple[float, float]:
+    return (float(np.sqrt(np.mean(np.sum(errors[:, :3] ** 2, axis=1)))),
+            float(np.sqrt(np.mean(np.sum(errors[:, 3:] ** 2, axis=1)))))
+
+
+def _check(gripper2base, target2cam, joints_rad) -> np.ndarray:
+    if joints_rad is None or any(q is None for q in joints_rad):
+        raise BadInputError("the arm error needs the joints of every station (joints_rad in the session's "
+                            "records); record them with a driver that reads joints, or solve without --arm-error")
+    joints = np.asarray(joints_rad, dtype=float)
+    if joints.shape != (len(gripper2base), 6) or len(target2cam) != len(gripper2base):
+        raise BadInputError(f"joints_rad has shape {joints.shape}: the arm error needs six joints for each of the "
+                            f"{len(gripper2base)} stations")
+    if len(joints) < MIN_STATIONS:
+        raise BadInputError(f"{len(joints)} stations: estimating the arm's error needs at least {MIN_STATIONS}; "
+                            "take more stations or solve without --arm-error")
+    return joints
+
+
+def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, gripper2base=None) -> ArmErrorFit:
+    """X, Y and the arm's kinematic parameters solved together (see the module docstring).
+
+    Args:
+        target2cam: ``(N, 4, 4)`` camera measurements (m).
+        joints_rad: ``(N, 6)`` the encoder joints at each station (rad).
+        kinematics: the arm's nominal DH table (``a``, ``d``, ``alpha``).
+        setup: ``eye-in-hand`` or ``eye-to-hand``.
+        x0, y0: ``(4, 4)`` the hand-eye answer without the arm error and its far-side transform.
+        gripper2base: ``(N, 4, 4)`` the reported flange poses, only to check the joints match them.
+    """
+    c = np.asarray(target2cam, dtype=float)
+    joints = _check(c if gripper2base is None else gripper2base, c, joints_rad)
+    nominal = flange_poses(kinematics, joints, np.zeros(20))
+    if gripper2base is not None and np.abs(nominal[:, :3, 3] - np.asarray(gripper2base)[:, :3, 3]).max() > 1e-3:
+        raise BadInputError("the recorded joints do not give the recorded flange poses through the arm model's "
+                            "nominal kinematics (over 1 mm apart): wrong --arm-model, or a TCP left in the poses")
+    before = _loop_errors(robot_side(nominal, setup), x0, c, y0)
+    scale = np.repeat(np.maximum(np.array(_rms(before)) / np.sqrt(3), [1e-7, 1e-7]), 3)
+    prior = np.where(_IS_LENGTH, PRIOR_LENGTH_M, PRIOR_ANGLE_RAD)
+
+    def solve(free):
+        def residuals(v):
+            dev = np.zeros(20)
+            dev[free] = v[12:]
+            x, y = _perturbed(x0, v[:6]), _perturbed(y0, v[6:12])
+            loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y) / scale
+            return np.concatenate([loops.ravel(), v[12:] / prior[free]])
+
+        fit = least_squares(residuals, np.zeros(12 + len(free)), x_scale=np.concatenate(
+            [np.repeat(scale[[0, 3]], 3), np.repeat(scale[[0, 3]], 3), prior[free]]), method="lm")
+        return fit
+
+    free = np.arange(20)
+    fit = solve(free)
+    std, corr = _covariance(fit)
+    identifiable = std[12:] < IDENTIFIABLE_RATIO * prior
+    report_std, report_corr = std[12:], corr[12:]
+    if not identifiable.all() and identifiable.any():
+        free = np.flatnonzero(identifiable)
+        fit = solve(free)
+    elif not identifiable.any():
+        free = np.array([], dtype=int)
+        fit = solve(free)
+    deviations = np.zeros(20)
+    deviations[free] = fit.x[12:]
+    axes = ("rx", "ry", "rz", "x", "y", "z")
+    names = [f"X {k}" for k in axes] + [f"Y {k}" for k in axes] + PARAMETER_NAMES
+    parameters = []
+    for k in range(20):
+        row = report_corr[k].copy()
+        row[12 + k] = 0.0
+        j = int(np.argmax(np.abs(row)))
+        parameters.append(ArmParameter(PARAMETER_NAMES[k], float(deviations[k]), float(report_std[k]),
+                                       float(abs(row[j])), names[j], bool(identifiable[k]),
+                                       "m" if _IS_LENGTH[k] else "rad"))
+    x, y = _perturbed(x0, fit.x[:6]), _perturbed(y0, fit.x[6:12])
+    corrected = flange_poses(kinematics, joints, deviations)
+    after = _loop_errors(robot_side(corrected, setup), x, c, y)
+    return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after))
+
+
+def _covariance(fit) -> tuple[np.ndarray, np.ndarray]:
+    """Std (per unknown) and correlation matrix from the Jacobian at the answer: ``(J^T J)^-1`` times
+    the residual variance per degree of freedom (the prior rows count as observations)."""
+    jac = fit.jac
+    dof = max(len(fit.fun) - jac.shape[1], 1)
+    variance = max(float(fit.fun @ fit.fun) / dof, 1.0)
+    covariance = np.linalg.pinv(jac.T @ jac) * variance
+    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    corr = covariance / np.maximum(np.outer(std, std), 1e-300)
+    return std, corr
+
+
+def held_out_errors(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int = FOLDS,
+                    with_arm_error: bool = True) -> np.ndarray:
+    """``(N, 2)``: each station's camera pose predicted from a solve on the other folds, rotation
+    (rad) and translation (m) off the measured one.
+
+    ``solve_x(train_indices) -> (x, y)`` gives the hand-eye answer without the arm error on a
+    subset (the caller's solver); with ``with_arm_error`` the arm error is then solved on the same
+    subset and used for the prediction."""
+    c = np.asarray(target2cam, dtype=float)
+    joints = np.asarray(joints_rad, dtype=float)
+    n = len(c)
+    out = np.zeros((n, 2))
+    order = np.arange(n)
+    for fold in range(folds):
+        test = order[fold::folds]
+        train = np.setdiff1d(order, test)
+        x, y = solve_x(train)
+        deviations = np.zeros(20)
+        if with_arm_error:
+            fit = estimate_arm_error(c[train], joints[train], kinematics, setup, x, y)
+            x, y, deviations = fit.transform, fit.fixed, fit.deviations
+        robot = robot_side(flange_poses(kinematics, joints[test], deviations), setup)
+        predicted = invert(x)[None] @ np.linalg.inv(robot) @ y[None]
+        relative = np.linalg.inv(predicted) @ c[test]
+        out[test, 0] = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
+        out[test, 1] = np.linalg.norm(c[test][:, :3, 3] - predicted[:, :3, 3], axis=1)
+    return out
+
+
+def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x) -> tuple[float, str]:
+    """How many times better the held-out camera pose is predicted with the arm error than without
+    (RMS over the stations of rotation / its own scale plus translation / its own scale), and one
+    line saying so."""
+    without = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False)
+    with_arm = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True)
+    rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
+    r0, r1 = rms(without), rms(with_arm)
+    score0, score1 = 2.0, float(r1[0] / max(r0[0], 1e-12) + r1[1] / max(r0[1], 1e-12))
+    gain = score0 / max(score1, 1e-12)
+    line = (f"held-out prediction ({FOLDS}-fold) with the arm error: {r1[0] * 1e3:.2f} mrad, {r1[1] * 1e3:.2f} mm; "
+            f"without: {r0[0] * 1e3:.2f} mrad, {r0[1] * 1e3:.2f} mm ({gain:.2f}x)")
+    return gain, line
+
+
+def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mode: str, solve_x):
+    """``result`` (a :class:`~hecal.calibration.pipeline.CalibrationResult`) with X and the far side
+    solved together with the arm's kinematic error on its used stations, or unchanged.
+
+    ``mode`` is one of :data:`ARM_ERROR_MODES`: ``joint-offsets`` always uses the arm error;
+    ``auto`` only when :func:`cross_validated_gain` reaches :data:`AUTO_GAIN`. Either way
+    ``result.arm_error`` holds the fit (with ``used`` and ``choice``, one line why) and the line is
+    in the warnings of ``auto``. ``solve_x(train) -> (x, y)`` solves without the arm error on
+    stations ``train`` (indices into the used ones)."""
+    import dataclasses
+
+    if mode not in ARM_ERROR_MODES:
+        raise BadInputError(f"arm error {mode!r} is unknown: choose one of {', '.join(ARM_ERROR_MODES)}")
+    if mode == "none":
+        return result
+    if kinematics is None:
+        raise BadInputError("the arm error needs the arm's model (a UR model name, e.g. ur5e)")
+    used = result.stations_used
+    g, c = np.asarray(gripper2base)[used], np.asarray(target2cam)[used]
+    joints = _check(g, c, None if joints_rad is None else [joints_rad[i] for i in used])
+    fit = estimate_arm_error(c, joints, kinematics, result.setup, result.transform, result.fixed, g)
+    if mode == "auto":
+        gain, line = cross_validated_gain(c, joints, kinematics, result.setup, solve_x)
+        chosen = gain >= AUTO_GAIN
+        choice = f"arm error {'used' if chosen else 'not used'}: {line}"
+    else:
+        chosen, choice = True, "arm error used (--arm-error joint-offsets)"
+    fit.notes.append(choice)
+    fit.used = chosen
+    if not chosen:
+        return dataclasses.replace(result, arm_error=fit, warnings=list(result.warnings) + [choice])
+    robot = robot_side(fit.gripper2base, result.setup)
+    loops = invert(fit.transform)[None] @ np.linalg.inv(robot) @ fit.fixed[None]
+    relative = np.linalg.inv(loops) @ c
+    rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
+    trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
+    warnings = list(result.warnings) + ([choice] if mode == "auto" else [])
+    return dataclasses.replace(result, transform=fit.transform, fixed=fit.fixed, residual_rotation_rad=rot,
+                               residual_translation_m=trans, arm_error=fit, warnings=warnings)

@@ -1,0 +1,65 @@
+"""The arm's kinematic error solved with X and Y (hecal.calibration.arm_error)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hecal.calibration.arm_error import estimate_arm_error
+from hecal.calibration.pipeline import calibrate
+from hecal.cell.ur_kinematics import ARM_MODELS
+from hecal.errors import BadInputError
+from hecal.fakes import cell as sim
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
+
+UR5E = ARM_MODELS["ur5e"]
+
+
+def _stations(n: int, seed: int = 1):
+    """Stations of the simulated cell's arm error: encoder joints, reported flange poses, camera poses
+    (0.2 mrad / 0.05 mm camera noise) and the true X."""
+    cell = sim.SimulatedCell(seed=seed)
+    rng = np.random.default_rng(0)
+    joints = cell._view_joints(UR5E, cell.encoder_joints_near(), rng)[1:n + 1]
+    reported = np.stack([UR5E.flange(q) for q in joints])
+    camera = []
+    for q in joints:
+        c = cell.target2cam_at(cell.arm_error.true_flange(q))
+        camera.append(make_transform(c[:3, :3] @ matrix_from_rotvec(rng.normal(0, 1.2e-4, 3)),
+                                     c[:3, 3] + rng.normal(0, 3e-5, 3)))
+    return joints, reported, np.stack(camera), cell
+
+
+def test_the_joint_solve_beats_the_plain_one_and_finds_the_offsets_it_can_see():
+    joints, reported, camera, cell = _stations(24)
+    plain = calibrate(reported, camera)
+    solved = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="joint-offsets")
+    x_true = cell.truth()[0]
+    plain_rot, plain_trans = transform_distance(plain.transform, x_true)
+    rot, trans = transform_distance(solved.transform, x_true)
+    assert rot < plain_rot / 2
+    fit = solved.arm_error
+    report = {p.name: p for p in fit.parameters}
+    # joint 1's zero turns the base (Y absorbs it), joint 6's turns the flange (X absorbs it)
+    assert not report["joint1_offset"].identifiable and not report["joint6_offset"].identifiable
+    assert report["joint1_offset"].correlated_with.startswith("Y")
+    assert report["joint5_offset"].identifiable
+    assert fit.joint_offsets_rad[4] == pytest.approx(cell.arm_error.offsets[4], abs=3 * report["joint5_offset"].std)
+    assert fit.residual_after[1] < fit.residual_before[1]
+    assert "arm_error" in solved.to_dict()
+
+
+def test_missing_joints_or_too_few_stations_are_one_line_errors():
+    joints, reported, camera, _ = _stations(8)
+    with pytest.raises(BadInputError, match="needs the joints of every station"):
+        estimate_arm_error(camera, [None] * 8, UR5E, "eye-in-hand", np.eye(4), np.eye(4))
+    with pytest.raises(BadInputError, match="at least 6"):
+        estimate_arm_error(camera[:4], joints[:4], UR5E, "eye-in-hand", np.eye(4), np.eye(4))
+
+
+def test_auto_says_whether_it_used_the_arm_error():
+    joints, reported, camera, _ = _stations(16)
+    result = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="auto")
+    note = result.arm_error.notes[0]
+    assert note.startswith("arm error used" if result.arm_error.used else "arm error not used")
+    assert "held-out prediction (4-fold)" in note and note in result.warnings
