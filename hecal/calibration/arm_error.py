@@ -7,11 +7,14 @@ twists. With the joints recorded at every station, the loop of each station (con
 the kinematic parameters ``p`` together, by :func:`scipy.optimize.least_squares`:
 
 * parameters: six joint zero offsets ``dq``, the link lengths ``a2, a3, d1..d6`` (m) and the
-  twists ``alpha1..alpha6`` (rad), each a deviation from the nominal table;
+  twists ``alpha1..alpha6`` (rad), each a deviation from the nominal table; joints 2, 3 and 4 are
+  parallel, so only ``d2 + d3 + d4`` moves the flange and it is solved as ``d4`` (d2, d3 stay
+  nominal: holding their sum's share at zero would push its error into a2, a3 and X);
 * residuals: each station's loop error ``Y^-1 M_i X C_i`` as a rotation vector (rad) and a
   translation (m), divided by the RMS loop spread of the hand-eye answer without the arm error
-  (rotation and translation each), plus a prior row ``p_k / prior_k`` per parameter (a factory
-  calibration leaves errors of about :data:`PRIOR_LENGTH_M` and :data:`PRIOR_ANGLE_RAD`);
+  (rotation and translation each; then solved again weighted by the first answer's spread), plus
+  a prior row ``p_k / prior_k`` per parameter (a factory calibration leaves errors of about
+  :data:`PRIOR_LENGTH_M` and :data:`PRIOR_ANGLE_RAD`);
 * identifiability, as kinematic calibration tools report it: the covariance from the Jacobian at
   the answer, ``(J^T J)^-1`` scaled by the residual variance, each parameter's std, its largest
   correlation with another unknown, and whether the stations shrink its std below
@@ -55,6 +58,11 @@ PARAMETER_NAMES = ([f"joint{k + 1}_offset" for k in range(6)] + ["a2", "a3"]
                    + [f"d{k + 1}" for k in range(6)] + [f"alpha{k + 1}" for k in range(6)])
 _A_INDEX = (1, 2)  # the UR's non-zero link lengths a2, a3 (the others stay zero)
 _IS_LENGTH = np.array([False] * 6 + [True] * 8 + [False] * 6)
+#: Unknowns before the kinematic parameters: X (6) and Y (6).
+_K = 12
+#: The parameters the solve starts from (PARAMETER_NAMES order); the unidentifiable ones are then dropped.
+#: Joints 2, 3 and 4 are parallel, so only d2 + d3 + d4 moves the flange: it is solved as d4.
+CANDIDATES = np.array([name not in ("d2", "d3") for name in PARAMETER_NAMES])
 
 
 @dataclass
@@ -179,41 +187,48 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     scale = np.repeat(np.maximum(np.array(_rms(before)) / np.sqrt(3), [1e-7, 1e-7]), 3)
     prior = np.where(_IS_LENGTH, PRIOR_LENGTH_M, PRIOR_ANGLE_RAD)
 
-    def solve(free):
+    def solve(free, scale):
         def residuals(v):
             dev = np.zeros(20)
-            dev[free] = v[12:]
+            dev[free] = v[_K:]
             x, y = _perturbed(x0, v[:6]), _perturbed(y0, v[6:12])
-            loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y) / scale
-            return np.concatenate([loops.ravel(), v[12:] / prior[free]])
+            loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y)
+            return np.concatenate([(loops / scale).ravel(), v[_K:] / prior[free]])
 
-        fit = least_squares(residuals, np.zeros(12 + len(free)), x_scale=np.concatenate(
+        return least_squares(residuals, np.zeros(_K + len(free)), x_scale=np.concatenate(
             [np.repeat(scale[[0, 3]], 3), np.repeat(scale[[0, 3]], 3), prior[free]]), method="lm")
-        return fit
 
-    free = np.arange(20)
-    fit = solve(free)
+    def reweighted(free):
+        """Solve, then again with each side weighted by its own residual RMS at the first answer."""
+        fit = solve(free, scale)
+        loops = fit.fun[:6 * len(c)].reshape(-1, 6) * scale
+        return solve(free, np.repeat(np.maximum(np.array(_rms(loops)) / np.sqrt(3), [1e-7, 1e-7]), 3))
+
+    free = np.flatnonzero(CANDIDATES)
+    fit = reweighted(free)
     std, corr = _covariance(fit)
-    identifiable = std[12:] < IDENTIFIABLE_RATIO * prior
-    report_std, report_corr = std[12:], corr[12:]
-    if not identifiable.all() and identifiable.any():
+    identifiable = np.zeros(20, dtype=bool)
+    identifiable[free] = std[_K:] < IDENTIFIABLE_RATIO * prior[free]
+    report_std = prior.copy()
+    report_std[free] = std[_K:]
+    columns = np.concatenate([np.arange(_K), _K + free])
+    report_corr = np.zeros((20, _K + 20))  # parameter against X, Y and every parameter
+    report_corr[np.ix_(free, columns)] = corr[_K:]
+    if len(np.flatnonzero(identifiable)) != len(free):
         free = np.flatnonzero(identifiable)
-        fit = solve(free)
-    elif not identifiable.any():
-        free = np.array([], dtype=int)
-        fit = solve(free)
+        fit = reweighted(free)
     deviations = np.zeros(20)
-    deviations[free] = fit.x[12:]
+    deviations[free] = fit.x[_K:]
     axes = ("rx", "ry", "rz", "x", "y", "z")
     names = [f"X {k}" for k in axes] + [f"Y {k}" for k in axes] + PARAMETER_NAMES
     parameters = []
     for k in range(20):
         row = report_corr[k].copy()
-        row[12 + k] = 0.0
+        row[_K + k] = 0.0
         j = int(np.argmax(np.abs(row)))
+        correlation, partner = (float(abs(row[j])), names[j]) if CANDIDATES[k] else (1.0, "d4 (parallel)")
         parameters.append(ArmParameter(PARAMETER_NAMES[k], float(deviations[k]), float(report_std[k]),
-                                       float(abs(row[j])), names[j], bool(identifiable[k]),
-                                       "m" if _IS_LENGTH[k] else "rad"))
+                                       correlation, partner, bool(identifiable[k]), "m" if _IS_LENGTH[k] else "rad"))
     x, y = _perturbed(x0, fit.x[:6]), _perturbed(y0, fit.x[6:12])
     corrected = flange_poses(kinematics, joints, deviations)
     after = _loop_errors(robot_side(corrected, setup), x, c, y)

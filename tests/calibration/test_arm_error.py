@@ -37,7 +37,7 @@ def test_the_joint_solve_beats_the_plain_one_and_finds_the_offsets_it_can_see():
     x_true = cell.truth()[0]
     plain_rot, plain_trans = transform_distance(plain.transform, x_true)
     rot, trans = transform_distance(solved.transform, x_true)
-    assert rot < plain_rot / 2
+    assert rot < plain_rot / 2 and trans < plain_trans / 2
     fit = solved.arm_error
     report = {p.name: p for p in fit.parameters}
     # joint 1's zero turns the base (Y absorbs it), joint 6's turns the flange (X absorbs it)
@@ -47,6 +47,9 @@ def test_the_joint_solve_beats_the_plain_one_and_finds_the_offsets_it_can_see():
     assert fit.joint_offsets_rad[4] == pytest.approx(cell.arm_error.offsets[4], abs=3 * report["joint5_offset"].std)
     assert fit.residual_after[1] < fit.residual_before[1]
     assert "arm_error" in solved.to_dict()
+    # joints 2, 3, 4 are parallel: d2 and d3 are not solved, their share of the sum is d4's
+    assert not report["d2"].identifiable and report["d2"].correlated_with.startswith("d4")
+    assert report["d4"].identifiable
 
 
 def test_missing_joints_or_too_few_stations_are_one_line_errors():
