@@ -51,6 +51,8 @@ IDENTIFIABLE_RATIO = 0.5
 #: Fewest stations for the estimate, and the folds of the cross-validation.
 MIN_STATIONS = 6
 FOLDS = 4
+#: ``auto`` needs this many used stations: each fold then trains on MIN_STATIONS or more.
+AUTO_MIN_STATIONS = 8
 #: ``auto`` uses the arm error when its held-out prediction is this much better (ratio) or more.
 AUTO_GAIN = 1.05
 
@@ -307,8 +309,12 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     if mode == "none":
         return result
     if kinematics is None:
-        raise BadInputError("the arm error needs the arm's model (a UR model name, e.g. ur5e)")
+        raise BadInputError("the arm error needs the arm's nominal kinematics, and no UR model's give the recorded "
+                            "poses from the recorded joints: give it (hecal solve DIR --arm-model ur10e), or solve "
+                            "with --arm-error none")
     used = result.stations_used
+    if mode == "auto" and len(used) < AUTO_MIN_STATIONS:
+        return result  # too few to solve the arm error on every fold's training stations
     g, c = np.asarray(gripper2base)[used], np.asarray(target2cam)[used]
     joints = _check(g, c, None if joints_rad is None else [joints_rad[i] for i in used])
     fit = estimate_arm_error(c, joints, kinematics, result.setup, result.transform, result.fixed, g)

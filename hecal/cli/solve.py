@@ -252,11 +252,12 @@ def solve_command(
         typer.Option("--arm-error", help="Session folders: also solve the arm's kinematic error (joint zero "
                      "offsets, the link errors the stations identify) from the recorded joints: joint-offsets, "
                      "auto (only when 4-fold held-out prediction says it helps) or none."),
-    ] = "none",
+    ] = "auto",
     arm_model: Annotated[
-        str, typer.Option("--arm-model", help="The arm's nominal kinematics for --arm-error: ur3e, ur5e, ur10e, "
-                          "ur16e."),
-    ] = "ur5e",
+        str | None, typer.Option("--arm-model", help="The arm's nominal kinematics for --arm-error: ur3e, ur5e, "
+                                 "ur10e, ur16e (default: the one whose kinematics give the recorded poses).",
+                                 show_default=False),
+    ] = None,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
     check_arm_error_options(arm_error, arm_model, poses)
@@ -344,9 +345,9 @@ def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
     """One line for an unknown ``--arm-error`` or ``--arm-model``, or ``--arm-error`` without joints."""
     if arm_error not in ARM_ERROR_MODES:
         raise BadInputError(f"--arm-error {arm_error}: choose one of {', '.join(ARM_ERROR_MODES)}")
-    if arm_model not in ARM_MODELS:
+    if arm_model is not None and arm_model not in ARM_MODELS:
         raise BadInputError(f"--arm-model {arm_model}: choose one of {', '.join(ARM_MODELS)}")
-    if arm_error != "none" and (poses is None or not is_session(poses)):
+    if arm_error == "joint-offsets" and (poses is None or not is_session(poses)):
         raise BadInputError("--arm-error needs the joints a session folder records: hecal solve SESSION_DIR "
                             f"--arm-error {arm_error}")
 
@@ -357,7 +358,8 @@ def print_arm_error(result: dict) -> None:
     if not fit:
         return
     for note in fit["notes"]:
-        typer.echo(note)
+        if note not in result.get("warnings", []):  # auto's choice is printed with the warnings
+            typer.echo(note)
     typer.echo("arm kinematic error (deviation from nominal; std from the Jacobian):")
     for line in report_lines(fit):
         typer.echo("  " + line)

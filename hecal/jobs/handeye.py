@@ -395,13 +395,27 @@ def _refuse_bad_plan(arm, plan: Plan) -> None:
         )
 
 
-def solve_session(session_or_dir, method: str | None = None, arm_error: str = "none",
-                  arm_model: str = "ur5e") -> HandeyeRun:
+def _arm_model_of(gripper2base, joints) -> str | None:
+    """The UR model whose nominal kinematics give the recorded flange poses ``gripper2base`` (N, 4, 4)
+    from the recorded ``joints`` (within 1 mm), or None (no joints, a pan-tilt unit, no model fits)."""
+    if not joints or any(q is None or len(q) != 6 for q in joints):
+        return None
+    for name, kinematics in ARM_MODELS.items():
+        flange = np.stack([kinematics.flange(q) for q in joints])
+        if np.abs(flange[:, :3, 3] - gripper2base[:, :3, 3]).max() < 1e-3:
+            return name
+    return None
+
+
+def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
+                  arm_model: str | None = None) -> HandeyeRun:
     """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
 
     ``arm_error`` (:data:`hecal.calibration.arm_error.ARM_ERROR_MODES`) also solves the arm's
-    kinematic error from the recorded joints through ``arm_model``'s nominal kinematics; ``auto``
-    does so only where every station has its joints and held-out prediction says it helps."""
+    kinematic error from the recorded joints through ``arm_model``'s nominal kinematics (default:
+    the UR model whose kinematics give the recorded poses from the recorded joints); ``auto``, the
+    default, does so only where every station has six joints, a model fits them, and held-out
+    prediction says it helps."""
     if not isinstance(session_or_dir, Session):
         with Session.open(session_or_dir) as session:
             return solve_session(session, method, arm_error, arm_model)
@@ -419,7 +433,8 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "n
         np.asarray(intr["camera_matrix"]), np.asarray(intr["dist_coeffs"]), tuple(intr["image_size"])
     )
     joints = session.joints_rad()
-    if arm_error == "auto" and (any(q is None or len(q) != 6 for q in joints) or len(pairs) < ARM_MIN_STATIONS):
+    arm_model = arm_model or _arm_model_of(pairs.gripper2base, joints)
+    if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):
         arm_error = "none"
     poses_result = calibrate(
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,

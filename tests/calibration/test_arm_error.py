@@ -66,3 +66,10 @@ def test_auto_says_whether_it_used_the_arm_error():
     note = result.arm_error.notes[0]
     assert note.startswith("arm error used" if result.arm_error.used else "arm error not used")
     assert "held-out prediction (4-fold)" in note and note in result.warnings
+
+
+def test_auto_leaves_a_set_too_small_to_cross_validate_alone():
+    joints, reported, camera, _ = _stations(7)
+    result = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="auto")
+    plain = calibrate(reported, camera)
+    assert result.arm_error is None and np.array_equal(result.transform, plain.transform)

@@ -1,0 +1,62 @@
+"""``hecal solve DIR --arm-error``: the identifiability report, the auto choice, one-line refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+from typer.testing import CliRunner
+
+from hecal.calibration.posefiles import write_pose_csv
+from hecal.cli import app
+from hecal.fakes.synthetic import random_stations
+
+PLAIN_ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None, "COLUMNS": "160"}
+
+
+def cli(*args):
+    return CliRunner().invoke(app, [str(a) for a in args], env=PLAIN_ENV)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from hecal.jobs.handeye import run_handeye
+
+    return run_handeye(tmp_path_factory.mktemp("arm") / "s", stations=8, dry_run=True, seed=2).session_dir
+
+
+def test_joint_offsets_prints_the_report_and_writes_it(session, tmp_path):
+    folder = tmp_path / "s"
+    shutil.copytree(session, folder)
+    out = cli("solve", folder, "--arm-error", "joint-offsets")
+    assert out.exit_code == 0, out.output
+    assert "arm error used (--arm-error joint-offsets)" in out.output
+    assert "identifiable" in out.output and "joint1_offset" in out.output and "Y rz" in out.output
+    data = json.loads((folder / "result.json").read_text())
+    assert data["arm_error"]["used"] is True and len(data["arm_error"]["parameters"]) == 20
+    none = json.loads(cli("solve", folder, "--arm-error", "none", "--json").stdout)
+    assert "arm_error" not in none and none["transform"] != data["transform"]
+
+
+def test_auto_is_the_default_and_says_what_it_chose(session, tmp_path):
+    folder = tmp_path / "s"
+    shutil.copytree(session, folder)
+    data = json.loads(cli("solve", folder, "--json").stdout)
+    note = data["arm_error"]["notes"][0]
+    assert note.startswith("arm error used: " if data["arm_error"]["used"] else "arm error not used: ")
+    assert "held-out prediction (4-fold)" in note and note in data["warnings"]
+
+
+def test_bad_arm_error_options_are_one_line_errors(session, tmp_path):
+    for args, says in ((["--arm-error", "all"], "choose one of none, joint-offsets, auto"),
+                       (["--arm-model", "ur7"], "choose one of ur3e")):
+        out = cli("solve", session, *args)
+        assert out.exit_code == 2 and says in out.output and "Traceback" not in out.output
+    st = random_stations(8, rng=1)
+    path = tmp_path / "poses.csv"
+
+    write_pose_csv(path, st.gripper2base, st.target2cam)
+    out = cli("solve", path, "--arm-error", "joint-offsets")
+    assert out.exit_code == 2 and "needs the joints a session folder records" in out.output
+    assert len(out.output.strip().splitlines()) == 1
