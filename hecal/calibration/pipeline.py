@@ -40,6 +40,10 @@ MIN_STATIONS = 3
 LOOP_OUTLIER_RATIO = 7.5
 LOOP_SUSPECT_RATIO = 3.0
 LOOP_MIN_STATIONS = 6
+#: A held-out station missed by less than this (rad, m) is no outlier, whatever the others' median:
+#: an arm's own kinematic error makes stations far from a tight cluster (a probe's) miss by that much.
+LOOP_MIN_MISS_ROT_RAD = 5e-3
+LOOP_MIN_MISS_TRANS_M = 2e-3
 #: An OpenCV answer whose loops spread this many times more than Tsai's is refused.
 OPENCV_SANITY_RATIO = 5.0
 #: Residual floors (rad, m) so that noise-free data never yields outliers from rounding.
@@ -94,6 +98,7 @@ class CalibrationResult:
     noise_choice: NoiseChoice | None = None
     camera_noise_measured: bool = False
     noise_split: str | None = None
+    arm_error: object | None = None  # an ArmErrorFit (hecal.calibration.arm_error) when one was asked for
 
     @property
     def quaternion_xyzw(self) -> np.ndarray:
@@ -139,6 +144,8 @@ class CalibrationResult:
                 out["noise"]["split"] = self.noise_split
         if self.noise_choice is not None:
             out["noise_choice"] = self.noise_choice.to_dict()
+        if self.arm_error is not None:
+            out["arm_error"] = self.arm_error.to_dict()
         return out
 
 
@@ -151,6 +158,9 @@ def calibrate(
     reject_outliers: bool = True,
     station_names=None,
     pose_noise: PoseNoise | None = None,
+    joints_rad=None,
+    arm_kinematics=None,
+    arm_error: str = "none",
 ) -> CalibrationResult:
     """Solve AX = XB for the hand-eye transform.
 
@@ -167,6 +177,9 @@ def calibrate(
         station_names: optional names for messages and output (default: indices).
         pose_noise: the stations' measured target-pose noise (:class:`PoseNoise`, image data): without
             ``sigma`` the ``ml`` solve takes the camera's noise from it and estimates the robot's.
+        joints_rad, arm_kinematics, arm_error: the encoder joints ``(N, 6)`` rad, the arm's nominal
+            DH table (:data:`hecal.cell.ur_kinematics.ARM_MODELS`) and ``joint-offsets`` or
+            ``auto`` to solve the arm's kinematic error too (:mod:`hecal.calibration.arm_error`).
 
     Without ``sigma``, ``ml`` chooses its noise model among candidates by leave-one-out prediction
     (:func:`hecal.calibration.noise_choice.choose_noise`) from :data:`CHOICE_MIN_STATIONS` stations on.
@@ -234,7 +247,7 @@ def calibrate(
         fixed = average_transforms(robot @ x @ c)
     rot_res, trans_res = transform_distance(c, invert(x) @ invert(robot) @ fixed)
     used_idx = np.asarray(used)
-    return CalibrationResult(
+    result = CalibrationResult(
         transform=x,
         frames=FRAMES[setup][0],
         setup=setup,
@@ -256,6 +269,15 @@ def calibrate(
         camera_noise_measured=measured,
         noise_split=split,
     )
+    if arm_error == "none":
+        return result
+    from hecal.calibration.arm_error import with_arm_error
+
+    def solve_x(train):
+        subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False)
+        return subset.transform, subset.fixed
+
+    return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x)
 
 
 def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
@@ -311,8 +333,8 @@ def loop_outliers(gripper2base, target2cam, setup: str, names, excluded=frozense
         others = [i for i in keep if i != k and i not in outliers]
         rot, trans = residuals(others)
         med_rot, med_trans = np.median(rot[others]), np.median(trans[others])
-        if rot[k] > LOOP_OUTLIER_RATIO * med_rot + floor_rot or \
-                trans[k] > LOOP_OUTLIER_RATIO * med_trans + floor_trans:
+        if rot[k] > max(LOOP_OUTLIER_RATIO * med_rot, LOOP_MIN_MISS_ROT_RAD) + floor_rot or \
+                trans[k] > max(LOOP_OUTLIER_RATIO * med_trans, LOOP_MIN_MISS_TRANS_M) + floor_trans:
             outliers[int(k)] = (
                 f"station {names[k]} does not fit the others: held out, its camera pose is "
                 f"predicted {rot[k] * 1e3:.2f} mrad / {trans[k] * 1e3:.2f} mm off, against a "
