@@ -483,7 +483,9 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         data["warnings"] = list(data.get("warnings", [])) + [f"camera: {w}" for w in meta[CAMERA_WARNINGS]]
     try:
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
-        report = verify(flange[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
+        # from the flange poses the robot reports, as X will be used; the arm-error fit's own held-out
+        # comparison (refit per fold) is in its note: corrected poses fit on every station would leak
+        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
                         station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
                         camera=camera, result=result)
         data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out
