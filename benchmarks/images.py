@@ -39,6 +39,9 @@ import cv2
 import numpy as np
 import yaml
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _data import ROSI, ROSI_TARGET, rosi_robot_poses  # noqa: E402  (the repository's tests/_data.py)
+
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.posefiles import load_robot_poses, write_robot_poses
@@ -47,7 +50,7 @@ from hecal.calibration.verify import reprojection_px
 from hecal.fakes.render import project_points, render_view
 from hecal.fakes.synthetic import random_views, stations_from_views
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import invert, make_transform, matrix_from_quaternion, transform_distance
+from hecal.geometry.se3 import invert, make_transform, transform_distance
 from hecal.jobs.images import measure_frames, solve_images
 from hecal.vision.detect import TargetDetector
 from hecal.vision.intrinsics import CameraIntrinsics, load_intrinsics, save_intrinsics
@@ -57,9 +60,7 @@ SIZE = (1928, 1208)
 K = np.array([[1400.0, 0, 963.5], [0, 1400.0, 603.5], [0, 0, 1]])
 DIST = np.array([-0.1, 0.03, 0.0, 0.0, 0.0])
 BOARD = TargetSpec(type="chessboard", columns=29, rows=18, square_size_m=0.02, margin_m=0.02)
-ROSI = Path(__file__).resolve().parents[1] / "tests" / "data" / "rosi-charuco-eye-to-hand"
-ROSI_BOARD = TargetSpec(type="charuco", columns=5, rows=7, square_size_m=0.036195, marker_size_m=0.018256,
-                        dictionary="DICT_6X6_250")
+ROSI_BOARD = TargetSpec(**ROSI_TARGET)
 CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 PLAIN_SCRIPT = '''
@@ -236,12 +237,7 @@ def leave_one_out_px(gripper2base, frames, camera, setup, cap) -> float:
 
 
 def rosi_session():
-    names, poses = [], []
-    for entry in yaml.safe_load((ROSI / "cal_data_subset.yaml").read_text())["data"]:
-        p = yaml.safe_load((ROSI / entry["pose"]).read_text())
-        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
-                                    [p["x"], p["y"], p["z"]]))
-        names.append(entry["image"].split("/")[-1])
+    names, poses = rosi_robot_poses()
     return names, np.stack(poses)
 
 

@@ -26,23 +26,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _data import MOVEIT, ROSI, ROSI_TARGET, rosi_robot_poses  # noqa: E402  (the repository's tests/_data.py)
 
 import hecal  # noqa: F401  (pins BLAS to one thread before numpy does work)
 from hecal.calibration import pipeline
 from hecal.calibration.posefiles import load_pose_pairs
 from hecal.calibration.verify import cross_validate
-from hecal.geometry.se3 import make_transform, matrix_from_quaternion
 from hecal.jobs.images import measure_frames
 from hecal.vision.intrinsics import load_intrinsics
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
 
-DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
-MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
-ROSI = DATA / "rosi-charuco-eye-to-hand"
-ROSI_TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195, "marker_size_m": 0.018256,
-               "dictionary": "DICT_6X6_250"}
 METHODS = ("ml", "opencv-tsai", "park", "horaud", "andreff", "daniilidis")
 #: The baseline row: the default with its noise model left to the residuals (no choice by held-out prediction).
 OWN_MODEL = "ml, no choice"
@@ -50,12 +46,7 @@ OWN_MODEL = "ml, no choice"
 
 def rosi_stations():
     """``(gripper2base, target2cam, detections, camera)`` of the ChArUco set, every frame detected here."""
-    names, poses = [], []
-    for entry in yaml.safe_load((ROSI / "cal_data_subset.yaml").read_text())["data"]:
-        p = yaml.safe_load((ROSI / entry["pose"]).read_text())
-        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
-                                    [p["x"], p["y"], p["z"]]))
-        names.append(entry["image"].split("/")[-1])
+    names, poses = rosi_robot_poses()
     frames, camera = measure_frames(ROSI / "images", names, load_target(ROSI_TARGET),
                                     load_intrinsics(ROSI / "cal_data.yaml"), QualityThresholds())
     used = [i for i, f in enumerate(frames) if f.usable]

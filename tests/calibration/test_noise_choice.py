@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from _data import DATA
+from _data import DATA, rosi_robot_poses
 from typer.testing import CliRunner
 
 import hecal
@@ -132,22 +132,15 @@ def test_measured_camera_noise_leaves_only_the_robot_to_estimate():
 
 
 def test_on_the_charuco_images_the_default_predicts_held_out_frames_better_than_opencv():
-    import yaml
 
     from hecal.calibration.verify import cross_validate
-    from hecal.geometry.se3 import make_transform, matrix_from_quaternion
     from hecal.jobs.images import measure_frames
     from hecal.vision.intrinsics import load_intrinsics
     from hecal.vision.pose import QualityThresholds
     from hecal.vision.targets import load_target
 
     rosi = DATA / "rosi-charuco-eye-to-hand"
-    names, poses = [], []
-    for entry in yaml.safe_load((rosi / "cal_data_subset.yaml").read_text())["data"]:
-        p = yaml.safe_load((rosi / entry["pose"]).read_text())
-        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
-                                    [p["x"], p["y"], p["z"]]))
-        names.append(entry["image"].split("/")[-1])
+    names, poses = rosi_robot_poses()
     target = load_target({"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195,
                           "marker_size_m": 0.018256, "dictionary": "DICT_6X6_250"})
     frames, camera = measure_frames(rosi / "images", names, target, load_intrinsics(rosi / "cal_data.yaml"),

@@ -9,8 +9,7 @@ import json
 
 import numpy as np
 import pytest
-import yaml
-from _data import DATA
+from _data import DATA, ROSI, ROSI_TARGET, rosi_robot_poses
 from typer.testing import CliRunner
 
 from hecal.calibration.pipeline import calibrate
@@ -32,7 +31,7 @@ from hecal.errors import BadInputError
 from hecal.fakes import cell as sim
 from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import invert, make_transform, matrix_from_quaternion
+from hecal.geometry.se3 import invert
 from hecal.jobs.handeye import HANDEYE_BOOTSTRAP, run_handeye
 from hecal.jobs.images import measure_frames
 from hecal.vision.intrinsics import load_intrinsics
@@ -41,9 +40,6 @@ from hecal.vision.targets import load_target
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 MOVEIT = DATA / "moveit-eye-to-hand" / "pose_samples.json"
-ROSI = DATA / "rosi-charuco-eye-to-hand"
-ROSI_TARGET = {"type": "charuco", "columns": 5, "rows": 7, "square_size_m": 0.036195, "marker_size_m": 0.018256,
-               "dictionary": "DICT_6X6_250"}
 
 
 def _rms(values) -> float:
@@ -284,12 +280,7 @@ def test_moveit_data_verifies_reproducibly(tmp_path):
 
 
 def test_rosi_images_give_held_out_reprojection_errors():
-    names, poses = [], []
-    for entry in yaml.safe_load((ROSI / "cal_data_subset.yaml").read_text())["data"]:
-        p = yaml.safe_load((ROSI / entry["pose"]).read_text())
-        poses.append(make_transform(matrix_from_quaternion([p["qx"], p["qy"], p["qz"], p["qw"]], "xyzw"),
-                                    [p["x"], p["y"], p["z"]]))
-        names.append(entry["image"].split("/")[-1])
+    names, poses = rosi_robot_poses()
     frames, camera = measure_frames(ROSI / "images", names, load_target(ROSI_TARGET),
                                     load_intrinsics(ROSI / "cal_data.yaml"), QualityThresholds())
     assert all(f.usable for f in frames)
