@@ -381,7 +381,7 @@ def _chromium_screenshot(page: Path, shot: Path, profile: Path, timeout_s: float
     assert CHROMIUM.exists(), "headless Chromium is needed: apt-get install -y chromium (.ci/run does it)"
     command = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               f"--user-data-dir={profile}", f"--screenshot={shot}", "--window-size=1200,3000", page.as_uri()]
+               f"--user-data-dir={profile}", f"--screenshot={shot}", "--window-size=1200,4500", page.as_uri()]
     env = {**os.environ, "HOME": str(profile)}
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                                start_new_session=True)
@@ -405,7 +405,7 @@ def test_report_renders_in_headless_chromium(session_dir, tmp_path):
     run = _chromium_screenshot(report.html_path, shot, tmp_path / "profile")
     assert run.returncode == 0, run.stderr.decode(errors="replace")[-2000:]
     image = _decode_png(shot.read_bytes())
-    assert image.shape == (3000, 1200, 3)
+    assert image.shape == (4500, 1200, 3)
     assert image.std() > 20  # not blank
     dark = np.mean(image.max(axis=2) < 100)
     assert 0.005 < dark < 0.5  # text and lines, on a light page
