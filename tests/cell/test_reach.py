@@ -19,11 +19,7 @@ from hecal.planning.plans import Plan, check_plan
 WORLD = load_world()
 
 
-@pytest.fixture(autouse=True)
-def fresh_cells():
-    sim.reset_cells()
-    yield
-    sim.reset_cells()
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
 
 
 def random_poses(n: int, seed: int = 0) -> np.ndarray:

@@ -26,11 +26,7 @@ QUIET = {"robot": {"accuracy_m": 0.0, "accuracy_rad": 0.0, "repeatability_m": 0.
                    "encoder_noise_m": 0.0, "encoder_noise_rad": 0.0}}
 
 
-@pytest.fixture(autouse=True)
-def fresh_cells():
-    sim.reset_cells()
-    yield
-    sim.reset_cells()
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
 
 
 def write_world(tmp_path, overrides: dict, name: str = "world.yaml") -> str:

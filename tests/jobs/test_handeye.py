@@ -25,11 +25,7 @@ ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 README = Path(__file__).resolve().parents[2] / "README.md"
 
 
-@pytest.fixture(autouse=True)
-def fresh_cells():
-    sim.reset_cells()
-    yield
-    sim.reset_cells()
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
 
 
 def _bounds(result):

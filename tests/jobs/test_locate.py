@@ -29,11 +29,7 @@ ENV = {"COLUMNS": "200"}
 CELLS = 8
 
 
-@pytest.fixture(autouse=True)
-def _fresh_cells():
-    sim.reset_cells()
-    yield
-    sim.reset_cells()
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
 
 
 def _run(world_path: Path, out: Path, *extra, stations: int = 12, setup: str = "eye-in-hand"):

@@ -56,11 +56,7 @@ ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 WORLD = load_world()
 
 
-@pytest.fixture(autouse=True)
-def fresh_cells():
-    sim.reset_cells()
-    yield
-    sim.reset_cells()
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
 
 
 def _arm_request(n=6, setup="eye-in-hand", **constraints):
