@@ -147,7 +147,6 @@ def run_plan(
         TRAVEL_JOINT_SPEED_RAD_S,
         Constraints,
         PlanRequest,
-        plan_for_accuracy,
     )
 
     if not math.isfinite(distance_m) or distance_m <= 0:
@@ -185,14 +184,15 @@ def run_plan(
         pan_tilt=kinematics,
         travel_joint_speed_rad_s=joint_speed,
     )
-    planned = None
-    if accuracy is not None and max_stations is not None:
-        planned = plan_for_accuracy(*accuracy, request, max_stations=max_stations, on_progress=on_progress)
-        request.n_stations = len(planned.gripper2base)
     plan = make_plan(request, monte_carlo_trials=trials, seed=seed, cell=world.source or "default world",
-                     on_progress=on_progress, planned=planned, accuracy=accuracy)
+                     on_progress=on_progress, accuracy=accuracy, max_stations=max_stations)
     save_plan(output, plan)
     return plan
+
+
+def probe_folder(output, probe_out=None) -> Path:
+    """The session folder of a live plan's probe: ``probe_out``, else ``PLAN-probe`` beside ``output``."""
+    return Path(probe_out) if probe_out is not None else Path(output).with_name(f"{Path(output).stem}-probe")
 
 
 def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE_IN_HAND, stations: int = 12,
@@ -210,7 +210,7 @@ def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE
     from hecal.jobs.handeye import run_handeye
 
     output = check_output_path(output, force, inputs=[target, intrinsics])
-    probe_out = Path(probe_out) if probe_out is not None else output.with_name(f"{output.stem}-probe")
+    probe_out = probe_folder(output, probe_out)
     run = run_handeye(probe_out, robot=robot, camera=camera, setup=setup, stations=stations, accuracy=accuracy,
                       target=target, intrinsics=intrinsics, guess=guess, region=region, confirm=confirm,
                       on_station=on_station, on_step=on_step, plan_only=True)
@@ -419,7 +419,7 @@ def _plan_live(console, output: Path, robot, camera, target_spec, setup, station
     if robot is None or camera is None:
         raise BadInputError("planning on a live cell needs both --robot URI and --camera URI")
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
-    with stops_kept(probe_out or output.with_name(f"{output.stem}-probe")):
+    with stops_kept(probe_folder(output, probe_out)):
         run = run_live_plan(output, robot, camera, target_spec, setup, 12 if stations is None else stations, accuracy,
                             intrinsics, guess_x, region, probe_out, asker(console, yes), station_printer(console),
                             lambda line: console.print(line, markup=False), force)

@@ -63,7 +63,7 @@ import yaml
 
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable, read_yaml_file
-from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side
+from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side, views_of
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import (
     check_transform,
@@ -74,6 +74,7 @@ from hecal.geometry.se3 import (
     transform_from_pose_vector,
 )
 from hecal.planning.optimiser import (
+    ACCURACY_MAX_STATIONS,
     MIN_STATIONS,
     Constraints,
     PlannerNoise,
@@ -93,7 +94,6 @@ from hecal.planning.views import (
     PAN_TILT,
     pattern_corners,
     view_geometry,
-    views_of,
 )
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
@@ -241,6 +241,7 @@ def make_plan(
     on_progress=None,
     planned=None,
     accuracy: tuple[float, float] | None = None,
+    max_stations: int | None = None,
 ) -> Plan:
     """Plan the stations of a :class:`hecal.planning.optimiser.PlanRequest` and say what it was made for.
 
@@ -250,14 +251,15 @@ def make_plan(
     :class:`hecal.planning.optimiser.PlannedStations`), made into the plan as they are.
     ``accuracy`` ``(rotation_rad, translation_m)``: instead of ``request.n_stations``, the fewest
     stations whose predicted bound meets both (:func:`hecal.planning.optimiser.plan_for_accuracy`,
-    6 to 40); ``request.n_stations`` becomes that count.
+    6 to ``max_stations``, default 40); ``request.n_stations`` becomes that count.
 
     Raises:
         BadInputError: infeasible requests, one line each (see :func:`hecal.planning.optimiser.plan_stations`).
         DegenerateMotionError: the planned motions cannot determine X.
     """
     if planned is None and accuracy is not None:
-        planned = plan_for_accuracy(*accuracy, request, on_progress=on_progress)
+        planned = plan_for_accuracy(*accuracy, request, on_progress=on_progress,
+                                    max_stations=max_stations or ACCURACY_MAX_STATIONS)
         request.n_stations = len(planned.gripper2base)
     if planned is None:
         planned = plan_stations(request, optimise=optimise, on_progress=on_progress)
