@@ -44,6 +44,7 @@ import numpy as np
 from hecal.cell.world import START_VIEW_DISTANCE_M, load_world
 from hecal.errors import HecalError
 from hecal.fakes.cell import reset_cells
+from hecal.geometry.motions import flange_poses, views_of
 from hecal.geometry.se3 import invert, make_transform, matrix_from_rotvec
 from hecal.jobs.handeye import run_handeye
 from hecal.planning import plans
@@ -59,7 +60,7 @@ from hecal.planning.optimiser import (
     ring_parameters,
 )
 from hecal.planning.plans import Plan, default_plan
-from hecal.planning.views import flange_poses, target_in_view, views_of
+from hecal.planning.views import target_in_view
 
 SETUP = "eye-in-hand"
 WORLD = load_world()

@@ -70,7 +70,7 @@ from hecal.errors import BadInputError, DriverOperationError
 from hecal.fakes.faults import parse_fault as _parse_fault
 from hecal.fakes.render import render_view
 from hecal.fakes.ur_robot import HOME_Q
-from hecal.geometry.motions import EYE_IN_HAND, check_setup
+from hecal.geometry.motions import EYE_IN_HAND, check_setup, flange_poses
 from hecal.geometry.se3 import (
     check_transform,
     invert,
@@ -302,10 +302,7 @@ class SimulatedCell:
 
     def gripper2base_for_view(self, cam2target) -> np.ndarray:
         """The flange pose ``(4, 4)`` at which the camera sees the target from ``cam2target``."""
-        cam2target = check_transform(cam2target, "cam2target")
-        if self.setup == EYE_IN_HAND:  # target2base = gripper2base @ cam2gripper @ target2cam
-            return self._y @ cam2target @ invert(self._x)
-        return self._x @ invert(cam2target) @ invert(self._y)  # target2base = cam2base @ target2cam
+        return flange_poses(check_transform(cam2target, "cam2target"), self._x, self._y, self.setup)
 
     # ------------------------------------------------------------------ the flange over time
     def _now(self, t):

@@ -24,8 +24,8 @@ import numpy as np
 from hecal.cell.reach import Reach
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fileio import parse_yaml, read_yaml_file
-from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup
-from hecal.geometry.se3 import check_transform, invert, transform_from_pose_vector
+from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, check_setup, flange_poses
+from hecal.geometry.se3 import check_transform, transform_from_pose_vector
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
 
@@ -166,18 +166,14 @@ class World:
 
         ``robot.start_gripper2base`` when the file gives one; else the flange pose from which the
         camera sees the board head-on from :data:`START_VIEW_DISTANCE_M`, in ``setup`` (default
-        the world's own): eye-in-hand ``target2base @ cam2target @ inv(cam2gripper)``, eye-to-hand
-        ``cam2base @ inv(cam2target) @ inv(target2gripper)``.
+        the world's own; :func:`hecal.geometry.motions.flange_poses`).
         """
         if self.robot.start_gripper2base is not None:
             return np.array(self.robot.start_gripper2base, dtype=float)
         setup = setup or self.setup
-        x, y = self.geometry(setup)
         cam2target = np.eye(4)
         cam2target[2, 3] = -START_VIEW_DISTANCE_M
-        if setup == EYE_IN_HAND:
-            return y @ cam2target @ invert(x)
-        return x @ invert(cam2target) @ invert(y)
+        return flange_poses(cam2target, *self.geometry(setup), setup)
 
     def to_dict(self) -> dict:
         """The world as a plain dict (the merged file contents), ready for ``yaml.safe_dump``."""

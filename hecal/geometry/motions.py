@@ -92,3 +92,18 @@ def unique_pairs(pairs: np.ndarray, n_stations: int) -> np.ndarray:
     pairs = np.sort(np.asarray(pairs, dtype=int).reshape(-1, 2), axis=1)
     keys = np.unique(pairs[:, 0] * n_stations + pairs[:, 1])
     return np.stack([keys // n_stations, keys % n_stations], axis=1)
+
+
+def flange_poses(cam2target: np.ndarray, hand_eye: np.ndarray, fixed: np.ndarray, setup: str) -> np.ndarray:
+    """``gripper2base`` ``(..., 4, 4)`` at which the camera sees the target from ``cam2target``
+    (``hand_eye`` X and ``fixed`` Y of ``setup``, docs/conventions.md)."""
+    if setup == EYE_IN_HAND:  # target2base = gripper2base @ cam2gripper @ target2cam
+        return fixed @ cam2target @ invert(hand_eye)
+    return hand_eye @ invert(cam2target) @ invert(fixed)  # target2base = cam2base @ target2cam
+
+
+def views_of(gripper2base: np.ndarray, hand_eye: np.ndarray, fixed: np.ndarray, setup: str) -> np.ndarray:
+    """The ``cam2target`` ``(..., 4, 4)`` a flange pose gives (the inverse of :func:`flange_poses`)."""
+    if setup == EYE_IN_HAND:
+        return invert(fixed) @ gripper2base @ hand_eye
+    return invert(fixed) @ invert(gripper2base) @ hand_eye

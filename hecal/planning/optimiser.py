@@ -63,7 +63,7 @@ from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.reach import Reach, joint_limit_margins, joint_limit_problems
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, DegenerateMotionError
-from hecal.geometry.motions import EYE_IN_HAND, FRAMES, all_pairs, check_setup, robot_side
+from hecal.geometry.motions import EYE_IN_HAND, FRAMES, all_pairs, check_setup, flange_poses, robot_side, views_of
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import (
     invert,
@@ -77,12 +77,10 @@ from hecal.planning.views import (
     ARM,
     DEVICES,
     PAN_TILT,
-    flange_poses,
     pattern_corners,
     project_camera_points,
     target_in_view,
     view_geometry,
-    views_of,
 )
 
 #: Fewest stations a plan may have; Tsai & Lenz's error falls as 1/sqrt(N), 10 to 20 is typical.

@@ -1,6 +1,6 @@
-"""What a station looks like from the camera: views (``cam2target``), the flange poses that give them,
-where points fall in the image, and whether the whole target is in it. Shared by the plan files and
-the optimiser.
+"""What a station looks like from the camera: views (``cam2target``; the flange poses that give them
+are :func:`hecal.geometry.motions.flange_poses`), where points fall in the image, and whether the whole
+target is in it. Shared by the plan files and the optimiser.
 
 Frames: ``cam2target`` ``(..., 4, 4)`` maps camera points into the target frame; ``hand_eye`` is
 ``cam2gripper`` (eye-in-hand) or ``cam2base`` (eye-to-hand) and ``fixed`` is ``target2base`` or
@@ -12,8 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from hecal.geometry.motions import EYE_IN_HAND
-from hecal.geometry.se3 import invert, rotvec_from_matrix
+from hecal.geometry.se3 import rotvec_from_matrix
 from hecal.vision.targets import TargetSpec
 
 #: The devices a plan can be made for.
@@ -32,20 +31,6 @@ def view_geometry(cam2target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     distance = np.linalg.norm(p, axis=-1)
     angle = np.arccos(np.clip(-p[..., 2] / np.maximum(distance, 1e-12), -1.0, 1.0))
     return distance, angle
-
-
-def flange_poses(cam2target: np.ndarray, hand_eye: np.ndarray, fixed: np.ndarray, setup: str) -> np.ndarray:
-    """``gripper2base`` ``(..., 4, 4)`` at which the camera sees the target from ``cam2target``."""
-    if setup == EYE_IN_HAND:  # target2base = gripper2base @ cam2gripper @ target2cam
-        return fixed @ cam2target @ invert(hand_eye)
-    return hand_eye @ invert(cam2target) @ invert(fixed)  # target2base = cam2base @ target2cam
-
-
-def views_of(gripper2base: np.ndarray, hand_eye: np.ndarray, fixed: np.ndarray, setup: str) -> np.ndarray:
-    """The ``cam2target`` ``(..., 4, 4)`` a flange pose gives (the inverse of :func:`flange_poses`)."""
-    if setup == EYE_IN_HAND:
-        return invert(fixed) @ gripper2base @ hand_eye
-    return invert(fixed) @ invert(gripper2base) @ hand_eye
 
 
 def project_camera_points(intrinsics, points_in_cam: np.ndarray) -> np.ndarray:
