@@ -187,6 +187,17 @@ class KinematicError:
         return cls(n, URKinematics(n.a + length_scale * (t.a - n.a), n.d + length_scale * (t.d - n.d),
                                    n.alpha + angle_scale * (t.alpha - n.alpha)), angle_scale * drawn.offsets)
 
+    def last_link_error(self) -> np.ndarray:
+        """``(4, 4)`` the flange's true pose in the flange the controller reports, as far as the last
+        link's errors make it: joint 6's zero offset, ``d6``, ``a6`` and ``alpha6``.
+
+        ``Rz(q6)`` commutes with ``Rz(offset6) Tz(d6)``, so this is one constant transform whatever the
+        joints (``L6_nominal(q6)^-1 L6_true(q6 + offset6)``): no hand-eye calibration can tell it from
+        X. The camera (eye-in-hand) sits at ``last_link_error() @ cam2gripper`` in the flange frame the
+        controller computes once the other links' errors are corrected: the X the stations identify."""
+        n, t = self.nominal, self.true
+        return invert(dh_links(0.0, n.d[5], n.a[5], n.alpha[5])) @ dh_links(self.offsets[5], t.d[5], t.a[5], t.alpha[5])
+
     def true_flange(self, q) -> np.ndarray:
         """``flange2base`` (4, 4) where the flange really is with the encoders reading ``q`` (6,) rad."""
         return self.true.flange(np.asarray(q, dtype=float) + self.offsets)

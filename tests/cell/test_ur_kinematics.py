@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hecal.cell.ur_kinematics import ARM_MODELS, joint_solution_problem
+from hecal.cell.ur_kinematics import ARM_MODELS, KinematicError, URKinematics, joint_solution_problem
 from hecal.cell.world import load_world
 from hecal.planning.plans import anchored_to_world, default_plan, load_plan
 from hecal.plans import plan_path
@@ -53,3 +53,17 @@ def test_default_plans_of_any_size_are_ur5e_reachable(setup, n):
     plan = default_plan(n, setup, x, y, WORLD.target, WORLD.intrinsics())
     assert len(plan) == n
     assert all(joint_solution_problem("ur5e", g) is None for g in plan.gripper2base)
+
+
+def test_the_last_link_error_is_one_constant_flange_transform_whatever_the_joints():
+    rng = np.random.default_rng(5)
+    nominal = ARM_MODELS["ur5e"]
+    error = KinematicError.draw(rng, nominal, 2e-4, 2e-4)
+    last = error.last_link_error()
+    # the true arm with only links 1-5 wrong (the last link nominal, joint 6's zero at 0)
+    t = error.true
+    links_1_to_5 = URKinematics(t.a, np.r_[t.d[:5], nominal.d[5]], np.r_[t.alpha[:5], nominal.alpha[5]])
+    first_five = KinematicError(nominal, links_1_to_5, np.r_[error.offsets[:5], 0.0])
+    for q in rng.uniform(-math.pi, math.pi, size=(20, 6)):
+        np.testing.assert_allclose(first_five.true_flange(q) @ last, error.true_flange(q), atol=1e-12)
+    assert np.abs(last - np.eye(4)).max() > 1e-5  # it is not the identity: the test could fail
