@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from hecal.calibration.pipeline import CalibrationResult
-from hecal.calibration.solvers.reprojection import PixelRefinement, refine_on_pixels
+from hecal.calibration.solvers.reprojection import PixelRefinement, pixel_noise, refine_on_pixels
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_distance
 from hecal.vision.frames import camera_for
@@ -21,6 +21,9 @@ from hecal.vision.intrinsics import CameraIntrinsics
 
 #: The pixel refinement uses at most this many features of each frame.
 MAX_FEATURES_PER_FRAME = 100
+#: The pixel noise (px per axis) the refinement assumes at least: a detector's error below it is
+#: not told from the lens model's own (the same floor as the default from the start's residuals).
+PIXEL_NOISE_FLOOR_PX = 0.05
 
 
 def spread_features(object_points, count: int) -> np.ndarray:
@@ -43,6 +46,17 @@ def spread_features(object_points, count: int) -> np.ndarray:
     return np.sort(taken)
 
 
+def _chosen_over_measured(camera_rotation_rad: float, detections, camera: CameraIntrinsics) -> float:
+    """How many times the camera rotation noise a chosen split gives (RMS magnitude, rad) exceeds the
+    one the frames' pixels give (their PnP covariances, :class:`PoseNoise`); 1 at least. The pixels
+    are weighted as that split says: its camera noise then is pixel noise of that size."""
+    from hecal.calibration.noise_choice import PoseNoise
+
+    measured = PoseNoise.from_detections(detections, camera).covariance[:, :3, :3]
+    rms = float(np.sqrt(np.mean(np.trace(measured, axis1=1, axis2=2))))
+    return max(camera_rotation_rad / rms, 1.0) if rms > 0 else 1.0
+
+
 def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detections, camera: CameraIntrinsics,
                             measured_target2cam, max_features: int = MAX_FEATURES_PER_FRAME,
                             ) -> tuple[CalibrationResult, PixelRefinement]:
@@ -52,7 +66,11 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     the stations the result used, in its order. The robot-pose prior is the robot noise the result
     estimated (or was given) when the camera's was measured from the pixels; otherwise the camera
     side of the noise is not pixel noise, which the refinement models itself, and the prior takes
-    the whole loop noise (robot and camera in quadrature), the only slack the pixels leave. Each
+    the whole loop noise (robot and camera in quadrature), the only slack the pixels leave. The
+    pixel noise is the residual of each frame's own pose fit (``measured_target2cam``,
+    :func:`~hecal.calibration.solvers.reprojection.pixel_noise`): the residual predicted from the
+    flange poses holds the robot's error too, and weighting the pixels by it (up to 10x the
+    detector's on a robot-limited cell) let X turn to absorb the robot's error. Each
     frame contributes at most ``max_features`` features (:func:`spread_features`). Returns the
     refined result (``method`` ends ``+pixels``) and the :class:`PixelRefinement`.
     """
@@ -64,11 +82,16 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
         robot_sigma = (float(np.hypot(noise.robot_rotation_rad, noise.camera_rotation_rad)),
                        float(np.hypot(noise.robot_translation_m, noise.camera_translation_m)))
     kept = [spread_features(d.object_points, max_features) for d in detections]
+    object_points = [d.object_points[k] for d, k in zip(detections, kept)]
+    image_points = [d.image_points[k] for d, k in zip(detections, kept)]
+    sigma = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs)
+    if noise is not None and poses_result.noise_split is not None and np.isfinite(sigma):
+        sigma *= _chosen_over_measured(noise.camera_rotation_rad, detections, camera)
     refinement = refine_on_pixels(
-        gripper2base, [d.object_points[k] for d, k in zip(detections, kept)],
-        [d.image_points[k] for d, k in zip(detections, kept)],
+        gripper2base, object_points, image_points,
         cam.camera_matrix, cam.dist_coeffs, setup, poses_result.transform, poses_result.fixed,
         robot_sigma=(max(robot_sigma[0], 1e-5), max(robot_sigma[1], 1e-5)),
+        pixel_sigma=max(sigma, PIXEL_NOISE_FLOOR_PX) if np.isfinite(sigma) else None,
     )
     sides = robot_side(gripper2base, setup)
     rot, trans = transform_distance(measured_target2cam,

@@ -1,16 +1,21 @@
 """The pixel refinement: its analytic sparse Jacobian, and the bounded features per frame."""
 
+import cv2
 import numpy as np
 import pytest
 from scipy.optimize._numdiff import approx_derivative
 
+from hecal.acquisition.session import Session
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels, spread_features
 from hecal.calibration.solvers import reprojection
+from hecal.fakes.cell import SimulatedCell, reset_cells
 from hecal.fakes.render import project_points
 from hecal.fakes.synthetic import random_stations
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import transform_distance
+from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
+from hecal.jobs.handeye import run_handeye, solve_session
 from hecal.vision.detect import Detection
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
@@ -112,3 +117,42 @@ def test_the_sparse_solver_for_large_problems_reaches_the_dense_ones_answer(monk
     rotation, translation = transform_distance(sparse.transform, dense.transform)
     assert rotation < 2e-5 and translation < 2e-5  # a tenth of the robot noise: LSMR steps are inexact
     assert np.mean(dense.rms_px_after) < 0.8 * np.mean(dense.rms_px_before)  # down to the 0.2 px noise
+
+
+def test_the_pixel_noise_is_the_detectors_not_the_robots():
+    """The frames' own PnP residual gives the pixel noise; the residual predicted from the flange
+    poses holds the robot's error too (here 1 mrad / 0.5 mm, ~8x the pixels' 0.1 px)."""
+    sim = random_stations(10, noise=NoiseModel(1e-3, 5e-4, 1e-9, 1e-9), rng=4)
+    rng = np.random.default_rng(2)
+    detections = _detections(sim, BOARD, (1280, 800), 0.1, rng)
+    pnp = []
+    for d in detections:
+        _, rvec, tvec = cv2.solvePnP(d.object_points, d.image_points, K, DIST)
+        pnp.append(make_transform(matrix_from_rotvec(rvec.ravel()), tvec.ravel()))
+    objects, images = [d.object_points for d in detections], [d.image_points for d in detections]
+    sigma = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST)
+    assert 0.085 < sigma < 0.115
+    predicted = reprojection.predicted_target2cam(sim.gripper2base, sim.truth, sim.fixed, sim.setup)
+    from_robot = np.sqrt(np.mean(reprojection.frame_rms(objects, images, predicted, K, DIST) ** 2) / 2)
+    assert from_robot > 4 * sigma
+
+
+def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_answer(tmp_path):
+    """A dry-run of 48 stations with the simulated arm's kinematic error, solved without the arm
+    error: the robot's error is 10x the pixels'. Weighted by that error as if it were pixel noise,
+    the refinement turned X 1.6 mrad from the identifiable truth (the pose answer: 0.12 mrad)."""
+    reset_cells()
+    run_handeye(tmp_path / "s", stations=48, dry_run=True, seed=3)
+    cell = SimulatedCell(seed=3)
+    identifiable = cell.arm_error.last_link_error() @ cell.truth()[0]
+    run = solve_session(tmp_path / "s", arm_error="none")
+    refined = np.asarray(run.result["transform"], dtype=float)
+    with Session.open(tmp_path / "s", readonly=True) as session:
+        pairs = session.pose_pairs()
+        camera = CameraIntrinsics(np.asarray(session.metadata["intrinsics"]["camera_matrix"]),
+                                  np.asarray(session.metadata["intrinsics"]["dist_coeffs"]), (1280, 800))
+        noise = PoseNoise.from_detections(session.detections(), camera)
+    poses = calibrate(pairs.gripper2base, pairs.target2cam, pose_noise=noise).transform
+    pose_rotation = transform_distance(poses, identifiable)[0]
+    assert run.result["method"] == "ml+pixels" and pose_rotation < 3e-4
+    assert transform_distance(refined, identifiable)[0] < 1.5 * pose_rotation

@@ -68,6 +68,22 @@ def frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeff
     return np.asarray(out)
 
 
+def pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coeffs) -> float:
+    """Per-axis pixel noise (px) of detected features: the residual of each frame's own pose fit.
+
+    ``target2cam`` ``(N, 4, 4)`` are the frames' PnP poses, so the residual holds the detector's
+    error alone; the robot's, which a prediction from the flange poses adds, is not in it. Six
+    degrees of freedom per frame are taken off (each pose was fitted to its own features; a frame
+    of 3 or fewer features counts none)."""
+    squares, dof = 0.0, 0
+    for obj, img, pose in zip(object_points, image_points, target2cam):
+        proj, _ = cv2.projectPoints(np.asarray(obj, dtype=float), rotvec_from_matrix(pose[:3, :3]), pose[:3, 3],
+                                    camera_matrix, dist_coeffs)
+        squares += float(np.sum((proj.reshape(-1, 2) - np.asarray(img, dtype=float)) ** 2))
+        dof += max(2 * len(obj) - 6, 0)
+    return float(np.sqrt(squares / dof)) if dof > 0 else float("nan")
+
+
 #: Up to this many Jacobian entries (rows x parameters; 8 bytes each) the refinement runs
 #: Levenberg-Marquardt on the dense Jacobian (30 frames of 100 features: 1.2 million, 4 to 6
 #: steps); above it, the trust-region solver on the sparse one (more, inexact steps).
@@ -163,7 +179,9 @@ def refine_on_pixels(
         camera_matrix, dist_coeffs: the camera (px, OpenCV model).
         setup: ``"eye-in-hand"`` or ``"eye-to-hand"``; x0, y0: ``(4, 4)`` start (e.g. the ml result).
         robot_sigma: RMS flange rotation (rad) and translation (m) error magnitudes: the prior.
-        pixel_sigma: per-axis pixel noise (px); default from the start's residuals.
+        pixel_sigma: per-axis pixel noise (px); default from the start's residuals, which hold the
+            robot's error as well (an overestimate where it dominates): give :func:`pixel_noise`
+            of the frames' own poses where they are known.
         correct_robot: estimate the flange-pose corrections (else only X and Y).
 
     The Jacobian is analytic (:func:`_pixel_jacobian`) and sparse: frame ``i``'s pixels depend on
