@@ -65,7 +65,7 @@ robot:
   max_flange_elevation_rad: 1.05   # the tool z axis may point at most this far above the horizontal
   repeatability_m: 3.0e-5   # a new error each move
   repeatability_rad: 5.0e-5
-  accuracy_m: 5.0e-4        # systematic, a smooth function of the commanded pose
+  accuracy_m: 5.0e-4        # systematic: the kinematic error's RMS flange error (joint zeros, DH lengths, twists)
   accuracy_rad: 5.0e-4
   encoder_noise_m: 2.0e-6   # a new error each read
   encoder_noise_rad: 5.0e-6

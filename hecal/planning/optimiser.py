@@ -141,7 +141,7 @@ class Constraints:
             (rad): the bound alone would put stations on top of each other at a few extreme
             views, which repeats the arm's systematic error instead of averaging it.
         min_spacing_m: smallest distance between the camera centres of any two stations (m), for
-            the same reason (an arm's accuracy error is a smooth function of the pose).
+            the same reason (an arm's kinematic error changes smoothly with its joints).
         min_view_angle_rad, max_view_angle_rad: angle between the target normal (towards the
             camera) and the line from the target origin to the camera (rad). Head-on views are
             avoided: a planar target seen head-on can flip (hecal.vision.pose's ambiguity check).

@@ -75,12 +75,10 @@ def pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coe
     error alone; the robot's, which a prediction from the flange poses adds, is not in it. Six
     degrees of freedom per frame are taken off (each pose was fitted to its own features; a frame
     of 3 or fewer features counts none)."""
-    squares, dof = 0.0, 0
-    for obj, img, pose in zip(object_points, image_points, target2cam):
-        proj, _ = cv2.projectPoints(np.asarray(obj, dtype=float), rotvec_from_matrix(pose[:3, :3]), pose[:3, 3],
-                                    camera_matrix, dist_coeffs)
-        squares += float(np.sum((proj.reshape(-1, 2) - np.asarray(img, dtype=float)) ** 2))
-        dof += max(2 * len(obj) - 6, 0)
+    counts = np.array([len(obj) for obj in object_points], dtype=float)
+    rms = frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeffs)
+    squares = float(np.sum(counts * rms**2))
+    dof = float(np.sum(np.maximum(2 * counts - 6, 0)))
     return float(np.sqrt(squares / dof)) if dof > 0 else float("nan")
 
 
