@@ -5,6 +5,7 @@ the one line (with the command that carries on) when a run stops."""
 from __future__ import annotations
 
 import shlex
+import signal
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -126,18 +127,38 @@ def resume_command(out: Path) -> str:
     return f"hecal handeye --resume --out {shlex.quote(str(out))}"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a run: it unwinds like Ctrl-C, so every device stops on the way out."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 @contextmanager
 def stops_kept(out: Path):
-    """Ctrl-C (exit 130) and a device that stops mid-run (its own exit code) become one line that
-    says the finished stations are kept in ``out`` and prints the command that carries on."""
+    """Ctrl-C (exit 130), SIGTERM (exit 143) and a device that stops mid-run (its own exit code)
+    become one line that says the finished stations are kept in ``out`` and prints the command that
+    carries on.
+
+    SIGINT raises KeyboardInterrupt here even when the parent started hecal with it ignored (a
+    background job of a shell: Python then keeps it ignored and the arm went on moving), and
+    SIGTERM unwinds the same way instead of ending the process with the arm in motion."""
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         yield
-    except KeyboardInterrupt:
-        print_error(f"interrupted: the arm was stopped; the finished stations are saved in {out}: "
-                    f"carry on with {resume_command(out)}")
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print_error(f"{'terminated (SIGTERM)' if terminated else 'interrupted'}: the arm was stopped; the finished "
+                    f"stations are saved in {out}: carry on with {resume_command(out)}")
+        raise typer.Exit(143 if terminated else 130) from None
     except DriverOperationError as exc:
         if not (Path(out) / SESSION_FILE).is_file():
             raise
         print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
         raise typer.Exit(exc.exit_code) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

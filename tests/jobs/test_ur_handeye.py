@@ -116,26 +116,33 @@ def test_protective_stops_keep_the_stations_and_resume_finishes_the_job(reachabl
     assert len(result["stations_used"]) == 12
 
 
-def test_ctrl_c_in_the_command_stops_the_arm_and_keeps_the_finished_stations(reachable_plan, tmp_path):
+def _ignore_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell starts a background job
+
+
+@pytest.mark.parametrize("how", ["sigint", "sigint-ignored-by-the-parent", "sigterm"])
+def test_ctrl_c_in_the_command_stops_the_arm_and_keeps_the_finished_stations(reachable_plan, tmp_path, how):
     out = tmp_path / "session"
     with FakeURController(time_scale=2) as ur:
         command = HECAL + ["handeye", "--robot", ur.uri + ARM_OPTIONS, "--camera", f"sim://?follow={ur.host}",
                            "--plan", str(reachable_plan), "-o", str(out), "--yes"]
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                   preexec_fn=_ignore_sigint if how == "sigint-ignored-by-the-parent" else None)
         try:
             deadline = time.monotonic() + 120
             while ur.sim("state")["moves_started"] < 4 and time.monotonic() < deadline:
                 time.sleep(0.05)
             while not ur.sim("truth")["moving"] and time.monotonic() < deadline:
                 time.sleep(0.01)
-            process.send_signal(signal.SIGINT)  # Ctrl-C while the arm moves to a station
+            process.send_signal(signal.SIGTERM if how == "sigterm" else signal.SIGINT)  # while the arm moves
             stdout, stderr = process.communicate(timeout=60)
         finally:
             process.kill()
         time.sleep(0.2)
         assert ur.sim("truth")["moving"] is False
-    assert process.returncode == 130
-    assert "interrupted: the arm was stopped" in stderr and "--resume" in stderr
+    assert process.returncode == (143 if how == "sigterm" else 130)
+    said = "terminated (SIGTERM)" if how == "sigterm" else "interrupted"
+    assert f"{said}: the arm was stopped" in stderr and "--resume" in stderr
     with Session.open(out) as session:
         kept = [r["index"] for r in session.records if r.get("status") == "ok"]
     assert kept == list(range(len(kept))) and 2 <= len(kept) < 12
