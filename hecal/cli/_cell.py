@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shlex
 import signal
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -144,9 +145,11 @@ def stops_kept(out: Path):
     SIGINT raises KeyboardInterrupt here even when the parent started hecal with it ignored (a
     background job of a shell: Python then keeps it ignored and the arm went on moving), and
     SIGTERM unwinds the same way instead of ending the process with the arm in motion."""
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _terminate)
+    main = threading.current_thread() is threading.main_thread()  # only the main thread may set handlers
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    if main:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         yield
     except KeyboardInterrupt as exc:
