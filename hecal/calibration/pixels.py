@@ -46,20 +46,17 @@ def spread_features(object_points, count: int) -> np.ndarray:
     return np.sort(taken)
 
 
-def _chosen_over_measured(camera_rotation_rad: float, detections, camera: CameraIntrinsics) -> float:
+def _chosen_over_measured(camera_rotation_rad: float, pose_noise) -> float:
     """How many times the camera rotation noise a chosen split gives (RMS magnitude, rad) exceeds the
-    one the frames' pixels give (their PnP covariances, :class:`PoseNoise`); 1 at least. The pixels
+    one the frames' pixels give (their PnP covariances, a :class:`PoseNoise`); 1 at least. The pixels
     are weighted as that split says: its camera noise then is pixel noise of that size."""
-    from hecal.calibration.noise_choice import PoseNoise
-
-    measured = PoseNoise.from_detections(detections, camera).covariance[:, :3, :3]
-    rms = float(np.sqrt(np.mean(np.trace(measured, axis1=1, axis2=2))))
+    rms = float(np.sqrt(np.mean(np.trace(pose_noise.covariance[:, :3, :3], axis1=1, axis2=2))))
     return max(camera_rotation_rad / rms, 1.0) if rms > 0 else 1.0
 
 
 def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detections, camera: CameraIntrinsics,
                             measured_target2cam, max_features: int = MAX_FEATURES_PER_FRAME,
-                            ) -> tuple[CalibrationResult, PixelRefinement]:
+                            pose_noise=None) -> tuple[CalibrationResult, PixelRefinement]:
     """The pose-based ``poses_result`` refined on the detections' pixels (its used stations only).
 
     ``gripper2base`` ``(N, 4, 4)``, ``detections`` and ``measured_target2cam`` ``(N, 4, 4)`` are those of
@@ -71,7 +68,9 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     :func:`~hecal.calibration.solvers.reprojection.pixel_noise`): the residual predicted from the
     flange poses holds the robot's error too, and weighting the pixels by it (up to 10x the
     detector's on a robot-limited cell) let X turn to absorb the robot's error. Each
-    frame contributes at most ``max_features`` features (:func:`spread_features`). Returns the
+    frame contributes at most ``max_features`` features (:func:`spread_features`). ``pose_noise``
+    (a :class:`~hecal.calibration.noise_choice.PoseNoise` of the same stations, as the pose solve had
+    it) saves measuring the frames' PnP covariances again where a chosen split needs them. Returns the
     refined result (``method`` ends ``+pixels``) and the :class:`PixelRefinement`.
     """
     setup = poses_result.setup
@@ -86,7 +85,11 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     image_points = [d.image_points[k] for d, k in zip(detections, kept)]
     sigma = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs)
     if noise is not None and poses_result.noise_split is not None and np.isfinite(sigma):
-        sigma *= _chosen_over_measured(noise.camera_rotation_rad, detections, camera)
+        if pose_noise is None:
+            from hecal.calibration.noise_choice import PoseNoise
+
+            pose_noise = PoseNoise.from_detections(detections, camera)
+        sigma *= _chosen_over_measured(noise.camera_rotation_rad, pose_noise)
     refinement = refine_on_pixels(
         gripper2base, object_points, image_points,
         cam.camera_matrix, cam.dist_coeffs, setup, poses_result.transform, poses_result.fixed,

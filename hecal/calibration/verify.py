@@ -788,15 +788,16 @@ def verify_pose_pairs(pairs, setup: str = EYE_IN_HAND, method: str = "ml", sigma
     reported, and the held-out reprojection errors are added. ``options`` go to :func:`verify`.
     """
     names = [str(s) for s in pairs.station_names]
+    pose_noise = _pose_noise(detections, camera)
     result = calibrate(pairs.gripper2base, pairs.target2cam, setup=setup, method=method, sigma=sigma,
-                       reject_outliers=reject_outliers, station_names=names, pose_noise=_pose_noise(detections, camera))
+                       reject_outliers=reject_outliers, station_names=names, pose_noise=pose_noise)
     used = list(result.stations_used)
     g, c = pairs.gripper2base[used], pairs.target2cam[used]
     used_detections = None if detections is None else [detections[i] for i in used]
     if used_detections is not None and camera is not None:
         from hecal.calibration.pixels import refine_result_on_pixels
 
-        result, _ = refine_result_on_pixels(result, g, used_detections, camera, c)
+        result, _ = refine_result_on_pixels(result, g, used_detections, camera, c, pose_noise=pose_noise.subset(used))
     out = verify(g, c, setup, method, sigma, [names[i] for i in used], used_detections, camera, result, **options)
     out.rejected = {names[i]: reason for i, reason in result.stations_rejected.items()}
     out.warnings = [w for w in result.warnings if w not in out.warnings] + out.warnings

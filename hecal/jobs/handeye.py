@@ -451,9 +451,10 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):
         arm_error = "none"
     detections = session.detections()
+    pose_noise = PoseNoise.from_detections(detections, camera)
     poses_result = calibrate(
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,
-        pose_noise=PoseNoise.from_detections(detections, camera),
+        pose_noise=pose_noise,
         joints_rad=joints, arm_kinematics=ARM_MODELS.get(arm_model), arm_error=arm_error,
     )
     used = poses_result.stations_used
@@ -464,7 +465,8 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     require_consistent(diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, poses_result),
                        True, poses_result.warnings)
     result, refinement = refine_result_on_pixels(
-        poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used]
+        poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used],
+        pose_noise=pose_noise.subset(used),
     )
     data = result.to_dict(pairs.station_names)
     data["schema_version"] = RESULT_SCHEMA_VERSION

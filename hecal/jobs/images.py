@@ -233,9 +233,9 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     g = robot.gripper2base[used]
     target2cam = np.stack([frames[i].pose.target2cam for i in used])
     names = [frames[i].name for i in used]
+    pose_noise = PoseNoise.from_poses([frames[i].pose for i in used])
     poses_result = calibrate(g, target2cam, setup=setup, method=method, sigma=sigma,
-                             reject_outliers=reject_outliers, station_names=names,
-                             pose_noise=PoseNoise.from_poses([frames[i].pose for i in used]))
+                             reject_outliers=reject_outliers, station_names=names, pose_noise=pose_noise)
     used_stations = poses_result.stations_used
     diagnosis = diagnose_mismatch(g[used_stations], target2cam[used_stations], setup, poses_result)
     require_consistent(diagnosis, force, warnings)
@@ -246,7 +246,8 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
         return ImageCalibration(poses_result, poses_result, frames, None, camera, names, warnings)
     detections = [frames[i].detection for i in kept]
     result, refinement = refine_result_on_pixels(poses_result, robot.gripper2base[kept], detections, camera,
-                                                 target2cam[poses_result.stations_used])
+                                                 target2cam[poses_result.stations_used],
+                                                 pose_noise=pose_noise.subset(poses_result.stations_used))
     return ImageCalibration(result, poses_result, frames, refinement, camera, names, warnings)
 
 

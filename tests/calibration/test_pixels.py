@@ -149,8 +149,9 @@ def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_a
     refined = np.asarray(run.result["transform"], dtype=float)
     with Session.open(tmp_path / "s", readonly=True) as session:
         pairs = session.pose_pairs()
-        camera = CameraIntrinsics(np.asarray(session.metadata["intrinsics"]["camera_matrix"]),
-                                  np.asarray(session.metadata["intrinsics"]["dist_coeffs"]), (1280, 800))
+        intrinsics = session.metadata["intrinsics"]
+        camera = CameraIntrinsics(np.asarray(intrinsics["camera_matrix"]), np.asarray(intrinsics["dist_coeffs"]),
+                                  tuple(intrinsics["image_size"]))
         noise = PoseNoise.from_detections(session.detections(), camera)
     poses = calibrate(pairs.gripper2base, pairs.target2cam, pose_noise=noise).transform
     pose_rotation = transform_distance(poses, identifiable)[0]
