@@ -18,12 +18,16 @@ Corners (``corners=``): ``accurate`` finds chessboards with ``findChessboardCorn
 with its accuracy flag) on the full frame; ``fast`` finds them with the classic
 ``findChessboardCorners`` on a copy reduced to at most :data:`CHESSBOARD_SEARCH_WIDTH` px, then refines
 each corner with ``cornerSubPix`` on the full frame (falling back to ``accurate`` when the coarse find
-fails), and leaves a ChArUco board's marker corners unrefined, since ``detectBoard`` refines the
-ChArUco corners themselves. benchmarks/detection.py measures both against the renderer's truth.
+fails). ChArUco boards are found alike in both modes: the markers' corners are not refined (only the
+start of the interpolation), ``detectBoard`` interpolates and refines the ChArUco corners, and
+:func:`hecal.vision.corners.refine_on_target_plane` refines them again on the board's plane, where
+the window neither depends on the view's tilt nor reaches the markers (the corners' median error
+0.027 against 0.044 px for plain ``detectBoard``, the pose's median rotation error half of plain
+OpenCV's). benchmarks/detection.py measures the modes against the renderer's truth.
 
 Speed: on large frames ArUco markers are searched on a downscaled copy (their corners are then
-refined at full resolution); ChArUco corners are interpolated from the markers and refined with
-``cornerSubPix`` on the full-resolution image, so accuracy is that of the full frame. The copy is
+refined at full resolution); ChArUco corners are interpolated from the markers and refined on the
+full-resolution image, so accuracy is that of the full frame. The copy is
 reduced by a whole factor where one fits (``INTER_AREA``'s block-average fast path, ~30x faster than
 a fractional ``INTER_AREA``: 0.07 against 2.2 ms at 1920 x 1080). Each search first thresholds at
 one adaptive-threshold window (13 px) and keeps that if it finds every marker of the board; else it
@@ -39,6 +43,7 @@ import cv2
 import numpy as np
 
 from hecal.errors import BadInputError, BadInputFileError, TargetNotFoundError
+from hecal.vision.corners import refine_on_target_plane
 from hecal.vision.targets import TargetSpec
 
 #: Frames wider than this (px) are downscaled for the marker search.
@@ -181,8 +186,8 @@ class TargetDetector:
         stacked = np.concatenate(corners, axis=1).reshape(-1, 1, 2).astype(np.float32)
         if scale != 1.0:
             stacked = (stacked + 0.5) / scale - 0.5  # pixel centres: full = (small + 0.5) / s - 0.5
-        if self.corners == "fast" and self.target.type == "charuco":
-            return tuple(stacked.reshape(-1, 1, 4, 2)), ids  # detectBoard refines the ChArUco corners
+        if self.target.type == "charuco":  # the ChArUco corners are refined, not the markers'
+            return tuple(stacked.reshape(-1, 1, 4, 2)), ids
         side = np.median(np.linalg.norm(stacked[0::4] - stacked[1::4], axis=2))
         window = int(np.clip(side / 10, 2, 8))
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -235,13 +240,18 @@ class TargetDetector:
         if marker_ids is None:
             return np.zeros(0, int), np.zeros((0, 2)), 0
         # detectBoard interpolates the chessboard corners from the markers and refines them with
-        # cornerSubPix on the full-resolution frame.
+        # cornerSubPix on the full-resolution frame; they are then refined again on the target plane
+        # (hecal.vision.corners: cornerSubPix's square image window is biased at steep views).
         ch_corners, ch_ids, _, _ = self._charuco.detectBoard(
             grey, markerCorners=tuple(corners), markerIds=marker_ids
         )
         if ch_ids is None or len(ch_ids) == 0:
             return np.zeros(0, int), np.zeros((0, 2)), len(marker_ids)
-        return ch_ids.ravel().astype(int), ch_corners.reshape(-1, 2).astype(float), len(marker_ids)
+        ids = ch_ids.ravel().astype(int)
+        t = self.target
+        points = refine_on_target_plane(grey, ch_corners.reshape(-1, 2).astype(float), t.object_points[ids, :2],
+                                        t.square_size_m, (t.square_size_m - t.marker_size_m) / 2)
+        return ids, points, len(marker_ids)
 
     def _detect_grid(self, grey):
         corners, marker_ids = self._markers(grey)

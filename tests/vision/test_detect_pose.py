@@ -38,15 +38,22 @@ def rosi_camera():
 
 
 def test_every_rosi_image_detects_as_well_as_source_md_says(rosi_detections, rosi_camera):
+    """PnP residuals of 0.4-1.0 px on these frames are mostly the lens model's, not the corners'
+    (the refinement's window changes them by +-0.02 px, image by image, either way; the hand-eye
+    leave-one-out prediction of benchmarks/real_data.py moves by 0.01 px): each image within 0.02 px
+    of plain OpenCV's, and their mean within 0.005 px."""
+    residuals = []
     for n, (markers, corners, rms) in ROSI_TABLE.items():
         d = rosi_detections[n]
         assert d.markers >= markers, n
         assert len(d) >= corners, n
         pose = estimate_pose(d, rosi_camera.camera_matrix, rosi_camera.dist_coeffs)
-        assert pose.rms_px <= rms + 0.01, (n, pose.rms_px)
+        assert pose.rms_px <= rms + 0.02, (n, pose.rms_px)
+        residuals.append(pose.rms_px - rms)
         assert check_quality(pose) is None, n
         # the range SOURCE.md reports, 0.31 - 0.85 m
         assert 0.3 < np.linalg.norm(pose.target2cam[:3, 3]) < 0.9
+    assert np.mean(residuals) <= 0.005, np.mean(residuals)
 
 
 def test_detection_ids_and_object_points_agree(rosi_detections):

@@ -298,9 +298,13 @@ SMALL = TargetSpec(type="charuco", columns=4, rows=4, square_size_m=0.025, marke
 
 
 def test_head_on_small_far_charuco_is_flagged_ambiguous_and_a_tilted_one_is_not():
-    """A 100 mm board 1.3 m away (~70 px), 4 deg from head-on: IPPE's flipped solution fits the pixels
-    about as well (measured ratio 1.02-1.08), and often is the one chosen (measured: 3-10 deg off).
-    The same board 0.8 m away tilted 35 deg: the flip fits 8-19x worse."""
+    """A 100 mm board 1.3 m away (~70 px), 4 deg from head-on: with the corners the detector gave
+    before session 6, IPPE's flipped solution fitted the pixels about as well (ratio 1.02-1.08) and
+    was often the one chosen (3-10 deg off), and was flagged. With the corners refined on the target
+    plane, LM takes the flip to the first solution (one minimum, 0.3-0.8 deg off): the pose is then
+    not ambiguous, and its covariance says how loosely the tilt is held (0.6-1.7 deg). Either way a
+    loose tilt is never passed off as a firm one. The same board 0.8 m away tilted 35 deg: the flip
+    fits 8-19x worse. (The flag itself: test_detect_pose's head-on test, on noisy points.)"""
     detector = TargetDetector(SMALL)
     for seed in range(4):
         for tilt, distance, ambiguous in ((4, 1.3, True), (35, 0.8, False)):
@@ -308,13 +312,19 @@ def test_head_on_small_far_charuco_is_flagged_ambiguous_and_a_tilted_one_is_not(
             frame = render_view(SMALL, target2cam, K, DISTORTED, SIZE, noise_sigma=2.0, rng=seed)
             pose = estimate_pose(detector.detect(frame), K, DISTORTED)
             reason = check_quality(pose)
-            if ambiguous:
-                assert pose.ambiguity < 2.0 and pose.alternative is not None, (seed, pose.ambiguity)
+            if ambiguous and pose.alternative is None:  # one minimum: its covariance owns up to the tilt
+                assert np.isinf(pose.ambiguity)
+                tilt_sigma_deg = np.degrees(pose.std_rotation_rad[:2])
+                assert tilt_sigma_deg.min() > 0.5, (seed, tilt_sigma_deg)
+                assert pose_errors(pose, target2cam)[0] < 2 * np.linalg.norm(tilt_sigma_deg)
+            elif ambiguous:
+                assert pose.ambiguity < 2.0, (seed, pose.ambiguity)
                 assert reason is not None and "ambiguous" in reason
             else:
                 assert pose.ambiguity > 5.0, (seed, pose.ambiguity)
                 assert reason is None
                 assert pose_errors(pose, target2cam)[0] < 0.5
+                assert np.degrees(pose.std_rotation_rad[:2]).max() < 0.2
 
 
 # ------------------------------------------------------------------------------ partial views
