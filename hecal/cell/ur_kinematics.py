@@ -47,42 +47,50 @@ class URKinematics:
         """Every joint solution (up to 8) of a flange pose: the closed form for the UR's geometry
         (a spherical-offset wrist: shoulder from the wrist centre, then wrist 2, wrist 3, the planar
         elbow, wrist 1), as in Hawkins, "Analytic inverse kinematics for the Universal Robots" (2013)."""
-        a, d = self.a, self.d
         goal = np.asarray(flange2base, dtype=float)
-        wrist = goal @ np.array([0.0, 0.0, -d[5], 1.0])
-        radius = math.hypot(wrist[0], wrist[1])
-        if radius < abs(d[3]):
-            return []
         out = []
-        goal_inverse = invert(goal)
         for shoulder in (1, -1):
-            q1 = math.atan2(wrist[1], wrist[0]) + shoulder * math.acos(d[3] / radius) + math.pi / 2
-            s1, c1 = math.sin(q1), math.cos(q1)
-            c5 = (goal[0, 3] * s1 - goal[1, 3] * c1 - d[3]) / d[5]
-            if abs(c5) > 1:
-                continue
             for wrist_sign in (1, -1):
-                q5 = wrist_sign * math.acos(c5)
-                s5 = math.sin(q5)
-                if abs(s5) < 1e-9:
-                    q6 = 0.0  # wrist singularity: q4 and q6 turn about one axis, any split serves
-                else:
-                    q6 = math.atan2((-goal_inverse[1, 0] * s1 + goal_inverse[1, 1] * c1) / s5,
-                                    (goal_inverse[0, 0] * s1 - goal_inverse[0, 1] * c1) / s5)
-                link14 = invert(self._link(0, q1)) @ goal @ invert(self._link(4, q5) @ self._link(5, q6))
-                reach = math.hypot(link14[0, 3], link14[1, 3])
-                c3 = (reach**2 - a[1] ** 2 - a[2] ** 2) / (2 * a[1] * a[2])
-                if abs(c3) > 1:
-                    continue
                 for elbow in (1, -1):
-                    q3 = elbow * math.acos(c3)
-                    q2 = math.atan2(-link14[1, 3], -link14[0, 3]) - math.asin(-a[2] * math.sin(q3) / reach)
-                    link34 = invert(self._link(1, q2) @ self._link(2, q3)) @ link14
-                    q4 = math.atan2(link34[1, 0], link34[0, 0])
-                    q = np.array([q1, q2, q3, q4, q5, q6])
-                    if np.abs(self.flange(q) - goal).max() < 1e-9:
+                    q, valid = self.branch(goal, shoulder, wrist_sign, elbow)
+                    if valid and np.abs(self.flange(q) - goal).max() < 1e-9:
                         out.append(q)
         return out
+
+    def branch(self, flange2base: np.ndarray, shoulder: int, wrist: int, elbow: int) -> tuple[np.ndarray, np.ndarray]:
+        """The closed form's solution on one branch, vectorised: joints ``(..., 6)`` rad of flange
+        poses ``(..., 4, 4)``, each joint in (-pi, pi], and ``(...)`` whether the pose is within that
+        branch's reach. ``shoulder``, ``wrist`` and ``elbow`` are +1 or -1 (the signs of
+        :meth:`solutions`): a continuous motion that meets no singularity stays on one branch."""
+        a, d = self.a, self.d
+        goal = np.asarray(flange2base, dtype=float)
+        wrist_centre = goal[..., :3, 3] - d[5] * goal[..., :3, 2]
+        radius = np.hypot(wrist_centre[..., 0], wrist_centre[..., 1])
+        valid = radius >= abs(d[3])
+        q1 = (np.arctan2(wrist_centre[..., 1], wrist_centre[..., 0])
+              + shoulder * np.arccos(np.clip(d[3] / np.maximum(radius, 1e-12), -1, 1)) + math.pi / 2)
+        s1, c1 = np.sin(q1), np.cos(q1)
+        c5 = (goal[..., 0, 3] * s1 - goal[..., 1, 3] * c1 - d[3]) / d[5]
+        valid &= np.abs(c5) <= 1
+        q5 = wrist * np.arccos(np.clip(c5, -1, 1))
+        s5 = np.sin(q5)
+        goal_inverse = invert(goal)
+        safe = np.where(np.abs(s5) < 1e-9, 1.0, s5)
+        q6 = np.where(np.abs(s5) < 1e-9, 0.0,  # wrist singularity: q4 and q6 turn about one axis, any split serves
+                      np.arctan2((-goal_inverse[..., 1, 0] * s1 + goal_inverse[..., 1, 1] * c1) / safe,
+                                 (goal_inverse[..., 0, 0] * s1 - goal_inverse[..., 0, 1] * c1) / safe))
+        link14 = (invert(dh_links(q1, d[0], a[0], self.alpha[0])) @ goal
+                  @ invert(dh_links(q5, d[4], a[4], self.alpha[4]) @ dh_links(q6, d[5], a[5], self.alpha[5])))
+        reach = np.hypot(link14[..., 0, 3], link14[..., 1, 3])
+        c3 = (reach**2 - a[1] ** 2 - a[2] ** 2) / (2 * a[1] * a[2])
+        valid &= np.abs(c3) <= 1
+        q3 = elbow * np.arccos(np.clip(c3, -1, 1))
+        q2 = (np.arctan2(-link14[..., 1, 3], -link14[..., 0, 3])
+              - np.arcsin(np.clip(-a[2] * np.sin(q3) / np.maximum(reach, 1e-12), -1, 1)))
+        link34 = invert(dh_links(q2, d[1], a[1], self.alpha[1]) @ dh_links(q3, d[2], a[2], self.alpha[2])) @ link14
+        q4 = np.arctan2(link34[..., 1, 0], link34[..., 0, 0])
+        q = np.stack([q1, q2, q3, q4, q5, q6], axis=-1)
+        return np.angle(np.exp(1j * q)), valid
 
     def _link(self, k: int, theta: float) -> np.ndarray:
         return dh_links(theta, self.d[k], self.a[k], self.alpha[k])

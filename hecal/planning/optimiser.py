@@ -73,6 +73,7 @@ from hecal.geometry.se3 import (
     rotation_angle,
     transform_distance,
 )
+from hecal.planning import arm_information
 from hecal.planning.views import (
     ARM,
     DEVICES,
@@ -283,6 +284,8 @@ class PlanRequest:
         pan_tilt: the unit's ``hecal.cell.pantilt.PanTiltKinematics`` (device ``pan-tilt`` only).
         travel_speed_m_s, travel_angular_speed_rad_s: move speeds of an arm's travel estimate;
             travel_joint_speed_rad_s: a pan-tilt unit's joint speed (a ``PanTiltModel``'s ``speed_rad_s``).
+        arm_parameters: plan for the arm's kinematic parameters as well, which the solve estimates
+            with X (:mod:`hecal.planning.arm_information`); needs ``constraints.arm_kinematics``.
     """
 
     n_stations: int
@@ -300,6 +303,7 @@ class PlanRequest:
     travel_speed_m_s: float = TRAVEL_SPEED_M_S
     travel_angular_speed_rad_s: float = TRAVEL_ANGULAR_SPEED_RAD_S
     travel_joint_speed_rad_s: float = TRAVEL_JOINT_SPEED_RAD_S
+    arm_parameters: bool = False
 
 
 # ============================================================================================ geometry
@@ -386,8 +390,17 @@ class _Problem:
         if self.ptu and request.pan_tilt is None:
             raise BadInputError("a pan-tilt plan needs the unit's kinematics (PlanRequest.pan_tilt)")
         self.n_params = 2 if self.ptu else 6
+        self.kinematics = None
+        if request.arm_parameters and not self.ptu:
+            if self.c.arm_kinematics is None:
+                raise BadInputError("planning for the arm's kinematic parameters needs its model: give the "
+                                    "constraints' arm_kinematics (ur3e, ur5e, ur10e or ur16e)")
+            self.kinematics = ARM_MODELS[self.c.arm_kinematics]
+        extra = len(arm_information.PARAMETERS) if self.kinematics is not None else 0
         w = request.translation_weight
-        self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * 6)
+        self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * (6 + extra))
+        self.prior = np.diag(np.concatenate([np.zeros(12), 1.0 / arm_information.PRIOR_VARIANCE]) if extra
+                             else np.zeros(12))
         if not self.ptu:
             self.box = box_of(self.c, request.distance_m)
 
@@ -400,12 +413,28 @@ class _Problem:
         views = arm_views(params, self.r.distance_m)
         return flange_poses(views, self.x, self.y, self.setup), views
 
-    def fisher(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
-        """``(K, 12, 12)`` Fisher information of each station about (X rot, X trans, Y rot, Y trans)."""
+    def joints(self, gripper2base: np.ndarray) -> np.ndarray:
+        """``(K, 6)`` joints (rad) of flange poses ``(K, 4, 4)``: the working posture's branch
+        (:func:`hecal.planning.arm_information.station_joints`)."""
+        return arm_information.station_joints(self.kinematics, gripper2base)
+
+    def information(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
+        """``(D, D)``: the stations' Fisher information with the prior (D = 12, or 12 + the planned
+        arm parameters); its inverse is the bound."""
+        joints = self.joints(gripper2base) if self.kinematics is not None else None
+        return self.fisher(gripper2base, cam2target, joints).sum(axis=0) + self.prior
+
+    def fisher(self, gripper2base: np.ndarray, cam2target: np.ndarray, joints=None) -> np.ndarray:
+        """``(K, D, D)`` Fisher information of each station about (X rot, X trans, Y rot, Y trans)
+        and, planning for the arm's parameters, those at the stations' ``joints`` ``(K, 6)``."""
         target2cam = invert(cam2target)
         j_r, j_c = noise_jacobians(gripper2base, target2cam, self.x, self.y, self.setup)
         j = parameter_jacobian(gripper2base, target2cam, self.x, self.y, self.setup)
         var = self.r.noise.model.per_axis_variances()
+        if self.kinematics is not None:
+            j = np.concatenate([j, j_r @ arm_information.parameter_jacobian(self.kinematics, joints)], axis=2)
+            var = var.copy()
+            var[:2] = NoiseModel(*arm_information.RESIDUAL_ROBOT_NOISE, 1.0, 1.0).per_axis_variances()[:2]
         s_r = np.diag(np.repeat(var[:2], 3))
         distance, _ = view_geometry(cam2target)
         var_cr, var_ct = self.r.noise.camera_variances(distance)
@@ -469,6 +498,10 @@ class _Problem:
     def objective_of(self, info: np.ndarray) -> float:
         cov = np.linalg.inv(info)
         return float(np.trace(self.weight @ cov))
+
+    def covariance(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
+        """``(12, 12)`` the bound of (X, Y) at these stations (the arm's parameters marginalised)."""
+        return np.linalg.inv(self.information(gripper2base, cam2target))[:12, :12]
 
 
 #: Temperature of the smooth minimum that folds a group of constraints into one row (scaled units:
@@ -541,6 +574,7 @@ def predicted_covariance(gripper2base, cam2target, hand_eye, fixed, setup, noise
     problem = _Problem.__new__(_Problem)
     problem.r = PlanRequest(len(gripper2base), setup, hand_eye, fixed, None, None, noise=noise)
     problem.setup, problem.x, problem.y = setup, np.asarray(hand_eye, float), np.asarray(fixed, float)
+    problem.kinematics = None
     return np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
 
 
@@ -764,8 +798,8 @@ def plan_stations(
     start = _pan_tilt_start(problem) if problem.ptu else _arm_start(problem)
     params, info = start, {"iterations": 0, "message": "not optimised", "objective_start": None, "objective": None}
     g0, v0 = problem.poses(start)
-    start_cov = np.linalg.inv(problem.fisher(g0, v0).sum(axis=0))
-    info["objective_start"] = float(np.trace(problem.weight @ start_cov))
+    start_cov = problem.covariance(g0, v0)
+    info["objective_start"] = float(np.trace(problem.weight[:12, :12] @ start_cov))
     say(f"planning {n} stations: start ring: bound {_bound_text(start_cov)}")
     if optimise:
         say(f"optimising the bound under the constraints (at most {max_iterations} iterations)")
@@ -778,8 +812,8 @@ def plan_stations(
         say(f"stepping back inside the constraints ({len(problems)} problem(s) at the optimiser's end)")
         params, gripper2base, cam2target, joints = _back_inside(problem, start, params)
         info["message"] += "; stepped back inside the constraints"
-    cov = np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
-    info["objective"] = float(np.trace(problem.weight @ cov))
+    cov = problem.covariance(gripper2base, cam2target)
+    info["objective"] = float(np.trace(problem.weight[:12, :12] @ cov))
     if optimise:
         say(f"optimised in {info['iterations']} iterations: bound {_bound_text(cov)}")
     analysis = motion_verdict(gripper2base, cam2target, problem.setup)
@@ -1070,9 +1104,11 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
         # the stations, then each parameter perturbed by +h and -h: (1 + 2k) n stations in one batch
         batch = (p[None, :, :] + steps[:, None, :]).reshape(-1, k)
         g, v = problem.poses(batch)
-        fisher = problem.fisher(g, v).reshape(1 + 2 * k, n, 12, 12)
+        joints = problem.joints(g) if problem.kinematics is not None else None
+        size = len(problem.weight)
+        fisher = problem.fisher(g, v, joints).reshape(1 + 2 * k, n, size, size)
         cons = problem.constraint_values(g, v, batch).reshape(1 + 2 * k, n, -1)
-        cov = np.linalg.inv(fisher[0].sum(axis=0))
+        cov = np.linalg.inv(fisher[0].sum(axis=0) + problem.prior)
         value = float(np.trace(problem.weight @ cov))
         m = cov @ problem.weight @ cov  # d trace(W C) = -trace(C W C dF)
         d_fisher = (fisher[1 : 1 + k] - fisher[1 + k :]) / (2 * h)  # (k, n, 12, 12)
@@ -1087,7 +1123,7 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
             pair_values, pair_jac = _pair_rows(margin, x.reshape((1 + 2 * k, n) + x.shape[1:]), pairs, near, h)
             values.append(pair_values)
             jacs.append(pair_jac)
-        out = (value, grad.ravel(), np.concatenate(values), np.concatenate(jacs), cov)
+        out = (value, grad.ravel(), np.concatenate(values), np.concatenate(jacs), cov[:12, :12])
         cache.clear()
         cache[key] = out
         return out
