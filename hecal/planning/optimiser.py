@@ -57,6 +57,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 from scipy.optimize import minimize
 
+from hecal.calibration.arm_error import AUTO_MIN_STATIONS
 from hecal.calibration.solvers.ml import noise_jacobians, parameter_jacobian
 from hecal.calibration.solvers.pairs import partner_pairs
 from hecal.cell.pantilt import PanTiltKinematics
@@ -286,6 +287,8 @@ class PlanRequest:
             travel_joint_speed_rad_s: a pan-tilt unit's joint speed (a ``PanTiltModel``'s ``speed_rad_s``).
         arm_parameters: plan for the arm's kinematic parameters as well, which the solve estimates
             with X (:mod:`hecal.planning.arm_information`); needs ``constraints.arm_kinematics``.
+            None (default): when the default solve estimates them, for an arm of known model and
+            :data:`hecal.calibration.arm_error.AUTO_MIN_STATIONS` stations or more.
     """
 
     n_stations: int
@@ -303,7 +306,7 @@ class PlanRequest:
     travel_speed_m_s: float = TRAVEL_SPEED_M_S
     travel_angular_speed_rad_s: float = TRAVEL_ANGULAR_SPEED_RAD_S
     travel_joint_speed_rad_s: float = TRAVEL_JOINT_SPEED_RAD_S
-    arm_parameters: bool = False
+    arm_parameters: bool | None = None
 
 
 # ============================================================================================ geometry
@@ -391,7 +394,10 @@ class _Problem:
             raise BadInputError("a pan-tilt plan needs the unit's kinematics (PlanRequest.pan_tilt)")
         self.n_params = 2 if self.ptu else 6
         self.kinematics = None
-        if request.arm_parameters and not self.ptu:
+        wanted = request.arm_parameters
+        if wanted is None:
+            wanted = self.c.arm_kinematics is not None and request.n_stations >= AUTO_MIN_STATIONS
+        if wanted and not self.ptu:
             if self.c.arm_kinematics is None:
                 raise BadInputError("planning for the arm's kinematic parameters needs its model: give the "
                                     "constraints' arm_kinematics (ur3e, ur5e, ur10e or ur16e)")

@@ -61,7 +61,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hecal.calibration.arm_error import AUTO_MIN_STATIONS
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side, views_of
@@ -347,9 +346,8 @@ def default_plan(
         optimise: False gives the starting ring (Tsai & Lenz's, alternating tilt and roll).
         on_progress: ``Callable[[str], None]`` called with one short line at each stage (see
             :func:`hecal.planning.optimiser.plan_stations`).
-        arm_parameters: plan for the arm's kinematic parameters too (``PlanRequest.arm_parameters``);
-            default: when the default solve estimates them (an arm whose model is known, and
-            :data:`hecal.calibration.arm_error.AUTO_MIN_STATIONS` stations or more).
+        arm_parameters: plan for the arm's kinematic parameters too (``PlanRequest.arm_parameters``;
+            None: when the default solve estimates them).
     """
     check_setup(setup)
     if n_stations < MIN_STATIONS:
@@ -372,8 +370,7 @@ def default_plan(
         intrinsics,
         constraints=constraints,
         distance_m=distance_m,
-        arm_parameters=(constraints.arm_kinematics is not None and n_stations >= AUTO_MIN_STATIONS
-                        if arm_parameters is None else arm_parameters),
+        arm_parameters=arm_parameters,
     )
     return make_plan(request, optimise=optimise, on_progress=on_progress, accuracy=accuracy)
 

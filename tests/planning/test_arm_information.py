@@ -70,8 +70,8 @@ def cell_request():
 def test_a_plan_for_the_arm_parameters_determines_x_with_them_better(cell_request):
     """Measured: the plan for X alone leaves 0.25 mm of translation bound once the arm's parameters
     are estimated with it (their a2 / a3 correlation reaches X), the plan for them 0.09 mm."""
-    plain = plan_stations(cell_request)
-    planned = plan_stations(replace(cell_request, arm_parameters=True))
+    plain = plan_stations(replace(cell_request, arm_parameters=False))
+    planned = plan_stations(cell_request)  # 12 stations of a UR5e: planned for its parameters by default
     judge = _Problem(replace(cell_request, arm_parameters=True))
     plain_bound = bound_of(judge.covariance(plain.gripper2base, plain.cam2target))
     arm_bound = bound_of(planned.covariance)
