@@ -7,7 +7,10 @@ station to minimise the Cramer-Rao bound of the noise model (:func:`hecal.calibr
 
     f = trace(C_X,rot) + w * trace(C_X,trans)        (rad^2 + w m^2; w = 1: 1 mm counts as 1 mrad)
 
-subject to, at every station (:class:`Constraints`): the whole target inside the image with a
+(from 8 stations on, for an arm of known model, with the arm's kinematic parameters in the
+information, as the default solve estimates them: :mod:`hecal.planning.arm_information`; C_X is
+then X's block of the inverse, the parameters marginalised), subject to, at every station
+(:class:`Constraints`): the whole target inside the image with a
 margin, the camera-to-target distance in a range, the view angle (between the target normal and the
 line of sight to the target origin) in a range, and the robot's reach, workspace box, floor
 clearance and wrist limit, or for a pan-tilt unit its joint limits. The optimiser is scipy's SLSQP.
