@@ -9,6 +9,7 @@ UR's geometry (Hawkins, "Analytic inverse kinematics for the Universal Robots UR
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -36,25 +37,43 @@ class URKinematics:
         return dh_chain(np.asarray(q, dtype=float), self.d, self.a, self.alpha)
 
     def inverse(self, tcp2base: np.ndarray, tcp2flange: np.ndarray, qnear) -> np.ndarray | None:
-        """Joints (6,) rad putting the TCP at ``tcp2base`` nearest ``qnear``, or None when out of reach."""
+        """Joints (6,) rad putting the TCP at ``tcp2base``, or None when out of reach: on the branch
+        of ``qnear`` (its shoulder, wrist and elbow signs, which a linear move keeps) where that
+        branch reaches the pose, else the solution nearest ``qnear``; either way each joint by whole
+        turns nearest ``qnear``."""
         qnear = np.asarray(qnear, dtype=float)
-        solutions = [self._nearest_branch(q, qnear) for q in self.solutions(tcp2base @ invert(tcp2flange))]
-        if not solutions:
+        found = self._branch_solutions(tcp2base @ invert(tcp2flange))
+        if not found:
             return None
+        same = self.branch_of(qnear)
+        for signs, q in found:
+            if signs == same:
+                return self._nearest_branch(q, qnear)
+        solutions = [self._nearest_branch(q, qnear) for _, q in found]
         return min(solutions, key=lambda q: float(np.abs(q - qnear).max()))
+
+    def branch_of(self, q) -> tuple[int, int, int] | None:
+        """The ``(shoulder, wrist, elbow)`` signs of :meth:`branch` that joints ``q`` (6,) rad are on
+        (None at a singularity, where two branches meet)."""
+        q = np.asarray(q, dtype=float)
+        matches = [signs for signs, s in self._branch_solutions(self.flange(q))
+                   if np.abs(np.angle(np.exp(1j * (s - q)))).max() < 1e-6]
+        return matches[0] if len(matches) == 1 else None
 
     def solutions(self, flange2base: np.ndarray) -> list[np.ndarray]:
         """Every joint solution (up to 8) of a flange pose: the closed form for the UR's geometry
         (a spherical-offset wrist: shoulder from the wrist centre, then wrist 2, wrist 3, the planar
         elbow, wrist 1), as in Hawkins, "Analytic inverse kinematics for the Universal Robots" (2013)."""
+        return [q for _, q in self._branch_solutions(flange2base)]
+
+    def _branch_solutions(self, flange2base: np.ndarray) -> list[tuple[tuple[int, int, int], np.ndarray]]:
+        """``(signs, q)`` of every branch of :meth:`branch` that reaches the pose."""
         goal = np.asarray(flange2base, dtype=float)
         out = []
-        for shoulder in (1, -1):
-            for wrist_sign in (1, -1):
-                for elbow in (1, -1):
-                    q, valid = self.branch(goal, shoulder, wrist_sign, elbow)
-                    if valid and np.abs(self.flange(q) - goal).max() < 1e-9:
-                        out.append(q)
+        for signs in itertools.product((1, -1), repeat=3):
+            q, valid = self.branch(goal, *signs)
+            if valid and np.abs(self.flange(q) - goal).max() < 1e-9:
+                out.append((signs, q))
         return out
 
     def branch(self, flange2base: np.ndarray, shoulder: int, wrist: int, elbow: int) -> tuple[np.ndarray, np.ndarray]:
