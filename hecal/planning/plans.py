@@ -329,6 +329,7 @@ def default_plan(
     optimise: bool = True,
     on_progress=None,
     accuracy: tuple[float, float] | None = None,
+    arm_parameters: bool | None = None,
 ) -> Plan:
     """The default plan for ``n_stations`` stations (or, with ``accuracy``, the fewest that meet it:
     see :func:`make_plan`): :func:`make_plan` without the Monte Carlo.
@@ -345,6 +346,8 @@ def default_plan(
         optimise: False gives the starting ring (Tsai & Lenz's, alternating tilt and roll).
         on_progress: ``Callable[[str], None]`` called with one short line at each stage (see
             :func:`hecal.planning.optimiser.plan_stations`).
+        arm_parameters: plan for the arm's kinematic parameters too (``PlanRequest.arm_parameters``;
+            None: when the default solve estimates them).
     """
     check_setup(setup)
     if n_stations < MIN_STATIONS:
@@ -367,6 +370,7 @@ def default_plan(
         intrinsics,
         constraints=constraints,
         distance_m=distance_m,
+        arm_parameters=arm_parameters,
     )
     return make_plan(request, optimise=optimise, on_progress=on_progress, accuracy=accuracy)
 
