@@ -291,9 +291,11 @@ def _print_prediction(console, plan: Plan, predicted: dict | None = None, travel
     if "bound_rotation_rad" in p:
         ring = (f" (starting ring: {p['start_ring_bound_rotation_rad'] * 1e3:.3f} mrad, "
                 f"{p['start_ring_bound_translation_m'] * 1e3:.3f} mm)") if "start_ring_bound_rotation_rad" in p else ""
+        arm = (f", the {p['arm_parameters_of'].upper()}'s kinematic parameters estimated with it"
+               if p.get("arm_parameters_of") else "")
         console.print(
-            f"predicted accuracy of {plan.made_for.get('frames', ['X'])[0]} (Cramer-Rao bound of the noise model): "
-            f"{p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm{ring}"
+            f"predicted accuracy of {plan.made_for.get('frames', ['X'])[0]} (Cramer-Rao bound of the noise model"
+            f"{arm}): {p['bound_rotation_rad'] * 1e3:.3f} mrad, {p['bound_translation_m'] * 1e3:.3f} mm{ring}"
         )
     mc = p.get("monte_carlo")
     if mc:

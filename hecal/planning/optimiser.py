@@ -396,22 +396,26 @@ class _Problem:
         if self.ptu and request.pan_tilt is None:
             raise BadInputError("a pan-tilt plan needs the unit's kinematics (PlanRequest.pan_tilt)")
         self.n_params = 2 if self.ptu else 6
-        self.kinematics = None
         wanted = request.arm_parameters
         if wanted is None:
             wanted = self.c.arm_kinematics is not None and request.n_stations >= AUTO_MIN_STATIONS
-        if wanted and not self.ptu:
-            if self.c.arm_kinematics is None:
-                raise BadInputError("planning for the arm's kinematic parameters needs its model: give the "
-                                    "constraints' arm_kinematics (ur3e, ur5e, ur10e or ur16e)")
-            self.kinematics = ARM_MODELS[self.c.arm_kinematics]
-        extra = len(arm_information.PARAMETERS) if self.kinematics is not None else 0
-        w = request.translation_weight
+        if wanted and not self.ptu and self.c.arm_kinematics is None:
+            raise BadInputError("planning for the arm's kinematic parameters needs its model: give the "
+                                "constraints' arm_kinematics (ur3e, ur5e, ur10e or ur16e)")
+        self._set_arm(self.c.arm_kinematics if wanted and not self.ptu else None, request.translation_weight)
+        if not self.ptu:
+            self.box = box_of(self.c, request.distance_m)
+
+    def _set_arm(self, model: str | None, translation_weight: float = 1.0) -> None:
+        """Plan for the kinematic parameters of the UR ``model`` (None: X and Y alone): the
+        objective's weight and the prior, over (X, Y) or (X, Y, the parameters)."""
+        self.arm_model = model
+        self.kinematics = ARM_MODELS[model] if model is not None else None
+        extra = len(arm_information.PARAMETERS) if model is not None else 0
+        w = translation_weight
         self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * (6 + extra))
         self.prior = np.diag(np.concatenate([np.zeros(12), 1.0 / arm_information.PRIOR_VARIANCE]) if extra
                              else np.zeros(12))
-        if not self.ptu:
-            self.box = box_of(self.c, request.distance_m)
 
     # ------------------------------------------------------------------ stations
     def poses(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -576,15 +580,17 @@ def indexed_station_problems(gripper2base, cam2target, target, camera, constrain
 
 
 # ============================================================================================ prediction
-def predicted_covariance(gripper2base, cam2target, hand_eye, fixed, setup, noise: PlannerNoise = PlannerNoise()):
+def predicted_covariance(gripper2base, cam2target, hand_eye, fixed, setup, noise: PlannerNoise = PlannerNoise(),
+                         arm_model: str | None = None):
     """``(12, 12)`` Cramer-Rao bound of (X rot, X trans, Y rot, Y trans) for noise-free stations
     ``(N, 4, 4)`` under ``noise`` (equal to :func:`hecal.calibration.solvers.ml.cramer_rao_bound` when the
-    camera noise does not scale with distance)."""
+    camera noise does not scale with distance); with ``arm_model`` (a UR model name), the bound with
+    that arm's kinematic parameters estimated too (:mod:`hecal.planning.arm_information`)."""
     problem = _Problem.__new__(_Problem)
     problem.r = PlanRequest(len(gripper2base), setup, hand_eye, fixed, None, None, noise=noise)
     problem.setup, problem.x, problem.y = setup, np.asarray(hand_eye, float), np.asarray(fixed, float)
-    problem.kinematics = None
-    return np.linalg.inv(problem.fisher(gripper2base, cam2target).sum(axis=0))
+    problem._set_arm(arm_model)
+    return problem.covariance(np.asarray(gripper2base, float), np.asarray(cam2target, float))
 
 
 def bound_of(covariance: np.ndarray) -> tuple[float, float]:
@@ -778,6 +784,7 @@ class PlannedStations:
     analysis: object
     optimiser: dict
     notes: list
+    arm_model: str | None = None
 
 
 def plan_stations(
@@ -854,6 +861,7 @@ def plan_stations(
         analysis,
         info,
         notes,
+        problem.arm_model,
     )
 
 
@@ -1297,6 +1305,8 @@ def summary_of(planned: PlannedStations, request: PlanRequest, monte: dict | Non
         out["monte_carlo"] = monte
     if planned.notes:
         out["cannot_determine"] = list(planned.notes)
+    if planned.arm_model is not None:
+        out["arm_parameters_of"] = planned.arm_model  # the bound holds that arm's kinematic parameters
     return out
 
 

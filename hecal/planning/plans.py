@@ -61,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import jsonable, read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS, check_setup, robot_side, views_of
@@ -763,7 +764,8 @@ def current_prediction(plan: Plan) -> Prediction | None:
     """The prediction of ``plan`` for the stations it holds now, or None when it has none.
 
     The bound is :func:`hecal.planning.optimiser.predicted_covariance` of the stations under the
-    plan's noise model and nominal X, Y (``made_for``); the motion analysis is Chen's (as
+    plan's noise model and nominal X, Y (``made_for``), with the arm's kinematic parameters where the
+    plan was made for them (``arm_parameters_of``); the motion analysis is Chen's (as
     :func:`check_plan`). A relative plan's flange poses are placed with its nominal Y (the bound
     does not depend on where the base is). When the file says too little to recompute (no noise
     model or nominal X), the stored section is returned as it is, not stale.
@@ -786,7 +788,11 @@ def current_prediction(plan: Plan) -> Prediction | None:
         sigmas = {k: float(v) for k, v in noise.items() if k != "camera_noise_reference_distance_m"}
         reference = noise.get("camera_noise_reference_distance_m")
         model = PlannerNoise(NoiseModel(**sigmas), None if reference is None else float(reference))
-        rotation, translation = bound_of(predicted_covariance(gripper2base, plan.cam2target, x, y, plan.setup, model))
+        arm_model = stored.get("arm_parameters_of")
+        if arm_model is not None and arm_model not in ARM_MODELS:
+            raise ValueError(arm_model)
+        rotation, translation = bound_of(predicted_covariance(gripper2base, plan.cam2target, x, y, plan.setup, model,
+                                                              arm_model))
     except (TypeError, ValueError, np.linalg.LinAlgError):
         rotation = translation = math.inf  # the stations determine nothing: certainly not what was predicted
     analysis = analyze(gripper2base, invert(robot_side(gripper2base, plan.setup)), plan.setup)

@@ -87,3 +87,15 @@ def test_planning_for_the_arm_parameters_needs_the_arm_model(cell_request):
                       constraints=replace(cell_request.constraints, arm_kinematics=None))
     with pytest.raises(BadInputError, match="arm_kinematics"):
         plan_stations(request)
+
+
+def test_a_plan_made_for_the_arm_parameters_says_so_and_is_not_stale(cell_request):
+    from hecal.planning.plans import current_prediction, make_plan
+
+    plan = make_plan(cell_request)
+    assert plan.predicted["arm_parameters_of"] == "ur5e"
+    now = current_prediction(plan)
+    assert not now.stale
+    np.testing.assert_allclose(now.values["bound_translation_m"], plan.predicted["bound_translation_m"], rtol=1e-9)
+    plain = make_plan(replace(cell_request, arm_parameters=False))
+    assert "arm_parameters_of" not in plain.predicted and not current_prediction(plain).stale
