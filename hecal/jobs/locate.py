@@ -204,7 +204,11 @@ def _take_and_estimate(arm, camera, session, target, intrinsics, setup, stations
     if not ok or ok[0] != 0:
         raise DegenerateMotionError(f"the start station was not measured: {jog} to a clear view and start again")
     estimate = estimate_from_probe(g, c, setup, guess=guess)
-    _check_fit(estimate, setup)
+    try:
+        other = estimate_from_probe(g, c, _other_setup(setup))
+    except (DegenerateMotionError, BadInputError):
+        other = None
+    _check_fit(estimate, setup, other)
     return estimate, stations
 
 
@@ -249,19 +253,39 @@ def _run_pan_tilt_probe(arm, camera, session, target, intrinsics, setup, start, 
 #: A probe whose stations miss one hand-eye transform by more than this RMS (rad, m) is refused.
 PROBE_MAX_RESIDUAL_RAD = 5e-3
 PROBE_MAX_RESIDUAL_M = 3e-3
+#: ... or whose misfit is above these (rad, m) and this many times what the other setup leaves.
+PROBE_SETUP_MIN_RAD = 1e-3
+PROBE_SETUP_MIN_M = 0.5e-3
+PROBE_SETUP_RATIO = 5.0
 
 
-def _check_fit(estimate: ProbeEstimate, setup: str) -> None:
-    """Refuse a probe that no single X explains: the wrong setup, square size or intrinsics."""
-    rot = float(np.sqrt(np.mean(np.square(estimate.residual_rotation_rad))))
-    trans = float(np.sqrt(np.mean(np.square(estimate.residual_translation_m))))
-    if rot > PROBE_MAX_RESIDUAL_RAD or trans > PROBE_MAX_RESIDUAL_M:
-        other = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
+def _other_setup(setup: str) -> str:
+    return "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
+
+
+def _residual_rms(estimate: ProbeEstimate) -> tuple[float, float]:
+    return (float(np.sqrt(np.mean(np.square(estimate.residual_rotation_rad)))),
+            float(np.sqrt(np.mean(np.square(estimate.residual_translation_m)))))
+
+
+def _check_fit(estimate: ProbeEstimate, setup: str, other: ProbeEstimate | None = None) -> None:
+    """Refuse a probe that no single X explains (the wrong setup, square size or intrinsics), or
+    that the other setup explains far better: a probe's small motions can leave the wrong setup's
+    misfit under the limits (measured: 1.4 mm against 0.03 mm as the other setup, two stations of
+    13 screened out as outliers)."""
+    rot, trans = _residual_rms(estimate)
+    better = None
+    if other is not None:
+        other_rot, other_trans = _residual_rms(other)
+        if (trans > PROBE_SETUP_MIN_M and other_trans * PROBE_SETUP_RATIO < trans) or \
+                (rot > PROBE_SETUP_MIN_RAD and other_rot * PROBE_SETUP_RATIO < rot):
+            better = f"; as {_other_setup(setup)}: {other_rot * 1e3:.1f} mrad, {other_trans * 1e3:.2f} mm"
+    if rot > PROBE_MAX_RESIDUAL_RAD or trans > PROBE_MAX_RESIDUAL_M or better:
         raise BadInputError(
             f"the probe's stations do not fit one {estimate.frames} "
-            f"(RMS {rot * 1e3:.1f} mrad, {trans * 1e3:.1f} mm off): "
-            f"check --setup (is the cell {other}?), the target spec's square size and the intrinsics; nothing "
-            "more moved")
+            f"(RMS {rot * 1e3:.1f} mrad, {trans * 1e3:.1f} mm off{better or ''}): "
+            f"check --setup (is the cell {_other_setup(setup)}?), the target spec's square size and the intrinsics; "
+            "nothing more moved")
 
 
 def _constraints(region: Region, start: np.ndarray, distance_m: float, arm_model: str | None) -> Constraints:
