@@ -7,7 +7,7 @@ station to minimise the Cramer-Rao bound of the noise model (:func:`hecal.calibr
 
     f = trace(C_X,rot) + w * trace(C_X,trans)        (rad^2 + w m^2; w = 1: 1 mm counts as 1 mrad)
 
-(from 8 stations on, for an arm of known model, with the arm's kinematic parameters in the
+(from 8 stations on, eye-in-hand, for an arm of known model, with the arm's kinematic parameters in the
 information, as the default solve estimates them: :mod:`hecal.planning.arm_information`; C_X is
 then X's block of the inverse, the parameters marginalised), subject to, at every station
 (:class:`Constraints`): the whole target inside the image with a
@@ -113,6 +113,9 @@ BOX_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0])
 RESTORE_ITERATIONS = 20
 #: Seconds between the optimiser's progress lines (``on_progress``).
 PROGRESS_INTERVAL_S = 2.0
+#: The log distance an arm station's parameters reach at most (the box of box_of is far inside it): a
+#: wild SLSQP step sees a camera 20x as far, not one whose noise overflows.
+LOG_DISTANCE_LIMIT = 3.0
 #: Aim-point parameters are in decimetres (keeps the optimiser's variables of similar size).
 AIM_SCALE_M = 0.1
 #: Closest a target corner may come to the camera plane (m) before it counts as behind the camera.
@@ -291,7 +294,7 @@ class PlanRequest:
         arm_parameters: plan for the arm's kinematic parameters as well, which the solve estimates
             with X (:mod:`hecal.planning.arm_information`); needs ``constraints.arm_kinematics``.
             None (default): when the default solve estimates them, for an arm of known model and
-            :data:`hecal.calibration.arm_error.AUTO_MIN_STATIONS` stations or more.
+            :data:`hecal.calibration.arm_error.AUTO_MIN_STATIONS` stations or more, eye-in-hand.
     """
 
     n_stations: int
@@ -319,7 +322,7 @@ def arm_views(params: np.ndarray, distance_m: float) -> np.ndarray:
     w = np.concatenate([params[..., :2], np.zeros(params.shape[:-1] + (1,))], axis=-1)
     tilt = matrix_from_rotvec(w)
     roll = matrix_from_rotvec(np.concatenate([np.zeros(params.shape[:-1] + (2,)), params[..., 3:4]], axis=-1))
-    d = distance_m * np.exp(params[..., 2])
+    d = distance_m * np.exp(np.clip(params[..., 2], -LOG_DISTANCE_LIMIT, LOG_DISTANCE_LIMIT))
     aim = np.concatenate([params[..., 4:6] * AIM_SCALE_M, np.zeros(params.shape[:-1] + (1,))], axis=-1)
     position = aim - tilt[..., :, 2] * d[..., None]
     return make_transform(tilt @ roll, position)
@@ -397,8 +400,9 @@ class _Problem:
             raise BadInputError("a pan-tilt plan needs the unit's kinematics (PlanRequest.pan_tilt)")
         self.n_params = 2 if self.ptu else 6
         wanted = request.arm_parameters
-        if wanted is None:
-            wanted = self.c.arm_kinematics is not None and request.n_stations >= AUTO_MIN_STATIONS
+        if wanted is None:  # eye-to-hand, the optimiser gains 6 % on the ring at 8 stations with them: not yet
+            wanted = (self.c.arm_kinematics is not None and request.n_stations >= AUTO_MIN_STATIONS
+                      and self.setup == EYE_IN_HAND)
         if wanted and not self.ptu and self.c.arm_kinematics is None:
             raise BadInputError("planning for the arm's kinematic parameters needs its model: give the "
                                 "constraints' arm_kinematics (ur3e, ur5e, ur10e or ur16e)")

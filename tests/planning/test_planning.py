@@ -8,6 +8,7 @@ import json
 import math
 import re
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -200,7 +201,9 @@ def test_the_bound_is_the_cramer_rao_bound_of_the_noise_model():
 
 def test_monte_carlo_agrees_with_the_bound():
     x, y = WORLD.geometry("eye-in-hand")
-    plan = make_plan(_arm_request(10), monte_carlo_trials=60, seed=3)
+    # the Monte Carlo draws the noise model's independent station noise, without the arm's
+    # parameters: the bound of that model (a plan for the parameters holds them too)
+    plan = make_plan(replace(_arm_request(10), arm_parameters=False), monte_carlo_trials=60, seed=3)
     p = plan.predicted
     mc = p["monte_carlo"]
     assert mc["failed"] == 0 and mc["trials"] == 60
@@ -511,14 +514,14 @@ def test_planning_reports_progress_lines(monkeypatch):
 def test_plan_for_accuracy_finds_the_fewest_stations_that_meet_both_targets():
     from hecal.planning.optimiser import bound_of, plan_for_accuracy
 
-    request = _arm_request(12, min_distance_m=0.38)
+    request = replace(_arm_request(12, min_distance_m=0.38), arm_parameters=False)  # X's bound alone
     lines = []
     # between the 8- and 12-station bounds (0.258 / 0.212 mrad, 0.196 / 0.161 mm)
     planned = plan_for_accuracy(0.24e-3, 0.19e-3, request, on_progress=lines.append)
     n = len(planned.gripper2base)
     rot, trans = bound_of(planned.covariance)
     assert 8 < n < 12 and rot <= 0.24e-3 and trans <= 0.19e-3
-    fewer = plan_stations(_arm_request(n - 1, min_distance_m=0.38))
+    fewer = plan_stations(replace(_arm_request(n - 1, min_distance_m=0.38), arm_parameters=False))
     assert not (bound_of(fewer.covariance)[0] <= 0.24e-3 and bound_of(fewer.covariance)[1] <= 0.19e-3)
     tried = [int(m.group(1)) for m in map(re.compile(r"accuracy .*: trying (\d+) stations").fullmatch, lines) if m]
     assert tried[0] == 6 and len(tried) <= 4, tried  # the 1/sqrt(N) guess, then its neighbours
