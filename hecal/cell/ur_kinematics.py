@@ -54,11 +54,15 @@ class URKinematics:
 
     def branch_of(self, q) -> tuple[int, int, int] | None:
         """The ``(shoulder, wrist, elbow)`` signs of :meth:`branch` that joints ``q`` (6,) rad are on
-        (None at a singularity, where two branches meet)."""
+        (None at a singularity, where two branches meet): the signs of the sines of the shoulder's
+        offset from the wrist centre's azimuth, of q5 and of q3, each ``sign * acos(...)`` there."""
         q = np.asarray(q, dtype=float)
-        matches = [signs for signs, s in self._branch_solutions(self.flange(q))
-                   if np.abs(np.angle(np.exp(1j * (s - q)))).max() < 1e-6]
-        return matches[0] if len(matches) == 1 else None
+        pose = self.flange(q)
+        centre = pose[:3, 3] - self.d[5] * pose[:3, 2]
+        sines = np.sin([q[0] - math.atan2(centre[1], centre[0]) - math.pi / 2, q[4], q[2]])
+        if np.abs(sines).min() < 1e-9:
+            return None
+        return tuple(int(v) for v in np.sign(sines))
 
     def solutions(self, flange2base: np.ndarray) -> list[np.ndarray]:
         """Every joint solution (up to 8) of a flange pose: the closed form for the UR's geometry
@@ -67,20 +71,18 @@ class URKinematics:
         return [q for _, q in self._branch_solutions(flange2base)]
 
     def _branch_solutions(self, flange2base: np.ndarray) -> list[tuple[tuple[int, int, int], np.ndarray]]:
-        """``(signs, q)`` of every branch of :meth:`branch` that reaches the pose."""
+        """``(signs, q)`` of every branch of :meth:`branch` that reaches the pose (all eight in one batch)."""
         goal = np.asarray(flange2base, dtype=float)
-        out = []
-        for signs in itertools.product((1, -1), repeat=3):
-            q, valid = self.branch(goal, *signs)
-            if valid and np.abs(self.flange(q) - goal).max() < 1e-9:
-                out.append((signs, q))
-        return out
+        signs = np.array(list(itertools.product((1, -1), repeat=3)))
+        q, valid = self.branch(np.broadcast_to(goal, (8, 4, 4)), signs[:, 0], signs[:, 1], signs[:, 2])
+        exact = np.abs(dh_chain(q, self.d, self.a, self.alpha) - goal).max(axis=(1, 2)) < 1e-9
+        return [(tuple(int(v) for v in signs[k]), q[k]) for k in np.flatnonzero(valid & exact)]
 
-    def branch(self, flange2base: np.ndarray, shoulder: int, wrist: int, elbow: int) -> tuple[np.ndarray, np.ndarray]:
+    def branch(self, flange2base: np.ndarray, shoulder, wrist, elbow) -> tuple[np.ndarray, np.ndarray]:
         """The closed form's solution on one branch, vectorised: joints ``(..., 6)`` rad of flange
         poses ``(..., 4, 4)``, each joint in (-pi, pi], and ``(...)`` whether the pose is within that
-        branch's reach. ``shoulder``, ``wrist`` and ``elbow`` are +1 or -1 (the signs of
-        :meth:`solutions`): a continuous motion that meets no singularity stays on one branch."""
+        branch's reach. ``shoulder``, ``wrist`` and ``elbow`` are +1 or -1 (or arrays of them, broadcast
+        with the poses): a continuous motion that meets no singularity stays on one branch."""
         a, d = self.a, self.d
         goal = np.asarray(flange2base, dtype=float)
         wrist_centre = goal[..., :3, 3] - d[5] * goal[..., :3, 2]
