@@ -15,7 +15,7 @@ the flange frame the controller reports, and no hand-eye calibration can tell th
 against the simulated mechanical truth is printed too. The *camera floor* is what the camera alone
 allows: ``ml`` on the arm's true flange poses (the kinematic error known exactly), against the truth.
 
-Run: ``python benchmarks/arm_error.py [--seeds 8] [--jobs 2] [--save FILE.npz]``.
+Run: ``python benchmarks/arm_error.py [--seeds 8] [--first-seed 1] [--sizes 6 12 24 48] [--jobs 2] [--save FILE.npz]``.
 """
 
 from __future__ import annotations
@@ -77,27 +77,30 @@ def cell_text(rms: np.ndarray, se: np.ndarray) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--first-seed", type=int, default=1, help="seeds first..first + seeds - 1")
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="station counts N")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (one dry-run each)")
     parser.add_argument("--save", help="also write every seed's errors (N, seed, row, rad / m) to this .npz")
     args = parser.parse_args()
-    seeds = range(1, args.seeds + 1)
-    print(f"RMS error of X over seeds 1..{args.seeds}, mrad / mm (± its standard error)")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    sizes = args.sizes
+    print(f"RMS error of X over seeds {seeds[0]}..{seeds[-1]}, mrad / mm (± its standard error)")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        runs = {n: pool.map(errors, [n] * len(seeds), seeds) for n in SIZES}
-        table = {n: np.stack(list(runs[n])) for n in SIZES}
+        runs = {n: pool.map(errors, [n] * len(seeds), seeds) for n in sizes}
+        table = {n: np.stack(list(runs[n])) for n in sizes}
     if args.save:
-        np.savez(args.save, **{f"n{n}": table[n] for n in SIZES})
+        np.savez(args.save, **{f"n{n}": table[n] for n in sizes})
     print("\nagainst the identifiable X (the X the stations can tell):")
     print(f"{'N':>3} | {'default (auto)':^27} | {'none':^27} | {'joint-offsets':^27} | {'none / joint-offsets':^15}"
           f" | {'camera floor':^27}")
-    for n in SIZES:
+    for n in sizes:
         rms, se = rms_with_error(table[n])
         ratio = rms[1] / rms[2]
         print(f"{n:>3} | " + " | ".join(cell_text(rms[k], se[k]) for k in range(3))
               + f" | {ratio[0]:>5.2f}x / {ratio[1]:.2f}x  | {cell_text(rms[3], se[3])}")
     print("\nagainst the simulated truth (the mechanical cam2gripper; the last link's error is in every answer):")
     print(f"{'N':>3} | {'default (auto)':^27} | {'none':^27} | {'joint-offsets':^27} | {'none / joint-offsets':^15}")
-    for n in SIZES:
+    for n in sizes:
         rms, se = rms_with_error(table[n][:, 4:])
         ratio = rms[1] / rms[2]
         print(f"{n:>3} | " + " | ".join(cell_text(rms[k], se[k]) for k in range(3))

@@ -125,15 +125,17 @@ def report_lines(fit: dict) -> list[str]:
 
 
 def flange_poses(kinematics, joints_rad, deviations) -> np.ndarray:
-    """``flange2base`` (N, 4, 4) of joints ``joints_rad`` (N, 6) through the DH table of
+    """``flange2base`` ``(..., 4, 4)`` of joints ``joints_rad`` ``(..., 6)`` through the DH table of
     ``kinematics`` (an object with nominal ``a``, ``d``, ``alpha`` (6,), e.g.
-    :class:`hecal.cell.ur_kinematics.URKinematics`) changed by ``deviations`` (20,)."""
+    :class:`hecal.cell.ur_kinematics.URKinematics`) changed by ``deviations`` ``(..., 20)``
+    (:data:`PARAMETER_NAMES` order), the two broadcast together: ``(N, 6)`` joints and ``(20,)``
+    give N poses, ``(P, 1, 20)`` give P tables at each of them."""
     dev = np.asarray(deviations, dtype=float)
-    a = np.asarray(kinematics.a, dtype=float).copy()
-    a[list(_A_INDEX)] += dev[6:8]
-    d = np.asarray(kinematics.d, dtype=float) + dev[8:14]
-    alpha = np.asarray(kinematics.alpha, dtype=float) + dev[14:20]
-    return dh_chain(np.asarray(joints_rad, dtype=float) + dev[:6], d, a, alpha)
+    a = np.broadcast_to(np.asarray(kinematics.a, dtype=float), dev.shape[:-1] + (6,)).copy()
+    a[..., list(_A_INDEX)] += dev[..., 6:8]
+    d = np.asarray(kinematics.d, dtype=float) + dev[..., 8:14]
+    alpha = np.asarray(kinematics.alpha, dtype=float) + dev[..., 14:20]
+    return dh_chain(np.asarray(joints_rad, dtype=float) + dev[..., :6], d, a, alpha)
 
 
 def _perturbed(a2b, delta) -> np.ndarray:

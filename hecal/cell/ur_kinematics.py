@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hecal.geometry.dh import dh_chain, dh_links
-from hecal.geometry.se3 import invert
+from hecal.geometry.se3 import invert, small_rotvec
 
 #: UR5e Denavit-Hartenberg parameters (m, rad), as Universal Robots publishes them.
 UR5E_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
@@ -262,7 +262,4 @@ class KinematicError:
 def _pose_difference(a2b: np.ndarray, c2b: np.ndarray) -> np.ndarray:
     """``(6,)``: the translation ``t_a - t_c`` (m) and the small rotation ``omega`` (rad) with
     ``R_a ~ Exp(omega) R_c`` (base frame), first order."""
-    relative = a2b[:3, :3] @ c2b[:3, :3].T
-    omega = 0.5 * np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
-                            relative[1, 0] - relative[0, 1]])
-    return np.concatenate([a2b[:3, 3] - c2b[:3, 3], omega])
+    return np.concatenate([a2b[:3, 3] - c2b[:3, 3], small_rotvec(a2b[:3, :3] @ c2b[:3, :3].T)])

@@ -147,6 +147,15 @@ def rotvec_from_matrix(rotation) -> np.ndarray:
     return rv.reshape(rotation.shape[:-2] + (3,))
 
 
+def small_rotvec(rotation) -> np.ndarray:
+    """First-order rotation vector(s) ``(..., 3)`` (rad) of near-identity rotations ``(..., 3, 3)``:
+    the vector of their antisymmetric part (exact to second order in the angle; cheap where a
+    finite difference needs many)."""
+    r = np.asarray(rotation, dtype=float)
+    return 0.5 * np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
+                          axis=-1)
+
+
 def matrix_from_rotvec(rotvec) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (rad)."""
     rotvec = np.asarray(rotvec, dtype=float)

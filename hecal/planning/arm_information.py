@@ -31,8 +31,8 @@ import itertools
 
 import numpy as np
 
-from hecal.calibration.arm_error import PARAMETER_NAMES, PRIOR_ANGLE_RAD, PRIOR_LENGTH_M
-from hecal.geometry.dh import dh_chain
+from hecal.calibration.arm_error import PARAMETER_NAMES, PRIOR_ANGLE_RAD, PRIOR_LENGTH_M, flange_poses
+from hecal.geometry.se3 import small_rotvec
 
 #: The kinematic parameters the planner plans for (names of :data:`hecal.calibration.arm_error.PARAMETER_NAMES`).
 PARAMETERS = ("joint2_offset", "joint3_offset", "joint4_offset", "joint5_offset", "a2", "a3", "d4", "d5",
@@ -50,22 +50,10 @@ WORKING_POSTURE_RAD = np.array([0.0, -1.75, 1.9, -1.72, -1.5708, 0.0])
 _FD_STEP = 1e-7
 
 
-def _tables(kinematics, deviations: np.ndarray):
-    """``(q offsets, d, a, alpha)`` each ``(..., 6)`` of DH deviations ``(..., 20)`` (PARAMETER_NAMES order)."""
-    dev = np.asarray(deviations, dtype=float)
-    a = np.broadcast_to(np.asarray(kinematics.a, dtype=float), dev.shape[:-1] + (6,)).copy()
-    a[..., 1:3] += dev[..., 6:8]
-    d = np.asarray(kinematics.d, dtype=float) + dev[..., 8:14]
-    alpha = np.asarray(kinematics.alpha, dtype=float) + dev[..., 14:20]
-    return dev[..., :6], d, a, alpha
-
-
 def perturbation(moved: np.ndarray, base: np.ndarray) -> np.ndarray:
     """``(..., 6)`` the first-order ``(omega, v)`` with ``R_moved = R_base Exp(omega)`` and
     ``t_moved = t_base + v`` of poses ``(..., 4, 4)``."""
-    relative = np.swapaxes(base[..., :3, :3], -1, -2) @ moved[..., :3, :3]
-    omega = 0.5 * np.stack([relative[..., 2, 1] - relative[..., 1, 2], relative[..., 0, 2] - relative[..., 2, 0],
-                            relative[..., 1, 0] - relative[..., 0, 1]], axis=-1)
+    omega = small_rotvec(np.swapaxes(base[..., :3, :3], -1, -2) @ moved[..., :3, :3])
     return np.concatenate([omega, moved[..., :3, 3] - base[..., :3, 3]], axis=-1)
 
 
@@ -74,8 +62,7 @@ def parameter_jacobian(kinematics, joints: np.ndarray) -> np.ndarray:
     joints = np.asarray(joints, dtype=float)
     deviations = np.zeros((len(PARAMETERS) + 1, 20))
     deviations[np.arange(1, len(PARAMETERS) + 1), _INDEX] = _FD_STEP
-    offsets, d, a, alpha = _tables(kinematics, deviations)
-    poses = dh_chain(joints[None] + offsets[:, None], d[:, None], a[:, None], alpha[:, None])  # (P + 1, K, 4, 4)
+    poses = flange_poses(kinematics, joints, deviations[:, None])  # (P + 1, K, 4, 4)
     return np.transpose(perturbation(poses[1:], poses[:1]), (1, 2, 0)) / _FD_STEP
 
 
