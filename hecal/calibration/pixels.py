@@ -21,8 +21,9 @@ from hecal.vision.intrinsics import CameraIntrinsics
 
 #: The pixel refinement uses at most this many features of each frame.
 MAX_FEATURES_PER_FRAME = 100
-#: The pixel noise (px per axis) the refinement assumes at least: a detector's error below it is
-#: not told from the lens model's own (the same floor as the default from the start's residuals).
+#: The pixel noise (px per axis, pooled over the frames) the refinement assumes at least: a detector's
+#: error below it is not told from the lens model's own (the same floor as the default from the
+#: start's residuals); the frames' own figures are scaled up together to meet it.
 PIXEL_NOISE_FLOOR_PX = 0.05
 
 
@@ -64,7 +65,9 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     estimated (or was given) when the camera's was measured from the pixels; otherwise the camera
     side of the noise is not pixel noise, which the refinement models itself, and the prior takes
     the whole loop noise (robot and camera in quadrature), the only slack the pixels leave. The
-    pixel noise is the residual of each frame's own pose fit (``measured_target2cam``,
+    pixel noise is each frame's own (a steep or far view's is up to four times a near, head-on
+    one's; one figure for all let the noisy frames pull X, 1.8x the rotation error of the pose
+    solve in the dry-run world), the residual of each frame's own pose fit (``measured_target2cam``,
     :func:`~hecal.calibration.solvers.reprojection.pixel_noise`): the residual predicted from the
     flange poses holds the robot's error too, and weighting the pixels by it (up to 10x the
     detector's on a robot-limited cell) let X turn to absorb the robot's error. Each
@@ -83,8 +86,12 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     kept = [spread_features(d.object_points, max_features) for d in detections]
     object_points = [d.object_points[k] for d, k in zip(detections, kept)]
     image_points = [d.image_points[k] for d, k in zip(detections, kept)]
-    sigma = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs)
-    if noise is not None and poses_result.noise_split is not None and np.isfinite(sigma):
+    pooled = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs)
+    sigma = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs,
+                        per_frame=True)
+    if np.isfinite(pooled):  # each frame weighted by its own noise, the floor on the pooled figure
+        sigma = sigma * max(1.0, PIXEL_NOISE_FLOOR_PX / max(pooled, 1e-12))
+    if noise is not None and poses_result.noise_split is not None and np.isfinite(pooled):
         if pose_noise is None:
             from hecal.calibration.noise_choice import PoseNoise
 
@@ -94,7 +101,7 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
         gripper2base, object_points, image_points,
         cam.camera_matrix, cam.dist_coeffs, setup, poses_result.transform, poses_result.fixed,
         robot_sigma=(max(robot_sigma[0], 1e-5), max(robot_sigma[1], 1e-5)),
-        pixel_sigma=max(sigma, PIXEL_NOISE_FLOOR_PX) if np.isfinite(sigma) else None,
+        pixel_sigma=sigma if np.isfinite(pooled) else None,
     )
     sides = robot_side(gripper2base, setup)
     rot, trans = transform_distance(measured_target2cam,

@@ -137,6 +137,47 @@ def test_the_pixel_noise_is_the_detectors_not_the_robots():
     assert from_robot > 4 * sigma
 
 
+def test_each_frame_is_weighted_by_its_own_pixel_noise(monkeypatch):
+    """A steep or far view's corners are several times noisier than a near, head-on one's: each
+    frame's own PnP residual gives its noise, and a frame of enormous noise counts for nothing."""
+    sim = random_stations(10, noise=NoiseModel(2e-4, 1e-4, 1e-9, 1e-9), rng=5)
+    rng = np.random.default_rng(4)
+    levels = np.where(np.arange(10) % 2 == 0, 0.05, 0.4)
+    detections = [_detections(sim, BOARD, (1280, 800), level, rng)[k] for k, level in enumerate(levels)]
+    pnp = []
+    for d in detections:
+        _, rvec, tvec = cv2.solvePnP(d.object_points, d.image_points, K, DIST)
+        pnp.append(make_transform(matrix_from_rotvec(rvec.ravel()), tvec.ravel()))
+    objects, images = [d.object_points for d in detections], [d.image_points for d in detections]
+    own = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST, per_frame=True)
+    assert own.shape == (10,) and np.all(np.abs(own / levels - 1) < 0.4), own  # 54 dof a frame: ~10 % each
+    pooled = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST)
+    assert own.min() < pooled < own.max()
+
+    start = calibrate(sim.gripper2base, np.stack(pnp), reject_outliers=False)
+    args = (K, DIST, "eye-in-hand", start.transform, start.fixed)
+    ignored = np.full(10, 0.1)
+    ignored[3] = 1e6
+    weighted = reprojection.refine_on_pixels(sim.gripper2base, objects, images, *args, pixel_sigma=ignored)
+    keep = [k for k in range(10) if k != 3]
+    without = reprojection.refine_on_pixels(sim.gripper2base[keep], [objects[k] for k in keep],
+                                            [images[k] for k in keep], *args, pixel_sigma=0.1)
+    rotation, translation = transform_distance(weighted.transform, without.transform)
+    assert rotation < 1e-7 and translation < 1e-8
+
+    seen = []
+    solve = reprojection.refine_on_pixels
+
+    def recording(*a, pixel_sigma=None, **kwargs):
+        seen.append(np.asarray(pixel_sigma))
+        return solve(*a, pixel_sigma=pixel_sigma, **kwargs)
+
+    monkeypatch.setattr("hecal.calibration.pixels.refine_on_pixels", recording)
+    camera = CameraIntrinsics(K, DIST, (1280, 800))
+    refine_result_on_pixels(start, sim.gripper2base, detections, camera, np.stack(pnp))
+    assert seen[0].shape == (10,) and seen[0][1::2].min() > 3 * seen[0][::2].max()
+
+
 def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_answer(tmp_path):
     """A dry-run of 48 stations with the simulated arm's kinematic error, solved without the arm
     error: the robot's error is 10x the pixels'. Weighted by that error as if it were pixel noise,

@@ -35,7 +35,7 @@ class PixelRefinement:
         rms_px_before / rms_px_after: ``(N,)`` per-frame reprojection RMS (px) of the start and
             of the refined solution (predicted from the robot poses, not per-frame PnP).
         robot_corrections: ``(N, 6)`` flange-pose corrections (rad, m), zeros when disabled.
-        pixel_sigma: the pixel noise used (px per axis); covariance: ``(12, 12)`` of
+        pixel_sigma: the pixel noise used (px per axis; the RMS over frames of their own); covariance: ``(12, 12)`` of
             (X rot, X trans, Y rot, Y trans) local perturbations (rad^2, m^2).
     """
 
@@ -68,18 +68,23 @@ def frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeff
     return np.asarray(out)
 
 
-def pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coeffs) -> float:
+def pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coeffs, per_frame: bool = False):
     """Per-axis pixel noise (px) of detected features: the residual of each frame's own pose fit.
 
     ``target2cam`` ``(N, 4, 4)`` are the frames' PnP poses, so the residual holds the detector's
     error alone; the robot's, which a prediction from the flange poses adds, is not in it. Six
     degrees of freedom per frame are taken off (each pose was fitted to its own features; a frame
-    of 3 or fewer features counts none)."""
+    of 3 or fewer features counts none). One figure for all frames (float), or with ``per_frame``
+    each frame's own ``(N,)`` (the pooled figure where a frame has too few features): the noise of
+    a steep or far view can be four times that of a near, head-on one."""
     counts = np.array([len(obj) for obj in object_points], dtype=float)
     rms = frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeffs)
-    squares = float(np.sum(counts * rms**2))
-    dof = float(np.sum(np.maximum(2 * counts - 6, 0)))
-    return float(np.sqrt(squares / dof)) if dof > 0 else float("nan")
+    dof = np.maximum(2 * counts - 6, 0)
+    pooled = float(np.sqrt(np.sum(counts * rms**2) / np.sum(dof))) if np.sum(dof) > 0 else float("nan")
+    if not per_frame:
+        return pooled
+    own = np.sqrt(counts * rms**2 / np.maximum(dof, 1))
+    return np.where(dof > 0, own, pooled)
 
 
 #: Up to this many Jacobian entries (rows x parameters; 8 bytes each) the refinement runs
@@ -177,9 +182,9 @@ def refine_on_pixels(
         camera_matrix, dist_coeffs: the camera (px, OpenCV model).
         setup: ``"eye-in-hand"`` or ``"eye-to-hand"``; x0, y0: ``(4, 4)`` start (e.g. the ml result).
         robot_sigma: RMS flange rotation (rad) and translation (m) error magnitudes: the prior.
-        pixel_sigma: per-axis pixel noise (px); default from the start's residuals, which hold the
-            robot's error as well (an overestimate where it dominates): give :func:`pixel_noise`
-            of the frames' own poses where they are known.
+        pixel_sigma: per-axis pixel noise (px), one for all frames or ``(N,)`` one per frame; default
+            from the start's residuals, which hold the robot's error as well (an overestimate where
+            it dominates): give :func:`pixel_noise` of the frames' own poses where they are known.
         correct_robot: estimate the flange-pose corrections (else only X and Y).
 
     The Jacobian is analytic (:func:`_pixel_jacobian`) and sparse: frame ``i``'s pixels depend on
@@ -196,6 +201,8 @@ def refine_on_pixels(
     before = frame_rms(object_points, image_points, predicted_target2cam(gripper2base, x0, y0, setup), k, d)
     if pixel_sigma is None:
         pixel_sigma = max(float(np.median(before)) / np.sqrt(2.0), 0.05)
+    frame_sigma = np.broadcast_to(np.asarray(pixel_sigma, dtype=float), (n,))
+    feature_sigma = frame_sigma[features.frame][:, None]  # (F, 1) px
     prior = np.repeat(np.asarray(robot_sigma, dtype=float) / np.sqrt(3.0), 3)
     n_params = 12 + (6 * n if correct_robot else 0)
     n_pixels = 2 * len(features.obj)
@@ -209,7 +216,7 @@ def refine_on_pixels(
     def residuals(p):
         x, y, g, deltas = unpack(p)
         pixels = _project(_chain(features, g, x, y, setup)[2], k, d)
-        out = ((pixels - features.img) / pixel_sigma).ravel()
+        out = ((pixels - features.img) / feature_sigma).ravel()
         return np.concatenate([out, (deltas / prior).ravel()]) if correct_robot else out
 
     # Sparsity: each pixel row has X and Y's 12 columns, then its frame's 6; a prior row one column.
@@ -225,7 +232,7 @@ def refine_on_pixels(
     def jacobian(p):
         x, y, g, _ = unpack(p)
         _, d_pixel_d_p = _project(_chain(features, g, x, y, setup)[2], k, d, jacobian=True)
-        values = _pixel_jacobian(features, g, x, y, setup, p, d_pixel_d_p, correct_robot) / pixel_sigma
+        values = _pixel_jacobian(features, g, x, y, setup, p, d_pixel_d_p, correct_robot) / feature_sigma[..., None]
         return csr_matrix((np.concatenate([values.ravel(), prior_values]),
                            (np.concatenate([rows.ravel(), prior_rows]),
                             np.concatenate([columns.ravel(), 12 + np.arange(len(prior_rows))]))), shape=shape)
@@ -247,4 +254,4 @@ def refine_on_pixels(
     d = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))
     covariance = (d[:, None] * np.linalg.pinv(d[:, None] * information * d[None, :], hermitian=True)
                   * d[None, :])[:12, :12] * scale
-    return PixelRefinement(x, y, before, after, deltas, float(pixel_sigma), covariance)
+    return PixelRefinement(x, y, before, after, deltas, float(np.sqrt(np.mean(frame_sigma**2))), covariance)
