@@ -15,6 +15,14 @@ the kinematic parameters ``p`` together, by :func:`scipy.optimize.least_squares`
   (rotation and translation each; then solved again weighted by the first answer's spread), plus
   a prior row ``p_k / prior_k`` per parameter (a factory calibration leaves errors of about
   :data:`PRIOR_LENGTH_M` and :data:`PRIOR_ANGLE_RAD`);
+* with the camera's measured pose covariances (image data), the loop errors are then weighted as
+  the maximum-likelihood solve weights them (:mod:`hecal.calibration.solvers.ml`): station ``i``'s
+  discrepancy whitened by ``Sigma_i = J_r S_r J_r^T + J_c C_i J_c^T``, ``C_i`` its measured pose
+  covariance and ``S_r`` the robot's noise left once the arm error is corrected (estimated by
+  :func:`~hecal.calibration.solvers.ml.refine_ml` on the corrected flange poses), in
+  :data:`ML_ROUNDS` rounds. An isotropic weight lets the noisy views (steep, far: along the view
+  axis a pose is several times less certain than across it) pull X: in the dry-run world at 24
+  stations 0.036 mm of translation error against 0.021 mm weighted by the covariances;
 * identifiability, as kinematic calibration tools report it: the covariance from the Jacobian at
   the answer, ``(J^T J)^-1`` scaled by the residual variance, each parameter's std, its largest
   correlation with another unknown, and whether the stations shrink its std below
@@ -36,9 +44,11 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from hecal.calibration.solvers.ml import loop_discrepancy, noise_jacobians, refine_ml, weighting
 from hecal.errors import BadInputError
 from hecal.geometry.dh import dh_chain
 from hecal.geometry.motions import robot_side
+from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import invert
 
 #: Estimation modes of ``hecal solve --arm-error``: off, on, or on when held-out prediction says so.
@@ -55,6 +65,8 @@ FOLDS = 4
 AUTO_MIN_STATIONS = 8
 #: ``auto`` uses the arm error when its held-out prediction is this much better (ratio) or more.
 AUTO_GAIN = 1.05
+#: Rounds of the weighted solve with measured camera covariances (robot noise, then X, Y and p).
+ML_ROUNDS = 2
 
 PARAMETER_NAMES = ([f"joint{k + 1}_offset" for k in range(6)] + ["a2", "a3"]
                    + [f"d{k + 1}" for k in range(6)] + [f"alpha{k + 1}" for k in range(6)])
@@ -91,7 +103,9 @@ class ArmErrorFit:
     """The joint solve: X (``transform``), the far-side ``fixed``, the kinematic parameters
     ``deviations`` (20,) in :data:`PARAMETER_NAMES` order (zero where not identifiable), the
     per-parameter report, the corrected flange poses ``gripper2base`` (N, 4, 4) and the loop
-    residual RMS ``(rad, m)`` before and after."""
+    residual RMS ``(rad, m)`` before and after. Weighted by measured camera covariances, also
+    ``noise`` (the robot's left after the correction, the camera's summarised) and ``covariance``
+    ``(12, 12)`` of (X rot, X trans, Y rot, Y trans) with the parameters' uncertainty in it."""
 
     transform: np.ndarray
     fixed: np.ndarray
@@ -102,6 +116,8 @@ class ArmErrorFit:
     residual_after: tuple[float, float]
     notes: list[str] = field(default_factory=list)
     used: bool = False
+    noise: NoiseModel | None = None
+    covariance: np.ndarray | None = None
 
     @property
     def joint_offsets_rad(self) -> np.ndarray:
@@ -170,7 +186,8 @@ def _check(gripper2base, target2cam, joints_rad) -> np.ndarray:
     return joints
 
 
-def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, gripper2base=None) -> ArmErrorFit:
+def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, gripper2base=None,
+                       camera_covariance=None) -> ArmErrorFit:
     """X, Y and the arm's kinematic parameters solved together (see the module docstring).
 
     Args:
@@ -180,6 +197,8 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         setup: ``eye-in-hand`` or ``eye-to-hand``.
         x0, y0: ``(4, 4)`` the hand-eye answer without the arm error and its far-side transform.
         gripper2base: ``(N, 4, 4)`` the reported flange poses, only to check the joints match them.
+        camera_covariance: ``(N, 6, 6)`` the measured covariance of each ``target2cam`` (rad^2, m^2,
+            local perturbation), or None: the loop errors are then weighted isotropically.
     """
     c = np.asarray(target2cam, dtype=float)
     joints = _check(c if gripper2base is None else gripper2base, c, joints_rad)
@@ -191,26 +210,49 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     scale = np.repeat(np.maximum(np.array(_rms(before)) / np.sqrt(3), [1e-7, 1e-7]), 3)
     prior = np.where(_IS_LENGTH, PRIOR_LENGTH_M, PRIOR_ANGLE_RAD)
 
-    def solve(free, scale):
-        def residuals(v):
-            dev = np.zeros(20)
-            dev[free] = v[_K:]
-            x, y = _perturbed(x0, v[:6]), _perturbed(y0, v[6:12])
-            loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y)
-            return np.concatenate([(loops / scale).ravel(), v[_K:] / prior[free]])
+    def unpack(free, v):
+        dev = np.zeros(20)
+        dev[free] = v[_K:]
+        return _perturbed(x0, v[:6]), _perturbed(y0, v[6:12]), dev
 
-        return least_squares(residuals, np.zeros(_K + len(free)), x_scale=np.concatenate(
+    def solve(free, scale, start=None, whitener=None):
+        def residuals(v):
+            x, y, dev = unpack(free, v)
+            if whitener is None:
+                loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y) / scale
+            else:
+                loops = np.einsum("nij,nj->ni", whitener,
+                                  loop_discrepancy(flange_poses(kinematics, joints, dev), c, x, y, setup))
+            return np.concatenate([loops.ravel(), v[_K:] / prior[free]])
+
+        start = np.zeros(_K + len(free)) if start is None else start
+        return least_squares(residuals, start, x_scale=np.concatenate(
             [np.repeat(scale[[0, 3]], 3), np.repeat(scale[[0, 3]], 3), prior[free]]), method="lm")
 
     def reweighted(free):
-        """Solve, then again with each side weighted by its own residual RMS at the first answer."""
+        """Solve, then again with each side weighted by its own residual RMS at the first answer;
+        with measured camera covariances, then :data:`ML_ROUNDS` rounds weighted as the ML solve
+        weights (see the module docstring). Returns the fit and the noise model of the last round."""
         fit = solve(free, scale)
         loops = fit.fun[:6 * len(c)].reshape(-1, 6) * scale
-        return solve(free, np.repeat(np.maximum(np.array(_rms(loops)) / np.sqrt(3), [1e-7, 1e-7]), 3))
+        side_scale = np.repeat(np.maximum(np.array(_rms(loops)) / np.sqrt(3), [1e-7, 1e-7]), 3)
+        fit = solve(free, side_scale)
+        noise = None
+        for _ in range(ML_ROUNDS if camera_covariance is not None else 0):
+            x, y, dev = unpack(free, fit.x)
+            flange = flange_poses(kinematics, joints, dev)
+            noise = refine_ml(flange, c, setup, x, camera_covariance=camera_covariance).noise
+            j_r, j_c = noise_jacobians(flange, c, x, y, setup)
+            fit = solve(free, side_scale, fit.x, weighting(j_r, j_c, noise.per_axis_variances(), camera_covariance))
+        return fit, noise
 
+    if camera_covariance is not None:
+        camera_covariance = np.asarray(camera_covariance, dtype=float)
+        if camera_covariance.shape != (len(c), 6, 6) or not np.all(np.isfinite(camera_covariance)):
+            raise BadInputError(f"camera_covariance must be {len(c)} finite 6x6 covariances, one a station")
     free = np.flatnonzero(CANDIDATES)
-    fit = reweighted(free)
-    std, corr = _covariance(fit)
+    fit, noise = reweighted(free)
+    std, corr, _ = _covariance(fit)
     identifiable = np.zeros(20, dtype=bool)
     identifiable[free] = std[_K:] < IDENTIFIABLE_RATIO * prior[free]
     report_std = prior.copy()
@@ -220,7 +262,7 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     report_corr[np.ix_(free, columns)] = corr[_K:]
     if len(np.flatnonzero(identifiable)) != len(free):
         free = np.flatnonzero(identifiable)
-        fit = reweighted(free)
+        fit, noise = reweighted(free)
     deviations = np.zeros(20)
     deviations[free] = fit.x[_K:]
     axes = ("rx", "ry", "rz", "x", "y", "z")
@@ -236,29 +278,31 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     x, y = _perturbed(x0, fit.x[:6]), _perturbed(y0, fit.x[6:12])
     corrected = flange_poses(kinematics, joints, deviations)
     after = _loop_errors(robot_side(corrected, setup), x, c, y)
-    return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after))
+    return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
+                       covariance=None if noise is None else _covariance(fit)[2][:_K, :_K])
 
 
-def _covariance(fit) -> tuple[np.ndarray, np.ndarray]:
-    """Std (per unknown) and correlation matrix from the Jacobian at the answer: ``(J^T J)^-1`` times
-    the residual variance per degree of freedom (the prior rows count as observations)."""
+def _covariance(fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Std (per unknown), correlation and covariance matrices from the Jacobian at the answer:
+    ``(J^T J)^-1`` times the residual variance per degree of freedom (the prior rows count as
+    observations), at least 1."""
     jac = fit.jac
     dof = max(len(fit.fun) - jac.shape[1], 1)
     variance = max(float(fit.fun @ fit.fun) / dof, 1.0)
     covariance = np.linalg.pinv(jac.T @ jac) * variance
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     corr = covariance / np.maximum(np.outer(std, std), 1e-300)
-    return std, corr
+    return std, corr, covariance
 
 
 def held_out_errors(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int = FOLDS,
-                    with_arm_error: bool = True) -> np.ndarray:
+                    with_arm_error: bool = True, camera_covariance=None) -> np.ndarray:
     """``(N, 2)``: each station's camera pose predicted from a solve on the other folds, rotation
     (rad) and translation (m) off the measured one.
 
     ``solve_x(train_indices) -> (x, y)`` gives the hand-eye answer without the arm error on a
     subset (the caller's solver); with ``with_arm_error`` the arm error is then solved on the same
-    subset and used for the prediction."""
+    subset (weighted by its ``camera_covariance`` ``(N, 6, 6)`` where given) and used for the prediction."""
     c = np.asarray(target2cam, dtype=float)
     joints = np.asarray(joints_rad, dtype=float)
     n = len(c)
@@ -270,7 +314,8 @@ def held_out_errors(target2cam, joints_rad, kinematics, setup: str, solve_x, fol
         x, y = solve_x(train)
         deviations = np.zeros(20)
         if with_arm_error:
-            fit = estimate_arm_error(c[train], joints[train], kinematics, setup, x, y)
+            fit = estimate_arm_error(c[train], joints[train], kinematics, setup, x, y, camera_covariance=None
+                                     if camera_covariance is None else np.asarray(camera_covariance)[train])
             x, y, deviations = fit.transform, fit.fixed, fit.deviations
         robot = robot_side(flange_poses(kinematics, joints[test], deviations), setup)
         predicted = invert(x)[None] @ np.linalg.inv(robot) @ y[None]
@@ -280,12 +325,14 @@ def held_out_errors(target2cam, joints_rad, kinematics, setup: str, solve_x, fol
     return out
 
 
-def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x) -> tuple[float, str]:
+def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x,
+                         camera_covariance=None) -> tuple[float, str]:
     """How many times better the held-out camera pose is predicted with the arm error than without
     (RMS over the stations of rotation / its own scale plus translation / its own scale), and one
     line saying so."""
     without = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False)
-    with_arm = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True)
+    with_arm = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True,
+                               camera_covariance=camera_covariance)
     rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
     r0, r1 = rms(without), rms(with_arm)
     score0, score1 = 2.0, float(r1[0] / max(r0[0], 1e-12) + r1[1] / max(r0[1], 1e-12))
@@ -295,7 +342,8 @@ def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x
     return gain, line
 
 
-def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mode: str, solve_x):
+def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mode: str, solve_x,
+                   camera_covariance=None):
     """``result`` (a :class:`~hecal.calibration.pipeline.CalibrationResult`) with X and the far side
     solved together with the arm's kinematic error on its used stations, or unchanged.
 
@@ -303,7 +351,10 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     ``auto`` only when :func:`cross_validated_gain` reaches :data:`AUTO_GAIN`. Either way
     ``result.arm_error`` holds the fit (with ``used`` and ``choice``, one line why) and the line is
     in the warnings of ``auto``. ``solve_x(train) -> (x, y)`` solves without the arm error on
-    stations ``train`` (indices into the used ones)."""
+    stations ``train`` (indices into the used ones). ``camera_covariance`` ``(N, 6, 6)``, the measured
+    pose covariances of every station (image data), weights the fit as the ML solve does; the result
+    used then carries the fit's noise (the robot's left after the correction) and covariance, and its
+    camera noise counts as measured."""
     import dataclasses
 
     if mode not in ARM_ERROR_MODES:
@@ -319,9 +370,10 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
         return result  # too few to solve the arm error on every fold's training stations
     g, c = np.asarray(gripper2base)[used], np.asarray(target2cam)[used]
     joints = _check(g, c, None if joints_rad is None else [joints_rad[i] for i in used])
-    fit = estimate_arm_error(c, joints, kinematics, result.setup, result.transform, result.fixed, g)
+    covariance = None if camera_covariance is None else np.asarray(camera_covariance, dtype=float)[used]
+    fit = estimate_arm_error(c, joints, kinematics, result.setup, result.transform, result.fixed, g, covariance)
     if mode == "auto":
-        gain, line = cross_validated_gain(c, joints, kinematics, result.setup, solve_x)
+        gain, line = cross_validated_gain(c, joints, kinematics, result.setup, solve_x, covariance)
         chosen = gain >= AUTO_GAIN
         choice = f"arm error {'used' if chosen else 'not used'}: {line}"
     else:
@@ -336,5 +388,7 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
     trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
     warnings = list(result.warnings) + ([choice] if mode == "auto" else [])
+    weighted = {} if fit.noise is None else {"noise": fit.noise, "covariance": fit.covariance[:6, :6],
+                                              "camera_noise_measured": True, "noise_split": None}
     return dataclasses.replace(result, transform=fit.transform, fixed=fit.fixed, residual_rotation_rad=rot,
-                               residual_translation_m=trans, arm_error=fit, warnings=warnings)
+                               residual_translation_m=trans, arm_error=fit, warnings=warnings, **weighted)

@@ -36,12 +36,11 @@ import numpy as np
 
 from hecal.calibration.solvers.ml import (
     MLSolution,
-    _covariances,
-    _whitener,
     loop_discrepancy,
     noise_jacobians,
     parameter_jacobian,
     refine_ml,
+    weighting,
 )
 from hecal.errors import BadInputError, HecalError
 
@@ -170,7 +169,7 @@ def held_out_discrepancies(gripper2base, target2cam, setup, solution: MLSolution
     """
     x, y = solution.transform, solution.fixed
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-    whitener = _whitener(_covariances(j_r, j_c, solution.noise.per_axis_variances(), camera_covariance))
+    whitener = weighting(j_r, j_c, solution.noise.per_axis_variances(), camera_covariance)
     e = loop_discrepancy(gripper2base, target2cam, x, y, setup)
     j = parameter_jacobian(gripper2base, target2cam, x, y, setup)
     a = whitener @ j

@@ -277,7 +277,9 @@ def calibrate(
         subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False)
         return subset.transform, subset.fixed
 
-    return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x)
+    measured_covariance = pose_noise.covariance if method == "ml" and sigma is None and pose_noise is not None else None
+    return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x,
+                          measured_covariance)
 
 
 def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:

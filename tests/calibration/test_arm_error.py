@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hecal.calibration.arm_error import estimate_arm_error
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError
@@ -77,3 +78,46 @@ def test_auto_leaves_a_set_too_small_to_cross_validate_alone():
     result = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="auto")
     plain = calibrate(reported, camera)
     assert result.arm_error is None and np.array_equal(result.transform, plain.transform)
+
+
+def _noisy_views(joints, cell, rng):
+    """Camera poses whose noise differs from view to view as a PnP pose's does: a depth error
+    (along the camera's z) five times the lateral one, and every third view four times as noisy;
+    and the ``(N, 6, 6)`` covariances they were drawn from (rotation then translation)."""
+    camera, covariance = [], []
+    for k, q in enumerate(joints):
+        scale = 4.0 if k % 3 == 0 else 1.0
+        sigma = scale * np.array([6e-5, 6e-5, 6e-5, 1e-5, 1e-5, 5e-5])
+        noise = rng.normal(0, sigma)
+        c = cell.target2cam_at(cell.arm_error.true_flange(q))
+        camera.append(make_transform(c[:3, :3] @ matrix_from_rotvec(noise[:3]), c[:3, 3] + noise[3:]))
+        covariance.append(np.diag(sigma**2))
+    return np.stack(camera), np.stack(covariance)
+
+
+def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_what_is_left():
+    errors = []  # (isotropic rot, trans, weighted rot, trans) per seed
+    for seed in (1, 2, 3):
+        joints, reported, _, cell = _stations(24, seed)
+        camera, covariance = _noisy_views(joints, cell, np.random.default_rng(seed))
+        pose_noise = PoseNoise(covariance, np.linalg.inv(covariance), np.full(len(camera), 0.05))
+        kwargs = {"joints_rad": joints, "arm_kinematics": UR5E, "arm_error": "joint-offsets"}
+        isotropic = calibrate(reported, camera, **kwargs)
+        weighted = calibrate(reported, camera, pose_noise=pose_noise, **kwargs)
+        identifiable = cell.arm_error.last_link_error() @ cell.truth()[0]
+        errors.append([*transform_distance(isotropic.transform, identifiable),
+                       *transform_distance(weighted.transform, identifiable)])
+    rms = np.sqrt(np.mean(np.square(errors), axis=0))
+    # measured over seeds 1-3: isotropic 0.297 mrad / 0.176 mm, weighted 0.096 mrad / 0.171 mm (these
+    # random stations leave the translation to the arm's correlated lengths, not to the camera)
+    assert rms[2] < 0.5 * rms[0] and rms[3] < 1.05 * rms[1], rms
+    # the result carries the noise left after the correction (the stations' flanges are exact
+    # here), not the 0.5 mm the uncorrected kinematic error put in the plain solve's
+    assert weighted.camera_noise_measured and weighted.noise_split is None
+    assert weighted.noise.robot_translation_m < 0.05 * isotropic.noise.robot_translation_m
+    fit = weighted.arm_error
+    assert fit.noise is weighted.noise and np.array_equal(fit.covariance[:6, :6], weighted.covariance)
+    assert np.all(np.linalg.eigvalsh(weighted.covariance) > 0)
+    with pytest.raises(BadInputError, match="camera_covariance must be 24 finite"):
+        estimate_arm_error(camera, joints, UR5E, "eye-in-hand", np.eye(4), np.eye(4),
+                           camera_covariance=covariance[:3])

@@ -179,6 +179,14 @@ def _whitener(sigma: np.ndarray) -> np.ndarray:
     return np.linalg.inv(np.linalg.cholesky(sigma))
 
 
+def weighting(j_r, j_c, variances, camera_covariance=None) -> np.ndarray:
+    """``(N, 6, 6)`` ``L_i^-1`` with ``L_i L_i^T = Sigma_i``: whitens the loop discrepancies of
+    stations with noise Jacobians ``j_r``, ``j_c`` (:func:`noise_jacobians`) under per-axis variances
+    (robot rot, robot trans, camera rot, camera trans), the camera's replaced by a measured
+    ``camera_covariance`` ``(N, 6, 6)`` where given."""
+    return _whitener(_covariances(j_r, j_c, np.asarray(variances, dtype=float), camera_covariance))
+
+
 def parameter_jacobian(gripper2base, target2cam, x, y, setup) -> np.ndarray:
     """``(N, 6, 12)``: d e_i / d (X rot, X trans, Y rot, Y trans) at ``x``, ``y`` (analytic).
 
@@ -331,7 +339,7 @@ def refine_ml(
     fit = None
     for _ in range(max_rounds):
         j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-        whitener = _whitener(_covariances(j_r, j_c, variances, camera_covariance))
+        whitener = weighting(j_r, j_c, variances, camera_covariance)
         x_new, y_new, fit = _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)
         moved = np.max(np.abs(fit.x))
         x, y = x_new, y_new
