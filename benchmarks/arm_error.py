@@ -13,7 +13,8 @@ composed with the simulated cam2gripper): the last link's errors (joint 6's zero
 shift the flange by one constant transform whatever the joints, so the camera really sits at that X in
 the flange frame the controller reports, and no hand-eye calibration can tell the two apart. The error
 against the simulated mechanical truth is printed too. The *camera floor* is what the camera alone
-allows: ``ml`` on the arm's true flange poses (the kinematic error known exactly), against the truth.
+allows: ``ml`` on the arm's true flange poses (the kinematic error known exactly) with the camera's
+measured pose covariances, against the truth.
 
 Run: ``python benchmarks/arm_error.py [--seeds 8] [--first-seed 1] [--sizes 6 12 24 48] [--jobs 2] [--save FILE.npz]``.
 """
@@ -30,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from hecal.acquisition.session import Session
+from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.fakes.cell import SimulatedCell, reset_cells
 from hecal.geometry.se3 import transform_distance
@@ -56,8 +58,9 @@ def errors(n: int, seed: int) -> np.ndarray:
             answers.append(np.asarray(solve_session(copy, arm_error=mode).result["transform"], dtype=float))
         with Session.open(folder, readonly=True) as session:
             pairs, joints, setup = session.pose_pairs(), session.joints_rad(), session.metadata["setup"]
+            pose_noise = PoseNoise.from_detections(session.detections(), session.intrinsics())
     true_flange = np.stack([cell.arm_error.true_flange(q) for q in joints])
-    floor = calibrate(true_flange, pairs.target2cam, setup).transform
+    floor = calibrate(true_flange, pairs.target2cam, setup, pose_noise=pose_noise).transform
     rows = [transform_distance(x, identifiable) for x in answers] + [transform_distance(floor, truth)]
     rows += [transform_distance(x, truth) for x in answers]
     return np.array(rows, dtype=float)

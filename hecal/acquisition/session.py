@@ -876,6 +876,26 @@ class Session:
                                     "give every station its own name")
         return PosePairs(np.stack(g), np.stack(c), names, str(self.directory), "session")
 
+    def intrinsics(self):
+        """The :class:`~hecal.vision.intrinsics.CameraIntrinsics` the session was recorded with (its
+        ``intrinsics`` block), or None when it has none.
+
+        Raises:
+            BadInputFileError: the block is there but not a valid camera model.
+        """
+        from hecal.vision.intrinsics import CameraIntrinsics
+
+        block = self.metadata.get("intrinsics")
+        if not isinstance(block, dict):
+            return None
+        where = self.directory / SESSION_FILE
+        try:
+            return CameraIntrinsics(np.asarray(block["camera_matrix"], dtype=float),
+                                    np.asarray(block["dist_coeffs"], dtype=float), tuple(block["image_size"]),
+                                    source=str(where))
+        except (KeyError, TypeError, ValueError, BadInputError) as exc:
+            raise BadInputFileError(f"{where}: intrinsics: {exc}") from None
+
     def joints_rad(self) -> list:
         """The joint angles (rad) of every ok station, in :meth:`pose_pairs` order: an ``(n,)`` array
         each (6 for a UR arm, pan and tilt for a pan-tilt unit), or None where none were recorded (a

@@ -378,6 +378,7 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     with Session.open(out_dir, readonly=True) as session:
         session.check_evidence(force)
         meta = session.metadata
+        intrinsics = session.intrinsics() if intrinsics is None else intrinsics
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
     setup = meta.get("setup", setup)
@@ -388,10 +389,6 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
         plan = Plan(gripper2base, np.full_like(gripper2base, np.nan), setup)
     if target is None and isinstance(meta.get("target"), dict):
         target = meta["target"]
-    if intrinsics is None and isinstance(meta.get("intrinsics"), dict):
-        intr = meta["intrinsics"]
-        intrinsics = CameraIntrinsics(np.asarray(intr["camera_matrix"], float), np.asarray(intr["dist_coeffs"], float),
-                                      tuple(intr["image_size"]), source=f"{out_dir / SESSION_FILE}")
     return robot, camera, plan, target, intrinsics, setup, meta
 
 
@@ -442,10 +439,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         failed = [r for r in session.records if r.get("status") != "ok"]
         reasons = "; ".join(f"station {r['index']}: {r.get('reason')}" for r in failed[:4])
         raise BadInputError(f"{len(pairs)} usable station(s) in {session.directory}: at least 3 needed ({reasons})")
-    intr = meta["intrinsics"]
-    camera = CameraIntrinsics(
-        np.asarray(intr["camera_matrix"]), np.asarray(intr["dist_coeffs"]), tuple(intr["image_size"])
-    )
+    camera = session.intrinsics()
     joints = session.joints_rad()
     arm_model = arm_model or _arm_model_of(pairs.gripper2base, joints)
     if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):

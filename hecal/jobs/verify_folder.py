@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from hecal.acquisition.session import Session
 from hecal.calibration.verify import Verification, verify_pose_pairs
-from hecal.vision.intrinsics import CameraIntrinsics
 
 
 def verify_session(directory, method: str | None = None, sigma=None, **options) -> Verification:
@@ -16,11 +13,7 @@ def verify_session(directory, method: str | None = None, sigma=None, **options) 
         meta = session.metadata
         pairs = session.pose_pairs()
         detections = session.detections() if "target" in meta else None
-    camera = None
-    intr = meta.get("intrinsics")
-    if detections is not None and intr is not None:
-        camera = CameraIntrinsics(np.asarray(intr["camera_matrix"], dtype=float),
-                                  np.asarray(intr["dist_coeffs"], dtype=float), tuple(intr["image_size"]))
+        camera = session.intrinsics() if detections is not None else None
     if camera is None:
         detections = None
     return verify_pose_pairs(pairs, meta["setup"], method or meta.get("method", "ml"), sigma, detections, camera,
