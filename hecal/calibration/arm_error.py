@@ -353,8 +353,8 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     in the warnings of ``auto``. ``solve_x(train) -> (x, y)`` solves without the arm error on
     stations ``train`` (indices into the used ones). ``camera_covariance`` ``(N, 6, 6)``, the measured
     pose covariances of every station (image data), weights the fit as the ML solve does; the result
-    used then carries the fit's noise (the robot's left after the correction) and covariance, and its
-    camera noise counts as measured."""
+    used then carries the fit's noise (the robot's left after the correction) and covariance, its
+    camera noise counts as measured, and the plain solve's noise choice is dropped (not its model)."""
     import dataclasses
 
     if mode not in ARM_ERROR_MODES:
@@ -388,7 +388,10 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
     trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
     warnings = list(result.warnings) + ([choice] if mode == "auto" else [])
+    # weighted by the measured covariances, the answer's noise is the fit's: the split the plain solve
+    # chose (on loops the uncorrected kinematic error dominated) is not the model this answer used
     weighted = {} if fit.noise is None else {"noise": fit.noise, "covariance": fit.covariance[:6, :6],
-                                              "camera_noise_measured": True, "noise_split": None}
+                                              "camera_noise_measured": True, "noise_split": None,
+                                              "noise_choice": None}
     return dataclasses.replace(result, transform=fit.transform, fixed=fit.fixed, residual_rotation_rad=rot,
                                residual_translation_m=trans, arm_error=fit, warnings=warnings, **weighted)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hecal.calibration.arm_error import estimate_arm_error
-from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.noise_choice import PoseNoise, noise_summary
 from hecal.calibration.pipeline import calibrate
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError
@@ -113,7 +113,8 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     assert rms[2] < 0.5 * rms[0] and rms[3] < 1.05 * rms[1], rms
     # the result carries the noise left after the correction (the stations' flanges are exact
     # here), not the 0.5 mm the uncorrected kinematic error put in the plain solve's
-    assert weighted.camera_noise_measured and weighted.noise_split is None
+    assert weighted.camera_noise_measured and weighted.noise_split is None and weighted.noise_choice is None
+    assert "camera measured, robot estimated" in noise_summary(weighted.to_dict()["noise"], None)[0]
     assert weighted.noise.robot_translation_m < 0.05 * isotropic.noise.robot_translation_m
     fit = weighted.arm_error
     assert fit.noise is weighted.noise and np.array_equal(fit.covariance[:6, :6], weighted.covariance)
