@@ -104,8 +104,10 @@ class ArmErrorFit:
     ``deviations`` (20,) in :data:`PARAMETER_NAMES` order (zero where not identifiable), the
     per-parameter report, the corrected flange poses ``gripper2base`` (N, 4, 4) and the loop
     residual RMS ``(rad, m)`` before and after. Weighted by measured camera covariances, also
-    ``noise`` (the robot's left after the correction, the camera's summarised) and ``covariance``
-    ``(12, 12)`` of (X rot, X trans, Y rot, Y trans) with the parameters' uncertainty in it."""
+    ``noise`` (the robot's left after the correction, the camera's summarised), ``covariance``
+    ``(12, 12)`` of (X rot, X trans, Y rot, Y trans) with the parameters' uncertainty in it, and
+    ``parameter_covariance`` ``(12, 12)``, the part of it that uncertainty adds (what a solve on the
+    corrected flange poses, which holds the parameters fixed, leaves out of its own covariance)."""
 
     transform: np.ndarray
     fixed: np.ndarray
@@ -118,6 +120,7 @@ class ArmErrorFit:
     used: bool = False
     noise: NoiseModel | None = None
     covariance: np.ndarray | None = None
+    parameter_covariance: np.ndarray | None = None
 
     @property
     def joint_offsets_rad(self) -> np.ndarray:
@@ -278,8 +281,21 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     x, y = _perturbed(x0, fit.x[:6]), _perturbed(y0, fit.x[6:12])
     corrected = flange_poses(kinematics, joints, deviations)
     after = _loop_errors(robot_side(corrected, setup), x, c, y)
+    covariance = share = None
+    if noise is not None:
+        covariance = _covariance(fit)[2][:_K, :_K]
+        # X and Y's covariance with the parameters known is the inverse of their own block of the
+        # information; the parameters' uncertainty adds the rest (the Schur complement's difference)
+        given_parameters = np.linalg.pinv(fit.jac[:, :_K].T @ fit.jac[:, :_K]) * _variance_factor(fit)
+        share = covariance - given_parameters
     return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
-                       covariance=None if noise is None else _covariance(fit)[2][:_K, :_K])
+                       covariance=covariance, parameter_covariance=share)
+
+
+def _variance_factor(fit) -> float:
+    """The residual variance per degree of freedom of a least-squares ``fit``, at least 1."""
+    dof = max(len(fit.fun) - fit.jac.shape[1], 1)
+    return max(float(fit.fun @ fit.fun) / dof, 1.0)
 
 
 def _covariance(fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -287,9 +303,7 @@ def _covariance(fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``(J^T J)^-1`` times the residual variance per degree of freedom (the prior rows count as
     observations), at least 1."""
     jac = fit.jac
-    dof = max(len(fit.fun) - jac.shape[1], 1)
-    variance = max(float(fit.fun @ fit.fun) / dof, 1.0)
-    covariance = np.linalg.pinv(jac.T @ jac) * variance
+    covariance = np.linalg.pinv(jac.T @ jac) * _variance_factor(fit)
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     corr = covariance / np.maximum(np.outer(std, std), 1e-300)
     return std, corr, covariance
@@ -353,8 +367,8 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     in the warnings of ``auto``. ``solve_x(train) -> (x, y)`` solves without the arm error on
     stations ``train`` (indices into the used ones). ``camera_covariance`` ``(N, 6, 6)``, the measured
     pose covariances of every station (image data), weights the fit as the ML solve does; the result
-    used then carries the fit's noise (the robot's left after the correction) and covariance, its
-    camera noise counts as measured, and the plain solve's noise choice is dropped (not its model)."""
+    used then carries the fit's noise (the robot's left after the correction) and covariance, and its
+    camera noise counts as measured."""
     import dataclasses
 
     if mode not in ARM_ERROR_MODES:
@@ -388,10 +402,9 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
     trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
     warnings = list(result.warnings) + ([choice] if mode == "auto" else [])
-    # weighted by the measured covariances, the answer's noise is the fit's: the split the plain solve
-    # chose (on loops the uncorrected kinematic error dominated) is not the model this answer used
+    # weighted by the measured covariances, the answer's noise is the fit's (the plain solve's choice
+    # stays on record: the noise summary says it was made before the correction)
     weighted = {} if fit.noise is None else {"noise": fit.noise, "covariance": fit.covariance[:6, :6],
-                                              "camera_noise_measured": True, "noise_split": None,
-                                              "noise_choice": None}
+                                              "camera_noise_measured": True, "noise_split": None}
     return dataclasses.replace(result, transform=fit.transform, fixed=fit.fixed, residual_rotation_rad=rot,
                                residual_translation_m=trans, arm_error=fit, warnings=warnings, **weighted)

@@ -253,8 +253,11 @@ def noise_summary(noise: dict | None, choice: dict | None) -> list[str]:
     lines = [f"noise ({kind}, RMS): robot {noise['robot_rotation_rad'] * 1e3:.3f} mrad, "
              f"{noise['robot_translation_m'] * 1e3:.3f} mm; camera {noise['camera_rotation_rad'] * 1e3:.3f} mrad, "
              f"{noise['camera_translation_m'] * 1e3:.3f} mm"]
+    if noise.get("after_arm_error"):
+        lines[0] += " (the robot's after the arm error's correction)"
     if choice and "chosen" in choice:
-        lines.append(f"noise model: {choice['chosen']}, by {choice['by']}: {choice['reason']}")
+        before = " of the solve before the arm error's correction" if noise.get("after_arm_error") else ""
+        lines.append(f"noise model{before}: {choice['chosen']}, by {choice['by']}: {choice['reason']}")
     if noise.get("split"):
         lines.append(f"noise split: {noise['split']}")
     return lines

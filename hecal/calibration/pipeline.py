@@ -138,6 +138,8 @@ class CalibrationResult:
         if self.noise is not None:
             out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated,
                             "camera_measured": self.camera_noise_measured}
+            if self.arm_error is not None and self.arm_error.used and self.arm_error.noise is not None:
+                out["noise"]["after_arm_error"] = True  # the robot's left once the arm error is corrected
             if self.noise_estimated:  # a given model's split is the user's
                 out["noise"]["split_identified"] = self.noise_split is None
             if self.noise_split is not None:

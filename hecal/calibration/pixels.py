@@ -74,7 +74,9 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     frame contributes at most ``max_features`` features (:func:`spread_features`). ``pose_noise``
     (a :class:`~hecal.calibration.noise_choice.PoseNoise` of the same stations, as the pose solve had
     it) saves measuring the frames' PnP covariances again where a chosen split needs them. Returns the
-    refined result (``method`` ends ``+pixels``) and the :class:`PixelRefinement`.
+    refined result (``method`` ends ``+pixels``) and the :class:`PixelRefinement`. On flange poses an
+    arm-error fit corrected (``poses_result.arm_error`` used, weighted), the covariance adds what the
+    fit's parameters' uncertainty gives X: the refinement holds the corrected poses fixed.
     """
     setup = poses_result.setup
     cam = camera_for(camera, detections[0].image_size)
@@ -106,9 +108,13 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     sides = robot_side(gripper2base, setup)
     rot, trans = transform_distance(measured_target2cam,
                                     invert(refinement.transform) @ invert(sides) @ refinement.fixed)
+    covariance = refinement.covariance[:6, :6]
+    arm = poses_result.arm_error
+    if arm is not None and arm.used and arm.parameter_covariance is not None:
+        covariance = covariance + arm.parameter_covariance[:6, :6]  # the flanges' correction is uncertain too
     result = dataclasses.replace(
         poses_result, transform=refinement.transform, fixed=refinement.fixed,
         method=f"{poses_result.method}+pixels", residual_rotation_rad=rot, residual_translation_m=trans,
-        covariance=refinement.covariance[:6, :6],
+        covariance=covariance,
     )
     return result, refinement

@@ -113,12 +113,20 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     assert rms[2] < 0.5 * rms[0] and rms[3] < 1.05 * rms[1], rms
     # the result carries the noise left after the correction (the stations' flanges are exact
     # here), not the 0.5 mm the uncorrected kinematic error put in the plain solve's
-    assert weighted.camera_noise_measured and weighted.noise_split is None and weighted.noise_choice is None
-    assert "camera measured, robot estimated" in noise_summary(weighted.to_dict()["noise"], None)[0]
+    assert weighted.camera_noise_measured and weighted.noise_split is None
+    data = weighted.to_dict()
+    lines = noise_summary(data["noise"], data.get("noise_choice"))
+    assert "camera measured, robot estimated" in lines[0] and "after the arm error's correction" in lines[0]
+    assert all("before the arm error's correction" in line for line in lines[1:2])
     assert weighted.noise.robot_translation_m < 0.05 * isotropic.noise.robot_translation_m
     fit = weighted.arm_error
     assert fit.noise is weighted.noise and np.array_equal(fit.covariance[:6, :6], weighted.covariance)
     assert np.all(np.linalg.eigvalsh(weighted.covariance) > 0)
+    # the parameters' share of X's covariance: positive semi-definite, and most of it here (the random
+    # stations leave a2, a3 and d4 correlated with X's translation)
+    share = fit.parameter_covariance[:6, :6]
+    assert np.linalg.eigvalsh(share).min() > -1e-6 * np.trace(share)
+    assert 0.5 * np.trace(weighted.covariance[3:, 3:]) < np.trace(share[3:, 3:]) < np.trace(weighted.covariance[3:, 3:])
     with pytest.raises(BadInputError, match="camera_covariance must be 24 finite"):
         estimate_arm_error(camera, joints, UR5E, "eye-in-hand", np.eye(4), np.eye(4),
                            camera_covariance=covariance[:3])

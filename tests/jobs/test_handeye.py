@@ -64,7 +64,7 @@ def test_dry_run_recovers_the_simulated_truth_and_the_folder_reproduces_it(tmp_p
 def test_cli_dry_run_prints_the_result_and_hecal_solve_dir_agrees(tmp_path):
     out = CliRunner().invoke(app, ["handeye", "--dry-run", "--out", str(tmp_path / "s"), "--stations", "10"], env=ENV)
     assert out.exit_code == 0, out.output
-    for text in ("cam2gripper", "quaternion", "translation (mm)", "noise model:", "verification", "dry-run error",
+    for text in ("cam2gripper", "quaternion", "translation (mm)", "noise model", "verification", "dry-run error",
                  "verdict: unique"):
         assert text in out.output
     solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json"], env=ENV)
