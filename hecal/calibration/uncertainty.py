@@ -310,7 +310,10 @@ def result_uncertainty(result, gripper2base, target2cam, bootstrap: int = BOOTST
     ``gripper2base``, ``target2cam`` ``(N, 4, 4)`` are the stations ``result`` was solved on (its
     ``stations_used``), which the bootstrap resamples. ``bootstrap`` resamples (0: none), drawn
     from numpy's default generator seeded with ``seed``; ``sigma`` as for the ``ml`` solve. The
-    bootstrap repeats the pose-based ``ml`` solve even when ``result`` was refined on pixels.
+    bootstrap repeats the pose-based ``ml`` solve even when ``result`` was refined on pixels; where
+    the result used an arm-error fit weighted by measured covariances, on the flange poses that fit
+    corrected (the poses its noise model describes; on the reported ones the kinematic error it
+    removed would spread the resamples as noise the model says is not there).
     """
     rot = trans = None
     if result.covariance is not None:
@@ -322,6 +325,9 @@ def result_uncertainty(result, gripper2base, target2cam, bootstrap: int = BOOTST
         return out
     g = np.asarray(gripper2base, dtype=float)
     c = np.asarray(target2cam, dtype=float)
+    arm = getattr(result, "arm_error", None)
+    if arm is not None and arm.used and arm.noise is not None and len(arm.gripper2base) == len(g):
+        g = np.asarray(arm.gripper2base, dtype=float)
     # the resamples are solved with the noise model fixed (given, or the result's estimate): the
     # weights change only the efficiency of each solve, not what the spread measures, and it is
     # three times faster than estimating the noise again in every resample

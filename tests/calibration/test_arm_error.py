@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from hecal.calibration import uncertainty
 from hecal.calibration.arm_error import estimate_arm_error
 from hecal.calibration.noise_choice import PoseNoise, noise_summary
 from hecal.calibration.pipeline import calibrate
@@ -95,7 +98,7 @@ def _noisy_views(joints, cell, rng):
     return np.stack(camera), np.stack(covariance)
 
 
-def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_what_is_left():
+def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_what_is_left(monkeypatch):
     errors = []  # (isotropic rot, trans, weighted rot, trans) per seed
     for seed in (1, 2, 3):
         joints, reported, _, cell = _stations(24, seed)
@@ -127,6 +130,16 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     share = fit.parameter_covariance[:6, :6]
     assert np.linalg.eigvalsh(share).min() > -1e-6 * np.trace(share)
     assert 0.5 * np.trace(weighted.covariance[3:, 3:]) < np.trace(share[3:, 3:]) < np.trace(weighted.covariance[3:, 3:])
+    # the bootstrap check resamples the corrected flanges the noise model describes: on the reported
+    # ones the kinematic error spreads the resamples past what that model allows
+    resampled = []
+    bootstrap = uncertainty.bootstrap_covariance
+    monkeypatch.setattr(uncertainty, "bootstrap_covariance",
+                        lambda g, *args: resampled.append(g) or bootstrap(g, *args))
+    assert not uncertainty.result_uncertainty(weighted, reported, camera, bootstrap=40).warnings
+    np.testing.assert_array_equal(resampled[0], fit.gripper2base)
+    uncertainty.result_uncertainty(dataclasses.replace(weighted, arm_error=None), reported, camera, bootstrap=4)
+    np.testing.assert_array_equal(resampled[1], reported)
     with pytest.raises(BadInputError, match="camera_covariance must be 24 finite"):
         estimate_arm_error(camera, joints, UR5E, "eye-in-hand", np.eye(4), np.eye(4),
                            camera_covariance=covariance[:3])
