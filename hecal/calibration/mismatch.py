@@ -27,7 +27,7 @@ import numpy as np
 
 from hecal.calibration.solvers.tsai import solve_tsai
 from hecal.errors import BadInputError, HecalError, InconsistentPosesError
-from hecal.geometry.motions import EYE_IN_HAND, EYE_TO_HAND, robot_side
+from hecal.geometry.motions import other_setup, robot_side
 from hecal.geometry.se3 import average_transforms, invert, transform_distance
 
 #: Median station residuals (rad, m) above which no camera or robot noise explains the poses.
@@ -48,10 +48,6 @@ ZERO_TRANSLATION_M = 1e-9
 SETUP_HINT_RATIO = 5.0
 #: ... and the asked setup must fit worse than this (median station residual, m).
 SETUP_HINT_FLOOR_M = 1e-3
-
-
-def _other(setup: str) -> str:
-    return EYE_TO_HAND if setup == EYE_IN_HAND else EYE_IN_HAND
 
 
 def median_residuals(gripper2base, target2cam, setup: str) -> tuple[float, float] | None:
@@ -90,7 +86,7 @@ def _candidates(gripper2base, target2cam, setup: str):
     turns the loop ``M_i X C_i = Y`` into the other two (inverting it swaps the roles of X and Y),
     so they fit equally well and only the user can tell which was meant.
     """
-    other = _other(setup)
+    other = other_setup(setup)
     yield (f"they fit {other}: did you mean --setup {other}? If not, one side is inverted: cam2target given as "
            "target2cam, or base2gripper as gripper2base", gripper2base, target2cam, other)
     for name in ("target2cam", "gripper2base"):
@@ -198,7 +194,7 @@ def setup_hint(gripper2base, target2cam, setup: str) -> str | None:
     the median station residual of a quick closed-form solve under each setup. For residuals too
     small for :func:`diagnose_mismatch`.
     """
-    other = _other(setup)
+    other = other_setup(setup)
     try:
         asked, alternative = (median_residuals(gripper2base, target2cam, s) for s in (setup, other))
     except BadInputError:

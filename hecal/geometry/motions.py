@@ -38,6 +38,11 @@ def check_setup(setup: str) -> str:
     return setup
 
 
+def other_setup(setup: str) -> str:
+    """The setup that is not ``setup`` (what a wrong ``--setup`` was meant to be)."""
+    return EYE_TO_HAND if check_setup(setup) == EYE_IN_HAND else EYE_IN_HAND
+
+
 def robot_side(gripper2base: np.ndarray, setup: str) -> np.ndarray:
     """The robot-side station poses ``M`` ``(N, 4, 4)``: ``gripper2base`` or ``base2gripper``."""
     return gripper2base if check_setup(setup) == EYE_IN_HAND else invert(gripper2base)

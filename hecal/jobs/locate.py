@@ -38,7 +38,7 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.session import Session
 from hecal.calibration.analysis import analyze
 from hecal.errors import BadInputError, DegenerateMotionError
-from hecal.geometry.motions import robot_side
+from hecal.geometry.motions import other_setup, robot_side
 from hecal.geometry.se3 import check_transform, invert
 from hecal.planning.optimiser import Constraints, PlanRequest, pan_tilt_limitations
 from hecal.planning.plans import Plan, default_plan, make_plan, pan_tilt_constraints, plan_document, plan_from_dict
@@ -205,7 +205,7 @@ def _take_and_estimate(arm, camera, session, target, intrinsics, setup, stations
         raise DegenerateMotionError(f"the start station was not measured: {jog} to a clear view and start again")
     estimate = estimate_from_probe(g, c, setup, guess=guess)
     try:
-        other = estimate_from_probe(g, c, _other_setup(setup))
+        other = estimate_from_probe(g, c, other_setup(setup))
     except (DegenerateMotionError, BadInputError):
         other = None
     _check_fit(estimate, setup, other)
@@ -259,10 +259,6 @@ PROBE_SETUP_MIN_M = 0.5e-3
 PROBE_SETUP_RATIO = 5.0
 
 
-def _other_setup(setup: str) -> str:
-    return "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
-
-
 def _residual_rms(estimate: ProbeEstimate) -> tuple[float, float]:
     return (float(np.sqrt(np.mean(np.square(estimate.residual_rotation_rad)))),
             float(np.sqrt(np.mean(np.square(estimate.residual_translation_m)))))
@@ -279,12 +275,12 @@ def _check_fit(estimate: ProbeEstimate, setup: str, other: ProbeEstimate | None 
         other_rot, other_trans = _residual_rms(other)
         if (trans > PROBE_SETUP_MIN_M and other_trans * PROBE_SETUP_RATIO < trans) or \
                 (rot > PROBE_SETUP_MIN_RAD and other_rot * PROBE_SETUP_RATIO < rot):
-            better = f"; as {_other_setup(setup)}: {other_rot * 1e3:.1f} mrad, {other_trans * 1e3:.2f} mm"
+            better = f"; as {other_setup(setup)}: {other_rot * 1e3:.1f} mrad, {other_trans * 1e3:.2f} mm"
     if rot > PROBE_MAX_RESIDUAL_RAD or trans > PROBE_MAX_RESIDUAL_M or better:
         raise BadInputError(
             f"the probe's stations do not fit one {estimate.frames} "
             f"(RMS {rot * 1e3:.1f} mrad, {trans * 1e3:.1f} mm off{better or ''}): "
-            f"check --setup (is the cell {_other_setup(setup)}?), the target spec's square size and the intrinsics; "
+            f"check --setup (is the cell {other_setup(setup)}?), the target spec's square size and the intrinsics; "
             "nothing more moved")
 
 
