@@ -223,6 +223,7 @@ def calibrate(
     if pose_noise is not None and len(pose_noise) != n:
         raise BadInputError(f"pose_noise holds {len(pose_noise)} stations, the poses {n}")
     measured = method == "ml" and sigma is None and pose_noise is not None
+    measured_covariance = pose_noise.covariance if measured else None  # for the arm error, whatever ml chooses
     split = None
     if method == "ml":
         x, pairs = _best_closed_form(g, c, setup)
@@ -279,7 +280,6 @@ def calibrate(
         subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False)
         return subset.transform, subset.fixed
 
-    measured_covariance = pose_noise.covariance if method == "ml" and sigma is None and pose_noise is not None else None
     return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x,
                           measured_covariance)
 

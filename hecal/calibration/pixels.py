@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from hecal.calibration.pipeline import CalibrationResult
-from hecal.calibration.solvers.reprojection import PixelRefinement, pixel_noise, refine_on_pixels
+from hecal.calibration.solvers.reprojection import PixelRefinement, frame_pixel_noise, refine_on_pixels
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_distance
 from hecal.vision.frames import camera_for
@@ -68,7 +68,7 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     pixel noise is each frame's own (a steep or far view's is up to four times a near, head-on
     one's; one figure for all let the noisy frames pull X, 1.8x the rotation error of the pose
     solve in the dry-run world), the residual of each frame's own pose fit (``measured_target2cam``,
-    :func:`~hecal.calibration.solvers.reprojection.pixel_noise`): the residual predicted from the
+    :func:`~hecal.calibration.solvers.reprojection.frame_pixel_noise`): the residual predicted from the
     flange poses holds the robot's error too, and weighting the pixels by it (up to 10x the
     detector's on a robot-limited cell) let X turn to absorb the robot's error. Each
     frame contributes at most ``max_features`` features (:func:`spread_features`). ``pose_noise``
@@ -88,9 +88,8 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
     kept = [spread_features(d.object_points, max_features) for d in detections]
     object_points = [d.object_points[k] for d, k in zip(detections, kept)]
     image_points = [d.image_points[k] for d, k in zip(detections, kept)]
-    pooled = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs)
-    sigma = pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix, cam.dist_coeffs,
-                        per_frame=True)
+    sigma, pooled = frame_pixel_noise(object_points, image_points, measured_target2cam, cam.camera_matrix,
+                                      cam.dist_coeffs)
     if np.isfinite(pooled):  # each frame weighted by its own noise, the floor on the pooled figure
         sigma = sigma * max(1.0, PIXEL_NOISE_FLOOR_PX / max(pooled, 1e-12))
     if noise is not None and poses_result.noise_split is not None and np.isfinite(pooled):

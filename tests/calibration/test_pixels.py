@@ -130,7 +130,7 @@ def test_the_pixel_noise_is_the_detectors_not_the_robots():
         _, rvec, tvec = cv2.solvePnP(d.object_points, d.image_points, K, DIST)
         pnp.append(make_transform(matrix_from_rotvec(rvec.ravel()), tvec.ravel()))
     objects, images = [d.object_points for d in detections], [d.image_points for d in detections]
-    sigma = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST)
+    _, sigma = reprojection.frame_pixel_noise(objects, images, np.stack(pnp), K, DIST)
     assert 0.085 < sigma < 0.115
     predicted = reprojection.predicted_target2cam(sim.gripper2base, sim.truth, sim.fixed, sim.setup)
     from_robot = np.sqrt(np.mean(reprojection.frame_rms(objects, images, predicted, K, DIST) ** 2) / 2)
@@ -149,9 +149,8 @@ def test_each_frame_is_weighted_by_its_own_pixel_noise(monkeypatch):
         _, rvec, tvec = cv2.solvePnP(d.object_points, d.image_points, K, DIST)
         pnp.append(make_transform(matrix_from_rotvec(rvec.ravel()), tvec.ravel()))
     objects, images = [d.object_points for d in detections], [d.image_points for d in detections]
-    own = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST, per_frame=True)
+    own, pooled = reprojection.frame_pixel_noise(objects, images, np.stack(pnp), K, DIST)
     assert own.shape == (10,) and np.all(np.abs(own / levels - 1) < 0.4), own  # 54 dof a frame: ~10 % each
-    pooled = reprojection.pixel_noise(objects, images, np.stack(pnp), K, DIST)
     assert own.min() < pooled < own.max()
 
     start = calibrate(sim.gripper2base, np.stack(pnp), reject_outliers=False)

@@ -68,23 +68,21 @@ def frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeff
     return np.asarray(out)
 
 
-def pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coeffs, per_frame: bool = False):
-    """Per-axis pixel noise (px) of detected features: the residual of each frame's own pose fit.
+def frame_pixel_noise(object_points, image_points, target2cam, camera_matrix, dist_coeffs) -> tuple[np.ndarray, float]:
+    """Per-axis pixel noise (px) of detected features: the residual of each frame's own pose fit,
+    ``(N,)`` frame by frame (the pooled figure where a frame has 3 or fewer features), and pooled
+    over the frames (nan when none has more).
 
     ``target2cam`` ``(N, 4, 4)`` are the frames' PnP poses, so the residual holds the detector's
     error alone; the robot's, which a prediction from the flange poses adds, is not in it. Six
-    degrees of freedom per frame are taken off (each pose was fitted to its own features; a frame
-    of 3 or fewer features counts none). One figure for all frames (float), or with ``per_frame``
-    each frame's own ``(N,)`` (the pooled figure where a frame has too few features): the noise of
-    a steep or far view can be four times that of a near, head-on one."""
+    degrees of freedom per frame are taken off (each pose was fitted to its own features). The
+    noise of a steep or far view can be four times that of a near, head-on one."""
     counts = np.array([len(obj) for obj in object_points], dtype=float)
     rms = frame_rms(object_points, image_points, target2cam, camera_matrix, dist_coeffs)
     dof = np.maximum(2 * counts - 6, 0)
     pooled = float(np.sqrt(np.sum(counts * rms**2) / np.sum(dof))) if np.sum(dof) > 0 else float("nan")
-    if not per_frame:
-        return pooled
     own = np.sqrt(counts * rms**2 / np.maximum(dof, 1))
-    return np.where(dof > 0, own, pooled)
+    return np.where(dof > 0, own, pooled), pooled
 
 
 #: Up to this many Jacobian entries (rows x parameters; 8 bytes each) the refinement runs
@@ -184,7 +182,7 @@ def refine_on_pixels(
         robot_sigma: RMS flange rotation (rad) and translation (m) error magnitudes: the prior.
         pixel_sigma: per-axis pixel noise (px), one for all frames or ``(N,)`` one per frame; default
             from the start's residuals, which hold the robot's error as well (an overestimate where
-            it dominates): give :func:`pixel_noise` of the frames' own poses where they are known.
+            it dominates): give :func:`frame_pixel_noise` of the frames' own poses where they are known.
         correct_robot: estimate the flange-pose corrections (else only X and Y).
 
     The Jacobian is analytic (:func:`_pixel_jacobian`) and sparse: frame ``i``'s pixels depend on
