@@ -117,6 +117,7 @@ class OakCamera(Camera):
         "iso": int, "search_timeout_s": float, "replay": str, "calibration": str,
     }
     OPTION_ALIASES = {"width": "width_px", "height": "height_px", "search_timeout": "search_timeout_s"}
+    IDENTITY_OPTIONS = ("socket", "replay")
 
     def __init__(self, mxid: str | None = None, *, socket: str = "CAM_A", width_px: int | None = None,
                  height_px: int | None = None, fps: float | None = None, focus: int | None = None,

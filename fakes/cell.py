@@ -546,6 +546,7 @@ class _SimulatedMotion(Arm):
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
                "speed": float, "fault": str, "settle_delay_s": float}
     OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
+    IDENTITY_OPTIONS = ("world", "setup", "seed", "kind")
 
     def __init__(self, cell: SimulatedCell, *, fault: str | None = None, **arm_options):
         arm_options.pop("clock", None)  # the cell's clock is the only one
@@ -771,6 +772,7 @@ class SimulatedCamera(Camera):
     """
 
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "follow": str}
+    IDENTITY_OPTIONS = ("world", "setup", "seed", "kind", "follow")
 
     def __init__(self, cell: SimulatedCell | None = None, **camera_options):
         cell = cell if cell is not None else get_cell()

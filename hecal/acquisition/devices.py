@@ -122,6 +122,11 @@ class Backend:
     #: dry-run is checked against and whose target and geometry its defaults come from. None for
     #: real hardware: nothing above the drivers asks whether a device is simulated in any other way.
     world = None
+    #: The URI options that say *which* device a URI opens (a simulated cell's seed, a camera's
+    #: socket or recording), as against how it is driven (speed, timeouts): with the scheme and
+    #: the location they are the device's identity (:func:`same_device`), which a session's
+    #: resume must match.
+    IDENTITY_OPTIONS: tuple = ()
 
     @classmethod
     def from_uri(cls, uri: DriverURI, **overrides):
@@ -554,6 +559,23 @@ def _backend_class(uri: DriverURI, kind: str):
         raise DriverNotAvailableError(f"{uri.scheme}:// has {len(found)} {kind} drivers, from {origins}: uninstall all "
                                       "but one of those packages")
     return found[0][1]
+
+
+def same_device(first: str, second: str, kind: str) -> bool:
+    """Whether two URIs of a ``kind`` (``"arm"`` or ``"camera"``) name the same device: the same
+    scheme, the same location (host names and serial numbers compared without case) and the same
+    values of the backend's :attr:`Backend.IDENTITY_OPTIONS` (old names replaced, values typed);
+    the other options say how it is driven. Nothing is opened; a driver is imported only when the
+    schemes agree (a backend that cannot be loaded is compared by scheme and location alone)."""
+    a, b = parse_uri(first), parse_uri(second)
+    if (a.scheme, a.location.strip("/").lower()) != (b.scheme, b.location.strip("/").lower()):
+        return False
+    try:
+        cls = _backend_class(a, kind)
+    except DriverNotAvailableError:
+        return True
+    options = _typed_options(a, cls), _typed_options(b, cls)
+    return all(options[0].get(name) == options[1].get(name) for name in cls.IDENTITY_OPTIONS)
 
 
 def open_arm(uri: str, **overrides) -> Arm:

@@ -154,8 +154,12 @@ def stops_kept(out: Path):
         yield
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
-        print_error(f"{'terminated (SIGTERM)' if terminated else 'interrupted'}: the arm was stopped; the finished "
-                    f"stations are saved in {out}: carry on with {resume_command(out)}")
+        what = "terminated (SIGTERM)" if terminated else "interrupted"
+        if (Path(out) / SESSION_FILE).is_file():
+            print_error(f"{what}: the arm was stopped; the finished stations are saved in {out}: carry on with "
+                        f"{resume_command(out)}")
+        else:
+            print_error(f"{what} before the first station: nothing was recorded and no session was started in {out}")
         raise typer.Exit(143 if terminated else 130) from None
     except DriverOperationError as exc:
         if not (Path(out) / SESSION_FILE).is_file():

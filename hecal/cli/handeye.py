@@ -123,9 +123,16 @@ def handeye_command(
     target = target or given.get("target")
     intrinsics = intrinsics or given.get("intrinsics")
     stations = stations if "stations" in explicit else int(given.get("stations", stations))
-    setup_name = setup.value if "setup" in explicit else given.get("setup", setup.value)
+    # not given: the plan's setup (or eye-in-hand), the recorded method on a resume (or ml)
+    setup_name = setup.value if "setup" in explicit else given.get("setup")
     out = out if "out" in explicit else Path(given.get("out", out))
-    method_name = method.value if "method" in explicit else given.get("method", method.value)
+    method_name = method.value if "method" in explicit else given.get("method")
+    if resume:
+        for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
+            if _from_command_line(ctx, name):
+                raise BadInputError(f"{flag} is recorded in the session in {out}: resume without it, or start a new "
+                                    "session in another folder (-o NEW_DIR)")
+    sources = {role: _source_of(ctx, role, given) for role in ("robot", "camera")}
 
     region = region_of(given, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm)
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
@@ -142,11 +149,21 @@ def handeye_command(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=asker(console, yes),
             on_station=station_printer(console), on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
-            guess=guess_x, region=region, accuracy=wanted, force=force,
+            guess=guess_x, region=region, accuracy=wanted, force=force, uri_sources=sources,
         )
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+def _source_of(ctx: typer.Context, role: str, given: dict) -> str:
+    """Where the ``role`` (``robot`` / ``camera``) URI came from, as the user would name it."""
+    source = ctx.get_parameter_source(role)
+    if source is not None and source.name == "ENVIRONMENT":
+        return f"HECAL_{role.upper()}"
+    if ctx.params.get(role) is None and given.get(role) is not None:
+        return f"the cell file's {role}:"
+    return f"--{role}"
 
 
 def _from_command_line(ctx: typer.Context, name: str) -> bool:

@@ -17,7 +17,7 @@ import numpy as np
 
 import hecal
 from hecal.acquisition.acquire import StationOutcome, acquire
-from hecal.acquisition.devices import open_arm, open_camera
+from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_device
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
 from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
@@ -25,11 +25,12 @@ from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
+from hecal.calibration.solvers import METHODS
 from hecal.calibration.verify import verify
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
 from hecal.fileio import read_yaml_file
-from hecal.geometry.motions import EYE_IN_HAND, FRAMES, check_setup, robot_side
+from hecal.geometry.motions import EYE_IN_HAND, FRAMES, SETUPS, check_setup, robot_side
 from hecal.geometry.se3 import (
     invert,
     make_transform,
@@ -38,6 +39,7 @@ from hecal.geometry.se3 import (
     transform_distance,
     transform_from_pose_vector,
 )
+from hecal.jobs.images import size_problem
 from hecal.jobs.locate import (
     LOCATED,
     PLAN_FILE,
@@ -54,6 +56,7 @@ from hecal.jobs.locate import (
     with_probe,
 )
 from hecal.outputs.forms import add_forms
+from hecal.planning.optimiser import MAX_STATIONS
 from hecal.planning.plans import (
     Plan,
     anchor_plan,
@@ -96,6 +99,17 @@ def load_cell_file(path) -> dict:
         if key in data and not (isinstance(data[key], list) and len(data[key]) == 3
                                 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in data[key])):
             raise BadInputFileError(f"{path}: {key} must be [x, y, z] in metres (base frame)")
+    if "stations" in data and (isinstance(data["stations"], bool) or not isinstance(data["stations"], int)
+                               or not 3 <= data["stations"] <= MAX_STATIONS):
+        raise BadInputFileError(f"{path}: stations must be a whole number of stations from 3 to {MAX_STATIONS}")
+    if "setup" in data and data["setup"] not in SETUPS:
+        raise BadInputFileError(f"{path}: setup must be one of {', '.join(SETUPS)}")
+    if "method" in data and data["method"] not in METHODS:
+        raise BadInputFileError(f"{path}: method {data['method']!r} is unknown: use one of {', '.join(METHODS)}")
+    for key in ("robot", "camera"):
+        if key in data and not isinstance(data[key], str):
+            raise BadInputFileError(f"{path}: {key} must be a driver URI such as "
+                                    f"{'ur://192.168.1.10' if key == 'robot' else 'oak://'}")
     if "accuracy" in data and not isinstance(data["accuracy"], str):
         raise BadInputFileError(f"{path}: accuracy must be text such as 0.5mrad,0.5mm (rotation, translation)")
     for key in ("floor_z_m", "max_travel_m", "max_tilt_deg"):
@@ -135,11 +149,11 @@ def run_handeye(
     *,
     robot: str | None = None,
     camera: str | None = None,
-    setup: str = EYE_IN_HAND,
+    setup: str | None = None,
     stations: int = 12,
     dry_run: bool = False,
     resume: bool = False,
-    method: str = "ml",
+    method: str | None = None,
     seed: int = 0,
     confirm: Callable[[Plan], bool] | None = None,
     on_station: Callable[[StationOutcome], None] | None = None,
@@ -153,12 +167,17 @@ def run_handeye(
     accuracy: tuple[float, float] | None = None,
     plan_only: bool = False,
     force: bool = False,
+    uri_sources: dict | None = None,
 ) -> HandeyeRun:
     """Plan, acquire into ``out_dir``, solve, verify, and write ``result.json``.
 
     Args:
         robot, camera: driver URIs; ``dry_run`` uses the simulated cell (``sim://``) for both.
-        plan: a plan file or :class:`Plan` (its setup wins); default on a dry-run:
+        setup: ``eye-in-hand`` or ``eye-to-hand``; default the plan's (a plan for the other setup
+            than the one given is refused), else ``eye-in-hand``; on a resume, the recorded one.
+        method: the solver (:data:`hecal.calibration.solvers.METHODS`, checked before anything
+            moves); default the recorded one on a resume, else ``ml``.
+        plan: a plan file or :class:`Plan`; default on a dry-run:
             :func:`default_plan` from the simulated world; default on a cell: located from where
             the arm stands (:mod:`hecal.jobs.locate`: start view, probe, a plan for this cell).
         guess: ``(4, 4)`` a rough X (``cam2gripper`` or ``cam2base``, e.g. from CAD) that replaces
@@ -181,26 +200,47 @@ def run_handeye(
         on_step: called with one line as each step starts (planning, acquisition, solving).
         force: resume a session whose evidence is damaged (missing or unreadable frames, lost
             records: :meth:`Session.damage`); its frames without a record are moved aside first.
+        uri_sources: where ``robot`` and ``camera`` came from (``{"robot": "HECAL_ROBOT"}``), for
+            the line that refuses a real device in a dry-run (default ``--robot``, ``--camera``).
+
+    Consent: the arm moves without ``confirm`` only when the opened arm driver is the simulator
+    (its :attr:`~hecal.acquisition.devices.Backend.world` is set), never because of ``dry_run``;
+    ``dry_run`` with a robot or camera that is not ``sim://`` is refused before anything connects.
+    A resume runs on the cell the session was recorded on: another robot or camera is refused.
     """
     step = on_step or (lambda line: None)
-    check_setup(setup)
+    if setup is not None:
+        check_setup(setup)
+    if method is not None:
+        check_method(method)
+    if not resume and not 3 <= stations <= MAX_STATIONS:
+        raise BadInputError(f"{stations} stations: a plan has 3 to {MAX_STATIONS} (10 to 20 is typical)")
     out_dir = Path(out_dir)
     recorded = {}
+    sources = {"robot": "--robot", "camera": "--camera"} | dict(uri_sources or {})
+    if dry_run:
+        refuse_real_devices(robot, camera, sources)
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
             out_dir, robot, camera, plan, target, intrinsics, setup, force)
+        if dry_run and recorded:
+            refuse_real_devices(robot, camera, dict.fromkeys(("robot", "camera"), f"the session in {out_dir}"))
         dry_run = dry_run or recorded.get("kind") == "dry-run"
+    if plan is not None and not isinstance(plan, Plan):
+        plan = load_plan(plan)
+    if plan is not None:
+        if setup is not None and plan.setup != setup:
+            raise BadInputError(f"the plan is for an {plan.setup} cell but the cell is {setup}: give the plan made "
+                                f"for this cell, or --setup {plan.setup} if the cell is {plan.setup}; nothing moved")
+        setup = plan.setup
+        if accuracy is not None and not resume:
+            raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
+    setup = setup or EYE_IN_HAND
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
         robot, camera = robot or uri, camera or uri
     if robot is None or camera is None:
         raise BadInputError("give --robot URI and --camera URI (e.g. ur://192.168.1.10, oak://), or --dry-run")
-    if plan is not None and not isinstance(plan, Plan):
-        plan = load_plan(plan)
-    if plan is not None:
-        setup = plan.setup
-        if accuracy is not None and not resume:
-            raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
     with open_arm(robot) as arm, open_camera(camera) as cam:
         if intrinsics is None:
             intrinsics = cam.intrinsics()
@@ -208,6 +248,7 @@ def run_handeye(
             intrinsics = load_intrinsics(intrinsics)
         world = arm.world or cam.world  # a simulated arm or camera runs a world: its target, its truth
         kind = "ptu" if arm.pan_tilt is not None else "arm"
+        _check_frame_size(cam, intrinsics)
         if target is not None:
             target = load_target(target)
         elif world is not None:
@@ -248,7 +289,7 @@ def run_handeye(
             "robot": robot,
             "camera": camera,
             "setup": setup,
-            "method": method,
+            "method": method or "ml",
             "target": target.to_dict(),
             "intrinsics": _intrinsics_dict(intrinsics),
             "plan": pose_vector_from_transform(plan.gripper2base).tolist(),
@@ -258,13 +299,13 @@ def run_handeye(
         }
         if dry_run and world is not None:
             metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
-        _ask(confirm, plan, MOVE_QUESTION, dry_run)
+        _ask(confirm, plan, MOVE_QUESTION, arm)
         with Session.create(out_dir, metadata, resume=resume, force=force) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
             step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
             outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
             step(f"solving and verifying on {len(session.pose_pairs())} stations")
-            run = solve_session(session)
+            run = solve_session(session, method)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
 
@@ -285,10 +326,38 @@ PROBE_QUESTION = ("Probe: move the arm in small steps (at most {mm:.0f} mm and {
                   "to locate the camera and the board?")
 
 
-def _ask(confirm, plan: Plan, question: str, dry_run: bool) -> None:
-    """Nothing moves on a real cell unless ``confirm(plan, question)`` says yes."""
-    if not dry_run and (confirm is None or not confirm(plan, question)):
+def _ask(confirm, plan: Plan, question: str, arm) -> None:
+    """Nothing moves unless ``confirm(plan, question)`` says yes, or ``arm`` is the simulator.
+
+    Whether to ask is a property of the opened driver (a simulated arm runs a world), never of a
+    command-line flag or of what a session folder says it was."""
+    if arm.world is None and (confirm is None or not confirm(plan, question)):
         raise UserDeclinedError("the arm was not moved: the plan was not confirmed (answer yes, or pass --yes)")
+
+
+def refuse_real_devices(robot: str | None, camera: str | None, sources: dict) -> None:
+    """A dry-run runs the simulated cell: a ``robot`` or ``camera`` URI that is not ``sim://`` is
+    refused in one line naming where it came from (``sources``: ``"robot"`` / ``"camera"`` -> the
+    option, variable or file), before anything connects."""
+    for role, uri in (("robot", robot), ("camera", camera)):
+        if uri is not None and parse_uri(uri).scheme != "sim":
+            raise BadInputError(f"--dry-run runs the simulated cell, but {sources[role]} gives the {role} {uri}: "
+                                f"drop --dry-run to calibrate that cell (it asks before the arm moves), or leave "
+                                f"out the {role} for a dry-run")
+
+
+def check_method(method: str) -> None:
+    """A solver name hecal knows, checked before anything moves (one line listing the names)."""
+    if method not in METHODS:
+        raise BadInputError(f"method {method!r} is unknown: use one of {', '.join(METHODS)}")
+
+
+def _check_frame_size(cam, intrinsics: CameraIntrinsics) -> None:
+    """The camera's first frame must be at the intrinsics' image size, checked before any motion."""
+    image = cam.grab().image
+    problem = size_problem((image.shape[1], image.shape[0]), intrinsics)
+    if problem is not None:
+        raise BadInputError(f"the camera's {problem}; nothing moved")
 
 
 def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations, method, thresholds,
@@ -307,7 +376,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
         step("reading the start pose and looking for the board")
         start, _ = check_start(arm, cam, target, intrinsics, thresholds)
         metadata = {
-            **kind, "setup": setup, "method": method, "target": target.to_dict(),
+            **kind, "setup": setup, "method": method or "ml", "target": target.to_dict(),
             "intrinsics": _intrinsics_dict(intrinsics), "plan": LOCATED,
             "start_gripper2base": pose_vector_from_transform(start).tolist(), "stations": n_stations,
             "region": region.to_dict(), "thresholds": thresholds.to_dict(), **_camera_warnings(cam, step),
@@ -322,7 +391,7 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
     if not planned_already:  # the first question, before the session folder is made
         probe_view = Plan(start[None], np.full((1, 4, 4), np.nan), setup, names=["start"])
         question = PROBE_QUESTION.format(mm=region.probe_translation_m * 1e3, deg=np.degrees(region.probe_rotation_rad))
-        _ask(confirm, probe_view, question, kind["kind"] == "dry-run")
+        _ask(confirm, probe_view, question, arm)
     with Session.create(out_dir, metadata, resume=resume, force=force) as session:
         plan = load_session_plan(session)
         if plan is None:
@@ -353,12 +422,12 @@ def _run_located(arm, cam, out_dir: Path, setup, target, intrinsics, n_stations,
             shown = _without_probe(plan)
         if plan_only:
             return HandeyeRun({}, out_dir, [], list(session.warnings), shown)
-        _ask(confirm, shown, MOVE_QUESTION, kind["kind"] == "dry-run")
+        _ask(confirm, shown, MOVE_QUESTION, arm)
         remaining = len(plan) - len(set(session.finished_indices()))
         step(f"acquiring {remaining} of {len(plan)} stations into {out_dir}")
         outcomes = acquire(arm, cam, plan.gripper2base, session, target, thresholds, on_station, intrinsics)
         step(f"solving and verifying on {len(session.pose_pairs())} stations")
-        run = solve_session(session)
+        run = solve_session(session, method)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
 
 
@@ -379,8 +448,17 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
         session.check_evidence(force)
         meta = session.metadata
         intrinsics = session.intrinsics() if intrinsics is None else intrinsics
+    for role, kind, given in (("robot", "arm", robot), ("camera", "camera", camera)):
+        was = meta.get(role)
+        if given is not None and was is not None and not same_device(given, was, kind):
+            raise BadInputError(f"the session in {out_dir} was recorded with the {role} {was}, not {given}: a session "
+                                f"holds one cell; resume without --{role} (the recorded one is used), or start a new "
+                                f"session in another folder (-o NEW_DIR)")
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
+    if setup is not None and meta.get("setup") not in (None, setup):
+        raise BadInputError(f"the session in {out_dir} was recorded {meta['setup']}: its setup is recorded; resume "
+                            "without --setup, or start a new session in another folder (-o NEW_DIR)")
     setup = meta.get("setup", setup)
     if plan is None and isinstance(meta.get("plan_document"), dict):
         plan = plan_from_dict(meta["plan_document"], f"{out_dir / SESSION_FILE}: plan_document")

@@ -90,6 +90,8 @@ from hecal.planning.views import (
 
 #: Fewest stations a plan may have; Tsai & Lenz's error falls as 1/sqrt(N), 10 to 20 is typical.
 MIN_STATIONS = 3
+#: The most stations a plan may have (a calibration gains little past 40; hundreds is a typing slip).
+MAX_STATIONS = 200
 #: Buffers the optimiser keeps from each constraint, so that the exact checks pass afterwards.
 BUFFER_PX = 3.0
 BUFFER_M = 2e-3

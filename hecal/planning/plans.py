@@ -76,6 +76,7 @@ from hecal.geometry.se3 import (
 )
 from hecal.planning.optimiser import (
     ACCURACY_MAX_STATIONS,
+    MAX_STATIONS,
     MIN_STATIONS,
     Constraints,
     PlannerNoise,
@@ -351,8 +352,8 @@ def default_plan(
             None: when the default solve estimates them).
     """
     check_setup(setup)
-    if n_stations < MIN_STATIONS:
-        raise BadInputError(f"{n_stations} stations: a plan needs at least {MIN_STATIONS} (10 to 20 is typical)")
+    if not MIN_STATIONS <= n_stations <= MAX_STATIONS:
+        raise BadInputError(f"{n_stations} stations: a plan has {MIN_STATIONS} to {MAX_STATIONS} (10 to 20 is typical)")
     if constraints is None:
         if robot is None:
             from hecal.cell.world import load_world

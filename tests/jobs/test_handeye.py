@@ -194,40 +194,24 @@ def test_the_readme_main_job_command_runs(tmp_path):
     assert all("features, PnP RMS" in line for line in stations)
 
 
-def test_a_real_cell_moves_only_after_consent(tmp_path):
-    """No --plan on a cell: the job locates from where the arm stands, asking twice: before the
-    probe, before the plan; a no to either moves nothing more and exits 4."""
+def test_the_simulator_moves_without_a_question_and_is_recorded_as_such(tmp_path):
+    """Whether hecal asks is a property of the opened arm driver: ``sim://`` named as a cell (no
+    --dry-run, no --yes) runs from where the arm stands without a question (the questions on a real
+    arm: tests/jobs/test_consent.py and test_ur_handeye.py)."""
     uri = "sim://?setup=eye-in-hand&seed=5"
     out = tmp_path / "s"
-    args = ["handeye", "--robot", uri, "--camera", uri, "--out", str(out), "--stations", "8"]
-    refused = CliRunner().invoke(app, args, input="n\n", env=ENV)
-    assert refused.exit_code == 4  # "the user declined", not "bad input"
-    assert "Probe: move the arm in small steps (at most 30 mm and 10 deg)" in refused.output
-    assert "not confirmed" in refused.output and "Move the arm through them now?" not in refused.output
-    assert not out.exists()  # nothing moved, nothing written
-    sim.reset_cells()
-    probed = CliRunner().invoke(app, args, input="y\nn\n", env=ENV)
-    assert probed.exit_code == 4, probed.output
-    planned = int(re.search(r"plan: (\d+) stations", probed.output).group(1))
-    assert 6 <= planned <= 8 and "Move the arm through them now?" in probed.output  # a refused station is left out
-    assert len(re.findall(r"warning: planned station \d+: .*: left out", probed.output)) == 8 - planned
-    with Session.open(out, readonly=True) as session:
-        probe = session.finished_indices()
-        assert probe == set(range(13))  # the start, 6 translations, 6 turns: only the probe moved
+    run = CliRunner().invoke(app, ["handeye", "--robot", uri, "--camera", uri, "--out", str(out), "--stations", "8"],
+                             input="", env=ENV)
+    assert run.exit_code == 0, run.output
+    assert "Move the arm through them now?" not in run.output and "Probe:" not in run.output
     assert (out / "plan.json").is_file()
     assert (out / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the stations, drawn before they move
-    assert f"the plan's stations around the board: {out / 'plan.png'}" in probed.output
-    sim.reset_cells()
-    resumed = CliRunner().invoke(app, ["handeye", "--resume", "--out", str(out)], input="y\n", env=ENV)
-    assert resumed.exit_code == 0, resumed.output
-    assert "Move the arm through them now?" in resumed.output and "Probe:" not in resumed.output
-    assert f"acquiring {planned} of {13 + planned} stations" in resumed.output
+    assert f"the plan's stations around the board: {out / 'plan.png'}" in run.output
     with Session.open(out, readonly=True) as session:
         indices = [r["index"] for r in session.records if r["status"] == "ok"]
-    assert sorted(indices) == list(range(13 + planned))  # no station taken twice
+    assert sorted(indices) == list(range(len(indices))) and len(indices) >= 13 + 6  # the probe, then the plan
     result = json.loads((out / "result.json").read_text())
     assert "truth" not in result  # not a dry-run
-    assert len(result["stations_used"]) >= 11 + planned
 
 
 def test_cell_file_and_plan_file(tmp_path):
