@@ -67,6 +67,7 @@ from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.ur_kinematics import ARM_MODELS, KinematicError
 from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
+from hecal.fakes.faults import BUMP_AXIS, parse_bump
 from hecal.fakes.faults import parse_fault as _parse_fault
 from hecal.fakes.render import render_view
 from hecal.fakes.ur_robot import HOME_Q
@@ -299,6 +300,26 @@ class SimulatedCell:
         if setup is None or setup == self.setup:
             return self._x.copy(), self._y.copy()
         return self.world.geometry(setup, self.kind)
+
+    def move_part(self, part: str, translation_m: float, rotation_rad: float) -> None:
+        """Move the ``target`` or the ``camera`` by ``translation_m`` and turn it by ``rotation_rad``,
+        along and about :data:`hecal.fakes.faults.BUMP_AXIS` in its own frame (a bump, a slip on its
+        bracket): what it is mounted on stays, so the truth recorded before is no longer true."""
+        axis = np.asarray(BUMP_AXIS) / np.linalg.norm(BUMP_AXIS)
+        delta = make_transform(matrix_from_rotvec(axis * rotation_rad), axis * translation_m)
+        if part == "target":
+            self._y = self._y @ delta
+        else:
+            self._x = self._x @ delta
+
+    def identifiable_truth(self, setup: str | None = None) -> np.ndarray:
+        """The true X ``(4, 4)`` as the stations can tell it (:meth:`KinematicError.identifiable`: the
+        arm's last link's error folded in eye-in-hand, its first link's eye-to-hand); the mechanical
+        :meth:`truth` where the arm has no kinematic error (a pan-tilt unit)."""
+        setup = setup or self.setup
+        x = self.truth(setup)[0]
+        error = getattr(self, "arm_error", None)
+        return x if error is None else error.identifiable(x, setup)
 
     def gripper2base_for_view(self, cam2target) -> np.ndarray:
         """The flange pose ``(4, 4)`` at which the camera sees the target from ``cam2target``."""
@@ -544,16 +565,19 @@ class _SimulatedMotion(Arm):
 
     KIND = "arm"
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
-               "speed": float, "fault": str, "settle_delay_s": float}
+               "speed": float, "fault": str, "settle_delay_s": float, "bump": str, "slip": str, "tcp_z_mm": float}
     OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
     IDENTITY_OPTIONS = ("world", "setup", "seed", "kind")
 
-    def __init__(self, cell: SimulatedCell, *, fault: str | None = None, **arm_options):
+    def __init__(self, cell: SimulatedCell, *, fault: str | None = None, bump: str | None = None,
+                 slip: str | None = None, tcp_z_mm: float = 0.0, **arm_options):
         arm_options.pop("clock", None)  # the cell's clock is the only one
         super().__init__(clock=cell.clock, **arm_options)
         self.cell = cell
         self.world = cell.world
         self.fault = parse_fault(fault)
+        self.bump, self.slip = parse_bump(bump), parse_bump(slip, what="slip")
+        self.tcp = make_transform(np.eye(3), [0.0, 0.0, float(tcp_z_mm) * 1e-3])
         self.station = 0
         self._pending: tuple[str, int, float] | None = None
         self._latched: tuple[str, int] | None = None
@@ -581,6 +605,14 @@ class _SimulatedMotion(Arm):
         cell = get_cell(world, setup, seed, kind)
         device = SimulatedPanTilt if kind == "ptu" else SimulatedArm
         return device(cell, fault=fault, **overrides)
+
+    def _move_parts(self, station: int) -> None:
+        """The injected bump (once, at move K) and slip (every move from K on) of the target or camera."""
+        bump, slip = self.bump, self.slip
+        if bump is not None and max(bump[3], 0) == station:
+            self.cell.move_part(*bump[:3])
+        if slip is not None and station >= max(slip[3], 0):
+            self.cell.move_part(*slip[:3])
 
     # ------------------------------------------------------------------ faults
     def clear_fault(self) -> None:
@@ -634,13 +666,14 @@ class _SimulatedMotion(Arm):
         self._refuse_if_latched()
         station = self.station
         self.station += 1
+        self._move_parts(station)
         duration = self._start_move(gripper2base, speed_m_s)
         if self.fault is not None and self.fault[1] == station and self.fault[0] != "unreachable":
             self._pending = (self.fault[0], station, self.clock.now() + FAULT_AT_FRACTION * duration)
 
     def _read_pose(self) -> np.ndarray:
         self._poll()
-        self._reported = self.cell.reported_gripper2base()
+        self._reported = self.cell.reported_gripper2base() @ self.tcp  # the flange, or a TCP reported for it
         return self._reported
 
     def _is_moving(self) -> bool:
@@ -668,8 +701,10 @@ class SimulatedArm(_SimulatedMotion):
     URI options (:attr:`OPTIONS`): ``world`` (path of a world file), ``setup``, ``seed``, ``kind``
     (``ptu`` opens a :class:`SimulatedPanTilt` instead), ``speed_m_s`` (default the world's
     ``robot.speed_m_s``; rotation at the arm's ``limits.max_angular_speed_rad_s``), ``fault``
-    (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay_s``. The old names
-    ``speed`` and ``settle_delay`` still work.
+    (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay_s``, and the faults
+    a verification must catch: ``bump=target:1mm,2mrad@6`` (the target or camera moved once, at move
+    ``K``), ``slip=camera:0.5mrad`` (moved at every move), ``tcp_z_mm=100`` (a TCP that far along the
+    flange's z reported instead of the flange). The old names ``speed`` and ``settle_delay`` still work.
 
     Stations are checked against the world's robot model (``world.robot.reach``, the
     :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,

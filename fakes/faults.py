@@ -39,3 +39,34 @@ def parse_fault(text: str | None, names, *, index: str = "STATION", index_requir
             f"fault {text!r} is not {forms}: NAME must be one of {', '.join(names)} (e.g. {names[0]}@3)"
         )
     return match.group(1), int(match.group(2)) if match.group(2) is not None else AT_ONCE
+
+
+_BUMP = re.compile(r"^\s*(target|camera)\s*:\s*([^@]+?)\s*(?:@\s*(\d+))?\s*$")
+_SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*(mm|mrad)\s*$")
+#: The directions a bump moves and turns its part in (unit vectors in the part's own frame).
+BUMP_AXIS = (0.6, -0.48, 0.64)
+
+
+def parse_bump(text: str | None, *, what: str = "bump") -> tuple[str, float, float, int] | None:
+    """``"target:1mm,2mrad@6"`` -> ``("target", 0.001, 0.002, 6)``: the part (``target`` or ``camera``)
+    moved by a translation (m) and turned by a rotation (rad) from move ``K`` on (without ``@K``: from
+    the start); either size may be left out. None or ``""`` -> None.
+
+    Raises:
+        BadInputError: any other form, in one line showing a valid one.
+    """
+    if text is None or text == "":
+        return None
+    match = _BUMP.match(str(text).lower())
+    sizes = {"mm": 0.0, "mrad": 0.0}
+    ok = match is not None
+    for part in (match.group(2).split(",") if ok else []):
+        size = _SIZE.match(part)
+        if size is None or sizes[size.group(2)] != 0.0:
+            ok = False
+            break
+        sizes[size.group(2)] = float(size.group(1)) * 1e-3
+    if not ok:
+        raise BadInputError(f"{what} {text!r} is not PART:SIZES[@MOVE]: PART is target or camera, SIZES a length in "
+                            "mm and/or an angle in mrad (e.g. target:1mm,2mrad@6)")
+    return match.group(1), sizes["mm"], sizes["mrad"], int(match.group(3)) if match.group(3) else AT_ONCE

@@ -44,12 +44,19 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from hecal.calibration.solvers.ml import loop_discrepancy, noise_jacobians, refine_ml, weighting
+from hecal.calibration.solvers.ml import (
+    loop_discrepancy,
+    noise_jacobians,
+    parameter_jacobian,
+    refine_ml,
+    station_covariances,
+    weighting,
+)
 from hecal.errors import BadInputError
 from hecal.geometry.dh import dh_chain
 from hecal.geometry.motions import robot_side
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import invert
+from hecal.geometry.se3 import invert, perturbed
 
 #: Estimation modes of ``hecal solve --arm-error``: off, on, or on when held-out prediction says so.
 ARM_ERROR_MODES = ("none", "joint-offsets", "auto")
@@ -121,6 +128,15 @@ class ArmErrorFit:
     noise: NoiseModel | None = None
     covariance: np.ndarray | None = None
     parameter_covariance: np.ndarray | None = None
+    #: ``(12 + P, 12 + P)`` the covariance of X, Y and the ``free`` parameters (indices into
+    #: :data:`PARAMETER_NAMES`) together, when weighted by measured camera covariances.
+    full_covariance: np.ndarray | None = None
+    free: np.ndarray | None = None
+    #: The whitened residual's variance per degree of freedom (at least 1), which scales the covariances.
+    variance_factor: float = 1.0
+    #: The held-out prediction of every station by the folds of the cross-validated choice
+    #: (:class:`HeldOut`), when ``auto`` made it.
+    held_out: HeldOut | None = None
 
     @property
     def joint_offsets_rad(self) -> np.ndarray:
@@ -155,13 +171,6 @@ def flange_poses(kinematics, joints_rad, deviations) -> np.ndarray:
     d = np.asarray(kinematics.d, dtype=float) + dev[..., 8:14]
     alpha = np.asarray(kinematics.alpha, dtype=float) + dev[..., 14:20]
     return dh_chain(np.asarray(joints_rad, dtype=float) + dev[..., :6], d, a, alpha)
-
-
-def _perturbed(a2b, delta) -> np.ndarray:
-    out = a2b.copy()
-    out[:3, :3] = a2b[:3, :3] @ Rotation.from_rotvec(delta[:3]).as_matrix()
-    out[:3, 3] = a2b[:3, 3] + delta[3:]
-    return out
 
 
 def _loop_errors(robot, x, c, y) -> np.ndarray:
@@ -216,7 +225,7 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     def unpack(free, v):
         dev = np.zeros(20)
         dev[free] = v[_K:]
-        return _perturbed(x0, v[:6]), _perturbed(y0, v[6:12]), dev
+        return perturbed(x0, v[:6]), perturbed(y0, v[6:12]), dev
 
     def solve(free, scale, start=None, whitener=None):
         def residuals(v):
@@ -278,18 +287,20 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         correlation, partner = (float(abs(row[j])), names[j]) if CANDIDATES[k] else (1.0, "d4 (parallel)")
         parameters.append(ArmParameter(PARAMETER_NAMES[k], float(deviations[k]), float(report_std[k]),
                                        correlation, partner, bool(identifiable[k]), "m" if _IS_LENGTH[k] else "rad"))
-    x, y = _perturbed(x0, fit.x[:6]), _perturbed(y0, fit.x[6:12])
+    x, y = perturbed(x0, fit.x[:6]), perturbed(y0, fit.x[6:12])
     corrected = flange_poses(kinematics, joints, deviations)
     after = _loop_errors(robot_side(corrected, setup), x, c, y)
-    covariance = share = None
+    covariance = share = full = None
     if noise is not None:
-        covariance = _covariance(fit)[2][:_K, :_K]
+        full = _covariance(fit)[2]
+        covariance = full[:_K, :_K]
         # X and Y's covariance with the parameters known is the inverse of their own block of the
         # information; the parameters' uncertainty adds the rest (the Schur complement's difference)
         given_parameters = np.linalg.pinv(fit.jac[:, :_K].T @ fit.jac[:, :_K]) * _variance_factor(fit)
         share = covariance - given_parameters
     return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
-                       covariance=covariance, parameter_covariance=share)
+                       covariance=covariance, parameter_covariance=share, full_covariance=full, free=free,
+                       variance_factor=_variance_factor(fit))
 
 
 def _variance_factor(fit) -> float:
@@ -309,51 +320,106 @@ def _covariance(fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return std, corr, covariance
 
 
-def held_out_errors(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int = FOLDS,
-                    with_arm_error: bool = True, camera_covariance=None) -> np.ndarray:
-    """``(N, 2)``: each station's camera pose predicted from a solve on the other folds, rotation
-    (rad) and translation (m) off the measured one.
+@dataclass
+class HeldOut:
+    """Every station predicted by a solve on the other folds (:func:`held_out`).
+
+    Attributes:
+        errors: ``(N, 2)`` the predicted camera pose against the measured one: rotation angle (rad)
+            and translation distance (m, in the camera frame).
+        discrepancy: ``(N, 6)`` the loop discrepancy of the prediction (rotation, rad; translation,
+            m: :func:`~hecal.calibration.solvers.ml.loop_discrepancy`).
+        covariance: ``(N, 6, 6)`` its predicted covariance (:func:`predicted_covariance`) with the arm
+            error and measured camera covariances; else None.
+        folds: the held-out station indices of each fold.
+    """
+
+    errors: np.ndarray
+    discrepancy: np.ndarray
+    covariance: np.ndarray | None
+    folds: list
+
+
+def predicted_covariance(fit: ArmErrorFit, target2cam, joints_rad, kinematics, setup: str,
+                         camera_covariance) -> np.ndarray:
+    """``(M, 6, 6)`` the first-order covariance of the loop discrepancy at stations ``fit`` did not use
+    (``target2cam`` ``(M, 4, 4)``, ``joints_rad`` ``(M, 6)``, their measured ``camera_covariance``
+    ``(M, 6, 6)``), predicted from their corrected flange poses:
+    ``J_r S_r J_r^T + J_c C_k J_c^T + J_t Sigma_t J_t^T``, the robot's noise ``S_r`` left after the
+    correction, and ``Sigma_t`` the fit's covariance of X, Y and the kinematic parameters, whose
+    Jacobian ``J_t`` holds X and Y analytically and the parameters by forward differences (they move
+    the corrected flange of each station through its own joints)."""
+    c = np.asarray(target2cam, dtype=float)
+    joints = np.asarray(joints_rad, dtype=float)
+    x, y = fit.transform, fit.fixed
+    flange = flange_poses(kinematics, joints, fit.deviations)
+    e = loop_discrepancy(flange, c, x, y, setup)
+    j_r, j_c = noise_jacobians(flange, c, x, y, setup)
+    # the noise re-estimated on the stations the fit bent its parameters to is too small by the
+    # degrees of freedom those parameters took: the fit's variance factor restores it
+    sigma = fit.variance_factor * station_covariances(j_r, j_c, fit.noise.per_axis_variances(), camera_covariance)
+    step = 1e-7  # m or rad: the parameters are deviations of about 1e-3
+    j_p = np.zeros((len(c), 6, len(fit.free)))
+    for col, k in enumerate(fit.free):
+        moved = fit.deviations.copy()
+        moved[k] += step
+        j_p[:, :, col] = (loop_discrepancy(flange_poses(kinematics, joints, moved), c, x, y, setup) - e) / step
+    j_t = np.concatenate([parameter_jacobian(flange, c, x, y, setup), j_p], axis=2)
+    return sigma + j_t @ fit.full_covariance @ np.swapaxes(j_t, 1, 2)
+
+
+def held_out(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int = FOLDS,
+             with_arm_error: bool = True, camera_covariance=None) -> HeldOut:
+    """Each station's camera pose predicted from a solve on the other folds (fold ``f`` holds out
+    stations ``f, f + folds, ...``), with its discrepancy and, with the arm error and measured
+    camera covariances, its predicted covariance.
 
     ``solve_x(train_indices) -> (x, y)`` gives the hand-eye answer without the arm error on a
     subset (the caller's solver); with ``with_arm_error`` the arm error is then solved on the same
     subset (weighted by its ``camera_covariance`` ``(N, 6, 6)`` where given) and used for the prediction."""
     c = np.asarray(target2cam, dtype=float)
     joints = np.asarray(joints_rad, dtype=float)
+    covariances = None if camera_covariance is None else np.asarray(camera_covariance, dtype=float)
     n = len(c)
-    out = np.zeros((n, 2))
+    errors, discrepancy = np.zeros((n, 2)), np.zeros((n, 6))
+    covariance = np.zeros((n, 6, 6)) if with_arm_error and covariances is not None else None
     order = np.arange(n)
-    for fold in range(folds):
-        test = order[fold::folds]
+    splits = [order[fold::folds] for fold in range(folds)]
+    for test in splits:
         train = np.setdiff1d(order, test)
         x, y = solve_x(train)
         deviations = np.zeros(20)
         if with_arm_error:
-            fit = estimate_arm_error(c[train], joints[train], kinematics, setup, x, y, camera_covariance=None
-                                     if camera_covariance is None else np.asarray(camera_covariance)[train])
+            fit = estimate_arm_error(c[train], joints[train], kinematics, setup, x, y,
+                                     camera_covariance=None if covariances is None else covariances[train])
             x, y, deviations = fit.transform, fit.fixed, fit.deviations
-        robot = robot_side(flange_poses(kinematics, joints[test], deviations), setup)
-        predicted = invert(x)[None] @ np.linalg.inv(robot) @ y[None]
+            if covariance is not None:
+                covariance[test] = predicted_covariance(fit, c[test], joints[test], kinematics, setup,
+                                                        covariances[test])
+        flange = flange_poses(kinematics, joints[test], deviations)
+        predicted = invert(x)[None] @ np.linalg.inv(robot_side(flange, setup)) @ y[None]
         relative = np.linalg.inv(predicted) @ c[test]
-        out[test, 0] = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
-        out[test, 1] = np.linalg.norm(c[test][:, :3, 3] - predicted[:, :3, 3], axis=1)
-    return out
+        errors[test, 0] = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
+        errors[test, 1] = np.linalg.norm(c[test][:, :3, 3] - predicted[:, :3, 3], axis=1)
+        discrepancy[test] = loop_discrepancy(flange, c[test], x, y, setup)
+    return HeldOut(errors, discrepancy, covariance, [t.tolist() for t in splits])
 
 
 def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x,
-                         camera_covariance=None) -> tuple[float, str]:
+                         camera_covariance=None) -> tuple[float, str, HeldOut]:
     """How many times better the held-out camera pose is predicted with the arm error than without
-    (RMS over the stations of rotation / its own scale plus translation / its own scale), and one
-    line saying so."""
-    without = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False)
-    with_arm = held_out_errors(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True,
-                               camera_covariance=camera_covariance)
+    (RMS over the stations of rotation / its own scale plus translation / its own scale), one line
+    saying so, and the prediction with the arm error (:class:`HeldOut`)."""
+    without = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False).errors
+    with_arm = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True,
+                        camera_covariance=camera_covariance)
     rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
-    r0, r1 = rms(without), rms(with_arm)
+    r0, r1 = rms(without), rms(with_arm.errors)
     score0, score1 = 2.0, float(r1[0] / max(r0[0], 1e-12) + r1[1] / max(r0[1], 1e-12))
     gain = score0 / max(score1, 1e-12)
     line = (f"held-out prediction ({FOLDS}-fold) with the arm error: {r1[0] * 1e3:.2f} mrad, {r1[1] * 1e3:.2f} mm; "
             f"without: {r0[0] * 1e3:.2f} mrad, {r0[1] * 1e3:.2f} mm ({gain:.2f}x)")
-    return gain, line
+    return gain, line, with_arm
 
 
 def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mode: str, solve_x,
@@ -363,8 +429,8 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
 
     ``mode`` is one of :data:`ARM_ERROR_MODES`: ``joint-offsets`` always uses the arm error;
     ``auto`` only when :func:`cross_validated_gain` reaches :data:`AUTO_GAIN`. Either way
-    ``result.arm_error`` holds the fit (with ``used`` and ``choice``, one line why) and the line is
-    in the warnings of ``auto``. ``solve_x(train) -> (x, y)`` solves without the arm error on
+    ``result.arm_error`` holds the fit (with ``used``, and in its notes one line why: a choice, not a
+    warning). ``solve_x(train) -> (x, y)`` solves without the arm error on
     stations ``train`` (indices into the used ones). ``camera_covariance`` ``(N, 6, 6)``, the measured
     pose covariances of every station (image data), weights the fit as the ML solve does; the result
     used then carries the fit's noise (the robot's left after the correction) and covariance, and its
@@ -387,7 +453,7 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     covariance = None if camera_covariance is None else np.asarray(camera_covariance, dtype=float)[used]
     fit = estimate_arm_error(c, joints, kinematics, result.setup, result.transform, result.fixed, g, covariance)
     if mode == "auto":
-        gain, line = cross_validated_gain(c, joints, kinematics, result.setup, solve_x, covariance)
+        gain, line, fit.held_out = cross_validated_gain(c, joints, kinematics, result.setup, solve_x, covariance)
         chosen = gain >= AUTO_GAIN
         choice = f"arm error {'used' if chosen else 'not used'}: {line}"
     else:
@@ -395,16 +461,15 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     fit.notes.append(choice)
     fit.used = chosen
     if not chosen:
-        return dataclasses.replace(result, arm_error=fit, warnings=list(result.warnings) + [choice])
+        return dataclasses.replace(result, arm_error=fit)
     robot = robot_side(fit.gripper2base, result.setup)
     loops = invert(fit.transform)[None] @ np.linalg.inv(robot) @ fit.fixed[None]
     relative = np.linalg.inv(loops) @ c
     rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
     trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
-    warnings = list(result.warnings) + ([choice] if mode == "auto" else [])
     # weighted by the measured covariances, the answer's noise is the fit's (the plain solve's choice
     # stays on record: the noise summary says it was made before the correction)
     weighted = {} if fit.noise is None else {"noise": fit.noise, "covariance": fit.covariance[:6, :6],
                                               "camera_noise_measured": True, "noise_split": None}
     return dataclasses.replace(result, transform=fit.transform, fixed=fit.fixed, residual_rotation_rad=rot,
-                               residual_translation_m=trans, arm_error=fit, warnings=warnings, **weighted)
+                               residual_translation_m=trans, arm_error=fit, **weighted)

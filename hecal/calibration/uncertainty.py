@@ -39,7 +39,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hecal.calibration.solvers.ml import cramer_rao_bound, noise_jacobians, parameter_jacobian, refine_ml
+from hecal.calibration.solvers.ml import (
+    cramer_rao_bound,
+    noise_jacobians,
+    parameter_jacobian,
+    refine_ml,
+    station_covariances,
+)
 from hecal.errors import HecalError
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import rotvec_from_matrix
@@ -156,20 +162,18 @@ def xy_covariance(gripper2base, target2cam, x, y, setup: str, noise: NoiseModel)
 
 
 def discrepancy_covariance(gripper2base, target2cam, x, y, setup: str, noise: NoiseModel,
-                           covariance_xy=None) -> np.ndarray:
+                           covariance_xy=None, camera_covariance=None) -> np.ndarray:
     """``(N, 6, 6)`` first-order covariance of the loop discrepancy ``e`` at held-out stations.
 
     ``gripper2base``, ``target2cam`` ``(N, 4, 4)`` are the held-out stations; ``x``, ``y`` the
     answer solved without them and ``covariance_xy`` its ``(12, 12)`` covariance (None: X and Y
-    taken as exact, leaving the stations' own noise).
+    taken as exact, leaving the stations' own noise); ``camera_covariance`` ``(N, 6, 6)``, the
+    stations' measured pose covariances, replaces the noise model's camera part.
     """
     g = np.asarray(gripper2base, dtype=float)
     c = np.asarray(target2cam, dtype=float)
     j_r, j_c = noise_jacobians(g, c, x, y, setup)
-    variances = noise.per_axis_variances()
-    s_r = np.diag(np.repeat(variances[:2], 3))
-    s_c = np.diag(np.repeat(variances[2:], 3))
-    sigma = j_r @ s_r @ np.swapaxes(j_r, 1, 2) + j_c @ s_c @ np.swapaxes(j_c, 1, 2)
+    sigma = station_covariances(j_r, j_c, noise.per_axis_variances(), camera_covariance)
     if covariance_xy is not None:
         j_p = parameter_jacobian(g, c, x, y, setup)
         sigma = sigma + j_p @ np.asarray(covariance_xy, dtype=float) @ np.swapaxes(j_p, 1, 2)

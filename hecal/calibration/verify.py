@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.calibration.consistency import TOLERANCE, ConsistencyTest, discrepancy_test, error_size_test
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.solvers.ml import refine_ml
@@ -669,10 +670,14 @@ class Verification:
     rejected: dict = field(default_factory=dict)
     skipped: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    consistency: ConsistencyTest | None = None
 
     @property
     def outliers(self) -> dict:
-        """Station index -> reason, from the leave-one-out cross-validation (empty without it)."""
+        """Station index -> reason: from the consistency test where there is one (each station's
+        own share of it), else from the leave-one-out cross-validation (empty without either)."""
+        if self.consistency is not None:
+            return self.consistency.outliers(self.station_names)
         return dict(self.leave_one_out.outliers) if self.leave_one_out is not None else {}
 
     def to_dict(self) -> dict:
@@ -695,6 +700,7 @@ class Verification:
             "leave_one_out": part("leave_one_out", self.leave_one_out, lambda cv: cv.to_dict(names)),
             "outliers": {str(names[i]): reason for i, reason in self.outliers.items()},
             "uncertainty": None if self.uncertainty is None else self.uncertainty.to_dict(),
+            "consistency": None if self.consistency is None else self.consistency.to_dict(),
             "rejected": dict(self.rejected),
             "warnings": list(self.warnings),
         }
@@ -704,7 +710,8 @@ class Verification:
         ``verification`` (as :meth:`HoldoutVerification.to_dict`), the other parts beside them."""
         data = self.to_dict()
         holdout = data.pop("holdout")
-        verification = {**holdout, **{k: data[k] for k in ("against_n", "k_fold", "leave_one_out", "outliers")}}
+        verification = {**holdout, **{k: data[k] for k in ("against_n", "k_fold", "leave_one_out", "outliers",
+                                                           "consistency")}}
         verification["warnings"] = data["warnings"]
         return verification, data["uncertainty"]
 
@@ -769,12 +776,40 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
         result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
                            pose_noise=_pose_noise(detections, camera))
     out.uncertainty = result_uncertainty(result, g, c, bootstrap, seed, sigma)
-    for part in (out.holdout, out.k_fold, out.leave_one_out, out.uncertainty):
+    out.consistency = consistency_test(result, out)
+    # with the consistency test, the parts' own fixed-ratio warnings give way to it
+    parts = (out.uncertainty,) if out.consistency is not None else (out.holdout, out.k_fold, out.leave_one_out,
+                                                                      out.uncertainty)
+    for part in parts:
         if part is not None:
             out.warnings.extend(w for w in part.warnings if w not in out.warnings)
+    if out.consistency is not None and out.consistency.verdict != "pass":
+        out.warnings.append(f"the camera poses predicted at the {out.consistency.line()} are worse than the error "
+                            f"model allows (a chance of {out.consistency.p_value:.1g} with errors "
+                            f"{TOLERANCE:g}x the prediction): the target or camera moved between stations, poses read "
+                            "before the arm settled or in another frame (a TCP instead of the flange), or wrong "
+                            "intrinsics")
     out.warnings.extend(reason for reason in out.outliers.values())
     out.warnings.extend(failures)
     return out
+
+
+def consistency_test(result: CalibrationResult, verification: Verification) -> ConsistencyTest | None:
+    """The consistency test (:mod:`hecal.calibration.consistency`) of the held-out prediction made
+    with the answer's own model: the arm error's cross-validation folds where the answer corrects
+    the arm's kinematic error (every station predicted from its corrected flange pose, with the
+    covariance that correction leaves), else the k-fold (or leave-one-out) cross-validation of the
+    pose solve. None when neither ran."""
+    fit = getattr(result, "arm_error", None)
+    held = None if fit is None or not fit.used else fit.held_out
+    if held is not None and held.covariance is not None:
+        return discrepancy_test(held.discrepancy, held.covariance,
+                                f"{len(held.folds)}-fold, solved with the arm error as the answer")
+    for cv in (verification.k_fold, verification.leave_one_out):
+        if cv is not None:
+            return error_size_test(cv.rotation_mrad, cv.translation_mm, cv.predicted_rotation_mrad,
+                                   cv.predicted_translation_mm, cv.kind)
+    return None
 
 
 def verify_pose_pairs(pairs, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None, detections=None, camera=None,

@@ -227,6 +227,26 @@ class KinematicError:
         n, t = self.nominal, self.true
         return invert(dh_links(0.0, n.d[5], n.a[5], n.alpha[5])) @ dh_links(self.offsets[5], t.d[5], t.a[5], t.alpha[5])
 
+    def first_link_error(self) -> np.ndarray:
+        """``(4, 4)`` the base the controller's corrected kinematics report in, seen from the true base,
+        as far as the first link's errors make it: joint 1's zero offset and ``d1``.
+
+        ``L1_true(q1 + offset1) = Rz(offset1) Tz(d1_true - d1) L1'(q1)`` with ``L1'`` the nominal link
+        but for ``a1`` and ``alpha1``: one constant transform whatever the joints, on the base side of
+        the loop. Eye-to-hand the camera (fixed in the base) therefore sits at
+        ``inv(first_link_error()) @ cam2base`` in the base the stations identify; eye-in-hand it turns
+        the target's pose instead, which is not X."""
+        n, t = self.nominal, self.true
+        return dh_links(self.offsets[0], t.d[0], 0.0, 0.0) @ invert(dh_links(0.0, n.d[0], 0.0, 0.0))
+
+    def identifiable(self, x, setup: str) -> np.ndarray:
+        """The hand-eye transform ``(4, 4)`` the stations can tell for the true ``x``: the last link's
+        error folded in eye-in-hand (:meth:`last_link_error`), the first link's eye-to-hand
+        (:meth:`first_link_error`); the X a user applies with the arm's reported flange poses."""
+        if setup == "eye-in-hand":
+            return self.last_link_error() @ x
+        return invert(self.first_link_error()) @ x
+
     def true_flange(self, q) -> np.ndarray:
         """``flange2base`` (4, 4) where the flange really is with the encoders reading ``q`` (6,) rad."""
         return self.true.flange(np.asarray(q, dtype=float) + self.offsets)

@@ -35,8 +35,9 @@ from hecal.errors import BadInputError
 from hecal.jobs.handeye import load_cell_file, run_handeye
 
 
-def render_run(console, result: dict, session_dir) -> None:
-    """The people's summary of a hand-eye run (result.json has everything)."""
+def render_run(console, result: dict, session_dir, details=None) -> None:
+    """The people's summary of a hand-eye run (result.json has everything); ``details()`` prints
+    more just before the last two lines (where the result went, and the verdict)."""
     x = np.asarray(result["transform"])
     console.print(
         f"[bold]{result['frames']}[/bold] ({result['setup']}, method {result['method']}, "
@@ -55,7 +56,12 @@ def render_run(console, result: dict, session_dir) -> None:
     for line in noise_summary(result.get("noise"), result.get("noise_choice")):
         console.print(Text(line))
     v = result.get("verification", {})
-    if "rms_rotation_mrad" in v:
+    c = v.get("consistency")
+    if c:
+        console.print(f"verification: every station predicted by a solve that did not see it ({c['source']}): RMS "
+                      f"{c['rms_rotation_mrad']:.2f} mrad, {c['rms_translation_mm']:.2f} mm, predicted "
+                      f"{c['predicted_rms_rotation_mrad']:.2f} mrad, {c['predicted_rms_translation_mm']:.2f} mm")
+    elif "rms_rotation_mrad" in v:
         console.print(
             f"verification: solved on {len(v['stations_solved_on'])} stations, predicted the camera pose at "
             f"{len(v['stations_predicted'])} held-out ones: RMS {v['rms_rotation_mrad']:.2f} mrad, "
@@ -66,15 +72,26 @@ def render_run(console, result: dict, session_dir) -> None:
         print_warning(f"verification: {v['error']}", console)
     if "error" in result:
         e = result["error"]
-        console.print(
-            f"dry-run error against the simulated truth: {e['rotation_mrad']:.3f} mrad, {e['translation_mm']:.3f} mm"
-        )
+        console.print(f"dry-run error against the simulated truth: {e['rotation_mrad']:.3f} mrad, "
+                      f"{e['translation_mm']:.3f} mm")
+        m = e.get("mechanical")
+        if m is not None and (m["rotation_mrad"], m["translation_mm"]) != (e["rotation_mrad"], e["translation_mm"]):
+            console.print(f"  (against X as built: {m['rotation_mrad']:.3f} mrad, {m['translation_mm']:.3f} mm; the "
+                          "difference is the simulated arm's link error, which no hand-eye calibration can tell "
+                          "from X: the X above is the one to apply with the arm's reported poses)")
+    for note in (result.get("arm_error") or {}).get("notes", []):
+        console.print(Text(note))
+    console.print(f"motions: {result['analysis']['message']}")
     for k, reason in result.get("stations_failed", {}).items():
         print_warning(f"station {k} skipped: {reason}", console)
     for warning in result.get("warnings", []):
         print_warning(warning, console)
-    console.print(f"verdict: {result['analysis']['message']}")
+    if details is not None:
+        details()
     console.print(f"result written to {Path(session_dir) / 'result.json'}")
+    verdict = result.get("verdict")
+    if verdict:
+        console.print(Text(verdict["line"], style="bold green" if verdict["word"] == "PASS" else "bold yellow"))
 
 
 @app.command("handeye")

@@ -290,8 +290,7 @@ def solve_command(
         if json_output:
             typer.echo(dumps_json(run.result))
         else:
-            render_run(stdout_console(), run.result, run.session_dir)
-            print_arm_error(run.result)
+            render_run(stdout_console(), run.result, run.session_dir, lambda: print_arm_error(run.result))
         return
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
@@ -379,13 +378,10 @@ def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
 
 
 def print_arm_error(result: dict) -> None:
-    """The arm error's choice and its identifiability report, when one was solved."""
+    """The arm error's identifiability report, when one was solved (its choice: :func:`render_run`)."""
     fit = result.get("arm_error")
     if not fit:
         return
-    for note in fit["notes"]:
-        if note not in result.get("warnings", []):  # auto's choice is printed with the warnings
-            typer.echo(note)
     typer.echo("arm kinematic error (deviation from nominal; std from the Jacobian):")
     for line in report_lines(fit):
         typer.echo("  " + line)

@@ -129,6 +129,16 @@ def invert(a2b: np.ndarray) -> np.ndarray:
     return make_transform(rt, -np.einsum("...ij,...j->...i", rt, a2b[..., :3, 3]))
 
 
+def perturbed(a2b, delta) -> np.ndarray:
+    """``a2b`` (4, 4) moved by ``delta`` (6,): rotation ``R Exp(delta[:3])`` (rad, in the ``a`` frame),
+    translation ``t + delta[3:]`` (m, in the ``b`` frame); the parametrisation of the solvers'
+    perturbations (:func:`hecal.calibration.solvers.ml.parameter_jacobian`)."""
+    out = np.array(a2b, dtype=float)
+    out[:3, :3] = out[:3, :3] @ matrix_from_rotvec(np.asarray(delta[:3], dtype=float))
+    out[:3, 3] = out[:3, 3] + np.asarray(delta[3:], dtype=float)
+    return out
+
+
 def skew(v) -> np.ndarray:
     """Skew-symmetric cross-product matrix(es) ``(..., 3, 3)`` of vector(s) ``(..., 3)``: ``skew(a) @ b = a x b``."""
     v = np.asarray(v, dtype=float)

@@ -9,6 +9,7 @@ plus ``verification`` (:meth:`hecal.calibration.verify.Verification.result_entri
 
 from __future__ import annotations
 
+import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,10 @@ from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
+from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers import METHODS
+from hecal.calibration.solvers.ml import refine_ml
+from hecal.calibration.verdict import final_verdict
 from hecal.calibration.verify import verify
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
@@ -298,7 +302,7 @@ def run_handeye(
             **_camera_warnings(cam, step),
         }
         if dry_run and world is not None:
-            metadata["truth"] = {"frames": FRAMES[setup][0], "transform": world.geometry(setup, kind)[0].tolist()}
+            metadata["truth"] = _truth_entry(arm, world, setup, kind)
         _ask(confirm, plan, MOVE_QUESTION, arm)
         with Session.create(out_dir, metadata, resume=resume, force=force) as session:
             remaining = len(plan) - len(set(session.finished_indices()))
@@ -307,6 +311,29 @@ def run_handeye(
             step(f"solving and verifying on {len(session.pose_pairs())} stations")
             run = solve_session(session, method)
     return HandeyeRun(run.result, out_dir, outcomes, session.warnings)
+
+
+def _truth_entry(arm, world, setup: str, kind: str) -> dict:
+    """The simulated truth a dry-run records: X as built (``transform``) and, where the simulated
+    arm has a kinematic error, X as the stations can tell it (``identifiable_transform``: the
+    link error that no hand-eye calibration can separate from X folded in)."""
+    mechanical = world.geometry(setup, kind)[0]
+    cell = getattr(arm, "cell", None)
+    identifiable = cell.identifiable_truth(setup) if cell is not None and cell.setup == setup else mechanical
+    return {"frames": FRAMES[setup][0], "transform": mechanical.tolist(),
+            "identifiable_transform": identifiable.tolist()}
+
+
+def truth_errors(transform, truth: dict) -> dict:
+    """A dry-run answer ``transform`` (4, 4) against the recorded ``truth``: ``rotation_mrad`` and
+    ``translation_mm`` against the X the stations can tell (the X a user applies), and
+    ``mechanical`` against X as built (the same where the session recorded no identifiable X)."""
+    mechanical = np.asarray(truth["transform"], dtype=float)
+    identifiable = np.asarray(truth.get("identifiable_transform", mechanical), dtype=float)
+    rot, trans = transform_distance(transform, identifiable)
+    rot_m, trans_m = transform_distance(transform, mechanical)
+    return {"rotation_mrad": float(rot * 1e3), "translation_mm": float(trans * 1e3),
+            "mechanical": {"rotation_mrad": float(rot_m * 1e3), "translation_mm": float(trans_m * 1e3)}}
 
 
 def _camera_warnings(cam, step) -> dict:
@@ -566,11 +593,14 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         data["warnings"] = list(data.get("warnings", [])) + [f"verification: {w}" for w in report.warnings]
     except HecalError as exc:
         data["verification"] = {"error": str(exc)}
+    noise = result.noise or refine_ml(flange[used], pairs.target2cam[used], setup, result.transform).noise
+    data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
+                                   noise, pose_noise.subset(used).covariance).to_dict()
+    folder = shlex.quote(str(session.directory))
+    data["verdict"] = final_verdict(data, [f"hecal report {folder}", f"hecal forms {folder}"])
     if "truth" in meta:
-        truth = np.asarray(meta["truth"]["transform"], dtype=float)
-        rot, trans = transform_distance(result.transform, truth)
         data["truth"] = meta["truth"]
-        data["error"] = {"rotation_mrad": float(rot * 1e3), "translation_mm": float(trans * 1e3)}
+        data["error"] = truth_errors(result.transform, meta["truth"])
     add_forms(data, session)  # result["forms"] and result.yaml (the same content as result.json)
     session.write_result(data)
     return HandeyeRun(data, Path(session.directory), [], list(session.warnings))

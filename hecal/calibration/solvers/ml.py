@@ -137,9 +137,11 @@ def _components(j_r, j_c) -> np.ndarray:
     )
 
 
-def _covariances(j_r, j_c, variances: np.ndarray, camera_covariance=None) -> np.ndarray:
-    """``Sigma_i`` ``(N, 6, 6)`` for per-axis variances (robot rot, robot trans, cam rot, cam trans);
-    a measured ``camera_covariance`` ``(N, 6, 6)`` replaces the camera's two."""
+def station_covariances(j_r, j_c, variances, camera_covariance=None) -> np.ndarray:
+    """``Sigma_i`` ``(N, 6, 6)`` of the loop discrepancy ``e_i`` of stations with noise Jacobians ``j_r``,
+    ``j_c`` (:func:`noise_jacobians`), for per-axis variances (robot rot, robot trans, cam rot, cam
+    trans; rad^2, m^2); a measured ``camera_covariance`` ``(N, 6, 6)`` replaces the camera's two."""
+    variances = np.asarray(variances, dtype=float)
     s_r = np.diag(np.repeat(variances[:2], 3))
     sigma = j_r @ s_r @ np.swapaxes(j_r, -1, -2)
     if camera_covariance is None:
@@ -184,7 +186,7 @@ def weighting(j_r, j_c, variances, camera_covariance=None) -> np.ndarray:
     stations with noise Jacobians ``j_r``, ``j_c`` (:func:`noise_jacobians`) under per-axis variances
     (robot rot, robot trans, camera rot, camera trans), the camera's replaced by a measured
     ``camera_covariance`` ``(N, 6, 6)`` where given."""
-    return _whitener(_covariances(j_r, j_c, np.asarray(variances, dtype=float), camera_covariance))
+    return _whitener(station_covariances(j_r, j_c, np.asarray(variances, dtype=float), camera_covariance))
 
 
 def parameter_jacobian(gripper2base, target2cam, x, y, setup) -> np.ndarray:
@@ -230,7 +232,7 @@ def cramer_rao_bound(gripper2base, target2cam, x, y, setup, sigma: NoiseModel) -
     (rad^2) and translation (m^2) errors of any unbiased estimator, to first order.
     """
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-    sigma_i = _covariances(j_r, j_c, sigma.per_axis_variances())
+    sigma_i = station_covariances(j_r, j_c, sigma.per_axis_variances())
     j = parameter_jacobian(gripper2base, target2cam, x, y, setup)
     info = np.einsum("nki,nkl,nlj->ij", j, np.linalg.inv(sigma_i), j)
     return np.linalg.inv(info)
@@ -355,7 +357,7 @@ def refine_ml(
         elif moved < 1e-9:
             break
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-    covariance_i = _covariances(j_r, j_c, variances, camera_covariance)
+    covariance_i = station_covariances(j_r, j_c, variances, camera_covariance)
     whitener = _whitener(covariance_i)
     x, y, fit = _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)
     jtj = fit.jac.T @ fit.jac
