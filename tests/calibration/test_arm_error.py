@@ -73,7 +73,9 @@ def test_auto_says_whether_it_used_the_arm_error():
     result = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="auto")
     note = result.arm_error.notes[0]
     assert note.startswith("arm error used" if result.arm_error.used else "arm error not used")
-    assert "held-out prediction (4-fold)" in note and note in result.warnings
+    assert "held-out prediction (4-fold)" in note and note not in result.warnings  # a choice, not a warning
+    held = result.arm_error.held_out  # every station predicted once by the folds the choice solved
+    assert sorted(sum(held.folds, [])) == list(range(16)) and held.discrepancy.shape == (16, 6)
 
 
 def test_auto_leaves_a_set_too_small_to_cross_validate_alone():

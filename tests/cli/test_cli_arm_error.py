@@ -45,7 +45,8 @@ def test_auto_is_the_default_and_says_what_it_chose(session, tmp_path):
     data = json.loads(cli("solve", folder, "--json").stdout)
     note = data["arm_error"]["notes"][0]
     assert note.startswith("arm error used: " if data["arm_error"]["used"] else "arm error not used: ")
-    assert "held-out prediction (4-fold)" in note and note in data["warnings"]
+    assert "held-out prediction (4-fold)" in note
+    assert note not in data["warnings"]  # a routine choice is information, not a warning
 
 
 def test_bad_arm_error_options_are_one_line_errors(session, tmp_path):

@@ -65,7 +65,7 @@ def test_cli_dry_run_prints_the_result_and_hecal_solve_dir_agrees(tmp_path):
     out = CliRunner().invoke(app, ["handeye", "--dry-run", "--out", str(tmp_path / "s"), "--stations", "10"], env=ENV)
     assert out.exit_code == 0, out.output
     for text in ("cam2gripper", "quaternion", "translation (mm)", "noise model", "verification", "dry-run error",
-                 "verdict: unique"):
+                 "motions: unique"):
         assert text in out.output
     solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json"], env=ENV)
     assert solved.exit_code == 0, solved.output
@@ -181,7 +181,12 @@ def test_the_readme_main_job_command_runs(tmp_path):
     done = subprocess.run([sys.executable, "-m", "hecal", *args], cwd=tmp_path, capture_output=True, text=True,
                           timeout=180)
     assert done.returncode == 0, done.stderr
-    assert "verdict: unique" in done.stdout
+    assert "motions: unique" in done.stdout
+    # a consistent simulated cell: no warning, and the last line is the verdict with the next commands
+    assert "warning" not in done.stdout + done.stderr, done.stdout[-3000:]
+    last = done.stdout.strip().splitlines()[-1]
+    assert last.startswith("PASS: held-out stations ") and "scale camera/robot" in last, last
+    assert last.endswith("next: hecal report hecal-session, hecal forms hecal-session")
     assert (tmp_path / "hecal-session" / "result.json").exists()
     # a line per step and per station as it happens, in the order the job runs
     lines = done.stdout.splitlines()

@@ -48,7 +48,7 @@ def test_the_whole_job_on_the_fake_ur_controller(reachable_plan, tmp_path):
     assert rotation < 3e-3 and translation < 1.5e-3  # the fake arm is off by ~0.2 mm; the answer holds
     assert len(result["stations_used"]) == 12
     assert result["verification"]["rms_rotation_mrad"] < 3 * result["verification"]["predicted_rms_rotation_mrad"]
-    assert "verdict: unique" in run.stdout
+    assert "motions: unique" in run.stdout
     # every station holds the six joints getActualQ gave with its flange pose (UR5e nominal kinematics)
     with Session.open(out, readonly=True) as session:
         pairs, joints = session.pose_pairs(), session.joints_rad()

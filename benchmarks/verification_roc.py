@@ -1,0 +1,140 @@
+"""How often the final verdict cries wolf, and how often it catches one: dry-runs of consistent
+simulated cells and of cells with one fault each, as ``hecal handeye --dry-run`` runs them.
+
+Per run: a seed, a setup (alternating eye-in-hand / eye-to-hand) and a station count (cycling
+through 8, 12, 20, 30); the verdict word (PASS / CHECK / FAIL) of ``result.json``. Printed per
+class: runs, the share that is not PASS (false alarms for the consistent cells, detections for the
+faults), the share whose reasons name the right cause (the scale for intrinsics and target size,
+the held-out prediction for the others), and for the consistent cells the coverage of the reported
+uncertainty: how often the identifiable truth (``truth.identifiable_transform``) lies inside the
+95 % region of X's 1-sigma per axis (rotation and translation each a 3-dof chi-square).
+
+Fault classes (``sim://`` options and files, :mod:`hecal.fakes.cell`):
+
+* ``bump``: the board moved by 1 mm and turned by 2 mrad at the middle station (``bump=target:...@K``);
+* ``slip``: the camera slipping on its bracket by 0.5 mrad at every station (``slip=camera:0.5mrad``);
+* ``tcp``: a 100 mm TCP reported instead of the flange (``tcp_z_mm=100``);
+* ``focal``: intrinsics with the focal length 1 % too long (``--intrinsics``);
+* ``distortion``: intrinsics with the distortion left out;
+* ``square``: a target spec whose squares are 2 % larger than the rendered board (``--target``).
+
+(Poses read 50 ms before the arm settled are not simulated yet.)
+
+Run: ``python benchmarks/verification_roc.py [--runs 200] [--faults 200] [--jobs 2] [--first-seed 0]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import chi2
+
+SIZES = (8, 12, 20, 30)
+FAULTS = ("bump", "slip", "tcp", "focal", "distortion", "square")
+#: Which verdict reason names the cause: the scale line, or the held-out stations.
+CAUSE = {"focal": "focal length", "square": "squares", "distortion": "held-out", "bump": "held-out",
+         "slip": "held-out", "tcp": "held-out"}
+
+
+def _files(folder: Path, kind: str, setup: str, seed: int) -> dict:
+    """The ``--intrinsics`` or ``--target`` file of a fault class (none for the others)."""
+    import cv2
+    import yaml
+
+    from hecal.fakes.cell import get_cell
+
+    cell = get_cell(None, setup, seed)
+    if kind in ("focal", "distortion"):
+        k = np.asarray(cell.intrinsics.camera_matrix, dtype=float)
+        d = np.asarray(cell.intrinsics.dist_coeffs, dtype=float).reshape(1, -1)
+        if kind == "focal":
+            k = np.diag([1.01, 1.01, 1.0]) @ k
+        else:
+            d = np.zeros_like(d)
+        path = folder / "intrinsics.yaml"
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        storage.write("image_width", int(cell.intrinsics.image_size[0]))
+        storage.write("image_height", int(cell.intrinsics.image_size[1]))
+        storage.write("camera_matrix", k)
+        storage.write("distortion_coefficients", d)
+        storage.release()
+        return {"intrinsics": path}
+    if kind == "square":
+        spec = cell.target.to_dict()
+        for key in ("square_size_m", "marker_size_m"):
+            if key in spec:
+                spec[key] = spec[key] * 1.02
+        path = folder / "target.yaml"
+        path.write_text(yaml.safe_dump(spec))
+        return {"target": path}
+    return {}
+
+
+def one_run(kind: str, seed: int, setup: str, n: int) -> dict:
+    """One dry-run of class ``kind``: its verdict, reasons, and (consistent cells) the coverage test."""
+    from hecal.fakes.cell import reset_cells
+    from hecal.geometry.se3 import rotvec_from_matrix
+    from hecal.jobs.handeye import run_handeye
+
+    options = {"bump": f"&bump=target:1mm,2mrad@{n // 2}", "slip": "&slip=camera:0.5mrad", "tcp": "&tcp_z_mm=100"}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        files = _files(folder, kind, setup, seed)
+        reset_cells()
+        robot = f"sim://?setup={setup}&seed={seed}{options.get(kind, '')}"
+        try:
+            run_handeye(folder / "s", robot=robot, setup=setup, stations=n, dry_run=True, seed=seed, **files)
+        except Exception as exc:  # noqa: BLE001 - a refusal counts as caught, with its reason
+            return {"kind": kind, "word": "REFUSED", "reasons": [str(exc)], "covered": None}
+        result = json.loads((folder / "s" / "result.json").read_text())
+    covered = None
+    if kind == "consistent" and result.get("std_rotation_rad") is not None:
+        truth = np.asarray(result["truth"].get("identifiable_transform", result["truth"]["transform"]))
+        x = np.asarray(result["transform"])
+        rot = rotvec_from_matrix(truth[:3, :3].T @ x[:3, :3])
+        trans = x[:3, 3] - truth[:3, 3]
+        limit = chi2.ppf(0.95, 3)
+        covered = (float(np.sum((rot / np.asarray(result["std_rotation_rad"])) ** 2)) <= limit,
+                   float(np.sum((trans / np.asarray(result["std_translation_m"])) ** 2)) <= limit)
+    return {"kind": kind, "word": result["verdict"]["word"], "reasons": result["verdict"]["reasons"],
+            "covered": covered}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=24, help="consistent runs (the goal is measured on 200)")
+    parser.add_argument("--faults", type=int, default=8, help="runs per fault class")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--first-seed", type=int, default=0)
+    args = parser.parse_args()
+    jobs = []
+    for k in range(args.runs):
+        jobs.append(("consistent", args.first_seed + k, ("eye-in-hand", "eye-to-hand")[k % 2], SIZES[k % len(SIZES)]))
+    for kind in FAULTS:
+        for k in range(args.faults):
+            jobs.append((kind, args.first_seed + k, ("eye-in-hand", "eye-to-hand")[k % 2], 12))
+    with ProcessPoolExecutor(args.jobs) as pool:
+        runs = list(pool.map(one_run, *zip(*jobs, strict=True)))
+    print(f"{'class':<12}{'runs':>6}{'not PASS':>10}{'FAIL':>7}{'cause named':>13}  coverage (rotation, translation)")
+    for kind in ("consistent", *FAULTS):
+        mine = [r for r in runs if r["kind"] == kind]
+        if not mine:
+            continue
+        alarms = [r for r in mine if r["word"] != "PASS"]
+        fails = sum(r["word"] in ("FAIL", "REFUSED") for r in mine)
+        named = sum(any(CAUSE.get(kind, "held-out") in reason for reason in r["reasons"]) for r in alarms)
+        coverage = ""
+        covered = [r["covered"] for r in mine if r["covered"] is not None]
+        if covered:
+            coverage = f"  {np.mean([c[0] for c in covered]):.0%}, {np.mean([c[1] for c in covered]):.0%}"
+        print(f"{kind:<12}{len(mine):>6}{len(alarms) / len(mine):>10.0%}{fails / len(mine):>7.0%}"
+              f"{(named / len(alarms) if alarms else float('nan')):>13.0%}{coverage}")
+
+
+if __name__ == "__main__":
+    main()
