@@ -67,3 +67,20 @@ def test_the_last_link_error_is_one_constant_flange_transform_whatever_the_joint
     for q in rng.uniform(-math.pi, math.pi, size=(20, 6)):
         np.testing.assert_allclose(first_five.true_flange(q) @ last, error.true_flange(q), atol=1e-12)
     assert np.abs(last - np.eye(4)).max() > 1e-5  # it is not the identity: the test could fail
+
+
+def test_the_first_link_error_is_one_constant_base_transform_and_folds_into_an_eye_to_hand_x():
+    rng = np.random.default_rng(6)
+    nominal = ARM_MODELS["ur5e"]
+    error = KinematicError.draw(rng, nominal, 2e-4, 2e-4)
+    first = error.first_link_error()
+    # the true arm with joint 1's zero at 0 and d1 nominal: what the stations can tell apart from X
+    t = error.true
+    rest = KinematicError(nominal, URKinematics(t.a, np.r_[nominal.d[0], t.d[1:]], t.alpha),
+                          np.r_[0.0, error.offsets[1:]])
+    for q in rng.uniform(-math.pi, math.pi, size=(20, 6)):
+        np.testing.assert_allclose(first @ rest.true_flange(q), error.true_flange(q), atol=1e-12)
+    assert np.abs(first - np.eye(4)).max() > 1e-5
+    x = np.eye(4)
+    np.testing.assert_allclose(error.identifiable(x, "eye-to-hand"), np.linalg.inv(first), atol=1e-12)
+    np.testing.assert_allclose(error.identifiable(x, "eye-in-hand"), error.last_link_error(), atol=1e-12)

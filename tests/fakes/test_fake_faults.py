@@ -32,3 +32,33 @@ def test_the_fakes_share_it():
     with pytest.raises(BadInputError, match="is not NAME@MOVE or NAME: NAME must be one of garbage, silence"):
         ptu.FakePTU(fault="meltdown")
     assert ur_controller.parse_faults(["freeze", "disconnect@2"]) == ({2: "disconnect"}, ["freeze"])
+
+
+def test_a_bump_or_a_slip_moves_the_target_or_camera_of_the_simulated_cell_at_its_move():
+    import numpy as np
+
+    from hecal.acquisition.devices import open_arm
+    from hecal.fakes.cell import reset_cells
+    from hecal.fakes.faults import parse_bump
+    from hecal.geometry.se3 import transform_distance
+
+    assert parse_bump("target:1mm,2mrad@6") == ("target", 0.001, 0.002, 6)
+    assert parse_bump("camera:0.5mrad") == ("camera", 0.0, 0.0005, AT_ONCE)
+    for bad in ("board:1mm", "target:1cm", "target:1mm,2mm", "target"):
+        with pytest.raises(BadInputError, match="is not PART:SIZES"):
+            parse_bump(bad)
+    reset_cells()
+    arm = open_arm("sim://?seed=9&bump=target:1mm,2mrad@1&slip=camera:0.5mrad@2&tcp_z_mm=100")
+    start_x, start_y = arm.cell.truth()
+    home = arm.read_pose()
+    np.testing.assert_allclose(home[:3, 3] - arm.cell.reported_gripper2base(noise=False)[:3, 3],
+                               home[:3, :3] @ [0, 0, 0.1], atol=1e-4)  # the TCP, not the flange
+    moved = []
+    for _ in range(4):
+        arm._move(arm.cell.home, 0.1, 0.3)
+        x, y = arm.cell.truth()
+        moved.append((transform_distance(x, start_x), transform_distance(y, start_y)))
+    assert moved[0][1][0] == 0 and abs(moved[1][1][0] - 0.002) < 1e-9 and abs(moved[1][1][1] - 0.001) < 1e-9
+    assert [round(float(m[0][0]) / 0.0005) for m in moved] == [0, 0, 1, 2]  # the camera slips at each move from 2
+    arm.close()
+    reset_cells()
