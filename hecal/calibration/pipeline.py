@@ -284,6 +284,10 @@ def calibrate(
                           measured_covariance)
 
 
+#: Below this, at every station, a flange-to-base or target-to-camera distance is not metres (m).
+MIN_PLAUSIBLE_DISTANCE_M = 0.02
+
+
 def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
     """Station-set checks common to every entry point: counts, matching lengths, units."""
     if len(gripper2base) != len(target2cam):
@@ -302,6 +306,14 @@ def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
             raise BadInputError(
                 f"{name} translations reach {largest:g}: that is not metres for a robot cell; "
                 "if they are millimetres, divide by 1000 (hecal solve --units mm)"
+            )
+        farthest = float(np.max(np.linalg.norm(stack[:, :3, 3], axis=1)))
+        if farthest < MIN_PLAUSIBLE_DISTANCE_M:
+            what = "flange from the base" if name == "gripper2base" else "target from the camera"
+            raise BadInputError(
+                f"{name}: the {what} is at most {farthest * 1e3:.3g} mm away at every station, which no cell "
+                f"has: if the values are metres written as millimetres (a _mm header, or --units mm), give "
+                "them as metres"
             )
 
 

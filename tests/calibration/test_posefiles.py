@@ -21,7 +21,7 @@ from hecal.calibration.posefiles import (
     write_opencv_yaml,
     write_pose_csv,
 )
-from hecal.errors import BadInputFileError
+from hecal.errors import BadInputError, BadInputFileError
 from hecal.fakes.synthetic import random_stations
 from hecal.geometry.se3 import make_transform, matrix_from_rotvec, pose_vector_from_transform
 
@@ -583,3 +583,19 @@ def test_writers_name_an_unwritable_path(tmp_path, stations):
     for write, name in ((write_pose_csv, "p.csv"), (write_opencv_yaml, "p.yaml")):
         with pytest.raises(BadInputFileError, match="does not exist"):
             write(target / name, stations.gripper2base, stations.target2cam)
+
+
+def test_metres_written_as_millimetres_are_refused_with_the_unit_hint():
+    from hecal.calibration.pipeline import calibrate
+    from hecal.fakes.synthetic import random_stations
+
+    stations = random_stations(8, rng=1)
+    tiny = stations.target2cam.copy()
+    tiny[:, :3, 3] *= 1e-3  # a board 0.3-0.6 m away, read as 0.3-0.6 mm
+    with pytest.raises(BadInputError, match="the target from the camera is at most 0.*mm away at every station.*"
+                                            "give them as metres"):
+        calibrate(stations.gripper2base, tiny)
+    flange = stations.gripper2base.copy()
+    flange[:, :3, 3] *= 1e-3
+    with pytest.raises(BadInputError, match="the flange from the base is at most"):
+        calibrate(flange, stations.target2cam)
