@@ -5,8 +5,10 @@ the next commands.
   (:class:`hecal.calibration.consistency.ConsistencyTest` below its ``FAIL_ALPHA``): the answer
   cannot be trusted.
 * ``CHECK``: the held-out prediction is worse than the model allows at the test's false-alarm rate
-  (``ALPHA``), the camera's and the robot's lengths disagree (:mod:`hecal.calibration.scale`), or no
-  held-out check could be made (too few stations): the answer may be right, but look first.
+  (``ALPHA``), the camera's and the robot's lengths disagree (:mod:`hecal.calibration.scale`), the
+  robot noise the solve estimated is more than an arm has (:data:`ROBOT_NOISE_LIMIT`: an estimated
+  noise soaks up whatever else varies between stations, and the held-out test then measures
+  against it), or no held-out check could be made (too few stations): look first.
 * ``PASS``: none of these.
 
 It reads the ``result.json`` entries (``verification.consistency``, ``scale``), so ``hecal solve``,
@@ -16,6 +18,13 @@ It reads the ``result.json`` entries (``verification.consistency``, ``scale``), 
 from __future__ import annotations
 
 PASS, CHECK, FAIL = "PASS", "CHECK", "FAIL"
+
+#: The most robot noise (RMS rotation rad, translation m) an estimate may need before it says more
+#: than the arm: a UR-class arm's absolute accuracy with margin, and, once the arm's kinematic error
+#: is corrected, its repeatability with margin. An estimate beyond it has absorbed something else
+#: that varies between stations (a board or camera that moved, a TCP reported for the flange).
+ROBOT_NOISE_LIMIT = (5e-3, 2e-3)
+CORRECTED_ROBOT_NOISE_LIMIT = (1e-3, 3e-4)
 
 
 def final_verdict(result: dict, next_commands: list[str] | None = None) -> dict:
@@ -41,6 +50,19 @@ def final_verdict(result: dict, next_commands: list[str] | None = None) -> dict:
         word = CHECK
         error = (result.get("verification") or {}).get("error", "no held-out check was made")
         reasons.append(f"not verified: {error}")
+    noise = result.get("noise") or {}
+    if noise.get("estimated"):
+        corrected = bool(noise.get("after_arm_error"))
+        limit = CORRECTED_ROBOT_NOISE_LIMIT if corrected else ROBOT_NOISE_LIMIT
+        rotation, translation = noise.get("robot_rotation_rad", 0.0), noise.get("robot_translation_m", 0.0)
+        if rotation > limit[0] or translation > limit[1]:
+            word = FAIL if word == FAIL else CHECK
+            how = "repeats to once its kinematic error is corrected" if corrected else "is off by"
+            reasons.append(f"the robot noise the solve had to assume ({rotation * 1e3:.2f} mrad, "
+                           f"{translation * 1e3:.2f} mm RMS) is more than an arm {how} ({limit[0] * 1e3:g} mrad, "
+                           f"{limit[1] * 1e3:g} mm): something else varies between stations "
+                           "(the board or camera moved, a TCP reported for the flange, poses read before the arm "
+                           "settled)")
     scale = result.get("scale")
     if scale:
         if scale["off"]:

@@ -81,3 +81,17 @@ def test_the_final_verdict_is_one_word_with_its_figures_and_the_next_commands():
     assert final_verdict(_result(scale_off=True))["word"] == CHECK
     assert final_verdict(_result("fail", p=1e-9))["word"] == FAIL
     assert final_verdict({"verification": {"error": "5 stations are too few"}})["word"] == CHECK
+
+
+def test_a_robot_noise_no_arm_has_is_a_check_naming_it():
+    result = _result()
+    result["noise"] = {"estimated": True, "robot_rotation_rad": 1e-3, "robot_translation_m": 1e-3}
+    assert final_verdict(result)["word"] == PASS  # a UR-class arm's absolute accuracy
+    result["noise"] = {"estimated": True, "robot_rotation_rad": 15e-3, "robot_translation_m": 11e-3}
+    verdict = final_verdict(result)
+    assert verdict["word"] == CHECK and "robot noise the solve had to assume (15.00 mrad, 11.00 mm" in verdict["line"]
+    result["noise"] = {"estimated": True, "after_arm_error": True, "robot_rotation_rad": 1e-4,
+                       "robot_translation_m": 6e-4}  # far more than it repeats to once corrected
+    assert final_verdict(result)["word"] == CHECK
+    result["noise"]["estimated"] = False  # a noise model the user gave is theirs
+    assert final_verdict(result)["word"] == PASS
