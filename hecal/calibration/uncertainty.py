@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hecal.calibration.options import BOOTSTRAP_RESAMPLES
 from hecal.calibration.solvers.ml import cramer_rao_bound, noise_jacobians, parameter_jacobian, refine_ml
 from hecal.errors import HecalError
 from hecal.geometry.noise import NoiseModel
@@ -50,8 +51,6 @@ from hecal.geometry.se3 import rotvec_from_matrix
 FAR_ABOVE_RATIO = 3.0
 #: Bootstrap draws with fewer distinct stations than this are drawn again (they cannot determine X).
 MIN_DISTINCT_STATIONS = 4
-#: The default number of bootstrap resamples.
-BOOTSTRAP_RESAMPLES = 200
 #: The bootstrap's 1 sigma more than this many times the covariance's gets a warning ...
 BOOTSTRAP_RATIO = 2.0
 #: ... from this many stations on (fewer make the bootstrap itself too rough).

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.options import DEFAULT_FOLDS
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.solvers.reprojection import frame_rms
@@ -60,8 +61,6 @@ from hecal.geometry.se3 import invert, transform_distance
 
 #: Fewest stations to solve on for a hold-out check (3 solve; a fourth keeps the verdict robust).
 MIN_TRAIN = 4
-#: The default number of k-fold folds.
-DEFAULT_FOLDS = 5
 #: Spread subsets per N in :func:`table_against_n` (their errors are pooled).
 DEFAULT_SUBSETS = 3
 #: A station's normalised prediction error (error / its predicted RMS) over the other stations'

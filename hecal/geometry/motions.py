@@ -19,16 +19,7 @@ import numpy as np
 
 from hecal.errors import BadInputError
 from hecal.geometry.se3 import invert
-
-EYE_IN_HAND = "eye-in-hand"
-EYE_TO_HAND = "eye-to-hand"
-SETUPS = (EYE_IN_HAND, EYE_TO_HAND)
-
-#: Frame names per setup: (X, Y, frame the robot-side motions A are expressed in).
-FRAMES = {
-    EYE_IN_HAND: ("cam2gripper", "target2base", "gripper"),
-    EYE_TO_HAND: ("cam2base", "target2gripper", "base"),
-}
+from hecal.geometry.setups import EYE_IN_HAND, EYE_TO_HAND, FRAMES, SETUPS  # noqa: F401  (re-exported)
 
 
 def check_setup(setup: str) -> str:

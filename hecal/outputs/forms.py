@@ -56,10 +56,8 @@ from hecal.geometry.se3 import (
     quaternion_xyzw_from_matrix,
     rotvec_from_matrix,
 )
+from hecal.outputs.frames import DEFAULT_BASE_FRAME, DEFAULT_CAMERA_FRAME, DEFAULT_FLANGE_FRAME
 
-DEFAULT_BASE_FRAME = "base_link"
-DEFAULT_FLANGE_FRAME = "tool0"
-DEFAULT_CAMERA_FRAME = "camera_optical_frame"
 #: Decimals printed per quantity: metres (1 um), quaternion and radians (~1e-8), mm (1 um), UR rad.
 DIGITS = {"m": 6, "quaternion": 9, "rad": 9, "mm": 3, "ur_rad": 6}
 #: The name result.yaml is written under, next to result.json.

@@ -39,9 +39,8 @@ import yaml
 
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.fileio import read_yaml_file
+from hecal.vision.target_types import ORIGINS, TARGET_TYPES
 
-TARGET_TYPES = ("charuco", "chessboard", "circles", "asymmetric-circles", "aruco-grid", "apriltag-grid")
-ORIGINS = ("corner", "center")
 #: The most squares, circles or markers along one side of a target. Checked from the spec, before
 #: any feature point, shape or image is made, so a mistyped size is one line instead of a MemoryError.
 MAX_GRID_SIDE = 200

@@ -6,12 +6,12 @@ Closed forms take the robot-side poses ``M`` and ``target2cam`` (``(N, 4, 4)``, 
 
 from __future__ import annotations
 
+from hecal.calibration.options import METHODS
 from hecal.calibration.solvers.chen import solve_chen
 from hecal.calibration.solvers.opencv import OPENCV_METHODS, solve_opencv
 from hecal.calibration.solvers.tsai import solve_tsai
 
 CLOSED_FORMS = {"tsai": solve_tsai, "chen": solve_chen}
-METHODS = ("ml", "tsai", "chen", *OPENCV_METHODS)
 
 __all__ = ["CLOSED_FORMS", "METHODS", "OPENCV_METHODS", "solve_closed_form", "solve_opencv"]
 

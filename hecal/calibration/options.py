@@ -1,0 +1,16 @@
+"""The solvers' names and the verification's default counts, as plain values: what the command line
+offers and defaults to, importable without numpy or OpenCV.
+
+:mod:`hecal.calibration.solvers` re-exports :data:`METHODS`; its ``OPENCV_METHODS`` maps
+:data:`OPENCV_METHOD_NAMES` to OpenCV's flags, in this order.
+"""
+
+#: OpenCV's ``calibrateHandEye`` methods, for comparison (Tsai, Park, Horaud, Andreff, Daniilidis).
+OPENCV_METHOD_NAMES = ("opencv-tsai", "park", "horaud", "andreff", "daniilidis")
+#: Every solver :func:`hecal.calibrate` takes: ml refines the best closed form.
+METHODS = ("ml", "tsai", "chen", *OPENCV_METHOD_NAMES)
+
+#: The default number of k-fold folds (:mod:`hecal.calibration.verify`).
+DEFAULT_FOLDS = 5
+#: The default number of bootstrap resamples (:mod:`hecal.calibration.uncertainty`).
+BOOTSTRAP_RESAMPLES = 200
