@@ -13,9 +13,9 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-from hecal.calibration.analysis import MotionAnalysis, analyze
-from hecal.calibration.pipeline import CalibrationResult, calibrate
-from hecal.calibration.solvers import METHODS
+from typing import TYPE_CHECKING
+
+from hecal.calibration.options import METHODS
 from hecal.errors import (
     BadInputError,
     BadInputFileError,
@@ -28,7 +28,11 @@ from hecal.errors import (
     SolverError,
     TargetNotFoundError,
 )
-from hecal.geometry.noise import NoiseModel
+
+if TYPE_CHECKING:
+    from hecal.calibration.analysis import MotionAnalysis, analyze
+    from hecal.calibration.pipeline import CalibrationResult, calibrate
+    from hecal.geometry.noise import NoiseModel
 
 __version__ = "0.1.0"
 
@@ -50,3 +54,28 @@ __all__ = [
     "analyze",
     "calibrate",
 ]
+
+#: The public names that need numpy (or more), by module: imported on first use (PEP 562), so
+#: ``import hecal`` (and with it the command line) stays cheap.
+_LAZY = {
+    "CalibrationResult": "hecal.calibration.pipeline",
+    "MotionAnalysis": "hecal.calibration.analysis",
+    "NoiseModel": "hecal.geometry.noise",
+    "analyze": "hecal.calibration.analysis",
+    "calibrate": "hecal.calibration.pipeline",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # the next look-up is a plain one
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
