@@ -1,4 +1,10 @@
-"""The typer application and the option types its commands share."""
+"""The typer application and the option types its commands share.
+
+Every command module registers its command here when it is imported, and ``hecal --help`` builds
+every command's options: so the command modules import only light things at their top (typer,
+pathlib, the plain values of :mod:`hecal.geometry.setups` and :mod:`hecal.calibration.options`) and
+the numerics inside the functions that use them.
+"""
 
 from enum import Enum
 from pathlib import Path
@@ -6,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from hecal.calibration.solvers import METHODS
+from hecal.calibration.options import METHODS
 
 app = typer.Typer(
     name="hecal",

@@ -9,18 +9,17 @@ import signal
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
-from hecal.acquisition.session import SESSION_FILE
 from hecal.cli._output import print_error
 from hecal.errors import BadInputError, DriverOperationError
-from hecal.geometry.se3 import pose_vector_from_transform, transform_from_pose_vector
-from hecal.jobs.handeye import MOVE_QUESTION
-from hecal.jobs.locate import DEFAULT_MAX_TILT_RAD, DEFAULT_MAX_TRAVEL_M, Region
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from hecal.jobs.locate import Region
 
 RobotOption = Annotated[
     str | None, typer.Option("--robot", envvar="HECAL_ROBOT", help="Arm URI, e.g. ur://192.168.1.10")
@@ -66,6 +65,10 @@ AccuracyOption = Annotated[
 
 def parse_pose_option(text: str, flag: str) -> np.ndarray:
     """``x,y,z,rx,ry,rz`` (m, rad) as a ``(4, 4)`` transform; one line saying what to give otherwise."""
+    import numpy as np
+
+    from hecal.geometry.se3 import transform_from_pose_vector
+
     try:
         values = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
@@ -81,6 +84,10 @@ def parse_pose_option(text: str, flag: str) -> np.ndarray:
 def region_of(given: dict, max_travel_m: float | None, max_tilt_deg: float | None, probe_max_deg: float,
               probe_max_mm: float) -> Region:
     """The :class:`Region` of the flags (which win) and of a cell file's keys ``given``."""
+    import numpy as np
+
+    from hecal.jobs.locate import DEFAULT_MAX_TILT_RAD, DEFAULT_MAX_TRAVEL_M, Region
+
     return Region(
         max_travel_m=float(max_travel_m if max_travel_m is not None
                            else given.get("max_travel_m", DEFAULT_MAX_TRAVEL_M)),
@@ -96,6 +103,12 @@ def region_of(given: dict, max_travel_m: float | None, max_tilt_deg: float | Non
 def asker(console, yes: bool):
     """``confirm(plan, question)`` for the jobs: the stations as a table (flange poses in the base,
     mm and deg), then the question, answered by ``--yes`` or at the prompt (default no)."""
+    import numpy as np
+    from rich.table import Table
+
+    from hecal.geometry.se3 import pose_vector_from_transform
+    from hecal.jobs.handeye import MOVE_QUESTION
+
 
     def confirm(plan, question: str = MOVE_QUESTION) -> bool:
         what = f"plan: {len(plan)} stations" if question == MOVE_QUESTION else "probe: around the start"
@@ -145,6 +158,8 @@ def stops_kept(out: Path):
     SIGINT raises KeyboardInterrupt here even when the parent started hecal with it ignored (a
     background job of a shell: Python then keeps it ignored and the arm went on moving), and
     SIGTERM unwinds the same way instead of ending the process with the arm in motion."""
+    from hecal.acquisition.session import SESSION_FILE
+
     main = threading.current_thread() is threading.main_thread()  # only the main thread may set handlers
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
     if main:

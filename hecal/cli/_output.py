@@ -1,16 +1,22 @@
-"""Console output shared by the commands: one-line errors, JSON, result files."""
+"""Console output shared by the commands: one-line errors, JSON, result files.
+
+Light to import (``hecal version`` and every ``--help`` import it): rich's console, PyYAML and numpy
+only when something is printed or written.
+"""
+
+from __future__ import annotations
 
 import functools
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-import yaml
-from rich.console import Console
-from rich.text import Text
 
 from hecal.errors import BadInputFileError, HecalError, one_line
-from hecal.fileio import jsonable
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 #: The width of the output when stdout is not a terminal (a pipe, a file): wide enough that no table
 #: cell is cut to ``…``; rich's default there is 80 columns (or $COLUMNS), which truncates numbers.
@@ -20,6 +26,8 @@ PIPED_WIDTH = 1000
 def stdout_console() -> Console:
     """A console on the current ``sys.stdout`` (so test runners that swap it capture the output);
     piped, it is :data:`PIPED_WIDTH` wide, so tables are as wide as their contents."""
+    from rich.console import Console
+
     console = Console(highlight=False, soft_wrap=True)
     if not console.is_terminal:
         console.width = PIPED_WIDTH
@@ -28,12 +36,18 @@ def stdout_console() -> Console:
 
 def print_error(error: BaseException) -> None:
     """``error: <message>`` as one red line on stderr, never wrapped."""
+    from rich.console import Console
+    from rich.text import Text
+
     console = Console(stderr=True, highlight=False, soft_wrap=True)
     message = one_line(error)
     console.print(Text("error: ", style="bold red") + Text(message))
 
 
 def print_warning(message: str, console: Console | None = None, label: str = "warning") -> None:
+    from rich.console import Console
+    from rich.text import Text
+
     console = console or Console(stderr=True, highlight=False, soft_wrap=True)
     console.print(Text(f"{label}: ", style="bold yellow") + Text(one_line(message), style="yellow"))
 
@@ -53,11 +67,17 @@ def handle_errors(command):
 
 
 def dumps_json(data: dict) -> str:
+    from hecal.fileio import jsonable
+
     return json.dumps(jsonable(data), indent=2, allow_nan=False)
 
 
 def write_data_file(path: Path, data: dict) -> Path:
     """Write ``data`` as YAML if ``path`` ends ``.yaml`` / ``.yml``, else as JSON."""
+    import yaml
+
+    from hecal.fileio import jsonable
+
     path = Path(path)
     if path.suffix.lower() in (".yaml", ".yml"):
         text = yaml.safe_dump(jsonable(data), sort_keys=False)

@@ -1,6 +1,11 @@
 """Loading pose pairs for the commands."""
 
-from hecal.calibration.posefiles import PosePairs, load_pose_pairs
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hecal.calibration.posefiles import PosePairs
 
 
 def load_poses(poses, format: str = "auto", units: str = "m") -> PosePairs:
@@ -9,6 +14,8 @@ def load_poses(poses, format: str = "auto", units: str = "m") -> PosePairs:
     A hecal CSV names the unit in its header, so the reader itself refuses ``_m`` columns that
     hold millimetres, naming the ``_mm`` headers (``--units mm`` cannot fix them).
     """
+    from hecal.calibration.posefiles import PosePairs, load_pose_pairs
+
     if isinstance(poses, PosePairs):
         return poses
     return load_pose_pairs(poses, format=format, units=units)

@@ -5,17 +5,13 @@
 3 (:class:`~hecal.errors.DegenerateMotionError`'s code) otherwise, after printing the analysis.
 """
 
+from __future__ import annotations
+
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.text import Text
 
-from hecal.acquisition.session import Session, is_session
-from hecal.calibration.analysis import MotionAnalysis, analyze
-from hecal.calibration.pipeline import check_stations
-from hecal.calibration.posefiles import PosePairs
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -28,9 +24,14 @@ from hecal.cli._app import (
     app,
 )
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
-from hecal.cli._poses import load_poses
 from hecal.errors import DegenerateMotionError
-from hecal.geometry.motions import EYE_IN_HAND
+from hecal.geometry.setups import EYE_IN_HAND
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from hecal.calibration.analysis import MotionAnalysis
+    from hecal.calibration.posefiles import PosePairs
 
 
 def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND,
@@ -47,6 +48,9 @@ def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_
     Raises:
         BadInputFileError, BadInputError: unreadable or implausible poses, too few stations.
     """
+    from hecal.calibration.analysis import analyze
+    from hecal.calibration.pipeline import check_stations
+
     pairs, setup = analysis_input(poses, format, units, setup)
     check_stations(pairs.gripper2base, pairs.target2cam)
     return analyze(pairs.gripper2base, pairs.target2cam, setup, sigma, pairs.station_names)
@@ -55,6 +59,9 @@ def run_analyze(poses, format: str = "auto", units: str = "m", setup: str = EYE_
 def analysis_input(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND) -> tuple[PosePairs, str]:
     """The pose pairs to analyse and their setup: a session folder's ok stations and its own setup
     (read-only, as ``hecal solve DIR`` and ``hecal verify DIR`` take it), else the pose file's with ``setup``."""
+    from hecal.acquisition.session import Session, is_session
+    from hecal.cli._poses import load_poses
+
     if isinstance(poses, (str, Path)) and is_session(poses):
         with Session.open(poses, readonly=True) as session:
             return session.pose_pairs(), session.metadata.get("setup", setup)
@@ -76,6 +83,9 @@ def analysis_dict(analysis: MotionAnalysis, pairs: PosePairs) -> dict:
 
 
 def render_analysis(console: Console, analysis: MotionAnalysis, pairs: PosePairs) -> None:
+    import numpy as np
+    from rich.text import Text
+
     names = pairs.station_names
     style = "green" if analysis.determined else "red"
     console.print(Text("verdict: ", style="bold") + Text(analysis.verdict, style=f"bold {style}"))

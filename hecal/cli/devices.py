@@ -16,10 +16,7 @@ from dataclasses import asdict, dataclass
 from typing import Annotated
 
 import typer
-from rich.table import Table
-from rich.text import Text
 
-from hecal.acquisition.devices import NOT_READY, discover_devices
 from hecal.cli._app import app
 from hecal.cli._output import dumps_json, handle_errors, stdout_console
 
@@ -36,6 +33,8 @@ class DeviceRow:
 
 def run_devices(ur_hosts=(), timeout_s: float = 2.0) -> list[DeviceRow]:
     """Every device row, by scheme (OAK, serial, UVC, and any plugin's), then each UR host checked."""
+    from hecal.acquisition.devices import discover_devices
+
     os.environ.setdefault("DEPTHAI_LEVEL", "error")  # depthai warns at import that it sees no USB in containers
     locations = {"ur": list(ur_hosts)} if ur_hosts else {}
     return [DeviceRow(found.kind, found.uri, found.status, found.description)
@@ -52,6 +51,11 @@ def devices_command(
 ) -> None:
     """List OAK cameras, serial ports and UVC cameras, and check UR controllers, in one table (exit 1 if a
     UR controller is not ready)."""
+    from rich.table import Table
+    from rich.text import Text
+
+    from hecal.acquisition.devices import NOT_READY
+
     rows = run_devices(ur or [], timeout)
     console = stdout_console()
     if as_json:

@@ -5,12 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
-from rich.text import Text
 
-from hecal.calibration.noise_choice import noise_summary
 from hecal.cli._app import Method, Setup, SetupOption, app
 from hecal.cli._cell import (
     AccuracyOption,
@@ -32,11 +28,16 @@ from hecal.cli._cell import (
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.cli.plan import parse_accuracy
 from hecal.errors import BadInputError
-from hecal.jobs.handeye import load_cell_file, run_handeye
 
 
 def render_run(console, result: dict, session_dir) -> None:
     """The people's summary of a hand-eye run (result.json has everything)."""
+    import numpy as np
+    from rich.table import Table
+    from rich.text import Text
+
+    from hecal.calibration.noise_choice import noise_summary
+
     x = np.asarray(result["transform"])
     console.print(
         f"[bold]{result['frames']}[/bold] ({result['setup']}, method {result['method']}, "
@@ -114,6 +115,8 @@ def handeye_command(
     accuracy: AccuracyOption = None,
 ) -> None:
     """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
+    from hecal.jobs.handeye import load_cell_file, run_handeye
+
     console = stdout_console()
     given = load_cell_file(cell) if cell is not None else {}
     explicit = {k for k in ("stations", "setup", "out", "method", "accuracy") if _from_command_line(ctx, k)}

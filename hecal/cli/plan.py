@@ -20,13 +20,10 @@ import shlex
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
-from hecal.acquisition.session import Session
 from hecal.cli._app import ForceOption, Setup, SetupOption, app
 from hecal.cli._cell import (
     GuessOption,
@@ -46,22 +43,10 @@ from hecal.cli._cell import (
 )
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import check_output_path, read_json_file
-from hecal.geometry.motions import EYE_IN_HAND
-from hecal.geometry.se3 import pose_vector_from_transform
-from hecal.planning.plans import (
-    Plan,
-    anchor_plan,
-    check_plan,
-    current_prediction,
-    export_plan,
-    load_plan,
-    make_plan,
-    pan_tilt_constraints,
-    plan_figure,
-    save_plan,
-)
-from hecal.planning.views import PAN_TILT
+from hecal.geometry.setups import EYE_IN_HAND
+
+if TYPE_CHECKING:
+    from hecal.planning.plans import Plan
 
 
 class Device(str, Enum):
@@ -143,11 +128,14 @@ def run_plan(
     An existing ``output`` is replaced only with ``force`` (checked before anything is planned).
     """
     from hecal.cell.pantilt import PanTiltKinematics
+    from hecal.fileio import check_output_path
     from hecal.planning.optimiser import (
         TRAVEL_JOINT_SPEED_RAD_S,
         Constraints,
         PlanRequest,
     )
+    from hecal.planning.plans import make_plan, pan_tilt_constraints, save_plan
+    from hecal.planning.views import PAN_TILT
 
     if not math.isfinite(distance_m) or distance_m <= 0:
         raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
@@ -207,7 +195,9 @@ def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE
     (checked before anything moves). Returns the run (:class:`hecal.jobs.handeye.HandeyeRun`,
     ``run.plan`` the plan).
     """
+    from hecal.fileio import check_output_path
     from hecal.jobs.handeye import run_handeye
+    from hecal.planning.plans import save_plan
 
     output = check_output_path(output, force, inputs=[target, intrinsics])
     probe_out = probe_folder(output, probe_out)
@@ -220,6 +210,8 @@ def run_live_plan(output, robot: str, camera: str, target=None, setup: str = EYE
 
 def run_check(path, cell=None):
     """:func:`hecal.planning.plans.check_plan` against the cell ``cell`` (default: the dry-run world)."""
+    from hecal.planning.plans import check_plan
+
     return check_plan(path, _world(cell))
 
 
@@ -235,6 +227,9 @@ def run_export(
     the dry-run world): a plan the check refuses is never exported, so no motion program holds a
     station out of reach, below the floor, out of view or in a motion set that cannot determine X.
     """
+    from hecal.fileio import check_output_path
+    from hecal.planning.plans import export_plan, load_plan
+
     if output is not None:
         check_output_path(output, force, inputs=[path, cell])
     plan = load_plan(path)
@@ -253,6 +248,8 @@ def run_export(
 def refuse_unchecked(plan: Plan, path, cell=None) -> None:
     """A one-line :class:`BadInputError` when :func:`check_plan` finds a problem in ``plan`` (read
     from ``path``) against the cell ``cell``, naming the first and the command that lists them all."""
+    from hecal.planning.plans import check_plan
+
     if plan.relative:
         return  # nothing to check until anchored; export_plan says how to anchor it
     report = check_plan(plan, _world(cell))
@@ -267,6 +264,12 @@ def anchor_from_session(plan: Plan, directory) -> Plan:
     """``plan`` anchored to the cell of the session in ``directory``: its first measured station is
     the anchor (a flange pose and the target seen there), and its solved X, when it has one
     (result.json), replaces the plan's estimate."""
+    import numpy as np
+
+    from hecal.acquisition.session import Session
+    from hecal.fileio import read_json_file
+    from hecal.planning.plans import anchor_plan
+
     if not plan.relative:
         raise BadInputError("the plan holds flange poses already (schema version 2): export it without --session")
     with Session.open(directory, readonly=True) as session:
@@ -465,6 +468,12 @@ def show_command(
     ] = None,
 ) -> None:
     """Print the stations as a table and draw them around the target (PNG)."""
+    import numpy as np
+    from rich.table import Table
+
+    from hecal.geometry.se3 import pose_vector_from_transform
+    from hecal.planning.plans import current_prediction, load_plan, plan_figure
+
     loaded = load_plan(plan)
     console = stdout_console()
     frame = "camera pose in the target frame (the plan is relative to the target)" if loaded.relative \

@@ -13,14 +13,7 @@ import typer
 
 from hecal.cli._app import app
 from hecal.cli._output import handle_errors, print_warning, stdout_console
-from hecal.outputs.forms import (
-    DEFAULT_BASE_FRAME,
-    DEFAULT_CAMERA_FRAME,
-    DEFAULT_FLANGE_FRAME,
-    FrameNames,
-    forms_from_result,
-)
-from hecal.outputs.report import build_report, load_result
+from hecal.outputs.frames import DEFAULT_BASE_FRAME, DEFAULT_CAMERA_FRAME, DEFAULT_FLANGE_FRAME
 
 SessionArgument = Annotated[
     Path, typer.Argument(help="A solved session folder (with result.json).", show_default=False)
@@ -46,6 +39,9 @@ class Form(str, Enum):
 def run_report(session_dir, out=None, base_frame: str = DEFAULT_BASE_FRAME, flange_frame: str = DEFAULT_FLANGE_FRAME,
                camera_frame: str = DEFAULT_CAMERA_FRAME):
     """:func:`hecal.outputs.report.build_report` with the frame names as plain arguments; returns the Report."""
+    from hecal.outputs.forms import FrameNames
+    from hecal.outputs.report import build_report
+
     return build_report(session_dir, out, FrameNames(base_frame, flange_frame, camera_frame))
 
 
@@ -53,6 +49,9 @@ def run_forms(session_dir, form: str = "all", base_frame: str = DEFAULT_BASE_FRA
               flange_frame: str = DEFAULT_FLANGE_FRAME, camera_frame: str = DEFAULT_CAMERA_FRAME) -> str:
     """The ready-to-paste form(s) of a solved session's result, or of a result file ``hecal solve -o``
     wrote, as text (``form``: a :class:`Form` value)."""
+    from hecal.outputs.forms import FrameNames, forms_from_result
+    from hecal.outputs.report import load_result
+
     forms = forms_from_result(load_result(session_dir), FrameNames(base_frame, flange_frame, camera_frame))
     ur = "[" + ", ".join(f"{v:.3f}" for v in forms["ur_pendant_pose_mm_rad"][:3]) + ", " + ", ".join(
         f"{v:.6f}" for v in forms["ur_pendant_pose_mm_rad"][3:]) + "]"

@@ -6,22 +6,21 @@ views (tilts up to 35 deg, 0.3-0.6 m away) or from Tsai & Lenz's ring; noise is 
 as ``#`` comment lines at the top of the CSV, which the reader skips.
 """
 
+from __future__ import annotations
+
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
-from hecal.calibration.posefiles import write_pose_csv
 from hecal.cli._app import ForceOption, Setup, SetupOption, app
 from hecal.cli._output import handle_errors, stdout_console
 from hecal.errors import BadInputError
-from hecal.fakes.synthetic import SyntheticStations, random_stations, tsai_lenz_ring
-from hecal.fileio import check_output_path
-from hecal.geometry.motions import EYE_IN_HAND, FRAMES
-from hecal.geometry.noise import TSAI_LENZ_NOISE
-from hecal.geometry.se3 import pose_vector_from_transform
+from hecal.geometry.setups import EYE_IN_HAND, FRAMES
+
+if TYPE_CHECKING:
+    from hecal.fakes.synthetic import SyntheticStations
 
 
 class Layout(str, Enum):
@@ -34,6 +33,14 @@ def run_simulate(output, stations: int = 12, setup: str = EYE_IN_HAND, seed: int
                  tilt_deg: float = 30.0, force: bool = False) -> SyntheticStations:
     """Write a synthetic station set to ``output`` (hecal CSV) and return it with its truth; an
     existing ``output`` is replaced only with ``force``."""
+    import numpy as np
+
+    from hecal.calibration.posefiles import write_pose_csv
+    from hecal.fakes.synthetic import random_stations, tsai_lenz_ring
+    from hecal.fileio import check_output_path
+    from hecal.geometry.noise import TSAI_LENZ_NOISE
+    from hecal.geometry.se3 import pose_vector_from_transform
+
     check_output_path(output, force)
     if stations < 3:
         raise BadInputError(f"--stations {stations}: a calibration needs at least 3 stations")
@@ -73,6 +80,8 @@ def simulate_command(
     force: ForceOption = False,
 ) -> None:
     """Write a noisy synthetic station set with a known answer (try: hecal solve FILE)."""
+    from hecal.geometry.se3 import pose_vector_from_transform
+
     sim = run_simulate(output, stations, setup.value, seed, layout.value, noise_scale, force=force)
     console = stdout_console()
     x_name = FRAMES[setup.value][0]

@@ -9,23 +9,14 @@ directly::
     cam2base = result.transform
 """
 
+from __future__ import annotations
+
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.table import Table
-from rich.text import Text
 
-from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
-from hecal.calibration.arm_error import ARM_ERROR_MODES, report_lines
-from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
-from hecal.calibration.noise_choice import noise_summary
-from hecal.calibration.pipeline import CalibrationResult, calibrate
-from hecal.calibration.posefiles import PosePairs
-from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -44,15 +35,16 @@ from hecal.cli._output import (
     stdout_console,
     write_data_file,
 )
-from hecal.cli._poses import load_poses
 from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, DegenerateMotionError
-from hecal.fileio import check_output_path
-from hecal.geometry.motions import EYE_IN_HAND
-from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import rotvec_from_matrix
-from hecal.jobs.handeye import solve_session
-from hecal.jobs.images import solve_images
+from hecal.geometry.setups import EYE_IN_HAND
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from hecal.calibration.pipeline import CalibrationResult
+    from hecal.calibration.posefiles import PosePairs
+    from hecal.geometry.noise import NoiseModel
 
 #: What the solved transform is, per frames name.
 DESCRIPTIONS = {
@@ -90,6 +82,10 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         InconsistentPosesError: poses no noise explains (a convention or units error), unless ``force``.
         DegenerateMotionError: the motions cannot determine the transform.
     """
+    from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
+    from hecal.calibration.pipeline import calibrate
+    from hecal.cli._poses import load_poses
+
     pairs = load_poses(poses, format, units)
     try:
         result = calibrate(
@@ -113,6 +109,8 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
 
 def parse_sigma(text: str | None) -> NoiseModel | None:
     """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units."""
+    from hecal.geometry.noise import NoiseModel
+
     if text is None:
         return None
     try:
@@ -133,6 +131,13 @@ def _vector(values, digits: int) -> str:
 
 def render_result(console: Console, result: CalibrationResult, pairs: PosePairs) -> None:
     """The people's view of a result: transform, its parameterisations, residuals, verdict."""
+    import numpy as np
+    from rich.table import Table
+    from rich.text import Text
+
+    from hecal.calibration.noise_choice import noise_summary
+    from hecal.geometry.se3 import rotvec_from_matrix
+
     names = pairs.station_names
     x = result.transform
     console.print(Text.assemble((result.frames, "bold"), f": {DESCRIPTIONS.get(result.frames, '')}"))
@@ -270,6 +275,11 @@ def solve_command(
     ] = None,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
+    from hecal.cli._poses import load_poses
+    from hecal.fileio import check_output_path
+    from hecal.jobs.handeye import solve_session
+
     check_arm_error_options(arm_error, arm_model, poses)
     if output is not None:  # before the solve: no answer is computed only to be refused
         recorded = [poses / name for name in (SESSION_FILE, STATIONS_FILE, TORN_FILE)] \
@@ -321,6 +331,14 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
                          refine, json_output, output, units: str = "m", force: bool = False,
                          corners: str = "fast") -> None:
     """``hecal solve --images``: the checks of its options, the solve, the output."""
+    import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+    from rich.text import Text
+
+    from hecal.calibration.posefiles import PosePairs
+    from hecal.jobs.images import solve_images
+
     missing = [name for name, value in (("--images DIR", images), ("--poses ROBOT.csv", robot_poses),
                                         ("--target SPEC.yaml", target)) if value is None]
     if missing:
@@ -369,6 +387,10 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
 
 def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
     """One line for an unknown ``--arm-error`` or ``--arm-model``, or ``--arm-error`` without joints."""
+    from hecal.acquisition.session import is_session
+    from hecal.calibration.arm_error import ARM_ERROR_MODES
+    from hecal.cell.ur_kinematics import ARM_MODELS
+
     if arm_error not in ARM_ERROR_MODES:
         raise BadInputError(f"--arm-error {arm_error}: choose one of {', '.join(ARM_ERROR_MODES)}")
     if arm_model is not None and arm_model not in ARM_MODELS:
@@ -380,6 +402,8 @@ def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
 
 def print_arm_error(result: dict) -> None:
     """The arm error's choice and its identifiability report, when one was solved."""
+    from hecal.calibration.arm_error import report_lines
+
     fit = result.get("arm_error")
     if not fit:
         return

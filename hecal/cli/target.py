@@ -10,17 +10,18 @@ from __future__ import annotations
 import math
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-import yaml
 
 from hecal.cli._app import ForceOption, JsonOption, app
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
-from hecal.fileio import check_output_path
-from hecal.outputs.printing import PrintedTarget, page_layout, preview_png, print_target
-from hecal.vision.targets import TARGET_TYPES, TargetSpec, load_target
+from hecal.vision.target_types import TARGET_TYPES
+
+if TYPE_CHECKING:
+    from hecal.outputs.printing import PrintedTarget
+    from hecal.vision.targets import TargetSpec
 
 target_app = typer.Typer(
     name="target",
@@ -86,6 +87,8 @@ def new_spec(target_type: str, columns: int | None = None, rows: int | None = No
              dictionary: str | None = None, legacy_pattern: bool = False, origin: str = "corner",
              margin_mm: float = 10.0) -> TargetSpec:
     """A valid :class:`TargetSpec` of ``target_type`` from millimetre sizes, defaults filled in."""
+    from hecal.vision.targets import TargetSpec
+
     if target_type not in NEW_DEFAULTS:
         raise BadInputError(f"target type {target_type!r} is unknown: use one of {', '.join(TARGET_TYPES)}")
     given = {"columns": columns, "rows": rows, "square_mm": square_mm, "marker_mm": marker_mm,
@@ -127,6 +130,8 @@ def new_spec(target_type: str, columns: int | None = None, rows: int | None = No
 
 def spec_file_text(spec: TargetSpec) -> str:
     """A commented YAML spec a user can edit (metres), loading back to ``spec``."""
+    import yaml
+
     lines = [
         "# hecal calibration target: edit the numbers, then check it with",
         "#   hecal target show THIS_FILE      and print it with      hecal target print THIS_FILE -o target.pdf",
@@ -148,6 +153,9 @@ def spec_file_text(spec: TargetSpec) -> str:
 
 def run_target_new(target_type: str, output, force: bool = False, **sizes) -> TargetSpec:
     """Write a valid, commented spec of ``target_type`` to ``output`` (sizes in mm, see :func:`new_spec`)."""
+    from hecal.fileio import check_output_path
+    from hecal.vision.targets import TargetSpec
+
     spec = new_spec(target_type, **sizes)
     path = check_output_path(output, force)
     try:
@@ -176,6 +184,8 @@ def rotation_ambiguity(spec: TargetSpec) -> str | None:
 
 def target_summary(spec: TargetSpec) -> dict:
     """What ``hecal target show`` reports, as plain data (lengths in mm, named so)."""
+    from hecal.outputs.printing import page_layout
+
     lo, hi = spec.pattern_bounds_opencv
     width, height = (float(v) * 1e3 for v in spec.pattern_size_m)
     try:
@@ -201,6 +211,9 @@ def target_summary(spec: TargetSpec) -> dict:
 
 def run_target_show(spec, output=None, pixels_per_mm: float = 4.0) -> dict:
     """Summarise the spec; with ``output``, also write a PNG preview (``texture``) there."""
+    from hecal.outputs.printing import preview_png
+    from hecal.vision.targets import load_target
+
     spec = load_target(spec)
     summary = target_summary(spec)
     if output is not None:
@@ -213,6 +226,10 @@ def run_target_show(spec, output=None, pixels_per_mm: float = 4.0) -> dict:
 def run_target_print(spec, output, page: str = "auto", force: bool = False) -> PrintedTarget:
     """Write the spec at exact scale to ``output`` (.svg or .pdf) on ``page``; never over the spec, and
     over an existing file only with ``force``."""
+    from hecal.fileio import check_output_path
+    from hecal.outputs.printing import print_target
+    from hecal.vision.targets import load_target
+
     check_output_path(output, force, inputs=[spec] if isinstance(spec, (str, Path)) else ())
     return print_target(load_target(spec), output, page)
 

@@ -10,19 +10,14 @@ pose-pair file::
     report.holdout.rms_translation_mm, report.leave_one_out.outliers
 """
 
+from __future__ import annotations
+
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.table import Table
-from rich.text import Text
 
-from hecal.acquisition.session import is_session
-from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
-from hecal.calibration.uncertainty import BOOTSTRAP_RESAMPLES
-from hecal.calibration.verify import DEFAULT_FOLDS, Verification, verify_pose_pairs
+from hecal.calibration.options import BOOTSTRAP_RESAMPLES, DEFAULT_FOLDS
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -35,11 +30,14 @@ from hecal.cli._app import (
     app,
 )
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console, write_data_file
-from hecal.cli._poses import load_poses
 from hecal.cli.solve import parse_sigma
 from hecal.errors import BadInputError
-from hecal.geometry.motions import EYE_IN_HAND
-from hecal.jobs.verify_folder import verify_session
+from hecal.geometry.setups import EYE_IN_HAND
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from hecal.calibration.verify import Verification
 
 
 def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_IN_HAND, method: str | None = None,
@@ -61,6 +59,12 @@ def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_
             how many are needed).
         InconsistentPosesError: pose pairs no noise explains, unless ``force``.
     """
+    from hecal.acquisition.session import is_session
+    from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
+    from hecal.calibration.verify import verify_pose_pairs
+    from hecal.cli._poses import load_poses
+    from hecal.jobs.verify_folder import verify_session
+
     options = {"folds": folds, "leave_one_out": leave_one_out, "bootstrap": bootstrap, "seed": seed}
     if isinstance(source, (str, Path)) and is_session(source):
         report = verify_session(source, method, sigma, **options)
@@ -76,6 +80,8 @@ def run_verify(source, format: str = "auto", units: str = "m", setup: str = EYE_
 
 
 def _f(value, digits: int = 2) -> str:
+    import numpy as np
+
     return "-" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
@@ -99,6 +105,10 @@ def _ratio_line(h) -> str:
 
 def render_verification(console: Console, report: Verification) -> None:
     """The people's view of a verification: hold-out, table against N, cross-validation, uncertainty."""
+    import numpy as np
+    from rich.table import Table
+    from rich.text import Text
+
     names = report.station_names
     h = report.holdout
     with_px = h.reprojection_rms_px is not None

@@ -260,7 +260,7 @@ def test_frames_are_measured_in_a_pool_with_one_progress_call_each_in_order(tmp_
 
 
 def test_cli_corners_option_reaches_the_detector(rosi, monkeypatch):
-    import hecal.cli.solve as solve_module
+    import hecal.jobs.images as images_module  # hecal solve imports solve_images from it when it runs
 
     seen = []
 
@@ -268,7 +268,7 @@ def test_cli_corners_option_reaches_the_detector(rosi, monkeypatch):
         seen.append(kwargs["corners"])
         return solve_images(*args, **kwargs)
 
-    monkeypatch.setattr(solve_module, "solve_images", solve)
+    monkeypatch.setattr(images_module, "solve_images", solve)
     base = ["solve", "--images", str(ROSI / "images"), "--poses", str(rosi["robot"]), "--target", str(rosi["target"]),
             "--intrinsics", str(rosi["intrinsics"]), "--setup", "eye-to-hand", "--json"]
     for extra in ([], ["--corners", "accurate"]):
