@@ -11,10 +11,47 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from hecal.calibration.options import METHODS
 
-app = typer.Typer(
+
+def _unset_is_false(help_option):
+    """``--help`` not given reads ``False``, not ``None``: typer passes a plain bool flag through as it
+    is, and runs anything else through its pydantic coercion, whose import took longer than the rest of
+    ``hecal version`` (and of every ``hecal COMMAND --help``, for the unset ``--help`` of ``hecal``)."""
+    if help_option is not None and help_option.default is None:
+        help_option.default = False
+    return help_option
+
+
+class Group(TyperGroup):
+    """A typer group whose unset ``--help`` is ``False`` (:func:`_unset_is_false`)."""
+
+    def get_help_option(self, ctx):
+        return _unset_is_false(super().get_help_option(ctx))
+
+
+class Command(TyperCommand):
+    """A typer command whose unset ``--help`` is ``False`` (:func:`_unset_is_false`)."""
+
+    def get_help_option(self, ctx):
+        return _unset_is_false(super().get_help_option(ctx))
+
+
+class Typer(typer.Typer):
+    """``typer.Typer`` making :class:`Group` groups and :class:`Command` commands."""
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("cls", Group)
+        super().__init__(**kwargs)
+
+    def command(self, name: str | None = None, **kwargs):
+        kwargs.setdefault("cls", Command)
+        return super().command(name, **kwargs)
+
+
+app = Typer(
     name="hecal",
     help="Hand-eye calibration: solve AX = XB from robot and target poses, and check the motions.",
     no_args_is_help=True,

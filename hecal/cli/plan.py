@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hecal.cli._app import ForceOption, Setup, SetupOption, app
+from hecal.cli._app import ForceOption, Setup, SetupOption, Typer, app
 from hecal.cli._cell import (
     GuessOption,
     IntrinsicsOption,
@@ -60,7 +60,7 @@ class ExportFormat(str, Enum):
     urscript = "urscript"
 
 
-plan_app = typer.Typer(
+plan_app = Typer(
     help="Plan stations (hecal plan -o PLAN.yaml), check, show and export a plan.",
     invoke_without_command=True,
     no_args_is_help=False,

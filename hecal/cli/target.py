@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hecal.cli._app import ForceOption, JsonOption, app
+from hecal.cli._app import ForceOption, JsonOption, Typer, app
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.vision.target_types import TARGET_TYPES
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from hecal.outputs.printing import PrintedTarget
     from hecal.vision.targets import TargetSpec
 
-target_app = typer.Typer(
+target_app = Typer(
     name="target",
     help="Calibration targets: write a spec (new), look at it (show), print it at exact scale (print).",
     no_args_is_help=True,
