@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 import hecal
 from hecal.calibration.noise_choice import PoseNoise, held_out_discrepancies, split_name
+from hecal.calibration.posefiles import load_pose_pairs
 from hecal.calibration.solvers.ml import loop_discrepancy, refine_ml
 from hecal.calibration.solvers.tsai import solve_tsai
 from hecal.cli import app
@@ -85,7 +86,7 @@ def test_the_result_says_which_model_was_chosen_and_why():
 
 
 def test_pose_pairs_say_the_split_cannot_be_identified(tmp_path):
-    pairs = hecal.calibration.posefiles.load_pose_pairs(MOVEIT)
+    pairs = load_pose_pairs(MOVEIT)
     data = hecal.calibrate(pairs.gripper2base, pairs.target2cam, setup="eye-to-hand").to_dict()
     assert data["noise"]["split_identified"] is False and data["noise"]["camera_measured"] is False
     assert "cannot be identified" in data["noise"]["split"]
