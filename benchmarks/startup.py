@@ -6,6 +6,11 @@ Each command runs as a fresh process (the ``hecal`` script beside this Python, e
 in the same rounds: each round runs the baseline and then every command once, so a load that comes
 and goes on a shared machine weighs on all of them alike. ``import hecal`` and ``import hecal.cli``
 are timed the same way. Run: ``python benchmarks/startup.py [--repeats R]``.
+
+The children run with bytecode caching on whatever the environment says (``PYTHONDONTWRITEBYTECODE``
+is dropped from theirs; ``--no-bytecode`` keeps it): an installed hecal has its ``.pyc`` files as the
+installed typer and rich have theirs, while an editable one without them compiles its modules
+from source at every start.
 """
 
 from __future__ import annotations
@@ -48,10 +53,10 @@ def command_paths() -> list[list[str]]:
     return [line.split() for line in done.stdout.splitlines() if line.strip()]
 
 
-def wall_time(args: list[str]) -> float:
+def wall_time(args: list[str], env: dict[str, str] | None = None) -> float:
     """Seconds of one run of ``args`` as its own process (output discarded; a failure stops the benchmark)."""
     start = time.perf_counter()
-    done = subprocess.run(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    done = subprocess.run(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(args)} failed (exit {done.returncode}): {done.stderr[-500:]}")
@@ -61,7 +66,12 @@ def wall_time(args: list[str]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=9, help="Runs of each command (the median is shown).")
+    parser.add_argument("--no-bytecode", action="store_true",
+                        help="Keep PYTHONDONTWRITEBYTECODE in the children's environment if it is set.")
     args = parser.parse_args()
+    env = dict(os.environ)
+    if not args.no_bytecode:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
     hecal = hecal_command()
     rows = {f'python -c "{BASELINE}"': [sys.executable, "-c", BASELINE],
             'python -c "import hecal"': [sys.executable, "-c", "import hecal"],
@@ -72,14 +82,15 @@ def main() -> None:
         rows[f"hecal {' '.join(path)} --help"] = [*hecal, *path, "--help"]
     times: dict[str, list[float]] = {name: [] for name in rows}
     for command in rows.values():  # warm-up: the disk cache and the bytecode files
-        wall_time(command)
+        wall_time(command, env)
     for _ in range(args.repeats):
         for name, command in rows.items():
-            times[name].append(wall_time(command))
+            times[name].append(wall_time(command, env))
 
     load = " ".join(f"{v:.1f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, load average {load}; python "
-          f"{platform.python_version()}; {' '.join(hecal)}; median of {args.repeats} fresh processes")
+          f"{platform.python_version()}; {' '.join(hecal)}; median of {args.repeats} fresh processes; bytecode "
+          f"{'off' if env.get('PYTHONDONTWRITEBYTECODE') else 'cached'}")
     baseline = statistics.median(times[next(iter(rows))])
     width = max(len(name) for name in rows)
     print(f"{'command':<{width}}  {'median s':>8}  {'x baseline':>10}")
