@@ -5,7 +5,9 @@ Each command runs as a fresh process (the ``hecal`` script beside this Python, e
 ``python -c "import typer, rich"`` (what any typer + rich CLI pays before its own code), measured
 in the same rounds: each round runs the baseline and then every command once, so a load that comes
 and goes on a shared machine weighs on all of them alike. ``import hecal`` and ``import hecal.cli``
-are timed the same way. Run: ``python benchmarks/startup.py [--repeats R]``.
+are timed the same way, and so is a typer app of two empty commands (its ``--help`` and one command):
+what typer itself adds to any command line before the commands' own work (its rich help, its checks
+of option values). Run: ``python benchmarks/startup.py [--repeats R]``.
 
 The children run with bytecode caching on whatever the environment says (``PYTHONDONTWRITEBYTECODE``
 is dropped from theirs; ``--no-bytecode`` keeps it): an installed hecal has its ``.pyc`` files as the
@@ -26,6 +28,14 @@ import time
 from pathlib import Path
 
 BASELINE = "import typer, rich"
+#: A typer app of two empty commands, run with the arguments after ``-c CODE``.
+TWO_COMMANDS = (
+    "import sys, typer\n"
+    "app = typer.Typer(add_completion=False)\n"
+    "app.command('one', help='One.')(lambda: None)\n"
+    "app.command('two', help='Two.')(lambda: None)\n"
+    "app(sys.argv[1:])\n"
+)
 
 
 def hecal_command() -> list[str]:
@@ -76,6 +86,8 @@ def main() -> None:
     rows = {f'python -c "{BASELINE}"': [sys.executable, "-c", BASELINE],
             'python -c "import hecal"': [sys.executable, "-c", "import hecal"],
             'python -c "import hecal.cli"': [sys.executable, "-c", "import hecal.cli"],
+            "typer app of two commands: --help": [sys.executable, "-c", TWO_COMMANDS, "--help"],
+            "typer app of two commands: one": [sys.executable, "-c", TWO_COMMANDS, "one"],
             "hecal --help": [*hecal, "--help"],
             "hecal version": [*hecal, "version"]}
     for path in command_paths():
