@@ -43,6 +43,7 @@ import numpy as np
 
 from hecal.calibration.consistency import TOLERANCE, ConsistencyTest, discrepancy_test, error_size_test
 from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.options import DEFAULT_FOLDS
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.solvers.reprojection import frame_rms
@@ -61,8 +62,6 @@ from hecal.geometry.se3 import invert, transform_distance
 
 #: Fewest stations to solve on for a hold-out check (3 solve; a fourth keeps the verdict robust).
 MIN_TRAIN = 4
-#: The default number of k-fold folds.
-DEFAULT_FOLDS = 5
 #: Spread subsets per N in :func:`table_against_n` (their errors are pooled).
 DEFAULT_SUBSETS = 3
 #: A station's normalised prediction error (error / its predicted RMS) over the other stations'
