@@ -274,6 +274,37 @@ def _atomic_write(path: Path, data: bytes) -> None:
         ) from None
 
 
+def refuse_links(directory: Path) -> None:
+    """Refuse a session folder that holds a symbolic link, in it or in ``frames/`` (``frames`` itself
+    included): appending to ``stations.jsonl``, repairing it or writing a result would go through the
+    link to a file outside the session, or to another of its files.
+
+    Raises:
+        BadInputFileError: one line naming the first link and the command that puts the file itself there.
+    """
+    directory = Path(directory)
+    frames = directory / FRAMES_DIR
+    try:
+        entries = sorted(directory.iterdir())
+        if frames.is_dir() and not frames.is_symlink():
+            entries += sorted(frames.iterdir())
+    except OSError as exc:
+        raise BadInputFileError(f"{directory}: cannot list the session folder ({exc.strerror or exc})") from None
+    for entry in entries:
+        if not entry.is_symlink():
+            continue
+        target = Path(os.path.realpath(entry))
+        link, to = shlex.quote(str(entry)), shlex.quote(str(target))
+        if target.is_dir():
+            fix = f"put the folder itself there (rm {link} && cp -r {to} {link})"
+        elif target.is_file():
+            fix = f"put the file itself there (cp --remove-destination {to} {link})"
+        else:
+            fix = f"it points to nothing: remove it (rm {link})"
+        raise BadInputFileError(f"{entry} is a symbolic link (to {target}): a session folder holds its own files, "
+                                f"never links; {fix} and retry")
+
+
 def _ignorable(name: str) -> bool:
     """Entries a crashed create or write may leave behind: the lock and temporary files."""
     return name == LOCK_FILE or name.startswith(_TMP_PREFIX)
@@ -494,14 +525,17 @@ class Session:
         A writable open takes the lock, cuts off a torn last line of stations.jsonl (and says so
         in :attr:`repaired`) and removes temporary files left by a crash. ``readonly=True`` takes
         no lock and changes nothing (a torn last line is only skipped): for reading a session
-        another hecal may be writing.
+        another hecal may be writing. A folder holding a symbolic link is refused before anything
+        is written (:func:`refuse_links`).
 
         Raises:
-            BadInputFileError: not a session, garbled files, a session schema newer than this hecal.
+            BadInputFileError: not a session, garbled files, a session schema newer than this hecal,
+                a symbolic link in the folder.
             SessionLockedError: (writable) another hecal is writing the session.
         """
         directory = Path(directory)
         header, metadata = cls._read_header(directory)
+        refuse_links(directory)
         session = cls(directory, header, metadata, readonly)
         if readonly:
             session._read_stations()
@@ -1013,6 +1047,7 @@ __all__ = [
     "detection_dict",
     "is_session",
     "jsonable",
+    "refuse_links",
     "station_record",
     "utc_now",
 ]

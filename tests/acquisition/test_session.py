@@ -498,6 +498,38 @@ def test_resume_refuses_missing_damaged_and_resized_frames(tmp_path, stations):
     assert [p.name for p in unrecorded] == ["station-0002.png", "station-0003.png"]
 
 
+@pytest.mark.parametrize("name", ["stations.jsonl", "session.yaml", "result.json", "frames/station-0001.png",
+                                  "frames"])
+def test_a_link_in_a_session_folder_is_refused_before_anything_is_written(tmp_path, stations, name):
+    folder = tmp_path / "s"
+    recorded_session(folder, stations)
+    with Session.create(folder, metadata(), resume=True) as session:
+        session.write_result({"transform": np.eye(4)})
+    link = folder / name
+    elsewhere = tmp_path / "elsewhere" / link.name
+    elsewhere.parent.mkdir()
+    os.replace(link, elsewhere)
+    link.symlink_to(elsewhere, target_is_directory=elsewhere.is_dir())
+    files = [p for p in sorted(tmp_path.rglob("*")) if p.is_file() and not p.is_symlink()]
+    before = {p: p.read_bytes() for p in files}
+    for opening in (lambda: Session.create(folder, metadata(), resume=True),  # --resume
+                    lambda: Session.open(folder), lambda: Session.open(folder, readonly=True)):
+        with pytest.raises(BadInputFileError) as info:
+            opening().close()
+        message = one_line(info)
+        assert message.startswith(f"{link} is a symbolic link (to {elsewhere})") and "retry" in message
+    assert {p: p.read_bytes() for p in files} == before  # nothing appended, repaired or replaced through it
+    assert sorted(p.name for p in folder.iterdir()) == sorted(["frames", "result.json", "session.yaml",
+                                                               "stations.jsonl"])  # no lock, no temporaries
+    (folder / name).unlink()
+    if elsewhere.is_dir():
+        os.replace(elsewhere, link)  # the folder itself put back, as the message says
+    else:
+        link.write_bytes(elsewhere.read_bytes())
+    with Session.create(folder, metadata(), resume=True) as session:
+        assert session.damage() == ([], [])
+
+
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
 def test_pose_pairs_solve_to_truth(tmp_path, setup):
     truth = random_stations(8, setup=setup, rng=21)
