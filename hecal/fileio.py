@@ -5,7 +5,8 @@ Reading errors are one line naming the file. A YAML syntax error always reads
 (``FILE, line N: not valid JSON (PROBLEM)``, :func:`parse_json`); :func:`read_yaml_file` and
 :func:`read_json_file` read and parse a file. Every text file people hand in is read by
 :func:`read_text_file`: in bounded pieces, with a size limit, and one message for a file that is not
-UTF-8 text. :func:`check_output_path` keeps a command from writing over its input or an existing file.
+UTF-8 text. :func:`check_output_path` keeps a command from writing over its input, into an input folder or over
+an existing file.
 """
 
 from __future__ import annotations
@@ -87,17 +88,38 @@ def read_json_file(path: Path, kind: str, empty_hint: str, missing: str | None =
     return parse_json(read_text_file(path, kind, empty_hint, missing), path, advice)
 
 
-def check_output_path(path, force: bool = False, inputs=(), option: str = "--force") -> Path:
-    """``path`` as a :class:`Path`, once it is safe to write: never one of ``inputs`` (the files the
-    command reads), and an existing file only with ``force``. Each refusal is one line."""
+def check_output_path(path, force: bool = False, inputs=(), option: str = "--force",
+                      elsewhere: str = "pick another name") -> Path:
+    """``path`` as a :class:`Path`, once it is safe to write: the one rule every command that writes a
+    file follows, checked before the command does its work.
+
+    Refuses, each in one line that says what to do:
+
+    * one of ``inputs`` (the files and folders the command reads), ``force`` or not: compared as
+      resolved paths and as files, so ``./X``, ``../dir/X``, a link to X and a hard link of X are X;
+    * a path inside an input folder (a session folder, a folder of pose files or of images), ``force``
+      or not: a session folder holds only what hecal records there;
+    * a folder;
+    * a path that exists (a link too, even one to nothing) unless ``force``: ``FILE exists: ELSEWHERE
+      or pass OPTION to overwrite it``.
+    """
     path = Path(path)
+    resolved = path.resolve()
     for given in inputs:
-        if given is not None and path.exists() and Path(given).exists() and os.path.samefile(path, given):
+        if given is None:
+            continue
+        given = Path(given)
+        if not given.exists():
+            continue
+        if resolved == given.resolve() or (path.exists() and os.path.samefile(path, given)):
             raise BadInputFileError(f"{path} is an input of this command: write the output to another file")
+        if given.is_dir() and resolved.is_relative_to(given.resolve()):
+            raise BadInputFileError(f"{path} is inside {given}, a folder this command reads: write the output "
+                                    "outside that folder")
     if path.is_dir():
         raise BadInputFileError(f"{path} is a directory: give a file name to write")
-    if path.exists() and not force:
-        raise BadInputFileError(f"{path} exists: pick another name or pass {option} to overwrite it")
+    if os.path.lexists(path) and not force:
+        raise BadInputFileError(f"{path} exists: {elsewhere} or pass {option} to overwrite it")
     return path
 
 

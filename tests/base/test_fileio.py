@@ -110,3 +110,29 @@ def test_an_output_is_never_an_input_and_needs_force_to_replace_a_file(tmp_path)
     with pytest.raises(BadInputFileError, match="is a directory"):
         check_output_path(tmp_path, force=True)
     assert given.read_text(encoding="utf-8") == "x\n"
+
+
+def test_an_output_under_another_name_or_inside_an_input_folder_is_refused(tmp_path):
+    given = tmp_path / "poses.csv"
+    given.write_text("x\n", encoding="utf-8")
+    (tmp_path / "link.csv").symlink_to(given)
+    os.link(given, tmp_path / "hard.csv")
+    (tmp_path / "sub").mkdir()
+    for other in (tmp_path / "link.csv", tmp_path / "hard.csv", tmp_path / "sub" / ".." / "poses.csv"):
+        with pytest.raises(BadInputFileError, match=f"^{other} is an input of this command"):
+            check_output_path(other, force=True, inputs=[given])
+    folder = tmp_path / "session"
+    (folder / "frames").mkdir(parents=True)
+    (tmp_path / "into").symlink_to(folder)
+    for inside in (folder / "stations.jsonl", folder / "frames" / "x.png", tmp_path / "into" / "new.json"):
+        with pytest.raises(BadInputFileError, match=f"^{inside} is inside {folder}, a folder this command reads: "
+                                                    "write the output outside that folder$"):
+            check_output_path(inside, force=True, inputs=[folder])
+    with pytest.raises(BadInputFileError, match="is an input"):
+        check_output_path(tmp_path / "into", force=True, inputs=[folder])
+    assert check_output_path(tmp_path / "session.json", inputs=[folder]) == tmp_path / "session.json"
+    dangling = tmp_path / "dangling.json"
+    dangling.symlink_to(tmp_path / "nowhere.json")  # a link to nothing is a file there: not followed
+    with pytest.raises(BadInputFileError, match="dangling.json exists: write it elsewhere or pass -f to overwrite"):
+        check_output_path(dangling, option="-f", elsewhere="write it elsewhere")
+    assert check_output_path(dangling, force=True) == dangling
