@@ -358,7 +358,11 @@ class _Lock:
                 self._take_over_if_stale()
                 continue
             except OSError as exc:
-                raise BadInputFileError(f"{self.path}: cannot create the lock ({exc.strerror or exc})") from None
+                raise BadInputFileError(
+                    f"{self.path}: cannot create the lock ({exc.strerror or exc}): make the session folder writable "
+                    f"to record into it; to solve it as it is, write the result elsewhere (hecal solve "
+                    f"{shlex.quote(str(self.directory))} -o FILE)"
+                ) from None
             try:
                 _write_all(fd, data)
                 os.fsync(fd)

@@ -35,8 +35,9 @@ from hecal.errors import BadInputError
 from hecal.jobs.handeye import load_cell_file, run_handeye
 
 
-def render_run(console, result: dict, session_dir) -> None:
-    """The people's summary of a hand-eye run (result.json has everything)."""
+def render_run(console, result: dict, session_dir, written: str | None = None) -> None:
+    """The people's summary of a hand-eye run (result.json has everything); ``written``: where the
+    result went, when not the session's result.json."""
     x = np.asarray(result["transform"])
     console.print(
         f"[bold]{result['frames']}[/bold] ({result['setup']}, method {result['method']}, "
@@ -74,7 +75,7 @@ def render_run(console, result: dict, session_dir) -> None:
     for warning in result.get("warnings", []):
         print_warning(warning, console)
     console.print(f"verdict: {result['analysis']['message']}")
-    console.print(f"result written to {Path(session_dir) / 'result.json'}")
+    console.print(f"result written to {written or Path(session_dir) / 'result.json'}")
 
 
 @app.command("handeye")

@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from hecal.acquisition.session import SESSION_FILE, STATIONS_FILE, TORN_FILE, is_session
+from hecal.acquisition.session import is_session
 from hecal.calibration.arm_error import ARM_ERROR_MODES, report_lines
 from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
 from hecal.calibration.noise_choice import noise_summary
@@ -211,7 +211,8 @@ def solve_command(
     json_output: JsonOption = False,
     output: Annotated[
         Path | None,
-        typer.Option("--output", "-o", help="Also write the result (JSON; YAML if .yaml/.yml).",
+        typer.Option("--output", "-o", help="Also write the result (JSON; YAML if .yaml/.yml). For a session "
+                     "folder the result goes only there: the folder is just read, its result.json left as it is.",
                      show_default=False),
     ] = None,
     keep_outliers: Annotated[
@@ -254,8 +255,9 @@ def solve_command(
     ] = None,
     force: Annotated[
         bool,
-        typer.Option("--force", help="Overwrite the output file if it exists, and solve even poses that do not fit "
-                     "together (a convention or units error is suspected; the diagnosis stays in the warnings)."),
+        typer.Option("--force", help="Overwrite the output file if it exists (a session folder without -o: replace "
+                     "its result.json, kept otherwise), and solve even poses that do not fit together (a convention "
+                     "or units error is suspected; the diagnosis stays in the warnings)."),
     ] = False,
     arm_error: Annotated[
         str,
@@ -269,12 +271,14 @@ def solve_command(
                                  show_default=False),
     ] = None,
 ) -> None:
-    """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images."""
+    """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images.
+
+    A session folder's result goes into its result.json when it has none yet; one already there (a
+    dry-run's, with its truth) is replaced only with --force: -o FILE writes this solve there instead.
+    """
     check_arm_error_options(arm_error, arm_model, poses)
     if output is not None:  # before the solve: no answer is computed only to be refused
-        recorded = [poses / name for name in (SESSION_FILE, STATIONS_FILE, TORN_FILE)] \
-            if poses is not None and is_session(poses) else []
-        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics, *recorded])
+        check_output_path(output, force, inputs=[poses, robot_poses, target, intrinsics, images])
     if images is not None or robot_poses is not None:
         solve_images_command(images, robot_poses or poses, target, intrinsics, setup.value, method.value,
                              keep_outliers, parse_sigma(sigma), not no_pixel_refinement, json_output, output,
@@ -284,13 +288,17 @@ def solve_command(
         raise BadInputError("give a pose-pair file (hecal solve POSES.csv), or --images DIR with --poses, "
                             "--target and --intrinsics")
     if is_session(poses):
-        run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model)
+        written = session_result_line(poses, force) if output is None else None  # checked before the solve
+        run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model,
+                            write=output is None)
         if output is not None:
             write_data_file(output, run.result)
+            kept = Path(poses) / "result.json"
+            written = f"{output}" + (f"; the session's {kept} is unchanged" if kept.exists() else "")
         if json_output:
             typer.echo(dumps_json(run.result))
         else:
-            render_run(stdout_console(), run.result, run.session_dir)
+            render_run(stdout_console(), run.result, run.session_dir, written)
             print_arm_error(run.result)
         return
     pairs = load_poses(poses, format.value, units.value)
@@ -306,6 +314,33 @@ def solve_command(
     render_result(console, result, pairs)
     if output is not None:
         console.print(f"result written to {output}")
+
+
+def session_result_line(directory, force: bool) -> str:
+    """Where ``hecal solve DIR`` (no ``-o``) puts its result, as the line ends ``result written to ...``,
+    once it may: ``DIR/result.json`` (and ``result.yaml``) are new, or replaced with ``force``.
+
+    Raises:
+        BadInputFileError: a folder that is not a readable session; a result there already without
+            ``force`` (the message offers ``-o FILE``); a folder this process cannot write (solve it with
+            ``-o FILE`` elsewhere: it is then only read).
+    """
+    import os
+
+    from hecal.acquisition.session import Session
+    from hecal.errors import BadInputFileError
+    from hecal.outputs.forms import RESULT_YAML
+
+    directory = Path(directory)
+    with Session.open(directory, readonly=True):
+        pass  # a folder that cannot be read as a session is refused for that first
+    result = directory / "result.json"
+    if not os.access(directory, os.W_OK):
+        raise BadInputFileError(f"{directory} is read-only: write the result elsewhere with -o FILE (the folder is "
+                                "then only read)")
+    replaced = [check_output_path(directory / name, force, elsewhere="write this solve elsewhere with -o FILE")
+                for name in ("result.json", RESULT_YAML) if os.path.lexists(directory / name)]
+    return f"{result}, replacing the session's earlier result (--force)" if replaced else str(result)
 
 
 def frame_line(frame, index: int, total: int) -> str:

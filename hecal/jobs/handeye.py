@@ -419,8 +419,11 @@ def _arm_model_of(gripper2base, joints) -> str | None:
 
 
 def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
-                  arm_model: str | None = None) -> HandeyeRun:
+                  arm_model: str | None = None, write: bool = True) -> HandeyeRun:
     """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
+
+    With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
+    solves too) and nothing is written in it: the result is returned, forms included.
 
     ``arm_error`` (:data:`hecal.calibration.arm_error.ARM_ERROR_MODES`) also solves the arm's
     kinematic error from the recorded joints through ``arm_model``'s nominal kinematics (default:
@@ -428,8 +431,8 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     default, does so only where every station has six joints, a model fits them, and held-out
     prediction says it helps."""
     if not isinstance(session_or_dir, Session):
-        with Session.open(session_or_dir) as session:
-            return solve_session(session, method, arm_error, arm_model)
+        with Session.open(session_or_dir, readonly=not write) as session:
+            return solve_session(session, method, arm_error, arm_model, write)
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
@@ -493,6 +496,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         rot, trans = transform_distance(result.transform, truth)
         data["truth"] = meta["truth"]
         data["error"] = {"rotation_mrad": float(rot * 1e3), "translation_mm": float(trans * 1e3)}
-    add_forms(data, session)  # result["forms"] and result.yaml (the same content as result.json)
-    session.write_result(data)
+    add_forms(data, session if write else None)  # result["forms"] and result.yaml (the same content as result.json)
+    if write:
+        session.write_result(data)
     return HandeyeRun(data, Path(session.directory), [], list(session.warnings))

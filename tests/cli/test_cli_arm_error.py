@@ -29,20 +29,20 @@ def session(tmp_path_factory):
 def test_joint_offsets_prints_the_report_and_writes_it(session, tmp_path):
     folder = tmp_path / "s"
     shutil.copytree(session, folder)
-    out = cli("solve", folder, "--arm-error", "joint-offsets")
+    out = cli("solve", folder, "--arm-error", "joint-offsets", "--force")  # replaces the session's result
     assert out.exit_code == 0, out.output
     assert "arm error used (--arm-error joint-offsets)" in out.output
     assert "identifiable" in out.output and "joint1_offset" in out.output and "Y rz" in out.output
     data = json.loads((folder / "result.json").read_text())
     assert data["arm_error"]["used"] is True and len(data["arm_error"]["parameters"]) == 20
-    none = json.loads(cli("solve", folder, "--arm-error", "none", "--json").stdout)
+    none = json.loads(cli("solve", folder, "--arm-error", "none", "--json", "-o", tmp_path / "none.json").stdout)
     assert "arm_error" not in none and none["transform"] != data["transform"]
 
 
 def test_auto_is_the_default_and_says_what_it_chose(session, tmp_path):
     folder = tmp_path / "s"
     shutil.copytree(session, folder)
-    data = json.loads(cli("solve", folder, "--json").stdout)
+    data = json.loads(cli("solve", folder, "--json", "-o", tmp_path / "auto.json").stdout)
     note = data["arm_error"]["notes"][0]
     assert note.startswith("arm error used: " if data["arm_error"]["used"] else "arm error not used: ")
     assert "held-out prediction (4-fold)" in note and note in data["warnings"]

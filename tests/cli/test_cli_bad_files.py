@@ -328,7 +328,7 @@ def test_solve_of_a_session_never_writes_over_what_it_recorded(solved_session):
     for name in ("session.yaml", "stations.jsonl"):
         recorded = (solved_session / name).read_bytes()
         assert_one_line_error(cli("solve", solved_session, "-o", solved_session / name, "--force"), 2,
-                              says="is an input of this command")
+                              says=f"is inside {solved_session}, a folder this command reads")
         assert (solved_session / name).read_bytes() == recorded
 
 

@@ -67,7 +67,8 @@ def test_cli_dry_run_prints_the_result_and_hecal_solve_dir_agrees(tmp_path):
     for text in ("cam2gripper", "quaternion", "translation (mm)", "noise model", "verification", "dry-run error",
                  "verdict: unique"):
         assert text in out.output
-    solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json"], env=ENV)
+    solved = CliRunner().invoke(app, ["solve", str(tmp_path / "s"), "--json", "-o", str(tmp_path / "again.json")],
+                                env=ENV)
     assert solved.exit_code == 0, solved.output
     data = json.loads(solved.stdout)
     written = json.loads((tmp_path / "s" / "result.json").read_text())
@@ -146,7 +147,7 @@ def test_resume_with_lost_records_or_frames_says_so_and_overwrites_nothing_witho
     assert kept == frames  # the old frames are kept beside the new ones
     # a frame deleted afterwards: hecal solve DIR says so in its warnings
     (folder / "frames" / "station-0002.png").unlink()
-    solved = CliRunner().invoke(app, ["solve", str(folder), "--json"], env=ENV)
+    solved = CliRunner().invoke(app, ["solve", str(folder), "--json", "-o", str(tmp_path / "again.json")], env=ENV)
     assert solved.exit_code == 0, solved.output
     assert any("station 2's frame frames/station-0002.png is missing" in w
                for w in json.loads(solved.stdout)["warnings"])
