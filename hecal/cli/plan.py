@@ -236,7 +236,7 @@ def run_export(
     station out of reach, below the floor, out of view or in a motion set that cannot determine X.
     """
     if output is not None:
-        check_output_path(output, force, inputs=[path, cell])
+        check_output_path(output, force, inputs=[path, cell, session])
     plan = load_plan(path)
     if session is not None:
         plan = anchor_from_session(plan, session)
@@ -463,8 +463,12 @@ def show_command(
         Path | None,
         typer.Option("--png", help="Picture to write (default: PLAN.png beside the plan).", show_default=False),
     ] = None,
+    force: ForceOption = False,
 ) -> None:
     """Print the stations as a table and draw them around the target (PNG)."""
+    from hecal.planning.plans import png_path
+
+    picture = png_path(check_output_path(png or Path(plan).with_suffix(".png"), force, inputs=[plan]))
     loaded = load_plan(plan)
     console = stdout_console()
     frame = "camera pose in the target frame (the plan is relative to the target)" if loaded.relative \
@@ -502,7 +506,7 @@ def show_command(
             "travel) was for other stations; the bound and motion analysis above are recomputed for the stations in "
             "the file; plan again (hecal plan -o PLAN.yaml) for a new Monte Carlo and travel time",
             console, label="stale")
-    picture = plan_figure(loaded, png or Path(plan).with_suffix(".png"))
+    picture = plan_figure(loaded, picture)
     console.print(f"picture written to {picture}")
 
 

@@ -44,9 +44,10 @@ class Form(str, Enum):
 
 
 def run_report(session_dir, out=None, base_frame: str = DEFAULT_BASE_FRAME, flange_frame: str = DEFAULT_FLANGE_FRAME,
-               camera_frame: str = DEFAULT_CAMERA_FRAME):
-    """:func:`hecal.outputs.report.build_report` with the frame names as plain arguments; returns the Report."""
-    return build_report(session_dir, out, FrameNames(base_frame, flange_frame, camera_frame))
+               camera_frame: str = DEFAULT_CAMERA_FRAME, force: bool = False):
+    """:func:`hecal.outputs.report.build_report` with the frame names as plain arguments; returns the Report.
+    An existing page or plot is replaced only with ``force``."""
+    return build_report(session_dir, out, FrameNames(base_frame, flange_frame, camera_frame), force)
 
 
 def run_forms(session_dir, form: str = "all", base_frame: str = DEFAULT_BASE_FRAME,
@@ -83,10 +84,11 @@ def report_command(
     base_frame: BaseFrameOption = DEFAULT_BASE_FRAME,
     flange_frame: FlangeFrameOption = DEFAULT_FLANGE_FRAME,
     camera_frame: CameraFrameOption = DEFAULT_CAMERA_FRAME,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite the report and its plots if they exist.")] = False,
 ) -> None:
     """Write one self-contained HTML report (plots, result, verdict, ready-to-paste forms, settings)."""
     console = stdout_console()
-    report = run_report(session_dir, out, base_frame, flange_frame, camera_frame)
+    report = run_report(session_dir, out, base_frame, flange_frame, camera_frame, force)
     for line in report.absent:
         print_warning(line, console, label="not plotted")
     console.print(f"report written to {report.html_path}")

@@ -199,8 +199,11 @@ def target_summary(spec: TargetSpec) -> dict:
     }
 
 
-def run_target_show(spec, output=None, pixels_per_mm: float = 4.0) -> dict:
-    """Summarise the spec; with ``output``, also write a PNG preview (``texture``) there."""
+def run_target_show(spec, output=None, pixels_per_mm: float = 4.0, force: bool = False) -> dict:
+    """Summarise the spec; with ``output``, also write a PNG preview (``texture``) there: never over the
+    spec, and over an existing file only with ``force``."""
+    if output is not None:
+        check_output_path(output, force, inputs=[spec] if isinstance(spec, (str, Path)) else ())
     spec = load_target(spec)
     summary = target_summary(spec)
     if output is not None:
@@ -259,9 +262,10 @@ def show_command(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write a PNG preview here.")] = None,
     pixels_per_mm: Annotated[float, typer.Option("--pixels-per-mm", help="Preview resolution.")] = 4.0,
     json_output: JsonOption = False,
+    force: ForceOption = False,
 ) -> None:
     """Describe a target spec: what it is, its size in mm, its features; optionally a PNG preview."""
-    summary = run_target_show(spec, output, pixels_per_mm)
+    summary = run_target_show(spec, output, pixels_per_mm, force)
     console = stdout_console()
     if json_output:
         console.print(dumps_json(summary), markup=False)

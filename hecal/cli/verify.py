@@ -219,13 +219,18 @@ def verify_command(
     ] = BOOTSTRAP_RESAMPLES,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap (same seed, same numbers).")] = 0,
     force: Annotated[
-        bool, typer.Option("--force", help="Verify even poses that do not fit together (a convention or units error "
-                           "is suspected); the diagnosis stays in the warnings.")
+        bool, typer.Option("--force", help="Overwrite the output file if it exists, and verify even poses that do "
+                           "not fit together (a convention or units error is suspected); the diagnosis stays in the "
+                           "warnings.")
     ] = False,
 ) -> None:
     """Verify a calibration: predict the camera pose at held-out stations from robot poses alone."""
     if folds < 0 or bootstrap < 0:
         raise BadInputError("--folds and --bootstrap must be >= 0")
+    if output is not None:  # before the verification: no report is computed only to be refused
+        from hecal.fileio import check_output_path
+
+        check_output_path(output, force, inputs=[source])
     report = run_verify(source, format.value, units.value, setup.value, None if method is None else method.value,
                         parse_sigma(sigma), folds or None, not no_leave_one_out, bootstrap, seed, force)
     data = report.to_dict()

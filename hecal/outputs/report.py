@@ -32,7 +32,7 @@ import numpy as np
 import hecal
 from hecal.acquisition.session import Session
 from hecal.errors import BadInputError, BadInputFileError, HecalError
-from hecal.fileio import read_json_file, read_yaml_file
+from hecal.fileio import check_output_path, read_json_file, read_yaml_file
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_from_pose_vector
 from hecal.outputs.forms import FrameNames, forms_from_result, urdf_rpy_from_matrix
@@ -711,7 +711,7 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
     return page, images, list(missing.values())
 
 
-def build_report(session_dir, out=None, names: FrameNames = FrameNames()) -> Report:
+def build_report(session_dir, out=None, names: FrameNames = FrameNames(), force: bool = False) -> Report:
     """Write the HTML report of a solved session folder and its plots as PNG next to it.
 
     Args:
@@ -719,17 +719,24 @@ def build_report(session_dir, out=None, names: FrameNames = FrameNames()) -> Rep
         out: the HTML file (default ``SESSION_DIR/report.html``); the plots go next to it as
             ``<stem>-<plot>.png`` (:data:`PLOTS`).
         names: frame names for the ready-to-paste forms.
+        force: replace the page and the plots when they exist.
 
     Returns:
         A :class:`Report`. Raises :class:`~hecal.errors.BadInputFileError` for a folder that is not
-        a solved session, or an output that cannot be written.
+        a solved session, or an output that cannot be written; before anything is drawn, it refuses
+        (:func:`~hecal.fileio.check_output_path`) a page or plot that exists without ``force``, and an
+        ``out`` other than the default inside the session folder.
     """
     session_dir = Path(session_dir)
+    default = session_dir / "report.html"
     with Session.open(session_dir, readonly=True) as session:
         metadata = {"started_utc": session.started_utc, "hecal_version": session.hecal_version, **session.metadata}
         records = list(session.latest().values())
     result = load_result(session_dir)
-    out = Path(out) if out is not None else session_dir / "report.html"
+    out = Path(out) if out is not None else default
+    inputs = () if out.resolve() == default.resolve() else [session_dir]  # the default page is the session's own
+    for path in (out, *(out.with_name(f"{out.stem}-{key}.png") for key in PLOTS)):
+        check_output_path(path, force, inputs)
     if out.suffix.lower() not in (".html", ".htm"):
         raise BadInputError(f"{out}: the report is an HTML page: give a file name ending .html")
     if not out.parent.is_dir():
@@ -743,7 +750,8 @@ def build_report(session_dir, out=None, names: FrameNames = FrameNames()) -> Rep
             report.png_paths[key] = path
         out.write_text(page, encoding="utf-8")
     except OSError as exc:
-        raise BadInputFileError(f"{out}: cannot write the report ({exc.strerror or exc})") from None
+        raise BadInputFileError(f"{out}: cannot write the report ({exc.strerror or exc}): give -o FILE in a folder "
+                                "you can write") from None
     return report
 
 

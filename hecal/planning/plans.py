@@ -880,9 +880,20 @@ def export_urscript(plan: Plan, speed_m_s: float = 0.1, accel_m_s2: float = 0.3,
 
 
 # ============================================================================================ show
+def png_path(path) -> Path:
+    """``path`` as a :class:`Path` once its name ends ``.png``; a one-line error otherwise."""
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise BadInputError(f"{path}: the picture is a PNG: give a file name ending .png")
+    return path
+
+
 def plan_figure(plan: Plan, path, world=None) -> Path:
     """A PNG of the stations around the target (matplotlib, Agg): camera positions and optical axes
-    in the target frame, numbered in visiting order, the travel path, the target's outline."""
+    in the target frame, numbered in visiting order, the travel path, the target's outline.
+
+    Refuses a ``path`` not ending ``.png`` (:func:`png_path`), before anything is drawn."""
+    path = png_path(path)
     import matplotlib
 
     matplotlib.use("Agg")

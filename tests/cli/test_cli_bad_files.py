@@ -124,40 +124,7 @@ def test_solve_never_writes_over_its_input(tmp_path):
     for args in (("-o", poses), ("-o", poses, "--force"), ("-o", tmp_path / "." / "X.csv", "--force")):
         assert_one_line_error(cli("solve", poses, *args), 2, says="is an input of this command")
     assert poses.read_bytes() == recorded
-
-
-def test_every_output_needs_force_to_replace_a_file(tmp_path):
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(SPEC, encoding="utf-8")
-    poses = tmp_path / "poses.csv"
-    commands = {
-        "simulate": ("simulate", "-o", poses, "-n", "6"),
-        "solve": ("solve", poses, "-o", tmp_path / "result.json"),
-        "target print": ("target", "print", spec, "-o", tmp_path / "t.svg"),
-        "plan": ("plan", "-n", "6", "--trials", "0", "-o", tmp_path / "plan.yaml"),
-        "plan export": ("plan", "export", _absolute_plan(tmp_path), "-f", "urscript", "-o", tmp_path / "p.script"),
-    }
-    for name, command in commands.items():
-        first = cli(*command)
-        assert first.exit_code == 0, (name, first.output)
-        output = Path(command[command.index("-o") + 1])
-        output.write_text("kept\n", encoding="utf-8")  # the file the user has there now
-        assert_one_line_error(cli(*command), 2, says=[str(output), "exists", "--force"])
-        assert output.read_text(encoding="utf-8") == "kept\n", name
-        again = cli(*command, "--force")
-        assert again.exit_code == 0, (name, again.output)
-        assert output.read_text(encoding="utf-8") != "kept\n", name
-
-
-def test_target_print_and_plan_export_never_write_over_their_input(tmp_path):
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(SPEC, encoding="utf-8")
-    assert_one_line_error(cli("target", "print", spec, "-o", spec, "--force"), 2, says="is an input")
-    plan = tmp_path / "plan.yaml"
-    plan.write_bytes((PLANS / "eye-in-hand-12.yaml").read_bytes())
-    assert_one_line_error(cli("plan", "export", plan, "-f", "json", "-o", plan, "--force"), 2, says="is an input")
-    assert spec.read_text(encoding="utf-8") == SPEC
-    assert plan.read_bytes() == (PLANS / "eye-in-hand-12.yaml").read_bytes()
+    # every command that writes, against an existing file and each of its inputs: test_cli_outputs.py
 
 
 # ------------------------------------------------------------------------------ row 6: export is checked

@@ -1,5 +1,6 @@
-"""The file rule at the command line: a session folder's result.json is replaced only with --force, and a
-session is read without a lock."""
+"""The file rule at the command line: no command writes over a file it reads, into a folder it reads, or
+over an existing file without --force; a session folder's result.json is replaced only with --force, and
+a session is read without a lock; a picture that is not a PNG is a one-line error."""
 
 from __future__ import annotations
 
@@ -21,6 +22,36 @@ PLANS = Path(hecal.plans.__file__).parent
 INTRINSICS = ("camera_matrix: [[800, 0, 320], [0, 800, 240], [0, 0, 1]]\ndist_coeffs: [0, 0, 0, 0, 0]\n"
               "image_width: 640\nimage_height: 480\n")
 QUICK_VERIFY = ("--bootstrap", "0", "--folds", "0", "--no-leave-one-out")
+SIM = "sim://?setup=eye-in-hand"
+
+#: Every command that writes a named file: its arguments ("OUT" is the output, "{name}" an input of
+#: the ``inputs`` fixture), the output's suffix, the inputs it reads, and whether --force then writes
+#: (False: the run itself needs more than these inputs; the refusals come first all the same).
+COMMANDS = {
+    "simulate -o": (("simulate", "-n", "6", "-o", "OUT"), ".csv", (), True),
+    "solve POSES -o": (("solve", "{poses}", "-o", "OUT"), ".json", ("poses",), True),
+    "solve SESSION -o": (("solve", "{session}", "-o", "OUT"), ".json", ("session",), True),
+    "solve --images -o": (("solve", "--images", "{images}", "--poses", "{robot}", "--target", "{spec}",
+                           "--intrinsics", "{intrinsics}", "-o", "OUT"), ".json",
+                          ("images", "robot", "spec", "intrinsics"), False),
+    "verify POSES -o": (("verify", "{poses}", *QUICK_VERIFY, "-o", "OUT"), ".json", ("poses",), True),
+    "verify SESSION -o": (("verify", "{session}", *QUICK_VERIFY, "-o", "OUT"), ".yaml", ("session",), True),
+    "report -o": (("report", "{session}", "-o", "OUT"), ".html", ("session",), True),
+    "plan -o": (("plan", "-n", "6", "--trials", "0", "--cell", "{world}", "-o", "OUT"), ".yaml", ("world",), True),
+    "plan --robot -o": (("plan", "--robot", SIM, "--camera", SIM, "--target", "{spec}", "--intrinsics",
+                         "{intrinsics}", "-o", "OUT"), ".yaml", ("spec", "intrinsics"), False),
+    "plan show --png": (("plan", "show", "{plan}", "--png", "OUT"), ".png", ("plan",), True),
+    "plan export -o": (("plan", "export", "{absolute}", "-f", "urscript", "--cell", "{world}", "-o", "OUT"),
+                       ".script", ("absolute", "world"), True),
+    "plan export --session -o": (("plan", "export", "{plan}", "-f", "json", "--session", "{session}", "-o", "OUT"),
+                                 ".json", ("plan", "session"), False),
+    "target new -o": (("target", "new", "chessboard", "-o", "OUT"), ".yaml", (), True),
+    "target show -o": (("target", "show", "{spec}", "-o", "OUT"), ".png", ("spec",), True),
+    "target print -o": (("target", "print", "{spec}", "-o", "OUT"), ".svg", ("spec",), True),
+}
+#: The commands that read a session folder.
+ON_A_SESSION = [name for name, (_, _, inputs, _) in COMMANDS.items() if "session" in inputs]
+
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory) -> dict[str, Path]:
@@ -51,6 +82,76 @@ def contents(inputs: dict[str, Path]) -> dict[Path, bytes]:
             if file.is_file():
                 out[file] = file.read_bytes()
     return out
+
+
+def command_line(name: str, inputs: dict[str, Path], output) -> list:
+    args = COMMANDS[name][0]
+    return [output if a == "OUT" else inputs[a[1:-1]] if a.startswith("{") else a for a in args]
+
+
+@pytest.mark.parametrize("name", COMMANDS)
+def test_every_command_that_writes_needs_force_to_replace_an_existing_file(name, inputs, tmp_path):
+    _, suffix, _, runs = COMMANDS[name]
+    output = tmp_path / f"out{suffix}"
+    output.write_text("kept\n", encoding="utf-8")  # the file the user has there now
+    before = contents(inputs)
+    assert_one_line_error(cli(*command_line(name, inputs, output)), 2, says=[str(output), "exists", "--force"])
+    assert output.read_text(encoding="utf-8") == "kept\n"
+    link = tmp_path / f"link{suffix}"  # a link to nothing is a file there too: not followed without --force
+    link.symlink_to(tmp_path / "nowhere")
+    assert_one_line_error(cli(*command_line(name, inputs, link)), 2, says=[str(link), "exists", "--force"])
+    assert not (tmp_path / "nowhere").exists()
+    if runs:
+        forced = cli(*command_line(name, inputs, output), "--force")
+        assert forced.exit_code == 0, forced.output
+        assert output.read_bytes() != b"kept\n"
+    assert contents(inputs) == before
+
+
+@pytest.mark.parametrize("name, given", [(name, given) for name, (_, _, reads, _) in COMMANDS.items()
+                                         for given in reads])
+def test_no_command_writes_over_one_of_its_inputs_even_with_force(name, given, inputs, tmp_path):
+    before = contents(inputs)
+    path = inputs[given]
+    for output in (path, tmp_path / ".." / tmp_path.name / "link"):
+        if output != path:
+            output.symlink_to(path)  # another name for the input
+        line = assert_one_line_error(cli(*command_line(name, inputs, output), "--force"), 2, says=str(output))
+        assert "is an input of this command: write the output to another file" in line
+    assert contents(inputs) == before
+
+
+@pytest.mark.parametrize("name", ON_A_SESSION)
+@pytest.mark.parametrize("inside", ["stations.jsonl", "session.yaml", "result.json", "frames/station-0001.png",
+                                    "new.json"])
+def test_no_command_writes_into_the_session_folder_it_reads(name, inside, inputs):
+    before = contents(inputs)
+    output = inputs["session"] / inside
+    line = assert_one_line_error(cli(*command_line(name, inputs, output), "--force"), 2, says=str(output))
+    assert f"is inside {inputs['session']}, a folder this command reads: write the output outside" in line
+    assert contents(inputs) == before
+    assert not output.exists() or inside != "new.json"
+
+
+def test_the_default_outputs_need_force_to_replace_a_file_too(inputs, tmp_path):
+    session = Path(shutil.copytree(inputs["session"], tmp_path / "s"))
+    plan = tmp_path / "plan.yaml"
+    plan.write_bytes(inputs["plan"].read_bytes())
+    for command, output in ((("report", session), session / "report.html"),
+                            (("plan", "show", plan), tmp_path / "plan.png")):
+        assert cli(*command).exit_code == 0
+        output.write_text("kept\n", encoding="utf-8")
+        assert_one_line_error(cli(*command), 2, says=[str(output), "exists", "--force"])
+        assert output.read_text(encoding="utf-8") == "kept\n"
+        assert cli(*command, "--force").exit_code == 0 and output.read_bytes() != b"kept\n"
+
+
+def test_a_verify_report_never_replaces_the_session_it_verified(inputs, tmp_path):
+    session = Path(shutil.copytree(inputs["session"], tmp_path / "s"))
+    for output in (session, session / "stations.jsonl"):
+        assert_one_line_error(cli("verify", session, *QUICK_VERIFY, "-o", output, "--force"), 2, says=str(output))
+    solved = cli("solve", session, "-o", tmp_path / "again.json")  # the session is whole
+    assert solved.exit_code == 0, solved.output
 
 
 # ------------------------------------------------------------------------------ a session's result
@@ -124,3 +225,15 @@ def test_a_read_only_session_is_solved_and_verified_with_the_result_elsewhere(in
     finally:
         for path in [session, *session.rglob("*")]:
             path.chmod(path.stat().st_mode | stat.S_IWUSR)
+
+
+# ------------------------------------------------------------------------------ one-line errors
+
+
+def test_plan_show_of_a_picture_that_is_not_a_png_is_one_line(inputs, tmp_path):
+    line = assert_one_line_error(cli("plan", "show", inputs["plan"], "--png", tmp_path / "out.txt"), 2)
+    assert line == f"error: {tmp_path / 'out.txt'}: the picture is a PNG: give a file name ending .png"
+    assert not (tmp_path / "out.txt").exists()
+    before = inputs["plan"].read_bytes()
+    assert_one_line_error(cli("plan", "show", inputs["plan"], "--png", inputs["plan"]), 2, says="is an input")
+    assert inputs["plan"].read_bytes() == before
