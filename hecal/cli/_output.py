@@ -2,6 +2,8 @@
 
 import functools
 import json
+import os
+import sys
 from pathlib import Path
 
 import typer
@@ -39,7 +41,9 @@ def print_warning(message: str, console: Console | None = None, label: str = "wa
 
 
 def handle_errors(command):
-    """Turn a :class:`HecalError` raised by ``command`` into one line and its exit code."""
+    """Turn a :class:`HecalError` raised by ``command`` into one line and its exit code, and so an
+    output that cannot be written to stdout (a full disk, ``> /dev/full``): exit 2, files already
+    written are kept."""
 
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
@@ -48,8 +52,41 @@ def handle_errors(command):
         except HecalError as error:
             print_error(error)
             raise typer.Exit(error.exit_code) from None
+        except OSError as error:
+            if not _writing_stdout(error):
+                raise
+            print_error(f"cannot write the output to stdout ({error.strerror or error}): free space where it goes, "
+                        "or send it elsewhere")
+            raise typer.Exit(BadInputFileError.exit_code) from None
 
     return wrapper
+
+
+def _writing_stdout(error: OSError) -> bool:
+    """True when ``error`` came from writing to stdout: the innermost frame of its traceback (rich's
+    or click's write) holds stdout, or a console on it. Then stdout is pointed at the null device,
+    so the flush at exit does not fail again."""
+    tb = error.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    stdout = sys.stdout
+    streams = {id(stdout), id(getattr(stdout, "buffer", stdout))}
+
+    def on_stdout(value) -> bool:
+        try:
+            return any(id(v) in streams for v in (value, getattr(value, "file", None), getattr(value, "buffer", None)))
+        except Exception:  # an attribute that cannot be read is not a stream
+            return False
+
+    if tb is None or not any(on_stdout(v) for v in tb.tb_frame.f_locals.values()):
+        return False
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, stdout.fileno())
+        os.close(null)
+    except (OSError, ValueError, AttributeError):
+        pass  # a test runner's stdout has no descriptor: nothing flushes it at exit
+    return True
 
 
 def dumps_json(data: dict) -> str:

@@ -1,6 +1,7 @@
 """The file rule at the command line: no command writes over a file it reads, into a folder it reads, or
 over an existing file without --force; a session folder's result.json is replaced only with --force, and
-a session is read without a lock; a picture that is not a PNG is a one-line error."""
+a session is read without a lock; a picture that is not a PNG and a stdout that cannot be written are
+one-line errors."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import json
 import os
 import shutil
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -237,3 +240,14 @@ def test_plan_show_of_a_picture_that_is_not_a_png_is_one_line(inputs, tmp_path):
     before = inputs["plan"].read_bytes()
     assert_one_line_error(cli("plan", "show", inputs["plan"], "--png", inputs["plan"]), 2, says="is an input")
     assert inputs["plan"].read_bytes() == before
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("json_output", [False, True])
+def test_a_stdout_that_cannot_be_written_is_one_line(inputs, json_output):
+    command = [sys.executable, "-m", "hecal", "solve", str(inputs["poses"]), *(["--json"] if json_output else [])]
+    with open("/dev/full", "w") as full:
+        run = subprocess.run(command, stdout=full, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == ("error: cannot write the output to stdout (No space left on device): free space "
+                                  "where it goes, or send it elsewhere")
