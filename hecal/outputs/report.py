@@ -735,12 +735,13 @@ def build_report(session_dir, out=None, names: FrameNames = FrameNames(), force:
     result = load_result(session_dir)
     out = Path(out) if out is not None else default
     inputs = () if out.resolve() == default.resolve() else [session_dir]  # the default page is the session's own
-    for path in (out, *(out.with_name(f"{out.stem}-{key}.png") for key in PLOTS)):
-        check_output_path(path, force, inputs)
+    check_output_path(out, force, inputs)
     if out.suffix.lower() not in (".html", ".htm"):
         raise BadInputError(f"{out}: the report is an HTML page: give a file name ending .html")
     if not out.parent.is_dir():
         raise BadInputFileError(f"{out.parent}: no such folder for the report: create it or give another -o")
+    for key in PLOTS:
+        check_output_path(out.with_name(f"{out.stem}-{key}.png"), force, inputs)
     page, images, absent = render_report(result, metadata, records, names, str(session_dir), out.stem)
     report = Report(out, {}, absent)
     try:

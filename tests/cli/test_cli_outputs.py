@@ -147,6 +147,11 @@ def test_the_default_outputs_need_force_to_replace_a_file_too(inputs, tmp_path):
         assert_one_line_error(cli(*command), 2, says=[str(output), "exists", "--force"])
         assert output.read_text(encoding="utf-8") == "kept\n"
         assert cli(*command, "--force").exit_code == 0 and output.read_bytes() != b"kept\n"
+    (session / "report.html").unlink()  # the plots beside it are the report's outputs too
+    plot = session / "report-layout.png"
+    before = plot.read_bytes()
+    assert_one_line_error(cli("report", session), 2, says=[str(session / "report-"), "exists", "--force"])
+    assert plot.read_bytes() == before and not (session / "report.html").exists()
 
 
 def test_a_verify_report_never_replaces_the_session_it_verified(inputs, tmp_path):
