@@ -274,7 +274,8 @@ def solve_command(
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images.
 
     A session folder's result goes into its result.json when it has none yet; one already there (a
-    dry-run's, with its truth) is replaced only with --force: -o FILE writes this solve there instead.
+    dry-run's, with its truth) is replaced only with --force. With -o FILE the result goes to FILE alone
+    and the folder is only read.
     """
     check_arm_error_options(arm_error, arm_model, poses)
     if output is not None:  # before the solve: no answer is computed only to be refused
