@@ -30,9 +30,10 @@ from hecal.cli.plan import parse_accuracy
 from hecal.errors import BadInputError
 
 
-def render_run(console, result: dict, session_dir, details=None) -> None:
-    """The people's summary of a hand-eye run (result.json has everything); ``details()`` prints
-    more just before the last two lines (where the result went, and the verdict)."""
+def render_run(console, result: dict, session_dir, written: str | None = None, details=None) -> None:
+    """The people's summary of a hand-eye run (result.json has everything); ``written``: where the
+    result went, when not the session's result.json; ``details()`` prints more just before the last
+    two lines (where the result went, and the verdict)."""
     import numpy as np
     from rich.table import Table
     from rich.text import Text
@@ -89,7 +90,7 @@ def render_run(console, result: dict, session_dir, details=None) -> None:
         print_warning(warning, console)
     if details is not None:
         details()
-    console.print(f"result written to {Path(session_dir) / 'result.json'}")
+    console.print(f"result written to {written or Path(session_dir) / 'result.json'}")
     verdict = result.get("verdict")
     if verdict:
         console.print(Text(verdict["line"], style="bold green" if verdict["word"] == "PASS" else "bold yellow"))
