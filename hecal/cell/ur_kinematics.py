@@ -248,13 +248,14 @@ class KinematicError:
         q = self.nominal.inverse(goal, np.eye(4), qnear)
         if q is None:
             return None
+        step = 1e-7
         for _ in range(3):
-            residual = _pose_difference(goal, self.true_flange(q))
+            # the pose at q and at q + step along each joint, in one forward-kinematics call
+            flanges = self.true_flange(np.concatenate([q[None], q[None] + step * np.eye(6)]))
+            residual = _pose_difference(goal, flanges[0])
             if np.abs(residual).max() < 1e-13:
                 break
-            step = 1e-7
-            jacobian = np.stack([(_pose_difference(self.true_flange(q + step * e), self.true_flange(q))) / step
-                                 for e in np.eye(6)], axis=1)
+            jacobian = (_pose_difference(flanges[1:], flanges[0]) / step).T
             q = q + np.linalg.lstsq(jacobian, residual, rcond=None)[0]
         return q
 
@@ -262,4 +263,5 @@ class KinematicError:
 def _pose_difference(a2b: np.ndarray, c2b: np.ndarray) -> np.ndarray:
     """``(6,)``: the translation ``t_a - t_c`` (m) and the small rotation ``omega`` (rad) with
     ``R_a ~ Exp(omega) R_c`` (base frame), first order."""
-    return np.concatenate([a2b[:3, 3] - c2b[:3, 3], small_rotvec(a2b[:3, :3] @ c2b[:3, :3].T)])
+    return np.concatenate([a2b[..., :3, 3] - c2b[..., :3, 3],
+                           small_rotvec(a2b[..., :3, :3] @ np.swapaxes(c2b[..., :3, :3], -1, -2))], axis=-1)
