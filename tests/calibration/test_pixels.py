@@ -1,5 +1,7 @@
 """The pixel refinement: its analytic sparse Jacobian, and the bounded features per frame."""
 
+from types import SimpleNamespace
+
 import cv2
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from hecal.fakes.render import project_points
 from hecal.fakes.synthetic import random_stations
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
+from hecal.jobs import handeye
 from hecal.jobs.handeye import run_handeye, solve_session
 from hecal.vision.detect import Detection
 from hecal.vision.intrinsics import CameraIntrinsics
@@ -177,15 +180,21 @@ def test_each_frame_is_weighted_by_its_own_pixel_noise(monkeypatch):
     assert seen[0].shape == (10,) and seen[0][1::2].min() > 3 * seen[0][::2].max()
 
 
-def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_answer(tmp_path):
+def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_answer(tmp_path, monkeypatch):
     """A dry-run of 48 stations with the simulated arm's kinematic error, solved without the arm
     error: the robot's error is 10x the pixels'. Weighted by that error as if it were pixel noise,
     the refinement turned X 1.6 mrad from the identifiable truth and 1.5 mrad from the pose answer
     (0.12 mrad from the truth then). Measured since: the pose answer 0.06 mrad from the truth (the
     corners refined on the target plane), the refined X 0.12 from it: the robot's unmodelled error
-    still moves X, by a tenth of what it did."""
+    still moves X, by a tenth of what it did.
+
+    Only the folder's solve without the arm error is asserted on, so the dry-run's own solve (with
+    the default arm error, the dearest part of 48 stations) is left out."""
     reset_cells()
-    run_handeye(tmp_path / "s", stations=48, dry_run=True, seed=3)
+    with monkeypatch.context() as patch:
+        patch.setattr(handeye, "solve_session", lambda session: SimpleNamespace(result={}))
+        run_handeye(tmp_path / "s", stations=48, dry_run=True, seed=3)
+    assert not (tmp_path / "s" / "result.json").exists()  # the acquisition only
     cell = SimulatedCell(seed=3)
     identifiable = cell.arm_error.last_link_error() @ cell.truth()[0]
     run = solve_session(tmp_path / "s", arm_error="none")
