@@ -1,6 +1,9 @@
 """hecal handeye from where the arm stands (hecal.jobs.locate), on random simulated cells: no plan,
-no guess, no measured geometry; the answer within 1 mrad / 1 mm of each world's truth, every
-probe station within its bounds, and bad start views refused before anything moves."""
+no guess, no measured geometry; the answer within 1 mrad / 1 mm of the world's truth, every probe
+station within its bounds, and bad start views refused before anything moves.
+
+The suite runs one representative random cell per setup (:data:`CELL`); ``python
+benchmarks/locate.py`` runs the same job and prints the same figures on 8 cells per setup."""
 
 import json
 import math
@@ -26,7 +29,8 @@ from hecal.geometry.se3 import (
 from hecal.planning.views import pattern_corners
 
 ENV = {"COLUMNS": "200"}
-CELLS = 8
+#: The random cell (tests/_cells.py seed) of each setup the suite runs.
+CELL = 0
 
 
 pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
@@ -39,29 +43,25 @@ def _run(world_path: Path, out: Path, *extra, stations: int = 12, setup: str = "
 
 
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
-def test_random_cells_calibrate_from_where_the_arm_stands(tmp_path, setup):
-    errors = []
-    for seed in range(CELLS):
-        sim.reset_cells()
-        world_path = write_world(tmp_path / f"w{seed}.yaml", random_world(seed, setup))
-        world = load_world(world_path)
-        out = tmp_path / f"s{seed}"
-        run = _run(world_path, out, setup=setup)
-        assert run.exit_code == 0, f"cell {seed}: {run.output[-1500:]}"
-        truth = world.geometry(setup)[0]
-        result = json.loads((out / "result.json").read_text())
-        rotation, translation = transform_distance(np.asarray(result["transform"]), truth)
-        errors.append((rotation * 1e3, translation * 1e3))
-        assert rotation < 1e-3 and translation < 1e-3, f"cell {seed}: {errors[-1]} mrad, mm"
-        # the probe: 13 stations, each within 10 deg and 30 mm of the start, all in the final solve
-        start = world.robot.start_gripper2base
-        with Session.open(out, readonly=True) as session:
-            probe = [r for r in session.records if r["index"] < 13]
-        rot, trans = transform_distance(np.array([r["gripper2base"] for r in probe]), start[None])
-        assert len(probe) == 13 and np.all(rot < math.radians(10) + 2e-3) and np.all(trans < 0.030 + 2e-3)
-        assert set(range(13)) <= {int(s) for s in result["stations_used"]} | set(
-            int(k) for k in result.get("stations_failed", {}))
-    print(f"{setup}: error mrad/mm per cell", [(round(r, 2), round(t, 2)) for r, t in errors])
+def test_a_random_cell_calibrates_from_where_the_arm_stands(tmp_path, setup):
+    world_path = write_world(tmp_path / "w.yaml", random_world(CELL, setup))
+    world = load_world(world_path)
+    out = tmp_path / "s"
+    run = _run(world_path, out, setup=setup)
+    assert run.exit_code == 0, f"cell {CELL}: {run.output[-1500:]}"
+    truth = world.geometry(setup)[0]
+    result = json.loads((out / "result.json").read_text())
+    rotation, translation = transform_distance(np.asarray(result["transform"]), truth)
+    print(f"{setup} cell {CELL}: {rotation * 1e3:.2f} mrad, {translation * 1e3:.2f} mm")
+    assert rotation < 1e-3 and translation < 1e-3, f"cell {CELL}: {rotation * 1e3:.2f} mrad, {translation * 1e3:.2f} mm"
+    # the probe: 13 stations, each within 10 deg and 30 mm of the start, all in the final solve
+    start = world.robot.start_gripper2base
+    with Session.open(out, readonly=True) as session:
+        probe = [r for r in session.records if r["index"] < 13]
+    rot, trans = transform_distance(np.array([r["gripper2base"] for r in probe]), start[None])
+    assert len(probe) == 13 and np.all(rot < math.radians(10) + 2e-3) and np.all(trans < 0.030 + 2e-3)
+    assert set(range(13)) <= {int(s) for s in result["stations_used"]} | set(
+        int(k) for k in result.get("stations_failed", {}))
 
 
 def _world_with_start(tmp_path, view_cam2target) -> Path:
