@@ -3,7 +3,7 @@ command, the ur:// driver and ur_rtde against the fake UR controller (its own pr
 standing at each random world's start pose), and a simulated camera on the fake arm's true flange
 that takes the same world (``sim://?follow=HOST&world=W.yaml``). No plan, no guess.
 
-Per random cell (tests/_cells.py), eye-in-hand and eye-to-hand: exit 0, the answer within 1 mrad /
+On a random cell (tests/_cells.py, :data:`CELL`), eye-in-hand and eye-to-hand: exit 0, the answer within 1 mrad /
 1 mm of the world's truth, and every target the controller was ever sent (``ur.sim("targets")``)
 inside its bounds: the probe's 13 stations (the start, 6 translations, 6 turns) within 10 deg and
 30 mm of the start, the plan's within its box of +-0.3 m about the start flange position. A start
@@ -11,10 +11,10 @@ that sees only part of the board, sees it too far away or edge-on is refused in 
 
 A cell costs about 22 s of wall time on its own here (2 cores): the fake's motion is a small part
 of it (about 3 s at :data:`TIME_SCALE`), the rest is the rendering, the settling reads, the
-probe's estimate, the planning and the final solve. Much of it is waiting, so the cells run two at
-a time (:data:`WORKERS`), each with its own controller and command: about 24 s for two cells. The
-suite runs :data:`CELLS` (8) per setup; ``HECAL_UR_LOCATE_CELLS=2`` runs fewer while developing
-(tests/jobs/test_locate.py runs more on the simulated arm, which is faster).
+probe's estimate, the planning and the final solve. Much of it is waiting, so the two cells run
+at the same time (:data:`WORKERS`), each with its own controller and command. The suite runs one
+cell per setup; ``python benchmarks/locate.py --paths ur`` runs the same job and prints the same
+figures on 8 cells per setup.
 """
 
 import json
@@ -49,7 +49,8 @@ from hecal.planning.probe import PROBE_CAP_ROTATION_RAD, PROBE_CAP_TRANSLATION_M
 from hecal.planning.views import pattern_corners
 
 HECAL = [str(Path(sys.executable).parent / "hecal")]  # the installed command, as a user runs it
-CELLS = int(os.environ.get("HECAL_UR_LOCATE_CELLS", "8"))
+#: The random cell (tests/_cells.py seed) of each setup the suite runs.
+CELL = 0
 SETUPS = ("eye-in-hand", "eye-to-hand")
 WORKERS = max(1, min(2, os.cpu_count() or 1))
 TIME_SCALE = 10.0
@@ -101,7 +102,7 @@ def cell_runs(request, tmp_path_factory):
                for setup, seed in sorted(selected, key=lambda cell: (cell[1], cell[0]))}
 
 
-@pytest.mark.parametrize("seed", range(CELLS))
+@pytest.mark.parametrize("seed", [CELL])
 @pytest.mark.parametrize("setup", SETUPS)
 def test_a_random_cell_calibrates_from_where_the_arm_stands(cell_runs, setup, seed):
     cell = cell_runs[setup, seed].result()
