@@ -197,6 +197,7 @@ def calibrate(
     gripper2base = check_transforms(gripper2base, "gripper2base")
     target2cam = check_transforms(target2cam, "target2cam")
     check_stations(gripper2base, target2cam)
+    check_distances(gripper2base, target2cam)
     n = len(gripper2base)
     names = list(station_names) if station_names is not None else list(range(n))
 
@@ -307,14 +308,20 @@ def check_stations(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
                 f"{name} translations reach {largest:g}: that is not metres for a robot cell; "
                 "if they are millimetres, divide by 1000 (hecal solve --units mm)"
             )
-        farthest = float(np.max(np.linalg.norm(stack[:, :3, 3], axis=1)))
-        if farthest < MIN_PLAUSIBLE_DISTANCE_M:
-            what = "flange from the base" if name == "gripper2base" else "target from the camera"
-            raise BadInputError(
-                f"{name}: the {what} is at most {farthest * 1e3:.3g} mm away at every station, which no cell "
-                f"has: if the values are metres written as millimetres (a _mm header, or --units mm), give "
-                "them as metres"
-            )
+
+
+def check_distances(gripper2base: np.ndarray, target2cam: np.ndarray) -> None:
+    """Refuse a station set whose flange-to-base and target-to-camera distances are both under
+    :data:`MIN_PLAUSIBLE_DISTANCE_M` at every station: metres read as millimetres on both sides,
+    which the loop cannot tell (one side alone breaks Chen's invariants and
+    :mod:`hecal.calibration.mismatch` names it)."""
+    farthest = [float(np.max(np.linalg.norm(stack[:, :3, 3], axis=1))) for stack in (gripper2base, target2cam)]
+    if max(farthest) < MIN_PLAUSIBLE_DISTANCE_M:
+        raise BadInputError(
+            f"the flange is at most {farthest[0] * 1e3:.3g} mm from the base and the target at most "
+            f"{farthest[1] * 1e3:.3g} mm from the camera at every station, which no cell has: if the values are "
+            "metres written as millimetres (a _mm header, or --units mm), give them as metres"
+        )
 
 
 def loop_outliers(gripper2base, target2cam, setup: str, names, excluded=frozenset()) -> dict:

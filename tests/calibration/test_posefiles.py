@@ -590,12 +590,9 @@ def test_metres_written_as_millimetres_are_refused_with_the_unit_hint():
     from hecal.fakes.synthetic import random_stations
 
     stations = random_stations(8, rng=1)
-    tiny = stations.target2cam.copy()
-    tiny[:, :3, 3] *= 1e-3  # a board 0.3-0.6 m away, read as 0.3-0.6 mm
-    with pytest.raises(BadInputError, match="the target from the camera is at most 0.*mm away at every station.*"
-                                            "give them as metres"):
-        calibrate(stations.gripper2base, tiny)
-    flange = stations.gripper2base.copy()
-    flange[:, :3, 3] *= 1e-3
-    with pytest.raises(BadInputError, match="the flange from the base is at most"):
-        calibrate(flange, stations.target2cam)
+    flange, board = stations.gripper2base.copy(), stations.target2cam.copy()
+    flange[:, :3, 3] *= 1e-3  # metres under _mm headers: every distance 1000 times too short, on both sides
+    board[:, :3, 3] *= 1e-3
+    with pytest.raises(BadInputError, match="the flange is at most .* mm from the base and the target at most .* mm "
+                                            "from the camera at every station.*give them as metres"):
+        calibrate(flange, board)
