@@ -192,7 +192,7 @@ def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_a
     the default arm error, the dearest part of 48 stations) is left out."""
     reset_cells()
     with monkeypatch.context() as patch:
-        patch.setattr(handeye, "solve_session", lambda session: SimpleNamespace(result={}))
+        patch.setattr(handeye, "solve_session", lambda session, method=None: SimpleNamespace(result={}))
         run_handeye(tmp_path / "s", stations=48, dry_run=True, seed=3)
     assert not (tmp_path / "s" / "result.json").exists()  # the acquisition only
     cell = SimulatedCell(seed=3)
