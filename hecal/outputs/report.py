@@ -470,10 +470,17 @@ def _prediction_checks(v: dict) -> list[str]:
 
 
 def _verdict_html(result: dict) -> str:
+    """The top box: the final verdict (PASS / CHECK / FAIL, as the command's last line says) where the
+    result has one, else Chen's verdict on the motions; then the checks behind it."""
     analysis = result.get("analysis") or {}
-    word = analysis.get("verdict", "unknown")
-    css = {"unique": "ok", "translation-free": "warn", "ambiguous": "warn"}.get(word, "bad")
-    checks = []
+    final = result.get("verdict")
+    if final:
+        word, headline = final["word"], final["line"].split(": ", 1)[-1]
+        css = {"PASS": "ok", "CHECK": "warn"}.get(word, "bad")
+    else:
+        word, headline = analysis.get("verdict", "unknown"), analysis.get("message", "")
+        css = {"unique": "ok", "translation-free": "warn", "ambiguous": "warn"}.get(word, "bad")
+    checks = [f"motions: {analysis['message']}"] if final and analysis.get("message") else []
     v = result.get("verification") or {}
     if "rms_rotation_mrad" in v:
         checks.append(
@@ -508,7 +515,7 @@ def _verdict_html(result: dict) -> str:
                       f"{e.get('translation_mm', float('nan')):.3f} mm")
     items = "".join(f"<li>{_e(c)}</li>" for c in checks)
     return (f'<div class="verdict {css}"><span class="word">{_e(word)}</span> &mdash; '
-            f'{_e(analysis.get("message", ""))}</div><ul class="checks">{items}</ul>')
+            f'{_e(headline)}</div><ul class="checks">{items}</ul>')
 
 
 def _result_html(result: dict) -> str:

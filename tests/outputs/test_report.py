@@ -285,6 +285,8 @@ def test_report_is_one_page_with_sections_embedded_plots_and_png_files(session_d
     text = " ".join(" ".join(page.text).split())
     result = json.loads((session / "result.json").read_text())
     assert result["analysis"]["message"] in text and "unique" in text
+    # the top box says the final word the command's last line says, with its figures
+    assert result["verdict"]["word"] in text and result["verdict"]["reasons"][0] in text
     assert result["forms"]["ros2_static_transform_publisher"] in text
     assert f"RMS {result['verification']['rms_rotation_mrad']:.3f} mrad" in text
     assert "dry-run error against the simulated truth" in text
