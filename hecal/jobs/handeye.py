@@ -218,7 +218,8 @@ def run_handeye(
     if method is not None:
         check_method(method)
     if not resume and not 3 <= stations <= MAX_STATIONS:
-        raise BadInputError(f"{stations} stations: a plan has 3 to {MAX_STATIONS} (10 to 20 is typical)")
+        raise BadInputError(f"{stations} stations: a plan needs at least 3 and at most {MAX_STATIONS} (10 to 20 is "
+                            "typical)")
     out_dir = Path(out_dir)
     recorded = {}
     sources = {"robot": "--robot", "camera": "--camera"} | dict(uri_sources or {})

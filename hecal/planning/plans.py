@@ -353,7 +353,8 @@ def default_plan(
     """
     check_setup(setup)
     if not MIN_STATIONS <= n_stations <= MAX_STATIONS:
-        raise BadInputError(f"{n_stations} stations: a plan has {MIN_STATIONS} to {MAX_STATIONS} (10 to 20 is typical)")
+        raise BadInputError(f"{n_stations} stations: a plan needs at least {MIN_STATIONS} and at most {MAX_STATIONS} "
+                            "(10 to 20 is typical)")
     if constraints is None:
         if robot is None:
             from hecal.cell.world import load_world

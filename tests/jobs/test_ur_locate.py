@@ -96,7 +96,8 @@ def cell_runs(request, tmp_path_factory):
     ``(setup, seed) -> Future``."""
     root = tmp_path_factory.mktemp("ur-locate")
     selected = [(item.callspec.params["setup"], item.callspec.params["seed"]) for item in request.session.items
-                if getattr(item, "originalname", "") == "test_a_random_cell_calibrates_from_where_the_arm_stands"]
+                if getattr(item, "originalname", "") == "test_a_random_cell_calibrates_from_where_the_arm_stands"
+                and item.path == request.path]  # test_locate.py has a test of the same name
     with ThreadPoolExecutor(max_workers=WORKERS) as pool:
         yield {(setup, seed): pool.submit(_cell_run, root / f"{setup}-{seed}", setup, seed)
                for setup, seed in sorted(selected, key=lambda cell: (cell[1], cell[0]))}
