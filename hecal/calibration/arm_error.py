@@ -42,7 +42,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from hecal.calibration.solvers.ml import (
     loop_discrepancy,
@@ -56,7 +55,7 @@ from hecal.errors import BadInputError
 from hecal.geometry.dh import dh_chain
 from hecal.geometry.motions import robot_side
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import invert, perturbed
+from hecal.geometry.se3 import invert, perturbed, rotvec_from_matrix
 
 #: Estimation modes of ``hecal solve --arm-error``: off, on, or on when held-out prediction says so.
 ARM_ERROR_MODES = ("none", "joint-offsets", "auto")
@@ -176,7 +175,7 @@ def flange_poses(kinematics, joints_rad, deviations) -> np.ndarray:
 def _loop_errors(robot, x, c, y) -> np.ndarray:
     """``(N, 6)``: rotation vector (rad) and translation (m) of ``Y^-1 M_i X C_i``."""
     loops = invert(y)[None] @ robot @ x[None] @ c
-    return np.concatenate([Rotation.from_matrix(loops[:, :3, :3]).as_rotvec(), loops[:, :3, 3]], axis=1)
+    return np.concatenate([rotvec_from_matrix(loops[:, :3, :3]), loops[:, :3, 3]], axis=1)
 
 
 def _rms(errors) -> tuple[float, float]:
@@ -399,7 +398,7 @@ def held_out(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int
         flange = flange_poses(kinematics, joints[test], deviations)
         predicted = invert(x)[None] @ np.linalg.inv(robot_side(flange, setup)) @ y[None]
         relative = np.linalg.inv(predicted) @ c[test]
-        errors[test, 0] = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
+        errors[test, 0] = np.linalg.norm(rotvec_from_matrix(relative[:, :3, :3]), axis=1)
         errors[test, 1] = np.linalg.norm(c[test][:, :3, 3] - predicted[:, :3, 3], axis=1)
         discrepancy[test] = loop_discrepancy(flange, c[test], x, y, setup)
     return HeldOut(errors, discrepancy, covariance, [t.tolist() for t in splits])
@@ -465,7 +464,7 @@ def with_arm_error(result, gripper2base, target2cam, joints_rad, kinematics, mod
     robot = robot_side(fit.gripper2base, result.setup)
     loops = invert(fit.transform)[None] @ np.linalg.inv(robot) @ fit.fixed[None]
     relative = np.linalg.inv(loops) @ c
-    rot = np.linalg.norm(Rotation.from_matrix(relative[:, :3, :3]).as_rotvec(), axis=1)
+    rot = np.linalg.norm(rotvec_from_matrix(relative[:, :3, :3]), axis=1)
     trans = np.linalg.norm(c[:, :3, 3] - loops[:, :3, 3], axis=1)
     # weighted by the measured covariances, the answer's noise is the fit's (the plain solve's choice
     # stays on record: the noise summary says it was made before the correction)

@@ -13,10 +13,9 @@ import itertools
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from hecal.geometry.dh import dh_chain, dh_links
-from hecal.geometry.se3 import invert, small_rotvec
+from hecal.geometry.se3 import invert, rotvec_from_matrix, small_rotvec
 
 #: UR5e Denavit-Hartenberg parameters (m, rad), as Universal Robots publishes them.
 UR5E_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
@@ -257,7 +256,7 @@ class KinematicError:
         q = np.asarray(joints_rad, dtype=float)
         reported = dh_chain(q, self.nominal.d, self.nominal.a, self.nominal.alpha)
         true = dh_chain(q + self.offsets, self.true.d, self.true.a, self.true.alpha)
-        omega = Rotation.from_matrix(np.swapaxes(true[:, :3, :3], 1, 2) @ reported[:, :3, :3]).as_rotvec()
+        omega = rotvec_from_matrix(np.swapaxes(true[:, :3, :3], 1, 2) @ reported[:, :3, :3])
         return omega, reported[:, :3, 3] - true[:, :3, 3]
 
     def encoder_joints(self, true_flange2base, qnear) -> np.ndarray | None:
@@ -265,19 +264,30 @@ class KinematicError:
         the nominal inverse nearest ``qnear`` refined by Newton steps on the true kinematics; None
         when the pose has no joint solution."""
         goal = np.asarray(true_flange2base, dtype=float)
+        qnear = np.asarray(qnear, dtype=float)
+        tracked, converged = self._newton(goal, qnear, steps=4)
+        if converged and np.abs(tracked - qnear).max() < 0.05:
+            return tracked  # a pose near the last one: its joints follow from them, no closed form needed
         q = self.nominal.inverse(goal, np.eye(4), qnear)
         if q is None:
             return None
+        return self._newton(goal, q, steps=3)[0]
+
+    def _newton(self, goal: np.ndarray, q: np.ndarray, steps: int) -> tuple[np.ndarray, bool]:
+        """Joints ``q`` (6,) rad after at most ``steps`` Newton steps on the true kinematics towards the
+        flange pose ``goal`` (4, 4), and whether they put the flange within 1e-12 (m, rad) of it."""
         step = 1e-7
-        for _ in range(3):
+        for k in range(steps + 1):
             # the pose at q and at q + step along each joint, in one forward-kinematics call
             flanges = self.true_flange(np.concatenate([q[None], q[None] + step * np.eye(6)]))
             residual = _pose_difference(goal, flanges[0])
-            if np.abs(residual).max() < 1e-13:
+            if np.abs(residual).max() < 1e-12:
+                return q, True
+            if k == steps:
                 break
             jacobian = (_pose_difference(flanges[1:], flanges[0]) / step).T
             q = q + np.linalg.lstsq(jacobian, residual, rcond=None)[0]
-        return q
+        return q, False
 
 
 def _pose_difference(a2b: np.ndarray, c2b: np.ndarray) -> np.ndarray:

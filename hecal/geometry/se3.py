@@ -15,6 +15,8 @@ Rotation parameterisations:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -150,10 +152,33 @@ def skew(v) -> np.ndarray:
 
 
 def rotvec_from_matrix(rotation) -> np.ndarray:
-    """Rotation vector(s) (axis * angle, rad, angle in [0, pi]) of rotation matrices ``(..., 3, 3)``."""
+    """Rotation vector(s) (axis * angle, rad, angle in [0, pi]) of rotation matrices ``(..., 3, 3)``.
+
+    The log map of ``R = cos(t) I + sin(t) [a]x + (1 - cos(t)) a a^T`` in plain numpy: the solvers
+    call it thousands of times per solve on a few matrices each, where scipy's ``Rotation`` spends
+    about 0.5 ms a call in dispatch. Below 90 deg the axis comes from the antisymmetric part
+    ``sin(t) a``, above it from the symmetric part ``(1 - cos(t)) a a^T``: each is accurate to
+    rounding in its range (near 0 and near pi alike)."""
     rotation = np.asarray(rotation, dtype=float)
-    flat = rotation.reshape(-1, 3, 3)
-    rv = Rotation.from_matrix(flat).as_rotvec()
+    r = rotation.reshape(-1, 3, 3)
+    sin_axis = np.empty((len(r), 3))
+    sin_axis[:, 0] = r[:, 2, 1] - r[:, 1, 2]
+    sin_axis[:, 1] = r[:, 0, 2] - r[:, 2, 0]
+    sin_axis[:, 2] = r[:, 1, 0] - r[:, 0, 1]
+    sin_axis *= 0.5
+    sine = np.sqrt((sin_axis * sin_axis).sum(axis=1))
+    cosine = 0.5 * (r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2] - 1.0)
+    angle = np.arctan2(sine, cosine)
+    rv = sin_axis * (angle / np.where(sine > 0, sine, 1.0) + (sine == 0))[:, None]
+    if (cosine < 0).any():
+        wide = np.flatnonzero(cosine < 0)
+        c = cosine[wide]
+        outer = 0.5 * (r[wide] + np.swapaxes(r[wide], 1, 2)) - c[:, None, None] * np.eye(3)
+        column = np.argmax(np.diagonal(outer, axis1=1, axis2=2), axis=1)
+        picked = outer[np.arange(wide.size), :, column]
+        axis = picked / np.sqrt((1.0 - c) * picked[np.arange(wide.size), column])[:, None]
+        axis *= np.where((axis * sin_axis[wide]).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+        rv[wide] = axis * angle[wide, None]
     return rv.reshape(rotation.shape[:-2] + (3,))
 
 
@@ -167,10 +192,42 @@ def small_rotvec(rotation) -> np.ndarray:
 
 
 def matrix_from_rotvec(rotvec) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (rad)."""
+    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (rad): Rodrigues' formula
+    ``I + sin(t)/t K + (1 - cos(t))/t^2 K^2`` with ``K = [rotvec]x`` in plain numpy (see
+    :func:`rotvec_from_matrix` for why not scipy), its series below 1e-4 rad (written out: ``K^2 = v v^T - t^2 I``)."""
     rotvec = np.asarray(rotvec, dtype=float)
-    m = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix()
+    if rotvec.shape == (3,):
+        return _matrix_from_one_rotvec(*rotvec.tolist())
+    v = rotvec.reshape(-1, 3)
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    angle2 = x * x + y * y + z * z
+    small = angle2 < 1e-8
+    angle = np.sqrt(np.where(small, 1.0, angle2))
+    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(angle) / angle)
+    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(angle)) / (angle * angle))
+    m = np.empty((len(v), 3, 3))
+    m[:, 0, 0] = 1.0 - b * (y * y + z * z)
+    m[:, 1, 1] = 1.0 - b * (x * x + z * z)
+    m[:, 2, 2] = 1.0 - b * (x * x + y * y)
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    m[:, 0, 1], m[:, 1, 0] = bxy - a * z, bxy + a * z
+    m[:, 0, 2], m[:, 2, 0] = bxz + a * y, bxz - a * y
+    m[:, 1, 2], m[:, 2, 1] = byz - a * x, byz + a * x
     return m.reshape(rotvec.shape[:-1] + (3, 3))
+
+
+def _matrix_from_one_rotvec(x: float, y: float, z: float) -> np.ndarray:
+    """:func:`matrix_from_rotvec` of one vector in scalar arithmetic (a tenth of the array path's time)."""
+    angle2 = x * x + y * y + z * z
+    if angle2 < 1e-8:
+        a, b = 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
+    else:
+        angle = math.sqrt(angle2)
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    return np.array([[1.0 - b * (y * y + z * z), bxy - a * z, bxz + a * y],
+                     [bxy + a * z, 1.0 - b * (x * x + z * z), byz - a * x],
+                     [bxz - a * y, byz + a * x, 1.0 - b * (x * x + y * y)]])
 
 
 def rotation_angle(rotation) -> np.ndarray:

@@ -317,6 +317,23 @@ def test_rotvec_near_pi(delta, rng):
     assert rotation_angle(m) == pytest.approx(angle, abs=1e-8)
 
 
+@pytest.mark.parametrize("angle", [np.pi / 2 - 1e-9, np.pi / 2, np.pi / 2 + 1e-9, 2.0, 3.0])
+def test_rotvec_is_continuous_where_the_axis_formula_changes(angle, rng):
+    # below 90 deg the axis comes from the antisymmetric part, above it from the symmetric part
+    n = random_unit(rng)
+    rv = rotvec_from_matrix(rodrigues(n, angle))
+    assert np.allclose(rv, angle * n, atol=1e-12)
+
+
+def test_one_rotvec_and_a_stack_give_the_same_matrices(rng):
+    rv = random_unit(rng, 5) * np.array([0.0, 1e-6, 0.3, 2.0, 3.1])[:, None]
+    stacked = matrix_from_rotvec(rv)
+    for one, matrix in zip(rv, stacked, strict=True):
+        assert np.allclose(matrix_from_rotvec(one), matrix, atol=1e-15)
+        angle = np.linalg.norm(one)
+        assert np.allclose(matrix, rodrigues(one, angle) if angle > 0 else np.eye(3), atol=1e-12)
+
+
 def test_rotvec_angle_wraps_into_0_pi():
     rv = np.array([0.0, 0.0, 1.5 * np.pi])  # same as -pi/2 about z
     m = matrix_from_rotvec(rv)
