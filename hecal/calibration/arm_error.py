@@ -404,11 +404,26 @@ def held_out(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int
     return HeldOut(errors, discrepancy, covariance, [t.tolist() for t in splits])
 
 
+def _once_per_subset(solve_x):
+    """``solve_x`` remembering its answer for each training subset it was given."""
+    answers = {}
+
+    def remembered(train):
+        key = tuple(int(i) for i in train)
+        if key not in answers:
+            answers[key] = solve_x(train)
+        return answers[key]
+
+    return remembered
+
+
 def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x,
                          camera_covariance=None) -> tuple[float, str, HeldOut]:
     """How many times better the held-out camera pose is predicted with the arm error than without
     (RMS over the stations of rotation / its own scale plus translation / its own scale), one line
-    saying so, and the prediction with the arm error (:class:`HeldOut`)."""
+    saying so, and the prediction with the arm error (:class:`HeldOut`). Both predictions hold out
+    the same folds, so each fold's ``solve_x`` runs once."""
+    solve_x = _once_per_subset(solve_x)
     without = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False).errors
     with_arm = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True,
                         camera_covariance=camera_covariance)
