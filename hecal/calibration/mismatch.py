@@ -79,15 +79,17 @@ def _scaled(a2b: np.ndarray, factor: float) -> np.ndarray:
     return out
 
 
-def _candidates(gripper2base, target2cam, setup: str):
-    """``(fix, gripper2base, target2cam, setup)``: the usual mistakes, each undone.
+def _candidates(gripper2base, target2cam, setup: str, setup_source: str | None = None):
+    """``(fix, gripper2base, target2cam, setup)``: the usual mistakes, each undone; ``setup_source``
+    names where the setup was given when not ``--setup`` (a session's ``session.yaml``).
 
     The other setup, inverted target poses and inverted flange poses are one candidate: each
     turns the loop ``M_i X C_i = Y`` into the other two (inverting it swaps the roles of X and Y),
     so they fit equally well and only the user can tell which was meant.
     """
     other = other_setup(setup)
-    yield (f"they fit {other}: did you mean --setup {other}? If not, one side is inverted: cam2target given as "
+    meant = f"--setup {other}" if setup_source is None else f"setup: {other} in {setup_source}"
+    yield (f"they fit {other}: did you mean {meant}? If not, one side is inverted: cam2target given as "
            "target2cam, or base2gripper as gripper2base", gripper2base, target2cam, other)
     for name in ("target2cam", "gripper2base"):
         for factor, says in ((1e3, "1000 times too short: metres read as millimetres? check their unit (_m or _mm "
@@ -115,7 +117,8 @@ def _zero_translations(gripper2base, target2cam) -> str | None:
     return None
 
 
-def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None, analysis=None) -> str | None:
+def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None, analysis=None,
+                      setup_source: str | None = None) -> str | None:
     """One line naming a systematic mismatch of the poses and its likely fix, or None if they fit.
 
     Args:
@@ -127,6 +130,7 @@ def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None, analysi
             gives the residuals.
         analysis: a :class:`~hecal.calibration.analysis.MotionAnalysis` of stations that could not
             be solved (a :class:`~hecal.errors.DegenerateMotionError`'s): only the invariants judge.
+        setup_source: where ``setup`` was given when not ``--setup`` (``DIR/session.yaml``), for the fix.
     """
     g = np.asarray(gripper2base, dtype=float)
     c = np.asarray(target2cam, dtype=float)
@@ -158,13 +162,14 @@ def diagnose_mismatch(gripper2base, target2cam, setup: str, result=None, analysi
             )
     if not evidence:
         return None
-    return f"these poses do not fit together as {setup}: {'; '.join(evidence)}: {_likely_fix(g, c, setup)}"
+    fix = _likely_fix(g, c, setup, setup_source)
+    return f"these poses do not fit together as {setup}: {'; '.join(evidence)}: {fix}"
 
 
-def _likely_fix(g, c, setup: str) -> str:
+def _likely_fix(g, c, setup: str, setup_source: str | None = None) -> str:
     baseline = median_residuals(g, c, setup)
     best = None
-    for fix, g2, c2, setup2 in _candidates(g, c, setup):
+    for fix, g2, c2, setup2 in _candidates(g, c, setup, setup_source):
         fitted = median_residuals(g2, c2, setup2) if _cell_sized(g2, c2) else None
         if fitted is not None and (best is None or _score(fitted) < _score(best[1])):
             best = (fix, fitted)
@@ -176,15 +181,32 @@ def _likely_fix(g, c, setup: str) -> str:
             "the flange pose in the base frame and target2cam the target pose in the camera frame, in metres")
 
 
-def require_consistent(diagnosis: str | None, force: bool, warnings: list, action: str = "solve") -> None:
+def require_consistent(diagnosis: str | None, force: bool, warnings: list, action: str = "solve",
+                       anyway: str | None = None) -> None:
     """Refuse a mismatched station set (:class:`InconsistentPosesError`) unless ``force``; with
     ``force`` the diagnosis goes into ``warnings`` (the result's, so ``--json`` has it too).
-    ``action`` is what ``--force`` then does anyway (``"solve"``, ``"verify"``)."""
+    ``action`` is what ``--force`` then does anyway (``"solve"``, ``"verify"``); ``anyway`` replaces
+    the whole ``pass --force to ...`` ending (the command to give, when it is not the one run)."""
     if diagnosis is None:
         return
     if not force:
-        raise InconsistentPosesError(f"{diagnosis}; pass --force to {action} anyway")
+        raise InconsistentPosesError(f"{diagnosis}; {anyway or f'pass --force to {action} anyway'}")
     warnings.append(diagnosis)
+
+
+def refuse_mismatch(gripper2base, target2cam, setup: str, result, force: bool, setup_source: str | None = None,
+                    anyway: str | None = None, warnings: list | None = None) -> str | None:
+    """The one rule for every solve, of a pose file or of a session folder: the stations ``result``
+    used must fit together as ``setup`` (:func:`diagnose_mismatch`); otherwise refused in one line
+    naming the likely fix, unless ``force`` (then the diagnosis joins ``warnings``, default ``result.warnings``).
+
+    ``setup_source`` and ``anyway`` say where the setup is recorded and how to solve anyway when
+    they are not ``--setup`` and ``--force`` (a session). Returns the diagnosis (None: they fit)."""
+    used = result.stations_used
+    diagnosis = diagnose_mismatch(np.asarray(gripper2base)[used], np.asarray(target2cam)[used], setup, result,
+                                  setup_source=setup_source)
+    require_consistent(diagnosis, force, result.warnings if warnings is None else warnings, anyway=anyway)
+    return diagnosis
 
 
 def setup_hint(gripper2base, target2cam, setup: str) -> str | None:

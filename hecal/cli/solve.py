@@ -82,7 +82,7 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         InconsistentPosesError: poses no noise explains (a convention or units error), unless ``force``.
         DegenerateMotionError: the motions cannot determine the transform.
     """
-    from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
+    from hecal.calibration.mismatch import diagnose_mismatch, refuse_mismatch, require_consistent, setup_hint
     from hecal.calibration.pipeline import calibrate
     from hecal.cli._poses import load_poses
 
@@ -98,9 +98,7 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
             require_consistent(diagnose_mismatch(pairs.gripper2base, pairs.target2cam, setup, analysis=exc.analysis),
                                False, [])
         raise
-    used = result.stations_used
-    diagnosis = diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, result)
-    require_consistent(diagnosis, force, result.warnings)
+    diagnosis = refuse_mismatch(pairs.gripper2base, pairs.target2cam, setup, result, force)
     hint = None if diagnosis else setup_hint(pairs.gripper2base, pairs.target2cam, setup)
     if hint:
         result.warnings.append(hint)
@@ -301,7 +299,7 @@ def solve_command(
     if is_session(poses):
         written = session_result_line(poses, force) if output is None else None  # checked before the solve
         run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model,
-                            write=output is None)
+                            write=output is None, force=force)
         if output is not None:
             write_data_file(output, run.result)
             kept = Path(poses) / "result.json"

@@ -22,7 +22,7 @@ from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_dev
 from hecal.acquisition.session import SESSION_FILE, Session
 from hecal.calibration.analysis import analyze
 from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
-from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
+from hecal.calibration.mismatch import refuse_mismatch
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
@@ -525,7 +525,7 @@ def _arm_model_of(gripper2base, joints) -> str | None:
 
 
 def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
-                  arm_model: str | None = None, write: bool = True) -> HandeyeRun:
+                  arm_model: str | None = None, write: bool = True, force: bool = False) -> HandeyeRun:
     """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
 
     With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
@@ -535,10 +535,14 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     kinematic error from the recorded joints through ``arm_model``'s nominal kinematics (default:
     the UR model whose kinematics give the recorded poses from the recorded joints); ``auto``, the
     default, does so only where every station has six joints, a model fits them, and held-out
-    prediction says it helps."""
+    prediction says it helps.
+
+    The stations must fit together as the recorded setup, by the rule pose files follow
+    (:func:`~hecal.calibration.mismatch.refuse_mismatch`): a ``session.yaml`` whose setup no
+    longer fits its data is refused, naming the fix, unless ``force``."""
     if not isinstance(session_or_dir, Session):
         with Session.open(session_or_dir, readonly=not write) as session:
-            return solve_session(session, method, arm_error, arm_model, write)
+            return solve_session(session, method, arm_error, arm_model, write, force)
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
@@ -564,9 +568,10 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     flange = pairs.gripper2base.copy()
     if poses_result.arm_error is not None and poses_result.arm_error.used:
         flange[used] = poses_result.arm_error.gripper2base  # the flange poses the arm error corrects
-    # hecal wrote the session itself, so a mismatch (a wrong setup on the cell) is told, not refused
-    require_consistent(diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, poses_result),
-                       True, poses_result.warnings)
+    folder = shlex.quote(str(session.directory))
+    refuse_mismatch(pairs.gripper2base, pairs.target2cam, setup, poses_result, force,
+                    setup_source=str(Path(session.directory) / SESSION_FILE),
+                    anyway=f"or solve it anyway with hecal solve {folder} --force")
     result, refinement = refine_result_on_pixels(
         poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used],
         pose_noise=pose_noise.subset(used),
@@ -600,7 +605,6 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     noise = result.noise or refine_ml(flange[used], pairs.target2cam[used], setup, result.transform).noise
     data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
                                    noise, pose_noise.subset(used).covariance).to_dict()
-    folder = shlex.quote(str(session.directory))
     data["verdict"] = final_verdict(data, [f"hecal report {folder}", f"hecal forms {folder}"])
     if "truth" in meta:
         data["truth"] = meta["truth"]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hecal.calibration.mismatch import diagnose_mismatch, require_consistent
+from hecal.calibration.mismatch import refuse_mismatch
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import CalibrationResult, calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
@@ -236,9 +236,7 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     pose_noise = PoseNoise.from_poses([frames[i].pose for i in used])
     poses_result = calibrate(g, target2cam, setup=setup, method=method, sigma=sigma,
                              reject_outliers=reject_outliers, station_names=names, pose_noise=pose_noise)
-    used_stations = poses_result.stations_used
-    diagnosis = diagnose_mismatch(g[used_stations], target2cam[used_stations], setup, poses_result)
-    require_consistent(diagnosis, force, warnings)
+    refuse_mismatch(g, target2cam, setup, poses_result, force, warnings=warnings)
     for k, reason in poses_result.stations_rejected.items():
         frames[used[k]].rejected = f"station outlier: {reason}"
     kept = [used[k] for k in poses_result.stations_used]

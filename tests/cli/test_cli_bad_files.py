@@ -307,3 +307,31 @@ def test_a_session_file_saved_as_utf16_is_one_line_for_every_command_that_takes_
     utf16_file(copy / "session.yaml", text)  # an editor's "save as Unicode", without a BOM
     for command in ("solve", "verify", "analyze", "report"):
         assert_one_line_error(cli(command, copy), 2, says=[str(copy / "session.yaml"), NOT_TEXT])
+
+
+# ------------------------------------------------------------------------------ a session's setup edited
+
+
+def _flipped_session(solved_session, folder: Path) -> Path:
+    """A copy of the eye-in-hand dry-run whose session.yaml now says eye-to-hand, without its result."""
+    import shutil
+
+    copy = folder / "flipped"
+    shutil.copytree(solved_session, copy)
+    meta = yaml.safe_load((copy / "session.yaml").read_text(encoding="utf-8"))
+    assert meta["setup"] == "eye-in-hand"
+    meta["setup"] = "eye-to-hand"
+    (copy / "session.yaml").write_text(yaml.safe_dump(meta), encoding="utf-8")
+    for name in ("result.json", "result.yaml"):
+        (copy / name).unlink()
+    return copy
+
+
+def test_a_session_whose_setup_no_longer_fits_its_data_is_refused_as_a_pose_file_is(solved_session, tmp_path):
+    copy = _flipped_session(solved_session, tmp_path)
+    fix = f"did you mean setup: eye-in-hand in {copy / 'session.yaml'}?"
+    assert_one_line_error(cli("solve", copy), 2, says=["do not fit together as eye-to-hand", fix,
+                                                       f"hecal solve {copy} --force"])
+    assert not (copy / "result.json").exists()
+    assert_one_line_error(cli("solve", copy, "-o", tmp_path / "r.json"), 2, says=fix)
+    assert not (tmp_path / "r.json").exists()
