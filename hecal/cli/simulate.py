@@ -23,6 +23,12 @@ if TYPE_CHECKING:
     from hecal.fakes.synthetic import SyntheticStations
 
 
+#: The most stations ``hecal simulate`` writes: ``hecal solve`` takes about a minute on this many.
+MAX_SIMULATED_STATIONS = 10_000
+#: From this many stations on, a line says the set is being made before it is (a few seconds).
+PROGRESS_STATIONS = 1_000
+
+
 class Layout(str, Enum):
     random = "random"
     ring = "ring"
@@ -30,9 +36,10 @@ class Layout(str, Enum):
 
 def run_simulate(output, stations: int = 12, setup: str = EYE_IN_HAND, seed: int = 0,
                  layout: str = "random", noise_scale: float = 1.0,
-                 tilt_deg: float = 30.0, force: bool = False) -> SyntheticStations:
+                 tilt_deg: float = 30.0, force: bool = False, on_step=None) -> SyntheticStations:
     """Write a synthetic station set to ``output`` (hecal CSV) and return it with its truth; an
-    existing ``output`` is replaced only with ``force``."""
+    existing ``output`` is replaced only with ``force``. ``on_step(line)`` is told before a set of
+    :data:`PROGRESS_STATIONS` or more is made."""
     import numpy as np
 
     from hecal.calibration.posefiles import write_pose_csv
@@ -42,11 +49,14 @@ def run_simulate(output, stations: int = 12, setup: str = EYE_IN_HAND, seed: int
     from hecal.geometry.se3 import pose_vector_from_transform
 
     check_output_path(output, force)
-    if stations < 3:
-        raise BadInputError(f"--stations {stations}: a calibration needs at least 3 stations")
+    if not 3 <= stations <= MAX_SIMULATED_STATIONS:
+        raise BadInputError(f"--stations {stations}: a calibration needs at least 3 stations, and hecal simulate "
+                            f"writes at most {MAX_SIMULATED_STATIONS} (hecal solve takes about a minute on that many)")
     if not np.isfinite(noise_scale) or noise_scale < 0:
         raise BadInputError(f"--noise-scale {noise_scale} must be a number >= 0")
     noise = TSAI_LENZ_NOISE.scaled(noise_scale)
+    if on_step is not None and stations >= PROGRESS_STATIONS:
+        on_step(f"simulating {stations} stations into {output} (a few seconds) ...")
     if layout == "ring":
         sim = tsai_lenz_ring(stations, np.radians(tilt_deg), noise, rng=seed, setup=setup)
     else:
@@ -82,8 +92,9 @@ def simulate_command(
     """Write a noisy synthetic station set with a known answer (try: hecal solve FILE)."""
     from hecal.geometry.se3 import pose_vector_from_transform
 
-    sim = run_simulate(output, stations, setup.value, seed, layout.value, noise_scale, force=force)
     console = stdout_console()
+    sim = run_simulate(output, stations, setup.value, seed, layout.value, noise_scale, force=force,
+                       on_step=console.print)
     x_name = FRAMES[setup.value][0]
     t_mm = sim.truth[:3, 3] * 1e3
     console.print(f"wrote {stations} stations ({setup.value}) to {output}")

@@ -56,13 +56,24 @@ def test_same_seed_same_file(tmp_path):
     assert a.read_text() == b.read_text()
 
 
-@pytest.mark.parametrize("args,says", [(["--stations", "2"], "at least 3"), (["--noise-scale", "-1"], ">= 0")])
+@pytest.mark.parametrize("args,says", [(["--stations", "2"], "at least 3"), (["--noise-scale", "-1"], ">= 0"),
+                                       (["--stations", "100000000"], "at most 10000"),
+                                       (["-n", "10001"], "at most 10000")])
 def test_bad_arguments_are_one_line_errors(tmp_path, args, says):
     out = CliRunner().invoke(app, ["simulate", "-o", str(tmp_path / "x.csv"), *args], env=ENV)
     lines = [line for line in out.output.splitlines() if line.strip()]
     assert out.exit_code == 2
     assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0]
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_large_station_set_says_so_before_it_is_made(tmp_path):
+    out = CliRunner().invoke(app, ["simulate", "-o", str(tmp_path / "x.csv"), "-n", "1000"], env=ENV)
+    assert out.exit_code == 0, out.output
+    first, second = out.stdout.splitlines()[:2]
+    assert first.startswith("simulating 1000 stations into") and second.startswith("wrote 1000 stations")
+    small = CliRunner().invoke(app, ["simulate", "-o", str(tmp_path / "y.csv"), "-n", "999"], env=ENV)
+    assert small.stdout.startswith("wrote 999 stations")
 
 
 def test_sigma_option_is_used_and_checked(tmp_path):
