@@ -93,8 +93,24 @@ def utc_now() -> str:
 
 
 def is_session(directory) -> bool:
-    """True if ``directory`` is a folder with a ``session.yaml`` (it may still be unreadable)."""
-    return (Path(directory) / SESSION_FILE).is_file()
+    """True if ``directory`` is a folder with a ``session.yaml`` (it may still be unreadable).
+
+    Raises:
+        BadInputFileError: the folder holds a session's ``stations.jsonl`` or ``frames/`` but its
+            ``session.yaml`` is gone: one line naming the missing file, not a question for devices.
+    """
+    directory = Path(directory)
+    if (directory / SESSION_FILE).is_file():
+        return True
+    evidence = [name + ("/" if name == FRAMES_DIR else "") for name in (STATIONS_FILE, FRAMES_DIR)
+                if os.path.lexists(directory / name)]
+    if evidence:
+        raise BadInputFileError(
+            f"{SESSION_FILE} is missing in {directory}, which holds a session's {' and '.join(evidence)}: it records "
+            "the cell, setup, target and plan the stations were taken with and cannot be made again from them: put "
+            "it back from a copy, or record a new session in another folder (-o NEW_DIR)"
+        )
+    return False
 
 
 # ------------------------------------------------------------------------------ JSON values
@@ -560,7 +576,7 @@ class Session:
         path = directory / SESSION_FILE
         if not directory.is_dir():
             raise BadInputFileError(f"{directory}: no such session folder: check the path")
-        if not path.is_file():
+        if not is_session(directory):  # a session whose session.yaml was deleted is named as such
             raise BadInputFileError(
                 f"{directory} is not a hecal session (no {SESSION_FILE}): give the folder an acquisition wrote"
             )

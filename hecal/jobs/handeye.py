@@ -19,7 +19,7 @@ import numpy as np
 import hecal
 from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_device
-from hecal.acquisition.session import SESSION_FILE, Session
+from hecal.acquisition.session import SESSION_FILE, Session, is_session
 from hecal.calibration.analysis import analyze
 from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
 from hecal.calibration.mismatch import refuse_mismatch
@@ -470,7 +470,7 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
     win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`).
     Damaged evidence is refused here, before anything connects or asks (unless ``force``)."""
-    if not (out_dir / SESSION_FILE).is_file():
+    if not is_session(out_dir):  # a folder whose session.yaml was deleted is refused here, naming it
         return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
         session.check_evidence(force)

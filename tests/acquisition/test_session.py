@@ -380,8 +380,16 @@ def test_not_a_session_folder_is_refused(tmp_path):
     # the command it prints is the one that carries on
     assert str(refused.value).startswith(f"{session_dir} already holds a hecal session: carry on with "
                                          f"hecal handeye --resume --out {session_dir}, or give a new folder")
+    (session_dir / "session.yaml").unlink()  # deleted by hand: the records and frames are still there
+    for attempt in (lambda: Session.open(session_dir), lambda: Session.create(session_dir, metadata()),
+                    lambda: is_session(session_dir)):
+        with pytest.raises(BadInputFileError, match=f"session.yaml is missing in {session_dir}, which holds a "
+                                                    "session's stations.jsonl and frames/") as exc:
+            attempt()
+        one_line(exc)
     empty = tmp_path / "empty"
     empty.mkdir()
+    assert not is_session(empty)
     Session.create(empty, metadata()).close()  # an existing empty folder is fine
     with pytest.raises(BadInputError, match="may not set schema_version"):
         Session.create(tmp_path / "t", {"schema_version": 3})

@@ -335,3 +335,18 @@ def test_a_session_whose_setup_no_longer_fits_its_data_is_refused_as_a_pose_file
     assert not (copy / "result.json").exists()
     assert_one_line_error(cli("solve", copy, "-o", tmp_path / "r.json"), 2, says=fix)
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_session_without_its_session_yaml_is_named_so_on_resume_solve_and_verify(solved_session, tmp_path):
+    import shutil
+
+    copy = tmp_path / "headless"
+    shutil.copytree(solved_session, copy)
+    (copy / "session.yaml").unlink()
+    says = [f"session.yaml is missing in {copy}", "put it back from a copy"]
+    for command in (("handeye", "--resume", "-o", copy), ("solve", copy), ("solve", copy, "-o", tmp_path / "r.json"),
+                    ("verify", copy)):
+        line = assert_one_line_error(cli(*command), 2, says=says)
+        assert "--robot" not in line and "gripper2base" not in line
+    assert sorted(p.name for p in copy.iterdir()) == sorted(p.name for p in solved_session.iterdir()
+                                                            if p.name != "session.yaml")
