@@ -106,7 +106,14 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
 
 
 def parse_sigma(text: str | None) -> NoiseModel | None:
-    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units."""
+    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units.
+
+    Each RMS must be a finite number from 0 up to the noise no camera or robot has (the mismatch
+    limits of :mod:`hecal.calibration.mismatch`: 100 mrad, 50 mm); more is refused in one line,
+    as a wrong unit, rather than solved into a misleading verdict."""
+    import math
+
+    from hecal.calibration.mismatch import MISMATCH_ROTATION_RAD, MISMATCH_TRANSLATION_M
     from hecal.geometry.noise import NoiseModel
 
     if text is None:
@@ -120,6 +127,14 @@ def parse_sigma(text: str | None) -> NoiseModel | None:
             f"--sigma {text!r}: give four numbers, robot rotation (mrad), robot translation (mm), "
             "camera rotation (mrad), camera translation (mm), e.g. --sigma 1.5,0.13,1.5,0.08"
         )
+    limits = (MISMATCH_ROTATION_RAD * 1e3, MISMATCH_TRANSLATION_M * 1e3) * 2
+    names = ("robot rotation", "robot translation", "camera rotation", "camera translation")
+    for name, value, limit, unit in zip(names, values, limits, ("mrad", "mm") * 2):
+        if not (math.isfinite(value) and 0 <= value <= limit):
+            raise BadInputError(
+                f"--sigma {text}: a {name} RMS of {value:g} {unit} is no arm's or camera's noise: give each from 0 to "
+                f"{limits[0]:g} mrad (rotation) or {limits[1]:g} mm (translation), e.g. --sigma 1.5,0.13,1.5,0.08"
+            )
     return NoiseModel(values[0] * 1e-3, values[1] * 1e-3, values[2] * 1e-3, values[3] * 1e-3)
 
 

@@ -88,3 +88,25 @@ def test_sigma_option_is_used_and_checked(tmp_path):
     bad = CliRunner().invoke(app, ["solve", str(path), "--sigma", "1.5,nope"], env=ENV)
     lines = [line for line in bad.output.splitlines() if line.strip()]
     assert bad.exit_code == 2 and len(lines) == 1 and "four numbers" in lines[0]
+
+
+@pytest.mark.parametrize("sigma,says", [("1e6,1e6,1e6,1e6", "a robot rotation RMS of 1e+06 mrad is no arm's"),
+                                        ("1.5,0.13,1.5,51", "a camera translation RMS of 51 mm"),
+                                        ("1.5,-0.1,1.5,0.08", "a robot translation RMS of -0.1 mm"),
+                                        ("nan,0.13,1.5,0.08", "a robot rotation RMS of nan mrad")])
+@pytest.mark.parametrize("command", ["solve", "verify"])
+def test_an_absurd_sigma_is_refused_with_its_units_not_solved_into_a_motion_verdict(tmp_path, sigma, says, command):
+    path = tmp_path / "st.csv"
+    run_simulate(path, stations=12, seed=2)
+    out = CliRunner().invoke(app, [command, str(path), "--sigma", sigma], env=ENV)
+    lines = [line for line in out.output.splitlines() if line.strip()]
+    assert out.exit_code == 2 and len(lines) == 1, out.output
+    assert lines[0].startswith(f"error: --sigma {sigma}: {says}") and "100 mrad (rotation) or 50 mm" in lines[0]
+    assert "rotate about one axis" not in out.output
+
+
+def test_a_sigma_at_the_limits_is_taken():
+    from hecal.cli.solve import parse_sigma
+
+    noise = parse_sigma("100,50,0,50")
+    assert (noise.robot_rotation_rad, noise.robot_translation_m, noise.camera_rotation_rad) == (0.1, 0.05, 0.0)
