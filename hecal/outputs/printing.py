@@ -58,6 +58,9 @@ SCALE_BAR_MM = 100.0
 #: The most pixels a PNG preview may have (its float32 coverage buffer is 4 bytes a pixel).
 MAX_PREVIEW_PIXELS = 64e6
 PT_PER_MM = 72.0 / 25.4
+#: The longest page side (mm): 14400 pt (200 in), the largest page PDF readers open, and room for
+#: the largest pattern a spec may hold (5 m) with its margins and scale bar.
+MAX_PAGE_SIDE_MM = 200 * 25.4
 FONT = "Helvetica"
 
 _SVG_NS = "http://www.w3.org/2000/svg"
@@ -103,6 +106,11 @@ def parse_page(page: str) -> tuple[str, tuple[float, float] | None]:
     match = re.fullmatch(r"(\d+(?:\.\d*)?)\s*[xX*]\s*(\d+(?:\.\d*)?)\s*(?:mm)?", text)
     if match:
         w, h = float(match.group(1)), float(match.group(2))
+        if max(w, h) > MAX_PAGE_SIDE_MM:
+            raise BadInputError(
+                f"page {page!r} is {max(w, h) / 1e3:g} m across: a page is at most {MAX_PAGE_SIDE_MM:g} mm a side "
+                "(200 in, the largest a PDF reader opens): give WIDTHxHEIGHT in millimetres, or --page auto"
+            )
         if w > 0 and h > 0:
             return "custom", (w, h)
     raise BadInputError(

@@ -253,6 +253,18 @@ def test_page_names():
             parse_page(bad)
 
 
+def test_a_page_larger_than_a_pdf_reader_opens_is_refused_before_anything_is_written(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    assert cli("target", "new", "charuco", "-o", spec).exit_code == 0
+    out = tmp_path / "t.pdf"
+    for page in ("100000000x100000000", "600x5081", "5081x600"):
+        line = assert_one_line_error(cli("target", "print", spec, "-o", out, "--page", page), 2,
+                                     says="at most 5080 mm a side")
+        assert line.startswith(f"error: page '{page}' is ")
+        assert not out.exists()
+    assert parse_page("5080x5080") == ("custom", (5080.0, 5080.0))
+
+
 def test_thin_white_border_is_a_warning():
     tight = TargetSpec(type="chessboard", columns=7, rows=10, square_size_m=0.024, margin_m=0.02)
     layout = page_layout(tight, "A4")
