@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hecal.cli._output import print_error
+from hecal.cli._output import print_error, print_table
 from hecal.errors import BadInputError, DriverOperationError
 
 if TYPE_CHECKING:
@@ -117,7 +117,7 @@ def asker(console, yes: bool):
             table.add_column(column, justify="right")
         for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
             table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
-        console.print(table)
+        print_table(console, table)
         return yes or typer.confirm(question, default=False)
 
     return confirm

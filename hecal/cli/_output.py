@@ -36,6 +36,41 @@ def stdout_console() -> Console:
     return console
 
 
+def print_table(console: Console, table) -> None:
+    """Print a rich ``table`` as a table when the console is wide enough for every cell, else as
+    :func:`stacked_lines`: a cell is never cut to ``…`` (a 40-column terminal)."""
+    from rich.measure import Measurement
+    from rich.text import Text
+
+    if Measurement.get(console, console.options.update_width(PIPED_WIDTH), table).maximum <= console.width:
+        console.print(table)
+        return
+    for line in stacked_lines(table):
+        console.print(Text(line))
+
+
+def stacked_lines(table) -> list[str]:
+    """A rich ``table`` as plain lines for a narrow console: its title, then per row its first cell
+    and one ``header: value`` line for each other cell (a table without a header, a matrix: each
+    row's cells on one line, right-aligned in columns one space apart)."""
+    from rich.text import Text
+
+    def plain(cell) -> str:
+        return cell.plain if isinstance(cell, Text) else str(cell)
+
+    columns = [[plain(cell) for cell in column.cells] for column in table.columns]
+    headers = [plain(column.header) for column in table.columns]
+    widths = [max(map(len, cells), default=0) for cells in columns]
+    lines = [plain(table.title)] if table.title else []
+    for cells in zip(*columns):
+        if not table.show_header:
+            lines.append(" ".join(cell.rjust(width) for cell, width in zip(cells, widths)))
+            continue
+        lines.append(f"{headers[0]} {cells[0]}:" if headers[0] else f"{cells[0]}:")
+        lines.extend(f"  {header}: {cell}" for header, cell in zip(headers[1:], cells[1:]) if cell)
+    return lines
+
+
 def print_error(error: BaseException) -> None:
     """``error: <message>`` as one red line on stderr, never wrapped."""
     from rich.console import Console

@@ -18,7 +18,7 @@ from typing import Annotated
 import typer
 
 from hecal.cli._app import app
-from hecal.cli._output import dumps_json, handle_errors, stdout_console
+from hecal.cli._output import dumps_json, handle_errors, print_table, stdout_console
 
 
 @dataclass
@@ -67,6 +67,6 @@ def devices_command(
         for row in rows:
             table.add_row(*(Text(v) for v in (row.kind, row.uri, row.state, row.detail)),
                           style="red" if row.state == NOT_READY else None)
-        console.print(table)
+        print_table(console, table)
     if any(row.state == NOT_READY for row in rows):
         raise typer.Exit(1)

@@ -25,7 +25,7 @@ from hecal.cli._cell import (
     station_printer,
     stops_kept,
 )
-from hecal.cli._output import handle_errors, print_warning, stdout_console
+from hecal.cli._output import handle_errors, print_table, print_warning, stdout_console
 from hecal.cli.plan import parse_accuracy
 from hecal.errors import BadInputError
 
@@ -50,7 +50,7 @@ def render_run(console, result: dict, session_dir, written: str | None = None, d
         table.add_column(justify="right")
     for row in x:
         table.add_row(*(f"{v:.6f}" for v in row))
-    console.print(table)
+    print_table(console, table)
     q = result["quaternion_xyzw"]
     t = np.asarray(result["translation_m"]) * 1e3
     console.print(f"quaternion (x, y, z, w): ({q[0]:.6f}, {q[1]:.6f}, {q[2]:.6f}, {q[3]:.6f})")

@@ -41,7 +41,7 @@ from hecal.cli._cell import (
     station_printer,
     stops_kept,
 )
-from hecal.cli._output import handle_errors, print_warning, stdout_console
+from hecal.cli._output import handle_errors, print_table, print_warning, stdout_console
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.geometry.setups import EYE_IN_HAND
 
@@ -502,7 +502,7 @@ def show_command(
         if loaded.joints_rad is not None:
             row += [", ".join(f"{np.degrees(j):.1f}" for j in loaded.joints_rad[k])]
         table.add_row(*row)
-    console.print(table)
+    print_table(console, table)
     prediction = current_prediction(loaded)
     stale = prediction is not None and prediction.stale
     _print_prediction(console, loaded, prediction.values if prediction else None, travel=not stale)

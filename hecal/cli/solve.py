@@ -31,6 +31,7 @@ from hecal.cli._app import (
 from hecal.cli._output import (
     dumps_json,
     handle_errors,
+    print_table,
     print_warning,
     stdout_console,
     write_data_file,
@@ -164,7 +165,7 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
     for row in x:
         matrix.add_row(*(f"{v:.6f}" for v in row))
     console.print("transform (4x4, row-major, translation column in m):")
-    console.print(matrix)
+    print_table(console, matrix)
     rotvec = rotvec_from_matrix(x[:3, :3])
     console.print(f"quaternion (x, y, z, w): {_vector(result.quaternion_xyzw, 6)}")
     console.print(f"translation (mm): {_vector(result.translation_m * 1e3, 2)}")
@@ -193,7 +194,7 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
     for i, r, t in zip(result.stations_used, result.residual_rotation_rad,
                        result.residual_translation_m, strict=True):
         table.add_row(str(names[i]), f"{r * 1e3:.3f}", f"{t * 1e3:.3f}")
-    console.print(table)
+    print_table(console, table)
     rms_r = np.sqrt(np.mean(result.residual_rotation_rad**2))
     rms_t = np.sqrt(np.mean(result.residual_translation_m**2))
     console.print(f"RMS residual: rotation {rms_r * 1e3:.3f} mrad, translation {rms_t * 1e3:.3f} mm")
@@ -418,7 +419,7 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
                       f"{q['rms_px']:.2f}" if "rms_px" in q else "-",
                       "-" if q.get("ambiguity") is None else f"{q['ambiguity']:.1f}",
                       Text(frame.rejected or "", style="yellow"))
-    console.print(table)
+    print_table(console, table)
     names = calibration.station_names
     pairs = PosePairs(np.zeros((len(names), 4, 4)), np.zeros((len(names), 4, 4)), names, str(images))
     render_result(console, calibration.result, pairs)

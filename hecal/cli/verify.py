@@ -29,7 +29,14 @@ from hecal.cli._app import (
     UnitsOption,
     app,
 )
-from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console, write_data_file
+from hecal.cli._output import (
+    dumps_json,
+    handle_errors,
+    print_table,
+    print_warning,
+    stdout_console,
+    write_data_file,
+)
 from hecal.cli.solve import parse_sigma
 from hecal.errors import BadInputError
 from hecal.geometry.setups import EYE_IN_HAND
@@ -124,7 +131,7 @@ def render_verification(console: Console, report: Verification) -> None:
         if with_px:
             row.append(_f(h.reprojection_rms_px[k]))
         table.add_row(*row)
-    console.print(table)
+    print_table(console, table)
     line = (f"hold-out RMS {_f(h.rms_rotation_mrad)} mrad, {_f(h.rms_translation_mm)} mm (max "
             f"{_f(float(h.rotation_mrad.max()))} mrad, {_f(float(h.translation_mm.max()))} mm); predicted "
             f"{_f(h.predicted_rms_rotation_mrad)} mrad, {_f(h.predicted_rms_translation_mm)} mm")
@@ -153,7 +160,7 @@ def render_verification(console: Console, report: Verification) -> None:
             if px:
                 row.append(_f(r.rms_reprojection_px))
             table.add_row(*row)
-        console.print(table)
+        print_table(console, table)
     else:
         console.print(Text(f"against N: {report.skipped.get('against_n')}", style="yellow"))
 

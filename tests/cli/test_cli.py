@@ -495,3 +495,32 @@ def test_python_m_hecal_errors_are_one_line(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: undetermined")
     version = _run("version")
     assert version.returncode == 0 and version.stdout.startswith("hecal ")
+
+
+def _terminal(columns: int, *args) -> str:
+    """What ``hecal ARGS`` shows in a terminal ``columns`` wide, without its colour codes."""
+    import re
+
+    env = {**PLAIN_ENV, "COLUMNS": str(columns), "TTY_COMPATIBLE": "1", "NO_COLOR": "1"}
+    out = CliRunner().invoke(app, [str(a) for a in args], env=env)
+    assert out.exit_code == 0, out.output
+    return re.sub(r"\x1b\[[0-9;]*m", "", out.stdout)
+
+
+@pytest.mark.parametrize("command", ["solve", "verify"])
+def test_a_40_column_terminal_cuts_no_number_or_header(tmp_path, command):
+    import re
+
+    poses = tmp_path / "poses.csv"
+    assert cli("simulate", "-o", poses).exit_code == 0
+    narrow, wide = _terminal(40, command, poses), _terminal(200, command, poses)
+    assert "…" not in narrow
+    numbers = re.compile(r"-?\d+\.\d+")
+    assert set(numbers.findall(wide)) <= set(numbers.findall(narrow))
+    for header in ("rotation (mrad)", "translation (mm)") + (("predicted (mrad)",) if command == "verify" else ()):
+        assert header in narrow
+    if command == "solve":  # the matrix rows stay rows, each number whole
+        data = json.loads(cli("solve", poses, "--json").stdout)
+        for row in data["transform"]:
+            assert re.search(r"\s+".join(re.escape(f"{v:.6f}") for v in row), narrow)
+
