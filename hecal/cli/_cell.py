@@ -4,8 +4,10 @@ the one line (with the command that carries on) when a run stops."""
 
 from __future__ import annotations
 
+import os
 import shlex
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -141,6 +143,75 @@ def resume_command(out: Path) -> str:
     return f"hecal handeye --resume --out {shlex.quote(str(out))}"
 
 
+#: A session's log: what the drivers (their C++ libraries too) and hecal's own log said during each run.
+LOG_FILE = "hecal.log"
+
+
+@contextmanager
+def driver_output_logged(out: Path):
+    """For the length of a run, the process's stderr and hecal's log records go to a temporary file;
+    afterwards they are appended to ``out/hecal.log`` (:func:`keep_log`).
+
+    The stderr file descriptor itself is redirected, not ``sys.stderr``: a driver's C++ library
+    (ur_rtde) writes its messages straight to it, a line for every reconnection attempt. The run's
+    one-line error is printed after the descriptor is restored."""
+    import logging
+    import tempfile
+
+    descriptor, path = tempfile.mkstemp(prefix="hecal-", suffix=".log")
+    os.close(descriptor)
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger = logging.getLogger("hecal")
+    logger.addHandler(handler)
+    restore = _redirect_descriptor(2, path)
+    try:
+        yield
+    finally:
+        restore()
+        logger.removeHandler(handler)
+        handler.close()
+        keep_log(Path(path), Path(out))
+
+
+def _redirect_descriptor(fd: int, path: str):
+    """Point file descriptor ``fd`` at the end of ``path``; returns the function that points it back."""
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    target = os.open(path, os.O_WRONLY | os.O_APPEND)
+    os.dup2(target, fd)
+    os.close(target)
+
+    def restore() -> None:
+        sys.stderr.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+
+    return restore
+
+
+def keep_log(captured: Path, out: Path) -> None:
+    """Append what the run logged (``captured``, then removed) to the session's ``out/hecal.log``;
+    with no session in ``out`` (the run stopped before one was made) it goes back to stderr."""
+    from hecal.acquisition.session import SESSION_FILE, utc_now
+
+    text = captured.read_text(encoding="utf-8", errors="replace")
+    captured.unlink()
+    if not text:
+        return
+    if not (out / SESSION_FILE).is_file():
+        sys.stderr.write(text)
+        return
+    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(out / LOG_FILE, flags, 0o644)
+    except OSError:
+        sys.stderr.write(text)  # nothing is lost: the lines are shown where they would have gone
+        return
+    with os.fdopen(fd, "a", encoding="utf-8") as log:
+        log.write(f"--- {utc_now()}: hecal {shlex.join(sys.argv[1:])}\n{text}")
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM during a run: it unwinds like Ctrl-C, so every device stops on the way out."""
 
@@ -166,7 +237,8 @@ def stops_kept(out: Path):
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        yield
+        with driver_output_logged(out):
+            yield
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
         what = "terminated (SIGTERM)" if terminated else "interrupted"
@@ -179,7 +251,9 @@ def stops_kept(out: Path):
     except DriverOperationError as exc:
         if not (Path(out) / SESSION_FILE).is_file():
             raise
-        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
+        log = Path(out) / LOG_FILE
+        logged = f" (the drivers' own messages are in {log})" if log.is_file() else ""
+        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}{logged}")
         raise typer.Exit(exc.exit_code) from None
     finally:
         for sig, handler in previous.items():

@@ -146,3 +146,19 @@ def test_ctrl_c_in_the_command_stops_the_arm_and_keeps_the_finished_stations(rea
     with Session.open(out) as session:
         kept = [r["index"] for r in session.records if r.get("status") == "ok"]
     assert kept == list(range(len(kept))) and 2 <= len(kept) < 12
+
+
+def test_a_lost_connection_is_one_line_and_the_drivers_messages_go_to_the_sessions_log(reachable_plan, tmp_path):
+    out = tmp_path / "session"
+    with FakeURController(time_scale=5, faults=["disconnect@3"]) as ur:
+        run = _handeye(ur, reachable_plan, out, "--yes")
+    assert run.returncode != 0
+    lines = [line for line in run.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, run.stderr  # ur_rtde's own lines and the failed stops are not shown
+    assert lines[0].startswith("error: connection to the UR controller") and "lost at station 3" in lines[0]
+    assert f"carry on with hecal handeye --resume --out {out}" in lines[0] and f"{out / 'hecal.log'}" in lines[0]
+    log = (out / "hecal.log").read_text(encoding="utf-8")
+    assert "RTDEControlInterface" in log  # what the C++ library wrote to the process's stderr
+    assert "ERROR hecal.acquisition.devices: stopping the arm failed" in log
+    with Session.open(out, readonly=True) as session:
+        assert [r["index"] for r in session.records if r.get("status") == "ok"] == [0, 1, 2]
