@@ -29,14 +29,7 @@ from hecal.cli._app import (
     UnitsOption,
     app,
 )
-from hecal.cli._output import (
-    dumps_json,
-    handle_errors,
-    print_table,
-    print_warning,
-    stdout_console,
-    write_data_file,
-)
+from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console, write_data_file
 from hecal.cli.solve import parse_sigma
 from hecal.errors import BadInputError
 from hecal.geometry.setups import EYE_IN_HAND
@@ -115,6 +108,8 @@ def render_verification(console: Console, report: Verification) -> None:
     import numpy as np
     from rich.table import Table
     from rich.text import Text
+
+    from hecal.cli._output import print_table
 
     names = report.station_names
     h = report.holdout
