@@ -149,12 +149,13 @@ LOG_FILE = "hecal.log"
 
 @contextmanager
 def driver_output_logged(out: Path):
-    """For the length of a run, the process's stderr and hecal's log records go to a temporary file;
-    afterwards they are appended to ``out/hecal.log`` (:func:`keep_log`).
+    """For the length of a run, what the drivers print and hecal's log records go to a temporary
+    file; afterwards they are appended to ``out/hecal.log`` (:func:`keep_log`).
 
-    The stderr file descriptor itself is redirected, not ``sys.stderr``: a driver's C++ library
-    (ur_rtde) writes its messages straight to it, a line for every reconnection attempt. The run's
-    one-line error is printed after the descriptor is restored."""
+    The stdout and stderr file descriptors themselves are redirected, not ``sys.stdout`` and
+    ``sys.stderr``: a driver's C++ library (ur_rtde) writes straight to them, a line for every
+    reconnection attempt. hecal's own output goes on to the terminal (:func:`_python_stdout_kept`),
+    and the run's one-line error is printed after the descriptors are restored."""
     import logging
     import tempfile
 
@@ -164,18 +165,35 @@ def driver_output_logged(out: Path):
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     logger = logging.getLogger("hecal")
     logger.addHandler(handler)
-    restore = _redirect_descriptor(2, path)
+    _python_stdout_kept()
+    restores = [_redirect_descriptor(fd, path) for fd in (1, 2)]
     try:
         yield
     finally:
-        restore()
+        for restore in restores:
+            restore()
         logger.removeHandler(handler)
         handler.close()
         keep_log(Path(path), Path(out))
 
 
+def _python_stdout_kept() -> None:
+    """When ``sys.stdout`` writes to descriptor 1, move it onto a copy of that descriptor (the same
+    terminal or pipe, line-buffered), so hecal's output and questions are still shown while
+    descriptor 1 itself is redirected."""
+    stream = sys.stdout
+    try:
+        if stream.fileno() != 1:
+            return  # a test runner's stream, or already moved by an earlier run
+    except (AttributeError, OSError, ValueError):
+        return
+    stream.flush()
+    sys.stdout = open(os.dup(1), "w", buffering=1, encoding=stream.encoding, errors=stream.errors)  # noqa: SIM115
+
+
 def _redirect_descriptor(fd: int, path: str):
     """Point file descriptor ``fd`` at the end of ``path``; returns the function that points it back."""
+    sys.stdout.flush()
     sys.stderr.flush()
     saved = os.dup(fd)
     target = os.open(path, os.O_WRONLY | os.O_APPEND)
@@ -183,7 +201,11 @@ def _redirect_descriptor(fd: int, path: str):
     os.close(target)
 
     def restore() -> None:
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass  # a full disk under stdout is told by the command's own error handling
         os.dup2(saved, fd)
         os.close(saved)
 

@@ -11,6 +11,7 @@ from hecal.cli._cell import LOG_FILE, driver_output_logged
 
 def _driver_chatter() -> None:
     os.write(2, b"RTDEControlInterface: Robot is disconnected, reconnecting...\n")  # as C++ writes it
+    os.write(1, b"Reconnecting...\n")
     logging.getLogger("hecal.acquisition.devices").error("stopping the arm failed: %s", "Connection refused")
 
 
@@ -19,9 +20,9 @@ def test_a_sessions_run_keeps_what_the_drivers_said_in_its_log_and_off_stderr(tm
     with driver_output_logged(folder):
         Session.create(folder, {"setup": "eye-in-hand"}).close()
         _driver_chatter()
-    assert capfd.readouterr().err == ""
+    assert capfd.readouterr() == ("", "")
     log = (folder / LOG_FILE).read_text(encoding="utf-8")
-    assert "Robot is disconnected, reconnecting..." in log
+    assert "Robot is disconnected, reconnecting..." in log and "Reconnecting...\n" in log
     assert "ERROR hecal.acquisition.devices: stopping the arm failed: Connection refused" in log
     with driver_output_logged(folder):
         os.write(2, b"second run\n")

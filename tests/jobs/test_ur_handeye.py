@@ -159,6 +159,8 @@ def test_a_lost_connection_is_one_line_and_the_drivers_messages_go_to_the_sessio
     assert f"carry on with hecal handeye --resume --out {out}" in lines[0] and f"{out / 'hecal.log'}" in lines[0]
     log = (out / "hecal.log").read_text(encoding="utf-8")
     assert "RTDEControlInterface" in log  # what the C++ library wrote to the process's stderr
+    assert "Reconnecting..." in log and "Reconnecting..." not in run.stdout  # and to its stdout
+    assert "  station 2 (3/12): " in run.stdout  # hecal's own output is still shown
     assert "ERROR hecal.acquisition.devices: stopping the arm failed" in log
     with Session.open(out, readonly=True) as session:
         assert [r["index"] for r in session.records if r.get("status") == "ok"] == [0, 1, 2]
