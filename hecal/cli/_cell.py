@@ -4,8 +4,10 @@ the one line (with the command that carries on) when a run stops."""
 
 from __future__ import annotations
 
+import os
 import shlex
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -13,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hecal.cli._output import print_error
+from hecal.cli._output import print_error, print_table
 from hecal.errors import BadInputError, DriverOperationError
 
 if TYPE_CHECKING:
@@ -117,7 +119,7 @@ def asker(console, yes: bool):
             table.add_column(column, justify="right")
         for k, v in enumerate(pose_vector_from_transform(plan.gripper2base)):
             table.add_row(str(k), *(f"{a * 1e3:.1f}" for a in v[:3]), *(f"{np.degrees(a):.1f}" for a in v[3:]))
-        console.print(table)
+        print_table(console, table)
         return yes or typer.confirm(question, default=False)
 
     return confirm
@@ -139,6 +141,97 @@ def station_printer(console):
 def resume_command(out: Path) -> str:
     """The command that carries on the session in ``out``, as the user can paste it."""
     return f"hecal handeye --resume --out {shlex.quote(str(out))}"
+
+
+#: A session's log: what the drivers (their C++ libraries too) and hecal's own log said during each run.
+LOG_FILE = "hecal.log"
+
+
+@contextmanager
+def driver_output_logged(out: Path):
+    """For the length of a run, what the drivers print and hecal's log records go to a temporary
+    file; afterwards they are appended to ``out/hecal.log`` (:func:`keep_log`).
+
+    The stdout and stderr file descriptors themselves are redirected, not ``sys.stdout`` and
+    ``sys.stderr``: a driver's C++ library (ur_rtde) writes straight to them, a line for every
+    reconnection attempt. hecal's own output goes on to the terminal (:func:`_python_stdout_kept`),
+    and the run's one-line error is printed after the descriptors are restored."""
+    import logging
+    import tempfile
+
+    descriptor, path = tempfile.mkstemp(prefix="hecal-", suffix=".log")
+    os.close(descriptor)
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger = logging.getLogger("hecal")
+    logger.addHandler(handler)
+    _python_stdout_kept()
+    restores = [_redirect_descriptor(fd, path) for fd in (1, 2)]
+    try:
+        yield
+    finally:
+        for restore in restores:
+            restore()
+        logger.removeHandler(handler)
+        handler.close()
+        keep_log(Path(path), Path(out))
+
+
+def _python_stdout_kept() -> None:
+    """When ``sys.stdout`` writes to descriptor 1, move it onto a copy of that descriptor (the same
+    terminal or pipe, line-buffered), so hecal's output and questions are still shown while
+    descriptor 1 itself is redirected."""
+    stream = sys.stdout
+    try:
+        if stream.fileno() != 1:
+            return  # a test runner's stream, or already moved by an earlier run
+    except (AttributeError, OSError, ValueError):
+        return
+    stream.flush()
+    sys.stdout = open(os.dup(1), "w", buffering=1, encoding=stream.encoding, errors=stream.errors)  # noqa: SIM115
+
+
+def _redirect_descriptor(fd: int, path: str):
+    """Point file descriptor ``fd`` at the end of ``path``; returns the function that points it back."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    target = os.open(path, os.O_WRONLY | os.O_APPEND)
+    os.dup2(target, fd)
+    os.close(target)
+
+    def restore() -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass  # a full disk under stdout is told by the command's own error handling
+        os.dup2(saved, fd)
+        os.close(saved)
+
+    return restore
+
+
+def keep_log(captured: Path, out: Path) -> None:
+    """Append what the run logged (``captured``, then removed) to the session's ``out/hecal.log``;
+    with no session in ``out`` (the run stopped before one was made) it goes back to stderr."""
+    from hecal.acquisition.session import SESSION_FILE, utc_now
+
+    text = captured.read_text(encoding="utf-8", errors="replace")
+    captured.unlink()
+    if not text:
+        return
+    if not (out / SESSION_FILE).is_file():
+        sys.stderr.write(text)
+        return
+    flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(out / LOG_FILE, flags, 0o644)
+    except OSError:
+        sys.stderr.write(text)  # nothing is lost: the lines are shown where they would have gone
+        return
+    with os.fdopen(fd, "a", encoding="utf-8") as log:
+        log.write(f"--- {utc_now()}: hecal {shlex.join(sys.argv[1:])}\n{text}")
 
 
 class Terminated(KeyboardInterrupt):
@@ -166,7 +259,8 @@ def stops_kept(out: Path):
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        yield
+        with driver_output_logged(out):
+            yield
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
         what = "terminated (SIGTERM)" if terminated else "interrupted"
@@ -179,7 +273,9 @@ def stops_kept(out: Path):
     except DriverOperationError as exc:
         if not (Path(out) / SESSION_FILE).is_file():
             raise
-        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}")
+        log = Path(out) / LOG_FILE
+        logged = f" (the drivers' own messages are in {log})" if log.is_file() else ""
+        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}{logged}")
         raise typer.Exit(exc.exit_code) from None
     finally:
         for sig, handler in previous.items():

@@ -31,6 +31,7 @@ from hecal.cli._app import (
 from hecal.cli._output import (
     dumps_json,
     handle_errors,
+    print_table,
     print_warning,
     stdout_console,
     write_data_file,
@@ -82,7 +83,7 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
         InconsistentPosesError: poses no noise explains (a convention or units error), unless ``force``.
         DegenerateMotionError: the motions cannot determine the transform.
     """
-    from hecal.calibration.mismatch import diagnose_mismatch, require_consistent, setup_hint
+    from hecal.calibration.mismatch import diagnose_mismatch, refuse_mismatch, require_consistent, setup_hint
     from hecal.calibration.pipeline import calibrate
     from hecal.cli._poses import load_poses
 
@@ -98,9 +99,7 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
             require_consistent(diagnose_mismatch(pairs.gripper2base, pairs.target2cam, setup, analysis=exc.analysis),
                                False, [])
         raise
-    used = result.stations_used
-    diagnosis = diagnose_mismatch(pairs.gripper2base[used], pairs.target2cam[used], setup, result)
-    require_consistent(diagnosis, force, result.warnings)
+    diagnosis = refuse_mismatch(pairs.gripper2base, pairs.target2cam, setup, result, force)
     hint = None if diagnosis else setup_hint(pairs.gripper2base, pairs.target2cam, setup)
     if hint:
         result.warnings.append(hint)
@@ -108,7 +107,14 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
 
 
 def parse_sigma(text: str | None) -> NoiseModel | None:
-    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units."""
+    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units.
+
+    Each RMS must be a finite number from 0 up to the noise no camera or robot has (the mismatch
+    limits of :mod:`hecal.calibration.mismatch`: 100 mrad, 50 mm); more is refused in one line,
+    as a wrong unit, rather than solved into a misleading verdict."""
+    import math
+
+    from hecal.calibration.mismatch import MISMATCH_ROTATION_RAD, MISMATCH_TRANSLATION_M
     from hecal.geometry.noise import NoiseModel
 
     if text is None:
@@ -122,6 +128,14 @@ def parse_sigma(text: str | None) -> NoiseModel | None:
             f"--sigma {text!r}: give four numbers, robot rotation (mrad), robot translation (mm), "
             "camera rotation (mrad), camera translation (mm), e.g. --sigma 1.5,0.13,1.5,0.08"
         )
+    limits = (MISMATCH_ROTATION_RAD * 1e3, MISMATCH_TRANSLATION_M * 1e3) * 2
+    names = ("robot rotation", "robot translation", "camera rotation", "camera translation")
+    for name, value, limit, unit in zip(names, values, limits, ("mrad", "mm") * 2):
+        if not (math.isfinite(value) and 0 <= value <= limit):
+            raise BadInputError(
+                f"--sigma {text}: a {name} RMS of {value:g} {unit} is no arm's or camera's noise: give each from 0 to "
+                f"{limits[0]:g} mrad (rotation) or {limits[1]:g} mm (translation), e.g. --sigma 1.5,0.13,1.5,0.08"
+            )
     return NoiseModel(values[0] * 1e-3, values[1] * 1e-3, values[2] * 1e-3, values[3] * 1e-3)
 
 
@@ -151,7 +165,7 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
     for row in x:
         matrix.add_row(*(f"{v:.6f}" for v in row))
     console.print("transform (4x4, row-major, translation column in m):")
-    console.print(matrix)
+    print_table(console, matrix)
     rotvec = rotvec_from_matrix(x[:3, :3])
     console.print(f"quaternion (x, y, z, w): {_vector(result.quaternion_xyzw, 6)}")
     console.print(f"translation (mm): {_vector(result.translation_m * 1e3, 2)}")
@@ -180,7 +194,7 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
     for i, r, t in zip(result.stations_used, result.residual_rotation_rad,
                        result.residual_translation_m, strict=True):
         table.add_row(str(names[i]), f"{r * 1e3:.3f}", f"{t * 1e3:.3f}")
-    console.print(table)
+    print_table(console, table)
     rms_r = np.sqrt(np.mean(result.residual_rotation_rad**2))
     rms_t = np.sqrt(np.mean(result.residual_translation_m**2))
     console.print(f"RMS residual: rotation {rms_r * 1e3:.3f} mrad, translation {rms_t * 1e3:.3f} mm")
@@ -301,7 +315,7 @@ def solve_command(
     if is_session(poses):
         written = session_result_line(poses, force) if output is None else None  # checked before the solve
         run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model,
-                            write=output is None)
+                            write=output is None, force=force)
         if output is not None:
             write_data_file(output, run.result)
             kept = Path(poses) / "result.json"
@@ -405,7 +419,7 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
                       f"{q['rms_px']:.2f}" if "rms_px" in q else "-",
                       "-" if q.get("ambiguity") is None else f"{q['ambiguity']:.1f}",
                       Text(frame.rejected or "", style="yellow"))
-    console.print(table)
+    print_table(console, table)
     names = calibration.station_names
     pairs = PosePairs(np.zeros((len(names), 4, 4)), np.zeros((len(names), 4, 4)), names, str(images))
     render_result(console, calibration.result, pairs)

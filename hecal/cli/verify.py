@@ -109,6 +109,8 @@ def render_verification(console: Console, report: Verification) -> None:
     from rich.table import Table
     from rich.text import Text
 
+    from hecal.cli._output import print_table
+
     names = report.station_names
     h = report.holdout
     with_px = h.reprojection_rms_px is not None
@@ -124,7 +126,7 @@ def render_verification(console: Console, report: Verification) -> None:
         if with_px:
             row.append(_f(h.reprojection_rms_px[k]))
         table.add_row(*row)
-    console.print(table)
+    print_table(console, table)
     line = (f"hold-out RMS {_f(h.rms_rotation_mrad)} mrad, {_f(h.rms_translation_mm)} mm (max "
             f"{_f(float(h.rotation_mrad.max()))} mrad, {_f(float(h.translation_mm.max()))} mm); predicted "
             f"{_f(h.predicted_rms_rotation_mrad)} mrad, {_f(h.predicted_rms_translation_mm)} mm")
@@ -153,7 +155,7 @@ def render_verification(console: Console, report: Verification) -> None:
             if px:
                 row.append(_f(r.rms_reprojection_px))
             table.add_row(*row)
-        console.print(table)
+        print_table(console, table)
     else:
         console.print(Text(f"against N: {report.skipped.get('against_n')}", style="yellow"))
 
