@@ -15,7 +15,7 @@ A session folder holds::
 So a crash, a kill or a pulled cable loses at most the station in progress: the next
 :meth:`Session.open` finds a torn last line (no newline, or not valid JSON), cuts it off (the cut
 bytes are kept in ``stations.jsonl.torn``), and says so in :attr:`Session.repaired`;
-``hecal handeye --resume --out DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
+``hecal handeye --resume --output DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
 
 A station record's ``status`` is ``"ok"`` (robot pose and target pose measured) or ``"failed"``
 with a ``reason``. A failure is ``final`` (target not found, unreachable, bad quality: redoing it
@@ -515,7 +515,7 @@ class Session:
         if is_session(directory):
             raise BadInputFileError(
                 f"{directory} already holds a hecal session: carry on with "
-                f"hecal handeye --resume --out {shlex.quote(str(directory))}, or give a new folder"
+                f"hecal handeye --resume --output {shlex.quote(str(directory))}, or give a new folder"
             )
         if any(not _ignorable(p.name) for p in directory.iterdir()):
             raise BadInputFileError(
@@ -856,7 +856,7 @@ class Session:
                 stations.unlink()  # opened for appending just now: leave the folder as it was found
             raise BadInputFileError(
                 f"{self.directory}: the session's evidence is damaged: {damage}: resuming would re-shoot over it; "
-                "restore the files if you can, or carry on with hecal handeye --resume --out "
+                "restore the files if you can, or carry on with hecal handeye --resume --output "
                 f"{shlex.quote(str(self.directory))} --force (frames without a record are moved aside, not overwritten)"
             )
         kept = self.set_aside_unrecorded(unrecorded)

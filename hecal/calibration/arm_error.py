@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from hecal.calibration.options import ARM_ERROR_MODES
 from hecal.calibration.solvers.ml import (
     loop_discrepancy,
     noise_jacobians,
@@ -57,8 +58,6 @@ from hecal.geometry.motions import robot_side
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import invert, perturbed, rotvec_from_matrix
 
-#: Estimation modes of ``hecal solve --arm-error``: off, on, or on when held-out prediction says so.
-ARM_ERROR_MODES = ("none", "joint-offsets", "auto")
 #: Parameter deviations a UR's factory calibration leaves behind, the prior's scale (m, rad).
 PRIOR_LENGTH_M = 1e-3
 PRIOR_ANGLE_RAD = 1e-3

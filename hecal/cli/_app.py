@@ -6,6 +6,7 @@ pathlib, the plain values of :mod:`hecal.geometry.setups` and :mod:`hecal.calibr
 the numerics inside the functions that use them.
 """
 
+from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -25,18 +26,54 @@ def _unset_is_false(help_option):
     return help_option
 
 
+#: The old spellings of renamed options (``--distance`` before ``--distance-m``, ``--out`` beside
+#: ``--output``): they still work, and the help does not show them (:func:`renamed`).
+HIDDEN_ALIASES: set[str] = set()
+
+
+def renamed(*names: str, old: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The declarations of an option called ``names`` (the first one shown in the help, a short
+    ``-x`` beside it) that also answers to its ``old`` spellings, which the help leaves out."""
+    HIDDEN_ALIASES.update(old)
+    return (*names, *old)
+
+
+@contextmanager
+def aliases_hidden(command):
+    """Within the block, ``command``'s options list no name of :data:`HIDDEN_ALIASES` (their help
+    is built from ``opts``); parsing is untouched, since it happens outside the block."""
+    kept = [(param, param.opts) for param in command.params if set(param.opts) & HIDDEN_ALIASES]
+    for param, opts in kept:
+        param.opts = [name for name in opts if name not in HIDDEN_ALIASES]
+    try:
+        yield
+    finally:
+        for param, opts in kept:
+            param.opts = opts
+
+
 class Group(TyperGroup):
-    """A typer group whose unset ``--help`` is ``False`` (:func:`_unset_is_false`)."""
+    """A typer group whose unset ``--help`` is ``False`` (:func:`_unset_is_false`) and whose help
+    leaves out the old spellings of its options (:func:`aliases_hidden`)."""
 
     def get_help_option(self, ctx):
         return _unset_is_false(super().get_help_option(ctx))
+
+    def format_help(self, ctx, formatter):
+        with aliases_hidden(self):
+            return super().format_help(ctx, formatter)
 
 
 class Command(TyperCommand):
-    """A typer command whose unset ``--help`` is ``False`` (:func:`_unset_is_false`)."""
+    """A typer command whose unset ``--help`` is ``False`` (:func:`_unset_is_false`) and whose help
+    leaves out the old spellings of its options (:func:`aliases_hidden`)."""
 
     def get_help_option(self, ctx):
         return _unset_is_false(super().get_help_option(ctx))
+
+    def format_help(self, ctx, formatter):
+        with aliases_hidden(self):
+            return super().format_help(ctx, formatter)
 
 
 class Typer(typer.Typer):

@@ -13,7 +13,9 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from hecal.cli._app import renamed
 from hecal.cli._output import print_error
+from hecal.cli._quantities import ROTATION, TRANSLATION, quantities
 from hecal.errors import BadInputError, DriverOperationError
 
 if TYPE_CHECKING:
@@ -28,54 +30,67 @@ CameraOption = Annotated[str | None, typer.Option("--camera", envvar="HECAL_CAME
 #: ``hecal plan`` plans for the simulated world unless the command line names a live cell.
 LiveRobotOption = Annotated[
     str | None, typer.Option("--robot", help="Arm URI: plan on this live cell from where the arm stands.",
-                             show_default=False)
+                             )
 ]
 LiveCameraOption = Annotated[
-    str | None, typer.Option("--camera", help="Camera URI of the live cell.", show_default=False)
+    str | None, typer.Option("--camera", help="Camera URI of the live cell.")
 ]
-TargetOption = Annotated[Path | None, typer.Option("--target", help="Target spec YAML.", show_default=False)]
+TargetOption = Annotated[Path | None, typer.Option("--target", help="Target spec YAML.")]
 IntrinsicsOption = Annotated[
-    Path | None, typer.Option("--intrinsics", help="Intrinsics file overriding the camera's.", show_default=False)
+    Path | None, typer.Option("--intrinsics", help="Intrinsics file overriding the camera's.")
 ]
 GuessOption = Annotated[
     str | None,
-    typer.Option("--guess", help="Rough X as x,y,z,rx,ry,rz (m, rad; cam2gripper, or cam2base eye-to-hand, e.g. "
-                 "from CAD): replaces the probe's translations.", show_default=False),
+    typer.Option("--guess", help="Rough X (cam2gripper, or cam2base eye-to-hand, e.g. from CAD) as x,y,z,rx,ry,rz, "
+                 "each number with its unit, e.g. 50mm,-20mm,40mm,0deg,0deg,90deg (a rotation vector; without "
+                 "units: m and rad): replaces the probe's translations."),
 ]
 MaxTravelOption = Annotated[
-    float | None, typer.Option("--max-travel-m", help="Without --plan: how far (m) the planned flange may go "
-                               "from the start, per axis (default 0.3).", show_default=False)
+    float | None, typer.Option("--max-travel-m", help="On a live cell without --plan: how far (m) the planned "
+                               "flange may go from the start, per axis.", show_default="the cell file's, else 0.3")
 ]
-MaxTiltOption = Annotated[
-    float | None, typer.Option("--max-tilt-deg", help="Without --plan: the largest view angle of a planned "
-                               "station (deg from face-on, default 40).", show_default=False)
+MaxViewAngleOption = Annotated[
+    float | None,
+    typer.Option(*renamed("--max-view-angle-deg", old=("--max-view-angle", "--max-tilt-deg")),
+                 help="The largest view angle of a planned station: deg between the line of sight and the target's "
+                 "normal (0: face-on). Planned on a world file, the arm's limit; on a live cell without --plan, the "
+                 "located plan's, 15 to 85 (cell file key max_tilt_deg).",
+                 show_default="45 for an arm on a world file, 75 for a pan-tilt unit, 40 on a live cell"),
 ]
 ProbeMaxDegOption = Annotated[
-    float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).")
+    float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).",
+                        show_default=True)
 ]
 ProbeMaxMmOption = Annotated[
-    float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).")
+    float, typer.Option("--probe-max-mm", help="The probe's largest flange travel from the start (mm, at most 30).",
+                        show_default=True)
 ]
 AccuracyOption = Annotated[
     str | None,
     typer.Option("--accuracy", help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both, "
-                 "e.g. 0.5mrad,0.5mm (units required); instead of --stations.", show_default=False),
+                 "e.g. 0.5mrad,0.5mm (units required); instead of --stations."),
 ]
 
 
+def from_command_line(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` was given on the command line (so it overrides a cell file or a default
+    that another option sets)."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
+
+
 def parse_pose_option(text: str, flag: str) -> np.ndarray:
-    """``x,y,z,rx,ry,rz`` (m, rad) as a ``(4, 4)`` transform; one line saying what to give otherwise."""
+    """``x,y,z,rx,ry,rz``, each number with its unit (:mod:`hecal.cli._quantities`; bare numbers: m and
+    rad), as a ``(4, 4)`` transform; one line saying what to give otherwise."""
     import numpy as np
 
     from hecal.geometry.se3 import transform_from_pose_vector
 
-    try:
-        values = [float(v) for v in text.replace(" ", "").split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 6 or not np.all(np.isfinite(values)):
-        raise BadInputError(f"{flag} {text!r}: give six numbers x,y,z,rx,ry,rz (metres, then a rotation vector in "
-                            "radians), e.g. 0.05,-0.02,0.04,0,0,1.57")
+    kinds = (TRANSLATION,) * 3 + (ROTATION,) * 3
+    values = quantities(text, kinds, (1.0,) * 6)
+    if values is None:
+        raise BadInputError(f"{flag} {text!r}: give x,y,z,rx,ry,rz, a translation then a rotation vector, each number "
+                            "with its unit, e.g. 50mm,-20mm,40mm,0deg,0deg,90deg (without units: m and rad)")
     if np.linalg.norm(values[:3]) > 2.0:
         raise BadInputError(f"{flag}: a translation of {np.linalg.norm(values[:3]):.1f} m: give metres, not mm")
     return transform_from_pose_vector(np.asarray(values))
@@ -138,7 +153,7 @@ def station_printer(console):
 
 def resume_command(out: Path) -> str:
     """The command that carries on the session in ``out``, as the user can paste it."""
-    return f"hecal handeye --resume --out {shlex.quote(str(out))}"
+    return f"hecal handeye --resume --output {shlex.quote(str(out))}"
 
 
 class Terminated(KeyboardInterrupt):

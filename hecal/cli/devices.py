@@ -17,7 +17,7 @@ from typing import Annotated
 
 import typer
 
-from hecal.cli._app import app
+from hecal.cli._app import app, renamed
 from hecal.cli._output import dumps_json, handle_errors, stdout_console
 
 
@@ -45,8 +45,11 @@ def run_devices(ur_hosts=(), timeout_s: float = 2.0) -> list[DeviceRow]:
 @handle_errors
 def devices_command(
     ur: Annotated[list[str] | None, typer.Option("--ur", help="Check a UR controller at this address (repeatable).",
-                                                  show_default=False)] = None,
-    timeout: Annotated[float, typer.Option(help="Seconds to wait for each UR port and answer.")] = 2.0,
+                                                  )] = None,
+    timeout: Annotated[
+        float, typer.Option(*renamed("--timeout-s", old=("--timeout",)),
+                            help="How long to wait for each UR port and answer (s).", show_default=True)
+    ] = 2.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the rows as JSON.")] = False,
 ) -> None:
     """List OAK cameras, serial ports and UVC cameras, and check UR controllers, in one table (exit 1 if a

@@ -7,19 +7,20 @@ from typing import Annotated
 
 import typer
 
-from hecal.cli._app import Method, Setup, SetupOption, app
+from hecal.cli._app import Method, Setup, SetupOption, app, renamed
 from hecal.cli._cell import (
     AccuracyOption,
     CameraOption,
     GuessOption,
     IntrinsicsOption,
-    MaxTiltOption,
     MaxTravelOption,
+    MaxViewAngleOption,
     ProbeMaxDegOption,
     ProbeMaxMmOption,
     RobotOption,
     TargetOption,
     asker,
+    from_command_line,
     parse_pose_option,
     region_of,
     station_printer,
@@ -105,8 +106,11 @@ def handeye_command(
     camera: CameraOption = None,
     stations: Annotated[int, typer.Option("--stations", "-n", help="Stations in the default plan.")] = 12,
     setup: SetupOption = Setup.eye_in_hand,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session folder to write.")] = Path("hecal-session"),
-    resume: Annotated[bool, typer.Option("--resume", help="Carry on the session in --out.")] = False,
+    out: Annotated[
+        Path, typer.Option(*renamed("--output", "-o", old=("--out",)), help="Session folder to write.",
+                           show_default=True)
+    ] = Path("hecal-session"),
+    resume: Annotated[bool, typer.Option("--resume", help="Carry on the session in --output.")] = False,
     force: Annotated[
         bool, typer.Option("--force", help="With --resume: carry on a session whose frames or records are damaged "
                            "(frames without a record are moved aside, never overwritten).")
@@ -115,7 +119,7 @@ def handeye_command(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated cell (dry-run).")] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
     plan: Annotated[
-        Path | None, typer.Option("--plan", help="Plan YAML (stations to visit).", show_default=False)
+        Path | None, typer.Option("--plan", help="Plan YAML (stations to visit).")
     ] = None,
     target: TargetOption = None,
     intrinsics: IntrinsicsOption = None,
@@ -123,11 +127,11 @@ def handeye_command(
         Path | None,
         typer.Option("--cell", help="Cell YAML with robot, camera, setup, stations, accuracy, plan, target, "
                      "intrinsics, out, workspace_min_m, workspace_max_m, floor_z_m, max_travel_m, max_tilt_deg "
-                     "(flags override it).", show_default=False),
+                     "(flags override it)."),
     ] = None,
     guess: GuessOption = None,
     max_travel_m: MaxTravelOption = None,
-    max_tilt_deg: MaxTiltOption = None,
+    max_tilt_deg: MaxViewAngleOption = None,
     probe_max_deg: ProbeMaxDegOption = 10.0,
     probe_max_mm: ProbeMaxMmOption = 30.0,
     accuracy: AccuracyOption = None,
@@ -137,7 +141,7 @@ def handeye_command(
 
     console = stdout_console()
     given = load_cell_file(cell) if cell is not None else {}
-    explicit = {k for k in ("stations", "setup", "out", "method", "accuracy") if _from_command_line(ctx, k)}
+    explicit = {k for k in ("stations", "setup", "out", "method", "accuracy") if from_command_line(ctx, k)}
     robot = robot or given.get("robot")
     camera = camera or given.get("camera")
     plan = plan or given.get("plan")
@@ -150,7 +154,7 @@ def handeye_command(
     method_name = method.value if "method" in explicit else given.get("method")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
-            if _from_command_line(ctx, name):
+            if from_command_line(ctx, name):
                 raise BadInputError(f"{flag} is recorded in the session in {out}: resume without it, or start a new "
                                     "session in another folder (-o NEW_DIR)")
     sources = {role: _source_of(ctx, role, given) for role in ("robot", "camera")}
@@ -186,8 +190,3 @@ def _source_of(ctx: typer.Context, role: str, given: dict) -> str:
         return f"the cell file's {role}:"
     return f"--{role}"
 
-
-def _from_command_line(ctx: typer.Context, name: str) -> bool:
-    """Whether option ``name`` was given on the command line (so it overrides the cell file)."""
-    source = ctx.get_parameter_source(name)
-    return source is not None and source.name == "COMMANDLINE"

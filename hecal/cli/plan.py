@@ -1,6 +1,6 @@
 """``hecal plan``: plan stations, check a plan, show it, export it for the robot.
 
-* ``hecal plan [--stations N] [--distance M] [--setup ...] [--device arm|pan-tilt] [--cell WORLD] -o PLAN.yaml``
+* ``hecal plan [--stations N] [--distance-m M] [--setup ...] [--device arm|pan-tilt] [--cell WORLD] -o PLAN.yaml``
   plans stations for a cell (default: the simulated dry-run world, ``hecal.cell.world.load_world()``)
   and prints the predicted accuracy, with a line at each stage of the planning as it goes;
   ``--accuracy 0.5mrad,0.5mm`` instead of ``--stations`` plans the fewest stations (6 to 40) whose
@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import math
-import re
 import shlex
 from collections.abc import Callable
 from enum import Enum
@@ -24,24 +23,26 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hecal.cli._app import ForceOption, Setup, SetupOption, Typer, app
+from hecal.cli._app import ForceOption, Setup, SetupOption, Typer, app, renamed
 from hecal.cli._cell import (
     GuessOption,
     IntrinsicsOption,
     LiveCameraOption,
     LiveRobotOption,
-    MaxTiltOption,
     MaxTravelOption,
+    MaxViewAngleOption,
     ProbeMaxDegOption,
     ProbeMaxMmOption,
     TargetOption,
     asker,
+    from_command_line,
     parse_pose_option,
     region_of,
     station_printer,
     stops_kept,
 )
 from hecal.cli._output import handle_errors, print_warning, stdout_console
+from hecal.cli._quantities import ROTATION, TRANSLATION, quantity
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.geometry.setups import EYE_IN_HAND
 
@@ -68,30 +69,19 @@ plan_app = Typer(
 app.add_typer(plan_app, name="plan")
 
 
-#: Units of ``--accuracy``: rotation (to rad) and translation (to m).
-ROTATION_UNITS = {"rad": 1.0, "mrad": 1e-3, "urad": 1e-6, "deg": math.pi / 180}
-TRANSLATION_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6}
-_ACCURACY_PART = re.compile(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*([a-z]+)\s*")
-
-
 def parse_accuracy(text: str) -> tuple[float, float]:
     """``(rotation_rad, translation_m)`` of ``--accuracy`` text such as ``0.5mrad,0.5mm`` (units
-    required, either order: rad, mrad, urad, deg; m, cm, mm, um; both positive)."""
-    form = "expected ROTATION,TRANSLATION with units, e.g. 0.5mrad,0.5mm"
-    parts = str(text).split(",")
+    required, either order, both positive; :mod:`hecal.cli._quantities`)."""
     values: dict[str, float] = {}
-    for part in parts if len(parts) == 2 else []:
-        match = _ACCURACY_PART.fullmatch(part.lower())
-        if match is None:
+    parts = [quantity(part) for part in str(text).split(",")]
+    for number, kind, value in parts if len(parts) == 2 and None not in parts else []:
+        if kind is None or kind in values or not number > 0:
             break
-        value, unit = float(match.group(1)), match.group(2)
-        kind = "rotation" if unit in ROTATION_UNITS else "translation" if unit in TRANSLATION_UNITS else None
-        if kind is None or kind in values or not (math.isfinite(value) and value > 0):
-            break
-        values[kind] = value * (ROTATION_UNITS if kind == "rotation" else TRANSLATION_UNITS)[unit]
+        values[kind] = value
     if len(values) != 2:
-        raise BadInputError(f"--accuracy {text!r}: {form} (units: mrad, rad, urad or deg; mm, m, cm or um)")
-    return values["rotation"], values["translation"]
+        raise BadInputError(f"--accuracy {text!r}: expected ROTATION,TRANSLATION with units, e.g. 0.5mrad,0.5mm "
+                            "(units: mrad, rad, urad or deg; mm, m, cm or um)")
+    return values[ROTATION], values[TRANSLATION]
 
 
 def _world(cell):
@@ -138,7 +128,7 @@ def run_plan(
     from hecal.planning.views import PAN_TILT
 
     if not math.isfinite(distance_m) or distance_m <= 0:
-        raise BadInputError(f"--distance {distance_m:g} m must be a positive number")
+        raise BadInputError(f"--distance-m {distance_m:g} must be a positive number")
     check_output_path(output, force, inputs=[cell])
     world = _world(cell)
     kind = "ptu" if device == PAN_TILT else "arm"
@@ -324,40 +314,46 @@ def _print_prediction(console, plan: Plan, predicted: dict | None = None, travel
 def plan_command(
     ctx: typer.Context,
     output: Annotated[
-        Path | None, typer.Option("--output", "-o", help="Plan YAML to write.", show_default=False)
+        Path | None, typer.Option("--output", "-o", help="Plan YAML to write.")
     ] = None,
     stations: Annotated[
-        int | None, typer.Option("--stations", "-n", help="Number of stations (default 12).", show_default=False)
-    ] = None,
+        int, typer.Option("--stations", "-n", help="Number of stations.")
+    ] = 12,
     accuracy: Annotated[
         str | None,
         typer.Option(
             "--accuracy",
             help="Plan the fewest stations (6 to 40) whose predicted accuracy meets both targets, "
             "e.g. 0.5mrad,0.5mm (units required); instead of --stations.",
-            show_default=False,
         ),
     ] = None,
-    distance: Annotated[float, typer.Option("--distance", help="Camera-target distance to start from (m).")] = 0.4,
+    distance: Annotated[
+        float, typer.Option(*renamed("--distance-m", old=("--distance",)), help="Camera-target distance to start "
+                            "from (m).", show_default=True)
+    ] = 0.4,
     setup: SetupOption = Setup.eye_in_hand,
     device: Annotated[Device, typer.Option("--device", help="arm (6 joints) or pan-tilt (2 joints).")] = Device.arm,
     cell: Annotated[
         Path | None,
         typer.Option(
-            "--cell", help="World file of the cell (default: the simulated dry-run world).", show_default=False
+            "--cell", help="World file of the cell.", show_default="the simulated dry-run world"
         ),
     ] = None,
     min_distance: Annotated[
-        float | None, typer.Option("--min-distance", help="Closest camera-target distance (m).", show_default=False)
+        float | None, typer.Option(*renamed("--min-distance-m", old=("--min-distance",)),
+                                   help="Closest camera-target distance (m).", show_default="0.75 x --distance-m, "
+                                   "at most 0.25")
     ] = None,
     max_distance: Annotated[
-        float | None, typer.Option("--max-distance", help="Farthest camera-target distance (m).", show_default=False)
+        float | None, typer.Option(*renamed("--max-distance-m", old=("--max-distance",)),
+                                   help="Farthest camera-target distance (m).",
+                                   show_default="1.5 x --distance-m, at least 0.8")
     ] = None,
-    max_view_angle: Annotated[
-        float | None,
-        typer.Option("--max-view-angle", help="Largest view angle (deg; arm default 45).", show_default=False),
-    ] = None,
-    margin: Annotated[float, typer.Option("--margin", help="Target corners this far inside the image (px).")] = 20.0,
+    max_view_angle: MaxViewAngleOption = None,
+    margin: Annotated[
+        float, typer.Option(*renamed("--margin-px", old=("--margin",)),
+                            help="Target corners this far inside the image (px).", show_default=True)
+    ] = 20.0,
     trials: Annotated[int, typer.Option("--trials", help="Monte Carlo solves of the prediction (0: none).")] = 100,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo.")] = 0,
     force: ForceOption = False,
@@ -367,12 +363,11 @@ def plan_command(
     intrinsics: IntrinsicsOption = None,
     guess: GuessOption = None,
     max_travel_m: MaxTravelOption = None,
-    max_tilt_deg: MaxTiltOption = None,
     probe_max_deg: ProbeMaxDegOption = 10.0,
     probe_max_mm: ProbeMaxMmOption = 30.0,
     probe_out: Annotated[
-        Path | None, typer.Option("--probe-out", help="With --robot: the session folder of the probe (default: "
-                                  "PLAN-probe beside the plan).", show_default=False)
+        Path | None, typer.Option("--probe-out", help="With --robot: the session folder of the probe.",
+                                  show_default="PLAN-probe beside the plan")
     ] = None,
     yes: Annotated[bool, typer.Option("--yes", help="With --robot: move the probe without asking.")] = False,
 ) -> None:
@@ -382,17 +377,17 @@ def plan_command(
         return
     if output is None:
         raise BadInputError("give -o PLAN.yaml (the plan file to write), or a command: check, show, export")
-    if accuracy is not None and stations is not None:
+    if accuracy is not None and from_command_line(ctx, "stations"):
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     target = parse_accuracy(accuracy) if accuracy is not None else None
     console = stdout_console()
     if robot is not None or camera is not None:
         _plan_live(console, output, robot, camera, target_spec, setup.value, stations, target, intrinsics, guess,
-                   region_of({}, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm), probe_out, yes, force)
+                   region_of({}, max_travel_m, max_view_angle, probe_max_deg, probe_max_mm), probe_out, yes, force)
         return
     plan = run_plan(
         output,
-        12 if stations is None else stations,
+        stations,
         distance,
         setup.value,
         device.value,
@@ -425,7 +420,7 @@ def _plan_live(console, output: Path, robot, camera, target_spec, setup, station
         raise BadInputError("planning on a live cell needs both --robot URI and --camera URI")
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     with stops_kept(probe_folder(output, probe_out)):
-        run = run_live_plan(output, robot, camera, target_spec, setup, 12 if stations is None else stations, accuracy,
+        run = run_live_plan(output, robot, camera, target_spec, setup, stations, accuracy,
                             intrinsics, guess_x, region, probe_out, asker(console, yes), station_printer(console),
                             lambda line: console.print(line, markup=False), force)
     folder = shlex.quote(str(run.session_dir))
@@ -433,7 +428,7 @@ def _plan_live(console, output: Path, robot, camera, target_spec, setup, station
     console.print(f"wrote {len(run.plan)} stations ({run.plan.setup}, {kind}) to {output}, made from "
                   f"the probe in {run.session_dir}; nothing but the probe moved", markup=False)
     _print_prediction(console, run.plan)
-    console.print(f"calibrate with it here: hecal handeye --resume --out {folder}; on another cell: hecal handeye "
+    console.print(f"calibrate with it here: hecal handeye --resume --output {folder}; on another cell: hecal handeye "
                   f"--robot URI --camera URI --target SPEC --plan {shlex.quote(str(output))}; a robot program: "
                   f"hecal plan export {shlex.quote(str(output))} --session {folder} -f urscript", markup=False)
 
@@ -441,10 +436,10 @@ def _plan_live(console, output: Path, robot, camera, target_spec, setup, station
 @plan_app.command("check")
 @handle_errors
 def check_command(
-    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.")],
     cell: Annotated[
         Path | None,
-        typer.Option("--cell", help="World file of the cell (default: the dry-run world).", show_default=False),
+        typer.Option("--cell", help="World file of the cell.", show_default="the dry-run world"),
     ] = None,
 ) -> None:
     """Check a plan: schema, reach, the target in view, the motions; one line per problem."""
@@ -461,10 +456,11 @@ def check_command(
 @plan_app.command("show")
 @handle_errors
 def show_command(
-    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.")],
     png: Annotated[
         Path | None,
-        typer.Option("--png", help="Picture to write (default: PLAN.png beside the plan).", show_default=False),
+        typer.Option(*renamed("--output", "-o", old=("--png",)), help="Picture to write (PNG).",
+                     show_default="PLAN.png beside the plan"),
     ] = None,
     force: ForceOption = False,
 ) -> None:
@@ -521,22 +517,31 @@ def show_command(
 @plan_app.command("export")
 @handle_errors
 def export_command(
-    plan: Annotated[Path, typer.Argument(help="Plan YAML.", show_default=False)],
+    plan: Annotated[Path, typer.Argument(help="Plan YAML.")],
     fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="csv, json or urscript.")] = ExportFormat.csv,
     output: Annotated[
-        Path | None, typer.Option("--output", "-o", help="File to write (default: stdout).", show_default=False)
+        Path | None, typer.Option("--output", "-o", help="File to write.", show_default="stdout")
     ] = None,
-    speed: Annotated[float, typer.Option("--speed", help="URScript movel speed (m/s, capped).")] = 0.1,
-    accel: Annotated[float, typer.Option("--accel", help="URScript movel acceleration (m/s^2, capped).")] = 0.3,
-    pause: Annotated[float, typer.Option("--pause", help="URScript pause at each station (s).")] = 1.0,
+    speed: Annotated[
+        float, typer.Option(*renamed("--speed-m-s", old=("--speed",)), help="URScript movel speed (m/s, capped).",
+                            show_default=True)
+    ] = 0.1,
+    accel: Annotated[
+        float, typer.Option(*renamed("--accel-m-s2", old=("--accel",)),
+                            help="URScript movel acceleration (m/s^2, capped).", show_default=True)
+    ] = 0.3,
+    pause: Annotated[
+        float, typer.Option(*renamed("--pause-s", old=("--pause",)), help="URScript pause at each station (s).",
+                            show_default=True)
+    ] = 1.0,
     session: Annotated[
         Path | None, typer.Option("--session", help="A session folder recorded on the cell: anchors a plan that is "
-                                  "relative to the target.", show_default=False)
+                                  "relative to the target.")
     ] = None,
     cell: Annotated[
         Path | None,
-        typer.Option("--cell", help="World file of the cell the plan is checked against first (default: the dry-run "
-                     "world).", show_default=False),
+        typer.Option("--cell", help="World file of the cell the plan is checked against first.",
+                     show_default="the dry-run world"),
     ] = None,
     force: ForceOption = False,
 ) -> None:

@@ -11,12 +11,12 @@ from typing import Annotated
 
 import typer
 
-from hecal.cli._app import app
+from hecal.cli._app import app, renamed
 from hecal.cli._output import handle_errors, print_warning, stdout_console
 from hecal.outputs.frames import DEFAULT_BASE_FRAME, DEFAULT_CAMERA_FRAME, DEFAULT_FLANGE_FRAME
 
 SessionArgument = Annotated[
-    Path, typer.Argument(help="A solved session folder (with result.json).", show_default=False)
+    Path, typer.Argument(help="A solved session folder (with result.json).")
 ]
 ResultArgument = Annotated[
     Path, typer.Argument(help="A solved session folder (with result.json), or the file hecal solve -o wrote.",
@@ -77,8 +77,8 @@ def report_command(
     session_dir: SessionArgument,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="HTML file to write (default SESSION_DIR/report.html); the plots go next "
-                     "to it as PNG.", show_default=False),
+        typer.Option(*renamed("--output", "-o", old=("--out",)), help="HTML file to write; the plots go next to it "
+                     "as PNG.", show_default="SESSION_DIR/report.html"),
     ] = None,
     base_frame: BaseFrameOption = DEFAULT_BASE_FRAME,
     flange_frame: FlangeFrameOption = DEFAULT_FLANGE_FRAME,

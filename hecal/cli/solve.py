@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from hecal.calibration.options import ARM_ERROR_MODES, ARM_MODEL_NAMES
 from hecal.cli._app import (
     FormatOption,
     JsonOption,
@@ -35,6 +36,7 @@ from hecal.cli._output import (
     stdout_console,
     write_data_file,
 )
+from hecal.cli._quantities import ROTATION, TRANSLATION, quantities
 from hecal.cli.handeye import render_run
 from hecal.errors import BadInputError, DegenerateMotionError
 from hecal.geometry.setups import EYE_IN_HAND
@@ -107,22 +109,22 @@ def run_solve(poses, format: str = "auto", units: str = "m", setup: str = EYE_IN
     return result
 
 
+#: What ``--sigma`` takes, as the help and its one-line error say it.
+SIGMA_HELP = ("four RMS values, robot rotation, robot translation, camera rotation, camera translation, each number "
+              "with its unit, e.g. 1.5mrad,0.13mm,1.5mrad,0.08mm (without units: mrad and mm)")
+
+
 def parse_sigma(text: str | None) -> NoiseModel | None:
-    """``--sigma`` ``"r_mrad,t_mm,r_mrad,t_mm"`` (robot, then camera) as a NoiseModel in SI units."""
+    """``--sigma`` ``1.5mrad,0.13mm,1.5mrad,0.08mm`` (robot, then camera; bare numbers: mrad and mm,
+    :mod:`hecal.cli._quantities`) as a NoiseModel in SI units."""
     from hecal.geometry.noise import NoiseModel
 
     if text is None:
         return None
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 4:
-        raise BadInputError(
-            f"--sigma {text!r}: give four numbers, robot rotation (mrad), robot translation (mm), "
-            "camera rotation (mrad), camera translation (mm), e.g. --sigma 1.5,0.13,1.5,0.08"
-        )
-    return NoiseModel(values[0] * 1e-3, values[1] * 1e-3, values[2] * 1e-3, values[3] * 1e-3)
+    values = quantities(text, (ROTATION, TRANSLATION) * 2, (1e-3,) * 4)
+    if values is None or min(values) < 0:
+        raise BadInputError(f"--sigma {text!r}: give {SIGMA_HELP}")
+    return NoiseModel(*values)
 
 
 def _vector(values, digits: int) -> str:
@@ -218,7 +220,7 @@ def solve_command(
         Path | None,
         typer.Option("--output", "-o", help="Also write the result (JSON; YAML if .yaml/.yml). For a session "
                      "folder the result goes only there: the folder is just read, its result.json left as it is.",
-                     show_default=False),
+                     ),
     ] = None,
     keep_outliers: Annotated[
         bool,
@@ -228,20 +230,20 @@ def solve_command(
     images: Annotated[
         Path | None,
         typer.Option("--images", help="Folder of recorded images: detect the target in each (needs "
-                     "--poses ROBOT.csv, --target SPEC.yaml, --intrinsics FILE).", show_default=False),
+                     "--poses ROBOT.csv, --target SPEC.yaml, --intrinsics FILE)."),
     ] = None,
     robot_poses: Annotated[
         Path | None,
         typer.Option("--poses", help="Robot poses for --images: CSV with header image,gripper2base_x_m,"
-                     "...,gripper2base_rz_rad.", show_default=False),
+                     "...,gripper2base_rz_rad."),
     ] = None,
     target: Annotated[
-        Path | None, typer.Option("--target", help="Target spec YAML for --images.", show_default=False)
+        Path | None, typer.Option("--target", help="Target spec YAML for --images.")
     ] = None,
     intrinsics: Annotated[
         Path | None,
         typer.Option("--intrinsics", help="Camera intrinsics for --images (OpenCV YAML/XML, ROS camera_info, "
-                     "depthai JSON); without it the camera is calibrated from the images.", show_default=False),
+                     "depthai JSON); without it the camera is calibrated from the images."),
     ] = None,
     no_pixel_refinement: Annotated[
         bool, typer.Option("--no-pixel-refinement", help="With --images: keep the solve on PnP poses.")
@@ -253,10 +255,7 @@ def solve_command(
     ] = Corners.fast,
     sigma: Annotated[
         str | None,
-        typer.Option("--sigma", help="Noise model for ml, four RMS values: robot rotation (mrad), "
-                     "robot translation (mm), camera rotation (mrad), camera translation (mm), "
-                     "e.g. 1.5,0.13,1.5,0.08; without it ml estimates the noise.",
-                     show_default=False),
+        typer.Option("--sigma", help=f"Noise model for ml: {SIGMA_HELP}.", show_default="ml estimates the noise"),
     ] = None,
     force: Annotated[
         bool,
@@ -266,14 +265,15 @@ def solve_command(
     ] = False,
     arm_error: Annotated[
         str,
-        typer.Option("--arm-error", help="Session folders: also solve the arm's kinematic error (joint zero "
-                     "offsets, the link errors the stations identify) from the recorded joints: joint-offsets, "
-                     "auto (only when 4-fold held-out prediction says it helps) or none."),
+        typer.Option("--arm-error", metavar=f"<{'|'.join(sorted(ARM_ERROR_MODES))}>",
+                     help="Session folders: also solve the arm's kinematic error (joint zero offsets, the link errors "
+                     "the stations identify) from the recorded joints: joint-offsets, auto (only when 4-fold held-out "
+                     "prediction says it helps) or none."),
     ] = "auto",
     arm_model: Annotated[
-        str | None, typer.Option("--arm-model", help="The arm's nominal kinematics for --arm-error: ur3e, ur5e, "
-                                 "ur10e, ur16e (default: the one whose kinematics give the recorded poses).",
-                                 show_default=False),
+        str | None, typer.Option("--arm-model", metavar=f"<{'|'.join(ARM_MODEL_NAMES)}>",
+                                 help="The arm's nominal kinematics for --arm-error.",
+                                 show_default="the one whose kinematics give the recorded poses"),
     ] = None,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images.
@@ -424,7 +424,6 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
 def check_arm_error_options(arm_error: str, arm_model: str, poses) -> None:
     """One line for an unknown ``--arm-error`` or ``--arm-model``, or ``--arm-error`` without joints."""
     from hecal.acquisition.session import is_session
-    from hecal.calibration.arm_error import ARM_ERROR_MODES
     from hecal.cell.ur_kinematics import ARM_MODELS
 
     if arm_error not in ARM_ERROR_MODES:

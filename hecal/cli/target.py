@@ -238,13 +238,13 @@ def run_target_print(spec, output, page: str = "auto", force: bool = False) -> P
     return print_target(load_target(spec), output, page)
 
 
-SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres).", show_default=False)]
+SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres).")]
 
 
 @target_app.command("new")
 @handle_errors
 def new_command(
-    type: Annotated[TargetType, typer.Argument(help="Target type.", show_default=False)],
+    type: Annotated[TargetType, typer.Argument(help="Target type.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Spec file to write (YAML).")],
     columns: Annotated[int | None, typer.Option("--columns", help="Squares, circles or markers along x.")] = None,
     rows: Annotated[int | None, typer.Option("--rows", help="Squares, circles or markers along y.")] = None,

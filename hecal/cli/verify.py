@@ -30,7 +30,7 @@ from hecal.cli._app import (
     app,
 )
 from hecal.cli._output import dumps_json, handle_errors, print_warning, stdout_console, write_data_file
-from hecal.cli.solve import parse_sigma
+from hecal.cli.solve import SIGMA_HELP, parse_sigma
 from hecal.errors import BadInputError
 from hecal.geometry.setups import EYE_IN_HAND
 
@@ -206,18 +206,17 @@ def verify_command(
     setup: SetupOption = Setup.eye_in_hand,
     method: Annotated[
         Method | None,
-        typer.Option("--method", "-m", help="Solver (default: the session's, else ml).", show_default=False),
+        typer.Option("--method", "-m", help="Solver.", show_default="the session's, else ml"),
     ] = None,
     json_output: JsonOption = False,
     output: Annotated[
         Path | None,
-        typer.Option("--output", "-o", help="Also write the report (JSON; YAML if .yaml/.yml).", show_default=False),
+        typer.Option("--output", "-o", help="Also write the report (JSON; YAML if .yaml/.yml)."),
     ] = None,
     sigma: Annotated[
         str | None,
-        typer.Option("--sigma", help="Noise model for the solve and the predicted error, four RMS values: robot "
-                     "rotation (mrad), robot translation (mm), camera rotation (mrad), camera translation (mm); "
-                     "without it the noise is estimated from the stations.", show_default=False),
+        typer.Option("--sigma", help=f"Noise model for the solve and the predicted error: {SIGMA_HELP}.",
+                     show_default="estimated from the stations"),
     ] = None,
     folds: Annotated[int, typer.Option("--folds", "-k", help="k of the k-fold cross-validation (0: none).")] =
         DEFAULT_FOLDS,

@@ -96,7 +96,8 @@ class Region:
         if not (math.isfinite(self.max_travel_m) and self.max_travel_m > 0):
             raise BadInputError(f"--max-travel-m {self.max_travel_m!r} must be a positive number of metres")
         if not (math.radians(15) <= self.max_tilt_rad < math.radians(85)):
-            raise BadInputError(f"--max-tilt-deg {math.degrees(self.max_tilt_rad):g} must be between 15 and 85 deg")
+            raise BadInputError(f"--max-view-angle-deg {math.degrees(self.max_tilt_rad):g} (max_tilt_deg in a cell "
+                                "file) must be between 15 and 85 deg")
 
     def to_dict(self) -> dict:
         return {

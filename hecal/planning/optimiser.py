@@ -979,7 +979,7 @@ def _arm_start(problem: _Problem) -> np.ndarray:
     c, d = problem.c, problem.r.distance_m
     if not c.min_distance_m <= d <= c.max_distance_m:
         raise BadInputError(
-            f"--distance {d:g} m is outside the distance range [{c.min_distance_m:g}, {c.max_distance_m:g}] m"
+            f"--distance-m {d:g} is outside the distance range [{c.min_distance_m:g}, {c.max_distance_m:g}] m"
         )
     # The target must fit the image somewhere in the distance range, seen head-on at worst.
     head_on, _ = _first_fit(problem, lambda s: arm_views(np.array([0, 0, math.log(s), 0, 0, 0.0]), d))
@@ -1004,11 +1004,11 @@ def _arm_start(problem: _Problem) -> np.ndarray:
             )
         ]
         hint = (
-            f"try --distance between {ok[0]:.2f} and {ok[-1]:.2f} m"
+            f"try --distance-m between {ok[0]:.2f} and {ok[-1]:.2f} m"
             if ok
             else f"no view from {c.min_distance_m:g} to {c.max_distance_m:g} m is reachable: move the target closer"
         )
-        raise BadInputError(f"--distance {d:g} m is out of reach: {own[0]}; {hint}")
+        raise BadInputError(f"--distance-m {d:g} is out of reach: {own[0]}; {hint}")
     lo, hi = c.min_view_angle_rad, c.max_view_angle_rad
     tilts = (lo + 0.45 * (hi - lo), lo + 0.8 * (hi - lo))
     params = ring_parameters(problem.r.n_stations, tilts, (math.radians(45), math.radians(-45)))
@@ -1027,7 +1027,7 @@ def _arm_start(problem: _Problem) -> np.ndarray:
         if view is None:
             raise BadInputError(
                 f"the target does not fit the image at a view angle of {math.degrees(tilts[k % 2]):.0f} "
-                f"deg up to {c.max_distance_m:.2f} m: lower --max-view-angle or raise the distance"
+                f"deg up to {c.max_distance_m:.2f} m: lower --max-view-angle-deg or raise --distance-m"
             )
         params[k] = base
         params[k, 2] = math.log(scale) + 0.02
@@ -1287,7 +1287,7 @@ def _back_inside(problem: _Problem, start: np.ndarray, end: np.ndarray):
             return params, g, v, joints
     raise BadInputError(
         f"no plan meets every constraint: {problems[0]} (and {len(problems) - 1} more); relax the "
-        "constraints (--distance, --max-view-angle, --margin) or move the target"
+        "constraints (--distance-m, --max-view-angle-deg, --margin-px) or move the target"
     )
 
 

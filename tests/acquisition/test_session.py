@@ -379,7 +379,7 @@ def test_not_a_session_folder_is_refused(tmp_path):
         Session.create(session_dir, metadata())
     # the command it prints is the one that carries on
     assert str(refused.value).startswith(f"{session_dir} already holds a hecal session: carry on with "
-                                         f"hecal handeye --resume --out {session_dir}, or give a new folder")
+                                         f"hecal handeye --resume --output {session_dir}, or give a new folder")
     empty = tmp_path / "empty"
     empty.mkdir()
     Session.create(empty, metadata()).close()  # an existing empty folder is fine
@@ -459,7 +459,7 @@ def test_resume_refuses_a_session_whose_records_are_lost_and_force_keeps_the_fra
         Session.create(folder, metadata(), resume=True)
     message = one_line(info)
     assert "evidence is damaged: stations.jsonl is missing but frames/ holds 4 frame(s)" in message
-    assert f"hecal handeye --resume --out {folder} --force" in message
+    assert f"hecal handeye --resume --output {folder} --force" in message
     assert not (folder / "stations.jsonl").exists() and not (folder / ".lock").exists()  # left as found
     with Session.open(folder, readonly=True) as session:  # what --resume checks before it connects or asks
         with pytest.raises(BadInputFileError, match="evidence is damaged"):

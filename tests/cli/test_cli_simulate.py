@@ -76,4 +76,4 @@ def test_sigma_option_is_used_and_checked(tmp_path):
     assert noise["camera_translation_m"] == pytest.approx(0.0762e-3)
     bad = CliRunner().invoke(app, ["solve", str(path), "--sigma", "1.5,nope"], env=ENV)
     lines = [line for line in bad.output.splitlines() if line.strip()]
-    assert bad.exit_code == 2 and len(lines) == 1 and "four numbers" in lines[0]
+    assert bad.exit_code == 2 and len(lines) == 1 and "give four RMS values" in lines[0]

@@ -82,7 +82,7 @@ def test_protective_stop_keeps_finished_stations_and_resume_finishes(tmp_path):
     lines = [line for line in out.output.splitlines() if line.strip()]
     assert out.exit_code != 0
     assert lines[-1].startswith("error: ") and "protective stop" in lines[-1]
-    assert lines[-1].endswith(f"carry on with hecal handeye --resume --out {tmp_path / 's'}")
+    assert lines[-1].endswith(f"carry on with hecal handeye --resume --output {tmp_path / 's'}")
     assert "Traceback" not in out.output
     with Session.open(tmp_path / "s", readonly=True) as session:
         assert session.finished_indices() == {0, 1, 2, 3}
@@ -138,7 +138,7 @@ def test_resume_with_lost_records_or_frames_says_so_and_overwrites_nothing_witho
     assert error.startswith("error: ") and "stations.jsonl is missing but frames/ holds 6 frame(s)" in error
     assert {p.name: p.read_bytes() for p in (folder / "frames").glob("*.png")} == frames  # nothing re-shot
     command = error.split("carry on with ")[1].split(" (")[0]
-    assert command == f"hecal handeye --resume --out {folder} --force"
+    assert command == f"hecal handeye --resume --output {folder} --force"
     sim.reset_cells()
     forced = CliRunner().invoke(app, command.split()[1:], env=ENV)  # the command as printed
     assert forced.exit_code == 0, forced.output

@@ -82,9 +82,9 @@ def _stop_line(run) -> str:
 
 def _printed_resume_command(line: str) -> list:
     """The command after "carry on with" in an error line, as argv (the installed hecal)."""
-    assert "carry on with hecal handeye --resume --out " in line, line
+    assert "carry on with hecal handeye --resume --output " in line, line
     argv = shlex.split(line.split("carry on with ", 1)[1])
-    assert argv[:4] == ["hecal", "handeye", "--resume", "--out"] and len(argv) == 5, argv
+    assert argv[:4] == ["hecal", "handeye", "--resume", "--output"] and len(argv) == 5, argv
     return HECAL + argv[1:]
 
 

@@ -71,7 +71,7 @@ def test_plan_on_a_live_cell_moves_only_the_probe_after_a_yes_and_the_plan_trave
     # the printed commands work as printed: the plan on another cell, and the probe folder carried on
     commands = planned.stdout.split("calibrate with it here: ")[1]
     resume = commands.split(";")[0].split()
-    assert resume == ["hecal", "handeye", "--resume", "--out", str(probe)]
+    assert resume == ["hecal", "handeye", "--resume", "--output", str(probe)]
 
     there = _moved_board_world(tmp_path / "there.yaml")
     with FakeURController(world=there, time_scale=TIME_SCALE) as ur:

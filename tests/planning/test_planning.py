@@ -232,7 +232,7 @@ def test_travel_ordering_finds_the_short_path():
 @pytest.mark.parametrize(("change", "message"), [
     ({"n_stations": 2}, "2 stations: a plan needs at least 3"),
     ({"distance_m": 0.79, "constraints": Constraints.for_robot(WORLD.robot, min_distance_m=0.7, max_distance_m=0.8)},
-     "--distance 0.79 m is out of reach"),
+     "--distance-m 0.79 is out of reach"),
 ])
 def test_infeasible_requests_fail_with_one_line(change, message):
     request = _arm_request(6)
@@ -429,8 +429,9 @@ def test_cli_pan_tilt_and_eye_to_hand(tmp_path):
 
 @pytest.mark.parametrize(("args", "message"), [
     (["-n", "2"], "error: 2 stations: a plan needs at least 3"),
-    (["--distance", "3.0", "--max-distance", "3.5", "--min-distance", "2.5"], "error: --distance 3 m is out of reach"),
-    (["--margin", "300"], "error: the target (240 x 180 mm) does not fit the 1280x800 image with a 300 px margin"),
+    (["--distance-m", "3.0", "--max-distance-m", "3.5", "--min-distance-m", "2.5"],
+     "error: --distance-m 3 is out of reach"),
+    (["--margin-px", "300"], "error: the target (240 x 180 mm) does not fit the 1280x800 image with a 300 px margin"),
     ([], "error: give -o PLAN.yaml"),
 ])
 def test_cli_infeasible_requests_are_one_line(tmp_path, args, message):
