@@ -38,9 +38,9 @@ class Origin(str, Enum):
     center = "center"
 
 
-#: ``hecal target new`` defaults (mm): each fits on A4 and Letter with its scale bar.
+#: ``hecal target new`` defaults (mm) of the types but charuco (:func:`new_defaults`): each fits on A4 and
+#: Letter with its scale bar.
 NEW_DEFAULTS = {
-    "charuco": {"columns": 5, "rows": 7, "square_mm": 32.0, "marker_mm": 24.0},
     "chessboard": {"columns": 7, "rows": 10, "square_mm": 24.0},
     "circles": {"columns": 6, "rows": 8, "square_mm": 25.0, "circle_mm": 12.5},
     "asymmetric-circles": {"columns": 4, "rows": 11, "square_mm": 40.0, "circle_mm": 15.0},
@@ -82,18 +82,38 @@ def _mm(name: str, value: float) -> float:
     return round(value / 1e3, 9)
 
 
+def new_defaults(target_type: str) -> dict:
+    """What ``hecal target new TYPE`` writes when given no sizes: counts, sizes in mm, and the
+    dictionary, origin and margin where they differ from the spec's own defaults. The charuco board is
+    the default world's (``hecal/cell/world.yaml``), the one the simulated camera sees and hecal plans
+    for, so that the printed board is the one the dry-run used; 240 x 180 mm, it prints on A3."""
+    if target_type not in TARGET_TYPES:
+        raise BadInputError(f"target type {target_type!r} is unknown: use one of {', '.join(TARGET_TYPES)}")
+    if target_type != "charuco":
+        return dict(NEW_DEFAULTS[target_type])
+    from hecal.cell.world import default_world_dict
+
+    board = default_world_dict()["target"]
+    return {"columns": board["columns"], "rows": board["rows"], "square_mm": round(board["square_size_m"] * 1e3, 6),
+            "marker_mm": round(board["marker_size_m"] * 1e3, 6), "dictionary": board["dictionary"],
+            "origin": board["origin"], "margin_mm": round(board["margin_m"] * 1e3, 6)}
+
+
 def new_spec(target_type: str, columns: int | None = None, rows: int | None = None, square_mm: float | None = None,
              marker_mm: float | None = None, separation_mm: float | None = None, circle_mm: float | None = None,
-             dictionary: str | None = None, legacy_pattern: bool = False, origin: str = "corner",
-             margin_mm: float = 10.0) -> TargetSpec:
-    """A valid :class:`TargetSpec` of ``target_type`` from millimetre sizes, defaults filled in."""
+             dictionary: str | None = None, legacy_pattern: bool = False, origin: str | None = None,
+             margin_mm: float | None = None) -> TargetSpec:
+    """A valid :class:`TargetSpec` of ``target_type`` from millimetre sizes, defaults filled in
+    (:func:`new_defaults`; origin ``corner`` and a 10 mm margin where the type has none of its own)."""
     from hecal.vision.targets import TargetSpec
 
-    if target_type not in NEW_DEFAULTS:
-        raise BadInputError(f"target type {target_type!r} is unknown: use one of {', '.join(TARGET_TYPES)}")
+    defaults = new_defaults(target_type)
     given = {"columns": columns, "rows": rows, "square_mm": square_mm, "marker_mm": marker_mm,
              "separation_mm": separation_mm, "circle_mm": circle_mm}
-    values = dict(NEW_DEFAULTS[target_type])
+    values = {k: v for k, v in defaults.items() if k in given}
+    applies = set(values)
+    origin = origin or defaults.get("origin", "corner")
+    margin_mm = defaults.get("margin_mm", 10.0) if margin_mm is None else margin_mm
     if target_type in _RATIOS:
         follower, ratio = _RATIOS[target_type]
         leader = "marker_mm" if target_type in ("aruco-grid", "apriltag-grid") else "square_mm"
@@ -105,7 +125,7 @@ def new_spec(target_type: str, columns: int | None = None, rows: int | None = No
                "separation_mm": ("--separation-mm", "marker_separation_m"),
                "circle_mm": ("--circle-mm", "circle_diameter_m")}
     for key, (option, field) in options.items():
-        if key in NEW_DEFAULTS[target_type]:
+        if key in applies:
             fields[field] = _mm(option, values[key])
         elif given[key] is not None:
             raise BadInputError(f"{option} does not apply to a {target_type} target")
@@ -113,8 +133,8 @@ def new_spec(target_type: str, columns: int | None = None, rows: int | None = No
         raise BadInputError(f"--marker-mm {values['marker_mm']:g} must be smaller than --square-mm "
                             f"{values['square_mm']:g}: the marker sits inside a white square")
     if target_type in ("charuco", "aruco-grid", "apriltag-grid"):  # name it in the file, to be edited
-        fields["dictionary"] = dictionary or ("DICT_APRILTAG_36h11" if target_type == "apriltag-grid"
-                                              else "DICT_6X6_250")
+        fields["dictionary"] = dictionary or defaults.get("dictionary") or (
+            "DICT_APRILTAG_36h11" if target_type == "apriltag-grid" else "DICT_6X6_250")
     elif dictionary is not None:
         raise BadInputError(f"--dictionary does not apply to a {target_type} target")
     if legacy_pattern:
@@ -238,6 +258,9 @@ def run_target_print(spec, output, page: str = "auto", force: bool = False) -> P
     return print_target(load_target(spec), output, page)
 
 
+#: The default of ``hecal target new``'s sizes, as its help shows it.
+BY_TYPE = "by type; charuco: the simulated cell's board"
+
 SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres).")]
 
 
@@ -246,25 +269,37 @@ SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres)."
 def new_command(
     type: Annotated[TargetType, typer.Argument(help="Target type.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Spec file to write (YAML).")],
-    columns: Annotated[int | None, typer.Option("--columns", help="Squares, circles or markers along x.")] = None,
-    rows: Annotated[int | None, typer.Option("--rows", help="Squares, circles or markers along y.")] = None,
+    columns: Annotated[
+        int | None, typer.Option("--columns", help="Squares, circles or markers along x.", show_default=BY_TYPE)
+    ] = None,
+    rows: Annotated[
+        int | None, typer.Option("--rows", help="Squares, circles or markers along y.", show_default=BY_TYPE)
+    ] = None,
     square_mm: Annotated[
-        float | None, typer.Option("--square-mm", help="Square side, or circle spacing (mm).")] = None,
-    marker_mm: Annotated[float | None, typer.Option("--marker-mm", help="Marker side (mm).")] = None,
+        float | None, typer.Option("--square-mm", help="Square side, or circle spacing (mm).", show_default=BY_TYPE)
+    ] = None,
+    marker_mm: Annotated[
+        float | None, typer.Option("--marker-mm", help="Marker side (mm).", show_default=BY_TYPE)
+    ] = None,
     separation_mm: Annotated[
         float | None, typer.Option("--separation-mm", help="Gap between grid markers (mm).")] = None,
     circle_mm: Annotated[float | None, typer.Option("--circle-mm", help="Circle diameter (mm).")] = None,
     dictionary: Annotated[str | None, typer.Option("--dictionary", help="cv2.aruco DICT_* name.")] = None,
     legacy_pattern: Annotated[
         bool, typer.Option("--legacy-pattern", help="ChArUco layout of OpenCV < 4.6 (even rows).")] = False,
-    origin: Annotated[Origin, typer.Option("--origin", help="Target frame origin.")] = Origin.corner,
-    margin_mm: Annotated[float, typer.Option("--margin-mm", help="White border (mm).")] = 10.0,
+    origin: Annotated[
+        Origin | None, typer.Option("--origin", help="Target frame origin.",
+                                    show_default="center for charuco (the simulated cell's board), else corner")
+    ] = None,
+    margin_mm: Annotated[
+        float | None, typer.Option("--margin-mm", help="White border (mm).", show_default="10")
+    ] = None,
     force: ForceOption = False,
 ) -> None:
     """Write a valid target spec to edit (millimetres here, metres in the file)."""
     spec = run_target_new(type.value, output, force=force, columns=columns, rows=rows, square_mm=square_mm,
                           marker_mm=marker_mm, separation_mm=separation_mm, circle_mm=circle_mm,
-                          dictionary=dictionary, legacy_pattern=legacy_pattern, origin=origin.value,
+                          dictionary=dictionary, legacy_pattern=legacy_pattern, origin=origin and origin.value,
                           margin_mm=margin_mm)
     console = stdout_console()
     width, height = (float(v) * 1e3 for v in spec.pattern_size_m)

@@ -20,7 +20,7 @@ import yaml
 from typer.testing import CliRunner
 
 from hecal.cli import app
-from hecal.cli.target import NEW_DEFAULTS, new_spec, run_target_new, run_target_show
+from hecal.cli.target import NEW_DEFAULTS, new_defaults, new_spec, run_target_new, run_target_show
 from hecal.errors import BadInputError, BadInputFileError
 from hecal.outputs.printing import (
     INFO_HEIGHT_MM,
@@ -383,11 +383,31 @@ def test_new_writes_a_valid_editable_spec_that_fits_a4_and_letter(tmp_path, kind
     text = path.read_text()
     assert "metres" in text and "# " in text
     assert "_mm" not in "".join(line.split("#")[0] for line in text.splitlines())
-    defaults = NEW_DEFAULTS[kind]
+    defaults = new_defaults(kind)
     size_mm = defaults.get("square_mm", defaults.get("marker_mm")) / 1e3
     assert size_mm in (spec.square_size_m, spec.marker_size_m)
+    if kind == "charuco":  # the simulated cell's board: 240 x 180 mm, on A3
+        assert page_layout(spec, "auto").label.startswith("A3")
+        return
+    assert NEW_DEFAULTS[kind] == defaults
     for page in ("A4", "Letter"):
         page_layout(spec, page)
+
+
+def test_new_charuco_is_the_board_of_the_default_world_and_the_simulated_camera(tmp_path):
+    from hecal.cell.world import load_world
+    from hecal.fakes.cell import SimulatedCamera, get_cell
+
+    path = tmp_path / "board.yaml"
+    assert cli("target", "new", "charuco", "-o", path).exit_code == 0
+    printed = TargetSpec.load(path)
+    assert printed == load_world().target
+    assert SimulatedCamera(get_cell()).world.target == printed
+    # sizes given: the rest of the world's board stays (its dictionary, origin), the marker follows
+    smaller = new_spec("charuco", square_mm=25)
+    assert (smaller.dictionary, smaller.origin, smaller.columns, smaller.rows) == ("DICT_5X5_100", "center", 8, 6)
+    assert smaller.marker_size_m == pytest.approx(0.01875)
+    page_layout(smaller, "A4")
 
 
 def test_new_takes_millimetres_and_writes_metres(tmp_path):
