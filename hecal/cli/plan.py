@@ -207,11 +207,13 @@ def run_check(path, cell=None):
 
 def run_export(
     path, fmt: str, output=None, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
-    session=None, force: bool = False, cell=None,
+    session=None, force: bool = False, cell=None, tcp=None, on_note: Callable[[str], None] | None = None,
 ) -> str:
     """The plan in ``fmt``; written to ``output`` when given (never over the plan; over an existing
-    file only with ``force``). A relative plan is anchored first by ``session``, a session folder
-    recorded on the cell (:func:`anchor_from_session`).
+    file only with ``force``). A relative plan is anchored first (:func:`anchored_for_export`): by
+    ``session``, a session folder recorded on the cell, else where ``cell`` puts the target, else on
+    the estimate it carries (``on_note`` is told so). ``tcp`` (a ``(4, 4)`` flange-to-TCP transform):
+    the URScript sets it; without it the program keeps the pendant's TCP.
 
     The plan is checked first, as ``hecal plan check`` does against ``cell`` (a world file; default
     the dry-run world): a plan the check refuses is never exported, so no motion program holds a
@@ -222,17 +224,36 @@ def run_export(
 
     if output is not None:
         check_output_path(output, force, inputs=[path, cell, session])
-    plan = load_plan(path)
-    if session is not None:
-        plan = anchor_from_session(plan, session)
+    plan = anchored_for_export(load_plan(path), session, cell, path, on_note)
     refuse_unchecked(plan, path, cell)
-    text = export_plan(plan, fmt, speed_m_s, accel_m_s2, pause_s)
+    text = export_plan(plan, fmt, speed_m_s, accel_m_s2, pause_s, tcp)
     if output is not None:
         try:
             Path(output).write_text(text, encoding="utf-8")
         except OSError as exc:
             raise BadInputFileError(f"{output}: cannot write it ({exc.strerror or exc})") from None
     return text
+
+
+def anchored_for_export(plan: Plan, session=None, cell=None, path="PLAN",
+                        on_note: Callable[[str], None] | None = None) -> Plan:
+    """``plan`` with flange poses: a relative plan anchored on the start of ``session``
+    (:func:`anchor_from_session`), else where the world file ``cell`` puts the target (eye-in-hand)
+    or camera, else where the estimate the plan carries puts them, which ``on_note`` hears of."""
+    from hecal.planning.plans import anchored_on_estimate, anchored_to_world
+
+    if session is not None:
+        return anchor_from_session(plan, session)
+    if not plan.relative:
+        return plan
+    if cell is not None:
+        return anchored_to_world(plan, _world(cell))
+    if on_note is not None:
+        what = "target" if plan.setup == EYE_IN_HAND else "camera"
+        made = plan.made_for.get("cell", "the cell it was made for")
+        on_note(f"{path} is relative to the target: anchored where its estimate puts the {what} ({made}); for "
+                f"another cell give --session DIR (a session recorded there) or --cell WORLD")
+    return anchored_on_estimate(plan)
 
 
 def refuse_unchecked(plan: Plan, path, cell=None) -> None:
@@ -536,7 +557,13 @@ def export_command(
     ] = 1.0,
     session: Annotated[
         Path | None, typer.Option("--session", help="A session folder recorded on the cell: anchors a plan that is "
-                                  "relative to the target.")
+                                  "relative to the target on its start.",
+                                  show_default="--cell's target, else the plan's estimate")
+    ] = None,
+    tcp: Annotated[
+        str | None, typer.Option("--tcp", help="URScript: set this TCP (flange to TCP) as x,y,z,rx,ry,rz, each number "
+                                 "with its unit, e.g. 0mm,0mm,150mm,0deg,0deg,0deg (without units: m and rad).",
+                                 show_default="the pendant's, kept")
     ] = None,
     cell: Annotated[
         Path | None,
@@ -545,8 +572,11 @@ def export_command(
     ] = None,
     force: ForceOption = False,
 ) -> None:
-    """Export a plan that passes the plan check: CSV of UR pose vectors, JSON, or a URScript program."""
-    text = run_export(plan, fmt.value, output, speed, accel, pause, session, force, cell)
+    """Export a plan that passes the plan check: CSV of UR pose vectors, JSON, or a URScript program;
+    a plan relative to the target is anchored on --session, --cell, or the estimate it carries."""
+    tcp_pose = parse_pose_option(tcp, "--tcp") if tcp is not None else None
+    text = run_export(plan, fmt.value, output, speed, accel, pause, session, force, cell, tcp_pose,
+                      on_note=lambda line: print_warning(line, label="anchor"))
     if output is None:
         typer.echo(text, nl=False)
     else:

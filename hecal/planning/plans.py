@@ -593,9 +593,24 @@ def anchored_to_world(plan: Plan, world) -> Plan:
     x, y = plan.nominal()
     if plan.setup == EYE_IN_HAND:
         y = world.geometry(plan.setup)[1]
-        gripper2base = y @ plan.cam2target @ invert(x)
     else:
         x = world.geometry(plan.setup)[0]
+    return _placed(plan, x, y)
+
+
+def anchored_on_estimate(plan: Plan) -> Plan:
+    """A relative plan placed where the estimate it carries (``made_for``: X and Y it was planned
+    with) puts the target (eye-in-hand) or the camera (eye-to-hand): on the cell it was made for."""
+    if not plan.relative:
+        return plan
+    return _placed(plan, *plan.nominal())
+
+
+def _placed(plan: Plan, x: np.ndarray, y: np.ndarray) -> Plan:
+    """``plan``'s views as flange poses with hand-eye ``x`` and fixed ``y``; ``made_for`` holds them."""
+    if plan.setup == EYE_IN_HAND:
+        gripper2base = y @ plan.cam2target @ invert(x)
+    else:
         gripper2base = x @ invert(plan.cam2target) @ invert(y)
     made_for = dict(plan.made_for)
     made_for["hand_eye_m_rad"] = [float(v) for v in pose_vector_from_transform(x)]
@@ -811,9 +826,11 @@ def current_prediction(plan: Plan) -> Prediction | None:
 
 
 # ============================================================================================ export
-def export_plan(plan: Plan, fmt: str, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0) -> str:
+def export_plan(plan: Plan, fmt: str, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
+                tcp=None) -> str:
     """The plan as text: ``csv`` (UR pose vectors, one station a row), ``json`` (the plan file's
-    contents) or ``urscript`` (a program that visits each station with ``movel`` and pauses)."""
+    contents) or ``urscript`` (a program that visits each station with ``movel`` and pauses; ``tcp``:
+    :func:`export_urscript`)."""
     if plan.relative:
         raise BadInputError("the plan is relative to the target: it has flange poses only once anchored to a cell; "
                             "give an anchor: hecal plan export PLAN --session DIR takes the start of a session "
@@ -823,7 +840,7 @@ def export_plan(plan: Plan, fmt: str, speed_m_s: float = 0.1, accel_m_s2: float 
     if fmt == "json":
         return json.dumps(plan_document(plan, relative=False), indent=2, allow_nan=False) + "\n"
     if fmt == "urscript":
-        return export_urscript(plan, speed_m_s, accel_m_s2, pause_s)
+        return export_urscript(plan, speed_m_s, accel_m_s2, pause_s, tcp)
     raise BadInputError(f"export format {fmt!r} is unknown: use {', '.join(EXPORT_FORMATS)}")
 
 
@@ -845,12 +862,16 @@ def read_csv_export(text: str) -> np.ndarray:
     return transform_from_pose_vector(np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=float))
 
 
-def export_urscript(plan: Plan, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0) -> str:
-    """A URScript program visiting every station: ``movel`` to the flange pose at a capped speed and
-    acceleration (``hecal.cell.limits.Limits``), then ``sleep(pause_s)`` for the picture.
+def export_urscript(plan: Plan, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, pause_s: float = 1.0,
+                    tcp=None) -> str:
+    """A URScript program visiting every station: ``movel`` at a capped speed and acceleration
+    (``hecal.cell.limits.Limits``) until the flange is at the station's pose, then ``sleep(pause_s)``
+    for the picture.
 
-    The TCP is set to the flange (``set_tcp(p[0, 0, 0, 0, 0, 0])``): the poses are flange poses in
-    the robot's base frame, as the controller reports them.
+    The program keeps the TCP the pendant has set: each station's flange pose (in the robot's base
+    frame, as the controller reports it) is reached through it, ``movel(pose_trans(FLANGE,
+    get_tcp_offset()))``. ``tcp`` (a ``(4, 4)`` flange-to-TCP transform) sets another one first,
+    ``set_tcp(p[...])``; the flange goes to the same poses either way.
     """
     from hecal.cell.limits import Limits
 
@@ -865,15 +886,20 @@ def export_urscript(plan: Plan, speed_m_s: float = 0.1, accel_m_s2: float = 0.3,
         f"# speed {speed_m_s:g} m/s (cap {limits.max_speed_m_s:g}), acceleration {accel_m_s2:g} m/s^2 "
         f"(cap {limits.max_accel_m_s2:g}), pause {pause_s:g} s at each station",
         "def hecal_plan():",
-        "  set_tcp(p[0.0, 0.0, 0.0, 0.0, 0.0, 0.0])",
-        f'  textmsg("hecal plan: {len(plan)} stations")',
     ]
+    if tcp is None:
+        lines.insert(2, "# TCP: the pendant's, kept; the flange reaches each pose through it")
+    else:
+        offset = ", ".join(f"{v:.6f}" for v in pose_vector_from_transform(check_transform(tcp, "tcp")))
+        lines.insert(2, f"# TCP: set to p[{offset}] (flange to TCP); the flange reaches each pose through it")
+        lines.append(f"  set_tcp(p[{offset}])")
+    lines.append(f'  textmsg("hecal plan: {len(plan)} stations")')
     for k, (name, row) in enumerate(zip(plan.station_names, pose_vector_from_transform(plan.gripper2base))):
         pose = ", ".join(f"{v:.6f}" for v in row)
         safe = "".join(ch for ch in str(name) if ch.isalnum() or ch in "-_.")
         lines += [
             f"  # station {k} ({safe})",
-            f"  movel(p[{pose}], a={accel_m_s2:g}, v={speed_m_s:g})",
+            f"  movel(pose_trans(p[{pose}], get_tcp_offset()), a={accel_m_s2:g}, v={speed_m_s:g})",
             f'  textmsg("hecal station {k} {safe}")',
             f"  sleep({pause_s:g})",
         ]

@@ -26,7 +26,7 @@ UNIT_WORD = re.compile(r"(?<![\w'])(m|mm|cm|deg|rad|mrad|s|px|Hz|m/s|m/s\^2)(?![
 #: An option name that ends in its unit.
 UNIT_NAME = re.compile(r"-(m|mm|cm|deg|rad|mrad|s|px|hz|m-s|m-s2|per-mm)$")
 #: Options whose value carries its own units (each number with its unit), so their names do not.
-UNITS_IN_VALUE = {"--accuracy", "--sigma", "--guess"}
+UNITS_IN_VALUE = {"--accuracy", "--sigma", "--guess", "--tcp"}
 #: --page takes a paper's name (A4, Letter) or WIDTHxHEIGHT in mm: a size, not one quantity.
 NOT_A_QUANTITY = {"--page"}
 #: The commands that write nothing (they print); every other one has -o/--output.

@@ -42,6 +42,7 @@ from hecal.planning.optimiser import (
 )
 from hecal.planning.plans import (
     Plan,
+    anchored_on_estimate,
     anchored_to_world,
     check_plan,
     default_plan,
@@ -350,8 +351,7 @@ def test_urscript_is_well_formed_and_visits_every_station():
     assert statements[0] == "def hecal_plan():" and statements[-2:] == ["end", "hecal_plan()"]
     number = r"-?\d+(\.\d+)?"
     grammar = [
-        r"set_tcp\(p\[0\.0, 0\.0, 0\.0, 0\.0, 0\.0, 0\.0\]\)",
-        rf"movel\(p\[{number}(, {number}){{5}}\], a={number}, v={number}\)",
+        rf"movel\(pose_trans\(p\[{number}(, {number}){{5}}\], get_tcp_offset\(\)\), a={number}, v={number}\)",
         r'textmsg\("[^"]*"\)',
         rf"sleep\({number}\)",
     ]
@@ -388,8 +388,6 @@ def test_cli_plan_check_show_export(tmp_path):
     assert "s05" in shown.output
     # the plan is relative to the target: a robot program needs an anchor, a session on the cell
     assert yaml.safe_load((tmp_path / "p.yaml").read_text())["schema_version"] == 3
-    unanchored = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv"], env=ENV)
-    assert unanchored.exit_code == 2 and "hecal plan export PLAN --session DIR" in unanchored.output
     session = run_handeye(tmp_path / "session", stations=6, dry_run=True).session_dir
     exported = runner.invoke(app, ["plan", "export", str(tmp_path / "p.yaml"), "--format", "csv",
                                    "--session", str(session)], env=ENV)
@@ -414,6 +412,54 @@ def test_cli_plan_check_show_export(tmp_path):
     assert len(lines) >= 2 and lines[-1].endswith("problem(s)")
     assert all(line.startswith("station 3: ") for line in lines[:-1])
     assert "beyond the reach of 0.850 m" in far.output
+
+
+def test_cli_export_anchors_a_relative_plan_on_its_estimate_or_on_the_cell(tmp_path):
+    runner = CliRunner()
+    path = tmp_path / "p.yaml"
+    assert runner.invoke(app, ["plan", "-n", "6", "--trials", "0", "-o", str(path)], env=ENV).exit_code == 0
+    plan = load_plan(path)
+    assert plan.relative
+    exported = runner.invoke(app, ["plan", "export", str(path), "-f", "csv"], env=ENV)
+    assert exported.exit_code == 0, exported.output
+    assert exported.stdout.splitlines()[0] == "x_m,y_m,z_m,rx_rad,ry_rad,rz_rad"
+    assert "anchored where its estimate puts the target" in exported.stderr and "--session DIR" in exported.stderr
+    flanges = read_csv_export(exported.stdout)
+    np.testing.assert_allclose(flanges, anchored_on_estimate(plan).gripper2base, atol=1e-8)
+    # the plan was made on the default world: its estimate puts the target where that world does
+    np.testing.assert_allclose(flanges, anchored_to_world(plan, WORLD).gripper2base, atol=1e-6)
+    # --cell: where that world puts the target, 40 mm further along the base's x; no note
+    moved = tmp_path / "moved.yaml"
+    target2base = WORLD.target2base.copy()
+    target2base[0, 3] += 0.04
+    moved.write_text(yaml.safe_dump({"schema_version": 1, "eye_in_hand": {
+        "cam2gripper": [float(v) for v in pose_vector_from_transform(WORLD.cam2gripper)],
+        "target2base": [float(v) for v in pose_vector_from_transform(target2base)]}}))
+    on_cell = runner.invoke(app, ["plan", "export", str(path), "-f", "csv", "--cell", str(moved)], env=ENV)
+    assert on_cell.exit_code == 0, on_cell.output
+    assert on_cell.stderr == ""
+    np.testing.assert_allclose(read_csv_export(on_cell.stdout)[:, :3, 3] - flanges[:, :3, 3],
+                               np.tile([0.04, 0.0, 0.0], (6, 1)), atol=1e-8)
+
+
+def test_cli_urscript_keeps_the_pendants_tcp_unless_tcp_is_given(tmp_path):
+    path = tmp_path / "p.yaml"
+    save_plan(path, make_plan(_arm_request(6), optimise=False), relative=False)
+    runner = CliRunner()
+    kept = runner.invoke(app, ["plan", "export", str(path), "-f", "urscript"], env=ENV)
+    assert kept.exit_code == 0, kept.output
+    assert "set_tcp" not in kept.stdout and "# TCP: the pendant's, kept" in kept.stdout
+    assert kept.stdout.count("get_tcp_offset()") == 6
+    given = runner.invoke(app, ["plan", "export", str(path), "-f", "urscript", "--tcp",
+                                "0mm,0mm,150mm,0deg,0deg,90deg"], env=ENV)
+    assert given.exit_code == 0, given.output
+    statements = [line.strip() for line in given.stdout.splitlines() if line.strip().startswith("set_tcp")]
+    assert statements == ["set_tcp(p[0.000000, 0.000000, 0.150000, 0.000000, 0.000000, 1.570796])"]
+    # the flange goes to the same poses either way: only the TCP line differs
+    moves = [line for line in kept.stdout.splitlines() if "movel" in line]
+    assert moves == [line for line in given.stdout.splitlines() if "movel" in line]
+    bad = runner.invoke(app, ["plan", "export", str(path), "-f", "urscript", "--tcp", "0,0,150"], env=ENV)
+    assert bad.exit_code == 2 and "error: --tcp '0,0,150': give x,y,z,rx,ry,rz" in bad.output
 
 
 def test_cli_pan_tilt_and_eye_to_hand(tmp_path):
