@@ -97,6 +97,25 @@ def is_session(directory) -> bool:
     return (Path(directory) / SESSION_FILE).is_file()
 
 
+def free_session_folder(directory) -> Path:
+    """``directory`` when a new session may start there (:meth:`Session.check_new`), else the first of
+    ``DIRECTORY-2``, ``DIRECTORY-3``, ... that is free: a new folder, never one that holds anything."""
+    directory = candidate = Path(directory)
+    number = 1
+    while not _is_free(candidate):
+        number += 1
+        candidate = directory.with_name(f"{directory.name}-{number}")
+    return candidate
+
+
+def _is_free(directory: Path) -> bool:
+    try:
+        Session.check_new(directory)
+    except BadInputFileError:
+        return False
+    return True
+
+
 # ------------------------------------------------------------------------------ JSON values
 
 
@@ -488,7 +507,7 @@ class Session:
         }
         metadata = jsonable(metadata)
         text = yaml.safe_dump({**header, **metadata}, sort_keys=False, allow_unicode=True, default_flow_style=None)
-        cls._check_new(directory)
+        cls.check_new(directory)
         try:
             directory.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -496,7 +515,7 @@ class Session:
         session = cls(directory, header, metadata, readonly=False)
         session._take_lock()
         try:
-            cls._check_new(directory)  # another hecal may have created it while we waited
+            cls.check_new(directory)  # another hecal may have created it while we waited
             session._remove_temporaries()
             _atomic_write(directory / SESSION_FILE, text.encode("utf-8"))
             (directory / FRAMES_DIR).mkdir(exist_ok=True)
@@ -507,7 +526,11 @@ class Session:
         return session
 
     @staticmethod
-    def _check_new(directory: Path) -> None:
+    def check_new(directory) -> None:
+        """A one-line :class:`BadInputFileError` unless a new session may start in ``directory``: a
+        folder that does not exist yet, or an empty one (what :meth:`create` checks, callable before
+        anything is planned or moved)."""
+        directory = Path(directory)
         if not directory.exists():
             return
         if not directory.is_dir():

@@ -23,6 +23,7 @@ from hecal.cli._cell import (
     from_command_line,
     parse_pose_option,
     region_of,
+    resume_command,
     station_printer,
     stops_kept,
 )
@@ -151,6 +152,8 @@ def handeye_command(
     # not given: the plan's setup (or eye-in-hand), the recorded method on a resume (or ml)
     setup_name = setup.value if "setup" in explicit else given.get("setup")
     out = out if "out" in explicit else Path(given.get("out", out))
+    if not resume and "out" not in explicit and "out" not in given:
+        out = _new_session_folder(console, out)
     method_name = method.value if "method" in explicit else given.get("method")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
@@ -179,6 +182,18 @@ def handeye_command(
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+def _new_session_folder(console, default: Path) -> Path:
+    """The folder a run without -o writes: ``default``, or when that holds something already (an
+    earlier run's session) the next free ``default-2``, ``default-3``, ..., named in the first line."""
+    from hecal.acquisition.session import free_session_folder
+
+    chosen = free_session_folder(default)
+    if chosen != default:
+        console.print(f"session folder: {chosen} ({default} holds an earlier session: carry that one on with "
+                      f"{resume_command(default)}; -o DIR names the folder)", markup=False)
+    return chosen
 
 
 def _source_of(ctx: typer.Context, role: str, given: dict) -> str:

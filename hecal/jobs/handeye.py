@@ -221,6 +221,8 @@ def run_handeye(
         raise BadInputError(f"{stations} stations: a plan needs at least 3 and at most {MAX_STATIONS} (10 to 20 is "
                             "typical)")
     out_dir = Path(out_dir)
+    if not resume:  # before anything is planned or moved
+        Session.check_new(out_dir)
     recorded = {}
     sources = {"robot": "--robot", "camera": "--camera"} | dict(uri_sources or {})
     if dry_run:

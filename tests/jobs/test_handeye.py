@@ -271,3 +271,30 @@ def test_dry_run_with_accuracy_takes_the_fewest_stations_that_meet_it(tmp_path):
     assert len(planned["stations"]) == int(fewest.group(1)) < 12
     predicted = planned["predicted"]
     assert predicted["bound_rotation_rad"] <= 0.5e-3 and predicted["bound_translation_m"] <= 0.4e-3
+
+
+def test_a_second_dry_run_without_o_writes_a_new_folder_named_in_its_first_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    earlier = tmp_path / "hecal-session"
+    earlier.mkdir()
+    (earlier / "session.yaml").write_text("schema_version: 1\n")  # what the first run left
+    before = sorted(p.name for p in earlier.iterdir())
+    out = CliRunner().invoke(app, ["handeye", "--dry-run", "-n", "6"], env=ENV)
+    assert out.exit_code == 0, out.output
+    first = out.output.splitlines()[0]
+    assert first.startswith("session folder: hecal-session-2 (hecal-session holds an earlier session")
+    assert "hecal handeye --resume --output hecal-session;" in first
+    assert (tmp_path / "hecal-session-2" / "result.json").is_file()
+    assert out.output.splitlines()[-2] == f"result written to {Path('hecal-session-2') / 'result.json'}"
+    assert sorted(p.name for p in earlier.iterdir()) == before  # the earlier folder is left as it was
+
+
+def test_a_named_folder_that_holds_a_session_is_refused_before_the_planning(tmp_path):
+    folder = tmp_path / "s"
+    folder.mkdir()
+    (folder / "session.yaml").write_text("schema_version: 1\n")
+    out = CliRunner().invoke(app, ["handeye", "--dry-run", "-o", str(folder)], env=ENV)
+    assert out.exit_code == 2
+    assert out.output.splitlines() == [f"error: {folder} already holds a hecal session: carry on with hecal handeye "
+                                       f"--resume --output {folder}, or give a new folder"]
+    assert sorted(p.name for p in folder.iterdir()) == ["session.yaml"]
