@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, DriverURI
+from hecal.acquisition.devices import NOT_READY, READY, Arm, DiscoveredDevice, DriverURI, install_command
 from hecal.drivers.ur.probe import probe_controller
 from hecal.drivers.ur.protocol import (
     DASHBOARD_STOP,
@@ -175,7 +175,7 @@ class URArm(Arm):
             import rtde_control
             import rtde_receive
         except ImportError:
-            raise DriverInitError("the ur:// driver needs ur_rtde: pip install 'hecal[ur]'") from None
+            raise DriverInitError(f"the ur:// driver needs ur_rtde: {install_command('ur')}") from None
         self.status = probe_controller(host, reply_timeout_s, registers)
         self.arm_model = self.status.arm_model
         problem = self.status.problem()

@@ -36,11 +36,13 @@ import importlib
 import importlib.metadata
 import logging
 import re
+import shlex
 import time
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
@@ -71,6 +73,32 @@ CAMERA_BACKENDS = {
 }
 #: module -> the pip extra that provides its SDK.
 EXTRAS = {"hecal.drivers.ur": "ur", "hecal.drivers.oak": "oak", "hecal.drivers.ptu": "ptu"}
+
+
+def install_command(extra: str, clone: Path | None | bool = True) -> str:
+    """The pip command that adds the ``extra`` (``ur``, ``oak``, ``ptu``) to hecal as this hecal was
+    installed: ``pip install -e '.[ur]'`` when it runs from a clone (:func:`source_clone`; the clone's
+    path when that is not the current folder), else ``pip install 'hecal[ur]'`` (a wheel's install).
+    ``clone``: the clone to name instead of this hecal's (None: a wheel's)."""
+    clone = source_clone() if clone is True else clone
+    if clone is None:
+        return f"pip install 'hecal[{extra}]'"
+    where = "." if Path(clone).resolve() == Path.cwd().resolve() else str(clone)
+    return f"pip install -e {shlex.quote(f'{where}[{extra}]')}"
+
+
+def source_clone(package_dir: Path | None = None) -> Path | None:
+    """The clone this hecal runs from (an editable install, or a source tree on the path): the folder
+    above the ``hecal`` package (``package_dir``, default this one) when it holds hecal's
+    ``pyproject.toml``; None when the package sits among installed ones (a wheel, in site-packages)."""
+    root = (package_dir or Path(__file__).resolve().parents[1]).parent
+    pyproject = root / "pyproject.toml"
+    try:
+        return root if 'name = "hecal"' in pyproject.read_text(encoding="utf-8") else None
+    except OSError:
+        return None
+
+
 #: The entry-point group through which other packages add URI schemes (name: scheme, value: module:Class).
 ENTRY_POINT_GROUP = "hecal.drivers"
 
@@ -533,7 +561,7 @@ def _load(candidate: _Candidate, kind: str):
             raise DriverNotAvailableError(f"the {scheme}:// {kind} driver{by} cannot be imported: there is no module "
                                           f"{module_name}: reinstall that package") from None
         extra = EXTRAS.get(module_name) if candidate.origin is None else None
-        hint = f": pip install 'hecal[{extra}]'" if extra else by
+        hint = f": {install_command(extra)}" if extra else by
         raise DriverNotAvailableError(f"the {scheme}:// {kind} driver needs {exc.name or exc}{hint}") from None
     except AttributeError:
         raise DriverNotAvailableError(f"the {scheme}:// {kind} driver{by}: {module_name} has no {candidate.attr}: "

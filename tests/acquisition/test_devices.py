@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import re
 
 import numpy as np
 import pytest
@@ -159,7 +160,8 @@ def test_uri_parsing_and_registry_errors(monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(importlib, "import_module", without_sdk)
-    with pytest.raises(DriverNotAvailableError, match=r"needs rtde_control: pip install 'hecal\[ur\]'"):
+    needs = f"needs rtde_control: {devices.install_command('ur')}"
+    with pytest.raises(DriverNotAvailableError, match=re.escape(needs)):
         open_arm("ur://127.0.0.1")
 
 

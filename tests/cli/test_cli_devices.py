@@ -2,9 +2,12 @@
 
 import json
 import sys
+from pathlib import Path
 
 from typer.testing import CliRunner
 
+from hecal.acquisition import devices
+from hecal.acquisition.devices import install_command, source_clone
 from hecal.cli import app
 from hecal.cli.devices import run_devices
 from hecal.fakes.ur_controller import FakeURController
@@ -50,9 +53,31 @@ def test_a_missing_sdk_is_a_row_naming_the_extra(monkeypatch):
         monkeypatch.delitem(sys.modules, driver, raising=False)
     result = CliRunner().invoke(app, ["devices"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
-    assert "pip install 'hecal[oak]'" in result.output and "pip install 'hecal[ptu]'" in result.output
+    assert install_command("oak") in result.output and install_command("ptu") in result.output
     rows = {r.kind: r for r in run_devices()}
     assert rows["oak"].state == rows["ptu"].state == "not checked"
+    assert rows["oak"].detail == f"the oak:// camera driver needs depthai: {install_command('oak')}"
+
+
+def test_the_install_command_fits_how_hecal_was_installed(tmp_path, monkeypatch):
+    root = Path(__file__).resolve().parents[2]  # these tests run on a clone, installed editable
+    assert source_clone() == root
+    monkeypatch.chdir(root)
+    assert install_command("ur") == "pip install -e '.[ur]'"
+    monkeypatch.chdir(tmp_path)
+    assert install_command("ur") == f"pip install -e '{root}[ur]'"
+    # a wheel's install: the package among the installed ones, no pyproject.toml of hecal above it
+    wheel = tmp_path / "site-packages" / "hecal"
+    wheel.mkdir(parents=True)
+    assert source_clone(wheel) is None
+    (tmp_path / "site-packages" / "pyproject.toml").write_text('[project]\nname = "other"\n')
+    assert source_clone(wheel) is None
+    assert install_command("ur", clone=None) == "pip install 'hecal[ur]'"
+    monkeypatch.setattr(devices, "source_clone", lambda: None)
+    for sdk in ("depthai",):
+        monkeypatch.setitem(sys.modules, sdk, None)
+    monkeypatch.delitem(sys.modules, "hecal.drivers.oak", raising=False)
+    rows = {r.kind: r for r in run_devices()}
     assert rows["oak"].detail == "the oak:// camera driver needs depthai: pip install 'hecal[oak]'"
 
 
