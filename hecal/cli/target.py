@@ -261,6 +261,12 @@ def run_target_print(spec, output, page: str = "auto", force: bool = False) -> P
 #: The default of ``hecal target new``'s sizes, as its help shows it.
 BY_TYPE = "by type; charuco: the simulated cell's board"
 
+
+def _by_type(kind: type, flag: str, help: str):
+    """The annotation of a ``hecal target new`` option whose default depends on the target type
+    (:func:`new_defaults`), which its help shows as :data:`BY_TYPE`."""
+    return Annotated[kind | None, typer.Option(flag, help=help, show_default=BY_TYPE)]
+
 SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres).")]
 
 
@@ -269,22 +275,13 @@ SpecArgument = Annotated[Path, typer.Argument(help="Target spec (YAML, metres)."
 def new_command(
     type: Annotated[TargetType, typer.Argument(help="Target type.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Spec file to write (YAML).")],
-    columns: Annotated[
-        int | None, typer.Option("--columns", help="Squares, circles or markers along x.", show_default=BY_TYPE)
-    ] = None,
-    rows: Annotated[
-        int | None, typer.Option("--rows", help="Squares, circles or markers along y.", show_default=BY_TYPE)
-    ] = None,
-    square_mm: Annotated[
-        float | None, typer.Option("--square-mm", help="Square side, or circle spacing (mm).", show_default=BY_TYPE)
-    ] = None,
-    marker_mm: Annotated[
-        float | None, typer.Option("--marker-mm", help="Marker side (mm).", show_default=BY_TYPE)
-    ] = None,
-    separation_mm: Annotated[
-        float | None, typer.Option("--separation-mm", help="Gap between grid markers (mm).")] = None,
-    circle_mm: Annotated[float | None, typer.Option("--circle-mm", help="Circle diameter (mm).")] = None,
-    dictionary: Annotated[str | None, typer.Option("--dictionary", help="cv2.aruco DICT_* name.")] = None,
+    columns: _by_type(int, "--columns", "Squares, circles or markers along x.") = None,
+    rows: _by_type(int, "--rows", "Squares, circles or markers along y.") = None,
+    square_mm: _by_type(float, "--square-mm", "Square side, or circle spacing (mm).") = None,
+    marker_mm: _by_type(float, "--marker-mm", "Marker side (mm).") = None,
+    separation_mm: _by_type(float, "--separation-mm", "Gap between grid markers (mm).") = None,
+    circle_mm: _by_type(float, "--circle-mm", "Circle diameter (mm).") = None,
+    dictionary: _by_type(str, "--dictionary", "cv2.aruco DICT_* name.") = None,
     legacy_pattern: Annotated[
         bool, typer.Option("--legacy-pattern", help="ChArUco layout of OpenCV < 4.6 (even rows).")] = False,
     origin: Annotated[
