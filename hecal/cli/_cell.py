@@ -49,14 +49,23 @@ MaxTravelOption = Annotated[
     float | None, typer.Option("--max-travel-m", help="On a live cell without --plan: how far (m) the planned "
                                "flange may go from the start, per axis.", show_default="the cell file's, else 0.3")
 ]
-MaxViewAngleOption = Annotated[
-    float | None,
-    typer.Option(*renamed("--max-view-angle-deg", old=("--max-view-angle", "--max-tilt-deg")),
-                 help="The largest view angle of a planned station: deg between the line of sight and the target's "
-                 "normal (0: face-on). Planned on a world file, the arm's limit; on a live cell without --plan, the "
-                 "located plan's, 15 to 85 (cell file key max_tilt_deg).",
-                 show_default="45 for an arm on a world file, 75 for a pan-tilt unit, 40 on a live cell"),
-]
+
+
+def max_view_angle_option(where: str, default: str):
+    """The annotation of ``--max-view-angle-deg`` (``--max-tilt-deg`` and ``--max-view-angle`` its old
+    spellings): what it is, then ``where`` it applies in the command, and its ``default`` there."""
+    return Annotated[
+        float | None,
+        typer.Option(*renamed("--max-view-angle-deg", old=("--max-view-angle", "--max-tilt-deg")),
+                     help="The largest view angle of a planned station: deg between the line of sight and the "
+                     f"target's normal (0: face-on). {where}", show_default=default),
+    ]
+
+
+#: ``hecal handeye``'s: the located plan's only (a dry-run plans with the world's limits).
+MaxViewAngleOption = max_view_angle_option(
+    "On a live cell without --plan, the located plan's, 15 to 85 (cell file key max_tilt_deg).",
+    "the cell file's, else 40")
 ProbeMaxDegOption = Annotated[
     float, typer.Option("--probe-max-deg", help="The probe's largest rotation from the start (deg, at most 10).",
                         show_default=True)

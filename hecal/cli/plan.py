@@ -30,12 +30,12 @@ from hecal.cli._cell import (
     LiveCameraOption,
     LiveRobotOption,
     MaxTravelOption,
-    MaxViewAngleOption,
     ProbeMaxDegOption,
     ProbeMaxMmOption,
     TargetOption,
     asker,
     from_command_line,
+    max_view_angle_option,
     parse_pose_option,
     region_of,
     station_printer,
@@ -370,7 +370,9 @@ def plan_command(
                                    help="Farthest camera-target distance (m).",
                                    show_default="1.5 x --distance-m, at least 0.8")
     ] = None,
-    max_view_angle: MaxViewAngleOption = None,
+    max_view_angle: max_view_angle_option(
+        "On the world file (--cell), the arm's or pan-tilt unit's limit; on a live cell (--robot), the located "
+        "plan's, 15 to 85.", "45 for an arm, 75 for a pan-tilt unit, 40 on a live cell") = None,
     margin: Annotated[
         float, typer.Option(*renamed("--margin-px", old=("--margin",)),
                             help="Target corners this far inside the image (px).", show_default=True)
