@@ -15,7 +15,7 @@ A session folder holds::
 So a crash, a kill or a pulled cable loses at most the station in progress: the next
 :meth:`Session.open` finds a torn last line (no newline, or not valid JSON), cuts it off (the cut
 bytes are kept in ``stations.jsonl.torn``), and says so in :attr:`Session.repaired`;
-``hecal handeye --resume --out DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
+``hecal handeye --resume --output DIR`` then redoes only the stations not in :meth:`Session.finished_indices`.
 
 A station record's ``status`` is ``"ok"`` (robot pose and target pose measured) or ``"failed"``
 with a ``reason``. A failure is ``final`` (target not found, unreachable, bad quality: redoing it
@@ -111,6 +111,25 @@ def is_session(directory) -> bool:
             "it back from a copy, or record a new session in another folder (-o NEW_DIR)"
         )
     return False
+
+
+def free_session_folder(directory) -> Path:
+    """``directory`` when a new session may start there (:meth:`Session.check_new`), else the first of
+    ``DIRECTORY-2``, ``DIRECTORY-3``, ... that is free: a new folder, never one that holds anything."""
+    directory = candidate = Path(directory)
+    number = 1
+    while not _is_free(candidate):
+        number += 1
+        candidate = directory.with_name(f"{directory.name}-{number}")
+    return candidate
+
+
+def _is_free(directory: Path) -> bool:
+    try:
+        Session.check_new(directory)
+    except BadInputFileError:
+        return False
+    return True
 
 
 # ------------------------------------------------------------------------------ JSON values
@@ -504,7 +523,7 @@ class Session:
         }
         metadata = jsonable(metadata)
         text = yaml.safe_dump({**header, **metadata}, sort_keys=False, allow_unicode=True, default_flow_style=None)
-        cls._check_new(directory)
+        cls.check_new(directory)
         try:
             directory.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -512,7 +531,7 @@ class Session:
         session = cls(directory, header, metadata, readonly=False)
         session._take_lock()
         try:
-            cls._check_new(directory)  # another hecal may have created it while we waited
+            cls.check_new(directory)  # another hecal may have created it while we waited
             session._remove_temporaries()
             _atomic_write(directory / SESSION_FILE, text.encode("utf-8"))
             (directory / FRAMES_DIR).mkdir(exist_ok=True)
@@ -523,7 +542,11 @@ class Session:
         return session
 
     @staticmethod
-    def _check_new(directory: Path) -> None:
+    def check_new(directory) -> None:
+        """A one-line :class:`BadInputFileError` unless a new session may start in ``directory``: a
+        folder that does not exist yet, or an empty one (what :meth:`create` checks, callable before
+        anything is planned or moved)."""
+        directory = Path(directory)
         if not directory.exists():
             return
         if not directory.is_dir():
@@ -531,7 +554,7 @@ class Session:
         if is_session(directory):
             raise BadInputFileError(
                 f"{directory} already holds a hecal session: carry on with "
-                f"hecal handeye --resume --out {shlex.quote(str(directory))}, or give a new folder"
+                f"hecal handeye --resume --output {shlex.quote(str(directory))}, or give a new folder"
             )
         if any(not _ignorable(p.name) for p in directory.iterdir()):
             raise BadInputFileError(
@@ -872,7 +895,7 @@ class Session:
                 stations.unlink()  # opened for appending just now: leave the folder as it was found
             raise BadInputFileError(
                 f"{self.directory}: the session's evidence is damaged: {damage}: resuming would re-shoot over it; "
-                "restore the files if you can, or carry on with hecal handeye --resume --out "
+                "restore the files if you can, or carry on with hecal handeye --resume --output "
                 f"{shlex.quote(str(self.directory))} --force (frames without a record are moved aside, not overwritten)"
             )
         kept = self.set_aside_unrecorded(unrecorded)

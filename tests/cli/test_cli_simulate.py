@@ -87,13 +87,13 @@ def test_sigma_option_is_used_and_checked(tmp_path):
     assert noise["camera_translation_m"] == pytest.approx(0.0762e-3)
     bad = CliRunner().invoke(app, ["solve", str(path), "--sigma", "1.5,nope"], env=ENV)
     lines = [line for line in bad.output.splitlines() if line.strip()]
-    assert bad.exit_code == 2 and len(lines) == 1 and "four numbers" in lines[0]
+    assert bad.exit_code == 2 and len(lines) == 1 and "give four RMS values" in lines[0]
 
 
 @pytest.mark.parametrize("sigma,says", [("1e6,1e6,1e6,1e6", "a robot rotation RMS of 1e+06 mrad is no arm's"),
                                         ("1.5,0.13,1.5,51", "a camera translation RMS of 51 mm"),
                                         ("1.5,-0.1,1.5,0.08", "a robot translation RMS of -0.1 mm"),
-                                        ("nan,0.13,1.5,0.08", "a robot rotation RMS of nan mrad")])
+                                        ("0.2rad,0.13mm,1.5mrad,0.08mm", "a robot rotation RMS of 200 mrad")])
 @pytest.mark.parametrize("command", ["solve", "verify"])
 def test_an_absurd_sigma_is_refused_with_its_units_not_solved_into_a_motion_verdict(tmp_path, sigma, says, command):
     path = tmp_path / "st.csv"

@@ -82,9 +82,9 @@ def _stop_line(run) -> str:
 
 def _printed_resume_command(line: str) -> list:
     """The command after "carry on with" in an error line, as argv (the installed hecal)."""
-    assert "carry on with hecal handeye --resume --out " in line, line
+    assert "carry on with hecal handeye --resume --output " in line, line
     argv = shlex.split(line.split("carry on with ", 1)[1])
-    assert argv[:4] == ["hecal", "handeye", "--resume", "--out"] and len(argv) == 5, argv
+    assert argv[:4] == ["hecal", "handeye", "--resume", "--output"] and len(argv) == 5, argv
     return HECAL + argv[1:]
 
 
@@ -156,7 +156,7 @@ def test_a_lost_connection_is_one_line_and_the_drivers_messages_go_to_the_sessio
     lines = [line for line in run.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, run.stderr  # ur_rtde's own lines and the failed stops are not shown
     assert lines[0].startswith("error: connection to the UR controller") and "lost at station 3" in lines[0]
-    assert f"carry on with hecal handeye --resume --out {out}" in lines[0] and f"{out / 'hecal.log'}" in lines[0]
+    assert f"carry on with hecal handeye --resume --output {out}" in lines[0] and f"{out / 'hecal.log'}" in lines[0]
     log = (out / "hecal.log").read_text(encoding="utf-8")
     assert "RTDEControlInterface" in log  # what the C++ library wrote to the process's stderr
     assert "Reconnecting..." in log and "Reconnecting..." not in run.stdout  # and to its stdout
