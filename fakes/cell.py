@@ -833,6 +833,16 @@ class SimulatedCamera(Camera):
     def _intrinsics(self) -> CameraIntrinsics:
         return self.cell.intrinsics
 
+    def grab(self, after_s: float | None = None) -> Frame:
+        """As :meth:`Camera.grab`, with the same waits on the simulated clock, but a frame exposed
+        before ``after_s`` is not rendered only to be dropped."""
+        if after_s is not None:
+            start = self.clock.now()
+            while (self.cell.frame_time(self.cell.frame_index()) < after_s
+                   and self.clock.now() - start <= self.timeout_s):
+                self.clock.sleep(0.005)
+        return super().grab(after_s)
+
     def _grab(self) -> Frame:
         index = self.cell.frame_index()
         if self._last is None or self._last[0] != index:
