@@ -196,6 +196,18 @@ def score(gripper2base, target2cam, setup, solution: MLSolution, pose_noise: Pos
     return float(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1) + np.sum(e[:, 3:] ** 2, axis=1) / reach**2)) * 1e3)
 
 
+def solve_candidate(gripper2base, target2cam, setup, start, split, pose_noise: PoseNoise | None = None,
+                    max_rounds: int | None = None) -> MLSolution:
+    """The ``ml`` solve under one candidate of :func:`candidates`: ``split`` None the residuals' own
+    model (with ``pose_noise`` the measured camera's covariance as the camera's weights), else the
+    robot's share of the rotation and translation variance. ``start`` a closed-form X."""
+    rounds = {} if max_rounds is None else {"max_rounds": max_rounds}
+    if split is None:
+        return refine_ml(gripper2base, target2cam, setup, start,
+                         camera_covariance=None if pose_noise is None else pose_noise.covariance, **rounds)
+    return refine_ml(gripper2base, target2cam, setup, start, split=split, **rounds)
+
+
 def choose_noise(gripper2base, target2cam, setup, start, pose_noise: PoseNoise | None = None
                  ) -> tuple[MLSolution, NoiseChoice]:
     """The ``ml`` solve under the candidate noise model that predicts held-out stations best.
@@ -213,11 +225,10 @@ def choose_noise(gripper2base, target2cam, setup, start, pose_noise: PoseNoise |
         try:
             # a split candidate spreads the camera's share as sigmas: the measured covariance is not used
             weights = covariance if split is None else None
+            # from the own model's answer, one round of estimating the two totals is enough
+            solution = solve_candidate(g, c, setup, start, split, pose_noise, None if split is None else 1)
             if split is None:
-                solution = refine_ml(g, c, setup, start, camera_covariance=weights)
                 start = solution.transform
-            else:  # from the own model's answer, one round of estimating the two totals is enough
-                solution = refine_ml(g, c, setup, start, split=split, max_rounds=1)
             value = score(g, c, setup, solution, pose_noise, weights)
         except (HecalError, np.linalg.LinAlgError, ValueError) as exc:
             failed[name] = str(exc)

@@ -17,7 +17,9 @@ from hecal.calibration.noise_choice import (
     SPLIT_NOT_IDENTIFIED,
     NoiseChoice,
     PoseNoise,
+    candidates,
     choose_noise,
+    solve_candidate,
 )
 from hecal.calibration.solvers import CLOSED_FORMS, METHODS, OPENCV_METHODS, solve_closed_form
 from hecal.calibration.solvers.ml import refine_ml
@@ -163,6 +165,7 @@ def calibrate(
     joints_rad=None,
     arm_kinematics=None,
     arm_error: str = "none",
+    noise_model: str | None = None,
 ) -> CalibrationResult:
     """Solve AX = XB for the hand-eye transform.
 
@@ -182,6 +185,9 @@ def calibrate(
         joints_rad, arm_kinematics, arm_error: the encoder joints ``(N, 6)`` rad, the arm's nominal
             DH table (:data:`hecal.cell.ur_kinematics.ARM_MODELS`) and ``joint-offsets`` or
             ``auto`` to solve the arm's kinematic error too (:mod:`hecal.calibration.arm_error`).
+        noise_model: without ``sigma``, the ``ml`` solve's noise model by name (one of
+            :func:`hecal.calibration.noise_choice.candidates`, e.g. another solve's chosen one)
+            instead of choosing it; a name that does not apply to these data is chosen as without.
 
     Without ``sigma``, ``ml`` chooses its noise model among candidates by leave-one-out prediction
     (:func:`hecal.calibration.noise_choice.choose_noise`) from :data:`CHOICE_MIN_STATIONS` stations on.
@@ -229,7 +235,11 @@ def calibrate(
     if method == "ml":
         x, pairs = _best_closed_form(g, c, setup)
         used_noise = pose_noise.subset(used) if measured else None
-        if sigma is None and len(used) >= CHOICE_MIN_STATIONS:
+        given = dict(candidates(used_noise is not None)).get(noise_model, False) if sigma is None else False
+        if given is not False:
+            solution = solve_candidate(g, c, setup, x, given, used_noise)
+            measured = measured and given is None
+        elif sigma is None and len(used) >= CHOICE_MIN_STATIONS:
             solution, choice = choose_noise(g, c, setup, x, used_noise)
             measured = measured and choice.chosen == choice.own
         else:
@@ -237,7 +247,7 @@ def calibrate(
                                  camera_covariance=None if used_noise is None else used_noise.covariance)
         if sigma is None and not measured:
             split = SPLIT_CHOSEN_OVER_MEASURED if pose_noise is not None else SPLIT_NOT_IDENTIFIED.format(
-                how="chosen by held-out prediction" if choice is not None else "the likelihood's guess")
+                how="the likelihood's guess" if choice is None and given is False else "chosen by held-out prediction")
         x, fixed = solution.transform, solution.fixed
         covariance, noise, corrections = (
             solution.covariance[:6, :6],

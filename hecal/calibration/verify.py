@@ -219,9 +219,13 @@ class _Fit:
     noise_estimated: bool
 
 
-def _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise=None) -> _Fit:
+def _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise=None, noise_model=None) -> _Fit:
+    """Calibrate on ``train``; ``noise_model`` the answer's chosen noise model (a name of
+    :func:`hecal.calibration.noise_choice.candidates`), which the training set is solved under
+    instead of choosing its own, so the check tests the model the answer used."""
     result = calibrate(gripper2base[train], target2cam[train], setup=setup, method=method, sigma=sigma,
-                       reject_outliers=False, pose_noise=None if pose_noise is None else pose_noise.subset(train))
+                       reject_outliers=False, pose_noise=None if pose_noise is None else pose_noise.subset(train),
+                       noise_model=noise_model)
     noise, estimated = result.noise, result.noise_estimated
     if noise is None:  # a closed form: the noise of the ml solve from its answer
         noise = NoiseModel.from_any(sigma)
@@ -278,7 +282,7 @@ def _errors(gripper2base, target2cam, fit: _Fit, train, test, setup, detections=
 
 
 def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method: str = "ml", sigma=None,
-                   train=None, test=None, detections=None, camera=None) -> HoldoutVerification:
+                   train=None, test=None, detections=None, camera=None, noise_model=None) -> HoldoutVerification:
     """Calibrate on ``train`` and predict the camera poses at ``test`` (default: :func:`holdout_split`).
 
     Args:
@@ -307,7 +311,7 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
             f"a hold-out needs at least {MIN_TRAIN} stations to solve on and 1 to predict: got {len(train)} and "
             f"{len(test)}"
         )
-    fit = _fit(gripper2base, target2cam, train, setup, method, sigma, _pose_noise(detections, camera))
+    fit = _fit(gripper2base, target2cam, train, setup, method, sigma, _pose_noise(detections, camera), noise_model)
     e = _errors(gripper2base, target2cam, fit, train, test, setup, detections, camera)
     warning = far_above_warning(_rms(e["rotation_mrad"]), _rms(e["translation_mm"]),
                                 _rms(e["predicted_rotation_mrad"]), _rms(e["predicted_translation_mm"]),
@@ -394,7 +398,8 @@ def spread_subsets(n_stations: int, size: int, count: int = DEFAULT_SUBSETS) -> 
 
 
 def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None,
-                    sizes=None, subsets: int = DEFAULT_SUBSETS, detections=None, camera=None) -> list[SizeRow]:
+                    sizes=None, subsets: int = DEFAULT_SUBSETS, detections=None, camera=None,
+                    noise_model=None) -> list[SizeRow]:
     """Tsai & Lenz's verification table (Sec. IV-B): calibrate on N stations, verify on the rest.
 
     For every N of ``sizes`` (default :func:`sizes_against_n`: 4, 6, ... up to half the stations),
@@ -420,7 +425,7 @@ def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: 
         for train in spread_subsets(n, size, subsets):
             test = [i for i in range(n) if i not in train]
             try:
-                fit = _fit(g, c, train, setup, method, sigma, pose_noise)
+                fit = _fit(g, c, train, setup, method, sigma, pose_noise, noise_model)
             except HecalError as exc:
                 failed.append(f"stations {train}: {exc}")
                 continue
@@ -549,7 +554,8 @@ def kfold_splits(n_stations: int, folds: int) -> list[tuple[list, list]]:
 
 
 def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None,
-                   folds: int | None = None, detections=None, camera=None, station_names=None) -> CrossValidation:
+                   folds: int | None = None, detections=None, camera=None, station_names=None,
+                   noise_model=None) -> CrossValidation:
     """k-fold cross-validation (``folds``), or leave-one-out when ``folds`` is None.
 
     Each fold is calibrated on the other stations (``method``, no outlier rejection), and its
@@ -574,7 +580,7 @@ def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: s
     pose_noise = _pose_noise(detections, camera)
     for f, (train, test) in enumerate(splits):
         try:
-            fit = _fit(g, c, train, setup, method, sigma, pose_noise)
+            fit = _fit(g, c, train, setup, method, sigma, pose_noise, noise_model)
         except HecalError as exc:
             failed[f] = str(exc)
             continue
@@ -656,6 +662,9 @@ class Verification:
         rejected: stations left out before verifying (name -> reason), from the solve.
         skipped: part -> the message saying why it was not computed (too few stations, ...).
         warnings: everything the user should read.
+        noise_model: the noise model every training set was solved under (the answer's chosen
+            one, :func:`hecal.calibration.noise_choice.candidates`), None when each solve chose
+            its own or took ``sigma``.
     """
 
     setup: str
@@ -670,6 +679,7 @@ class Verification:
     skipped: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     consistency: ConsistencyTest | None = None
+    noise_model: str | None = None
 
     @property
     def outliers(self) -> dict:
@@ -701,6 +711,7 @@ class Verification:
             "uncertainty": None if self.uncertainty is None else self.uncertainty.to_dict(),
             "consistency": None if self.consistency is None else self.consistency.to_dict(),
             "rejected": dict(self.rejected),
+            "noise_model": self.noise_model,
             "warnings": list(self.warnings),
         }
 
@@ -732,8 +743,10 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
         folds: k of the k-fold cross-validation (None: none); leave_one_out, against_n: run them.
         bootstrap: resamples of the bootstrap check of the uncertainty (0: none); seed: its seed.
 
-    A part that cannot run (too few stations, a degenerate subset) is skipped with its message
-    in ``skipped``; the uncertainty needs a solvable station set and raises otherwise.
+    Every training set is solved under the noise model ``result`` chose (its ``noise_choice``), so
+    the checks test the model of the answer. A part that cannot run (too few stations, a degenerate
+    subset) is skipped with its message in ``skipped``; the uncertainty needs a solvable station
+    set and raises otherwise.
     """
     g = np.asarray(gripper2base, dtype=float)
     c = np.asarray(target2cam, dtype=float)
@@ -741,6 +754,11 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
     names = [str(s) for s in station_names] if station_names is not None else [str(i) for i in range(n)]
     out = Verification(setup, method, names)
     sigma = NoiseModel.from_any(sigma)
+    if result is None:
+        result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
+                           pose_noise=_pose_noise(detections, camera))
+    # every training set is solved under the noise model the answer chose, not a choice of its own
+    chosen = out.noise_model = result.noise_choice.chosen if result.noise_choice is not None else None
 
     failures = []
 
@@ -753,10 +771,10 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
             return None
 
     out.holdout = attempt("holdout", lambda: verify_holdout(g, c, setup, method, sigma, detections=detections,
-                                                            camera=camera))
+                                                            camera=camera, noise_model=chosen))
     if against_n:
         out.against_n = attempt("against_n", lambda: table_against_n(g, c, setup, method, sigma, detections=detections,
-                                                                     camera=camera))
+                                                                     camera=camera, noise_model=chosen))
     else:
         out.skipped["against_n"] = "not asked for"
     if folds is None:
@@ -765,15 +783,12 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
         out.skipped["k_fold"] = f"{folds} folds of {n} stations is leave-one-out"
     else:
         out.k_fold = attempt("k_fold", lambda: cross_validate(g, c, setup, method, sigma, folds, detections, camera,
-                                                              names))
+                                                              names, chosen))
     if leave_one_out:
         out.leave_one_out = attempt("leave_one_out", lambda: cross_validate(g, c, setup, method, sigma, None,
-                                                                            detections, camera, names))
+                                                                            detections, camera, names, chosen))
     else:
         out.skipped["leave_one_out"] = "not asked for"
-    if result is None:
-        result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
-                           pose_noise=_pose_noise(detections, camera))
     out.uncertainty = result_uncertainty(result, g, c, bootstrap, seed, sigma)
     out.consistency = consistency_test(result, out)
     # with the consistency test, the parts' own fixed-ratio warnings give way to it

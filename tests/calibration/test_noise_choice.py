@@ -160,3 +160,19 @@ def test_on_the_charuco_images_the_default_predicts_held_out_frames_better_than_
     default = cross_validate(g, c, "eye-to-hand", "ml", detections=detections, camera=camera)
     daniilidis = cross_validate(g, c, "eye-to-hand", "daniilidis", detections=detections, camera=camera)
     assert default.rms_reprojection_px < daniilidis.rms_reprojection_px
+
+
+def test_a_named_noise_model_is_solved_under_without_a_choice_and_the_checks_use_the_answers():
+    from hecal.calibration.verify import verify
+
+    s = random_stations(12, "eye-in-hand", noise=ROBOT_ROTATION, rng=1)
+    chosen = hecal.calibrate(s.gripper2base, s.target2cam)
+    named = hecal.calibrate(s.gripper2base, s.target2cam, noise_model=split_name(0.99))
+    assert named.noise_choice is None and robot_rotation_share(named.noise) > 0.9
+    other = hecal.calibrate(s.gripper2base, s.target2cam, noise_model=split_name(0.01))
+    assert robot_rotation_share(other.noise) < 0.1
+    # a name that is no candidate of these data (the measured camera on pose pairs) is chosen as without one
+    fallback = hecal.calibrate(s.gripper2base, s.target2cam, noise_model="camera measured, robot estimated")
+    assert fallback.noise_choice.chosen == chosen.noise_choice.chosen
+    report = verify(s.gripper2base, s.target2cam, result=chosen, bootstrap=0, against_n=False)
+    assert report.noise_model == chosen.noise_choice.chosen == report.to_dict()["noise_model"]

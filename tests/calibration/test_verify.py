@@ -12,6 +12,7 @@ import pytest
 from _data import DATA, ROSI, ROSI_TARGET, rosi_robot_poses
 from typer.testing import CliRunner
 
+from hecal.calibration.noise_choice import candidates
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.posefiles import PosePairs, load_pose_pairs, write_pose_csv
 from hecal.calibration.uncertainty import result_uncertainty
@@ -297,6 +298,9 @@ def test_rosi_images_give_held_out_reprojection_errors():
     assert 3.0 < report.leave_one_out.rms_reprojection_px < 15.0
     assert report.uncertainty.source == "ml+pixels covariance"
     assert set(report.outliers) <= set(range(13)) and len(report.outliers) <= 2
-    again = verify_holdout(pairs.gripper2base, pairs.target2cam, "eye-to-hand", detections=detections, camera=camera)
+    # every check solves under the answer's noise model; alone, the hold-out solved under it agrees
+    assert report.noise_model in dict(candidates(True))
+    again = verify_holdout(pairs.gripper2base, pairs.target2cam, "eye-to-hand", detections=detections, camera=camera,
+                           noise_model=report.noise_model)
     np.testing.assert_array_equal(again.reprojection_rms_px, h.reprojection_rms_px)
     np.testing.assert_array_equal(again.rotation_mrad, h.rotation_mrad)

@@ -185,9 +185,11 @@ def test_sigma_takes_numbers_with_their_units_and_bare_ones_as_before():
     assert with_units.camera_rotation_rad == pytest.approx(np.radians(0.09))
     assert with_units.camera_translation_m == pytest.approx(80e-6)
     assert parse_sigma("1.5,0.13,1.5,0.08") == parse_sigma("1.5mrad,0.13mm,1.5mrad,0.08mm")
-    for bad in ("1.5mm,0.13mm,1.5mrad,0.08mm", "1.5mrad,0.13,1.5mrad,0.08mm", "1.5mrad,0.13mm", "-1,1,1,1"):
+    for bad in ("1.5mm,0.13mm,1.5mrad,0.08mm", "1.5mrad,0.13,1.5mrad,0.08mm", "1.5mrad,0.13mm", "nan,1,1,1"):
         with pytest.raises(BadInputError, match="each number with its unit"):
             parse_sigma(bad)
+    with pytest.raises(BadInputError, match="a robot rotation RMS of -1 mrad is no arm's or camera's noise"):
+        parse_sigma("-1,1,1,1")
 
 
 def test_guess_takes_numbers_with_their_units_and_bare_ones_as_before():
