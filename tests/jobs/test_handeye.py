@@ -189,6 +189,11 @@ def test_the_readme_main_job_command_runs(tmp_path):
     assert last.startswith("PASS: held-out stations ") and "scale camera/robot" in last, last
     assert last.endswith("next: hecal report hecal-session, hecal forms hecal-session")
     assert (tmp_path / "hecal-session" / "result.json").exists()
+    # what the README says the user should see is what the run prints (lines it cuts end in "...")
+    shown = re.search(r"## What you should see.*?```text\n(.*?)\n```", text, re.S).group(1).splitlines()
+    printed = done.stdout.strip().splitlines()[-len(shown):]
+    for expected, line in zip(shown, printed, strict=True):
+        assert line.startswith(expected.removesuffix("...")) if expected.endswith("...") else line == expected, line
     # a line per step and per station as it happens, in the order the job runs
     lines = done.stdout.splitlines()
     steps = [next(i for i, line in enumerate(lines) if line.startswith(start))
