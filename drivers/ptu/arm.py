@@ -376,8 +376,10 @@ class PanTiltArm(Arm):
             try:
                 if self._resync:
                     self._drain(min(RESYNC_S, timeout_s))
+                # what waits unread is a late answer to an earlier command (stale: dropped by reading
+                # it) or a limit-hit report, which is raised: dropping the buffer unread lost a report
+                # that arrived between a look at it and the drop
                 self._raise_limit_hit(self._serial.read(self._serial.in_waiting) if self._serial.in_waiting else b"")
-                self._serial.reset_input_buffer()  # a late answer to an earlier command is stale
                 self._serial.write(encode_command(text))
                 log.debug("%s TX %r", self.port, text)
                 try:

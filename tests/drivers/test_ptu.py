@@ -13,6 +13,7 @@ from hecal.acquisition.devices import open_arm
 from hecal.cell import world as cell_world
 from hecal.cell.pantilt import PanTiltKinematics, axes_from_dict, default_axes, load_axes
 from hecal.drivers.ptu import PanTiltArm
+from hecal.drivers.ptu.protocol import limit_hit
 from hecal.errors import BadInputError, BadInputFileError, DriverInitError, DriverOperationError, DriverTimeoutError
 from hecal.fakes import cell as sim
 from hecal.fakes.ptu import FakePTU
@@ -239,6 +240,36 @@ def test_an_axis_that_hits_its_limit_stop_is_reported_not_waited_for():
             arm.move_to(arm.pan_tilt_pose(0.6, 0.0))
         one_line(exc)
         assert time.monotonic() - start < 15  # the stall, halfway (measured 1.0 s), not the 60 s settle timeout
+
+
+class _ReportArrivesAfterTheLook:
+    """The unit's serial port, where a limit-hit report arrives just after the driver looked for
+    waiting bytes and found none (the race a loaded machine or a busy USB adapter opens)."""
+
+    def __init__(self, port, unit):
+        self._port, self._unit, self._armed = port, unit, True
+
+    @property
+    def in_waiting(self):
+        waiting = self._port.in_waiting
+        if self._armed and waiting == 0:
+            self._armed = False
+            self._unit._write(limit_hit("pan"))
+            deadline = time.monotonic() + 2.0
+            while self._port.in_waiting == 0 and time.monotonic() < deadline:
+                time.sleep(0.001)
+        return waiting
+
+    def __getattr__(self, name):
+        return getattr(self._port, name)
+
+
+def test_a_limit_hit_report_that_arrives_as_a_command_starts_is_raised_not_dropped(unit):
+    with fast_arm(unit) as arm:
+        arm._serial = _ReportArrivesAfterTheLook(arm._serial, unit)
+        with pytest.raises(DriverOperationError, match="hit its pan limit stop and lost its position") as exc:
+            arm.command("PP")
+        one_line(exc)
 
 
 def test_user_limits_of_an_e_series_unit_narrow_the_checked_limits():
