@@ -20,15 +20,18 @@ Fault classes (``sim://`` options and files, :mod:`hecal.fakes.cell`):
 
 (Poses read 50 ms before the arm settled are not simulated yet.)
 
-Run: ``python benchmarks/verification_roc.py [--runs 200] [--faults 200] [--jobs 2] [--first-seed 0]``.
+Run: ``python benchmarks/verification_roc.py [--runs 200] [--faults 200] [--jobs 2] [--first-seed 0]
+[--log runs.jsonl]``. With ``--log`` every finished run is appended to that file as it ends, and
+the runs already in it are not run again: a long sweep stopped halfway carries on where it was.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -99,10 +102,14 @@ def one_run(kind: str, seed: int, setup: str, n: int) -> dict:
         rot = rotvec_from_matrix(truth[:3, :3].T @ x[:3, :3])
         trans = x[:3, 3] - truth[:3, 3]
         limit = chi2.ppf(0.95, 3)
-        covered = (float(np.sum((rot / np.asarray(result["std_rotation_rad"])) ** 2)) <= limit,
-                   float(np.sum((trans / np.asarray(result["std_translation_m"])) ** 2)) <= limit)
+        covered = (bool(np.sum((rot / np.asarray(result["std_rotation_rad"])) ** 2) <= limit),
+                   bool(np.sum((trans / np.asarray(result["std_translation_m"])) ** 2) <= limit))
     return {"kind": kind, "word": result["verdict"]["word"], "reasons": result["verdict"]["reasons"],
             "covered": covered}
+
+
+def _key(kind: str, seed: int, setup: str, n: int) -> str:
+    return f"{kind}/{seed}/{setup}/{n}"
 
 
 def main() -> None:
@@ -111,6 +118,7 @@ def main() -> None:
     parser.add_argument("--faults", type=int, default=8, help="runs per fault class")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--log", type=Path, help="append each run here; runs already in it are not run again")
     args = parser.parse_args()
     jobs = []
     for k in range(args.runs):
@@ -118,8 +126,25 @@ def main() -> None:
     for kind in FAULTS:
         for k in range(args.faults):
             jobs.append((kind, args.first_seed + k, ("eye-in-hand", "eye-to-hand")[k % 2], 12))
+    done = {}
+    if args.log is not None and args.log.is_file():
+        for line in args.log.read_text().splitlines():
+            if line.strip():
+                run = json.loads(line)
+                done[run["key"]] = run
+    wanted = {_key(*job): job for job in jobs}
+    todo = [job for key, job in wanted.items() if key not in done]
+    print(f"{len(wanted)} runs, {len(wanted) - len(todo)} already in the log", file=sys.stderr)
     with ProcessPoolExecutor(args.jobs) as pool:
-        runs = list(pool.map(one_run, *zip(*jobs, strict=True)))
+        futures = {pool.submit(one_run, *job): job for job in todo}
+        for count, future in enumerate(as_completed(futures), 1):
+            run = {"key": _key(*futures[future]), **future.result()}
+            done[run["key"]] = run
+            if args.log is not None:
+                with args.log.open("a") as log:
+                    log.write(json.dumps(run) + "\n")
+            print(f"{count}/{len(todo)} {run['key']}: {run['word']}", file=sys.stderr)
+    runs = [done[key] for key in wanted]
     print(f"{'class':<12}{'runs':>6}{'not PASS':>10}{'FAIL':>7}{'cause named':>13}  coverage (rotation, translation)")
     for kind in ("consistent", *FAULTS):
         mine = [r for r in runs if r["kind"] == kind]
