@@ -132,6 +132,8 @@ def main() -> None:
             if line.strip():
                 run = json.loads(line)
                 done[run["key"]] = run
+    # round robin over the classes: a sweep stopped early has measured every class alike
+    jobs.sort(key=lambda job: (job[1] - args.first_seed) * (1 if job[0] == "consistent" else 200 / max(args.faults, 1)))
     wanted = {_key(*job): job for job in jobs}
     todo = [job for key, job in wanted.items() if key not in done]
     print(f"{len(wanted)} runs, {len(wanted) - len(todo)} already in the log", file=sys.stderr)

@@ -251,7 +251,8 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         for _ in range(ML_ROUNDS if camera_covariance is not None else 0):
             x, y, dev = unpack(free, fit.x)
             flange = flange_poses(kinematics, joints, dev)
-            noise = refine_ml(flange, c, setup, x, camera_covariance=camera_covariance).noise
+            noise = refine_ml(flange, c, setup, x, camera_covariance=camera_covariance,
+                              fitted_parameters=_effective_parameters(fit, 6 * len(c))).noise
             j_r, j_c = noise_jacobians(flange, c, x, y, setup)
             fit = solve(free, side_scale, fit.x, weighting(j_r, j_c, noise.per_axis_variances(), camera_covariance))
         return fit, noise
@@ -299,6 +300,16 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
                        covariance=covariance, parameter_covariance=share, full_covariance=full, free=free,
                        variance_factor=_variance_factor(fit))
+
+
+def _effective_parameters(fit, data_rows: int) -> float:
+    """How many parameters a prior-regularised least-squares ``fit`` took from its first
+    ``data_rows`` residuals (the loops; the rest are the prior's rows): the trace of the data's
+    share of the information, ``tr((J^T J)^-1 J_d^T J_d)``. X and Y count 12; a kinematic parameter
+    counts 1 where the stations determine it and less where its prior holds it."""
+    jac = fit.jac
+    data = jac[:data_rows]
+    return float(np.trace(np.linalg.pinv(jac.T @ jac) @ (data.T @ data)))
 
 
 def _variance_factor(fit) -> float:

@@ -145,3 +145,18 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     with pytest.raises(BadInputError, match="camera_covariance must be 24 finite"):
         estimate_arm_error(camera, joints, UR5E, "eye-in-hand", np.eye(4), np.eye(4),
                            camera_covariance=covariance[:3])
+
+
+def test_the_effective_parameter_count_is_what_the_loops_pay_for_and_less_where_the_prior_holds():
+    from types import SimpleNamespace
+
+    from hecal.calibration.arm_error import _effective_parameters
+
+    rng = np.random.default_rng(4)
+    data = rng.normal(size=(36, 25))  # six stations' loops, X, Y and 13 kinematic parameters
+    weak, strong = np.eye(25)[12:] * 1e-6, np.eye(25)[12:] * 1e3  # a prior row per kinematic parameter
+    assert _effective_parameters(SimpleNamespace(jac=np.vstack([data, weak])), 36) == pytest.approx(25, abs=1e-3)
+    held = _effective_parameters(SimpleNamespace(jac=np.vstack([data, strong])), 36)
+    assert held == pytest.approx(12, abs=0.01)  # a prior that holds every parameter leaves X and Y's 12
+    middle = _effective_parameters(SimpleNamespace(jac=np.vstack([data, np.eye(25)[12:] * 3.0])), 36)
+    assert 12.5 < middle < 24.5

@@ -304,7 +304,7 @@ def _components_of(variances, split, camera_covariance) -> np.ndarray:
 
 def refine_ml(
     gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 4,
-    split=None, camera_covariance=None,
+    split=None, camera_covariance=None, fitted_parameters: float = 12,
 ) -> MLSolution:
     """Maximum-likelihood X from measured ``gripper2base`` and ``target2cam`` ``(N, 4, 4)``.
 
@@ -314,6 +314,10 @@ def refine_ml(
     translation variances only. ``camera_covariance`` ``(N, 6, 6)`` (rad^2, m^2, local
     perturbation of ``target2cam``) replaces the camera part of the noise, given or estimated;
     then only the robot's two variances are estimated.
+
+    ``fitted_parameters``: how many parameters the residuals were fitted with, for the estimated
+    variances' degrees of freedom (X and Y's 12; a fit that bent more parameters to the same
+    residuals, the arm's kinematic error, passes its effective number).
     """
     x = np.asarray(start, dtype=float)
     robot = gripper2base if setup == EYE_IN_HAND else invert(gripper2base)
@@ -349,7 +353,7 @@ def refine_ml(
             e = loop_discrepancy(gripper2base, target2cam, x, y, setup)
             components, fixed, to_variances = _variance_model(j_r, j_c, split, camera_covariance)
             start_k = np.maximum(_components_of(variances, split, camera_covariance), 1e-16)
-            new = to_variances(_estimate_variances(e, components, 12, start_k, fixed))
+            new = to_variances(_estimate_variances(e, components, fitted_parameters, start_k, fixed))
             change = np.max(np.abs(np.log(np.maximum(new, 1e-300) / np.maximum(variances, 1e-300))))
             variances = new
             if change < 0.05 and moved < 1e-9:
