@@ -526,26 +526,34 @@ def _arm_model_of(gripper2base, joints) -> str | None:
     return None
 
 
-def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
-                  arm_model: str | None = None, write: bool = True, force: bool = False) -> HandeyeRun:
-    """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
+@dataclass
+class SessionAnswer:
+    """A session's answer as ``hecal handeye`` and ``hecal solve DIR`` solve it (:func:`session_answer`).
 
-    With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
-    solves too) and nothing is written in it: the result is returned, forms included.
+    Attributes:
+        pairs: the session's usable stations (:class:`~hecal.calibration.posefiles.PosePairs`);
+        camera, detections, pose_noise: its intrinsics, each station's detection and PnP noise;
+        poses_result: the pose solve (with the arm error where it was used); result: that solve
+            refined on the pixels, the answer; refinement: the pixel refinement's figures;
+        used: the station indices the answer used; flange: ``(N, 4, 4)`` the flange poses, those
+            the arm error corrects replaced by their corrected poses.
+    """
 
-    ``arm_error`` (:data:`hecal.calibration.arm_error.ARM_ERROR_MODES`) also solves the arm's
-    kinematic error from the recorded joints through ``arm_model``'s nominal kinematics (default:
-    the UR model whose kinematics give the recorded poses from the recorded joints); ``auto``, the
-    default, does so only where every station has six joints, a model fits them, and held-out
-    prediction says it helps.
+    pairs: object
+    camera: object
+    detections: list
+    pose_noise: PoseNoise
+    poses_result: object
+    result: object
+    refinement: object
+    used: list
+    flange: np.ndarray
 
-    The stations must fit together as the recorded setup, by the rule pose files follow
-    (:func:`~hecal.calibration.mismatch.refuse_mismatch`): a ``session.yaml`` whose setup no
-    longer fits its data is refused, naming the fix, unless ``force``."""
-    if not isinstance(session_or_dir, Session):
-        with Session.open(session_or_dir, readonly=not write) as session:
-            return solve_session(session, method, arm_error, arm_model, write, force)
-    session = session_or_dir
+
+def session_answer(session: Session, method: str | None = None, arm_error: str = "auto",
+                   arm_model: str | None = None, force: bool = False) -> SessionAnswer:
+    """The answer of an open session (see :func:`solve_session`): the pose solve with the arm error
+    where ``arm_error`` asks for it, then refined on the pixels. Raises as :func:`solve_session`."""
     meta = session.metadata
     setup = meta["setup"]
     method = method or meta.get("method", "ml")
@@ -578,6 +586,36 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used],
         pose_noise=pose_noise.subset(used),
     )
+    return SessionAnswer(pairs, camera, detections, pose_noise, poses_result, result, refinement, list(used), flange)
+
+
+def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
+                  arm_model: str | None = None, write: bool = True, force: bool = False) -> HandeyeRun:
+    """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
+
+    With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
+    solves too) and nothing is written in it: the result is returned, forms included.
+
+    ``arm_error`` (:data:`hecal.calibration.arm_error.ARM_ERROR_MODES`) also solves the arm's
+    kinematic error from the recorded joints through ``arm_model``'s nominal kinematics (default:
+    the UR model whose kinematics give the recorded poses from the recorded joints); ``auto``, the
+    default, does so only where every station has six joints, a model fits them, and held-out
+    prediction says it helps.
+
+    The stations must fit together as the recorded setup, by the rule pose files follow
+    (:func:`~hecal.calibration.mismatch.refuse_mismatch`): a ``session.yaml`` whose setup no
+    longer fits its data is refused, naming the fix, unless ``force``."""
+    if not isinstance(session_or_dir, Session):
+        with Session.open(session_or_dir, readonly=not write) as session:
+            return solve_session(session, method, arm_error, arm_model, write, force)
+    session = session_or_dir
+    meta = session.metadata
+    setup = meta["setup"]
+    method = method or meta.get("method", "ml")
+    answer = session_answer(session, method, arm_error, arm_model, force)
+    pairs, camera, detections, pose_noise = answer.pairs, answer.camera, answer.detections, answer.pose_noise
+    result, refinement, used, flange = answer.result, answer.refinement, answer.used, answer.flange
+    folder = shlex.quote(str(session.directory))
     data = result.to_dict(pairs.station_names)
     data["schema_version"] = RESULT_SCHEMA_VERSION
     data["hecal_version"] = hecal.__version__

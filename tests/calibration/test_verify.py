@@ -89,6 +89,16 @@ def test_dry_run_verification_agrees_with_the_simulated_noise(dry_run):
     assert not any("far worse than the noise model" in w for w in result["warnings"])
 
 
+def test_verify_of_a_session_reports_the_uncertainty_result_json_holds(dry_run):
+    """One source for the 1 sigma: ``hecal verify DIR`` verifies the answer ``hecal solve DIR`` gives
+    (the arm error, the pixels), not a pose solve of its own."""
+    report = run_verify(dry_run.session_dir, bootstrap=0, leave_one_out=False)
+    std = dry_run.result["std_rotation_rad"], dry_run.result["std_translation_m"]
+    np.testing.assert_allclose(report.uncertainty.std_rotation_mrad, np.array(std[0]) * 1e3, rtol=1e-9)
+    np.testing.assert_allclose(report.uncertainty.std_translation_mm, np.array(std[1]) * 1e3, rtol=1e-9)
+    assert report.uncertainty.source == dry_run.result["uncertainty"]["source"] == "ml+pixels covariance"
+
+
 def test_dry_run_uncertainty_has_one_sigma_per_axis_and_a_bootstrap(dry_run):
     u = dry_run.result["uncertainty"]
     assert u["frames"] == "cam2gripper" and u["translation_axes"] == "gripper"

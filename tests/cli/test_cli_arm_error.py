@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import pytest
@@ -32,7 +33,10 @@ def test_joint_offsets_prints_the_report_and_writes_it(session, tmp_path):
     out = cli("solve", folder, "--arm-error", "joint-offsets", "--force")  # replaces the session's result
     assert out.exit_code == 0, out.output
     assert "arm error used (--arm-error joint-offsets)" in out.output
-    assert "identifiable" in out.output and "joint1_offset" in out.output and "Y rz" in out.output
+    assert "identifiable" in out.output
+    # joint 1's zero turns the base about its axis: Y takes it (its z rotation, or the y and x that
+    # rotation moves Y's origin by), so it is named with a Y axis and not identifiable
+    assert re.search(r"joint1_offset +0\.000 mrad +1\.000 +1\.00 Y (rz|x|y) +no", out.output), out.output
     data = json.loads((folder / "result.json").read_text())
     assert data["arm_error"]["used"] is True and len(data["arm_error"]["parameters"]) == 20
     none = json.loads(cli("solve", folder, "--arm-error", "none", "--json", "-o", tmp_path / "none.json").stdout)
