@@ -16,9 +16,8 @@ Fault classes (``sim://`` options and files, :mod:`hecal.fakes.cell`):
 * ``tcp``: a 100 mm TCP reported instead of the flange (``tcp_z_mm=100``);
 * ``focal``: intrinsics with the focal length 1 % too long (``--intrinsics``);
 * ``distortion``: intrinsics with the distortion left out;
-* ``square``: a target spec whose squares are 2 % larger than the rendered board (``--target``).
-
-(Poses read 50 ms before the arm settled are not simulated yet.)
+* ``square``: a target spec whose squares are 2 % larger than the rendered board (``--target``);
+* ``early``: after each move the poses read are those of 50 ms before it ended (``early_read_ms=50``).
 
 Run: ``python benchmarks/verification_roc.py [--runs 200] [--faults 200] [--jobs 2] [--first-seed 0]
 [--log runs.jsonl]``. With ``--log`` every finished run is appended to that file as it ends, and
@@ -38,10 +37,10 @@ import numpy as np
 from scipy.stats import chi2
 
 SIZES = (8, 12, 20, 30)
-FAULTS = ("bump", "slip", "tcp", "focal", "distortion", "square")
+FAULTS = ("bump", "slip", "tcp", "focal", "distortion", "square", "early")
 #: Which verdict reason names the cause: the scale line, or the held-out stations.
 CAUSE = {"focal": "focal length", "square": "squares", "distortion": "held-out", "bump": "held-out",
-         "slip": "held-out", "tcp": "held-out"}
+         "slip": "held-out", "tcp": "held-out", "early": "read before the arm settled"}
 
 
 def _files(folder: Path, kind: str, setup: str, seed: int) -> dict:
@@ -84,7 +83,8 @@ def one_run(kind: str, seed: int, setup: str, n: int) -> dict:
     from hecal.geometry.se3 import rotvec_from_matrix
     from hecal.jobs.handeye import run_handeye
 
-    options = {"bump": f"&bump=target:1mm,2mrad@{n // 2}", "slip": "&slip=camera:0.5mrad", "tcp": "&tcp_z_mm=100"}
+    options = {"bump": f"&bump=target:1mm,2mrad@{n // 2}", "slip": "&slip=camera:0.5mrad", "tcp": "&tcp_z_mm=100",
+               "early": "&early_read_ms=50"}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         files = _files(folder, kind, setup, seed)

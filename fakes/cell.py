@@ -565,12 +565,13 @@ class _SimulatedMotion(Arm):
 
     KIND = "arm"
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
-               "speed": float, "fault": str, "settle_delay_s": float, "bump": str, "slip": str, "tcp_z_mm": float}
+               "speed": float, "fault": str, "settle_delay_s": float, "bump": str, "slip": str, "tcp_z_mm": float,
+               "early_read_ms": float}
     OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
     IDENTITY_OPTIONS = ("world", "setup", "seed", "kind")
 
     def __init__(self, cell: SimulatedCell, *, fault: str | None = None, bump: str | None = None,
-                 slip: str | None = None, tcp_z_mm: float = 0.0, **arm_options):
+                 slip: str | None = None, tcp_z_mm: float = 0.0, early_read_ms: float = 0.0, **arm_options):
         arm_options.pop("clock", None)  # the cell's clock is the only one
         super().__init__(clock=cell.clock, **arm_options)
         self.cell = cell
@@ -578,6 +579,11 @@ class _SimulatedMotion(Arm):
         self.fault = parse_fault(fault)
         self.bump, self.slip = parse_bump(bump), parse_bump(slip, what="slip")
         self.tcp = make_transform(np.eye(3), [0.0, 0.0, float(tcp_z_mm) * 1e-3])
+        early_read_ms = float(early_read_ms)
+        if not (math.isfinite(early_read_ms) and 0.0 <= early_read_ms <= 10_000.0):
+            raise BadInputError(f"early_read_ms={early_read_ms:g}: give the milliseconds, from 0 to 10000, by which "
+                                "the poses read after a move are older than its end")
+        self.early_read_s = early_read_ms * 1e-3
         self.station = 0
         self._pending: tuple[str, int, float] | None = None
         self._latched: tuple[str, int] | None = None
@@ -673,7 +679,11 @@ class _SimulatedMotion(Arm):
 
     def _read_pose(self) -> np.ndarray:
         self._poll()
-        self._reported = self.cell.reported_gripper2base() @ self.tcp  # the flange, or a TCP reported for it
+        t = None
+        if self.early_read_s > 0 and not self.cell.is_moving():
+            # a pose stream that lags: once the move has ended, every read is the pose of early_read_s before
+            t = max(self.cell.move_end_s - self.early_read_s, 0.0)
+        self._reported = self.cell.reported_gripper2base(t) @ self.tcp  # the flange, or a TCP reported for it
         return self._reported
 
     def _is_moving(self) -> bool:
@@ -704,7 +714,9 @@ class SimulatedArm(_SimulatedMotion):
     (``protective-stop@K``, ``disconnect@K``, ``unreachable@K``), ``settle_delay_s``, and the faults
     a verification must catch: ``bump=target:1mm,2mrad@6`` (the target or camera moved once, at move
     ``K``), ``slip=camera:0.5mrad`` (moved at every move), ``tcp_z_mm=100`` (a TCP that far along the
-    flange's z reported instead of the flange). The old names ``speed`` and ``settle_delay`` still work.
+    flange's z reported instead of the flange), ``early_read_ms=50`` (after each move the poses read
+    are those of 50 ms before it ended, still moving: a pose read before the arm settled). The old
+    names ``speed`` and ``settle_delay`` still work.
 
     Stations are checked against the world's robot model (``world.robot.reach``, the
     :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,

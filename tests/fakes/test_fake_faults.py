@@ -62,3 +62,30 @@ def test_a_bump_or_a_slip_moves_the_target_or_camera_of_the_simulated_cell_at_it
     assert [round(float(m[0][0]) / 0.0005) for m in moved] == [0, 0, 1, 2]  # the camera slips at each move from 2
     arm.close()
     reset_cells()
+
+
+def test_early_reads_give_the_pose_of_before_the_move_ended_and_the_verdict_is_not_pass(tmp_path):
+    import numpy as np
+
+    from hecal.acquisition.devices import open_arm
+    from hecal.fakes.cell import get_cell, reset_cells
+    from hecal.geometry.se3 import transform_distance
+    from hecal.jobs.handeye import run_handeye
+
+    with pytest.raises(BadInputError, match="early_read_ms=-5: give the milliseconds"):
+        open_arm("sim://?early_read_ms=-5")
+    reset_cells()
+    arm = open_arm("sim://?seed=3&early_read_ms=50")
+    station = get_cell(None, None, 3).home.copy()
+    station[:3, 3] += [0.05, 0.0, 0.0]
+    arm.move_to(station)
+    read = arm.read_pose()
+    end = arm.cell.move_end_s
+    np.testing.assert_allclose(read, arm.cell.reported_gripper2base(end - 0.05, noise=False), atol=1e-4)
+    assert transform_distance(read, arm.cell.reported_gripper2base(noise=False))[1] > 1e-3  # still on its way
+    arm.close()
+    reset_cells()
+    run = run_handeye(tmp_path / "s", robot="sim://?seed=3&early_read_ms=50", stations=12, dry_run=True, seed=3)
+    verdict = run.result["verdict"]
+    assert verdict["word"] != "PASS" and "poses read before the arm settled" in " ".join(verdict["reasons"])
+    reset_cells()
