@@ -402,6 +402,10 @@ def plan_command(
         raise BadInputError("give -o PLAN.yaml (the plan file to write), or a command: check, show, export")
     if accuracy is not None and from_command_line(ctx, "stations"):
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
+    if accuracy is None:
+        from hecal.planning.optimiser import check_station_count
+
+        check_station_count(stations)  # before the world is read or anything is planned
     target = parse_accuracy(accuracy) if accuracy is not None else None
     console = stdout_console()
     if robot is not None or camera is not None:

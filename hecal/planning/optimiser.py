@@ -864,16 +864,23 @@ def plan_stations(
     return planned
 
 
+def check_station_count(n) -> None:
+    """A plan's station count: a whole number from :data:`MIN_STATIONS` to :data:`MAX_STATIONS`,
+    refused in one line before anything is planned (a count in the thousands would take the
+    optimiser hours and its pair tables gigabytes)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not MIN_STATIONS <= n <= MAX_STATIONS:
+        raise BadInputError(
+            f"{n} stations: a plan needs at least {MIN_STATIONS} and at most {MAX_STATIONS} (10 to 20 is typical; "
+            "Tsai & Lenz's error falls as 1/sqrt(N))"
+        )
+
+
 def _plan_stations(request: PlanRequest, optimise: bool, max_iterations: int,
                    say: Callable[[str], None]) -> PlannedStations:
     """:func:`plan_stations` itself, saying its lines through ``say``."""
     on_progress = say
     n = request.n_stations
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_STATIONS:
-        raise BadInputError(
-            f"{n} stations: a plan needs at least {MIN_STATIONS} (10 to 20 is typical; "
-            "Tsai & Lenz's error falls as 1/sqrt(N))"
-        )
+    check_station_count(n)
     problem = _Problem(request)
     start = _pan_tilt_start(problem) if problem.ptu else _arm_start(problem)
     params, info = start, {"iterations": 0, "message": "not optimised", "objective_start": None, "objective": None}

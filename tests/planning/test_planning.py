@@ -232,6 +232,7 @@ def test_travel_ordering_finds_the_short_path():
 
 @pytest.mark.parametrize(("change", "message"), [
     ({"n_stations": 2}, "2 stations: a plan needs at least 3"),
+    ({"n_stations": 100000}, "100000 stations: a plan needs at least 3 and at most 200"),
     ({"distance_m": 0.79, "constraints": Constraints.for_robot(WORLD.robot, min_distance_m=0.7, max_distance_m=0.8)},
      "--distance-m 0.79 is out of reach"),
 ])
@@ -475,6 +476,9 @@ def test_cli_pan_tilt_and_eye_to_hand(tmp_path):
 
 @pytest.mark.parametrize(("args", "message"), [
     (["-n", "2"], "error: 2 stations: a plan needs at least 3"),
+    (["-n", "100000"], "error: 100000 stations: a plan needs at least 3 and at most 200"),
+    (["-n", "100000", "--robot", "sim://", "--camera", "sim://"], "error: 100000 stations: a plan needs at least 3 "
+     "and at most 200"),
     (["--distance-m", "3.0", "--max-distance-m", "3.5", "--min-distance-m", "2.5"],
      "error: --distance-m 3 is out of reach"),
     (["--margin-px", "300"], "error: the target (240 x 180 mm) does not fit the 1280x800 image with a 300 px margin"),
