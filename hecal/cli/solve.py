@@ -213,6 +213,7 @@ def render_result(console: Console, result: CalibrationResult, pairs: PosePairs)
 @app.command("solve")
 @handle_errors
 def solve_command(
+    ctx: typer.Context,
     poses: Annotated[
         Path | None,
         typer.Argument(
@@ -296,6 +297,7 @@ def solve_command(
     and the folder is only read.
     """
     from hecal.acquisition.session import is_session
+    from hecal.cli._cell import from_command_line
     from hecal.cli._poses import load_poses
     from hecal.fileio import check_output_path
     from hecal.jobs.handeye import solve_session
@@ -313,8 +315,8 @@ def solve_command(
                             "--target and --intrinsics")
     if is_session(poses):
         written = session_result_line(poses, force) if output is None else None  # checked before the solve
-        run = solve_session(poses, None if method.value == "ml" else method.value, arm_error, arm_model,
-                            write=output is None, force=force)
+        given = method.value if from_command_line(ctx, "method") else None  # else the session's own
+        run = solve_session(poses, given, arm_error, arm_model, write=output is None, force=force)
         if output is not None:
             write_data_file(output, run.result)
             kept = Path(poses) / "result.json"

@@ -230,6 +230,8 @@ def run_handeye(
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
             out_dir, robot, camera, plan, target, intrinsics, setup, force)
+        if method is None and recorded:
+            session_method(recorded, out_dir)  # the solve's, checked before anything connects or moves
         if dry_run and recorded:
             refuse_real_devices(robot, camera, dict.fromkeys(("robot", "camera"), f"the session in {out_dir}"))
         dry_run = dry_run or recorded.get("kind") == "dry-run"
@@ -380,6 +382,17 @@ def check_method(method: str) -> None:
     """A solver name hecal knows, checked before anything moves (one line listing the names)."""
     if method not in METHODS:
         raise BadInputError(f"method {method!r} is unknown: use one of {', '.join(METHODS)}")
+
+
+def session_method(meta: dict, directory) -> str:
+    """The solver a session's ``meta`` recorded (``ml`` when none), refused in one line naming
+    ``DIR/session.yaml`` and ``-m`` when hecal does not know it (a method given on the command
+    line wins over the recorded one and is checked by :func:`check_method`)."""
+    method = meta.get("method", "ml")
+    if method not in METHODS:
+        raise BadInputFileError(f"{Path(directory) / SESSION_FILE}: the recorded method {method!r} is unknown: give "
+                                f"the solver with -m METHOD ({', '.join(METHODS)}), or correct method: in that file")
+    return method
 
 
 def _check_frame_size(cam, intrinsics: CameraIntrinsics) -> None:
@@ -548,7 +561,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
-    method = method or meta.get("method", "ml")
+    method = method or session_method(meta, session.directory)
     pairs = session.pose_pairs()
     if len(pairs) < 3:
         failed = [r for r in session.records if r.get("status") != "ok"]

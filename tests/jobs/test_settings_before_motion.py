@@ -1,0 +1,68 @@
+"""Every setting a run needs is checked before the first motion, and a resume takes what its session
+recorded: the solver (a command line's -m wins over the recorded one), a cell file's values, the
+station count, the camera's first frame against the intrinsics' image size, and a plan or a simulated
+cell of the other setup. Each refusal is one line, and nothing moves or is recorded before it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from hecal.cli import app
+from hecal.fakes import cell as sim
+
+ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None, "COLUMNS": "200"}
+ARM = "sim://?setup=eye-in-hand&seed=0"
+
+pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
+
+
+def hecal(*args):
+    return CliRunner().invoke(app, [str(a) for a in args], env=ENV)
+
+
+def one_error_line(run, code: int = 2) -> str:
+    lines = [line for line in run.output.splitlines() if line.strip()]
+    assert run.exit_code == code and len(lines) == 1 and lines[0].startswith("error: "), run.output[-2000:]
+    return lines[0]
+
+
+def stopped_session(folder: Path) -> Path:
+    """A 6-station dry-run stopped by a protective stop at station 3: stations 0 to 2 recorded."""
+    run = hecal("handeye", "--dry-run", "--robot", f"{ARM}&fault=protective-stop@3", "-n", "6", "-o", folder)
+    assert run.exit_code != 0 and "protective stop at station 3" in run.output, run.output[-2000:]
+    sim.reset_cells()  # the operator cleared the stop
+    return folder
+
+
+def record(folder: Path, **changes) -> None:
+    """Change what ``folder``'s session.yaml recorded."""
+    path = folder / "session.yaml"
+    meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+    path.write_text(yaml.safe_dump({**meta, **changes}, sort_keys=False), encoding="utf-8")
+
+
+def test_a_recorded_method_hecal_does_not_know_is_refused_before_the_resume_moves_and_m_wins(tmp_path):
+    out = stopped_session(tmp_path / "s")
+    record(out, method="bogus")
+    before = (out / "stations.jsonl").read_bytes()
+    line = one_error_line(hecal("handeye", "--resume", "-o", out))
+    assert f"{out / 'session.yaml'}: the recorded method 'bogus' is unknown" in line and "-m METHOD" in line
+    assert (out / "stations.jsonl").read_bytes() == before  # nothing moved
+    resumed = hecal("handeye", "--resume", "-o", out, "--robot", ARM, "-m", "tsai")
+    assert resumed.exit_code == 0, resumed.output[-2000:]
+    assert json.loads((out / "result.json").read_text())["method"].startswith("tsai")
+    # hecal solve reads the recorded method the same way, and -m given on the command line wins over it
+    line = one_error_line(hecal("solve", out, "-o", tmp_path / "a.json"))
+    assert "the recorded method 'bogus' is unknown" in line and "-m METHOD" in line
+    record(out, method="tsai")
+    for method in ("ml", "chen"):
+        solved = hecal("solve", out, "-m", method, "-o", tmp_path / f"{method}.json")
+        assert solved.exit_code == 0, solved.output[-2000:]
+        assert json.loads((tmp_path / f"{method}.json").read_text())["method"].startswith(method)
+    assert hecal("solve", out, "-o", tmp_path / "recorded.json").exit_code == 0
+    assert json.loads((tmp_path / "recorded.json").read_text())["method"].startswith("tsai")
