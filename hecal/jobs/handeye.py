@@ -237,14 +237,18 @@ def run_handeye(
         dry_run = dry_run or recorded.get("kind") == "dry-run"
     if plan is not None and not isinstance(plan, Plan):
         plan = load_plan(plan)
+    setup_source = "recorded in the session" if resume and recorded else "from --setup or the cell file"
     if plan is not None:
+        if setup is None:
+            setup_source = "from the plan"
         if setup is not None and plan.setup != setup:
             raise BadInputError(f"the plan is for an {plan.setup} cell but the cell is {setup}: give the plan made "
                                 f"for this cell, or --setup {plan.setup} if the cell is {plan.setup}; nothing moved")
         setup = plan.setup
         if accuracy is not None and not resume:
             raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
-    setup = setup or EYE_IN_HAND
+    if setup is None:
+        setup, setup_source = EYE_IN_HAND, "by default"
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
         robot, camera = robot or uri, camera or uri
@@ -257,6 +261,8 @@ def run_handeye(
             intrinsics = load_intrinsics(intrinsics)
         world = arm.world or cam.world  # a simulated arm or camera runs a world: its target, its truth
         kind = "ptu" if arm.pan_tilt is not None else "arm"
+        if dry_run:
+            refuse_other_simulated_setup({"robot": (robot, arm), "camera": (camera, cam)}, setup, setup_source)
         _check_frame_size(cam, intrinsics)
         if target is not None:
             target = load_target(target)
@@ -376,6 +382,19 @@ def refuse_real_devices(robot: str | None, camera: str | None, sources: dict) ->
             raise BadInputError(f"--dry-run runs the simulated cell, but {sources[role]} gives the {role} {uri}: "
                                 f"drop --dry-run to calibrate that cell (it asks before the arm moves), or leave "
                                 f"out the {role} for a dry-run")
+
+
+def refuse_other_simulated_setup(devices: dict, setup: str, source: str) -> None:
+    """A dry-run's simulated devices must run a cell of the run's ``setup`` (``source``: how the run
+    got it, e.g. ``from the plan``, ``by default``): ``devices`` maps ``robot`` /
+    ``camera`` to ``(uri, opened driver)``; a simulated cell of the other setup is refused in one
+    line naming both, before anything moves (its camera would not see the board the plan aims at)."""
+    for role, (uri, device) in devices.items():
+        cell_setup = getattr(getattr(device, "cell", None), "setup", None)
+        if cell_setup is not None and cell_setup != setup:
+            raise BadInputError(f"the simulated {role} {uri} is an {cell_setup} cell but the run is {setup} "
+                                f"({source}): give the {role} as sim://?setup={setup}, or the plan or --setup for "
+                                f"an {cell_setup} cell; nothing moved")
 
 
 def check_method(method: str) -> None:

@@ -5,6 +5,7 @@ cell of the other setup. Each refusal is one line, and nothing moves or is recor
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from hecal.cli import app
 from hecal.fakes import cell as sim
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None, "COLUMNS": "200"}
+PLANS = importlib.resources.files("hecal.plans")
 ARM = "sim://?setup=eye-in-hand&seed=0"
 
 pytestmark = pytest.mark.usefixtures("fresh_cells")  # tests/conftest.py: every test on new simulated cells
@@ -66,3 +68,27 @@ def test_a_recorded_method_hecal_does_not_know_is_refused_before_the_resume_move
         assert json.loads((tmp_path / f"{method}.json").read_text())["method"].startswith(method)
     assert hecal("solve", out, "-o", tmp_path / "recorded.json").exit_code == 0
     assert json.loads((tmp_path / "recorded.json").read_text())["method"].startswith("tsai")
+
+
+def test_a_plan_takes_its_setup_unless_the_cell_has_the_other_one(tmp_path):
+    eye_to_hand = PLANS / "eye-to-hand-12.yaml"
+    line = one_error_line(hecal("handeye", "--dry-run", "--setup", "eye-in-hand", "--plan", eye_to_hand,
+                                "-o", tmp_path / "a"))
+    assert "the plan is for an eye-to-hand cell but the cell is eye-in-hand" in line and line.endswith("nothing moved")
+    eye_in_hand = PLANS / "eye-in-hand-12.yaml"
+    line = one_error_line(hecal("handeye", "--dry-run", "--setup", "eye-to-hand", "--plan", eye_in_hand,
+                                "-o", tmp_path / "b"))
+    assert "the plan is for an eye-in-hand cell but the cell is eye-to-hand" in line
+    # a simulated cell named with the other setup than the plan's: refused naming both, before it moves
+    line = one_error_line(hecal("handeye", "--dry-run", "--robot", ARM, "--plan", eye_to_hand, "-o", tmp_path / "c"))
+    assert f"the simulated robot {ARM} is an eye-in-hand cell but the run is eye-to-hand (from the plan)" in line
+    assert line.endswith("nothing moved")
+    line = one_error_line(hecal("handeye", "--dry-run", "--setup", "eye-to-hand", "--camera", "sim://?setup=eye-in-hand",
+                                "-o", tmp_path / "d"))
+    assert "the simulated camera sim://?setup=eye-in-hand is an eye-in-hand cell but the run is eye-to-hand" in line
+    assert not any((tmp_path / name).exists() for name in "abcd")
+    # without --setup the plan's setup is the run's: the simulated cell opens eye-to-hand and sees the board
+    run = hecal("handeye", "--dry-run", "--plan", eye_to_hand, "-o", tmp_path / "e")
+    assert run.exit_code == 0, run.output[-2000:]
+    result = json.loads((tmp_path / "e" / "result.json").read_text())
+    assert result["frames"] == "cam2base" and len(result["stations_used"]) == 12
