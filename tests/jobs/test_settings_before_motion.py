@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from hecal.cli import app
 from hecal.fakes import cell as sim
+from hecal.vision.intrinsics import CameraIntrinsics, save_intrinsics
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None, "COLUMNS": "200"}
 PLANS = importlib.resources.files("hecal.plans")
@@ -92,3 +93,47 @@ def test_a_plan_takes_its_setup_unless_the_cell_has_the_other_one(tmp_path):
     assert run.exit_code == 0, run.output[-2000:]
     result = json.loads((tmp_path / "e" / "result.json").read_text())
     assert result["frames"] == "cam2base" and len(result["stations_used"]) == 12
+
+
+@pytest.mark.parametrize(("text", "says"), [
+    ("method: bogus\n", "method 'bogus' is unknown: use one of ml, tsai"),
+    ('stations: "twelve"\n', "stations must be a whole number of stations from 3 to 200"),
+    ("stations: 100000\n", "stations must be a whole number of stations from 3 to 200"),
+    ("setup: eye-on-hand\n", "setup must be one of eye-in-hand, eye-to-hand"),
+])
+def test_a_cell_files_bad_setting_is_one_line_before_anything_is_planned(tmp_path, text, says):
+    cell = tmp_path / "cell.yaml"
+    cell.write_text(text, encoding="utf-8")
+    line = one_error_line(hecal("handeye", "--dry-run", "--cell", cell, "-o", tmp_path / "s"))
+    assert line.startswith(f"error: {cell}: {says}"), line
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_station_count_no_plan_has_is_one_line_before_anything_is_planned(tmp_path):
+    line = one_error_line(hecal("handeye", "--dry-run", "-n", "100000", "-o", tmp_path / "s"))
+    assert line.startswith("error: 100000 stations: a plan needs at least 3 and at most 200"), line
+    assert not (tmp_path / "s").exists()
+
+
+def test_intrinsics_for_another_image_size_are_refused_on_the_first_frame_before_anything_moves(tmp_path):
+    intrinsics = tmp_path / "cam-1080p.yaml"  # the simulated camera delivers 1280x800 frames
+    save_intrinsics(intrinsics, CameraIntrinsics([[1400, 0, 960], [0, 1400, 540], [0, 0, 1]], [0] * 5, (1920, 1080)))
+    line = one_error_line(hecal("handeye", "--dry-run", "--intrinsics", intrinsics, "-o", tmp_path / "s"))
+    assert "image is 1280x800 px but the intrinsics are for 1920x1080" in line and line.endswith("nothing moved")
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_resume_refuses_what_its_session_recorded_and_uses_the_method(tmp_path):
+    out = stopped_session(tmp_path / "s")
+    before = (out / "stations.jsonl").read_bytes()
+    for given, says in ((("-n", "9"), "--stations is recorded in the session"),
+                        (("--seed", "3"), "--seed is recorded in the session"),
+                        (("--accuracy", "0.5mrad,0.5mm"), "--accuracy is recorded in the session"),
+                        (("--setup", "eye-to-hand"), f"the session in {out} was recorded eye-in-hand: its setup is "
+                                                     "recorded")):
+        line = one_error_line(hecal("handeye", "--resume", "-o", out, *given))
+        assert says in line and "-o NEW_DIR" in line, line
+    assert (out / "stations.jsonl").read_bytes() == before  # nothing moved
+    resumed = hecal("handeye", "--resume", "-o", out, "--robot", ARM, "--setup", "eye-in-hand", "-m", "chen")
+    assert resumed.exit_code == 0, resumed.output[-2000:]  # the recorded setup again is no change
+    assert json.loads((out / "result.json").read_text())["method"].startswith("chen")
