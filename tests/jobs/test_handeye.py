@@ -127,6 +127,25 @@ def test_sigkill_mid_run_loses_at_most_the_station_in_progress(tmp_path):
     assert json.loads((folder / "result.json").read_text())["error"]["translation_mm"] < 2.0
 
 
+@pytest.mark.parametrize("how", ["sigint", "sigterm"])
+def test_a_stop_while_planning_says_nothing_was_recorded_and_no_session_started(tmp_path, how):
+    folder = tmp_path / "s"
+    cmd = [sys.executable, "-m", "hecal", "handeye", "--dry-run", "--out", str(folder), "--stations", "200"]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = child.stdout.readline()  # 200 stations take the planner far longer than a signal takes
+        assert first.startswith("planning 200 stations"), first
+        child.send_signal(signal.SIGTERM if how == "sigterm" else signal.SIGINT)
+        _, stderr = child.communicate(timeout=120)
+    finally:
+        child.kill()
+    assert child.returncode == (143 if how == "sigterm" else 130)
+    said = "terminated (SIGTERM)" if how == "sigterm" else "interrupted"
+    assert stderr.strip() == (f"error: {said} before the first station: nothing was recorded and no session was "
+                              f"started in {folder}")
+    assert not folder.exists()
+
+
 def test_resume_with_lost_records_or_frames_says_so_and_overwrites_nothing_without_force(tmp_path):
     folder = tmp_path / "s"
     run_handeye(folder, stations=6, dry_run=True)
