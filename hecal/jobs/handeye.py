@@ -229,7 +229,7 @@ def run_handeye(
         refuse_real_devices(robot, camera, sources)
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
-            out_dir, robot, camera, plan, target, intrinsics, setup, force)
+            out_dir, robot, camera, plan, target, intrinsics, setup, force, sources)
         if method is None and recorded:
             session_method(recorded, out_dir)  # the solve's, checked before anything connects or moves
         if dry_run and recorded:
@@ -499,11 +499,14 @@ def _without_probe(plan: Plan) -> Plan:
     return subset_plan(plan, keep)
 
 
-def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False):
+def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False,
+                  sources: dict | None = None):
     """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
     win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`).
-    Damaged evidence is refused here, before anything connects or asks (unless ``force``)."""
+    Damaged evidence is refused here, before anything connects or asks (unless ``force``); a robot
+    or camera of another cell is refused naming where it came from (``sources``, as in
+    :func:`run_handeye`)."""
     if not is_session(out_dir):  # a folder whose session.yaml was deleted is refused here, naming it
         return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
@@ -513,9 +516,11 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     for role, kind, given in (("robot", "arm", robot), ("camera", "camera", camera)):
         was = meta.get(role)
         if given is not None and was is not None and not same_device(given, was, kind):
+            source = (sources or {}).get(role, f"--{role}")
+            without = f"unset {source} and resume" if source.startswith("HECAL_") else f"resume without {source}"
             raise BadInputError(f"the session in {out_dir} was recorded with the {role} {was}, not {given}: a session "
-                                f"holds one cell; resume without --{role} (the recorded one is used), or start a new "
-                                f"session in another folder (-o NEW_DIR)")
+                                f"holds one cell; {without} (the recorded one is used), or start a new session in "
+                                f"another folder (-o NEW_DIR)")
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
     if setup is not None and meta.get("setup") not in (None, setup):

@@ -86,6 +86,12 @@ def test_a_dry_run_folder_never_resumes_on_a_real_arm(ur, tmp_path):
     assert resumed.returncode == 2
     line = _one_error_line(resumed)
     assert "was recorded with the robot sim://" in line and f"not {ur.uri}" in line and "-o NEW_DIR" in line
+    assert "resume without --robot" in line
+    _untouched(ur)
+    from_variable = _hecal("handeye", "--resume", "-o", str(out), "--yes", env={"HECAL_ROBOT": ur.uri})
+    assert from_variable.returncode == 2
+    line = _one_error_line(from_variable)
+    assert f"not {ur.uri}" in line and "unset HECAL_ROBOT and resume" in line
     _untouched(ur)
     assert (out / "stations.jsonl").read_bytes() == before  # nothing recorded from another cell
     # nor with --dry-run added to a real robot's resume, whatever the folder says
