@@ -229,20 +229,26 @@ def run_handeye(
         refuse_real_devices(robot, camera, sources)
     if resume:
         robot, camera, plan, target, intrinsics, setup, recorded = _from_session(
-            out_dir, robot, camera, plan, target, intrinsics, setup, force)
+            out_dir, robot, camera, plan, target, intrinsics, setup, force, sources)
+        if method is None and recorded:
+            session_method(recorded, out_dir)  # the solve's, checked before anything connects or moves
         if dry_run and recorded:
             refuse_real_devices(robot, camera, dict.fromkeys(("robot", "camera"), f"the session in {out_dir}"))
         dry_run = dry_run or recorded.get("kind") == "dry-run"
     if plan is not None and not isinstance(plan, Plan):
         plan = load_plan(plan)
+    setup_source = "recorded in the session" if resume and recorded else "from --setup or the cell file"
     if plan is not None:
+        if setup is None:
+            setup_source = "from the plan"
         if setup is not None and plan.setup != setup:
             raise BadInputError(f"the plan is for an {plan.setup} cell but the cell is {setup}: give the plan made "
                                 f"for this cell, or --setup {plan.setup} if the cell is {plan.setup}; nothing moved")
         setup = plan.setup
         if accuracy is not None and not resume:
             raise BadInputError("--accuracy plans the stations: give it without --plan (the plan has its stations)")
-    setup = setup or EYE_IN_HAND
+    if setup is None:
+        setup, setup_source = EYE_IN_HAND, "by default"
     if dry_run:
         uri = f"sim://?setup={setup}&seed={seed}"
         robot, camera = robot or uri, camera or uri
@@ -255,6 +261,8 @@ def run_handeye(
             intrinsics = load_intrinsics(intrinsics)
         world = arm.world or cam.world  # a simulated arm or camera runs a world: its target, its truth
         kind = "ptu" if arm.pan_tilt is not None else "arm"
+        if dry_run:
+            refuse_other_simulated_setup({"robot": (robot, arm), "camera": (camera, cam)}, setup, setup_source)
         _check_frame_size(cam, intrinsics)
         if target is not None:
             target = load_target(target)
@@ -376,10 +384,34 @@ def refuse_real_devices(robot: str | None, camera: str | None, sources: dict) ->
                                 f"out the {role} for a dry-run")
 
 
+def refuse_other_simulated_setup(devices: dict, setup: str, source: str) -> None:
+    """A dry-run's simulated devices must run a cell of the run's ``setup`` (``source``: how the run
+    got it, e.g. ``from the plan``, ``by default``): ``devices`` maps ``robot`` /
+    ``camera`` to ``(uri, opened driver)``; a simulated cell of the other setup is refused in one
+    line naming both, before anything moves (its camera would not see the board the plan aims at)."""
+    for role, (uri, device) in devices.items():
+        cell_setup = getattr(getattr(device, "cell", None), "setup", None)
+        if cell_setup is not None and cell_setup != setup:
+            raise BadInputError(f"the simulated {role} {uri} is an {cell_setup} cell but the run is {setup} "
+                                f"({source}): give the {role} as sim://?setup={setup}, or the plan or --setup for "
+                                f"an {cell_setup} cell; nothing moved")
+
+
 def check_method(method: str) -> None:
     """A solver name hecal knows, checked before anything moves (one line listing the names)."""
     if method not in METHODS:
         raise BadInputError(f"method {method!r} is unknown: use one of {', '.join(METHODS)}")
+
+
+def session_method(meta: dict, directory) -> str:
+    """The solver a session's ``meta`` recorded (``ml`` when none), refused in one line naming
+    ``DIR/session.yaml`` and ``-m`` when hecal does not know it (a method given on the command
+    line wins over the recorded one and is checked by :func:`check_method`)."""
+    method = meta.get("method", "ml")
+    if method not in METHODS:
+        raise BadInputFileError(f"{Path(directory) / SESSION_FILE}: the recorded method {method!r} is unknown: give "
+                                f"the solver with -m METHOD ({', '.join(METHODS)}), or correct method: in that file")
+    return method
 
 
 def _check_frame_size(cam, intrinsics: CameraIntrinsics) -> None:
@@ -467,11 +499,14 @@ def _without_probe(plan: Plan) -> Plan:
     return subset_plan(plan, keep)
 
 
-def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False):
+def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup, force: bool = False,
+                  sources: dict | None = None):
     """What ``--resume`` leaves out, from the session folder: robot and camera URIs, plan, target,
     intrinsics and setup as the first run recorded them, and whether it was a dry-run (given values
     win; a mismatch of setup, plan or target is refused later by :meth:`Session.check_resumable`).
-    Damaged evidence is refused here, before anything connects or asks (unless ``force``)."""
+    Damaged evidence is refused here, before anything connects or asks (unless ``force``); a robot
+    or camera of another cell is refused naming where it came from (``sources``, as in
+    :func:`run_handeye`)."""
     if not is_session(out_dir):  # a folder whose session.yaml was deleted is refused here, naming it
         return robot, camera, plan, target, intrinsics, setup, {}
     with Session.open(out_dir, readonly=True) as session:
@@ -481,9 +516,11 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     for role, kind, given in (("robot", "arm", robot), ("camera", "camera", camera)):
         was = meta.get(role)
         if given is not None and was is not None and not same_device(given, was, kind):
+            source = (sources or {}).get(role, f"--{role}")
+            without = f"unset {source} and resume" if source.startswith("HECAL_") else f"resume without {source}"
             raise BadInputError(f"the session in {out_dir} was recorded with the {role} {was}, not {given}: a session "
-                                f"holds one cell; resume without --{role} (the recorded one is used), or start a new "
-                                f"session in another folder (-o NEW_DIR)")
+                                f"holds one cell; {without} (the recorded one is used), or start a new session in "
+                                f"another folder (-o NEW_DIR)")
     robot = robot or meta.get("robot")
     camera = camera or meta.get("camera")
     if setup is not None and meta.get("setup") not in (None, setup):
@@ -556,7 +593,7 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
     where ``arm_error`` asks for it, then refined on the pixels. Raises as :func:`solve_session`."""
     meta = session.metadata
     setup = meta["setup"]
-    method = method or meta.get("method", "ml")
+    method = method or session_method(meta, session.directory)
     pairs = session.pose_pairs()
     if len(pairs) < 3:
         failed = [r for r in session.records if r.get("status") != "ok"]
