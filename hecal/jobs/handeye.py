@@ -512,7 +512,15 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     with Session.open(out_dir, readonly=True) as session:
         session.check_evidence(force)
         meta = session.metadata
-        intrinsics = session.intrinsics() if intrinsics is None else intrinsics
+        recorded_intrinsics = session.intrinsics()
+    if intrinsics is not None and recorded_intrinsics is not None:
+        given = intrinsics if isinstance(intrinsics, CameraIntrinsics) else load_intrinsics(intrinsics)
+        if not _same_intrinsics(given, recorded_intrinsics):
+            raise BadInputError(f"the session in {out_dir} was recorded with other intrinsics than --intrinsics gives "
+                                f"({out_dir / SESSION_FILE} holds them, and its solve uses them): a session holds one "
+                                "camera model; resume without --intrinsics, or start a new session in another folder "
+                                "(-o NEW_DIR)")
+    intrinsics = recorded_intrinsics if recorded_intrinsics is not None else intrinsics
     for role, kind, given in (("robot", "arm", robot), ("camera", "camera", camera)):
         was = meta.get(role)
         if given is not None and was is not None and not same_device(given, was, kind):
@@ -535,6 +543,17 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     if target is None and isinstance(meta.get("target"), dict):
         target = meta["target"]
     return robot, camera, plan, target, intrinsics, setup, meta
+
+
+def _same_intrinsics(a: CameraIntrinsics, b: CameraIntrinsics) -> bool:
+    """Whether two camera models are the same: image size, camera matrix and distortion (to 1e-9
+    relative, what a YAML round trip keeps)."""
+    da, db = np.ravel(a.dist_coeffs), np.ravel(b.dist_coeffs)
+    n = max(len(da), len(db))
+    da, db = np.pad(da, (0, n - len(da))), np.pad(db, (0, n - len(db)))
+    return (tuple(a.image_size) == tuple(b.image_size)
+            and np.allclose(a.camera_matrix, b.camera_matrix, rtol=1e-9, atol=1e-9)
+            and np.allclose(da, db, rtol=1e-9, atol=1e-12))
 
 
 def _refuse_bad_plan(arm, plan: Plan) -> None:

@@ -133,7 +133,17 @@ def test_a_resume_refuses_what_its_session_recorded_and_uses_the_method(tmp_path
                                                      "recorded")):
         line = one_error_line(hecal("handeye", "--resume", "-o", out, *given))
         assert says in line and "-o NEW_DIR" in line, line
+    # a session holds one camera model: other intrinsics are refused, the recorded ones again are no change
+    recorded = sim.get_cell(None, "eye-in-hand", 0).intrinsics
+    longer = CameraIntrinsics(recorded.camera_matrix * [[1.01], [1.01], [1.0]], recorded.dist_coeffs,
+                              recorded.image_size)
+    save_intrinsics(tmp_path / "longer.yaml", longer)
+    line = one_error_line(hecal("handeye", "--resume", "-o", out, "--intrinsics", tmp_path / "longer.yaml"))
+    assert f"the session in {out} was recorded with other intrinsics than --intrinsics gives" in line, line
+    assert "resume without --intrinsics" in line and "-o NEW_DIR" in line
     assert (out / "stations.jsonl").read_bytes() == before  # nothing moved
-    resumed = hecal("handeye", "--resume", "-o", out, "--robot", ARM, "--setup", "eye-in-hand", "-m", "chen")
+    save_intrinsics(tmp_path / "same.yaml", recorded)
+    resumed = hecal("handeye", "--resume", "-o", out, "--robot", ARM, "--setup", "eye-in-hand", "-m", "chen",
+                    "--intrinsics", tmp_path / "same.yaml")
     assert resumed.exit_code == 0, resumed.output[-2000:]  # the recorded setup again is no change
     assert json.loads((out / "result.json").read_text())["method"].startswith("chen")
