@@ -54,8 +54,10 @@ def _files(folder: Path, kind: str, setup: str, seed: int) -> dict:
     if kind in ("focal", "distortion"):
         k = np.asarray(cell.intrinsics.camera_matrix, dtype=float)
         d = np.asarray(cell.intrinsics.dist_coeffs, dtype=float).reshape(1, -1)
-        if kind == "focal":
-            k = np.diag([1.01, 1.01, 1.0]) @ k
+        if kind == "focal":  # fx and fy 1 % too long, the principal point where it is
+            k = k.copy()
+            k[0, 0] *= 1.01
+            k[1, 1] *= 1.01
         else:
             d = np.zeros_like(d)
         path = folder / "intrinsics.yaml"
