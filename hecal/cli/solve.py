@@ -289,6 +289,12 @@ def solve_command(
                                  help="The arm's nominal kinematics for --arm-error.",
                                  show_default="the one whose kinematics give the recorded poses"),
     ] = None,
+    refine_intrinsics: Annotated[
+        bool, typer.Option("--refine-intrinsics",
+                           help="A session folder: refine the camera's focal length from the robot's motions (where "
+                                "the scale check finds the camera's lengths off the robot's) and solve under it; the "
+                                "result says by how much and the held-out reprojection with both."),
+    ] = False,
 ) -> None:
     """Solve the hand-eye transform (AX = XB) from robot and target poses, or from images.
 
@@ -316,7 +322,8 @@ def solve_command(
     if is_session(poses):
         written = session_result_line(poses, force) if output is None else None  # checked before the solve
         given = method.value if from_command_line(ctx, "method") else None  # else the session's own
-        run = solve_session(poses, given, arm_error, arm_model, write=output is None, force=force)
+        run = solve_session(poses, given, arm_error, arm_model, write=output is None, force=force,
+                            refine_intrinsics=refine_intrinsics)
         if output is not None:
             write_data_file(output, run.result)
             kept = Path(poses) / "result.json"
@@ -326,6 +333,9 @@ def solve_command(
         else:
             render_run(stdout_console(), run.result, run.session_dir, written, lambda: print_arm_error(run.result))
         return
+    if refine_intrinsics:
+        raise BadInputError("--refine-intrinsics needs a session folder, whose frames' detections give the poses "
+                            "again under the refined focal length: hecal solve SESSION_DIR --refine-intrinsics")
     pairs = load_poses(poses, format.value, units.value)
     result = run_solve(pairs, setup=setup.value, method=method.value, keep_outliers=keep_outliers,
                        sigma=parse_sigma(sigma), force=force)

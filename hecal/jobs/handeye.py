@@ -9,6 +9,7 @@ plus ``verification`` (:meth:`hecal.calibration.verify.Verification.result_entri
 
 from __future__ import annotations
 
+import dataclasses
 import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -607,9 +608,12 @@ class SessionAnswer:
 
 
 def session_answer(session: Session, method: str | None = None, arm_error: str = "auto",
-                   arm_model: str | None = None, force: bool = False) -> SessionAnswer:
+                   arm_model: str | None = None, force: bool = False,
+                   camera: CameraIntrinsics | None = None) -> SessionAnswer:
     """The answer of an open session (see :func:`solve_session`): the pose solve with the arm error
-    where ``arm_error`` asks for it, then refined on the pixels. Raises as :func:`solve_session`."""
+    where ``arm_error`` asks for it, then refined on the pixels. With ``camera`` (other intrinsics
+    than the recorded ones, e.g. a refined focal length) every station's target pose is estimated
+    again from its detection under it. Raises as :func:`solve_session`."""
     meta = session.metadata
     setup = meta["setup"]
     method = method or session_method(meta, session.directory)
@@ -618,12 +622,17 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
         failed = [r for r in session.records if r.get("status") != "ok"]
         reasons = "; ".join(f"station {r['index']}: {r.get('reason')}" for r in failed[:4])
         raise BadInputError(f"{len(pairs)} usable station(s) in {session.directory}: at least 3 needed ({reasons})")
-    camera = session.intrinsics()
+    detections = session.detections()
+    if camera is None:
+        camera = session.intrinsics()
+    else:
+        from hecal.calibration.focal import poses_under
+
+        pairs = dataclasses.replace(pairs, target2cam=poses_under(detections, camera))
     joints = session.joints_rad()
     arm_model = arm_model or _arm_model_of(pairs.gripper2base, joints)
     if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):
         arm_error = "none"
-    detections = session.detections()
     pose_noise = PoseNoise.from_detections(detections, camera)
     poses_result = calibrate(
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,
@@ -645,8 +654,37 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
     return SessionAnswer(pairs, camera, detections, pose_noise, poses_result, result, refinement, list(used), flange)
 
 
+def _held_out_px(answer: SessionAnswer, setup: str) -> float:
+    """The 4-fold held-out reprojection RMS (px) of an answer's stations, each fold solved under its
+    noise model from the reported flange poses (:func:`hecal.calibration.verify.cross_validate`)."""
+    from hecal.calibration.verify import cross_validate
+
+    used, choice = answer.used, answer.poses_result.noise_choice
+    cv = cross_validate(answer.pairs.gripper2base[used], answer.pairs.target2cam[used], setup, "ml", None, 4,
+                        [answer.detections[i] for i in used], answer.camera,
+                        noise_model=None if choice is None else choice.chosen)
+    return float(cv.rms_reprojection_px)
+
+
+def _with_refined_focal(session, answer: SessionAnswer, setup, method, arm_error, arm_model, force):
+    """The session solved again under the focal length its robot motions give, and the
+    ``intrinsics_refined`` entry: the factor, its error, one line, the held-out reprojection before and after."""
+    from hecal.calibration.focal import refine_focal
+
+    used = answer.used
+    focal = refine_focal(answer.pairs.gripper2base[used], [answer.detections[i] for i in used], answer.camera, setup,
+                         answer.result.transform, answer.result.fixed)
+    refined = session_answer(session, method, arm_error, arm_model, force, camera=focal.camera)
+    before, after = _held_out_px(answer, setup), _held_out_px(refined, setup)
+    line = (f"{focal.line(answer.camera)}; held-out reprojection (4-fold) {before:.3f} px with the recorded "
+            f"intrinsics, {after:.3f} px with the refined ones")
+    return refined, {**focal.to_dict(), "held_out_reprojection_px": {"recorded": before, "refined": after},
+                     "line": line}
+
+
 def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
-                  arm_model: str | None = None, write: bool = True, force: bool = False) -> HandeyeRun:
+                  arm_model: str | None = None, write: bool = True, force: bool = False,
+                  refine_intrinsics: bool = False) -> HandeyeRun:
     """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
 
     With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
@@ -658,21 +696,31 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     default, does so only where every station has six joints, a model fits them, and held-out
     prediction says it helps.
 
+    ``refine_intrinsics`` refines the focal length from the robot's motions
+    (:func:`hecal.calibration.focal.refine_focal`) and solves the session under it: ``result.json``'s
+    ``intrinsics_refined`` holds the factor, its error and the held-out reprojection (4-fold) under
+    the recorded and the refined intrinsics.
+
     The stations must fit together as the recorded setup, by the rule pose files follow
     (:func:`~hecal.calibration.mismatch.refuse_mismatch`): a ``session.yaml`` whose setup no
     longer fits its data is refused, naming the fix, unless ``force``."""
     if not isinstance(session_or_dir, Session):
         with Session.open(session_or_dir, readonly=not write) as session:
-            return solve_session(session, method, arm_error, arm_model, write, force)
+            return solve_session(session, method, arm_error, arm_model, write, force, refine_intrinsics)
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
     method = method or meta.get("method", "ml")
     answer = session_answer(session, method, arm_error, arm_model, force)
+    refined = None
+    if refine_intrinsics:
+        answer, refined = _with_refined_focal(session, answer, setup, method, arm_error, arm_model, force)
     pairs, camera, detections, pose_noise = answer.pairs, answer.camera, answer.detections, answer.pose_noise
     result, refinement, used, flange = answer.result, answer.refinement, answer.used, answer.flange
     folder = shlex.quote(str(session.directory))
     data = result.to_dict(pairs.station_names)
+    if refined is not None:
+        data["intrinsics_refined"] = refined
     data["schema_version"] = RESULT_SCHEMA_VERSION
     data["hecal_version"] = hecal.__version__
     data["reprojection"] = {
@@ -701,7 +749,11 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     noise = result.noise or refine_ml(flange[used], pairs.target2cam[used], setup, result.transform).noise
     data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
                                    noise, pose_noise.subset(used).covariance).to_dict()
-    data["verdict"] = final_verdict(data, [f"hecal report {folder}", f"hecal forms {folder}"])
+    following = [f"hecal report {folder}", f"hecal forms {folder}"]
+    if data["scale"]["off"] and not refine_intrinsics:  # the frames can give the focal length the robot measures
+        beside = shlex.quote(f"{Path(session.directory)}-refined.json")  # not into the folder the solve reads
+        following.insert(0, f"hecal solve {folder} --refine-intrinsics -o {beside}")
+    data["verdict"] = final_verdict(data, following)
     if "truth" in meta:
         data["truth"] = meta["truth"]
         data["error"] = truth_errors(result.transform, meta["truth"])

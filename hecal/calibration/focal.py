@@ -1,0 +1,121 @@
+"""The focal length from the robot's motions: the intrinsics refined where the scale check finds
+the camera's lengths off the robot's.
+
+A focal length ``f`` too long by a factor ``k`` puts every board ``k`` times too far (PnP keeps the
+image, so the depth scales with ``f``); the loop ``M_i X C_i = Y`` then measures the camera's
+translations ``s`` times the robot's (:mod:`hecal.calibration.scale`). The robot's motions are
+known in metres, so ``s`` is observable, and with it the focal length: :func:`refine_focal` scales
+``fx`` and ``fy`` together (the principal point and the distortion kept) until the stations'
+poses, estimated again from the detections' pixels under the scaled camera, measure lengths as the
+robot does (``s = 1``). Each step divides the focal length by the scale found, which for a focal
+length error is the error itself to first order; two or three steps converge.
+
+A target whose squares are not the size its spec says scales the camera's translations in the same
+way, exactly, and cannot be told from the focal length by the loop: the refinement then puts the
+size error into the focal length, and the answer's X is as right (its translation is measured in
+the robot's metres either way), the intrinsics are not. Measure the printed squares first.
+
+Frames and units: ``gripper2base`` ``(N, 4, 4)`` m, detections as
+:class:`hecal.vision.detect.Detection`, camera as :class:`hecal.vision.intrinsics.CameraIntrinsics` (px).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.scale import estimate_scale
+from hecal.calibration.solvers.ml import refine_ml
+from hecal.errors import BadInputError
+from hecal.vision.frames import camera_for
+from hecal.vision.intrinsics import CameraIntrinsics
+from hecal.vision.pose import estimate_pose
+
+#: Steps of the focal length's fixed-point iteration; it ends where the scale is within this
+#: fraction of its standard error of 1.
+MAX_STEPS = 6
+CONVERGED = 0.05
+#: A focal length more than this factor off is no refinement but another camera (or units).
+MAX_FACTOR = 1.2
+
+
+@dataclass
+class FocalRefinement:
+    """The focal length the robot's motions give.
+
+    Attributes:
+        factor: the refined focal length over the given one (``fx`` and ``fy`` alike);
+        std: its standard error (from the scale's);
+        camera: the given camera with ``fx``, ``fy`` multiplied by ``factor``;
+        scale_before: the camera/robot scale under the given camera (:class:`ScaleCheck` dict);
+        steps: iterations made.
+    """
+
+    factor: float
+    std: float
+    camera: CameraIntrinsics
+    scale_before: dict
+    steps: int
+
+    def line(self, given: CameraIntrinsics) -> str:
+        """One line: the factor with its error and the focal lengths before and after (px)."""
+        fx0, fy0 = given.camera_matrix[0][0], given.camera_matrix[1][1]
+        fx1, fy1 = self.camera.camera_matrix[0][0], self.camera.camera_matrix[1][1]
+        return (f"focal length refined from the robot's motions: x{self.factor:.5f} +- {self.std:.5f} "
+                f"(fx {fx0:.1f} -> {fx1:.1f} px, fy {fy0:.1f} -> {fy1:.1f} px)")
+
+    def to_dict(self) -> dict:
+        return {"factor": self.factor, "std": self.std, "camera_matrix": np.asarray(self.camera.camera_matrix).tolist(),
+                "scale_before": self.scale_before, "steps": self.steps}
+
+
+def with_focal_factor(camera: CameraIntrinsics, factor: float) -> CameraIntrinsics:
+    """``camera`` with ``fx`` and ``fy`` (and the skew) multiplied by ``factor``, the rest kept."""
+    k = np.array(camera.camera_matrix, dtype=float)
+    k[0, :2] *= factor
+    k[1, 1] *= factor
+    return dataclasses.replace(camera, camera_matrix=k, source=f"{camera.source or 'intrinsics'}, focal x{factor:.5f}")
+
+
+def poses_under(detections, camera: CameraIntrinsics) -> np.ndarray:
+    """``(N, 4, 4)`` target2cam of each detection estimated under ``camera`` (scaled to its frame)."""
+    out = []
+    for detection in detections:
+        cam = camera_for(camera, detection.image_size)
+        out.append(estimate_pose(detection, cam.camera_matrix, cam.dist_coeffs).target2cam)
+    return np.stack(out)
+
+
+def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str, x, y) -> FocalRefinement:
+    """The focal length at which the stations' camera and robot lengths agree (module docstring).
+
+    ``x``, ``y`` ``(4, 4)`` the answer under the given camera, the start of every scale fit.
+
+    Raises:
+        BadInputError: the focal length would move by more than :data:`MAX_FACTOR`, or no step converges.
+    """
+    g = np.asarray(gripper2base, dtype=float)
+    factor, before, std, steps = 1.0, None, 0.0, 0
+    for _ in range(MAX_STEPS):
+        steps += 1
+        cam = with_focal_factor(camera, factor)
+        c = poses_under(detections, cam)
+        pose_noise = PoseNoise.from_detections(detections, cam)
+        noise = refine_ml(g, c, setup, x, camera_covariance=pose_noise.covariance).noise
+        check = estimate_scale(g, c, setup, x, y, noise, pose_noise.covariance)
+        if before is None:
+            before = check.to_dict()
+        factor /= check.scale
+        std = factor * check.std / check.scale
+        if not 1 / MAX_FACTOR < factor < MAX_FACTOR:
+            raise BadInputError(
+                f"the robot's motions put the focal length {factor:.3f} times the given one: that is another camera "
+                "or lens, or the poses are in another unit, not a refinement; calibrate the camera again "
+                "(--intrinsics) or check the units"
+            )
+        if abs(check.scale - 1.0) < CONVERGED * check.std:
+            break
+    return FocalRefinement(float(factor), float(std), with_focal_factor(camera, factor), before, steps)
