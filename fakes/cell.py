@@ -744,8 +744,9 @@ class SimulatedArm(_SimulatedMotion):
         if self.arm_model is None:
             return None
         pose = self._reported if self._reported is not None else self._read_pose()
+        flange = pose @ invert(self.tcp)  # the joints are the flange's, whatever TCP the poses are reported for
         # nearest the encoder joints the cell's arm error tracks along the flange's path: one branch for both
-        return ARM_MODELS[self.arm_model].inverse(pose, np.eye(4), self.cell.encoder_joints_near())
+        return ARM_MODELS[self.arm_model].inverse(flange, np.eye(4), self.cell.encoder_joints_near())
 
     def _start_move(self, gripper2base, speed_m_s):
         return self.cell.start_move(gripper2base, speed_m_s, self.limits.max_angular_speed_rad_s)

@@ -63,6 +63,10 @@ def final_verdict(result: dict, next_commands: list[str] | None = None) -> dict:
                            f"{limit[1] * 1e3:g} mm): something else varies between stations "
                            "(the board or camera moved, a TCP reported for the flange, poses read before the arm "
                            "settled)")
+    tcp = result.get("tcp_in_poses")
+    if tcp:  # X is right, but relative to a frame the forms do not name
+        word = FAIL if word == FAIL else CHECK
+        reasons.append(tcp["line"])
     scale = result.get("scale")
     if scale:
         if scale["off"]:

@@ -41,6 +41,7 @@ from hecal.geometry.se3 import (
     make_transform,
     matrix_from_rotvec,
     pose_vector_from_transform,
+    rotvec_from_matrix,
     transform_distance,
     transform_from_pose_vector,
 )
@@ -583,6 +584,41 @@ def _arm_model_of(gripper2base, joints) -> str | None:
     return None
 
 
+#: A constant transform between the joints' flange and the recorded poses beyond these is a TCP left
+#: in the poses (m, rad); its spread over the stations within these makes it constant.
+TCP_MIN_M, TCP_MIN_RAD = 1e-3, 1e-3
+TCP_SPREAD_M, TCP_SPREAD_RAD = 1e-3, 2e-3
+
+
+def tcp_in_poses(gripper2base, joints) -> dict | None:
+    """A TCP left in the recorded poses, told from the recorded joints: for a UR model whose nominal
+    flange ``F_k`` (from the joints) times one constant ``T`` gives every recorded pose ``G_k =
+    F_k T`` (within :data:`TCP_SPREAD_M`, :data:`TCP_SPREAD_RAD`; the model's own kinematic error
+    stays well inside them), ``{"arm_model", "translation_mm" (3,), "rotation_deg" (3,), "line"}``
+    with ``T`` as the pendant gives a TCP (translation in the flange frame, rotation vector); None
+    when the poses are flange poses, no joints were recorded, or no model explains them."""
+    if not joints or any(q is None or len(q) != 6 for q in joints):
+        return None
+    g = np.asarray(gripper2base, dtype=float)
+    for name, kinematics in ARM_MODELS.items():
+        flange = np.stack([kinematics.flange(q) for q in joints])
+        offsets = invert(flange) @ g  # T_k = F_k^-1 G_k
+        t = offsets[:, :3, 3]
+        mean_t = t.mean(axis=0)
+        rot = rotvec_from_matrix(offsets[:, :3, :3])
+        mean_r = rot.mean(axis=0)
+        if (np.abs(t - mean_t).max() > TCP_SPREAD_M or np.abs(rot - mean_r).max() > TCP_SPREAD_RAD
+                or (np.linalg.norm(mean_t) < TCP_MIN_M and np.linalg.norm(mean_r) < TCP_MIN_RAD)):
+            continue
+        mm, deg = mean_t * 1e3, np.degrees(mean_r)
+        line = (f"the recorded poses are not the flange's: their joints put a TCP at ({mm[0]:.1f}, {mm[1]:.1f}, "
+                f"{mm[2]:.1f}) mm, ({deg[0]:.2f}, {deg[1]:.2f}, {deg[2]:.2f}) deg on a {name}'s flange, so X is "
+                "relative to that TCP, not to the flange (tool0) the forms name: record flange poses (tcp=flange, "
+                "or a zero TCP on the pendant)")
+        return {"arm_model": name, "translation_mm": mm.tolist(), "rotation_deg": deg.tolist(), "line": line}
+    return None
+
+
 @dataclass
 class SessionAnswer:
     """A session's answer as ``hecal handeye`` and ``hecal solve DIR`` solve it (:func:`session_answer`).
@@ -749,6 +785,9 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     noise = result.noise or refine_ml(flange[used], pairs.target2cam[used], setup, result.transform).noise
     data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
                                    noise, pose_noise.subset(used).covariance).to_dict()
+    tcp = tcp_in_poses(pairs.gripper2base, session.joints_rad())
+    if tcp is not None:
+        data["tcp_in_poses"] = tcp
     following = [f"hecal report {folder}", f"hecal forms {folder}"]
     if data["scale"]["off"] and not refine_intrinsics:  # the frames can give the focal length the robot measures
         beside = shlex.quote(f"{Path(session.directory)}-refined.json")  # not into the folder the solve reads

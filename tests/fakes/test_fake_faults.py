@@ -89,3 +89,28 @@ def test_early_reads_give_the_pose_of_before_the_move_ended_and_the_verdict_is_n
     verdict = run.result["verdict"]
     assert verdict["word"] != "PASS" and "poses read before the arm settled" in " ".join(verdict["reasons"])
     reset_cells()
+
+
+def test_a_tcp_in_the_poses_is_told_from_the_joints_and_the_verdict_names_it(tmp_path):
+    import numpy as np
+
+    from hecal.fakes.cell import reset_cells
+    from hecal.jobs.handeye import run_handeye, tcp_in_poses
+
+    reset_cells()
+    run = run_handeye(tmp_path / "s", robot="sim://?seed=2&tcp_z_mm=100", stations=12, dry_run=True, seed=2)
+    reset_cells()
+    tcp = run.result["tcp_in_poses"]
+    assert tcp["arm_model"] == "ur5e"
+    np.testing.assert_allclose(tcp["translation_mm"], [0, 0, 100], atol=0.5)
+    np.testing.assert_allclose(tcp["rotation_deg"], [0, 0, 0], atol=0.05)
+    verdict = run.result["verdict"]
+    assert verdict["word"] == "CHECK" and "the recorded poses are not the flange's" in verdict["line"]
+    # flange poses: nothing to tell
+    from hecal.acquisition.session import Session
+
+    clean = run_handeye(tmp_path / "c", robot="sim://?seed=2", stations=12, dry_run=True, seed=2)
+    reset_cells()
+    with Session.open(clean.session_dir, readonly=True) as session:
+        assert tcp_in_poses(session.pose_pairs().gripper2base, session.joints_rad()) is None
+    assert "tcp_in_poses" not in clean.result
