@@ -40,7 +40,7 @@ SIZES = (8, 12, 20, 30)
 FAULTS = ("bump", "slip", "tcp", "focal", "distortion", "square", "early")
 #: Which verdict reason names the cause: the scale line, or the held-out stations.
 CAUSE = {"focal": "focal length", "square": "squares", "distortion": "held-out", "bump": "held-out",
-         "slip": "held-out", "tcp": "held-out", "early": "read before the arm settled"}
+         "slip": "held-out", "tcp": "not the flange's", "early": "read before the arm settled"}
 
 
 def _files(folder: Path, kind: str, setup: str, seed: int) -> dict:
