@@ -21,7 +21,8 @@ Fault classes (``sim://`` options and files, :mod:`hecal.fakes.cell`):
 
 Run: ``python benchmarks/verification_roc.py [--runs 200] [--faults 200] [--jobs 2] [--first-seed 0]
 [--log runs.jsonl]``. With ``--log`` every finished run is appended to that file as it ends, and
-the runs already in it are not run again: a long sweep stopped halfway carries on where it was.
+the runs already in it are not run again: a long sweep stopped halfway carries on where it was;
+``--table-only`` prints the table of what the log holds and runs nothing.
 """
 
 from __future__ import annotations
@@ -121,6 +122,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--log", type=Path, help="append each run here; runs already in it are not run again")
+    parser.add_argument("--table-only", action="store_true",
+                        help="run nothing: the table of the runs --log already holds (a sweep stopped early)")
     args = parser.parse_args()
     jobs = []
     for k in range(args.runs):
@@ -137,8 +140,8 @@ def main() -> None:
     # round robin over the classes: a sweep stopped early has measured every class alike
     jobs.sort(key=lambda job: (job[1] - args.first_seed) * (1 if job[0] == "consistent" else 200 / max(args.faults, 1)))
     wanted = {_key(*job): job for job in jobs}
-    todo = [job for key, job in wanted.items() if key not in done]
-    print(f"{len(wanted)} runs, {len(wanted) - len(todo)} already in the log", file=sys.stderr)
+    todo = [] if args.table_only else [job for key, job in wanted.items() if key not in done]
+    print(f"{len(wanted)} runs, {sum(key in done for key in wanted)} already in the log", file=sys.stderr)
     with ProcessPoolExecutor(args.jobs) as pool:
         futures = {pool.submit(one_run, *job): job for job in todo}
         for count, future in enumerate(as_completed(futures), 1):
@@ -148,7 +151,7 @@ def main() -> None:
                 with args.log.open("a") as log:
                     log.write(json.dumps(run) + "\n")
             print(f"{count}/{len(todo)} {run['key']}: {run['word']}", file=sys.stderr)
-    runs = [done[key] for key in wanted]
+    runs = [done[key] for key in wanted if key in done]
     print(f"{'class':<12}{'runs':>6}{'not PASS':>10}{'FAIL':>7}{'cause named':>13}  coverage (rotation, translation)")
     for kind in ("consistent", *FAULTS):
         mine = [r for r in runs if r["kind"] == kind]
