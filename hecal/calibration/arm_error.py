@@ -66,6 +66,8 @@ IDENTIFIABLE_RATIO = 0.5
 #: Fewest stations for the estimate, and the folds of the cross-validation.
 MIN_STATIONS = 6
 FOLDS = 4
+#: Below this many stations the arm error's cross-validation leaves one station out at a time.
+LEAVE_ONE_OUT_BELOW = 10
 #: ``auto`` needs this many used stations: each fold then trains on MIN_STATIONS or more.
 AUTO_MIN_STATIONS = 8
 #: ``auto`` uses the arm error when its held-out prediction is this much better (ratio) or more.
@@ -414,6 +416,14 @@ def held_out(target2cam, joints_rad, kinematics, setup: str, solve_x, folds: int
     return HeldOut(errors, discrepancy, covariance, [t.tolist() for t in splits])
 
 
+def folds_for(n_stations: int) -> int:
+    """The folds of the arm error's cross-validation for ``n_stations``: :data:`FOLDS`, or one per
+    station below :data:`LEAVE_ONE_OUT_BELOW` stations, where a fold's quarter held out leaves too
+    few stations for X, Y and the kinematic parameters (six of eight: 36 loop rows for up to 25
+    parameters)."""
+    return n_stations if n_stations < LEAVE_ONE_OUT_BELOW else FOLDS
+
+
 def _once_per_subset(solve_x):
     """``solve_x`` remembering its answer for each training subset it was given."""
     answers = {}
@@ -434,14 +444,15 @@ def cross_validated_gain(target2cam, joints_rad, kinematics, setup: str, solve_x
     saying so, and the prediction with the arm error (:class:`HeldOut`). Both predictions hold out
     the same folds, so each fold's ``solve_x`` runs once."""
     solve_x = _once_per_subset(solve_x)
-    without = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=False).errors
-    with_arm = held_out(target2cam, joints_rad, kinematics, setup, solve_x, with_arm_error=True,
+    folds = folds_for(len(target2cam))
+    without = held_out(target2cam, joints_rad, kinematics, setup, solve_x, folds, with_arm_error=False).errors
+    with_arm = held_out(target2cam, joints_rad, kinematics, setup, solve_x, folds, with_arm_error=True,
                         camera_covariance=camera_covariance)
     rms = lambda e: np.sqrt(np.mean(e**2, axis=0))  # noqa: E731
     r0, r1 = rms(without), rms(with_arm.errors)
     score0, score1 = 2.0, float(r1[0] / max(r0[0], 1e-12) + r1[1] / max(r0[1], 1e-12))
     gain = score0 / max(score1, 1e-12)
-    line = (f"held-out prediction ({FOLDS}-fold) with the arm error: {r1[0] * 1e3:.2f} mrad, {r1[1] * 1e3:.2f} mm; "
+    line = (f"held-out prediction ({folds}-fold) with the arm error: {r1[0] * 1e3:.2f} mrad, {r1[1] * 1e3:.2f} mm; "
             f"without: {r0[0] * 1e3:.2f} mrad, {r0[1] * 1e3:.2f} mm ({gain:.2f}x)")
     return gain, line, with_arm
 

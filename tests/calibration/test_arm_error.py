@@ -68,6 +68,13 @@ def test_missing_joints_or_too_few_stations_are_one_line_errors():
         estimate_arm_error(camera[:4], joints[:4], UR5E, "eye-in-hand", np.eye(4), np.eye(4))
 
 
+def test_few_stations_leave_one_out_and_more_keep_four_folds():
+    from hecal.calibration.arm_error import FOLDS, LEAVE_ONE_OUT_BELOW, folds_for
+
+    assert [folds_for(n) for n in (8, 9)] == [8, 9] and LEAVE_ONE_OUT_BELOW == 10
+    assert folds_for(10) == folds_for(30) == FOLDS == 4
+
+
 def test_auto_says_whether_it_used_the_arm_error():
     joints, reported, camera, _ = _stations(16)
     result = calibrate(reported, camera, joints_rad=joints, arm_kinematics=UR5E, arm_error="auto")

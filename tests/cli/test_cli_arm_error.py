@@ -49,7 +49,7 @@ def test_auto_is_the_default_and_says_what_it_chose(session, tmp_path):
     data = json.loads(cli("solve", folder, "--json", "-o", tmp_path / "auto.json").stdout)
     note = data["arm_error"]["notes"][0]
     assert note.startswith("arm error used: " if data["arm_error"]["used"] else "arm error not used: ")
-    assert "held-out prediction (4-fold)" in note
+    assert "held-out prediction (8-fold)" in note  # 8 stations: leave-one-out (folds_for)
     assert note not in data["warnings"]  # a routine choice is information, not a warning
 
 
