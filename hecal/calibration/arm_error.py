@@ -146,7 +146,9 @@ class ArmErrorFit:
         return {"used": self.used, "joint_offsets_rad": self.joint_offsets_rad.tolist(), "notes": list(self.notes),
                 "parameters": [p.to_dict() for p in self.parameters],
                 "residual_before": {"rotation_rad": self.residual_before[0], "translation_m": self.residual_before[1]},
-                "residual_after": {"rotation_rad": self.residual_after[0], "translation_m": self.residual_after[1]}}
+                "residual_after": {"rotation_rad": self.residual_after[0], "translation_m": self.residual_after[1]},
+                **({} if self.noise is None else {"robot_noise_after": {
+                    "rotation_rad": self.noise.robot_rotation_rad, "translation_m": self.noise.robot_translation_m}})}
 
 
 def report_lines(fit: dict) -> list[str]:

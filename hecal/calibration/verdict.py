@@ -67,6 +67,19 @@ def final_verdict(result: dict, next_commands: list[str] | None = None) -> dict:
     if tcp:  # X is right, but relative to a frame the forms do not name
         word = FAIL if word == FAIL else CHECK
         reasons.append(tcp["line"])
+    arm = result.get("arm_error") or {}
+    after = arm.get("robot_noise_after")
+    if after and not arm.get("used"):
+        # the answer is the plain solve, whose estimated noise took in what varies; the arm error's own
+        # fit says how well an arm with its kinematic error modelled repeats on these stations
+        rotation, translation = after["rotation_rad"], after["translation_m"]
+        limit = CORRECTED_ROBOT_NOISE_LIMIT
+        if rotation > limit[0] or translation > limit[1]:
+            word = FAIL if word == FAIL else CHECK
+            reasons.append(f"with the arm's kinematic error modelled, the robot noise these stations need "
+                           f"({rotation * 1e3:.2f} mrad, {translation * 1e3:.2f} mm RMS) is more than an arm repeats "
+                           f"to ({limit[0] * 1e3:g} mrad, {limit[1] * 1e3:g} mm): something else varies between "
+                           "stations (the board or camera moved, poses read before the arm settled)")
     scale = result.get("scale")
     if scale:
         if scale["off"]:

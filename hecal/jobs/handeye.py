@@ -746,7 +746,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
-    method = method or meta.get("method", "ml")
+    method = method or session_method(meta, session.directory)
     answer = session_answer(session, method, arm_error, arm_model, force)
     refined = None
     if refine_intrinsics:

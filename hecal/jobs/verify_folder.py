@@ -13,11 +13,11 @@ def verify_session(directory, method: str | None = None, sigma=None, **options) 
     ``result.json`` holds. With ``sigma`` (a given noise model) the stations are verified as pose
     pairs under it instead (:func:`~hecal.calibration.verify.verify_pose_pairs`)."""
     from hecal.calibration.verify import verify_pose_pairs
-    from hecal.jobs.handeye import session_answer
+    from hecal.jobs.handeye import session_answer, session_method
 
     with Session.open(directory, readonly=True) as session:
         meta = session.metadata
-        method = method or meta.get("method", "ml")
+        method = method or session_method(meta, directory)
         if sigma is not None or "target" not in meta:
             pairs = session.pose_pairs()
             detections = session.detections() if "target" in meta else None
