@@ -95,3 +95,29 @@ def test_a_robot_noise_no_arm_has_is_a_check_naming_it():
     assert final_verdict(result)["word"] == CHECK
     result["noise"]["estimated"] = False  # a noise model the user gave is theirs
     assert final_verdict(result)["word"] == PASS
+
+
+def test_an_arm_error_not_used_still_holds_its_fit_to_what_a_modelled_arm_repeats_to():
+    result = _result()
+    after = {"rotation_rad": 5e-5, "translation_m": 3e-5}  # a consistent cell: tens of micrometres
+    result["arm_error"] = {"used": False, "robot_noise_after": after}
+    assert final_verdict(result)["word"] == PASS
+    result["arm_error"]["robot_noise_after"] = {"rotation_rad": 8e-4, "translation_m": 4.5e-4}  # a board bumped
+    verdict = final_verdict(result)
+    assert verdict["word"] == CHECK
+    assert "with the arm's kinematic error modelled, the robot noise these stations need (0.80 mrad, 0.45 mm" in (
+        verdict["line"])
+    result["arm_error"]["used"] = True  # then the answer's own noise is the corrected one, checked as such
+    assert final_verdict(result)["word"] == PASS
+
+
+def test_a_board_bumped_mid_run_is_a_check_on_the_simulated_cell(tmp_path):
+    from hecal.fakes import cell as sim
+    from hecal.jobs.handeye import run_handeye
+
+    sim.reset_cells()
+    run = run_handeye(tmp_path / "s", robot="sim://?setup=eye-in-hand&seed=0&bump=target:1mm,2mrad@6",
+                      stations=12, dry_run=True, seed=0)
+    sim.reset_cells()
+    verdict = run.result["verdict"]
+    assert verdict["word"] != PASS and "something else varies between stations" in verdict["line"], verdict["line"]
