@@ -284,3 +284,47 @@ def test_ctrl_c_while_a_call_thread_starts_releases_the_call_lock_once(controlle
         assert arm._call_lock.acquire(timeout=2.0)  # free again: the worker released it, once
         arm._call_lock.release()
         assert len(arm._call("getActualTCPPose", arm.receive.getActualTCPPose)) == 6
+
+
+class _Receive:
+    """An RTDE receive interface whose next packet tells of the protective stop that stopped the program."""
+
+    def __init__(self):
+        self.stamp, self.calls = 1.0, 0
+
+    def isConnected(self):
+        return True
+
+    def getTimestamp(self):
+        self.calls += 1
+        if self.calls > 3:  # the next packet arrives while the driver waits for it
+            self.stamp = 2.0
+        return self.stamp
+
+    def getSafetyStatusBits(self):
+        from hecal.drivers.ur.protocol import SAFETY_BIT_PROTECTIVE_STOP
+
+        return (1 << SAFETY_BIT_PROTECTIVE_STOP) if self.stamp > 1.0 else 0
+
+    def getRobotMode(self):
+        from hecal.drivers.ur.protocol import ROBOT_MODE_RUNNING
+
+        return ROBOT_MODE_RUNNING
+
+
+class _Control:
+    def isConnected(self):
+        return True
+
+    def isProgramRunning(self):
+        return False  # the control interface heard of the stopped program first
+
+
+def test_a_protective_stop_told_after_the_program_stopped_is_named_as_the_stop():
+    from hecal.drivers.ur.arm import URArm
+
+    arm = object.__new__(URArm)  # the fault check alone, on the interfaces above
+    arm.receive, arm.control, arm.host, arm._broken, arm._last_stamp = _Receive(), _Control(), "fake", None, None
+    arm.stale_after_s, arm.station, arm.station_index = 1.0, 2, None
+    with pytest.raises(DriverOperationError, match="protective stop at station 1: find the cause, clear it"):
+        arm._check_faults()
