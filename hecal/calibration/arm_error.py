@@ -56,7 +56,7 @@ from hecal.errors import BadInputError
 from hecal.geometry.dh import dh_chain
 from hecal.geometry.motions import robot_side
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import invert, perturbed, rotvec_from_matrix
+from hecal.geometry.se3 import invert, matrix_from_rotvec, perturbed, rotvec_from_matrix
 
 #: Parameter deviations a UR's factory calibration leaves behind, the prior's scale (m, rad).
 PRIOR_LENGTH_M = 1e-3
@@ -175,6 +175,18 @@ def flange_poses(kinematics, joints_rad, deviations) -> np.ndarray:
     return dh_chain(np.asarray(joints_rad, dtype=float) + dev[..., :6], d, a, alpha)
 
 
+#: The forward-difference step of the joint fit's Jacobian, relative (scipy's default, sqrt of machine epsilon).
+_FD_STEP = float(np.sqrt(np.finfo(float).eps))
+
+
+def _perturbed_stack(a2b: np.ndarray, deltas: np.ndarray) -> np.ndarray:
+    """``(P, 4, 4)``: ``a2b`` moved by each of ``deltas`` ``(P, 6)`` as :func:`~hecal.geometry.se3.perturbed`."""
+    out = np.broadcast_to(np.asarray(a2b, dtype=float), (len(deltas), 4, 4)).copy()
+    out[:, :3, :3] = out[:, :3, :3] @ matrix_from_rotvec(deltas[:, :3])
+    out[:, :3, 3] += deltas[:, 3:]
+    return out
+
+
 def _loop_errors(robot, x, c, y) -> np.ndarray:
     """``(N, 6)``: rotation vector (rad) and translation (m) of ``Y^-1 M_i X C_i``."""
     loops = invert(y)[None] @ robot @ x[None] @ c
@@ -230,17 +242,28 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         return perturbed(x0, v[:6]), perturbed(y0, v[6:12]), dev
 
     def solve(free, scale, start=None, whitener=None):
-        def residuals(v):
-            x, y, dev = unpack(free, v)
+        def residuals_of(values):
+            """Residuals ``(P, 6 N + F)`` of parameter vectors ``(P, K + F)``, all in one pass."""
+            dev = np.zeros((len(values), 20))
+            dev[:, free] = values[:, _K:]
+            xs, ys = _perturbed_stack(x0, values[:, :6]), _perturbed_stack(y0, values[:, 6:12])
+            flange = flange_poses(kinematics, joints, dev[:, None, :])  # (P, N, 4, 4)
             if whitener is None:
-                loops = _loop_errors(robot_side(flange_poses(kinematics, joints, dev), setup), x, c, y) / scale
+                loops = invert(ys)[:, None] @ robot_side(flange, setup) @ xs[:, None] @ c[None]
+                errors = np.concatenate([rotvec_from_matrix(loops[..., :3, :3]), loops[..., :3, 3]], axis=-1) / scale
             else:
-                loops = np.einsum("nij,nj->ni", whitener,
-                                  loop_discrepancy(flange_poses(kinematics, joints, dev), c, x, y, setup))
-            return np.concatenate([loops.ravel(), v[_K:] / prior[free]])
+                errors = np.einsum("nij,pnj->pni", whitener,
+                                   loop_discrepancy(flange, c[None], xs[:, None], ys[:, None], setup))
+            return np.concatenate([errors.reshape(len(values), -1), values[:, _K:] / prior[free]], axis=1)
+
+        def jacobian(v):
+            # forward differences, every column from one batched pass (scipy's would call residuals per column)
+            steps = _FD_STEP * np.maximum(1.0, np.abs(v))
+            shifted = residuals_of(np.vstack([v, v + np.diag(steps)]))
+            return ((shifted[1:] - shifted[0]) / steps[:, None]).T
 
         start = np.zeros(_K + len(free)) if start is None else start
-        return least_squares(residuals, start, x_scale=np.concatenate(
+        return least_squares(lambda v: residuals_of(v[None])[0], start, jac=jacobian, x_scale=np.concatenate(
             [np.repeat(scale[[0, 3]], 3), np.repeat(scale[[0, 3]], 3), prior[free]]), method="lm")
 
     def reweighted(free):
