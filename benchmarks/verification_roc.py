@@ -39,9 +39,10 @@ from scipy.stats import chi2
 
 SIZES = (8, 12, 20, 30)
 FAULTS = ("bump", "slip", "tcp", "focal", "distortion", "square", "early")
-#: Which verdict reason names the cause: the scale line, or the held-out stations.
-CAUSE = {"focal": "focal length", "square": "squares", "distortion": "held-out", "bump": "held-out",
-         "slip": "held-out", "tcp": "not the flange's", "early": "read before the arm settled"}
+#: The words of a verdict reason that name the fault's cause (the distortion has none of its own:
+#: no reason names the lens model, so its column is left empty).
+CAUSE = {"focal": "focal length", "square": "squares", "bump": "the board or camera moved",
+         "slip": "the board or camera moved", "tcp": "not the flange's", "early": "read before the arm settled"}
 
 
 def _files(folder: Path, kind: str, setup: str, seed: int) -> dict:
@@ -159,13 +160,15 @@ def main() -> None:
             continue
         alarms = [r for r in mine if r["word"] != "PASS"]
         fails = sum(r["word"] in ("FAIL", "REFUSED") for r in mine)
-        named = sum(any(CAUSE.get(kind, "held-out") in reason for reason in r["reasons"]) for r in alarms)
+        cause = CAUSE.get(kind)
+        named = sum(any(cause in reason for reason in r["reasons"]) for r in alarms) if cause else None
         coverage = ""
         covered = [r["covered"] for r in mine if r["covered"] is not None]
         if covered:
             coverage = f"  {np.mean([c[0] for c in covered]):.0%}, {np.mean([c[1] for c in covered]):.0%}"
+        share = f"{named / len(alarms):.0%}" if named is not None and alarms else "-"
         print(f"{kind:<12}{len(mine):>6}{len(alarms) / len(mine):>10.0%}{fails / len(mine):>7.0%}"
-              f"{(named / len(alarms) if alarms else float('nan')):>13.0%}{coverage}")
+              f"{share:>13}{coverage}")
 
 
 if __name__ == "__main__":
