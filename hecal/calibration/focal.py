@@ -8,7 +8,9 @@ known in metres, so ``s`` is observable, and with it the focal length: :func:`re
 ``fx`` and ``fy`` together (the principal point and the distortion kept) until the stations'
 poses, estimated again from the detections' pixels under the scaled camera, measure lengths as the
 robot does (``s = 1``). Each step divides the focal length by the scale found, which for a focal
-length error is the error itself to first order; two or three steps converge.
+length error is the error itself to first order; a few steps (at most :data:`MAX_STEPS`) converge.
+Eye-in-hand only: eye-to-hand the stations hold the board at about one distance from the camera,
+so a focal length error moves X along the optical axis and the scale does not show it.
 
 A target whose squares are not the size its spec says scales the camera's translations in the same
 way, exactly, and cannot be told from the focal length by the loop: the refinement then puts the
@@ -30,6 +32,7 @@ from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.errors import BadInputError
+from hecal.geometry.setups import EYE_IN_HAND
 from hecal.vision.frames import camera_for
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.pose import estimate_pose
@@ -95,8 +98,16 @@ def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str,
     ``x``, ``y`` ``(4, 4)`` the answer under the given camera, the start of every scale fit.
 
     Raises:
-        BadInputError: the focal length would move by more than :data:`MAX_FACTOR`, or no step converges.
+        BadInputError: an eye-to-hand session (there the camera's distances do not follow the focal
+            length: the stations hold the board at about one depth and X takes the rest); the focal
+            length would move by more than :data:`MAX_FACTOR`; or the steps do not converge.
     """
+    if setup != EYE_IN_HAND:
+        raise BadInputError(
+            "--refine-intrinsics refines the focal length of an eye-in-hand session only: eye-to-hand the board stays "
+            "at about one distance from the camera, so X takes a focal length error and the scale cannot show it; "
+            "calibrate the camera again (--intrinsics) and record a new session"
+        )
     g = np.asarray(gripper2base, dtype=float)
     factor, before, std, steps = 1.0, None, 0.0, 0
     for _ in range(MAX_STEPS):
@@ -118,4 +129,9 @@ def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str,
             )
         if abs(check.scale - 1.0) < CONVERGED * check.std:
             break
+    else:
+        raise BadInputError(
+            f"the focal length did not settle in {MAX_STEPS} steps (the last scale {check.scale:.5f} +- "
+            f"{check.std:.5f}): these stations do not determine it; calibrate the camera again (--intrinsics)"
+        )
     return FocalRefinement(float(factor), float(std), with_focal_factor(camera, factor), before, steps)

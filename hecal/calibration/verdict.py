@@ -69,7 +69,8 @@ def final_verdict(result: dict, next_commands: list[str] | None = None) -> dict:
         reasons.append(tcp["line"])
     arm = result.get("arm_error") or {}
     after = arm.get("robot_noise_after")
-    if after and not arm.get("used"):
+    scale_off = bool((result.get("scale") or {}).get("off"))
+    if after and not arm.get("used") and not scale_off:  # an off scale is named below, and explains the noise
         # the answer is the plain solve, whose estimated noise took in what varies; the arm error's own
         # fit says how well an arm with its kinematic error modelled repeats on these stations
         rotation, translation = after["rotation_rad"], after["translation_m"]

@@ -323,7 +323,7 @@ def solve_command(
         written = session_result_line(poses, force) if output is None else None  # checked before the solve
         given = method.value if from_command_line(ctx, "method") else None  # else the session's own
         run = solve_session(poses, given, arm_error, arm_model, write=output is None, force=force,
-                            refine_intrinsics=refine_intrinsics)
+                            refine_intrinsics=refine_intrinsics, output=output)
         if output is not None:
             write_data_file(output, run.result)
             kept = Path(poses) / "result.json"

@@ -37,6 +37,7 @@ from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError
 from hecal.fileio import read_yaml_file
 from hecal.geometry.motions import EYE_IN_HAND, FRAMES, SETUPS, check_setup, robot_side
 from hecal.geometry.se3 import (
+    average_transforms,
     invert,
     make_transform,
     matrix_from_rotvec,
@@ -603,11 +604,11 @@ def tcp_in_poses(gripper2base, joints) -> dict | None:
     for name, kinematics in ARM_MODELS.items():
         flange = np.stack([kinematics.flange(q) for q in joints])
         offsets = invert(flange) @ g  # T_k = F_k^-1 G_k
-        t = offsets[:, :3, 3]
-        mean_t = t.mean(axis=0)
-        rot = rotvec_from_matrix(offsets[:, :3, :3])
-        mean_r = rot.mean(axis=0)
-        if (np.abs(t - mean_t).max() > TCP_SPREAD_M or np.abs(rot - mean_r).max() > TCP_SPREAD_RAD
+        mean = average_transforms(offsets)
+        mean_t, mean_r = mean[:3, 3], rotvec_from_matrix(mean[:3, :3])
+        # the spread as each offset's angle from the mean (rotation vectors flip sign near half a turn)
+        spread_rad = np.linalg.norm(rotvec_from_matrix(mean[:3, :3].T @ offsets[:, :3, :3]), axis=1)
+        if (np.abs(offsets[:, :3, 3] - mean_t).max() > TCP_SPREAD_M or spread_rad.max() > TCP_SPREAD_RAD
                 or (np.linalg.norm(mean_t) < TCP_MIN_M and np.linalg.norm(mean_r) < TCP_MIN_RAD)):
             continue
         mm, deg = mean_t * 1e3, np.degrees(mean_r)
@@ -712,6 +713,12 @@ def _with_refined_focal(session, answer: SessionAnswer, setup, method, arm_error
                          answer.result.transform, answer.result.fixed)
     refined = session_answer(session, method, arm_error, arm_model, force, camera=focal.camera)
     before, after = _held_out_px(answer, setup), _held_out_px(refined, setup)
+    if after > before:
+        raise BadInputError(
+            f"{focal.line(answer.camera)}, but the held-out frames are predicted worse with it ({after:.3f} px "
+            f"against {before:.3f} px with the recorded intrinsics): the stations do not tell the focal length; keep "
+            "the recorded answer, or calibrate the camera again (--intrinsics)"
+        )
     line = (f"{focal.line(answer.camera)}; held-out reprojection (4-fold) {before:.3f} px with the recorded "
             f"intrinsics, {after:.3f} px with the refined ones")
     return refined, {**focal.to_dict(), "held_out_reprojection_px": {"recorded": before, "refined": after},
@@ -720,7 +727,7 @@ def _with_refined_focal(session, answer: SessionAnswer, setup, method, arm_error
 
 def solve_session(session_or_dir, method: str | None = None, arm_error: str = "auto",
                   arm_model: str | None = None, write: bool = True, force: bool = False,
-                  refine_intrinsics: bool = False) -> HandeyeRun:
+                  refine_intrinsics: bool = False, output=None) -> HandeyeRun:
     """Solve a session folder: pose solve, pixel refinement, hold-out verification, ``result.json``.
 
     With ``write=False`` the folder is only read (opened read-only, no lock: a read-only folder
@@ -732,7 +739,8 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     default, does so only where every station has six joints, a model fits them, and held-out
     prediction says it helps.
 
-    ``refine_intrinsics`` refines the focal length from the robot's motions
+    ``output``: the file the result goes to instead of the folder's ``result.json`` (the verdict's
+    next commands then name it). ``refine_intrinsics`` refines the focal length from the robot's motions
     (:func:`hecal.calibration.focal.refine_focal`) and solves the session under it: ``result.json``'s
     ``intrinsics_refined`` holds the factor, its error and the held-out reprojection (4-fold) under
     the recorded and the refined intrinsics.
@@ -742,7 +750,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     longer fits its data is refused, naming the fix, unless ``force``."""
     if not isinstance(session_or_dir, Session):
         with Session.open(session_or_dir, readonly=not write) as session:
-            return solve_session(session, method, arm_error, arm_model, write, force, refine_intrinsics)
+            return solve_session(session, method, arm_error, arm_model, write, force, refine_intrinsics, output)
     session = session_or_dir
     meta = session.metadata
     setup = meta["setup"]
@@ -783,15 +791,23 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     except HecalError as exc:
         data["verification"] = {"error": str(exc)}
     noise = result.noise or refine_ml(flange[used], pairs.target2cam[used], setup, result.transform).noise
-    data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
-                                   noise, pose_noise.subset(used).covariance).to_dict()
-    tcp = tcp_in_poses(pairs.gripper2base, session.joints_rad())
+    joints = session.joints_rad()
+    pan_tilt = bool(joints) and all(q is not None and len(q) == 2 for q in joints)
+    if not pan_tilt:  # a pan-tilt unit turns the camera about a point: its translations cannot set a scale
+        data["scale"] = estimate_scale(flange[used], pairs.target2cam[used], setup, result.transform, result.fixed,
+                                       noise, pose_noise.subset(used).covariance).to_dict()
+    tcp = tcp_in_poses(pairs.gripper2base, joints)
     if tcp is not None:
         data["tcp_in_poses"] = tcp
-    following = [f"hecal report {folder}", f"hecal forms {folder}"]
-    if data["scale"]["off"] and not refine_intrinsics:  # the frames can give the focal length the robot measures
-        beside = shlex.quote(f"{Path(session.directory)}-refined.json")  # not into the folder the solve reads
-        following.insert(0, f"hecal solve {folder} --refine-intrinsics -o {beside}")
+    if output is not None:  # the answer goes to that file alone: the folder's result.json is not it
+        following = [f"hecal forms {shlex.quote(str(output))}"]
+    else:
+        following = [f"hecal report {folder}", f"hecal forms {folder}"]
+    if (data.get("scale") or {}).get("off") and not refine_intrinsics and setup == EYE_IN_HAND:
+        # the frames can give the focal length the robot measures; the result beside the folder, not in it
+        directory = Path(session.directory).resolve()
+        beside = shlex.quote(str(directory.with_name(directory.name + "-refined.json")))
+        following.insert(0, f"hecal solve {shlex.quote(str(directory))} --refine-intrinsics -o {beside}")
     data["verdict"] = final_verdict(data, following)
     if "truth" in meta:
         data["truth"] = meta["truth"]

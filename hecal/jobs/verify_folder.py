@@ -8,9 +8,10 @@ from hecal.calibration.verify import Verification, verify
 
 def verify_session(directory, method: str | None = None, sigma=None, **options) -> Verification:
     """:func:`~hecal.calibration.verify.verify` of a session folder (read-only) about the answer
-    ``hecal solve DIR`` gives (:func:`hecal.jobs.handeye.session_answer`: the arm error where held-out
-    prediction chose it, the pixel refinement), so the uncertainty it reports is the one
-    ``result.json`` holds. With ``sigma`` (a given noise model) the stations are verified as pose
+    ``hecal solve DIR`` gives with the recorded intrinsics (:func:`hecal.jobs.handeye.session_answer`:
+    the arm error where held-out prediction chose it, the pixel refinement), so the uncertainty it
+    reports is the one ``result.json`` holds (not after ``--refine-intrinsics``, whose answer is
+    solved under other intrinsics). With ``sigma`` (a given noise model) the stations are verified as pose
     pairs under it instead (:func:`~hecal.calibration.verify.verify_pose_pairs`)."""
     from hecal.calibration.verify import verify_pose_pairs
     from hecal.jobs.handeye import session_answer, session_method

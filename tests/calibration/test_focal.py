@@ -47,6 +47,8 @@ def test_a_focal_length_one_percent_long_is_told_and_refined_from_the_robots_mot
     assert entry["held_out_reprojection_px"]["refined"] < entry["held_out_reprojection_px"]["recorded"]
     assert refined["error"]["translation_mm"] < 0.2 and not refined["scale"]["off"]
     assert "focal length refined from the robot's motions: x0.99" in done.stdout
+    # the answer went to that file alone: the next command names it, not the folder's older result
+    assert refined["verdict"]["line"].endswith(f"next: hecal forms {tmp_path / 's-refined.json'}")
     assert json.loads((tmp_path / "s" / "result.json").read_text())["method"] == run.result["method"]  # kept
 
 
@@ -62,3 +64,30 @@ def test_refine_intrinsics_needs_a_session_folder(tmp_path):
     write_pose_csv(path, s.gripper2base, s.target2cam)
     out = CliRunner().invoke(app, ["solve", str(path), "--refine-intrinsics"])
     assert out.exit_code == 2 and "--refine-intrinsics needs a session folder" in out.output
+
+
+def test_an_eye_to_hand_session_is_refused_before_anything_is_solved():
+    from hecal.calibration.focal import refine_focal
+    from hecal.errors import BadInputError
+
+    camera = sim.get_cell(None, "eye-to-hand", 0).intrinsics
+    with pytest.raises(BadInputError, match="refines the focal length of an eye-in-hand session only"):
+        refine_focal(np.tile(np.eye(4), (8, 1, 1)), [], camera, "eye-to-hand", np.eye(4), np.eye(4))
+
+
+def test_a_tcp_turned_half_a_turn_is_told_from_noisy_poses():
+    from hecal.cell.ur_kinematics import ARM_MODELS
+    from hecal.geometry.se3 import make_transform, matrix_from_rotvec
+    from hecal.jobs.handeye import tcp_in_poses
+
+    rng = np.random.default_rng(5)
+    joints = [rng.uniform(-1.5, 1.5, 6) for _ in range(10)]
+    tcp = make_transform(matrix_from_rotvec([0.0, 0.0, np.pi]), [0.0, 0.0, 0.1])
+    poses = []
+    for q in joints:
+        noise = make_transform(matrix_from_rotvec(rng.normal(scale=2e-4, size=3)), rng.normal(scale=5e-5, size=3))
+        poses.append(ARM_MODELS["ur5e"].flange(q) @ tcp @ noise)
+    found = tcp_in_poses(np.stack(poses), joints)
+    assert found is not None and found["arm_model"] == "ur5e"
+    np.testing.assert_allclose(found["translation_mm"], [0, 0, 100], atol=0.5)
+    assert abs(abs(found["rotation_deg"][2]) - 180) < 0.1

@@ -31,6 +31,8 @@ def test_the_whole_job_on_the_fake_pan_tilt_unit(tmp_path):
     assert rotation < 1e-3 and translation < 1e-3  # the fake unit's only error is its step size
     assert all(outcome.ok for outcome in run.outcomes) and len(run.outcomes) == 8
     assert not any("do not fit together" in w for w in run.result["warnings"])
+    # a unit that turns the camera about a point cannot set a camera/robot scale: no check, no offer
+    assert "scale" not in run.result and "--refine-intrinsics" not in run.result["verdict"]["line"]
 
 
 def test_a_unit_that_starts_answering_garbage_stops_the_job_and_keeps_the_stations(tmp_path):
