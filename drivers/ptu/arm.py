@@ -412,10 +412,13 @@ class PanTiltArm(Arm):
             )
 
     def _drain(self, seconds: float) -> None:
-        """Read and drop what arrives until the line is quiet for one read slice (at most ``seconds``)."""
+        """Read and drop what arrives until the line is quiet for one read slice (at most ``seconds``);
+        a limit-hit report among it is raised, not dropped."""
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline and self._serial.read(max(1, self._serial.in_waiting)):
-            pass
+        dropped = bytearray()
+        while time.monotonic() < deadline and (chunk := self._serial.read(max(1, self._serial.in_waiting))):
+            dropped += chunk
+            self._raise_limit_hit(bytes(dropped[-64:]))  # the tail: a report split across two reads is whole
 
     def _read_line(self, command: str, deadline: float, timeout_s: float) -> bytes:
         buffer = bytearray()

@@ -401,6 +401,11 @@ class URArm(Arm):
                     f"controller, {resume}"
                 )
             self._raise_for_safety_stops(station, resume)
+            if receive.getRobotMode() != ROBOT_MODE_RUNNING:
+                raise DriverOperationError(
+                    f"the arm is no longer running{station} (robot mode {receive.getRobotMode()}): power it on and "
+                    f"release the brakes, {resume}"
+                )
             raise DriverOperationError(
                 f"the control program on the robot stopped{station} (stop pressed on the pendant, the RTDE watchdog, "
                 f"or a script error: see the pendant's log), {resume}"
