@@ -40,7 +40,7 @@ from hecal.vision.pose import estimate_pose
 #: Steps of the focal length's fixed-point iteration; it ends where the scale is within this
 #: fraction of its standard error of 1.
 MAX_STEPS = 6
-CONVERGED = 0.05
+CONVERGED = 0.1
 #: A focal length more than this factor off is no refinement but another camera (or units).
 MAX_FACTOR = 1.2
 
