@@ -1,8 +1,9 @@
 """How often the final verdict cries wolf, and how often it catches one: dry-runs of consistent
 simulated cells and of cells with one fault each, as ``hecal handeye --dry-run`` runs them.
 
-Per run: a seed, a setup (alternating eye-in-hand / eye-to-hand) and a station count (cycling
-through 8, 12, 20, 30); the verdict word (PASS / CHECK / FAIL) of ``result.json``. Printed per
+Per run: a seed, a station count (cycling through 8, 12, 20, 30) and a setup (eye-in-hand for
+one round of the counts, eye-to-hand for the next, so every count runs with both); the verdict
+word (PASS / CHECK / FAIL) of ``result.json``. Printed per
 class: runs, the share that is not PASS (false alarms for the consistent cells, detections for the
 faults), the share whose reasons name the right cause (the scale for intrinsics and target size,
 the held-out prediction for the others), and for the consistent cells the coverage of the reported
@@ -128,7 +129,9 @@ def main() -> None:
     args = parser.parse_args()
     jobs = []
     for k in range(args.runs):
-        jobs.append(("consistent", args.first_seed + k, ("eye-in-hand", "eye-to-hand")[k % 2], SIZES[k % len(SIZES)]))
+        # every size with both setups: the setup turns over once per round of the sizes
+        setup = ("eye-in-hand", "eye-to-hand")[(k // len(SIZES)) % 2]
+        jobs.append(("consistent", args.first_seed + k, setup, SIZES[k % len(SIZES)]))
     for kind in FAULTS:
         for k in range(args.faults):
             jobs.append((kind, args.first_seed + k, ("eye-in-hand", "eye-to-hand")[k % 2], 12))
@@ -152,7 +155,8 @@ def main() -> None:
                 with args.log.open("a") as log:
                     log.write(json.dumps(run) + "\n")
             print(f"{count}/{len(todo)} {run['key']}: {run['word']}", file=sys.stderr)
-    runs = [done[key] for key in wanted if key in done]
+    # the table of every run the log holds with --table-only (a sweep of another design too), else of this design's
+    runs = list(done.values()) if args.table_only else [done[key] for key in wanted if key in done]
     print(f"{'class':<12}{'runs':>6}{'not PASS':>10}{'FAIL':>7}{'cause named':>13}  coverage (rotation, translation)")
     for kind in ("consistent", *FAULTS):
         mine = [r for r in runs if r["kind"] == kind]
