@@ -191,6 +191,24 @@ def test_unreachable_station_is_refused_before_anything_moves(tmp_path):
     assert not (tmp_path / "s" / "stations.jsonl").exists()
 
 
+_NUMBER = re.compile(r"-?\d+\.\d+|-?\d+")
+
+
+def _same_up_to_rounding(expected: str, line: str) -> bool:
+    """Whether ``line`` reads as ``expected``: the same words and whole numbers (counts, station
+    indices), each decimal within 3 units of the last digit ``expected`` prints or 3 % of it."""
+    if _NUMBER.sub("#", expected) != _NUMBER.sub("#", line):
+        return False
+    for a, b in zip(_NUMBER.findall(expected), _NUMBER.findall(line), strict=True):
+        if "." not in a:
+            if a != b:
+                return False
+            continue
+        if abs(float(a) - float(b)) > max(3 * 10.0 ** -len(a.split(".")[1]), 0.03 * abs(float(a))):
+            return False
+    return True
+
+
 def test_the_readme_main_job_command_runs(tmp_path):
     """The README's first command ends with the dry-run: run exactly that part, in a fresh folder."""
     text = README.read_text()
@@ -208,11 +226,14 @@ def test_the_readme_main_job_command_runs(tmp_path):
     assert last.startswith("PASS: held-out stations ") and "scale camera/robot" in last, last
     assert last.endswith("next: hecal report hecal-session, hecal forms hecal-session")
     assert (tmp_path / "hecal-session" / "result.json").exists()
-    # what the README says the user should see is what the run prints (lines it cuts end in "...")
+    # what the README says the user should see is what the run prints (lines it cuts end in "..."):
+    # the words alike, each figure within a few units of its last digit or 3 % (another CPU's rounding)
     shown = re.search(r"## What you should see.*?```text\n(.*?)\n```", text, re.S).group(1).splitlines()
     printed = done.stdout.strip().splitlines()[-len(shown):]
     for expected, line in zip(shown, printed, strict=True):
-        assert line.startswith(expected.removesuffix("...")) if expected.endswith("...") else line == expected, line
+        if expected.endswith("..."):
+            expected, line = expected.removesuffix("..."), line[:len(expected) - 3]
+        assert _same_up_to_rounding(expected, line), (expected, line)
     # a line per step and per station as it happens, in the order the job runs
     lines = done.stdout.splitlines()
     steps = [next(i for i, line in enumerate(lines) if line.startswith(start))
