@@ -566,12 +566,13 @@ class _SimulatedMotion(Arm):
     KIND = "arm"
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
                "speed": float, "fault": str, "settle_delay_s": float, "bump": str, "slip": str, "tcp_z_mm": float,
-               "early_read_ms": float}
+               "early_read_ms": float, "joints": str}
     OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
     IDENTITY_OPTIONS = ("world", "setup", "seed", "kind")
 
     def __init__(self, cell: SimulatedCell, *, fault: str | None = None, bump: str | None = None,
-                 slip: str | None = None, tcp_z_mm: float = 0.0, early_read_ms: float = 0.0, **arm_options):
+                 slip: str | None = None, tcp_z_mm: float = 0.0, early_read_ms: float = 0.0,
+                 joints: str = "reported", **arm_options):
         arm_options.pop("clock", None)  # the cell's clock is the only one
         super().__init__(clock=cell.clock, **arm_options)
         self.cell = cell
@@ -584,6 +585,10 @@ class _SimulatedMotion(Arm):
             raise BadInputError(f"early_read_ms={early_read_ms:g}: give the milliseconds, from 0 to 10000, by which "
                                 "the poses read after a move are older than its end")
         self.early_read_s = early_read_ms * 1e-3
+        if joints not in ("reported", "none"):
+            raise BadInputError(f"joints={joints!r}: use reported (the default) or none (a controller whose log "
+                                "holds poses alone)")
+        self.joints_reported = joints == "reported"
         self.station = 0
         self._pending: tuple[str, int, float] | None = None
         self._latched: tuple[str, int] | None = None
@@ -715,8 +720,9 @@ class SimulatedArm(_SimulatedMotion):
     a verification must catch: ``bump=target:1mm,2mrad@6`` (the target or camera moved once, at move
     ``K``), ``slip=camera:0.5mrad`` (moved at every move), ``tcp_z_mm=100`` (a TCP that far along the
     flange's z reported instead of the flange), ``early_read_ms=50`` (after each move the poses read
-    are those of 50 ms before it ended, still moving: a pose read before the arm settled). The old
-    names ``speed`` and ``settle_delay`` still work.
+    are those of 50 ms before it ended, still moving: a pose read before the arm settled), and
+    ``joints=none`` (no joint angles reported, as in a log of poses alone: the arm's kinematic error
+    is then robot noise no model removes). The old names ``speed`` and ``settle_delay`` still work.
 
     Stations are checked against the world's robot model (``world.robot.reach``, the
     :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,
@@ -740,8 +746,8 @@ class SimulatedArm(_SimulatedMotion):
         """The joints of the latest pose read, by the world's UR model's inverse kinematics nearest the
         encoder joints the cell tracks along the flange's path (from the start's, nearest
         :data:`hecal.fakes.ur_robot.HOME_Q`), as a controller reports both from one state; None when
-        the world names no UR model."""
-        if self.arm_model is None:
+        the world names no UR model or ``joints=none`` says the controller reports none."""
+        if self.arm_model is None or not self.joints_reported:
             return None
         pose = self._reported if self._reported is not None else self._read_pose()
         flange = pose @ invert(self.tcp)  # the joints are the flange's, whatever TCP the poses are reported for

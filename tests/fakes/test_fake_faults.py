@@ -114,3 +114,17 @@ def test_a_tcp_in_the_poses_is_told_from_the_joints_and_the_verdict_names_it(tmp
     with Session.open(clean.session_dir, readonly=True) as session:
         assert tcp_in_poses(session.pose_pairs().gripper2base, session.joints_rad()) is None
     assert "tcp_in_poses" not in clean.result
+
+
+def test_a_pose_only_arm_reports_no_joints_and_a_bad_value_is_one_line():
+    from hecal.acquisition.devices import open_arm
+    from hecal.fakes.cell import reset_cells
+
+    reset_cells()
+    with open_arm("sim://?seed=4&joints=none") as arm:
+        assert arm.read_joints() is None and arm.read_pose().shape == (4, 4)
+    with open_arm("sim://?seed=4") as arm:
+        assert arm.read_joints().shape == (6,)
+    with pytest.raises(BadInputError, match="joints='all': use reported"):
+        open_arm("sim://?joints=all")
+    reset_cells()
