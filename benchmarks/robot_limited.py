@@ -1,0 +1,85 @@
+"""Robot-limited simulated cells: the arm's error an industrial arm's 1-2 mm and no joints recorded.
+
+The default simulated arm's kinematic error (0.5 mm, 0.5 mrad RMS) is a DH error the arm-error
+model removes from the recorded joints. A log of poses alone (``sim://?joints=none``) leaves that
+error in as robot noise that is a smooth function of the pose, not independent per station, which
+is what real robot-limited sets show. This script writes a world with the arm's kinematic error
+scaled to ``--accuracy-mm`` (and mrad alike), runs dry-runs of it without joints, and solves each
+session with the default and with each closed form, printing per method the RMS error against the
+identifiable truth and the held-out reprojection (leave-one-out of the pose solve, px).
+
+Run: ``python benchmarks/robot_limited.py [--runs 6] [--accuracy-mm 1.5] [--stations 12]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+METHODS = ("ml", "tsai", "park", "daniilidis", "chen")
+
+
+def world_file(folder: Path, accuracy_mm: float) -> Path:
+    """The shipped world with the arm's kinematic error scaled to ``accuracy_mm`` (and as many mrad)."""
+    from importlib.resources import files
+
+    world = yaml.safe_load(files("hecal.cell").joinpath("world.yaml").read_text())
+    world["robot"]["accuracy_m"] = accuracy_mm * 1e-3
+    world["robot"]["accuracy_rad"] = accuracy_mm * 1e-3
+    path = folder / "world.yaml"
+    path.write_text(yaml.safe_dump(world))
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=6)
+    parser.add_argument("--accuracy-mm", type=float, default=1.5)
+    parser.add_argument("--stations", type=int, default=12)
+    args = parser.parse_args()
+
+    from hecal.acquisition.session import Session
+    from hecal.calibration.verify import cross_validate
+    from hecal.fakes.cell import reset_cells
+    from hecal.jobs.handeye import run_handeye, session_answer, truth_errors
+
+    errors = {m: [] for m in METHODS}  # (pose solve rot, trans, with pixels rot, trans)
+    held = {m: [] for m in METHODS}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        world = world_file(folder, args.accuracy_mm)
+        for seed in range(args.runs):
+            setup = ("eye-in-hand", "eye-to-hand")[seed % 2]
+            reset_cells()
+            cell = f"sim://?world={world}&setup={setup}&seed={seed}"
+            run = run_handeye(folder / f"s{seed}", robot=cell + "&joints=none", camera=cell, setup=setup,
+                              stations=args.stations, dry_run=True, seed=seed)
+            truth = run.result["truth"]
+            with Session.open(folder / f"s{seed}", readonly=True) as session:
+                for method in METHODS:
+                    answer = session_answer(session, method)
+                    pose = truth_errors(answer.poses_result.transform, truth)
+                    pixels = truth_errors(answer.result.transform, truth)
+                    errors[method].append((pose["rotation_mrad"], pose["translation_mm"], pixels["rotation_mrad"],
+                                           pixels["translation_mm"]))
+                    used = answer.used
+                    cv = cross_validate(answer.pairs.gripper2base[used], answer.pairs.target2cam[used], setup,
+                                        method, None, None, [answer.detections[i] for i in used], answer.camera)
+                    held[method].append(cv.rms_reprojection_px)
+    print(f"{args.runs} dry-runs, {args.stations} stations, kinematic error {args.accuracy_mm:g} mm / mrad RMS, "
+          "no joints recorded")
+    print("RMS over the runs of the error against the identifiable truth, the pose solve and the answer refined on the "
+          "pixels; LOO px: leave-one-out reprojection of the pose solve")
+    print(f"{'method':<12}{'pose mrad':>10}{'pose mm':>9}{'pixels mrad':>12}{'pixels mm':>10}{'LOO px':>8}")
+    for method in METHODS:
+        rms = np.sqrt(np.mean(np.asarray(errors[method]) ** 2, axis=0))
+        print(f"{method:<12}{rms[0]:>10.3f}{rms[1]:>9.3f}{rms[2]:>12.3f}{rms[3]:>10.3f}"
+              f"{np.sqrt(np.mean(np.square(held[method]))):>8.3f}")
+
+
+if __name__ == "__main__":
+    main()
