@@ -346,9 +346,19 @@ class URArm(Arm):
         index = self.station_index if self.station_index is not None else self.station - 1
         return f" at station {index}" if self.station else ""
 
-    def _raise_for_safety_stops(self, station: str, resume: str) -> None:
-        """Raise one line for an emergency, protective or safeguard stop in the latest RTDE packet."""
-        bits = self.receive.getSafetyStatusBits()
+    def _raise_if_disconnected(self, station: str, resume: str) -> None:
+        """Raise one line when either RTDE interface has lost its connection."""
+        if not self.receive.isConnected() or not self.control.isConnected():
+            raise DriverOperationError(
+                f"connection to the UR controller ur://{self.host} lost{station}: check the network cable and the "
+                f"controller, {resume}"
+            )
+
+    def _raise_for_stops(self, station: str, resume: str) -> None:
+        """Raise one line for an emergency, protective or safeguard stop in the latest RTDE packet, or an
+        arm that is no longer running."""
+        receive = self.receive
+        bits = receive.getSafetyStatusBits()
         if bits & ((1 << SAFETY_BIT_ROBOT_EMERGENCY_STOP) | (1 << SAFETY_BIT_SYSTEM_EMERGENCY_STOP)):
             raise DriverOperationError(
                 f"emergency stop{station}: release the emergency stop, power on and release the brakes, {resume}"
@@ -357,6 +367,11 @@ class URArm(Arm):
             raise DriverOperationError(f"protective stop{station}: find the cause, clear it on the pendant, {resume}")
         if bits & (1 << SAFETY_BIT_SAFEGUARD_STOP):
             raise DriverOperationError(f"safeguard stop{station} (a safety input opened): close it, {resume}")
+        if receive.getRobotMode() != ROBOT_MODE_RUNNING:
+            raise DriverOperationError(
+                f"the arm is no longer running{station} (robot mode {receive.getRobotMode()}): power it on and release "
+                f"the brakes, {resume}"
+            )
 
     def _await_next_packet(self, stamp: float, timeout_s: float = 0.25) -> None:
         """Wait (at most ``timeout_s``) until an RTDE packet newer than ``stamp`` has arrived."""
@@ -372,11 +387,7 @@ class URArm(Arm):
             raise DriverOperationError(self._broken)
         if receive is None or self.control is None:
             raise DriverOperationError(f"ur://{self.host}: the arm was closed: open it again to use it")
-        if not receive.isConnected() or not self.control.isConnected():
-            raise DriverOperationError(
-                f"connection to the UR controller ur://{self.host} lost{station}: check the network cable and the "
-                f"controller, {resume}"
-            )
+        self._raise_if_disconnected(station, resume)
         stamp, now = receive.getTimestamp(), time.monotonic()
         if self._last_stamp is None or stamp != self._last_stamp[0]:
             self._last_stamp = (stamp, now)
@@ -385,27 +396,13 @@ class URArm(Arm):
                 f"no data from the UR controller ur://{self.host} for {now - self._last_stamp[1]:.1f} s{station} (the "
                 f"connection is lost or the controller hangs): check the network cable and the controller, {resume}"
             )
-        self._raise_for_safety_stops(station, resume)
-        if receive.getRobotMode() != ROBOT_MODE_RUNNING:
-            raise DriverOperationError(
-                f"the arm is no longer running{station} (robot mode {receive.getRobotMode()}): power it on and release "
-                f"the brakes, {resume}"
-            )
+        self._raise_for_stops(station, resume)
         if not self.control.isProgramRunning():
             # the control interface can tell of the stopped program before the next RTDE packet tells of the
-            # safety stop that stopped it: the stop is named from a packet received after the program's state
+            # stop (or the lost link) that stopped it: that is named from a packet received after the program's state
             self._await_next_packet(stamp)
-            if not receive.isConnected() or not self.control.isConnected():  # the link went with the program
-                raise DriverOperationError(
-                    f"connection to the UR controller ur://{self.host} lost{station}: check the network cable and the "
-                    f"controller, {resume}"
-                )
-            self._raise_for_safety_stops(station, resume)
-            if receive.getRobotMode() != ROBOT_MODE_RUNNING:
-                raise DriverOperationError(
-                    f"the arm is no longer running{station} (robot mode {receive.getRobotMode()}): power it on and "
-                    f"release the brakes, {resume}"
-                )
+            self._raise_if_disconnected(station, resume)
+            self._raise_for_stops(station, resume)
             raise DriverOperationError(
                 f"the control program on the robot stopped{station} (stop pressed on the pendant, the RTDE watchdog, "
                 f"or a script error: see the pendant's log), {resume}"
