@@ -33,9 +33,8 @@ from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.errors import BadInputError
 from hecal.geometry.setups import EYE_IN_HAND
-from hecal.vision.frames import camera_for
 from hecal.vision.intrinsics import CameraIntrinsics
-from hecal.vision.pose import estimate_pose
+from hecal.vision.pose import estimate_poses
 
 #: Steps of the focal length's fixed-point iteration; it ends where the scale is within this
 #: fraction of its standard error of 1.
@@ -83,15 +82,6 @@ def with_focal_factor(camera: CameraIntrinsics, factor: float) -> CameraIntrinsi
     return dataclasses.replace(camera, camera_matrix=k, source=f"{camera.source or 'intrinsics'}, focal x{factor:.5f}")
 
 
-def poses_under(detections, camera: CameraIntrinsics) -> np.ndarray:
-    """``(N, 4, 4)`` target2cam of each detection estimated under ``camera`` (scaled to its frame)."""
-    out = []
-    for detection in detections:
-        cam = camera_for(camera, detection.image_size)
-        out.append(estimate_pose(detection, cam.camera_matrix, cam.dist_coeffs).target2cam)
-    return np.stack(out)
-
-
 def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str, x, y) -> FocalRefinement:
     """The focal length at which the stations' camera and robot lengths agree (module docstring).
 
@@ -112,9 +102,9 @@ def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str,
     factor, before, std, steps = 1.0, None, 0.0, 0
     for _ in range(MAX_STEPS):
         steps += 1
-        cam = with_focal_factor(camera, factor)
-        c = poses_under(detections, cam)
-        pose_noise = PoseNoise.from_detections(detections, cam)
+        estimates = estimate_poses(detections, with_focal_factor(camera, factor))
+        c = np.stack([estimate.target2cam for estimate in estimates])
+        pose_noise = PoseNoise.from_poses(estimates)
         noise = refine_ml(g, c, setup, x, camera_covariance=pose_noise.covariance).noise
         check = estimate_scale(g, c, setup, x, y, noise, pose_noise.covariance)
         if before is None:

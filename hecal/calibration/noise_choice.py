@@ -102,14 +102,9 @@ class PoseNoise:
     @classmethod
     def from_detections(cls, detections, camera) -> PoseNoise:
         """PnP of each :class:`hecal.vision.detect.Detection` with the intrinsics ``camera`` (scaled to its frame)."""
-        from hecal.vision.frames import camera_for
-        from hecal.vision.pose import estimate_pose
+        from hecal.vision.pose import estimate_poses
 
-        poses = []
-        for detection in detections:
-            cam = camera_for(camera, detection.image_size)
-            poses.append(estimate_pose(detection, cam.camera_matrix, cam.dist_coeffs))
-        return cls.from_poses(poses)
+        return cls.from_poses(estimate_poses(detections, camera))
 
 
 @dataclass

@@ -662,15 +662,17 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
     detections = session.detections()
     if camera is None:
         camera = session.intrinsics()
-    else:
-        from hecal.calibration.focal import poses_under
+        pose_noise = PoseNoise.from_detections(detections, camera)
+    else:  # the recorded poses were measured under the recorded camera: PnP again under this one
+        from hecal.vision.pose import estimate_poses
 
-        pairs = dataclasses.replace(pairs, target2cam=poses_under(detections, camera))
+        estimates = estimate_poses(detections, camera)
+        pairs = dataclasses.replace(pairs, target2cam=np.stack([estimate.target2cam for estimate in estimates]))
+        pose_noise = PoseNoise.from_poses(estimates)
     joints = session.joints_rad()
     arm_model = arm_model or _arm_model_of(pairs.gripper2base, joints)
     if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):
         arm_error = "none"
-    pose_noise = PoseNoise.from_detections(detections, camera)
     poses_result = calibrate(
         pairs.gripper2base, pairs.target2cam, setup=setup, method=method, station_names=pairs.station_names,
         pose_noise=pose_noise,

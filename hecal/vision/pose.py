@@ -151,6 +151,18 @@ def estimate_pose(detection: Detection, camera_matrix, dist_coeffs) -> PoseEstim
     )
 
 
+def estimate_poses(detections, camera) -> list[PoseEstimate]:
+    """:func:`estimate_pose` of each detection under ``camera`` (a
+    :class:`~hecal.vision.intrinsics.CameraIntrinsics`, scaled to each frame's size)."""
+    from hecal.vision.frames import camera_for
+
+    estimates = []
+    for detection in detections:
+        cam = camera_for(camera, detection.image_size)
+        estimates.append(estimate_pose(detection, cam.camera_matrix, cam.dist_coeffs))
+    return estimates
+
+
 def _spread(object_points) -> float:
     """Smaller over larger principal extent of the features on the target plane (0..1)."""
     centred = object_points[:, :2] - object_points[:, :2].mean(axis=0)
