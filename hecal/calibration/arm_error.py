@@ -63,6 +63,12 @@ PRIOR_LENGTH_M = 1e-3
 PRIOR_ANGLE_RAD = 1e-3
 #: A parameter is identifiable when the stations bring its std below this fraction of its prior.
 IDENTIFIABLE_RATIO = 0.5
+#: The least robot noise (RMS rotation rad, translation m) a station is predicted with once the arm's
+#: kinematic error is corrected: half what a UR e-Series arm repeats to (0.03-0.05 mm pose repeatability,
+#: about 0.1 mrad over its wrist). A few stations split their loops' scatter between the camera and the
+#: robot poorly, and a fold of 7 often puts none of it on the robot (0.0001 mrad, 0.0000 mm), so that a
+#: held-out station, which the robot's repeatability moves like any other, is predicted 7x too tightly.
+LEAST_ROBOT_NOISE = (2.5e-5, 1.5e-5)
 #: Fewest stations for the estimate, and the folds of the cross-validation.
 MIN_STATIONS = 6
 FOLDS = 4
@@ -129,7 +135,9 @@ class ArmErrorFit:
     covariance: np.ndarray | None = None
     parameter_covariance: np.ndarray | None = None
     #: ``(12 + P, 12 + P)`` the covariance of X, Y and the ``free`` parameters (indices into
-    #: :data:`PARAMETER_NAMES`) together, when weighted by measured camera covariances.
+    #: :data:`PARAMETER_NAMES`) together, when weighted by measured camera covariances: every candidate
+    #: parameter, those the stations do not identify (left at nominal in the answer) held by their prior,
+    #: so that a station the fit did not see is predicted with what they may still do there.
     full_covariance: np.ndarray | None = None
     free: np.ndarray | None = None
     #: The whitened residual's variance per degree of freedom (at least 1), which scales the covariances.
@@ -241,7 +249,9 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         dev[free] = v[_K:]
         return perturbed(x0, v[:6]), perturbed(y0, v[6:12]), dev
 
-    def solve(free, scale, start=None, whitener=None):
+    def problem(free, scale, whitener=None):
+        """The residuals of one parameter vector (X, Y, the ``free`` deviations) and their Jacobian."""
+
         def residuals_of(values):
             """Residuals ``(P, 6 N + F)`` of parameter vectors ``(P, K + F)``, all in one pass."""
             dev = np.zeros((len(values), 20))
@@ -262,8 +272,12 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
             shifted = residuals_of(np.vstack([v, v + np.diag(steps)]))
             return ((shifted[1:] - shifted[0]) / steps[:, None]).T
 
+        return (lambda v: residuals_of(v[None])[0]), jacobian
+
+    def solve(free, scale, start=None, whitener=None):
+        residuals, jacobian = problem(free, scale, whitener)
         start = np.zeros(_K + len(free)) if start is None else start
-        return least_squares(lambda v: residuals_of(v[None])[0], start, jac=jacobian, x_scale=np.concatenate(
+        return least_squares(residuals, start, jac=jacobian, x_scale=np.concatenate(
             [np.repeat(scale[[0, 3]], 3), np.repeat(scale[[0, 3]], 3), prior[free]]), method="lm")
 
     def reweighted(free):
@@ -274,22 +288,23 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         loops = fit.fun[:6 * len(c)].reshape(-1, 6) * scale
         side_scale = np.repeat(np.maximum(np.array(_rms(loops)) / np.sqrt(3), [1e-7, 1e-7]), 3)
         fit = solve(free, side_scale)
-        noise = None
+        noise = whitener = None
         for _ in range(ML_ROUNDS if camera_covariance is not None else 0):
             x, y, dev = unpack(free, fit.x)
             flange = flange_poses(kinematics, joints, dev)
             noise = refine_ml(flange, c, setup, x, camera_covariance=camera_covariance,
                               fitted_parameters=_effective_parameters(fit, 6 * len(c))).noise
             j_r, j_c = noise_jacobians(flange, c, x, y, setup)
-            fit = solve(free, side_scale, fit.x, weighting(j_r, j_c, noise.per_axis_variances(), camera_covariance))
-        return fit, noise
+            whitener = weighting(j_r, j_c, noise.per_axis_variances(), camera_covariance)
+            fit = solve(free, side_scale, fit.x, whitener)
+        return fit, noise, (side_scale, whitener)
 
     if camera_covariance is not None:
         camera_covariance = np.asarray(camera_covariance, dtype=float)
         if camera_covariance.shape != (len(c), 6, 6) or not np.all(np.isfinite(camera_covariance)):
             raise BadInputError(f"camera_covariance must be {len(c)} finite 6x6 covariances, one a station")
-    free = np.flatnonzero(CANDIDATES)
-    fit, noise = reweighted(free)
+    candidates = free = np.flatnonzero(CANDIDATES)
+    fit, noise, _ = reweighted(free)
     std, corr, _ = _covariance(fit)
     identifiable = np.zeros(20, dtype=bool)
     identifiable[free] = std[_K:] < IDENTIFIABLE_RATIO * prior[free]
@@ -300,7 +315,9 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     report_corr[np.ix_(free, columns)] = corr[_K:]
     if len(np.flatnonzero(identifiable)) != len(free):
         free = np.flatnonzero(identifiable)
-        fit, noise = reweighted(free)
+        fit, noise, weights = reweighted(free)
+    else:
+        weights = None
     deviations = np.zeros(20)
     deviations[free] = fit.x[_K:]
     axes = ("rx", "ry", "rz", "x", "y", "z")
@@ -320,12 +337,19 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     if noise is not None:
         full = _covariance(fit)[2]
         covariance = full[:_K, :_K]
+        if weights is not None:
+            # the parameters left at nominal still deviate by about their prior: a station the fit did not see
+            # is predicted with every candidate's uncertainty (its prior where the stations say little)
+            _, jacobian = problem(candidates, *weights)
+            jac = jacobian(np.concatenate([fit.x[:_K], deviations[candidates]]))
+            full = np.linalg.pinv(jac.T @ jac) * _variance_factor(fit)
         # X and Y's covariance with the parameters known is the inverse of their own block of the
         # information; the parameters' uncertainty adds the rest (the Schur complement's difference)
         given_parameters = np.linalg.pinv(fit.jac[:, :_K].T @ fit.jac[:, :_K]) * _variance_factor(fit)
         share = covariance - given_parameters
     return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
-                       covariance=covariance, parameter_covariance=share, full_covariance=full, free=free,
+                       covariance=covariance, parameter_covariance=share, full_covariance=full,
+                       free=candidates if weights is not None else free,
                        variance_factor=_variance_factor(fit))
 
 
@@ -382,7 +406,7 @@ def predicted_covariance(fit: ArmErrorFit, target2cam, joints_rad, kinematics, s
     (``target2cam`` ``(M, 4, 4)``, ``joints_rad`` ``(M, 6)``, their measured ``camera_covariance``
     ``(M, 6, 6)``), predicted from their corrected flange poses:
     ``J_r S_r J_r^T + J_c C_k J_c^T + J_t Sigma_t J_t^T``, the robot's noise ``S_r`` left after the
-    correction, and ``Sigma_t`` the fit's covariance of X, Y and the kinematic parameters, whose
+    correction (at least :data:`LEAST_ROBOT_NOISE`), and ``Sigma_t`` the fit's covariance of X, Y and the kinematic parameters, whose
     Jacobian ``J_t`` holds X and Y analytically and the parameters by forward differences (they move
     the corrected flange of each station through its own joints)."""
     c = np.asarray(target2cam, dtype=float)
@@ -393,7 +417,9 @@ def predicted_covariance(fit: ArmErrorFit, target2cam, joints_rad, kinematics, s
     j_r, j_c = noise_jacobians(flange, c, x, y, setup)
     # the noise re-estimated on the stations the fit bent its parameters to is too small by the
     # degrees of freedom those parameters took: the fit's variance factor restores it
-    sigma = fit.variance_factor * station_covariances(j_r, j_c, fit.noise.per_axis_variances(), camera_covariance)
+    variances = fit.noise.per_axis_variances()
+    variances[:2] = np.maximum(variances[:2], np.square(LEAST_ROBOT_NOISE) / 3.0)
+    sigma = fit.variance_factor * station_covariances(j_r, j_c, variances, camera_covariance)
     step = 1e-7  # m or rad: the parameters are deviations of about 1e-3
     j_p = np.zeros((len(c), 6, len(fit.free)))
     for col, k in enumerate(fit.free):

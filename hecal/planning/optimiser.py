@@ -422,9 +422,9 @@ class _Problem:
         self.kinematics = ARM_MODELS[model] if model is not None else None
         extra = len(arm_information.PARAMETERS) if model is not None else 0
         w = translation_weight
-        self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * (6 + extra))
-        self.prior = np.diag(np.concatenate([np.zeros(12), 1.0 / arm_information.PRIOR_VARIANCE]) if extra
-                             else np.zeros(12))
+        self.weight = np.diag([1.0, 1.0, 1.0, w, w, w] + [0.0] * (6 + extra + 1))
+        arm_prior = 1.0 / arm_information.PRIOR_VARIANCE if extra else np.zeros(0)
+        self.prior = np.diag(np.concatenate([np.zeros(12), arm_prior, [1.0 / SCALE_PRIOR_RELATIVE**2]]))
 
     # ------------------------------------------------------------------ stations
     def poses(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -455,6 +455,10 @@ class _Problem:
         var = self.r.noise.model.per_axis_variances()
         if self.kinematics is not None:
             j = np.concatenate([j, j_r @ arm_information.parameter_jacobian(self.kinematics, joints)], axis=2)
+        # the log of the scale of the camera's translations (a focal length or target size off): a
+        # perturbation of the translation by s t_C (noise_jacobians' v_c)
+        j = np.concatenate([j, j_c[:, :, 3:] @ target2cam[:, :3, 3:]], axis=2)
+        if self.kinematics is not None:
             var = var.copy()
             var[:2] = NoiseModel(*arm_information.RESIDUAL_ROBOT_NOISE, 1.0, 1.0).per_axis_variances()[:2]
         s_r = np.diag(np.repeat(var[:2], 3))
@@ -525,6 +529,12 @@ class _Problem:
         """``(12, 12)`` the bound of (X, Y) at these stations (the arm's parameters marginalised)."""
         return np.linalg.inv(self.information(gripper2base, cam2target))[:12, :12]
 
+
+#: How well the camera's scale is known before the stations (relative, 1 sigma): a focal length or a
+#: target's square size is rarely known better than 0.2 %. The bound holds it as an unknown with this
+#: prior, so a plan whose stations cannot tell a scale error from X's translation (a board held at
+#: one distance from the camera) pays for it and spreads its distances.
+SCALE_PRIOR_RELATIVE = 2e-3
 
 #: Temperature of the smooth minimum that folds a group of constraints into one row (scaled units:
 #: 2 px, 2 mm); it is below the true minimum by at most T log(rows), so it errs on the safe side.
