@@ -167,3 +167,36 @@ def test_the_effective_parameter_count_is_what_the_loops_pay_for_and_less_where_
     assert held == pytest.approx(12, abs=0.01)  # a prior that holds every parameter leaves X and Y's 12
     middle = _effective_parameters(SimpleNamespace(jac=np.vstack([data, np.eye(25)[12:] * 3.0])), 36)
     assert 12.5 < middle < 24.5
+
+
+def test_a_held_out_station_is_predicted_with_at_least_the_least_robot_noise_an_arm_has():
+    from hecal.calibration.arm_error import LEAST_ROBOT_NOISE, predicted_covariance
+    from hecal.geometry.noise import NoiseModel
+
+    joints, reported, _, cell = _stations(9, seed=2)
+    camera, covariance = _noisy_views(joints, cell, np.random.default_rng(2))
+    x0, y0 = cell.truth()
+    fit = estimate_arm_error(camera[:8], joints[:8], UR5E, "eye-in-hand", x0, y0, camera_covariance=covariance[:8])
+
+    def at(robot_rotation_rad, robot_translation_m):
+        noise = NoiseModel(robot_rotation_rad, robot_translation_m, fit.noise.camera_rotation_rad,
+                           fit.noise.camera_translation_m)
+        return predicted_covariance(dataclasses.replace(fit, noise=noise), camera[8:], joints[8:], UR5E,
+                                    "eye-in-hand", covariance[8:])[0]
+
+    # a fold that puts none of its scatter on the robot predicts as if the arm repeated to half a UR's spec
+    np.testing.assert_allclose(at(0.0, 0.0), at(*LEAST_ROBOT_NOISE), rtol=1e-12)
+    larger = at(10 * LEAST_ROBOT_NOISE[0], 10 * LEAST_ROBOT_NOISE[1]) - at(0.0, 0.0)
+    assert np.linalg.eigvalsh(larger).min() > -1e-18 and np.trace(larger[3:, 3:]) > 0
+
+
+def test_a_consistent_eight_station_cell_whose_folds_split_the_noise_badly_passes(tmp_path):
+    from hecal.jobs.handeye import run_handeye
+
+    # seed 52: one fold of 7 estimates no robot noise at all; its held-out station was 7x off its prediction
+    sim.reset_cells()
+    run = run_handeye(tmp_path / "s", robot="sim://?setup=eye-in-hand&seed=52", stations=8, dry_run=True, seed=52)
+    sim.reset_cells()
+    consistency = run.result["verification"]["consistency"]
+    assert run.result["verdict"]["word"] == "PASS", run.result["verdict"]["line"]
+    assert consistency["ratio"] < 4.0 and max(consistency["per_station"]) < 100, consistency

@@ -52,7 +52,7 @@ from hecal.planning.plans import (
     read_csv_export,
     save_plan,
 )
-from hecal.planning.views import target_in_view
+from hecal.planning.views import target_in_view, view_geometry
 
 ENV = {"FORCE_COLOR": None, "TTY_COMPATIBLE": None, "TTY_INTERACTIVE": None}
 WORLD = load_world()
@@ -127,6 +127,21 @@ def test_arm_plans_keep_every_constraint_and_beat_the_starting_ring(setup):
     assert planned.travel["time_s"] <= planned.travel["unordered_time_s"] + 1e-9
     # pairs: every station takes part
     assert set(planned.pairs.ravel()) == set(range(8))
+
+
+def test_an_eye_to_hand_plan_spreads_its_distances_so_a_scale_error_cannot_hide_in_x():
+    from hecal.planning import optimiser
+
+    request = _arm_request(12, "eye-to-hand")
+    planned = plan_stations(request)
+    distance, _ = view_geometry(planned.cam2target)
+    # with the camera's scale held as known, the board sat at one distance (0.36-0.38 m): a focal length
+    # or square size 2 % off then moved X by 7 mm along the optical axis and the scale check read 1.0045
+    assert distance.max() > 1.5 * distance.min(), distance
+    problem = optimiser._Problem(request)
+    information = problem.information(planned.gripper2base, planned.cam2target)
+    scale_std = np.sqrt(np.linalg.inv(information)[-1, -1])
+    assert scale_std < 0.1 * optimiser.SCALE_PRIOR_RELATIVE  # the stations, not the prior, hold the scale
 
 
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
