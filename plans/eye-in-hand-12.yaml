@@ -3,46 +3,49 @@ setup: eye-in-hand
 device: arm
 stations:
 - name: s00
-  cam2target_m_rad: [-0.1728508, 0.039269601, -0.179121391, 0.571193871, 0.510887397, 1.506168702]
+  cam2target_m_rad: [-0.148728744, 0.352444023, -0.386567539, 0.847203622, 0.058261069, 1.178668093]
 - name: s01
-  cam2target_m_rad: [-0.172275647, 0.097566769, -0.200069455, 0.986314135, 0.015741877, 1.490928861]
+  cam2target_m_rad: [-0.145124432, 0.232512911, -0.276965212, 0.669371962, 0.206053413, 1.305945216]
 - name: s02
-  cam2target_m_rad: [0.1264607, 0.199920879, -0.239049902, 0.420960982, -1.024961831, 1.261451817]
+  cam2target_m_rad: [-0.181326595, 0.01461965, -0.183826974, 0.701919294, 0.376277783, 1.438863463]
 - name: s03
-  cam2target_m_rad: [0.171039036, 0.113924608, -0.207669518, 0.061740514, -1.017954488, 1.407576717]
+  cam2target_m_rad: [0.181810205, 0.083624294, -0.202222415, -0.053823168, -0.947688535, 1.610801464]
 - name: s04
-  cam2target_m_rad: [0.170519715, -0.116372617, -0.208618038, -1.035964896, 0.076155329, 1.487589452]
+  cam2target_m_rad: [0.173894903, -0.082632409, -0.194539539, -0.943401656, -0.080195896, 1.491951667]
 - name: s05
-  cam2target_m_rad: [-0.059016249, -0.239037568, -0.248797084, -0.649625654, 0.870518646, 1.097574445]
+  cam2target_m_rad: [-0.065277297, -0.408864154, -0.418398852, -0.538507104, 0.734719923, 0.929663596]
 - name: s06
-  cam2target_m_rad: [-0.16001618, 0.155848232, -0.225720358, 0.248353049, 1.082073862, -1.344862916]
+  cam2target_m_rad: [-0.056224845, -0.168110419, -0.179116841, -0.708488211, 0.276113612, -0.058535608]
 - name: s07
-  cam2target_m_rad: [-0.171117643, -0.110329347, -0.205742306, -1.019220717, -0.046066754, -1.488978297]
+  cam2target_m_rad: [0.157023413, -0.192736785, -0.251189084, -0.368111587, -1.027956406, -1.133510813]
 - name: s08
-  cam2target_m_rad: [-0.158508889, -0.159352574, -0.227127765, -1.107048172, -0.268827629, -1.494694966]
+  cam2target_m_rad: [0.174595899, -0.138107011, -0.224955664, -0.172127543, -1.081377788, -1.566034653]
 - name: s09
-  cam2target_m_rad: [0.156267026, -0.162537033, -0.22784561, -0.273027702, -1.082422792, -1.330588765]
+  cam2target_m_rad: [0.145634387, 0.157775606, -0.216939793, 0.873254973, 0.15482176, -1.096557401]
 - name: s10
-  cam2target_m_rad: [0.173060577, 0.066153349, -0.187223032, 0.885443058, -0.162050003, -1.498538791]
+  cam2target_m_rad: [-0.174466421, 0.0659851, -0.188486985, -0.153248492, 0.874358829, -1.498776872]
 - name: s11
-  cam2target_m_rad: [0.157974233, 0.160237104, -0.227383367, 1.11189391, 0.271276764, -1.507276839]
+  cam2target_m_rad: [-0.170339064, -0.075598725, -0.561681388, -0.381591795, 0.026213504, -2.02812733]
 pairs:
-- [0, 7]
+- [0, 8]
 - [0, 10]
-- [1, 6]
-- [1, 9]
-- [2, 8]
-- [2, 11]
-- [3, 7]
-- [3, 10]
-- [3, 11]
-- [4, 6]
+- [0, 11]
+- [1, 8]
+- [1, 10]
+- [2, 7]
+- [2, 9]
+- [2, 10]
+- [3, 5]
+- [3, 6]
+- [3, 8]
+- [3, 9]
+- [4, 7]
+- [4, 8]
 - [4, 9]
-- [5, 7]
+- [4, 10]
 - [5, 8]
-- [5, 9]
-- [5, 10]
 - [5, 11]
+- [6, 8]
 made_for:
   target: {type: charuco, columns: 8, rows: 6, square_size_m: 0.03, marker_size_m: 0.022, dictionary: DICT_5X5_100, legacy_pattern: false,
     origin: center, margin_m: 0.01}
@@ -78,13 +81,14 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.0001960669755211915
-  bound_translation_m: 0.00016019352573729334
-  start_ring_bound_rotation_rad: 0.00030220839431443244
-  start_ring_bound_translation_m: 0.0002298376366973943
+  bound_rotation_rad: 0.00014622598616946468
+  bound_translation_m: 0.00021452164329517672
+  start_ring_bound_rotation_rad: 0.00028833251236613745
+  start_ring_bound_translation_m: 0.001238966770499248
   verdict: unique
-  message: 'unique: motions 0->6 and 1->2 rotate about axes 89.6 deg apart'
-  axis_separation_rad: 1.5646774164800152
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.441552528367509e-07, objective: 6.410422457817236e-08}
-  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00020079369370444548, rms_translation_m: 0.00016551297965792}
-travel: {time_s: 28.577517154602727, translation_m: 2.747611895482551, rotation_rad: 11.264610963696569, unordered_time_s: 54.67620060958671}
+  message: 'unique: motions 1->7 and 2->7 rotate about axes 89.9 deg apart'
+  axis_separation_rad: 1.5696482278374553
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.618174296088705e-06, objective: 6.740157447329551e-08}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0002310950247199941, rms_translation_m: 0.00017502299123928167}
+  arm_parameters_of: ur5e
+travel: {time_s: 34.54483030223756, translation_m: 3.3636271774506907, rotation_rad: 10.791244850410934, unordered_time_s: 57.492749742971164}

@@ -3,44 +3,47 @@ setup: eye-to-hand
 device: arm
 stations:
 - name: s00
-  target2cam_m_rad: [0.04099554, -0.014760659, 0.260002439, -0.15410737, 0.882596779, 1.456410753]
+  target2cam_m_rad: [0.100835935, 0.013525909, 0.299468363, 1.047950582, 0.181022783, 1.313393876]
 - name: s01
-  target2cam_m_rad: [0.089261656, 0.0021104, 0.307537205, 0.269437984, 1.083339074, 1.331586001]
+  target2cam_m_rad: [0.086799695, 0.005154018, 0.322902863, 0.347735967, 1.052077482, 1.257335126]
 - name: s02
-  target2cam_m_rad: [0.089245979, -0.001292741, 0.30788721, 1.108183532, 0.282483512, 1.507698904]
+  target2cam_m_rad: [0.025115488, -0.017601016, 0.251087816, -0.300669833, 0.77110851, 1.475640588]
 - name: s03
-  target2cam_m_rad: [-0.040575545, 0.015883799, 0.258856346, 0.161691507, -0.874309361, 1.459158305]
+  target2cam_m_rad: [-0.084171667, -0.020838959, 0.288659925, -0.961588818, -0.078125192, 1.269364204]
 - name: s04
-  target2cam_m_rad: [-0.089798208, -0.001003477, 0.306668044, -0.263355807, -1.084095558, 1.336990352]
+  target2cam_m_rad: [-0.088718725, -0.000755727, 0.30569, -0.259600692, -1.081760654, 1.336698675]
 - name: s05
-  target2cam_m_rad: [-0.089350855, 0.002139353, 0.307358779, -1.111635388, -0.273746862, 1.508256552]
+  target2cam_m_rad: [-0.072635655, 0.030429233, 0.265744748, 0.13505932, -0.871906425, 1.680087658]
 - name: s06
-  target2cam_m_rad: [-0.068032695, 0.006216817, 0.285011824, 1.034307376, -0.070584292, -1.487466403]
+  target2cam_m_rad: [0.066771027, 0.023872376, 0.269176812, 0.112248593, 0.907734772, -1.611254557]
 - name: s07
-  target2cam_m_rad: [-0.095860788, 0.014068518, 0.325469976, 0.993966775, -0.382633513, -1.227876326]
+  target2cam_m_rad: [-0.091539142, 0.01467399, 0.291222043, 1.024120086, -0.104242246, -1.342245255]
 - name: s08
-  target2cam_m_rad: [-0.069340893, -0.005578539, 0.285690848, 0.071568197, -1.027051549, -1.407115808]
+  target2cam_m_rad: [-0.083552486, -0.023236731, 0.277468304, -0.009379011, -0.978239161, -1.637209773]
 - name: s09
-  target2cam_m_rad: [0.065806646, -0.005976531, 0.28365098, -1.028027133, 0.056685609, -1.488064412]
+  target2cam_m_rad: [0.079355081, -0.014355835, 0.284950256, -0.99830965, 0.056201813, -1.367159815]
 - name: s10
-  target2cam_m_rad: [0.092740353, -0.010140677, 0.326406739, -1.008745928, 0.377396621, -1.283194544]
+  target2cam_m_rad: [0.149717952, -0.043460161, 0.782624982, -0.235303293, 0.360048518, -1.344986164]
 - name: s11
-  target2cam_m_rad: [0.067103351, 0.006609183, 0.284402415, -0.065653375, 1.01854065, -1.406941539]
+  target2cam_m_rad: [-0.007131536, 0.129610056, 0.787371476, -0.296934598, -0.521021237, -1.546417793]
 pairs:
-- [0, 7]
-- [0, 9]
-- [1, 6]
+- [0, 6]
+- [0, 11]
+- [1, 7]
+- [1, 8]
 - [1, 9]
 - [1, 10]
-- [2, 8]
-- [2, 11]
+- [1, 11]
+- [2, 7]
+- [2, 9]
 - [3, 6]
-- [3, 10]
-- [4, 6]
+- [3, 8]
 - [4, 7]
 - [4, 9]
 - [4, 10]
+- [5, 7]
 - [5, 8]
+- [5, 9]
 - [5, 11]
 made_for:
   target: {type: charuco, columns: 8, rows: 6, square_size_m: 0.03, marker_size_m: 0.022, dictionary: DICT_5X5_100, legacy_pattern: false,
@@ -77,13 +80,13 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.00019516110018479843
-  bound_translation_m: 0.00016240821966586295
+  bound_rotation_rad: 0.00020816686478326504
+  bound_translation_m: 0.00021658019877312206
   start_ring_bound_rotation_rad: 0.00031417997982229534
-  start_ring_bound_translation_m: 0.000239447089002075
+  start_ring_bound_translation_m: 0.0008505608760780706
   verdict: unique
-  message: 'unique: motions 3->9 and 4->5 rotate about axes 87.7 deg apart'
-  axis_separation_rad: 1.5305382471959825
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.5604396815270552e-07, objective: 6.446428484037613e-08}
-  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0001812675204277671, rms_translation_m: 0.0001577517354701864}
-travel: {time_s: 21.99959260503958, translation_m: 0.7107026633783659, rotation_rad: 10.99979630251979, unordered_time_s: 64.49091325074077}
+  message: 'unique: motions 0->6 and 8->9 rotate about axes 89.8 deg apart'
+  axis_separation_rad: 1.5677283998542024
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 8.22162863635833e-07, objective: 9.024042609429923e-08}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00020357785604616663, rms_translation_m: 0.0001663415683100709}
+travel: {time_s: 28.64784966901133, translation_m: 1.6031309480972002, rotation_rad: 12.139722260445227, unordered_time_s: 63.87649196840431}

@@ -3,29 +3,29 @@ setup: eye-in-hand
 device: pan-tilt
 stations:
 - name: s00
-  gripper2base_m_rad: [0.050186009, -0.018086187, 0.093902492, -1.485187533, 2.113925758, -0.836204548]
-  joints_rad: [-0.345894644, 0.817434022]
+  gripper2base_m_rad: [0.050185927, -0.018086382, 0.093902553, -1.485183239, 2.11392855, -0.836207049]
+  joints_rad: [-0.345898607, 0.81743288]
 - name: s01
-  gripper2base_m_rad: [0.043811776, -0.018429252, 0.110804863, -1.266685226, 1.907015089, -1.150120136]
-  joints_rad: [-0.398177062, 0.485405248]
+  gripper2base_m_rad: [0.043811851, -0.018429544, 0.110804528, -1.266684856, 1.907024982, -1.150116946]
+  joints_rad: [-0.398182113, 0.485412289]
 - name: s02
-  gripper2base_m_rad: [0.044173031, -0.015879891, 0.111862099, -1.296913643, 1.844402699, -1.140698624]
-  joints_rad: [-0.345106584, 0.463023879]
+  gripper2base_m_rad: [0.044172987, -0.01588022, 0.111861977, -1.296909682, 1.844410627, -1.140700198]
+  joints_rad: [-0.345113503, 0.46302649]
 - name: s03
-  gripper2base_m_rad: [0.044425381, 0.001406941, 0.115812433, -1.499883292, 1.45313434, -0.987936869]
-  joints_rad: [0.031659173, 0.376626058]
+  gripper2base_m_rad: [0.044425649, 0.001416426, 0.115811612, -1.500022355, 1.452959258, -0.987798207]
+  joints_rad: [0.031872269, 0.376644538]
 - name: s04
-  gripper2base_m_rad: [0.044305083, 0.011535276, 0.113792309, -1.656879241, 1.280731009, -0.829426859]
-  joints_rad: [0.254705323, 0.421395921]
+  gripper2base_m_rad: [0.044303996, 0.0115487, 0.1137886, -1.657092167, 1.280512157, -0.829211508]
+  joints_rad: [0.254995051, 0.421476929]
 - name: s05
-  gripper2base_m_rad: [0.043514597, 0.017844485, 0.111703075, -1.759624543, 1.180244998, -0.727181945]
-  joints_rad: [0.389166083, 0.466408389]
+  gripper2base_m_rad: [0.043514048, 0.017848548, 0.111701254, -1.759696395, 1.180185577, -0.727113822]
+  joints_rad: [0.389250444, 0.466447098]
 - name: s06
-  gripper2base_m_rad: [0.050945085, 0.015581342, 0.094317728, -1.982597255, 1.466883254, -0.586871211]
-  joints_rad: [0.29681128, 0.809644989]
+  gripper2base_m_rad: [0.050944231, 0.015584167, 0.094317673, -1.98263262, 1.466824435, -0.586846808]
+  joints_rad: [0.296866682, 0.809646012]
 - name: s07
-  gripper2base_m_rad: [0.049975228, 0.018491554, 0.09424873, -2.01874728, 1.40554416, -0.561275158]
-  joints_rad: [0.354392589, 0.810939983]
+  gripper2base_m_rad: [0.049974046, 0.018494288, 0.094249651, -2.018767002, 1.405474247, -0.561261322]
+  joints_rad: [0.354448401, 0.8109227]
 pairs:
 - [0, 1]
 - [0, 3]
@@ -70,19 +70,19 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.0011699298369735936
-  bound_translation_m: 0.000774686961886518
-  start_ring_bound_rotation_rad: 0.0015409186958319112
-  start_ring_bound_translation_m: 0.0010175484891656959
+  bound_rotation_rad: 0.0011699306710474975
+  bound_translation_m: 0.0007969559409632628
+  start_ring_bound_rotation_rad: 0.001540918695831912
+  start_ring_bound_translation_m: 0.0010346037540060365
   verdict: unique
   message: 'unique: motions 0->1 and 1->2 rotate about axes 85.6 deg apart'
-  axis_separation_rad: 1.4936677753312595
-  optimiser: {iterations: 25, message: Optimization terminated successfully, objective_start: 3.409835354967708e-06, objective: 1.968875712358023e-06}
-  monte_carlo: {trials: 200, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0011413573694988148, rms_translation_m: 0.0007534820443503238}
+  axis_separation_rad: 1.4932525089820956
+  optimiser: {iterations: 21, message: Optimization terminated successfully, objective_start: 3.4448353549677035e-06, objective: 2.003876546894288e-06}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0011084629488429074, rms_translation_m: 0.0007767013085733664}
   cannot_determine: ['the tilt joint''s zero offset (and any error of the plate''s mounting) is a constant factor on the plate
       side of every pose: it cannot be told apart from cam2gripper and goes into it; the pan joint''s goes into target2base',
     'two joints cannot roll the camera about its optical axis or change its distance to the target: the views are fixed by
       the mounting, so the plan can only choose pan/tilt combinations', 'motions of one joint alone are coaxial (all about
       the pan axis, or all about one tilt axis): only stations that change both joints give screw axes that are neither parallel
       nor coaxial']
-travel: {time_s: 3.8004745706511165, translation_m: 0.07771677839723228, rotation_rad: 1.5622918557986771, unordered_time_s: 5.074324967197539}
+travel: {time_s: 3.8005844525363397, translation_m: 0.07771917910131158, rotation_rad: 1.5623451512568574, unordered_time_s: 5.075050912410701}

@@ -33,7 +33,7 @@ def test_a_focal_length_one_percent_long_is_told_and_refined_from_the_robots_mot
                       intrinsics=tmp_path / "long.yaml")
     sim.reset_cells()
     verdict, scale = run.result["verdict"], run.result["scale"]
-    assert verdict["word"] != "PASS" and scale["off"] and "focal length is about 1.1 % too long" in scale["line"]
+    assert verdict["word"] != "PASS" and scale["off"] and "focal length is about 1.0 % too long" in scale["line"]
     assert run.result["error"]["translation_mm"] > 1.0  # the answer is millimetres off
     # the verdict offers the refinement, as a command that runs as printed
     offered = next(c for c in verdict["line"].split("next: ")[1].split(", ") if "--refine-intrinsics" in c)
