@@ -63,6 +63,19 @@ class Group(TyperGroup):
         with aliases_hidden(self):
             return super().format_help(ctx, formatter)
 
+    def parse_args(self, ctx, args):
+        """A subcommand given first (``hecal plan check ...``) leaves the group's own options at their
+        defaults, set as they are: typer's check of each value imports pydantic (0.08 s of every
+        ``hecal plan check|show|export`` start, ``--help`` too), and the group's callback does
+        nothing when a subcommand follows."""
+        if not args or args[0] not in self.commands or not hasattr(ctx, "_protected_args"):
+            return super().parse_args(ctx, args)
+        for param in self.get_params(ctx):
+            if param.expose_value and param.name is not None:
+                ctx.params.setdefault(param.name, param.get_default(ctx))
+        ctx._protected_args, ctx.args = args[:1], args[1:]
+        return ctx.args
+
 
 class Command(TyperCommand):
     """A typer command whose unset ``--help`` is ``False`` (:func:`_unset_is_false`) and whose help

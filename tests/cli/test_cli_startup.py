@@ -12,8 +12,7 @@ import sys
 
 import pytest
 
-#: What no ``--help`` and no ``hecal version`` may import. (typer itself imports pydantic to check the
-#: values of any option that is not a plain flag: for ``hecal plan check --help`` those of ``hecal plan``.)
+#: What no ``--help`` and no ``hecal version`` may import.
 HEAVY = ("numpy", "scipy", "cv2", "matplotlib", "reportlab")
 
 #: Runs every ``--help`` of the app (hecal's, each command's and sub-command's) and ``hecal version`` in
@@ -55,6 +54,23 @@ def test_every_help_and_version_load_no_numerics():
     # the tree was walked: every command and the sub-commands of plan and target
     assert {"solve", "verify", "handeye", "version", "plan show", "target new"} <= set(report["commands"])
     assert report["loaded"] == []
+
+
+@pytest.mark.parametrize("argv", [["plan", "check", "--help"], ["plan", "show", "--help"],
+                                  ["plan", "export", "--help"], ["target", "new", "--help"]])
+def test_a_sub_command_leaves_its_groups_options_unchecked_and_pydantic_unloaded(argv):
+    # typer checks an option's value through pydantic (0.08 s to import); the group's options, at their
+    # defaults when a sub-command comes first, are not checked
+    code = f"""
+import sys
+from hecal.cli import main
+try:
+    main({argv!r})
+except SystemExit as exc:
+    assert exc.code in (0, None), exc.code
+print("pydantic" in sys.modules)
+"""
+    assert fresh(code).splitlines()[-1] == "False"
 
 
 def test_the_public_names_of_hecal_load_on_first_use():
