@@ -389,11 +389,22 @@ class SimulatedCell:
             return self.kinematics.gripper2base(*self.reported_joints)
         robot = self.world.robot
         nominal = _perturbed(self._config(s), ring[:3], ring[3:])
-        error = self._accuracy(nominal) + repeat
+        error = self._systematic_along(s) + repeat
         if noise:
             error = error + np.concatenate([_draw(self._read_rng, robot.encoder_noise_m),
                                             _draw(self._read_rng, robot.encoder_noise_rad)])
         return _perturbed(nominal, error[:3], error[3:])
+
+    def _systematic_along(self, s: float) -> np.ndarray:
+        """The kinematic error ``(6,)`` [v, omega] at progress ``s`` of the current move: exact at its
+        two ends (the end is where a station is measured; the ringing after it moves the flange by
+        under 0.2 mm, where the error changes by about 1e-7 m), linear in ``s`` between them (the error
+        is smooth along a move, and a read mid-move only says the arm moves). So a move costs the
+        arm's inverse kinematics twice, not at every read of the pose."""
+        seg = self._segment
+        start = self._accuracy(seg.start)  # the start first: the encoder joints are tracked along the path
+        end = self._accuracy(seg.end)
+        return start + min(max(s, 0.0), 1.0) * (end - start)
 
     def encoder_joints_near(self) -> np.ndarray:
         """Arm only: the encoder joints ``(6,)`` rad behind the latest reported pose, tracked along the

@@ -81,14 +81,14 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.00014622598616946468
-  bound_translation_m: 0.00021452164329517672
-  start_ring_bound_rotation_rad: 0.00028833251236613745
-  start_ring_bound_translation_m: 0.001238966770499248
+  bound_rotation_rad: 0.0001462239641238334
+  bound_translation_m: 8.853941404371651e-05
+  start_ring_bound_rotation_rad: 0.00028833251236613734
+  start_ring_bound_translation_m: 0.0009321586575896982
   verdict: unique
   message: 'unique: motions 1->7 and 2->7 rotate about axes 89.9 deg apart'
   axis_separation_rad: 1.5696482278374553
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.618174296088705e-06, objective: 6.740157447329551e-08}
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 9.520554006067968e-07, objective: 2.9220675523292786e-08}
   monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0002310950247199941, rms_translation_m: 0.00017502299123928167}
   arm_parameters_of: ur5e
 travel: {time_s: 34.54483030223756, translation_m: 3.3636271774506907, rotation_rad: 10.791244850410934, unordered_time_s: 57.492749742971164}

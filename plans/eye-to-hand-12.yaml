@@ -80,13 +80,13 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.00020816686478326504
-  bound_translation_m: 0.00021658019877312206
+  bound_rotation_rad: 0.00020816505696433398
+  bound_translation_m: 0.0001732808911521559
   start_ring_bound_rotation_rad: 0.00031417997982229534
-  start_ring_bound_translation_m: 0.0008505608760780706
+  start_ring_bound_translation_m: 0.00023944708900207494
   verdict: unique
   message: 'unique: motions 0->6 and 8->9 rotate about axes 89.8 deg apart'
   axis_separation_rad: 1.5677283998542024
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 8.22162863635833e-07, objective: 9.024042609429923e-08}
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.560439681527055e-07, objective: 7.335895817944972e-08}
   monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00020357785604616663, rms_translation_m: 0.0001663415683100709}
 travel: {time_s: 28.64784966901133, translation_m: 1.6031309480972002, rotation_rad: 12.139722260445227, unordered_time_s: 63.87649196840431}

@@ -70,14 +70,14 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.0011699306710474975
-  bound_translation_m: 0.0007969559409632628
+  bound_rotation_rad: 0.0011699306710474977
+  bound_translation_m: 0.0007746862408979801
   start_ring_bound_rotation_rad: 0.001540918695831912
-  start_ring_bound_translation_m: 0.0010346037540060365
+  start_ring_bound_translation_m: 0.0010175484891656922
   verdict: unique
   message: 'unique: motions 0->1 and 1->2 rotate about axes 85.6 deg apart'
   axis_separation_rad: 1.4932525089820956
-  optimiser: {iterations: 21, message: Optimization terminated successfully, objective_start: 3.4448353549677035e-06, objective: 2.003876546894288e-06}
+  optimiser: {iterations: 21, message: Optimization terminated successfully, objective_start: 3.409835354967703e-06, objective: 1.9688765468942916e-06}
   monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0011084629488429074, rms_translation_m: 0.0007767013085733664}
   cannot_determine: ['the tilt joint''s zero offset (and any error of the plate''s mounting) is a constant factor on the plate
       side of every pose: it cannot be told apart from cam2gripper and goes into it; the pan joint''s goes into target2base',

@@ -7,6 +7,10 @@ station to minimise the Cramer-Rao bound of the noise model (:func:`hecal.calibr
 
     f = trace(C_X,rot) + w * trace(C_X,trans)        (rad^2 + w m^2; w = 1: 1 mm counts as 1 mrad)
 
+with the camera's scale (a focal length or a target size off) one more unknown under a prior of
+:data:`SCALE_PRIOR_RELATIVE`, marginalised: stations that cannot tell it from X's translation cost
+what it would move X by (the bound reported for a plan is the solve's, with the scale known);
+
 (from 8 stations on, eye-in-hand, for an arm of known model, with the arm's kinematic parameters in the
 information, as the default solve estimates them: :mod:`hecal.planning.arm_information`; C_X is
 then X's block of the inverse, the parameters marginalised), subject to, at every station
@@ -442,13 +446,14 @@ class _Problem:
 
     def information(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
         """``(D, D)``: the stations' Fisher information with the prior (D = 12, or 12 + the planned
-        arm parameters); its inverse is the bound."""
+        arm parameters, then the log of the camera's scale); its inverse is the objective's covariance."""
         joints = self.joints(gripper2base) if self.kinematics is not None else None
         return self.fisher(gripper2base, cam2target, joints).sum(axis=0) + self.prior
 
     def fisher(self, gripper2base: np.ndarray, cam2target: np.ndarray, joints=None) -> np.ndarray:
-        """``(K, D, D)`` Fisher information of each station about (X rot, X trans, Y rot, Y trans)
-        and, planning for the arm's parameters, those at the stations' ``joints`` ``(K, 6)``."""
+        """``(K, D, D)`` Fisher information of each station about (X rot, X trans, Y rot, Y trans),
+        planning for the arm's parameters those at the stations' ``joints`` ``(K, 6)``, and the log of
+        the camera's scale (:data:`SCALE_PRIOR_RELATIVE`)."""
         target2cam = invert(cam2target)
         j_r, j_c = noise_jacobians(gripper2base, target2cam, self.x, self.y, self.setup)
         j = parameter_jacobian(gripper2base, target2cam, self.x, self.y, self.setup)
@@ -526,14 +531,16 @@ class _Problem:
         return float(np.trace(self.weight @ cov))
 
     def covariance(self, gripper2base: np.ndarray, cam2target: np.ndarray) -> np.ndarray:
-        """``(12, 12)`` the bound of (X, Y) at these stations (the arm's parameters marginalised)."""
-        return np.linalg.inv(self.information(gripper2base, cam2target))[:12, :12]
+        """``(12, 12)`` the bound of (X, Y) at these stations (the arm's parameters marginalised, the
+        camera's scale known, as the solve takes it: the objective alone holds it unknown)."""
+        return np.linalg.inv(self.information(gripper2base, cam2target)[:-1, :-1])[:12, :12]
 
 
 #: How well the camera's scale is known before the stations (relative, 1 sigma): a focal length or a
-#: target's square size is rarely known better than 0.2 %. The bound holds it as an unknown with this
-#: prior, so a plan whose stations cannot tell a scale error from X's translation (a board held at
-#: one distance from the camera) pays for it and spreads its distances.
+#: target's square size is rarely known better than 0.2 %. The objective holds it as an unknown with
+#: this prior, so a plan whose stations cannot tell a scale error from X's translation (a board held
+#: at one distance from the camera) pays for it and spreads its distances; the bound a plan reports
+#: is the solve's, with the scale known.
 SCALE_PRIOR_RELATIVE = 2e-3
 
 #: Temperature of the smooth minimum that folds a group of constraints into one row (scaled units:

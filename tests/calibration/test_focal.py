@@ -46,7 +46,7 @@ def test_a_focal_length_one_percent_long_is_told_and_refined_from_the_robots_mot
     assert abs(entry["factor"] - 1 / 1.01) < 4 * entry["std"] + 2e-4 and entry["std"] < 1e-3
     assert entry["held_out_reprojection_px"]["refined"] < entry["held_out_reprojection_px"]["recorded"]
     assert refined["error"]["translation_mm"] < 0.2 and not refined["scale"]["off"]
-    assert "focal length refined from the robot's motions: x0.99" in done.stdout
+    assert f"focal length refined from the robot's motions: x{entry['factor']:.5f}" in done.stdout
     # the answer went to that file alone: the next command names it, not the folder's older result
     assert refined["verdict"]["line"].endswith(f"next: hecal forms {tmp_path / 's-refined.json'}")
     assert json.loads((tmp_path / "s" / "result.json").read_text())["method"] == run.result["method"]  # kept

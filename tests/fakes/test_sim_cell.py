@@ -243,6 +243,30 @@ def test_settled_pose_in_the_default_world_is_the_truth_plus_the_modelled_errors
         assert transform_distance(cell.true_gripper2base(), station)[1] < 1e-5
 
 
+def test_a_move_solves_the_arms_inverse_kinematics_twice_not_at_every_read(monkeypatch):
+    arm = open_arm("sim://?seed=5")
+    cell = arm.cell
+    error = cell._accuracy.error
+    solved = []
+    encoder_joints = error.encoder_joints
+    monkeypatch.setattr(error, "encoder_joints", lambda *a: solved.append(1) or encoder_joints(*a))
+    stations = random_stations(cell, 3, np.random.default_rng(2))
+    reads = 0
+    for station in stations:
+        cell.start_move(station, 0.25, 0.5)
+        while cell.is_moving() or cell.clock.now() < cell.move_end_s + 0.5:
+            cell.reported_gripper2base()
+            reads += 1
+            cell.clock.sleep(0.01)
+        # at rest the error is the exact one at the station
+        settled = cell.reported_gripper2base(noise=False)
+        v, omega = cell.systematic_error(station)
+        repeat = cell._segment.error_after
+        expected = make_transform(station[:3, :3] @ matrix_from_rotvec(omega + repeat[3:]), station[:3, 3] + v + repeat[:3])
+        assert transform_distance(settled, expected)[1] < 1e-6
+    assert reads > 100 and len(solved) <= 2 * len(stations) + 1, (reads, len(solved))
+
+
 def rms(values) -> float:
     return float(np.sqrt(np.mean(np.square(values))))
 

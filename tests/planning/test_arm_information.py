@@ -68,16 +68,18 @@ def cell_request():
 
 
 def test_a_plan_for_the_arm_parameters_determines_x_with_them_better(cell_request):
-    """Measured: the plan for X alone leaves 0.25 mm of translation bound once the arm's parameters
-    are estimated with it (their a2 / a3 correlation reaches X), the plan for them 0.09 mm."""
+    """Measured: judged with the arm's parameters estimated, the plan for X alone has 0.199 mrad,
+    0.103 mm, the plan for them 0.158 mrad, 0.100 mm. (Before the planner held the camera's scale as
+    an unknown, the plan for X alone left 0.25 mm: its distances, all alike, kept a2 and a3
+    correlated with X's translation.)"""
     plain = plan_stations(replace(cell_request, arm_parameters=False))
     planned = plan_stations(cell_request)  # 12 stations of a UR5e: planned for its parameters by default
     judge = _Problem(replace(cell_request, arm_parameters=True))
     plain_bound = bound_of(judge.covariance(plain.gripper2base, plain.cam2target))
     arm_bound = bound_of(planned.covariance)
     np.testing.assert_allclose(arm_bound, bound_of(judge.covariance(planned.gripper2base, planned.cam2target)))
-    assert arm_bound[1] < 0.6 * plain_bound[1]
-    assert arm_bound[0] < plain_bound[0]
+    assert arm_bound[0] < 0.85 * plain_bound[0]
+    assert arm_bound[1] < plain_bound[1]
     assert planned.covariance.shape == (12, 12)
     assert not judge.station_problems(planned.gripper2base, planned.cam2target)
 

@@ -444,10 +444,10 @@ def test_cli_export_anchors_a_relative_plan_on_its_estimate_or_on_the_cell(tmp_p
     np.testing.assert_allclose(flanges, anchored_on_estimate(plan).gripper2base, atol=1e-8)
     # the plan was made on the default world: its estimate puts the target where that world does
     np.testing.assert_allclose(flanges, anchored_to_world(plan, WORLD).gripper2base, atol=1e-6)
-    # --cell: where that world puts the target, 40 mm further along the base's x; no note
+    # --cell: where that world puts the target, 40 mm nearer the base along its x; no note
     moved = tmp_path / "moved.yaml"
     target2base = WORLD.target2base.copy()
-    target2base[0, 3] += 0.04
+    target2base[0, 3] -= 0.04
     moved.write_text(yaml.safe_dump({"schema_version": 1, "eye_in_hand": {
         "cam2gripper": [float(v) for v in pose_vector_from_transform(WORLD.cam2gripper)],
         "target2base": [float(v) for v in pose_vector_from_transform(target2base)]}}))
@@ -455,7 +455,7 @@ def test_cli_export_anchors_a_relative_plan_on_its_estimate_or_on_the_cell(tmp_p
     assert on_cell.exit_code == 0, on_cell.output
     assert on_cell.stderr == ""
     np.testing.assert_allclose(read_csv_export(on_cell.stdout)[:, :3, 3] - flanges[:, :3, 3],
-                               np.tile([0.04, 0.0, 0.0], (6, 1)), atol=1e-8)
+                               np.tile([-0.04, 0.0, 0.0], (6, 1)), atol=1e-8)
 
 
 def test_cli_urscript_keeps_the_pendants_tcp_unless_tcp_is_given(tmp_path):
@@ -582,22 +582,22 @@ def test_plan_for_accuracy_finds_the_fewest_stations_that_meet_both_targets():
 
     request = replace(_arm_request(12, min_distance_m=0.38), arm_parameters=False)  # X's bound alone
     lines = []
-    # between the 8- and 12-station bounds (0.258 / 0.212 mrad, 0.196 / 0.161 mm)
-    planned = plan_for_accuracy(0.24e-3, 0.19e-3, request, on_progress=lines.append)
+    # between the 8- and 12-station bounds (0.279 / 0.231 mrad, 0.212 / 0.176 mm)
+    planned = plan_for_accuracy(0.25e-3, 0.195e-3, request, on_progress=lines.append)
     n = len(planned.gripper2base)
     rot, trans = bound_of(planned.covariance)
-    assert 8 < n < 12 and rot <= 0.24e-3 and trans <= 0.19e-3
+    assert 8 < n < 12 and rot <= 0.25e-3 and trans <= 0.195e-3
     fewer = plan_stations(replace(_arm_request(n - 1, min_distance_m=0.38), arm_parameters=False))
-    assert not (bound_of(fewer.covariance)[0] <= 0.24e-3 and bound_of(fewer.covariance)[1] <= 0.19e-3)
+    assert not (bound_of(fewer.covariance)[0] <= 0.25e-3 and bound_of(fewer.covariance)[1] <= 0.195e-3)
     tried = [int(m.group(1)) for m in map(re.compile(r"accuracy .*: trying (\d+) stations").fullmatch, lines) if m]
     assert tried[0] == 6 and len(tried) <= 4, tried  # the 1/sqrt(N) guess, then its neighbours
-    assert lines[-1] == f"{n} stations is the fewest that meets 0.24 mrad, 0.19 mm"
+    assert lines[-1] == f"{n} stations is the fewest that meets 0.25 mrad, 0.195 mm"
     assert request.n_stations == 12  # the request is not changed
     # no count up to the cap meets it: what the cap reached, in one line
     with pytest.raises(BadInputError) as raised:
         plan_for_accuracy(0.1e-3, 0.1e-3, request, max_stations=8)
     message = str(raised.value)
-    assert message.startswith("no plan of up to 8 stations meets 0.1 mrad, 0.1 mm: 8 stations reach 0.25")
+    assert message.startswith("no plan of up to 8 stations meets 0.1 mrad, 0.1 mm: 8 stations reach 0.279")
     assert "\n" not in message
     for bad in (0.0, -1e-3, math.nan):
         with pytest.raises(BadInputError, match="accuracy .* must be a positive number"):
