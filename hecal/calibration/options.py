@@ -18,5 +18,7 @@ ARM_MODEL_NAMES = ("ur3e", "ur5e", "ur10e", "ur16e")
 
 #: The default number of k-fold folds (:mod:`hecal.calibration.verify`).
 DEFAULT_FOLDS = 5
-#: The default number of bootstrap resamples (:mod:`hecal.calibration.uncertainty`).
-BOOTSTRAP_RESAMPLES = 200
+#: The default number of bootstrap resamples (:mod:`hecal.calibration.uncertainty`): the bootstrap
+#: checks the covariance against a factor of 2 (``BOOTSTRAP_RATIO``), and 60 resamples give its
+#: 1 sigma to about 9 % (200 took 0.5 s of every solve for 5 %).
+BOOTSTRAP_RESAMPLES = 60
