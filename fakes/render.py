@@ -59,6 +59,10 @@ MAX_TEXTURE_SIDE = 32_000
 FULL_WELL_E = 10_000.0
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-6)
+#: Supersamples between the nodes of the interpolated ray grid (:func:`_interpolated_rays`), and the
+#: nodes beyond each edge.
+INTERPOLATION_STEP = 16
+INTERPOLATION_PAD = 2
 _RAY_CACHE_SIZE = 4
 _TEXTURE_CACHE_SIZE = 4
 _ray_cache: OrderedDict = OrderedDict()
@@ -234,15 +238,63 @@ def _undistort_rows(k: np.ndarray, d: np.ndarray, width: int, s: int, rows: np.n
     error[rows] = err.reshape(len(rows), width * s)
 
 
+def _lagrange_matrix(n_fine: int, step: int) -> np.ndarray:
+    """``(n_fine, n_coarse)``: 4-point Lagrange interpolation from nodes every ``step`` samples,
+    node ``m`` at sample ``(m - INTERPOLATION_PAD) * step``, onto samples ``0 .. n_fine - 1``."""
+    u = np.arange(n_fine) / step + INTERPOLATION_PAD
+    m = np.floor(u).astype(int)
+    f = u - m
+    weights = (-f * (f - 1) * (f - 2) / 6, (f + 1) * (f - 1) * (f - 2) / 2, -(f + 1) * f * (f - 2) / 2,
+               (f + 1) * f * (f - 1) / 6)
+    out = np.zeros((n_fine, -(-n_fine // step) + 2 * INTERPOLATION_PAD + 2))
+    for offset, w in zip((-1, 0, 1, 2), weights):
+        out[np.arange(n_fine), m + offset] += w
+    return out
+
+
+def _interpolated_rays(k: np.ndarray, d: np.ndarray, width: int, height: int, s: int):
+    """The rays of every supersample, undistorted exactly on nodes every :data:`INTERPOLATION_STEP`
+    supersamples and interpolated between them (the lens map is smooth: a 4-point Lagrange
+    interpolation of the default lens round-trips to 1.1e-6 px, as the exact undistortion does, in
+    a tenth of its time). Returns ``(xy, max round-trip px)``, or None where a node does not
+    round-trip or a sample of the interpolated rays (every 7th row and column) is off by more than a
+    tenth of :data:`ROUNDTRIP_TOLERANCE_PX`: the caller then undistorts every supersample."""
+    rows, cols = _lagrange_matrix(height * s, INTERPOLATION_STEP), _lagrange_matrix(width * s, INTERPOLATION_STEP)
+    node_rows = (np.arange(rows.shape[1]) - INTERPOLATION_PAD) * INTERPOLATION_STEP
+    node_cols = (np.arange(cols.shape[1]) - INTERPOLATION_PAD) * INTERPOLATION_STEP
+    nodes = np.empty((len(node_rows), len(node_cols), 2))
+    nodes[..., 0] = ((node_cols + 0.5) / s - 0.5)[None, :]
+    nodes[..., 1] = ((node_rows + 0.5) / s - 0.5)[:, None]
+    flat = nodes.reshape(-1, 2)
+    rays = cv2.undistortPoints(flat.reshape(-1, 1, 2), k, d, criteria=_UNDISTORT_CRITERIA).reshape(nodes.shape)
+    node_error = np.hypot(*(_project_rays(rays.reshape(-1, 2), k, d) - flat).T)
+    if not np.all(np.isfinite(node_error)) or node_error.max() > ROUNDTRIP_TOLERANCE_PX / 10:
+        return None
+    xy = np.stack([rows @ rays[..., c] @ cols.T for c in range(2)], axis=-1)
+    sample = xy[::7, ::7].reshape(-1, 2)
+    pixels = np.stack(np.meshgrid((np.arange(width * s)[::7] + 0.5) / s - 0.5,
+                                  (np.arange(height * s)[::7] + 0.5) / s - 0.5), axis=-1).reshape(-1, 2)
+    error = np.hypot(*(_project_rays(sample, k, d) - pixels).T)
+    if not np.all(np.isfinite(error)) or error.max() > ROUNDTRIP_TOLERANCE_PX / 10:
+        return None
+    return xy.astype(np.float32), float(max(error.max(), node_error.max()))
+
+
 def _build_ray_grid(k: np.ndarray, d: np.ndarray, width: int, height: int, s: int) -> RayGrid:
     shape = (height * s, width * s)
-    xy = np.empty((*shape, 2), np.float32)
-    error = np.empty(shape, np.float32)
-    # Bands of rows, on every core (OpenCV and numpy release the GIL on big arrays).
-    bands = np.array_split(np.arange(shape[0]), max(1, shape[0] * shape[1] // (1 << 17)))
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        list(pool.map(lambda rows: _undistort_rows(k, d, width, s, rows, xy, error), bands))
-    good = np.isfinite(error) & (error <= ROUNDTRIP_TOLERANCE_PX)
+    fast = _interpolated_rays(k, d, width, height, s) if np.any(d != 0) else None
+    if fast is not None:
+        xy, max_roundtrip = fast
+        good = np.ones(shape, dtype=bool)
+    else:
+        xy = np.empty((*shape, 2), np.float32)
+        error = np.empty(shape, np.float32)
+        # Bands of rows, on every core (OpenCV and numpy release the GIL on big arrays).
+        bands = np.array_split(np.arange(shape[0]), max(1, shape[0] * shape[1] // (1 << 17)))
+        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            list(pool.map(lambda rows: _undistort_rows(k, d, width, s, rows, xy, error), bands))
+        good = np.isfinite(error) & (error <= ROUNDTRIP_TOLERANCE_PX)
+        max_roundtrip = float(error[good].max(initial=0.0))
     valid = None if good.all() else good
     if valid is not None:
         xy[~valid] = 0.0
@@ -272,7 +324,7 @@ def _build_ray_grid(k: np.ndarray, d: np.ndarray, width: int, height: int, s: in
         bounds = (x[valid].min(initial=0), x[valid].max(initial=0), y[valid].min(initial=0), y[valid].max(initial=0))
     return RayGrid(
         xy=xy, valid=valid,
-        max_roundtrip_px=float(error[good].max(initial=0.0)),
+        max_roundtrip_px=max_roundtrip,
         min_step=min_step,
         max_radius=float(np.sqrt(r2.max())),
         bounds=tuple(float(b) for b in bounds),

@@ -3,34 +3,33 @@ setup: eye-in-hand
 device: arm
 stations:
 - name: s00
-  cam2target_m_rad: [-0.148728744, 0.352444023, -0.386567539, 0.847203622, 0.058261069, 1.178668093]
+  cam2target_m_rad: [-0.159223568, 0.335229924, -0.37497138, 0.859868838, 0.055108325, 1.217034179]
 - name: s01
-  cam2target_m_rad: [-0.145124432, 0.232512911, -0.276965212, 0.669371962, 0.206053413, 1.305945216]
+  cam2target_m_rad: [-0.165927101, 0.209321603, -0.269920771, 0.734879871, 0.179729636, 1.435612783]
 - name: s02
-  cam2target_m_rad: [-0.181326595, 0.01461965, -0.183826974, 0.701919294, 0.376277783, 1.438863463]
+  cam2target_m_rad: [-0.175343143, 0.025982282, -0.179114991, 0.645951983, 0.383184613, 1.533963225]
 - name: s03
-  cam2target_m_rad: [0.181810205, 0.083624294, -0.202222415, -0.053823168, -0.947688535, 1.610801464]
+  cam2target_m_rad: [0.183228612, 0.082393624, -0.203016183, -0.050666832, -0.940750057, 1.664695607]
 - name: s04
-  cam2target_m_rad: [0.173894903, -0.082632409, -0.194539539, -0.943401656, -0.080195896, 1.491951667]
+  cam2target_m_rad: [0.172094465, -0.064665426, -0.185759148, -0.869266427, -0.163127829, 1.489794036]
 - name: s05
-  cam2target_m_rad: [-0.065277297, -0.408864154, -0.418398852, -0.538507104, 0.734719923, 0.929663596]
+  cam2target_m_rad: [-0.087137648, -0.430002364, -0.443307809, -0.433969091, 0.820209233, 1.154102482]
 - name: s06
-  cam2target_m_rad: [-0.056224845, -0.168110419, -0.179116841, -0.708488211, 0.276113612, -0.058535608]
+  cam2target_m_rad: [-0.07121571, -0.165257563, -0.181821324, -0.761166812, 0.340591582, -0.067364323]
 - name: s07
-  cam2target_m_rad: [0.157023413, -0.192736785, -0.251189084, -0.368111587, -1.027956406, -1.133510813]
+  cam2target_m_rad: [0.091577422, -0.23428563, -0.25417696, -0.586311958, -0.888809003, -1.016862336]
 - name: s08
-  cam2target_m_rad: [0.174595899, -0.138107011, -0.224955664, -0.172127543, -1.081377788, -1.566034653]
+  cam2target_m_rad: [0.180172019, -0.136283639, -0.228280387, -0.16400458, -1.076047783, -1.568110754]
 - name: s09
-  cam2target_m_rad: [0.145634387, 0.157775606, -0.216939793, 0.873254973, 0.15482176, -1.096557401]
+  cam2target_m_rad: [0.136786527, 0.168162342, -0.218997282, 0.865224699, 0.194878372, -1.078407392]
 - name: s10
-  cam2target_m_rad: [-0.174466421, 0.0659851, -0.188486985, -0.153248492, 0.874358829, -1.498776872]
+  cam2target_m_rad: [-0.17204658, 0.079036718, -0.191313364, -0.096397712, 0.91588791, -1.439260472]
 - name: s11
-  cam2target_m_rad: [-0.170339064, -0.075598725, -0.561681388, -0.381591795, 0.026213504, -2.02812733]
+  cam2target_m_rad: [-0.168172525, -0.047714757, -0.620856515, -0.322058976, 0.0558768, -2.057007231]
 pairs:
 - [0, 8]
 - [0, 10]
-- [0, 11]
-- [1, 8]
+- [1, 7]
 - [1, 10]
 - [2, 7]
 - [2, 9]
@@ -39,13 +38,13 @@ pairs:
 - [3, 6]
 - [3, 8]
 - [3, 9]
-- [4, 7]
+- [3, 11]
 - [4, 8]
 - [4, 9]
 - [4, 10]
-- [5, 8]
 - [5, 11]
 - [6, 8]
+- [7, 10]
 made_for:
   target: {type: charuco, columns: 8, rows: 6, square_size_m: 0.03, marker_size_m: 0.022, dictionary: DICT_5X5_100, legacy_pattern: false,
     origin: center, margin_m: 0.01}
@@ -81,14 +80,14 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.0001462239641238334
-  bound_translation_m: 8.853941404371651e-05
+  bound_rotation_rad: 0.00014796715475293008
+  bound_translation_m: 8.888087341657718e-05
   start_ring_bound_rotation_rad: 0.00028833251236613734
   start_ring_bound_translation_m: 0.0009321586575896982
   verdict: unique
-  message: 'unique: motions 1->7 and 2->7 rotate about axes 89.9 deg apart'
-  axis_separation_rad: 1.5696482278374553
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 9.520554006067968e-07, objective: 2.9220675523292786e-08}
-  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0002310950247199941, rms_translation_m: 0.00017502299123928167}
+  message: 'unique: motions 0->8 and 0->4 rotate about axes 89.6 deg apart'
+  axis_separation_rad: 1.5635367531824298
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 9.520554006067968e-07, objective: 2.979408854497118e-08}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00023588857072365525, rms_translation_m: 0.00017686650225720544}
   arm_parameters_of: ur5e
-travel: {time_s: 34.54483030223756, translation_m: 3.3636271774506907, rotation_rad: 10.791244850410934, unordered_time_s: 57.492749742971164}
+travel: {time_s: 35.36500102538347, translation_m: 3.4701990381653447, rotation_rad: 11.030480730812425, unordered_time_s: 57.73365059836461}

@@ -3,47 +3,46 @@ setup: eye-to-hand
 device: arm
 stations:
 - name: s00
-  target2cam_m_rad: [0.100835935, 0.013525909, 0.299468363, 1.047950582, 0.181022783, 1.313393876]
+  target2cam_m_rad: [0.101005522, 0.013728335, 0.30023044, 1.045859387, 0.185857851, 1.306568936]
 - name: s01
-  target2cam_m_rad: [0.086799695, 0.005154018, 0.322902863, 0.347735967, 1.052077482, 1.257335126]
+  target2cam_m_rad: [0.090039194, 0.001424588, 0.326256872, 0.284724827, 1.061832175, 1.217464154]
 - name: s02
-  target2cam_m_rad: [0.025115488, -0.017601016, 0.251087816, -0.300669833, 0.77110851, 1.475640588]
+  target2cam_m_rad: [0.058716792, -0.03562506, 0.252725247, -0.258394919, 0.743728849, 1.699260891]
 - name: s03
-  target2cam_m_rad: [-0.084171667, -0.020838959, 0.288659925, -0.961588818, -0.078125192, 1.269364204]
+  target2cam_m_rad: [-0.086560299, -0.021332522, 0.291358283, -0.962521367, -0.10303088, 1.244301268]
 - name: s04
-  target2cam_m_rad: [-0.088718725, -0.000755727, 0.30569, -0.259600692, -1.081760654, 1.336698675]
+  target2cam_m_rad: [-0.085327445, -0.001046796, 0.306128559, -0.245547471, -1.073918475, 1.335529157]
 - name: s05
-  target2cam_m_rad: [-0.072635655, 0.030429233, 0.265744748, 0.13505932, -0.871906425, 1.680087658]
+  target2cam_m_rad: [-0.07424626, 0.030216017, 0.268038616, 0.147411859, -0.867717726, 1.684348421]
 - name: s06
-  target2cam_m_rad: [0.066771027, 0.023872376, 0.269176812, 0.112248593, 0.907734772, -1.611254557]
+  target2cam_m_rad: [0.074145786, 0.025747138, 0.271134678, 0.067351477, 0.930769845, -1.635896811]
 - name: s07
-  target2cam_m_rad: [-0.091539142, 0.01467399, 0.291222043, 1.024120086, -0.104242246, -1.342245255]
+  target2cam_m_rad: [-0.092297588, 0.01419575, 0.291442551, 1.027171279, -0.111923658, -1.33694025]
 - name: s08
-  target2cam_m_rad: [-0.083552486, -0.023236731, 0.277468304, -0.009379011, -0.978239161, -1.637209773]
+  target2cam_m_rad: [-0.084220214, -0.022320671, 0.279225061, -0.001983398, -0.985706302, -1.623469741]
 - name: s09
-  target2cam_m_rad: [0.079355081, -0.014355835, 0.284950256, -0.99830965, 0.056201813, -1.367159815]
+  target2cam_m_rad: [0.071365997, -0.010782895, 0.283019868, -1.007002468, 0.042302141, -1.426511764]
 - name: s10
-  target2cam_m_rad: [0.149717952, -0.043460161, 0.782624982, -0.235303293, 0.360048518, -1.344986164]
+  target2cam_m_rad: [0.145004618, -0.031878154, 0.784126833, -0.28888859, 0.453628692, -1.26314235]
 - name: s11
-  target2cam_m_rad: [-0.007131536, 0.129610056, 0.787371476, -0.296934598, -0.521021237, -1.546417793]
+  target2cam_m_rad: [-0.005583348, 0.125067897, 0.788120096, -0.337758063, -0.573612682, -1.535474208]
 pairs:
 - [0, 6]
-- [0, 11]
+- [0, 8]
 - [1, 7]
 - [1, 8]
 - [1, 9]
-- [1, 10]
 - [1, 11]
 - [2, 7]
 - [2, 9]
+- [2, 10]
 - [3, 6]
 - [3, 8]
 - [4, 7]
 - [4, 9]
-- [4, 10]
 - [5, 7]
 - [5, 8]
-- [5, 9]
+- [5, 10]
 - [5, 11]
 made_for:
   target: {type: charuco, columns: 8, rows: 6, square_size_m: 0.03, marker_size_m: 0.022, dictionary: DICT_5X5_100, legacy_pattern: false,
@@ -80,13 +79,13 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.00020816505696433398
-  bound_translation_m: 0.0001732808911521559
+  bound_rotation_rad: 0.00020865002568311712
+  bound_translation_m: 0.00017314747520279643
   start_ring_bound_rotation_rad: 0.00031417997982229534
   start_ring_bound_translation_m: 0.00023944708900207494
   verdict: unique
-  message: 'unique: motions 0->6 and 8->9 rotate about axes 89.8 deg apart'
-  axis_separation_rad: 1.5677283998542024
-  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.560439681527055e-07, objective: 7.335895817944972e-08}
-  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00020357785604616663, rms_translation_m: 0.0001663415683100709}
-travel: {time_s: 28.64784966901133, translation_m: 1.6031309480972002, rotation_rad: 12.139722260445227, unordered_time_s: 63.87649196840431}
+  message: 'unique: motions 1->7 and 0->1 rotate about axes 89.6 deg apart'
+  axis_separation_rad: 1.5646592895318998
+  optimiser: {iterations: 100, message: Iteration limit reached, objective_start: 1.560439681527055e-07, objective: 7.351488138666843e-08}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.00020537296703034743, rms_translation_m: 0.00016622528183221773}
+travel: {time_s: 28.871966355017047, translation_m: 1.619792405595854, rotation_rad: 12.481923491491296, unordered_time_s: 64.0332064980505}

@@ -3,29 +3,29 @@ setup: eye-in-hand
 device: pan-tilt
 stations:
 - name: s00
-  gripper2base_m_rad: [0.050185927, -0.018086382, 0.093902553, -1.485183239, 2.11392855, -0.836207049]
-  joints_rad: [-0.345898607, 0.81743288]
+  gripper2base_m_rad: [0.050185884, -0.018086486, 0.093902585, -1.485180966, 2.113930029, -0.836208373]
+  joints_rad: [-0.345900705, 0.817432275]
 - name: s01
-  gripper2base_m_rad: [0.043811851, -0.018429544, 0.110804528, -1.266684856, 1.907024982, -1.150116946]
-  joints_rad: [-0.398182113, 0.485412289]
+  gripper2base_m_rad: [0.043811753, -0.018429168, 0.110804962, -1.266685291, 1.907012199, -1.15012111]
+  joints_rad: [-0.398175617, 0.485403158]
 - name: s02
-  gripper2base_m_rad: [0.044172987, -0.01588022, 0.111861977, -1.296909682, 1.844410627, -1.140700198]
-  joints_rad: [-0.345113503, 0.46302649]
+  gripper2base_m_rad: [0.044173044, -0.015879795, 0.111862135, -1.296914792, 1.844400401, -1.140698168]
+  joints_rad: [-0.345104578, 0.463023121]
 - name: s03
-  gripper2base_m_rad: [0.044425649, 0.001416426, 0.115811612, -1.500022355, 1.452959258, -0.987798207]
-  joints_rad: [0.031872269, 0.376644538]
+  gripper2base_m_rad: [0.044425848, 0.00142347, 0.115811001, -1.500125634, 1.452829236, -0.987695217]
+  joints_rad: [0.03203053, 0.376658277]
 - name: s04
-  gripper2base_m_rad: [0.044303996, 0.0115487, 0.1137886, -1.657092167, 1.280512157, -0.829211508]
-  joints_rad: [0.254995051, 0.421476929]
+  gripper2base_m_rad: [0.04430693, 0.011512431, 0.113798609, -1.656517008, 1.281103572, -0.829793267]
+  joints_rad: [0.254212226, 0.421258302]
 - name: s05
-  gripper2base_m_rad: [0.043514048, 0.017848548, 0.111701254, -1.759696395, 1.180185577, -0.727113822]
-  joints_rad: [0.389250444, 0.466447098]
+  gripper2base_m_rad: [0.043514839, 0.017842628, 0.111703921, -1.759591483, 1.180271906, -0.727213181]
+  joints_rad: [0.389127605, 0.466390386]
 - name: s06
-  gripper2base_m_rad: [0.050944231, 0.015584167, 0.094317673, -1.98263262, 1.466824435, -0.586846808]
-  joints_rad: [0.296866682, 0.809646012]
+  gripper2base_m_rad: [0.050944982, 0.015581685, 0.094317721, -1.982601545, 1.466876119, -0.586868251]
+  joints_rad: [0.296818, 0.809645113]
 - name: s07
-  gripper2base_m_rad: [0.049974046, 0.018494288, 0.094249651, -2.018767002, 1.405474247, -0.561261322]
-  joints_rad: [0.354448401, 0.8109227]
+  gripper2base_m_rad: [0.049975085, 0.018491886, 0.09424884, -2.0187497, 1.405535698, -0.561273459]
+  joints_rad: [0.35439936, 0.81093792]
 pairs:
 - [0, 1]
 - [0, 3]
@@ -70,19 +70,19 @@ predicted:
   noise: {robot_rotation_rad: 0.0005, robot_translation_m: 0.0005, camera_rotation_rad: 0.0005, camera_translation_m: 5.0e-05,
     camera_noise_reference_distance_m: 0.4}
   translation_weight_rad2_per_m2: 1.0
-  bound_rotation_rad: 0.0011699306710474977
-  bound_translation_m: 0.0007746862408979801
+  bound_rotation_rad: 0.0011699279715969085
+  bound_translation_m: 0.0007746894227437371
   start_ring_bound_rotation_rad: 0.001540918695831912
   start_ring_bound_translation_m: 0.0010175484891656922
   verdict: unique
   message: 'unique: motions 0->1 and 1->2 rotate about axes 85.6 deg apart'
-  axis_separation_rad: 1.4932525089820956
-  optimiser: {iterations: 21, message: Optimization terminated successfully, objective_start: 3.409835354967703e-06, objective: 1.9688765468942916e-06}
-  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0011084629488429074, rms_translation_m: 0.0007767013085733664}
+  axis_separation_rad: 1.493763253820033
+  optimiser: {iterations: 21, message: Optimization terminated successfully, objective_start: 3.409835354967703e-06, objective: 1.968875160435881e-06}
+  monte_carlo: {trials: 100, method: ml, failed: 0, seed: 0, rms_rotation_rad: 0.0011084295067078196, rms_translation_m: 0.000776671315850871}
   cannot_determine: ['the tilt joint''s zero offset (and any error of the plate''s mounting) is a constant factor on the plate
       side of every pose: it cannot be told apart from cam2gripper and goes into it; the pan joint''s goes into target2base',
     'two joints cannot roll the camera about its optical axis or change its distance to the target: the views are fixed by
       the mounting, so the plan can only choose pan/tilt combinations', 'motions of one joint alone are coaxial (all about
       the pan axis, or all about one tilt axis): only stations that change both joints give screw axes that are neither parallel
       nor coaxial']
-travel: {time_s: 3.8005844525363397, translation_m: 0.07771917910131158, rotation_rad: 1.5623451512568574, unordered_time_s: 5.075050912410701}
+travel: {time_s: 3.8004210672932994, translation_m: 0.07771435147760171, rotation_rad: 1.5622377494158224, unordered_time_s: 5.073161399510543}

@@ -406,9 +406,9 @@ def predicted_covariance(fit: ArmErrorFit, target2cam, joints_rad, kinematics, s
     (``target2cam`` ``(M, 4, 4)``, ``joints_rad`` ``(M, 6)``, their measured ``camera_covariance``
     ``(M, 6, 6)``), predicted from their corrected flange poses:
     ``J_r S_r J_r^T + J_c C_k J_c^T + J_t Sigma_t J_t^T``, the robot's noise ``S_r`` left after the
-    correction (at least :data:`LEAST_ROBOT_NOISE`), and ``Sigma_t`` the fit's covariance of X, Y and the kinematic parameters, whose
-    Jacobian ``J_t`` holds X and Y analytically and the parameters by forward differences (they move
-    the corrected flange of each station through its own joints)."""
+    correction (at least :data:`LEAST_ROBOT_NOISE`), and ``Sigma_t`` the fit's covariance of X, Y and
+    the kinematic parameters, whose Jacobian ``J_t`` holds X and Y analytically and the parameters by
+    forward differences (they move the corrected flange of each station through its own joints)."""
     c = np.asarray(target2cam, dtype=float)
     joints = np.asarray(joints_rad, dtype=float)
     x, y = fit.transform, fit.fixed

@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincc
 
 #: How far (a factor on the RMS) the held-out errors may exceed the model's prediction before the
 #: test counts them against it (see the module docstring).
@@ -74,7 +74,7 @@ class ConsistencyTest:
         m = len(self.per_station)
         if m < 4:
             return {}
-        tail = chi2.sf(self.per_station / TOLERANCE**2, 6)
+        tail = chi2_sf(self.per_station / TOLERANCE**2, 6)
         others = np.array([np.median(np.delete(self.per_station, k)) for k in range(m)])
         share = self.per_station / np.maximum(others, 1e-300)
         worst = [int(k) for k in np.argsort(tail) if tail[k] < ALPHA / m and share[k] > OUTLIER_SHARE_RATIO]
@@ -117,10 +117,17 @@ class ConsistencyTest:
                 f"(ratio {self.ratio:.2f}, p = {self.p_value:.2g})")
 
 
+def chi2_sf(statistic, dof):
+    """``P(chi-square(dof) > statistic)``, the regularised upper incomplete gamma function
+    ``Q(dof / 2, statistic / 2)`` (scipy.special, which the solvers load anyway: scipy.stats would add
+    0.4 s to every start)."""
+    return gammaincc(dof / 2.0, np.asarray(statistic, dtype=float) / 2.0)
+
+
 def _p_value(statistic: float, dof: int) -> float:
     """``P(chi-square(dof) > statistic / TOLERANCE^2)``: the chance of a ``T`` this large when the
     held-out errors are :data:`TOLERANCE` times the prediction."""
-    return float(chi2.sf(statistic / TOLERANCE**2, dof))
+    return float(chi2_sf(statistic / TOLERANCE**2, dof))
 
 
 def _rms(values) -> float:

@@ -78,8 +78,6 @@ from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
 
 RESULT_SCHEMA_VERSION = 1
-#: Bootstrap resamples of the verification's uncertainty check (1 sigma to about 7 %; ~0.5 s at 12 stations).
-HANDEYE_BOOTSTRAP = 100
 #: Keys a cell file may hold (paths in it are relative to the file).
 CELL_KEYS = ("robot", "camera", "setup", "stations", "accuracy", "plan", "target", "intrinsics", "out", "method",
              "workspace_min_m", "workspace_max_m", "floor_z_m", "max_travel_m", "max_tilt_deg")
@@ -785,7 +783,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         # hold-out, table against N, k-fold and leave-one-out, uncertainty (hecal.calibration.verify)
         # from the flange poses the robot reports, as X will be used; the arm-error fit's own held-out
         # comparison (refit per fold) is in its note: corrected poses fit on every station would leak
-        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method, bootstrap=HANDEYE_BOOTSTRAP,
+        report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method,
                         station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
                         camera=camera, result=result)
         data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out

@@ -1197,7 +1197,7 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
     n, k = start.shape
     h = 1e-5
     cache = {}
-    steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
+    steps = np.concatenate([np.zeros((1, k)), h * np.eye(k)])
     c = problem.c
     pair_terms = _pair_terms(c, problem.poses(start)[1])
 
@@ -1206,26 +1206,26 @@ def _optimise(problem: _Problem, start: np.ndarray, max_iterations: int, info: d
         if key in cache:
             return cache[key]
         p = z.reshape(n, k)
-        # the stations, then each parameter perturbed by +h and -h: (1 + 2k) n stations in one batch
+        # the stations, then each parameter perturbed by +h (forward differences): (1 + k) n stations in one batch
         batch = (p[None, :, :] + steps[:, None, :]).reshape(-1, k)
         g, v = problem.poses(batch)
         joints = problem.joints(g) if problem.kinematics is not None else None
         size = len(problem.weight)
-        fisher = problem.fisher(g, v, joints).reshape(1 + 2 * k, n, size, size)
-        cons = problem.constraint_values(g, v, batch).reshape(1 + 2 * k, n, -1)
+        fisher = problem.fisher(g, v, joints).reshape(1 + k, n, size, size)
+        cons = problem.constraint_values(g, v, batch).reshape(1 + k, n, -1)
         cov = np.linalg.inv(fisher[0].sum(axis=0) + problem.prior)
         value = float(np.trace(problem.weight @ cov))
         m = cov @ problem.weight @ cov  # d trace(W C) = -trace(C W C dF)
-        d_fisher = (fisher[1 : 1 + k] - fisher[1 + k :]) / (2 * h)  # (k, n, 12, 12)
+        d_fisher = (fisher[1:] - fisher[0]) / h  # (k, n, D, D)
         grad = -np.einsum("ij,knij->nk", m, d_fisher)
-        d_cons = (cons[1 : 1 + k] - cons[1 + k :]) / (2 * h)  # (k, n, rows): block diagonal
+        d_cons = (cons[1:] - cons[0]) / h  # (k, n, rows): block diagonal
         rows = cons.shape[-1]
         jac = np.zeros((n, rows, n, k))
         jac[np.arange(n), :, np.arange(n), :] = np.transpose(d_cons, (1, 2, 0))
         values, jacs = [cons[0].ravel()], [jac.reshape(n * rows, n * k)]
         for quantity, margin, pairs, near in pair_terms:
             x = v[:, :3, :3] if quantity == "rotation" else v[:, :3, 3]
-            pair_values, pair_jac = _pair_rows(margin, x.reshape((1 + 2 * k, n) + x.shape[1:]), pairs, near, h)
+            pair_values, pair_jac = _pair_rows(margin, x.reshape((1 + k, n) + x.shape[1:]), pairs, near, h)
             values.append(pair_values)
             jacs.append(pair_jac)
         out = (value, grad.ravel(), np.concatenate(values), np.concatenate(jacs), cov[:12, :12])
@@ -1324,19 +1324,19 @@ def _pair_terms(c: Constraints, views: np.ndarray) -> list:
 def _pair_rows(margin, x: np.ndarray, pairs: np.ndarray, near: np.ndarray, h: float):
     """Values ``(R,)`` and Jacobian ``(R, n k)`` of pair constraints ``margin(x_i, x_j) >= 0``.
 
-    ``x`` is a per-station quantity ``(1 + 2k, n, ...)`` at the stations and at each of the ``k``
-    parameters perturbed by ``+h`` then ``-h``. Each ``near`` pair has a row of its own; the other
+    ``x`` is a per-station quantity ``(1 + k, n, ...)`` at the stations and at each of the ``k``
+    parameters perturbed by ``+h`` (forward differences). Each ``near`` pair has a row of its own; the other
     pairs of station ``i`` (with ``i < j``) share one row, their smooth minimum (:func:`_softmin`, at
     most the true minimum, so still every pair is kept apart). Far pairs rarely come close, so the
     rows are O(N) instead of O(N^2), and SLSQP's work per iteration, which grows with the rows, with
     them.
     """
-    k = (x.shape[0] - 1) // 2
+    k = x.shape[0] - 1
     n = x.shape[1]
     i, j = pairs[:, 0], pairs[:, 1]
     base = margin(x[0, i], x[0, j])
-    d_i = (margin(x[1 : 1 + k, i], x[0, j]) - margin(x[1 + k :, i], x[0, j])) / (2 * h)  # (k, P)
-    d_j = (margin(x[0, i], x[1 : 1 + k, j]) - margin(x[0, i], x[1 + k :, j])) / (2 * h)
+    d_i = (margin(x[1:, i], x[0, j]) - base) / h  # (k, P)
+    d_j = (margin(x[0, i], x[1:, j]) - base) / h
     own = np.flatnonzero(near)
     jac = np.zeros((len(own), n, k))
     jac[np.arange(len(own)), i[own], :] = d_i[:, own].T

@@ -121,3 +121,13 @@ def test_a_board_bumped_mid_run_is_a_check_on_the_simulated_cell(tmp_path):
     sim.reset_cells()
     verdict = run.result["verdict"]
     assert verdict["word"] != PASS and "something else varies between stations" in verdict["line"], verdict["line"]
+
+
+def test_the_chi_square_tail_is_scipys():
+    from scipy.stats import chi2
+
+    from hecal.calibration.consistency import chi2_sf
+
+    for dof in (6, 48, 180):
+        values = np.array([0.0, 0.5 * dof, dof, 2.0 * dof, 6.0 * dof])
+        np.testing.assert_allclose(chi2_sf(values, dof), chi2.sf(values, dof), rtol=1e-10, atol=1e-300)

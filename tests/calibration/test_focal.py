@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shlex
 import subprocess
 import sys
@@ -33,7 +34,8 @@ def test_a_focal_length_one_percent_long_is_told_and_refined_from_the_robots_mot
                       intrinsics=tmp_path / "long.yaml")
     sim.reset_cells()
     verdict, scale = run.result["verdict"], run.result["scale"]
-    assert verdict["word"] != "PASS" and scale["off"] and "focal length is about 1.0 % too long" in scale["line"]
+    assert verdict["word"] != "PASS" and scale["off"] and 1.008 < scale["scale"] < 1.012, scale  # fx, fy 1 % long
+    assert re.search(r"focal length is about 1\.[01] % too long", scale["line"]), scale["line"]
     assert run.result["error"]["translation_mm"] > 1.0  # the answer is millimetres off
     # the verdict offers the refinement, as a command that runs as printed
     offered = next(c for c in verdict["line"].split("next: ")[1].split(", ") if "--refine-intrinsics" in c)

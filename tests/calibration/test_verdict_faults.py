@@ -34,7 +34,8 @@ def test_squares_larger_in_the_spec_than_printed_are_named_eye_to_hand(tmp_path)
     result = _run(tmp_path, "eye-to-hand", 1, target=tmp_path / "target.yaml")
     assert result["verdict"]["word"] != "PASS"
     assert result["scale"]["off"] and abs(result["scale"]["scale"] - 1.02) < 0.003, result["scale"]
-    assert "squares are 2.0 % larger" in result["verdict"]["line"] or "squares are 1.9 % larger" in result["verdict"]["line"]
+    line = result["verdict"]["line"]
+    assert "squares are 2.0 % larger" in line or "squares are 1.9 % larger" in line, line
 
 
 def test_the_distortion_left_out_is_not_a_pass(tmp_path):

@@ -13,6 +13,7 @@ from _data import DATA, ROSI, ROSI_TARGET, rosi_robot_poses
 from typer.testing import CliRunner
 
 from hecal.calibration.noise_choice import candidates
+from hecal.calibration.options import BOOTSTRAP_RESAMPLES
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.posefiles import PosePairs, load_pose_pairs, write_pose_csv
 from hecal.calibration.uncertainty import result_uncertainty
@@ -33,7 +34,7 @@ from hecal.fakes import cell as sim
 from hecal.fakes.synthetic import tsai_lenz_ring
 from hecal.geometry.noise import TSAI_LENZ_NOISE
 from hecal.geometry.se3 import invert
-from hecal.jobs.handeye import HANDEYE_BOOTSTRAP, run_handeye
+from hecal.jobs.handeye import run_handeye
 from hecal.jobs.images import measure_frames
 from hecal.vision.intrinsics import load_intrinsics
 from hecal.vision.pose import QualityThresholds
@@ -106,7 +107,7 @@ def test_dry_run_uncertainty_has_one_sigma_per_axis_and_a_bootstrap(dry_run):
     np.testing.assert_allclose(u["std_rotation_mrad"], np.array(dry_run.result["std_rotation_rad"]) * 1e3)
     np.testing.assert_allclose(u["std_translation_mm"], np.array(dry_run.result["std_translation_m"]) * 1e3)
     boot, pose = u["bootstrap"], u["pose_ml"]
-    assert boot["resamples"] == HANDEYE_BOOTSTRAP and boot["discarded"] == 0
+    assert boot["resamples"] == BOOTSTRAP_RESAMPLES and boot["discarded"] == 0
     # the bootstrap repeats the pose-based ml solve: its spread and that solve's covariance agree
     # (measured 0.9x-1.2x per axis on seeds 1-3)
     for b, p in ((boot["std_rotation_mrad"], pose["std_rotation_mrad"]),

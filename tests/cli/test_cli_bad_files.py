@@ -191,7 +191,7 @@ def test_plan_show_of_an_edited_plan_recomputes_the_prediction_and_says_it_is_st
     assert f"{stored['bound_rotation_rad'] * 1e3:.3f} mrad, {stored['bound_translation_m'] * 1e3:.3f} mm, verdict" \
         in out.output
     shown = [line for line in out.output.splitlines() if line.startswith("predicted accuracy")]
-    assert len(shown) == 1 and "0.147 mrad" in shown[0] and "starting ring" not in shown[0]
+    assert len(shown) == 1 and "0.149 mrad" in shown[0] and "starting ring" not in shown[0]
     assert "Monte Carlo (" not in out.output and "travel:" not in out.output  # for other stations: not shown
 
 
@@ -199,7 +199,7 @@ def test_plan_show_of_an_unedited_plan_is_not_stale(tmp_path):
     out = cli("plan", "show", PLANS / "eye-in-hand-12.yaml", "--png", tmp_path / "p.png")
     assert out.exit_code == 0, out.output
     assert "stale" not in out.output
-    assert "0.146 mrad, 0.089 mm (starting ring: 0.288 mrad" in out.output and "Monte Carlo (100" in out.output
+    assert "0.148 mrad, 0.089 mm (starting ring: 0.288 mrad" in out.output and "Monte Carlo (100" in out.output
 
 
 def test_a_plan_edited_into_one_that_cannot_determine_x_is_stale(tmp_path):

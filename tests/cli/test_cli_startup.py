@@ -73,6 +73,17 @@ print("pydantic" in sys.modules)
     assert fresh(code).splitlines()[-1] == "False"
 
 
+def test_the_dry_runs_modules_load_no_statistics_package():
+    # scipy.stats takes 0.4 s to import; the chi-square tail comes from scipy.special, which the solvers load
+    code = """
+import sys
+import hecal.jobs.handeye, hecal.calibration.verify, hecal.calibration.consistency, hecal.fakes.cell
+import hecal.planning.optimiser
+print("scipy.stats" in sys.modules)
+"""
+    assert fresh(code).splitlines()[-1] == "False"
+
+
 def test_the_public_names_of_hecal_load_on_first_use():
     code = """
 import sys

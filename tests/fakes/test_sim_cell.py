@@ -262,7 +262,8 @@ def test_a_move_solves_the_arms_inverse_kinematics_twice_not_at_every_read(monke
         settled = cell.reported_gripper2base(noise=False)
         v, omega = cell.systematic_error(station)
         repeat = cell._segment.error_after
-        expected = make_transform(station[:3, :3] @ matrix_from_rotvec(omega + repeat[3:]), station[:3, 3] + v + repeat[:3])
+        expected = make_transform(station[:3, :3] @ matrix_from_rotvec(omega + repeat[3:]),
+                                  station[:3, 3] + v + repeat[:3])
         assert transform_distance(settled, expected)[1] < 1e-6
     assert reads > 100 and len(solved) <= 2 * len(stations) + 1, (reads, len(solved))
 

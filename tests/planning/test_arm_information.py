@@ -69,7 +69,7 @@ def cell_request():
 
 def test_a_plan_for_the_arm_parameters_determines_x_with_them_better(cell_request):
     """Measured: judged with the arm's parameters estimated, the plan for X alone has 0.199 mrad,
-    0.103 mm, the plan for them 0.158 mrad, 0.100 mm. (Before the planner held the camera's scale as
+    0.103 mm, the plan for them 0.158 mrad, 0.099 mm. (Before the planner held the camera's scale as
     an unknown, the plan for X alone left 0.25 mm: its distances, all alike, kept a2 and a3
     correlated with X's translation.)"""
     plain = plan_stations(replace(cell_request, arm_parameters=False))

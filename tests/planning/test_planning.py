@@ -521,9 +521,9 @@ def test_pair_rows_fold_far_pairs_below_their_minimum_with_the_right_jacobian():
     def margin(a, b):
         return np.sum((a - b) ** 2, axis=-1) - 0.5
 
-    def rows(z):  # stations' "centres" are their parameters: (1 + 2k, n, 3) as the optimiser batches them
+    def rows(z):  # stations' "centres" are their parameters: (1 + k, n, 3) as the optimiser batches them
         p = z.reshape(n, k)
-        steps = np.concatenate([np.zeros((1, k)), h * np.eye(k), -h * np.eye(k)])
+        steps = np.concatenate([np.zeros((1, k)), h * np.eye(k)])
         return _pair_rows(margin, p[None] + steps[:, None], pairs, near, h)
 
     z = rng.normal(size=n * k)
@@ -582,7 +582,7 @@ def test_plan_for_accuracy_finds_the_fewest_stations_that_meet_both_targets():
 
     request = replace(_arm_request(12, min_distance_m=0.38), arm_parameters=False)  # X's bound alone
     lines = []
-    # between the 8- and 12-station bounds (0.279 / 0.231 mrad, 0.212 / 0.176 mm)
+    # between the 8- and 12-station bounds (0.279 / 0.231 mrad, 0.213 / 0.176 mm)
     planned = plan_for_accuracy(0.25e-3, 0.195e-3, request, on_progress=lines.append)
     n = len(planned.gripper2base)
     rot, trans = bound_of(planned.covariance)
