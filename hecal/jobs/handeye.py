@@ -23,6 +23,7 @@ from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_dev
 from hecal.acquisition.session import SESSION_FILE, Session, is_session
 from hecal.calibration.analysis import analyze
 from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
+from hecal.calibration.focal import focal_test
 from hecal.calibration.mismatch import refuse_mismatch
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
@@ -30,7 +31,7 @@ from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers import METHODS
 from hecal.calibration.solvers.ml import refine_ml
-from hecal.calibration.verdict import final_verdict
+from hecal.calibration.verdict import final_verdict, robot_noise_reasons
 from hecal.calibration.verify import verify
 from hecal.cell.ur_kinematics import ARM_MODELS
 from hecal.errors import BadInputError, BadInputFileError, DegenerateMotionError, HecalError, UserDeclinedError
@@ -799,6 +800,11 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
     tcp = tcp_in_poses(pairs.gripper2base, joints)
     if tcp is not None:
         data["tcp_in_poses"] = tcp
+    if (camera is not None and not pan_tilt and not (data.get("scale") or {}).get("off") and not refine_intrinsics
+            and robot_noise_reasons(data)):
+        # a robot noise no arm has, the scale as it should be: does another focal length close the loops?
+        data["focal_test"] = focal_test(flange[used], [detections[i] for i in used], camera, setup,
+                                        result.transform).to_dict()
     if output is not None:  # the answer goes to that file alone: the folder's result.json is not it
         following = [f"hecal forms {shlex.quote(str(output))}"]
     else:

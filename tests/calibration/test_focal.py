@@ -93,3 +93,13 @@ def test_a_tcp_turned_half_a_turn_is_told_from_noisy_poses():
     assert found is not None and found["arm_model"] == "ur5e"
     np.testing.assert_allclose(found["translation_mm"], [0, 0, 100], atol=0.5)
     assert abs(abs(found["rotation_deg"][2]) - 180) < 0.1
+
+
+def test_a_focal_test_explains_only_a_large_fall_at_another_focal_length():
+    from hecal.calibration.focal import FocalTest
+
+    assert FocalTest(0.990, (4e-3, 1e-5), (1e-4, 1e-4)).explains
+    assert not FocalTest(0.990, (4e-3, 1e-5), (2e-3, 1e-5)).explains  # a fall, but not to a third
+    assert not FocalTest(0.9995, (4e-3, 1e-5), (1e-4, 1e-5)).explains  # the given focal length, within 0.2 %
+    line = FocalTest(0.990, (4e-3, 1e-5), (1e-4, 1e-4)).line()
+    assert "x0.9900" in line and "about 1.0 % too long" in line and "--intrinsics" in line

@@ -51,3 +51,16 @@ def test_a_camera_slipping_on_its_bracket_is_not_a_pass(tmp_path):
     result = _run(tmp_path, "eye-to-hand", 5, "&slip=camera:0.5mrad")
     assert result["verdict"]["word"] != "PASS"
     assert "the board or camera moved" in result["verdict"]["line"], result["verdict"]["line"]
+    # another focal length was tried, and does not make the stations agree: not named
+    assert result["focal_test"]["explains"] is False and "focal length" not in result["verdict"]["line"]
+
+
+def test_a_focal_length_one_percent_long_is_named_eye_to_hand_where_the_scale_cannot_see_it(tmp_path):
+    from hecal.calibration.focal import with_focal_factor
+
+    save_intrinsics(tmp_path / "long.yaml", with_focal_factor(sim.get_cell(None, "eye-to-hand", 1).intrinsics, 1.01))
+    result = _run(tmp_path, "eye-to-hand", 1, intrinsics=tmp_path / "long.yaml")
+    assert result["verdict"]["word"] != "PASS" and not result["scale"]["off"]  # the scale reads 1.0000
+    focal = result["focal_test"]
+    assert focal["explains"] and abs(focal["factor"] - 1 / 1.01) < 0.002, focal
+    assert "the focal length is about 1.0 % too long" in result["verdict"]["line"], result["verdict"]["line"]
