@@ -199,4 +199,5 @@ def test_a_consistent_eight_station_cell_whose_folds_split_the_noise_badly_passe
     sim.reset_cells()
     consistency = run.result["verification"]["consistency"]
     assert run.result["verdict"]["word"] == "PASS", run.result["verdict"]["line"]
-    assert consistency["ratio"] < 4.0 and max(consistency["per_station"]) < 100, consistency
+    assert consistency["ratio"] < 4.0, consistency
+    assert not any("held out, its camera pose is" in w for w in run.result.get("warnings", []))  # no station named
