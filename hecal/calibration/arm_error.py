@@ -38,6 +38,7 @@ Frames and shapes: ``gripper2base`` (N, 4, 4) m, ``target2cam`` (N, 4, 4) m, ``j
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,11 +64,12 @@ PRIOR_LENGTH_M = 1e-3
 PRIOR_ANGLE_RAD = 1e-3
 #: A parameter is identifiable when the stations bring its std below this fraction of its prior.
 IDENTIFIABLE_RATIO = 0.5
-#: The least robot noise (RMS rotation rad, translation m) a station is predicted with once the arm's
-#: kinematic error is corrected: half what a UR e-Series arm repeats to (0.03-0.05 mm pose repeatability,
-#: about 0.1 mrad over its wrist). A few stations split their loops' scatter between the camera and the
-#: robot poorly, and a fold of 7 often puts none of it on the robot (0.0001 mrad, 0.0000 mm), so that a
-#: held-out station, which the robot's repeatability moves like any other, is predicted 7x too tightly.
+#: The least robot noise (RMS rotation rad, translation m) the joint solve weights and predicts with
+#: once the arm's kinematic error is corrected: half what a UR e-Series arm repeats to (0.03-0.05 mm pose
+#: repeatability, about 0.1 mrad over its wrist). A few stations split their loops' scatter between the
+#: camera and the robot poorly, and a fold of 7 often puts none of it on the robot (0.0001 mrad, 0.0000
+#: mm): weighted so, its kinematic parameters look better known than they are, and a held-out station,
+#: which the robot's repeatability moves like any other, is predicted 4-7x too tightly.
 LEAST_ROBOT_NOISE = (2.5e-5, 1.5e-5)
 #: Fewest stations for the estimate, and the folds of the cross-validation.
 MIN_STATIONS = 6
@@ -292,8 +294,8 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         for _ in range(ML_ROUNDS if camera_covariance is not None else 0):
             x, y, dev = unpack(free, fit.x)
             flange = flange_poses(kinematics, joints, dev)
-            noise = refine_ml(flange, c, setup, x, camera_covariance=camera_covariance,
-                              fitted_parameters=_effective_parameters(fit, 6 * len(c))).noise
+            noise = with_least_robot_noise(refine_ml(flange, c, setup, x, camera_covariance=camera_covariance,
+                                                     fitted_parameters=_effective_parameters(fit, 6 * len(c))).noise)
             j_r, j_c = noise_jacobians(flange, c, x, y, setup)
             whitener = weighting(j_r, j_c, noise.per_axis_variances(), camera_covariance)
             fit = solve(free, side_scale, fit.x, whitener)
@@ -351,6 +353,12 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
                        covariance=covariance, parameter_covariance=share, full_covariance=full,
                        free=candidates if weights is not None else free,
                        variance_factor=_variance_factor(fit))
+
+
+def with_least_robot_noise(noise: NoiseModel) -> NoiseModel:
+    """``noise`` with its robot parts at least :data:`LEAST_ROBOT_NOISE`."""
+    return dataclasses.replace(noise, robot_rotation_rad=max(noise.robot_rotation_rad, LEAST_ROBOT_NOISE[0]),
+                               robot_translation_m=max(noise.robot_translation_m, LEAST_ROBOT_NOISE[1]))
 
 
 def _effective_parameters(fit, data_rows: int) -> float:
@@ -417,8 +425,7 @@ def predicted_covariance(fit: ArmErrorFit, target2cam, joints_rad, kinematics, s
     j_r, j_c = noise_jacobians(flange, c, x, y, setup)
     # the noise re-estimated on the stations the fit bent its parameters to is too small by the
     # degrees of freedom those parameters took: the fit's variance factor restores it
-    variances = fit.noise.per_axis_variances()
-    variances[:2] = np.maximum(variances[:2], np.square(LEAST_ROBOT_NOISE) / 3.0)
+    variances = with_least_robot_noise(fit.noise).per_axis_variances()
     sigma = fit.variance_factor * station_covariances(j_r, j_c, variances, camera_covariance)
     step = 1e-7  # m or rad: the parameters are deviations of about 1e-3
     j_p = np.zeros((len(c), 6, len(fit.free)))

@@ -130,7 +130,11 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     lines = noise_summary(data["noise"], data.get("noise_choice"))
     assert "camera measured, robot estimated" in lines[0] and "after the arm error's correction" in lines[0]
     assert all("before the arm error's correction" in line for line in lines[1:2])
-    assert weighted.noise.robot_translation_m < 0.05 * isotropic.noise.robot_translation_m
+    from hecal.calibration.arm_error import LEAST_ROBOT_NOISE
+
+    # exact flanges here: the noise left is the least an arm is given (half a UR's repeatability)
+    assert weighted.noise.robot_translation_m == pytest.approx(LEAST_ROBOT_NOISE[1])
+    assert weighted.noise.robot_translation_m < 0.2 * isotropic.noise.robot_translation_m
     fit = weighted.arm_error
     assert fit.noise is weighted.noise and np.array_equal(fit.covariance[:6, :6], weighted.covariance)
     assert np.all(np.linalg.eigvalsh(weighted.covariance) > 0)
