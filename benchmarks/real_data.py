@@ -93,11 +93,40 @@ def _no_noise_choice():
         pipeline.CHOICE_MIN_STATIONS = saved
 
 
+def image_path_leave_one_out(g, c, setup, detections, camera) -> tuple[float, float]:
+    """Leave-one-out reprojection RMS (px) of the default image path: each held-out frame predicted
+    from its flange pose by the answer ``hecal solve --images`` gives on the other frames (the
+    ``ml`` pose solve with the frames' measured covariances, then refined on their pixels), and by
+    that pose solve alone. Returns ``(with the pixel refinement, pose solve)``."""
+    from hecal.calibration.noise_choice import PoseNoise
+    from hecal.calibration.pixels import refine_result_on_pixels
+    from hecal.calibration.verify import _predicted_target2cam, reprojection_px
+
+    refined, pose = [], []
+    for k in range(len(g)):
+        train = np.setdiff1d(np.arange(len(g)), [k])
+        dets = [detections[i] for i in train]
+        noise = PoseNoise.from_detections(dets, camera)
+        result = pipeline.calibrate(g[train], c[train], setup, "ml", reject_outliers=False, pose_noise=noise)
+        used = result.stations_used
+        on_pixels, _ = refine_result_on_pixels(result, g[train][used], [dets[i] for i in used], camera,
+                                               c[train][used], pose_noise=noise.subset(used))
+        for answer, out in ((on_pixels, refined), (result, pose)):
+            predicted = _predicted_target2cam(g[[k]], answer.transform, answer.fixed, setup)
+            out.append(reprojection_px(predicted, [detections[k]], camera)[0])
+    return float(np.sqrt(np.mean(np.square(refined)))), float(np.sqrt(np.mean(np.square(pose))))
+
+
 def main() -> None:
     pairs = load_pose_pairs(MOVEIT)
     table("MoveIt eye-to-hand pose pairs", pairs.gripper2base, pairs.target2cam, "eye-to-hand")
     g, c, detections, camera = rosi_stations()
-    table("ROS-Industrial ChArUco images (poses from PnP)", g, c, "eye-to-hand", detections, camera)
+    out = table("ROS-Industrial ChArUco images (poses from PnP)", g, c, "eye-to-hand", detections, camera)
+    with_pixels, pose_only = image_path_leave_one_out(g, c, "eye-to-hand", detections, camera)
+    best = min(out[m][3] for m in METHODS[1:] if np.isfinite(out[m][3]))
+    print(f"default image path (pose solve, then the pixel refinement), leave-one-out: {with_pixels:.3f} px; "
+          f"its pose solve alone {pose_only:.3f} px; ratios to the best of OpenCV's: {with_pixels / best:.4f}, "
+          f"{pose_only / best:.4f}")
     sys.stdout.flush()
 
 
