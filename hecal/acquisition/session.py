@@ -836,12 +836,13 @@ class Session:
     def damage(self) -> tuple[list[str], list[Path]]:
         """What is wrong with the evidence on disk: sentences, and the frames no record names.
 
-        A record's frame must exist and decode to the size its detection recorded. A frame with no
-        record is left by a crash between writing the frame and its record (at most one: the
-        station in progress, which resume redoes over it) or by a damaged or deleted
+        A record's frame must exist, be a whole PNG (every chunk's checksum right, checked by Pillow
+        without decoding the pixels: a fifth of the time) and have the size its detection recorded.
+        A frame with no record is left by a crash between writing the frame and its record (at most
+        one: the station in progress, which resume redoes over it) or by a damaged or deleted
         ``stations.jsonl`` (then resuming would shoot over recorded frames).
         """
-        import cv2
+        from PIL import Image
 
         problems, named = [], set()
         for record in self.records:
@@ -855,15 +856,18 @@ class Session:
                 problems.append(f"{where} is missing")
                 continue
             try:
-                image = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-            except (OSError, cv2.error):
-                image = None
-            if image is None:
+                with Image.open(path) as image:
+                    width, height = image.size
+                    readable = image.format == "PNG"
+                    image.verify()
+            except (OSError, SyntaxError, ValueError):  # Pillow's errors for a truncated or corrupt file
+                readable = False
+            if not readable:
                 problems.append(f"{where} is damaged (not a readable PNG)")
                 continue
             size = (record.get("detection") or {}).get("image_size_px")
-            if size and [image.shape[1], image.shape[0]] != list(size):
-                problems.append(f"{where} is {image.shape[1]}x{image.shape[0]} px, recorded as {size[0]}x{size[1]}")
+            if size and [width, height] != list(size):
+                problems.append(f"{where} is {width}x{height} px, recorded as {size[0]}x{size[1]}")
         frames = self.directory / FRAMES_DIR
         unrecorded = sorted(p for p in frames.glob("station-*.png") if p.name not in named) if frames.is_dir() else []
         if self._stations_missing and unrecorded:

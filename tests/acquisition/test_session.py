@@ -506,6 +506,18 @@ def test_resume_refuses_missing_damaged_and_resized_frames(tmp_path, stations):
     assert [p.name for p in unrecorded] == ["station-0002.png", "station-0003.png"]
 
 
+def test_a_frame_with_one_byte_changed_is_damaged(tmp_path, stations):
+    folder = tmp_path / "s"
+    recorded_session(folder, stations)
+    path = folder / "frames" / "station-0001.png"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # inside the image data: the size still reads, a chunk's checksum does not
+    path.write_bytes(bytes(data))
+    with Session.open(folder, readonly=True) as session:
+        problems, _ = session.damage()
+    assert problems == ["station 1's frame frames/station-0001.png is damaged (not a readable PNG)"]
+
+
 @pytest.mark.parametrize("name", ["stations.jsonl", "session.yaml", "result.json", "frames/station-0001.png",
                                   "frames"])
 def test_a_link_in_a_session_folder_is_refused_before_anything_is_written(tmp_path, stations, name):
