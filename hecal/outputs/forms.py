@@ -285,8 +285,9 @@ def forms_from_result(result: dict, names: FrameNames = FrameNames()) -> dict:
 # ----------------------------------------------------------------------------- result.yaml
 
 
-class _Dumper(yaml.SafeDumper):
-    """YAML for people: multi-line strings as literal blocks, short lists of numbers in flow style."""
+class _Dumper(getattr(yaml, "CSafeDumper", yaml.SafeDumper)):
+    """YAML for people: multi-line strings as literal blocks, short lists of numbers in flow style.
+    On libyaml's emitter where PyYAML has it (the same text, a quarter of the time)."""
 
 
 def _str_representer(dumper, value):
