@@ -444,3 +444,19 @@ def test_report_gives_hecals_and_tsai_lenzs_predictions_as_ratios_to_the_measure
     page = " ".join(" ".join(_parse(build_report(_copy_session(session_dir, tmp_path / "b", older)).html_path)
                              .text).split())
     assert "Tsai & Lenz" not in page and "predicted / measured: hecal null rotation" in page
+
+
+def test_result_yaml_is_the_same_text_with_or_without_libyaml(session_dir):
+    from hecal.outputs import forms
+
+    result = json.loads((session_dir / "result.json").read_text())
+
+    class PlainDumper(yaml.SafeDumper):
+        pass
+
+    PlainDumper.add_representer(str, forms._str_representer)
+    PlainDumper.add_representer(list, forms._list_representer)
+    plain = yaml.dump(forms.jsonable(result), Dumper=PlainDumper, sort_keys=False, default_flow_style=False,
+                      width=120, allow_unicode=True)
+    assert forms.result_yaml(result) == plain
+    assert yaml.safe_load(plain)["transform"] == result["transform"]
