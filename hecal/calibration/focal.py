@@ -29,13 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.noise_choice import measured_poses
 from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.errors import BadInputError
 from hecal.geometry.setups import EYE_IN_HAND
 from hecal.vision.intrinsics import CameraIntrinsics
-from hecal.vision.pose import estimate_poses
 
 #: Steps of the focal length's fixed-point iteration; it ends where the scale is within this
 #: fraction of its standard error of 1.
@@ -103,9 +102,7 @@ def refine_focal(gripper2base, detections, camera: CameraIntrinsics, setup: str,
     factor, before, std, steps = 1.0, None, 0.0, 0
     for _ in range(MAX_STEPS):
         steps += 1
-        estimates = estimate_poses(detections, with_focal_factor(camera, factor))
-        c = np.stack([estimate.target2cam for estimate in estimates])
-        pose_noise = PoseNoise.from_poses(estimates)
+        c, pose_noise = measured_poses(detections, with_focal_factor(camera, factor))
         noise = refine_ml(g, c, setup, x, camera_covariance=pose_noise.covariance).noise
         check = estimate_scale(g, c, setup, x, y, noise, pose_noise.covariance)
         if before is None:
@@ -189,9 +186,8 @@ def focal_test(gripper2base, detections, camera: CameraIntrinsics, setup: str, x
     g = np.asarray(gripper2base, dtype=float)
 
     def noise_at(factor: float) -> tuple[float, float]:
-        estimates = estimate_poses(detections, with_focal_factor(camera, factor))
-        c = np.stack([estimate.target2cam for estimate in estimates])
-        noise = refine_ml(g, c, setup, x, camera_covariance=PoseNoise.from_poses(estimates).covariance).noise
+        c, pose_noise = measured_poses(detections, with_focal_factor(camera, factor))
+        noise = refine_ml(g, c, setup, x, camera_covariance=pose_noise.covariance).noise
         return noise.robot_rotation_rad, noise.robot_translation_m
 
     before = noise_at(1.0)

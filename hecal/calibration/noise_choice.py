@@ -107,6 +107,15 @@ class PoseNoise:
         return cls.from_poses(estimate_poses(detections, camera))
 
 
+def measured_poses(detections, camera) -> tuple[np.ndarray, PoseNoise]:
+    """``(target2cam (N, 4, 4) m, PoseNoise)``: the PnP pose of each detection under ``camera`` (a
+    :class:`~hecal.vision.intrinsics.CameraIntrinsics`, scaled to each frame) and its measured noise."""
+    from hecal.vision.pose import estimate_poses
+
+    estimates = estimate_poses(detections, camera)
+    return np.stack([estimate.target2cam for estimate in estimates]), PoseNoise.from_poses(estimates)
+
+
 @dataclass
 class NoiseChoice:
     """Which noise model the ``ml`` solve used, and why (:func:`choose_noise`).

@@ -25,7 +25,7 @@ from hecal.calibration.analysis import analyze
 from hecal.calibration.arm_error import MIN_STATIONS as ARM_MIN_STATIONS
 from hecal.calibration.focal import focal_test
 from hecal.calibration.mismatch import refuse_mismatch
-from hecal.calibration.noise_choice import PoseNoise
+from hecal.calibration.noise_choice import PoseNoise, measured_poses
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels
 from hecal.calibration.scale import estimate_scale
@@ -663,11 +663,8 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
         camera = session.intrinsics()
         pose_noise = PoseNoise.from_detections(detections, camera)
     else:  # the recorded poses were measured under the recorded camera: PnP again under this one
-        from hecal.vision.pose import estimate_poses
-
-        estimates = estimate_poses(detections, camera)
-        pairs = dataclasses.replace(pairs, target2cam=np.stack([estimate.target2cam for estimate in estimates]))
-        pose_noise = PoseNoise.from_poses(estimates)
+        target2cam, pose_noise = measured_poses(detections, camera)
+        pairs = dataclasses.replace(pairs, target2cam=target2cam)
     joints = session.joints_rad()
     arm_model = arm_model or _arm_model_of(pairs.gripper2base, joints)
     if arm_error == "auto" and (arm_model is None or len(pairs) < ARM_MIN_STATIONS):
