@@ -306,7 +306,7 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         if camera_covariance.shape != (len(c), 6, 6) or not np.all(np.isfinite(camera_covariance)):
             raise BadInputError(f"camera_covariance must be {len(c)} finite 6x6 covariances, one a station")
     candidates = free = np.flatnonzero(CANDIDATES)
-    fit, noise, _ = reweighted(free)
+    fit, noise, weights = reweighted(free)
     std, corr, _ = _covariance(fit)
     identifiable = np.zeros(20, dtype=bool)
     identifiable[free] = std[_K:] < IDENTIFIABLE_RATIO * prior[free]
@@ -315,11 +315,10 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     columns = np.concatenate([np.arange(_K), _K + free])
     report_corr = np.zeros((20, _K + 20))  # parameter against X, Y and every parameter
     report_corr[np.ix_(free, columns)] = corr[_K:]
-    if len(np.flatnonzero(identifiable)) != len(free):
+    reduced = len(np.flatnonzero(identifiable)) != len(free)
+    if reduced:
         free = np.flatnonzero(identifiable)
         fit, noise, weights = reweighted(free)
-    else:
-        weights = None
     deviations = np.zeros(20)
     deviations[free] = fit.x[_K:]
     axes = ("rx", "ry", "rz", "x", "y", "z")
@@ -339,7 +338,7 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
     if noise is not None:
         full = _covariance(fit)[2]
         covariance = full[:_K, :_K]
-        if weights is not None:
+        if reduced:
             # the parameters left at nominal still deviate by about their prior: a station the fit did not see
             # is predicted with every candidate's uncertainty (its prior where the stations say little)
             _, jacobian = problem(candidates, *weights)
@@ -351,7 +350,7 @@ def estimate_arm_error(target2cam, joints_rad, kinematics, setup: str, x0, y0, g
         share = covariance - given_parameters
     return ArmErrorFit(x, y, deviations, parameters, corrected, _rms(before), _rms(after), noise=noise,
                        covariance=covariance, parameter_covariance=share, full_covariance=full,
-                       free=candidates if weights is not None else free,
+                       free=candidates,
                        variance_factor=_variance_factor(fit))
 
 

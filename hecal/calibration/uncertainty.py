@@ -41,18 +41,16 @@ import numpy as np
 
 from hecal.calibration.options import BOOTSTRAP_RESAMPLES
 from hecal.calibration.solvers.ml import (
-    _solve_fixed_weights,
     cramer_rao_bound,
     noise_jacobians,
     parameter_jacobian,
     refine_ml,
+    solve_fixed_noise,
     station_covariances,
-    weighting,
 )
 from hecal.errors import HecalError
-from hecal.geometry.motions import EYE_IN_HAND
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import average_transforms, invert, rotvec_from_matrix
+from hecal.geometry.se3 import rotvec_from_matrix
 
 #: A measured RMS verification error more than this many times the predicted one gets a warning.
 #: Under the noise model the ratio of RMS to prediction is ``sqrt(chi2(3 m) / (3 m))`` for ``m``
@@ -114,18 +112,6 @@ class Bootstrap:
         }
 
 
-def _weighted_solve(gripper2base, target2cam, setup: str, x, sigma: NoiseModel) -> np.ndarray:
-    """X ``(4, 4)`` of the maximum-likelihood solve under the fixed noise ``sigma``, its weights
-    taken once at the start ``x`` (and the far side it implies): a resample starts within its own
-    uncertainty of the answer, where re-weighting at the answer, as :func:`refine_ml` does in up to
-    three rounds, moves X by a small fraction of that uncertainty (a third of the bootstrap's time)."""
-    robot = gripper2base if setup == EYE_IN_HAND else invert(gripper2base)
-    y = average_transforms(robot @ x @ target2cam)
-    j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
-    whitener = weighting(j_r, j_c, sigma.per_axis_variances())
-    return _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)[0]
-
-
 def bootstrap_covariance(gripper2base, target2cam, setup: str, transform, sigma: NoiseModel | None = None,
                          resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> Bootstrap:
     """Covariance of X by resampling the stations with replacement.
@@ -154,7 +140,7 @@ def bootstrap_covariance(gripper2base, target2cam, setup: str, transform, sigma:
             continue
         try:
             transform = refine_ml(g[draw], c[draw], setup, x, sigma).transform if sigma is None else \
-                _weighted_solve(g[draw], c[draw], setup, x, sigma)
+                solve_fixed_noise(g[draw], c[draw], setup, x, sigma)
         except (HecalError, np.linalg.LinAlgError, ValueError):
             discarded += 1
             continue

@@ -231,15 +231,14 @@ def test_bootstrap_agrees_with_the_covariance_and_is_seeded():
 
 
 def test_a_bootstrap_resample_solved_with_its_weights_taken_once_is_the_full_solve():
-    from hecal.calibration.solvers.ml import refine_ml
-    from hecal.calibration.uncertainty import _weighted_solve
+    from hecal.calibration.solvers.ml import refine_ml, solve_fixed_noise
     from hecal.geometry.se3 import transform_distance
 
     s = tsai_lenz_ring(20, np.radians(30), TSAI_LENZ_NOISE, rng=12)
     result = calibrate(s.gripper2base, s.target2cam, sigma=TSAI_LENZ_NOISE)
     draw = np.random.default_rng(3).integers(0, 20, size=20)
     full = refine_ml(s.gripper2base[draw], s.target2cam[draw], "eye-in-hand", result.transform, TSAI_LENZ_NOISE)
-    once = _weighted_solve(s.gripper2base[draw], s.target2cam[draw], "eye-in-hand", result.transform, TSAI_LENZ_NOISE)
+    once = solve_fixed_noise(s.gripper2base[draw], s.target2cam[draw], "eye-in-hand", result.transform, TSAI_LENZ_NOISE)
     rot, trans = transform_distance(once, full.transform)
     std = np.sqrt(np.diag(result.covariance))
     assert rot < 0.02 * np.linalg.norm(std[:3]) and trans < 0.02 * np.linalg.norm(std[3:6]), (rot, trans)

@@ -302,6 +302,20 @@ def _components_of(variances, split, camera_covariance) -> np.ndarray:
     return np.array([variances[0], variances[2], (variances[1] + variances[3]) / 2])
 
 
+def solve_fixed_noise(gripper2base, target2cam, setup, start, sigma: NoiseModel) -> np.ndarray:
+    """X ``(4, 4)`` of the maximum-likelihood solve under the fixed noise ``sigma``, its weights taken
+    once at ``start`` (and the far side it implies) instead of again at the answer as
+    :func:`refine_ml` does: for a solve that starts within its own uncertainty of the answer (a
+    bootstrap resample) the re-weighting moves X by a small fraction of that uncertainty, at up to
+    three times the cost."""
+    x = np.asarray(start, dtype=float)
+    robot = gripper2base if setup == EYE_IN_HAND else invert(gripper2base)
+    y = average_transforms(robot @ x @ target2cam)
+    j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
+    whitener = weighting(j_r, j_c, sigma.per_axis_variances())
+    return _solve_fixed_weights(gripper2base, target2cam, x, y, setup, whitener)[0]
+
+
 def refine_ml(
     gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 4,
     split=None, camera_covariance=None, fitted_parameters: float = 12,
