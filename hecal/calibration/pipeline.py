@@ -287,8 +287,13 @@ def calibrate(
         return result
     from hecal.calibration.arm_error import with_arm_error
 
+    fold_noise = pose_noise.subset(used) if measured_covariance is not None else None
+    fold_model = choice.chosen if choice is not None else noise_model
+
     def solve_x(train):
-        subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False)
+        # each fold is solved under the answer's noise model, not a choice of its own
+        subset = calibrate(g[train], c[train], setup, method, sigma, reject_outliers=False,
+                           pose_noise=None if fold_noise is None else fold_noise.subset(train), noise_model=fold_model)
         return subset.transform, subset.fixed
 
     return with_arm_error(result, gripper2base, target2cam, joints_rad, arm_kinematics, arm_error, solve_x,
