@@ -282,7 +282,8 @@ def _errors(gripper2base, target2cam, fit: _Fit, train, test, setup, detections=
 
 
 def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method: str = "ml", sigma=None,
-                   train=None, test=None, detections=None, camera=None, noise_model=None) -> HoldoutVerification:
+                   train=None, test=None, detections=None, camera=None, noise_model=None,
+                   pose_noise: PoseNoise | None = None) -> HoldoutVerification:
     """Calibrate on ``train`` and predict the camera poses at ``test`` (default: :func:`holdout_split`).
 
     Args:
@@ -296,6 +297,7 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
             that calibration on the training pixels first, as ``hecal handeye`` refines its result,
             changed the held-out RMS by under 5 % on dry-runs: the held-out station's own robot error
             dominates.)
+        pose_noise: the detections' :class:`PoseNoise` if the caller has it (else estimated from them).
 
     Raises:
         BadInputError: too few stations to hold any out.
@@ -311,7 +313,8 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
             f"a hold-out needs at least {MIN_TRAIN} stations to solve on and 1 to predict: got {len(train)} and "
             f"{len(test)}"
         )
-    fit = _fit(gripper2base, target2cam, train, setup, method, sigma, _pose_noise(detections, camera), noise_model)
+    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
+    fit = _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise, noise_model)
     e = _errors(gripper2base, target2cam, fit, train, test, setup, detections, camera)
     warning = far_above_warning(_rms(e["rotation_mrad"]), _rms(e["translation_mm"]),
                                 _rms(e["predicted_rotation_mrad"]), _rms(e["predicted_translation_mm"]),
@@ -399,7 +402,7 @@ def spread_subsets(n_stations: int, size: int, count: int = DEFAULT_SUBSETS) -> 
 
 def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None,
                     sizes=None, subsets: int = DEFAULT_SUBSETS, detections=None, camera=None,
-                    noise_model=None) -> list[SizeRow]:
+                    noise_model=None, pose_noise: PoseNoise | None = None) -> list[SizeRow]:
     """Tsai & Lenz's verification table (Sec. IV-B): calibrate on N stations, verify on the rest.
 
     For every N of ``sizes`` (default :func:`sizes_against_n`: 4, 6, ... up to half the stations),
@@ -415,7 +418,7 @@ def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: 
     n = len(g)
     sizes = sizes_against_n(n) if sizes is None else [int(s) for s in sizes]
     rows = []
-    pose_noise = _pose_noise(detections, camera)
+    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
     for size in sizes:
         if size < MIN_TRAIN or size >= n:
             raise BadInputError(f"N = {size}: the table solves on {MIN_TRAIN} to {n - 1} of the {n} stations")
@@ -555,7 +558,7 @@ def kfold_splits(n_stations: int, folds: int) -> list[tuple[list, list]]:
 
 def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None,
                    folds: int | None = None, detections=None, camera=None, station_names=None,
-                   noise_model=None) -> CrossValidation:
+                   noise_model=None, pose_noise: PoseNoise | None = None) -> CrossValidation:
     """k-fold cross-validation (``folds``), or leave-one-out when ``folds`` is None.
 
     Each fold is calibrated on the other stations (``method``, no outlier rejection), and its
@@ -577,7 +580,7 @@ def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: s
     values = {key: np.full(n, np.nan) for key in keys}
     reprojection = np.full(n, np.nan) if detections is not None and camera is not None else None
     failed = {}
-    pose_noise = _pose_noise(detections, camera)
+    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
     for f, (train, test) in enumerate(splits):
         try:
             fit = _fit(g, c, train, setup, method, sigma, pose_noise, noise_model)
@@ -729,7 +732,7 @@ class Verification:
 def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml", sigma=None, station_names=None,
            detections=None, camera=None, result: CalibrationResult | None = None, folds: int | None = DEFAULT_FOLDS,
            leave_one_out: bool = True, against_n: bool = True, bootstrap: int = BOOTSTRAP_RESAMPLES,
-           seed: int = 0) -> Verification:
+           seed: int = 0, pose_noise: PoseNoise | None = None) -> Verification:
     """Verify a station set: hold-out, table against N, k-fold and leave-one-out, uncertainty.
 
     Args:
@@ -742,6 +745,7 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
             here with ``method``).
         folds: k of the k-fold cross-validation (None: none); leave_one_out, against_n: run them.
         bootstrap: resamples of the bootstrap check of the uncertainty (0: none); seed: its seed.
+        pose_noise: the detections' :class:`PoseNoise` if the caller has it (else estimated from them once).
 
     Every training set is solved under the noise model ``result`` chose (its ``noise_choice``), so
     the checks test the model of the answer. A part that cannot run (too few stations, a degenerate
@@ -754,9 +758,10 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
     names = [str(s) for s in station_names] if station_names is not None else [str(i) for i in range(n)]
     out = Verification(setup, method, names)
     sigma = NoiseModel.from_any(sigma)
+    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
     if result is None:
         result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
-                           pose_noise=_pose_noise(detections, camera))
+                           pose_noise=pose_noise)
     # every training set is solved under the noise model the answer chose, not a choice of its own
     chosen = out.noise_model = result.noise_choice.chosen if result.noise_choice is not None else None
 
@@ -771,10 +776,11 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
             return None
 
     out.holdout = attempt("holdout", lambda: verify_holdout(g, c, setup, method, sigma, detections=detections,
-                                                            camera=camera, noise_model=chosen))
+                                                            camera=camera, noise_model=chosen, pose_noise=pose_noise))
     if against_n:
         out.against_n = attempt("against_n", lambda: table_against_n(g, c, setup, method, sigma, detections=detections,
-                                                                     camera=camera, noise_model=chosen))
+                                                                     camera=camera, noise_model=chosen,
+                                                                     pose_noise=pose_noise))
     else:
         out.skipped["against_n"] = "not asked for"
     if folds is None:
@@ -783,10 +789,11 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
         out.skipped["k_fold"] = f"{folds} folds of {n} stations is leave-one-out"
     else:
         out.k_fold = attempt("k_fold", lambda: cross_validate(g, c, setup, method, sigma, folds, detections, camera,
-                                                              names, chosen))
+                                                              names, chosen, pose_noise))
     if leave_one_out:
         out.leave_one_out = attempt("leave_one_out", lambda: cross_validate(g, c, setup, method, sigma, None,
-                                                                            detections, camera, names, chosen))
+                                                                            detections, camera, names, chosen,
+                                                                            pose_noise))
     else:
         out.skipped["leave_one_out"] = "not asked for"
     out.uncertainty = result_uncertainty(result, g, c, bootstrap, seed, sigma)
@@ -847,7 +854,8 @@ def verify_pose_pairs(pairs, setup: str = EYE_IN_HAND, method: str = "ml", sigma
         from hecal.calibration.pixels import refine_result_on_pixels
 
         result, _ = refine_result_on_pixels(result, g, used_detections, camera, c, pose_noise=pose_noise.subset(used))
-    out = verify(g, c, setup, method, sigma, [names[i] for i in used], used_detections, camera, result, **options)
+    out = verify(g, c, setup, method, sigma, [names[i] for i in used], used_detections, camera, result,
+                 pose_noise=None if pose_noise is None else pose_noise.subset(used), **options)
     out.rejected = {names[i]: reason for i, reason in result.stations_rejected.items()}
     out.warnings = [w for w in result.warnings if w not in out.warnings] + out.warnings
     return out

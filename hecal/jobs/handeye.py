@@ -783,7 +783,7 @@ def solve_session(session_or_dir, method: str | None = None, arm_error: str = "a
         # comparison (refit per fold) is in its note: corrected poses fit on every station would leak
         report = verify(pairs.gripper2base[used], pairs.target2cam[used], setup, method,
                         station_names=[pairs.station_names[i] for i in used], detections=[detections[i] for i in used],
-                        camera=camera, result=result)
+                        camera=camera, result=result, pose_noise=pose_noise.subset(used))
         data["verification"], data["uncertainty"] = report.result_entries()  # {"error": why} if no hold-out
         data["warnings"] = list(data.get("warnings", [])) + [f"verification: {w}" for w in report.warnings]
     except HecalError as exc:

@@ -370,9 +370,9 @@ def refine_ml(
             new = to_variances(_estimate_variances(e, components, fitted_parameters, start_k, fixed))
             change = np.max(np.abs(np.log(np.maximum(new, 1e-300) / np.maximum(variances, 1e-300))))
             variances = new
-            if change < 0.05 and moved < 1e-9:
+            if change < 0.05 and moved < 1e-7:
                 break
-        elif moved < 1e-9:
+        elif moved < 1e-7:
             break
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
     covariance_i = station_covariances(j_r, j_c, variances, camera_covariance)
