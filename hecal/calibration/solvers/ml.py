@@ -177,6 +177,11 @@ def _regularised(sigma: np.ndarray) -> np.ndarray:
     return sigma + (1e-10 * scale + 1e-30) * np.eye(6)
 
 
+#: The ML solve's alternation of X and the noise stops when a round moves X by less than this
+#: (rad or m; the figures it prints go to 0.01 mrad and 0.01 mm) and the noise by under 5 %.
+CONVERGED_STEP = 1e-7
+
+
 def _whitener(sigma: np.ndarray) -> np.ndarray:
     return np.linalg.inv(np.linalg.cholesky(sigma))
 
@@ -370,9 +375,9 @@ def refine_ml(
             new = to_variances(_estimate_variances(e, components, fitted_parameters, start_k, fixed))
             change = np.max(np.abs(np.log(np.maximum(new, 1e-300) / np.maximum(variances, 1e-300))))
             variances = new
-            if change < 0.05 and moved < 1e-7:
+            if change < 0.05 and moved < CONVERGED_STEP:
                 break
-        elif moved < 1e-7:
+        elif moved < CONVERGED_STEP:
             break
     j_r, j_c = noise_jacobians(gripper2base, target2cam, x, y, setup)
     covariance_i = station_covariances(j_r, j_c, variances, camera_covariance)
