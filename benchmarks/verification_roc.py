@@ -8,7 +8,8 @@ class: runs, the share that is not PASS (false alarms for the consistent cells, 
 faults), the share whose reasons name the right cause (the scale for intrinsics and target size,
 the held-out prediction for the others), and for the consistent cells the coverage of the reported
 uncertainty: how often the identifiable truth (``truth.identifiable_transform``) lies inside the
-95 % region of X's 1-sigma per axis (rotation and translation each a 3-dof chi-square).
+95 % ellipsoid of X's reported covariance (``covariance_6x6``; rotation and translation each a
+3-dof chi-square on the Mahalanobis distance).
 
 Fault classes (``sim://`` options and files, :mod:`hecal.fakes.cell`):
 
@@ -107,8 +108,9 @@ def one_run(kind: str, seed: int, setup: str, n: int) -> dict:
         rot = rotvec_from_matrix(truth[:3, :3].T @ x[:3, :3])
         trans = x[:3, 3] - truth[:3, 3]
         limit = chi2.ppf(0.95, 3)
-        covered = (bool(np.sum((rot / np.asarray(result["std_rotation_rad"])) ** 2) <= limit),
-                   bool(np.sum((trans / np.asarray(result["std_translation_m"])) ** 2) <= limit))
+        covariance = np.asarray(result["covariance_6x6"])
+        covered = (bool(rot @ np.linalg.solve(covariance[:3, :3], rot) <= limit),
+                   bool(trans @ np.linalg.solve(covariance[3:, 3:], trans) <= limit))
     return {"kind": kind, "word": result["verdict"]["word"], "reasons": result["verdict"]["reasons"],
             "covered": covered}
 

@@ -137,6 +137,7 @@ class CalibrationResult:
             std = np.sqrt(np.clip(np.diag(self.covariance), 0, None))
             out["std_rotation_rad"] = std[:3].tolist()
             out["std_translation_m"] = std[3:].tolist()
+            out["covariance_6x6"] = np.asarray(self.covariance, dtype=float).tolist()
         if self.noise is not None:
             out["noise"] = {**self.noise.to_dict(), "estimated": self.noise_estimated,
                             "camera_measured": self.camera_noise_measured}

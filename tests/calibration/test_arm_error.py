@@ -132,7 +132,7 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
     assert all("before the arm error's correction" in line for line in lines[1:2])
     from hecal.calibration.arm_error import LEAST_ROBOT_NOISE
 
-    # exact flanges here: the noise left is the least an arm is given (half a UR's repeatability)
+    # exact flanges here: the noise left is the least an arm is given (the low end of a UR's repeatability)
     assert weighted.noise.robot_translation_m == pytest.approx(LEAST_ROBOT_NOISE[1])
     assert weighted.noise.robot_translation_m < 0.2 * isotropic.noise.robot_translation_m
     fit = weighted.arm_error
