@@ -269,7 +269,13 @@ def noise_summary(noise: dict | None, choice: dict | None) -> list[str]:
              f"{noise['robot_translation_m'] * 1e3:.3f} mm; camera {noise['camera_rotation_rad'] * 1e3:.3f} mrad, "
              f"{noise['camera_translation_m'] * 1e3:.3f} mm"]
     if noise.get("after_arm_error"):
-        lines[0] += " (the robot's after the arm error's correction)"
+        from hecal.calibration.arm_error import LEAST_ROBOT_NOISE
+
+        floor = [noise["robot_rotation_rad"] <= LEAST_ROBOT_NOISE[0] * (1 + 1e-9),
+                 noise["robot_translation_m"] <= LEAST_ROBOT_NOISE[1] * (1 + 1e-9)]
+        held = ("; " + " and ".join(part for part, at in zip(("its rotation", "its translation"), floor) if at)
+                + " held at the least an arm repeats to" if any(floor) else "")
+        lines[0] += f" (the robot's after the arm error's correction{held})"
     if choice and "chosen" in choice:
         before = " of the solve before the arm error's correction" if noise.get("after_arm_error") else ""
         lines.append(f"noise model{before}: {choice['chosen']}, by {choice['by']}: {choice['reason']}")

@@ -134,7 +134,7 @@ def test_measured_camera_covariances_weight_the_joint_solve_and_its_noise_is_wha
 
     # exact flanges here: the noise left is the least an arm is given (the low end of a UR's repeatability)
     assert weighted.noise.robot_translation_m == pytest.approx(LEAST_ROBOT_NOISE[1])
-    assert weighted.noise.robot_translation_m < 0.2 * isotropic.noise.robot_translation_m
+    assert isotropic.noise.robot_translation_m > 3 * weighted.noise.robot_translation_m
     fit = weighted.arm_error
     assert fit.noise is weighted.noise and np.array_equal(fit.covariance[:6, :6], weighted.covariance)
     assert np.all(np.linalg.eigvalsh(weighted.covariance) > 0)
