@@ -4,7 +4,8 @@ For 12 and 30 stations at 1280x800 (the default world), prints the total wall ti
 ``run_handeye(dry_run=True)`` and its split: render (the simulated camera's grab), detect (target
 detection + PnP + quality), write (PNG frames and the flushed station lines), move (the simulated
 arm: no real sleeping, so only its bookkeeping), solve (calibration, pixel refinement, hold-out
-verification, result.json; timed again on the finished folder, the same work as the run's own), and
+verification, result.json; timed again on the finished folder, the same work as the run's own; its
+process CPU time beside it, which another job on the machine changes less than the wall time), and
 the rest of the run's time (planning, opening drivers, the session, and the run's own solve).
 Run: ``python benchmarks/dryrun.py``. Target: 12 stations in under 10 s on this 2-core machine.
 """
@@ -35,20 +36,20 @@ def run(n: int) -> dict:
             phase["render"] += t.get("grab", 0.0)
             phase["write"] += t.get("write_frame", 0.0)
             phase["detect"] += t.get("detect", 0.0)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         solve_session(folder)
         phase["solve"] = time.perf_counter() - start
-        phase["rest"] = total - sum(v for k, v in phase.items() if k != "solve")
+        phase["solve cpu"] = time.process_time() - cpu
+        phase["rest"] = total - sum(v for k, v in phase.items() if k not in ("solve", "solve cpu"))
         return {"total": total, **phase}
 
 
 def main() -> None:
-    print(f"{'stations':>8} {'total s':>8} " + " ".join(f"{k:>8}" for k in ("render", "detect", "write", "move",
-                                                                           "solve", "rest")))
+    columns = ("render", "detect", "write", "move", "solve", "solve cpu", "rest")
+    print(f"{'stations':>8} {'total s':>8} " + " ".join(f"{k:>9}" for k in columns))
     for n in (12, 30):
         r = run(n)
-        print(f"{n:>8} {r['total']:>8.2f} " + " ".join(f"{r[k]:>8.2f}" for k in ("render", "detect", "write", "move",
-                                                                                 "solve", "rest")))
+        print(f"{n:>8} {r['total']:>8.2f} " + " ".join(f"{r[k]:>9.2f}" for k in columns))
 
 
 if __name__ == "__main__":
