@@ -322,7 +322,7 @@ def solve_fixed_noise(gripper2base, target2cam, setup, start, sigma: NoiseModel)
 
 
 def refine_ml(
-    gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 4,
+    gripper2base, target2cam, setup, start, sigma: NoiseModel | None = None, max_rounds: int = 3,
     split=None, camera_covariance=None, fitted_parameters: float = 12,
 ) -> MLSolution:
     """Maximum-likelihood X from measured ``gripper2base`` and ``target2cam`` ``(N, 4, 4)``.
@@ -337,6 +337,10 @@ def refine_ml(
     ``fitted_parameters``: how many parameters the residuals were fitted with, for the estimated
     variances' degrees of freedom (X and Y's 12; a fit that bent more parameters to the same
     residuals, the arm's kinematic error, passes its effective number).
+
+    ``max_rounds``: rounds of the alternation (weights, X, noise) before the last solve under the
+    last noise; on the dry-run's solves a fourth round moved X by 1e-7 to 1e-6 (rad or m) and the
+    noise by under 3 %, and cost a fifth of the whole solve.
     """
     x = np.asarray(start, dtype=float)
     robot = gripper2base if setup == EYE_IN_HAND else invert(gripper2base)
