@@ -79,6 +79,11 @@ def main() -> None:
         rms = np.sqrt(np.mean(np.asarray(errors[method]) ** 2, axis=0))
         print(f"{method:<12}{rms[0]:>10.3f}{rms[1]:>9.3f}{rms[2]:>12.3f}{rms[3]:>10.3f}"
               f"{np.sqrt(np.mean(np.square(held[method]))):>8.3f}")
+    default = np.asarray(errors["ml"])
+    print("runs in which the default (with the pixels) is closer to the truth than each closed form:")
+    for method in METHODS[1:]:
+        closer = np.sum(default[:, 2:] < np.asarray(errors[method])[:, 2:], axis=0)
+        print(f"  {method:<12} rotation {closer[0]} of {args.runs}, translation {closer[1]} of {args.runs}")
 
 
 if __name__ == "__main__":
