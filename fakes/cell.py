@@ -67,7 +67,7 @@ from hecal.cell.pantilt import PanTiltKinematics
 from hecal.cell.ur_kinematics import ARM_MODELS, KinematicError
 from hecal.cell.world import PanTiltModel, SettleModel, World, load_world
 from hecal.errors import BadInputError, DriverOperationError
-from hecal.fakes.faults import BUMP_AXIS, parse_bump
+from hecal.fakes.faults import AT_ONCE, BUMP_AXIS, parse_bump
 from hecal.fakes.faults import parse_fault as _parse_fault
 from hecal.fakes.render import render_view
 from hecal.fakes.ur_robot import HOME_Q
@@ -222,18 +222,21 @@ class SimulatedCell:
         moves: how many moves the cell has started.
     """
 
-    def __init__(self, world: World | None = None, setup: str | None = None, seed: int = 0, kind: str = "arm"):
+    def __init__(self, world: World | None = None, setup: str | None = None, seed: int = 0, kind: str = "arm",
+                 run: int = 0):
         self.world = world if world is not None else load_world()
         self.setup = check_setup(setup or self.world.setup)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise BadInputError(f"seed = {seed!r} must be a whole number >= 0")
         if kind not in KINDS:
             raise BadInputError(f"kind {kind!r} is unknown: use arm or ptu (pan-tilt unit)")
-        self.seed, self.kind = int(seed), kind
+        if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or run < 0:
+            raise BadInputError(f"run = {run!r} must be a whole number >= 0")
+        self.seed, self.kind, self.run = int(seed), kind, int(run)
         self.clock = SimClock()
         self.moves = 0
         self._x, self._y = self.world.geometry(self.setup, kind)
-        self._read_rng = np.random.default_rng([self.seed, _READ_STREAM])
+        self._read_rng = np.random.default_rng(self._stream(_READ_STREAM))
         accuracy_rng = np.random.default_rng([self.seed, _ACCURACY_STREAM])
         if kind == "ptu":
             self.kinematics = PanTiltKinematics(self.world.pan_tilt)
@@ -249,6 +252,11 @@ class SimulatedCell:
         self._segment = _Segment(start, start, 0.0, 0.0, zero, zero, zero)
         #: Pan-tilt unit: the joints ``(2,)`` (rad) behind the latest :meth:`reported_gripper2base`.
         self.reported_joints: np.ndarray | None = None
+
+    def _stream(self, stream: int, *more: int) -> list[int]:
+        """The seed of one random stream: the cell's seed, the stream, its index, and the run (a run
+        after the first draws afresh; the kinematic error, seeded by the cell's seed alone, stays)."""
+        return [self.seed, stream, *more, *([self.run] if self.run else [])]
 
     def _kinematic_error(self, rng) -> _KinematicErrorField:
         robot = self.world.robot
@@ -456,7 +464,7 @@ class SimulatedCell:
         if angle > 0:
             # omega is in the start frame; the ringing rotates about the same axis in the flange frame.
             ring[3:] = omega / angle * settle.ring_amplitude_rad * min(1.0, angle / RING_FULL_RAD)
-        rng = np.random.default_rng([self.seed, _MOVE_STREAM, self.moves])
+        rng = np.random.default_rng(self._stream(_MOVE_STREAM, self.moves))
         error = np.concatenate([_draw(rng, robot.repeatability_m), _draw(rng, robot.repeatability_rad)])
         return self._start(end, duration, ring, error)
 
@@ -474,7 +482,7 @@ class SimulatedCell:
         ring = np.zeros(2)
         if largest > 0:
             ring = delta / float(np.linalg.norm(delta)) * settle.ring_amplitude_rad * min(1.0, largest / RING_FULL_RAD)
-        rng = np.random.default_rng([self.seed, _MOVE_STREAM, self.moves])
+        rng = np.random.default_rng(self._stream(_MOVE_STREAM, self.moves))
         error = rng.normal(scale=model.repeatability_rad, size=2) if model.repeatability_rad > 0 else np.zeros(2)
         return self._start(end, duration, ring, error)
 
@@ -497,7 +505,7 @@ class SimulatedCell:
         ``target2cam``), with the world's image noise seeded by ``(seed, index)``. A camera behind
         the target sees only the background."""
         cam = self.world.camera
-        rng = np.random.default_rng([self.seed, _FRAME_STREAM, index])
+        rng = np.random.default_rng(self._stream(_FRAME_STREAM, index))
         if target2cam is None:
             target2cam = self.true_target2cam(self.frame_time(index))
         try:
@@ -523,12 +531,15 @@ def _world_key(world_path) -> str:
     return "<default>" if world_path in (None, "") else str(Path(world_path).expanduser().resolve())
 
 
-def get_cell(world_path=None, setup: str | None = None, seed: int = 0, kind: str = "arm") -> SimulatedCell:
-    """The one cell for ``(world_path, setup, seed, kind)``, made on first use and then shared.
+def get_cell(world_path=None, setup: str | None = None, seed: int = 0, kind: str = "arm",
+             run: int = 0) -> SimulatedCell:
+    """The one cell for ``(world_path, setup, seed, kind, run)``, made on first use and then shared.
 
     ``world_path=None`` is the shipped default world; ``setup=None`` is the world's own. Drivers
     opened separately with the same values (``sim://?seed=3`` for the arm and the camera) get the
-    same cell, hence the same clock and the same truth. :func:`reset_cells` forgets them all.
+    same cell, hence the same clock and the same truth. ``run`` (``sim://?run=N``) is the same cell
+    on another occasion: the same truth and the same arm error, fresh noise draws, its own clock and
+    its own parts (a bump in one run does not move the others'). :func:`reset_cells` forgets them all.
     """
     key = _world_key(world_path)
     world = _worlds.get(key)
@@ -536,10 +547,11 @@ def get_cell(world_path=None, setup: str | None = None, seed: int = 0, kind: str
         world = load_world(None if key == "<default>" else world_path)
         _worlds[key] = world
     resolved = check_setup(setup or world.setup)
-    cell_key = (key, resolved, int(seed) if isinstance(seed, (int, np.integer)) else seed, kind)
+    cell_key = (key, resolved, int(seed) if isinstance(seed, (int, np.integer)) else seed, kind,
+                int(run) if isinstance(run, (int, np.integer)) else run)
     cell = _cells.get(cell_key)
     if cell is None:
-        cell = SimulatedCell(world, resolved, seed, kind)
+        cell = SimulatedCell(world, resolved, seed, kind, run)
         _cells[cell_key] = cell
     return cell
 
@@ -577,7 +589,7 @@ class _SimulatedMotion(Arm):
     KIND = "arm"
     OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "speed_m_s": float, "speed_rad_s": float,
                "speed": float, "fault": str, "settle_delay_s": float, "bump": str, "slip": str, "tcp_z_mm": float,
-               "early_read_ms": float, "joints": str}
+               "early_read_ms": float, "joints": str, "run": int}
     OPTION_ALIASES = {"settle_delay": "settle_delay_s"}
     IDENTITY_OPTIONS = ("world", "setup", "seed", "kind")
 
@@ -608,7 +620,8 @@ class _SimulatedMotion(Arm):
 
     @classmethod
     def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
-                 kind: str | None = None, speed: float | None = None, fault: str | None = None, **overrides):
+                 kind: str | None = None, speed: float | None = None, fault: str | None = None, run: int = 0,
+                 **overrides):
         """``sim://?world=PATH&setup=eye-to-hand&seed=3&speed_m_s=0.2&fault=protective-stop@3&settle_delay_s=0.1``,
         ``sim://?kind=ptu&speed_rad_s=0.3``; ``speed`` is the old name of both (m/s, or rad/s for kind=ptu)."""
         _check_location(uri)
@@ -624,7 +637,7 @@ class _SimulatedMotion(Arm):
                 raise BadInputError(f"{uri.text}: speed and {own} are the same option ({own}, speed is its old name): "
                                     "give it once")
             overrides[own] = speed
-        cell = get_cell(world, setup, seed, kind)
+        cell = get_cell(world, setup, seed, kind, run)
         device = SimulatedPanTilt if kind == "ptu" else SimulatedArm
         return device(cell, fault=fault, **overrides)
 
@@ -733,7 +746,9 @@ class SimulatedArm(_SimulatedMotion):
     flange's z reported instead of the flange), ``early_read_ms=50`` (after each move the poses read
     are those of 50 ms before it ended, still moving: a pose read before the arm settled), and
     ``joints=none`` (no joint angles reported, as in a log of poses alone: the arm's kinematic error
-    is then robot noise no model removes). The old names ``speed`` and ``settle_delay`` still work.
+    is then robot noise no model removes). ``run=N`` opens the cell on another occasion: the same
+    truth and arm error, fresh noise (:func:`get_cell`). The old names ``speed`` and
+    ``settle_delay`` still work.
 
     Stations are checked against the world's robot model (``world.robot.reach``, the
     :class:`hecal.cell.reach.Reach` the planner and the plan check use): reach from the base origin,
@@ -833,10 +848,13 @@ class SimulatedCamera(Camera):
     frame is the same bytes for the same seed and index.
 
     ``follow=HOST`` (a fake UR controller) or ``follow=ptu://PORT`` (a fake pan-tilt unit in this
-    process) opens a camera on that device's true flange instead (:mod:`hecal.fakes.follow`).
+    process) opens a camera on that device's true flange instead (:mod:`hecal.fakes.follow`); with
+    it, ``bump=camera:1mm,2mrad`` (or ``target:``) moves that part of the cell when the camera
+    opens, as the arm's ``bump`` does on the simulated cell. ``run=N``: the cell on another occasion
+    (:func:`get_cell`).
     """
 
-    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "follow": str}
+    OPTIONS = {"world": str, "setup": str, "seed": int, "kind": str, "follow": str, "run": int, "bump": str}
     IDENTITY_OPTIONS = ("world", "setup", "seed", "kind", "follow")
 
     def __init__(self, cell: SimulatedCell | None = None, **camera_options):
@@ -850,15 +868,23 @@ class SimulatedCamera(Camera):
 
     @classmethod
     def from_uri(cls, uri: DriverURI, *, world: str | None = None, setup: str | None = None, seed: int = 0,
-                 kind: str = "arm", follow: str | None = None, **overrides):
+                 kind: str = "arm", follow: str | None = None, run: int = 0, bump: str | None = None, **overrides):
         _check_location(uri)
         if kind not in KINDS:
             raise BadInputError(f"{uri.text}: kind={kind!r} is unknown: use arm or ptu (pan-tilt unit)")
+        moved = parse_bump(bump)
+        if moved is not None and (not follow or moved[3] != AT_ONCE):
+            raise BadInputError(f"{uri.text}: a camera's bump= is for a camera following a fake device (follow=), "
+                                "without @K: the part is moved when the camera opens; on the simulated cell give "
+                                "bump= to the sim:// arm")
         if follow:
             from hecal.fakes.follow import following_camera
 
-            return following_camera(get_cell(world, setup, seed, kind), follow, **overrides)
-        return cls(get_cell(world, setup, seed, kind), **overrides)
+            cell = get_cell(world, setup, seed, kind, run)
+            if moved is not None:
+                cell.move_part(*moved[:3])
+            return following_camera(cell, follow, **overrides)
+        return cls(get_cell(world, setup, seed, kind, run), **overrides)
 
     def _intrinsics(self) -> CameraIntrinsics:
         return self.cell.intrinsics
