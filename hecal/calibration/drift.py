@@ -191,6 +191,18 @@ class DriftTest:
     def separable(self) -> bool:
         return self.separable_from <= SEPARABLE_LIMIT
 
+    def separation_line(self) -> str:
+        """One line saying whether these stations tell a camera move from a board move."""
+        k = len(self.stations)
+        if math.isinf(self.separable_from):
+            return (f"these {k} station(s) cannot tell a camera move from a board move (some change of one looks "
+                    "exactly like a change of the other from them): revisit 3 or more (--stations)")
+        if self.separable:
+            return (f"these {k} stations tell a camera move from a board move from {self.separable_from:.2g} mm or "
+                    "mrad on")
+        return (f"these {k} stations tell a camera move from a board move only from {self.separable_from:.2g} mm or "
+                "mrad on: revisit more (--stations) to tell them apart")
+
     def what_moved(self) -> str | None:
         """One clause: what moved and by how much (None on PASS)."""
         if self.moved is None:

@@ -9,6 +9,7 @@ the error's exit code (2 bad input, 3 degenerate motions); never a traceback.
 import sys
 
 from hecal.cli import analyze as _analyze  # noqa: F401  (registers the command)
+from hecal.cli import check as _check  # noqa: F401
 from hecal.cli import devices as _devices  # noqa: F401
 from hecal.cli import handeye as _handeye  # noqa: F401
 from hecal.cli import plan as _plan  # noqa: F401

@@ -1,0 +1,106 @@
+"""``hecal check``: is a stored calibration still valid? A few stations revisited, PASS or FAIL."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hecal.cli._app import app
+from hecal.cli._cell import CameraOption, RobotOption, asker
+from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
+
+#: The exit code of a check that FAILs (the calibration no longer holds); PASS exits 0.
+FAIL_EXIT = 1
+
+
+@contextmanager
+def _arm_stopped_on_signals(session_dir: Path):
+    """Ctrl-C (exit 130) and SIGTERM (exit 143) during a check: the arm is stopped on the way out
+    (:func:`hecal.acquisition.acquire.acquire`), then one line says so; nothing is appended to
+    ``checks.jsonl``. What the drivers print goes to the session's ``hecal.log``, as for ``hecal handeye``."""
+    from hecal.cli._cell import Terminated, _terminate, driver_output_logged
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    if main:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _terminate)
+    try:
+        with driver_output_logged(session_dir):
+            yield
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        what = "terminated (SIGTERM)" if terminated else "interrupted"
+        print_error(f"{what}: the arm was stopped; the check was not finished and nothing was added to "
+                    f"{session_dir / 'checks.jsonl'}")
+        raise typer.Exit(143 if terminated else 130) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@app.command("check")
+@handle_errors
+def check_command(
+    ctx: typer.Context,
+    source: Annotated[Path, typer.Argument(help="A solved session folder, or its result file (JSON).",
+                                           show_default=False)],
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="On the simulated cell (a session recorded by "
+                                          "hecal handeye --dry-run).")] = False,
+    robot: RobotOption = None,
+    camera: CameraOption = None,
+    stations: Annotated[int, typer.Option("--stations", "-n", help="Stations to revisit (3 or more tell a "
+                                          "camera move from a board move).", show_default=True)] = 4,
+    session: Annotated[Path | None, typer.Option("--session", help="The session folder a result file outside it "
+                                                 "was solved from.")] = None,
+    yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
+) -> None:
+    """Is the calibration still valid? Revisit a few of its stations: PASS or FAIL, and what moved."""
+    from rich.text import Text
+
+    from hecal.acquisition.checks import CHECKS_FILE
+    from hecal.jobs.check import run_check, stored_result
+
+    console = stdout_console()
+    folder = stored_result(source, session).session_dir  # a bad source is one line before anything connects
+    sources = {role: ("HECAL_" + role.upper() if _from_environment(ctx, role) else f"--{role}")
+               for role in ("robot", "camera")}
+    with _arm_stopped_on_signals(folder):
+        run = run_check(source, robot=robot, camera=camera, stations=stations, dry_run=dry_run, session_dir=session,
+                        confirm=asker(console, yes), on_station=_station_printer(console), on_step=console.print,
+                        uri_sources=sources)
+    entry = run.entry
+    for warning in entry.get("warnings", []):
+        print_warning(warning, console)
+    if run.test is not None:
+        if run.test.separable:
+            console.print(run.test.separation_line(), markup=False)
+        else:
+            print_warning(run.test.separation_line(), console)
+    console.print(f"check appended to {folder / CHECKS_FILE} (frames in {run.folder})", markup=False)
+    console.print(Text(entry["line"], style="bold green" if entry["verdict"] == "PASS" else "bold red"))
+    if entry["verdict"] != "PASS":
+        raise typer.Exit(FAIL_EXIT)
+
+
+def _station_printer(console):
+    """``on_station(outcome, name)``: one line per revisited station, named as in the session."""
+
+    def on_station(outcome, name: str) -> None:
+        where = f"station {name} ({outcome.index + 1}/{outcome.total})"
+        if outcome.ok:
+            console.print(f"  {where}: {outcome.features} features, PnP RMS {outcome.rms_px:.2f} px", markup=False)
+        else:
+            console.print(f"  {where} not measured: {outcome.reason}", markup=False)
+
+    return on_station
+
+
+def _from_environment(ctx: typer.Context, name: str) -> bool:
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "ENVIRONMENT"
