@@ -247,8 +247,8 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
             raise BadInputError(f"the session in {folder} was recorded with the {role} {was}, not {uri}: a check "
                                 f"runs on the cell that made the result; leave out {sources[role]} (the recorded "
                                 "one is used), or give the same device")
-    if simulated_session:
-        occasion = checks_so_far(folder) + 1  # each check of a dry-run draws its own noise
+    if simulated_session:  # each check of a dry-run is the cell on another occasion: its own noise
+        occasion = parse_uri(robot_uri).options.get("run", checks_so_far(folder) + 1)
         robot_uri, camera_uri = _with_option(robot_uri, "run", occasion), _with_option(camera_uri, "run", occasion)
     noise = stored.noise or refine_ml(recorded.gripper2base, recorded.target2cam, stored.setup, stored.x).noise
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
