@@ -11,7 +11,9 @@ opened read-only, nothing in it changes) and writes ``report.html`` with, in thi
 * the plots: verification error against N (when ``result["verification"]["against_n"]`` exists;
   otherwise a line says it is absent), the prediction error at each held-out station, per-station
   residuals, the station layout around the target and the detection quality per station;
-* a table of the stations and the settings the session was run with.
+* a table of the stations and the settings the session was run with;
+* where the folder holds checks of the result (``DIR/checks.jsonl``, ``hecal check``), a section
+  after the verdict that plots them over time and lists them.
 
 The plots are drawn with matplotlib's Agg renderer (no display), embedded as base64 PNG so the
 page is one file, and also written next to it as ``<stem>-<plot>.png``.
@@ -30,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import hecal
+from hecal.acquisition.checks import read_checks
 from hecal.acquisition.session import Session
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import check_output_path, read_json_file, read_yaml_file
@@ -244,6 +247,45 @@ def plot_residuals(result: dict) -> bytes:
         ax.legend(fontsize=8)
     fig.suptitle(f"{PLOTS['residuals']} ({result.get('frames')}, method {result.get('method')})")
     return _png(fig)
+
+
+#: The plot of the checks (``hecal check``), drawn when the session folder holds some.
+CHECKS_PLOT = ("checks", "Checks of the calibration over time (hecal check)")
+
+
+def plot_checks(checks: list[dict]) -> bytes:
+    """The RMS differences of every check (rotation mrad, translation mm) in order, beside what the
+    stored model allowed, a PASS green and a FAIL red."""
+    fig = _figure(10, 4.0)
+    axes = fig.subplots(1, 2)
+    x = np.arange(len(checks))
+    labels = [str(c.get("time_utc", ""))[:16].replace("T", " ") for c in checks]
+    colors = ["#2ca02c" if c.get("verdict") == "PASS" else "#d62728" for c in checks]
+    for ax, key, label in ((axes[0], "rotation_mrad", "camera pose difference, rotation (mrad)"),
+                           (axes[1], "translation_mm", "camera pose difference, translation (mm)")):
+        measured = np.array([_number(c.get(f"rms_{key}")) or np.nan for c in checks], dtype=float)
+        allowed = np.array([float(np.sqrt(np.mean(np.square(c[f"allowed_{key}"]))))
+                            if isinstance(c.get(f"allowed_{key}"), list) and c[f"allowed_{key}"] else np.nan
+                            for c in checks], dtype=float)
+        ax.plot(x, allowed, "_", color="k", ms=18, mew=2, label="allowed RMS")
+        ax.scatter(x, measured, c=colors, zorder=3, label="measured RMS (green PASS, red FAIL)")
+        ax.set_yscale("log")
+        ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=7)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.legend(*axes[0].get_legend_handles_labels(), fontsize=8, loc="outside lower center", ncol=2, frameon=False)
+    fig.suptitle(f"{CHECKS_PLOT[1]}: {len(checks)} check(s)")
+    return _png(fig)
+
+
+def _checks_html(checks: list[dict], figure: str, problems: list[str]) -> str:
+    rows = "".join(
+        f"<tr><td>{_e(c.get('time_utc'))}</td><td>{_e(c.get('verdict'))}</td>"
+        f"<td>{_e(', '.join(str(s) for s in c.get('stations') or []))}</td><td>{_e(c.get('line', ''))}</td></tr>"
+        for c in checks)
+    notes = "".join(f'<p class="absent">{_e(p)}</p>' for p in problems)
+    return (f"{figure}{notes}<table><thead><tr><th>time (UTC)</th><th>verdict</th><th>stations</th><th>answer</th>"
+            f"</tr></thead><tbody>{rows}</tbody></table>")
 
 
 def station_layout(result: dict, metadata: dict, records: list[dict]) -> list[dict]:
@@ -634,7 +676,8 @@ def _settings_html(metadata: dict, result: dict, names: FrameNames) -> str:
 
 
 def render_report(result: dict, metadata: dict, records: list[dict], names: FrameNames = FrameNames(),
-                  title: str = "", images_base: str = "") -> tuple[str, dict, list]:
+                  title: str = "", images_base: str = "", checks: list[dict] | None = None,
+                  check_problems: list[str] | None = None) -> tuple[str, dict, list]:
     """The page as HTML text, the plots ``{key: PNG bytes}`` and the lines saying what was absent.
 
     Args:
@@ -643,6 +686,9 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
         names: frame names for the forms.
         title: what the page is about (the session folder).
         images_base: the PNG file stem to name under each figure (``report``).
+        checks: the session's checks (:func:`hecal.acquisition.checks.read_checks`): with any, a
+            section plots them (:data:`CHECKS_PLOT`) and lists them; check_problems: lines of
+            ``checks.jsonl`` that were skipped.
     """
     images, missing = {}, {}
     verification = result.get("verification") or {}
@@ -679,6 +725,16 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
     else:
         missing["quality"] = "Detection quality: the session has no station records."
 
+    checks_section = ""
+    if checks:
+        key, plot_title = CHECKS_PLOT
+        images[key] = plot_checks(checks)
+        data = base64.b64encode(images[key]).decode("ascii")
+        file_note = f" (also {images_base}-{key}.png)" if images_base else ""
+        figure = (f'<figure id="plot-{key}"><img alt="{_e(plot_title)}" src="data:image/png;base64,{data}">'
+                  f"<figcaption>{_e(plot_title)}{_e(file_note)}</figcaption></figure>")
+        checks_section = (f'<section id="checks"><h2>Checks</h2>{_checks_html(checks, figure, check_problems or [])}'
+                          "</section>\n")
     forms = forms_from_result(result, names)
     figures = []
     for key, plot_title in PLOTS.items():
@@ -707,7 +763,7 @@ def render_report(result: dict, metadata: dict, records: list[dict], names: Fram
 <p class="meta">session {_e(title)} &middot; report made {_e(now)} by hecal {_e(hecal.__version__)}</p>
 </header>
 <section id="verdict"><h2>Verdict</h2>{_verdict_html(result)}</section>
-<section id="result"><h2>Result</h2>{_result_html(result)}</section>
+{checks_section}<section id="result"><h2>Result</h2>{_result_html(result)}</section>
 <section id="forms"><h2>Ready-to-paste forms</h2>{_forms_html(forms)}</section>
 <section id="plots"><h2>Plots</h2>{''.join(figures)}</section>
 <section id="stations"><h2>Stations</h2>{_stations_html(records, result)}</section>
@@ -747,9 +803,11 @@ def build_report(session_dir, out=None, names: FrameNames = FrameNames(), force:
         raise BadInputError(f"{out}: the report is an HTML page: give a file name ending .html")
     if not out.parent.is_dir():
         raise BadInputFileError(f"{out.parent}: no such folder for the report: create it or give another -o")
-    for key in PLOTS:
+    checks, problems = read_checks(session_dir)
+    for key in [*PLOTS, *([CHECKS_PLOT[0]] if checks else [])]:
         check_output_path(out.with_name(f"{out.stem}-{key}.png"), force, inputs)
-    page, images, absent = render_report(result, metadata, records, names, str(session_dir), out.stem)
+    page, images, absent = render_report(result, metadata, records, names, str(session_dir), out.stem, checks,
+                                         problems)
     report = Report(out, {}, absent)
     try:
         for key, data in images.items():
@@ -763,4 +821,5 @@ def build_report(session_dir, out=None, names: FrameNames = FrameNames(), force:
     return report
 
 
-__all__ = ["PLOTS", "Report", "against_n_table", "build_report", "load_result", "render_report", "station_layout"]
+__all__ = ["CHECKS_PLOT", "PLOTS", "Report", "against_n_table", "build_report", "load_result", "render_report",
+           "station_layout"]
