@@ -35,6 +35,10 @@ part, with the size of its change, if it beats the other by :data:`ATTRIBUTION_M
 ``TOLERANCE^2``); when neither fits, no single rigid motion of the camera or the board explains
 the differences: the arm itself changed (a joint, a link, its base), or more than one part moved.
 
+The robot noise ``S_r`` of a revisit is the arm's repeatability, not its absolute accuracy: the
+stored noise model's robot part where the solve corrected the arm's kinematic error, else that
+capped at :data:`ARM_REPEATABILITY` (:func:`revisit_noise`).
+
 Whether K stations can tell the two apart is a property of their geometry alone: a camera change
 ``u`` (mrad and mm) leaves the board's best fit a residual ``u^T S_X u`` with ``S_X = A^T (I - P_B) A``
 (``A``, ``B`` the whitened, stacked ``J_X``, ``J_Y``), and vice versa. The smallest change in the
@@ -67,6 +71,12 @@ ATTRIBUTION_MARGIN = 9.0
 SEPARABLE_LIMIT = 1.0
 #: Above this many subsets the stations are chosen greedily instead of by trying every subset.
 MAX_SUBSETS = 5000
+#: The most a UR-class arm's pose varies from one visit of a pose to the next (RMS rotation rad,
+#: translation m): its ISO 9283 repeatability of 0.03 mm (UR3e, UR5e) to 0.05 mm (UR10e, UR16e) is a
+#: mean plus three standard deviations, so an RMS of 0.05 mm holds a margin of about three, and
+#: 0.1 mrad is that over the wrist's 0.3 m lever. It caps the stored robot noise of an arm, which
+#: also holds what the revisit cancels (the arm's kinematic error, where the solve did not model it).
+ARM_REPEATABILITY = (1e-4, 5e-5)
 #: The parameters in mrad and mm: one unit of the scaled change is 1 mrad or 1 mm.
 _SCALE = 1e-3
 
@@ -114,6 +124,19 @@ def separation(jacobian: np.ndarray, covariance: np.ndarray) -> float:
     if smallest <= 1e-12:
         return math.inf
     return float(math.sqrt(ATTRIBUTION_MARGIN * TOLERANCE**2 / smallest))
+
+
+def revisit_noise(stored: NoiseModel, arm: bool = True) -> tuple[NoiseModel, str]:
+    """The robot noise of one revisit, and where it came from: the stored noise model's robot part,
+    for an arm capped at :data:`ARM_REPEATABILITY` (a pan-tilt unit's own repeatability is kept); the
+    camera's is each frame's own (the model's camera part is not used)."""
+    rotation, translation = stored.robot_rotation_rad, stored.robot_translation_m
+    source = "the stored robot noise"
+    if arm and (rotation > ARM_REPEATABILITY[0] or translation > ARM_REPEATABILITY[1]):
+        rotation, translation = min(rotation, ARM_REPEATABILITY[0]), min(translation, ARM_REPEATABILITY[1])
+        source = ("the stored robot noise capped at an arm's repeatability (the rest is its kinematic error, which "
+                  "the same joints repeat)")
+    return NoiseModel(rotation, translation, 0.0, 0.0), source
 
 
 def revisit_covariance(gripper2base, target2cam, x, y, setup: str, noise: NoiseModel, camera_covariance):

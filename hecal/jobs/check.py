@@ -30,7 +30,7 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.checks import CHECKS_DIR, append_check, checks_so_far
 from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_device
 from hecal.acquisition.session import SESSION_FILE, Session, is_session, utc_now
-from hecal.calibration.drift import FAIL, choose_stations, drift_test, predicted_target2cam
+from hecal.calibration.drift import FAIL, choose_stations, drift_test, predicted_target2cam, revisit_noise
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.verify import reprojection_px
@@ -112,7 +112,8 @@ class Recorded:
     Attributes:
         names: station names; commanded: ``(N, 4, 4)`` the flange pose each was commanded to (the
             plan's; the recorded pose where the session holds no plan); gripper2base, target2cam:
-            ``(N, 4, 4)`` as recorded; camera_covariance: ``(N, 6, 6)`` their measured PnP covariance.
+            ``(N, 4, 4)`` as recorded; camera_covariance: ``(N, 6, 6)`` their measured PnP covariance;
+            pan_tilt: the session was recorded on a pan-tilt unit (two joints).
     """
 
     names: list
@@ -120,6 +121,7 @@ class Recorded:
     gripper2base: np.ndarray
     target2cam: np.ndarray
     camera_covariance: np.ndarray
+    pan_tilt: bool = False
 
 
 def _session_plan(session: Session) -> Plan | None:
@@ -156,8 +158,10 @@ def recorded_stations(session: Session, stored: StoredResult) -> Recorded:
                 commanded[k] = plan.gripper2base[index]
     detections = session.detections()
     noise = PoseNoise.from_detections([detections[k] for k in keep], camera)
+    joints = session.joints_rad()
+    pan_tilt = bool(joints) and all(q is not None and len(q) == 2 for q in joints)
     return Recorded([pairs.station_names[k] for k in keep], commanded[keep], pairs.gripper2base[keep],
-                    pairs.target2cam[keep], noise.covariance)
+                    pairs.target2cam[keep], noise.covariance, pan_tilt)
 
 
 def merged_uri(given: str | None, recorded: str | None) -> str | None:
@@ -250,7 +254,9 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
     if simulated_session:  # each check of a dry-run is the cell on another occasion: its own noise
         occasion = parse_uri(robot_uri).options.get("run", checks_so_far(folder) + 1)
         robot_uri, camera_uri = _with_option(robot_uri, "run", occasion), _with_option(camera_uri, "run", occasion)
-    noise = stored.noise or refine_ml(recorded.gripper2base, recorded.target2cam, stored.setup, stored.x).noise
+    stored_noise = stored.noise or refine_ml(recorded.gripper2base, recorded.target2cam, stored.setup,
+                                             stored.x).noise
+    noise, noise_source = revisit_noise(stored_noise, arm=not recorded.pan_tilt)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
     check_dir = folder / CHECKS_DIR / f"check-{stamp}"
     with open_arm(robot_uri) as arm, open_camera(camera_uri) as cam:
@@ -278,7 +284,9 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
             pairs = check.pose_pairs() if measured else None
             detections = check.detections() if measured else []
     entry = {"time_utc": utc_now(), "result": str(stored.path), "result_sha256": stored.digest,
-             "robot": robot_uri, "camera": camera_uri, "folder": str(check_dir.relative_to(folder))}
+             "robot": robot_uri, "camera": camera_uri, "folder": str(check_dir.relative_to(folder)),
+             "robot_noise": {"rotation_rad": noise.robot_rotation_rad, "translation_m": noise.robot_translation_m,
+                             "source": noise_source}}
     failed = {names[o.index]: o.reason for o in outcomes if not o.ok}
     test = None
     if not measured:
