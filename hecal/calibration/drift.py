@@ -205,6 +205,11 @@ class DriftTest:
     separable_from: float
     reprojection_px: np.ndarray | None = None
     warnings: list = field(default_factory=list)
+    #: ``revisit`` (the session's stations) or ``probe`` (a probe from where the arm stands, :func:`probe_test`).
+    kind: str = "revisit"
+    #: ``probe``: the far side seen from here less the stored one, ``(6,)`` rad and m (a board move
+    #: and the arm's absolute error at this pose, which a probe cannot tell apart).
+    far_side_offset: np.ndarray | None = None
 
     @property
     def verdict(self) -> str:
@@ -215,8 +220,17 @@ class DriftTest:
         return self.separable_from <= SEPARABLE_LIMIT
 
     def separation_line(self) -> str:
-        """One line saying whether these stations tell a camera move from a board move."""
+        """One line saying whether these stations tell a camera move from a board move (a probe: from
+        what size on it sees a camera move, and what it cannot see)."""
         k = len(self.stations)
+        if self.kind == "probe":
+            offset = self.far_side_offset
+            seen = ("cannot see a camera move" if math.isinf(self.separable_from)
+                    else f"sees a camera move from {self.separable_from:.2g} mm or mrad on")
+            return (f"this probe of {k} stations {seen}; a board move cannot be told from the arm's absolute error "
+                    f"at a pose the session never visited: the far side seen from here is "
+                    f"{np.linalg.norm(offset[3:]) * 1e3:.2f} mm, {np.linalg.norm(offset[:3]) * 1e3:.2f} mrad from the "
+                    "stored one (check the session's stations, without --from-here, to test the board)")
         if math.isinf(self.separable_from):
             return (f"these {k} station(s) cannot tell a camera move from a board move (some change of one looks "
                     "exactly like a change of the other from them): revisit 3 or more (--stations)")
@@ -234,6 +248,9 @@ class DriftTest:
         if self.moved in ("camera", "board"):
             fit = self.fits[self.moved]
             return f"{names[self.moved]} by {fit.translation_mm:.2f} mm and {fit.rotation_mrad:.2f} mrad"
+        if self.moved == "arm" and self.kind == "probe":
+            return ("no move of the camera on the flange explains the differences: the arm itself changed (a joint, "
+                    "a link), or more than one part moved")
         if self.moved == "arm":
             return ("no single rigid motion of the camera or of the board explains the differences: the arm itself "
                     "changed (a joint, a link, its base), or more than one part moved")
@@ -246,7 +263,8 @@ class DriftTest:
     def line(self) -> str:
         """The answer in one line: the word, the figures beside what the model allows, what moved."""
         rot, trans = _rms(self.rotation_mrad), _rms(self.translation_mm)
-        figures = (f"{len(self.stations)} stations revisited: camera poses off by {rot:.3f} mrad, {trans:.3f} mm RMS "
+        what = "stations revisited" if self.kind == "revisit" else "probe stations from here"
+        figures = (f"{len(self.stations)} {what}: camera poses off by {rot:.3f} mrad, {trans:.3f} mm RMS "
                    f"against {_rms(self.allowed_rotation_mrad):.3f} mrad, {_rms(self.allowed_translation_mm):.3f} mm "
                    "allowed")
         if self.reprojection_px is not None:
@@ -269,7 +287,8 @@ class DriftTest:
             "moved": self.moved, "what_moved": self.what_moved(),
             "fits": {name: fit.to_dict() for name, fit in self.fits.items()},
             "separable_from": None if math.isinf(self.separable_from) else self.separable_from,
-            "separable": self.separable, "line": self.line(), "warnings": list(self.warnings),
+            "separable": self.separable, "line": self.line(), "warnings": list(self.warnings), "kind": self.kind,
+            "far_side_offset_rad_m": None if self.far_side_offset is None else self.far_side_offset.tolist(),
         }
 
 
@@ -335,6 +354,52 @@ def drift_test(x, y, setup: str, recorded_gripper2base, recorded_target2cam, rec
     names = list(stations) if stations is not None else list(range(len(g0)))
     return DriftTest(names, setup, d, cov, statistic, dof, p, np.linalg.norm(d[:, :3], axis=1) * 1e3,
                      np.linalg.norm(d[:, 3:], axis=1) * 1e3, allowed_rot, allowed_trans, fits, moved, separable_from)
+
+
+def probe_test(x, y, setup: str, gripper2base, target2cam, camera_covariance, noise: NoiseModel,
+               stations=None) -> DriftTest:
+    """The test of a probe from where the arm stands (stations the session never visited).
+
+    At a new pose the arm's absolute error does not cancel, but over a probe's small motions it
+    barely changes: the loop discrepancies ``e_k`` of the stored X and Y are then one constant ``b``
+    (the far side as seen from here: a board move and the arm's error at this pose together) plus
+    each station's noise. ``b`` is fitted, and the chi-square left (``6K - 6`` dof) is the test; a
+    camera move adds ``J_X,k delta``, which varies with the probe's turns (its fit names the camera).
+    So a probe tests the camera on the flange and cannot see a board move.
+
+    Args:
+        gripper2base, target2cam: ``(K, 4, 4)`` the probe's stations as measured now, the start first;
+        camera_covariance: ``(K, 6, 6)`` their PnP covariance; noise: the robot part is used.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    g, c = np.asarray(gripper2base, dtype=float), np.asarray(target2cam, dtype=float)
+    if len(g) < 3:
+        raise BadInputError(f"a probe needs at least 3 measured stations, got {len(g)}: jog the arm to a clearer view")
+    e = loop_discrepancy(g, c, x, y, setup)
+    cov = revisit_covariance(g, c, x, y, setup, noise, camera_covariance)
+    w = _whitened(cov)
+    z = (w @ e[..., None]).reshape(-1)
+    common = w.reshape(-1, 6)  # the whitened design of the constant b
+    offset, *_ = np.linalg.lstsq(common, z, rcond=None)
+    residual = z - common @ offset
+    statistic, dof = float(residual @ residual), z.size - 6
+    jacobian_x = _stack(w, parameter_jacobian(g, c, x, y, setup)[..., :6])
+    both = np.hstack([common, jacobian_x])
+    camera = _fit("camera", z, both)
+    camera = PartFit("camera", camera.change[6:], camera.statistic, camera.dof, camera.p_value)
+    q, _ = np.linalg.qr(common)
+    seen = jacobian_x * _SCALE - q @ (q.T @ (jacobian_x * _SCALE))
+    smallest = np.linalg.eigvalsh(seen.T @ seen)[0]
+    detectable_from = math.inf if smallest <= 1e-12 else math.sqrt(ATTRIBUTION_MARGIN * TOLERANCE**2 / smallest)
+    p = _p_value(statistic, dof)
+    moved = None if p >= ALPHA else ("camera" if camera.p_value >= ALPHA else "arm")
+    d = e - offset  # each station's discrepancy less the common part
+    allowed_rot = TOLERANCE * np.sqrt(np.trace(cov[:, :3, :3], axis1=1, axis2=2)) * 1e3
+    allowed_trans = TOLERANCE * np.sqrt(np.trace(cov[:, 3:, 3:], axis1=1, axis2=2)) * 1e3
+    names = list(stations) if stations is not None else list(range(len(g)))
+    return DriftTest(names, setup, d, cov, statistic, dof, p, np.linalg.norm(d[:, :3], axis=1) * 1e3,
+                     np.linalg.norm(d[:, 3:], axis=1) * 1e3, allowed_rot, allowed_trans, {"camera": camera}, moved,
+                     detectable_from, kind="probe", far_side_offset=offset)
 
 
 def predicted_target2cam(recorded_gripper2base, recorded_target2cam, gripper2base, x, setup: str) -> np.ndarray:

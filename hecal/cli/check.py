@@ -11,7 +11,14 @@ from typing import Annotated
 import typer
 
 from hecal.cli._app import app
-from hecal.cli._cell import CameraOption, RobotOption, asker
+from hecal.cli._cell import (
+    CameraOption,
+    ProbeMaxDegOption,
+    ProbeMaxMmOption,
+    RobotOption,
+    asker,
+    from_command_line,
+)
 from hecal.cli._output import handle_errors, print_error, print_warning, stdout_console
 
 #: The exit code of a check that FAILs (the calibration no longer holds); PASS exits 0.
@@ -59,21 +66,33 @@ def check_command(
     session: Annotated[Path | None, typer.Option("--session", help="The session folder a result file outside it "
                                                  "was solved from.")] = None,
     yes: Annotated[bool, typer.Option("--yes", help="Move the real arm without asking.")] = False,
+    from_here: Annotated[bool, typer.Option("--from-here", help="Instead of the session's stations, a short probe "
+                                            "from where the arm stands (tests the camera on the flange alone).")
+                         ] = False,
+    probe_max_deg: ProbeMaxDegOption = 10.0,
+    probe_max_mm: ProbeMaxMmOption = 30.0,
 ) -> None:
     """Is the calibration still valid? Revisit a few of its stations: PASS or FAIL, and what moved."""
+    import math
+
     from rich.text import Text
 
     from hecal.acquisition.checks import CHECKS_FILE
+    from hecal.errors import BadInputError
     from hecal.jobs.check import run_check, stored_result
 
     console = stdout_console()
+    if from_here and from_command_line(ctx, "stations"):
+        raise BadInputError("--stations chooses the session's stations to revisit: --from-here probes its own, "
+                            "give one or the other")
     folder = stored_result(source, session).session_dir  # a bad source is one line before anything connects
     sources = {role: ("HECAL_" + role.upper() if _from_environment(ctx, role) else f"--{role}")
                for role in ("robot", "camera")}
     with _arm_stopped_on_signals(folder):
         run = run_check(source, robot=robot, camera=camera, stations=stations, dry_run=dry_run, session_dir=session,
                         confirm=asker(console, yes), on_station=_station_printer(console), on_step=console.print,
-                        uri_sources=sources)
+                        uri_sources=sources, from_here=from_here, probe_max_rad=math.radians(probe_max_deg),
+                        probe_max_m=probe_max_mm * 1e-3)
     entry = run.entry
     for warning in entry.get("warnings", []):
         print_warning(warning, console)

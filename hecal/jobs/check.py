@@ -30,18 +30,40 @@ from hecal.acquisition.acquire import StationOutcome, acquire
 from hecal.acquisition.checks import CHECKS_DIR, append_check, checks_so_far
 from hecal.acquisition.devices import open_arm, open_camera, parse_uri, same_device
 from hecal.acquisition.session import SESSION_FILE, Session, is_session, utc_now
-from hecal.calibration.drift import FAIL, choose_stations, drift_test, predicted_target2cam, revisit_noise
+from hecal.calibration.drift import (
+    FAIL,
+    choose_stations,
+    drift_test,
+    predicted_target2cam,
+    probe_test,
+    revisit_noise,
+)
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.solvers.ml import refine_ml
 from hecal.calibration.verify import reprojection_px
 from hecal.errors import BadInputError, BadInputFileError, HecalError
 from hecal.fileio import read_json_file
-from hecal.geometry.motions import SETUPS
+from hecal.geometry.motions import SETUPS, robot_side
 from hecal.geometry.noise import NoiseModel
-from hecal.geometry.se3 import check_transform, pose_vector_from_transform, transform_from_pose_vector
-from hecal.jobs.handeye import MOVE_QUESTION, _ask, _check_frame_size, refuse_real_devices
-from hecal.jobs.locate import LOCATED, load_session_plan
+from hecal.geometry.se3 import (
+    check_transform,
+    invert,
+    make_transform,
+    matrix_from_rotvec,
+    pose_vector_from_transform,
+    transform_from_pose_vector,
+)
+from hecal.jobs.handeye import MOVE_QUESTION, PROBE_QUESTION, _ask, _check_frame_size, refuse_real_devices
+from hecal.jobs.locate import LOCATED, check_start, load_session_plan
 from hecal.planning.plans import Plan, plan_from_dict
+from hecal.planning.probe import (
+    PROBE_CAP_ROTATION_RAD,
+    PROBE_CAP_TRANSLATION_M,
+    check_bounds,
+    rotation_probe,
+    translation_probe,
+)
+from hecal.planning.views import pattern_corners
 from hecal.vision.pose import QualityThresholds
 from hecal.vision.targets import load_target
 
@@ -195,10 +217,24 @@ class CheckRun:
     outcomes: list
 
 
+def probe_stations(start, start_target2cam, stored: StoredResult, target, max_rotation_rad: float,
+                   max_translation_m: float) -> np.ndarray:
+    """``(K, 4, 4)`` the probe of ``--from-here``: the start, the flange translated along the base axes
+    and turned about the board's centre (:func:`hecal.planning.probe.translation_probe`,
+    :func:`~hecal.planning.probe.rotation_probe`, with the stored X's rotation), every station within
+    the bounds of the start (capped at 10 deg, 30 mm)."""
+    shifts = translation_probe(start, stored.setup, max_translation_m)
+    turns = rotation_probe(start, start_target2cam, stored.x[:3, :3], stored.setup, max_rotation_rad,
+                           max_translation_m, target_centre_in_target=pattern_corners(target).mean(axis=0))
+    return np.concatenate([np.asarray(start, dtype=float)[None], shifts, turns])
+
+
 def run_check(source, *, robot: str | None = None, camera: str | None = None, stations: int = DEFAULT_STATIONS,
               dry_run: bool = False, session_dir=None, confirm: Callable | None = None,
               on_station: Callable[[StationOutcome, str], None] | None = None,
-              on_step: Callable[[str], None] | None = None, uri_sources: dict | None = None) -> CheckRun:
+              on_step: Callable[[str], None] | None = None, uri_sources: dict | None = None,
+              from_here: bool = False, probe_max_rad: float = PROBE_CAP_ROTATION_RAD,
+              probe_max_m: float = PROBE_CAP_TRANSLATION_M) -> CheckRun:
     """Revisit ``stations`` stations of the session that made the result ``source`` and test it.
 
     Args:
@@ -213,6 +249,10 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
             :class:`~hecal.acquisition.acquire.StationOutcome` and its name in the session);
             on_step: one line as each step starts.
         uri_sources: where ``robot`` and ``camera`` came from, for the refusals' lines.
+        from_here: instead of the session's stations, a short probe from where the arm stands
+            (:func:`probe_stations`, at most ``probe_max_rad`` and ``probe_max_m`` from the start,
+            asked as ``hecal handeye``'s probe): it tests the camera on the flange alone
+            (:func:`hecal.calibration.drift.probe_test`).
 
     Raises:
         BadInputError / BadInputFileError: a source that is not a stored result of a session, a
@@ -234,6 +274,10 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
         recorded = recorded_stations(session, stored)
         target = load_target(meta["target"])
         intrinsics = session.intrinsics()
+    if from_here and recorded.pan_tilt:
+        raise BadInputError("--from-here probes an arm's flange: on a pan-tilt unit check the session's stations "
+                            "(without --from-here)")
+    check_bounds(probe_max_rad, probe_max_m)  # one line before anything connects
     if isinstance(stations, bool) or not 1 <= int(stations) <= len(recorded.names):
         raise BadInputError(f"--stations {stations}: give 1 to {len(recorded.names)} (the stations the result used; "
                             f"{DEFAULT_STATIONS} tell a camera move from a board move)")
@@ -261,22 +305,34 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
     check_dir = folder / CHECKS_DIR / f"check-{stamp}"
     with open_arm(robot_uri) as arm, open_camera(camera_uri) as cam:
         _check_frame_size(cam, intrinsics)
-        start = arm.read_pose()
-        order, separable_from = choose_stations(recorded.gripper2base, recorded.target2cam, stored.x, stored.y,
-                                                stored.setup, noise, recorded.camera_covariance, int(stations), start)
-        names = [recorded.names[k] for k in order]
-        plan = Plan(recorded.commanded[order], np.full((len(order), 4, 4), np.nan), stored.setup, names=names)
-        step(f"checking the {len(order)} stations to revisit ({', '.join(names)}) on the arm before the first motion")
+        if from_here:
+            step("reading the start pose and looking for the board")
+            here, here_view = check_start(arm, cam, target, intrinsics)
+            poses = probe_stations(here, here_view, stored, target, probe_max_rad, probe_max_m)
+            names = ["start"] + [f"probe-{k:02d}" for k in range(1, len(poses))]
+            order = None
+            question = PROBE_QUESTION.format(mm=probe_max_m * 1e3, deg=np.degrees(probe_max_rad))
+            what = f"the probe's {len(poses)} stations around where the arm stands"
+        else:
+            order, _ = choose_stations(recorded.gripper2base, recorded.target2cam, stored.x, stored.y, stored.setup,
+                                       noise, recorded.camera_covariance, int(stations), arm.read_pose())
+            names = [recorded.names[k] for k in order]
+            poses = recorded.commanded[order]
+            question = MOVE_QUESTION
+            what = f"the {len(order)} stations to revisit ({', '.join(names)})"
+        plan = Plan(poses, np.full((len(poses), 4, 4), np.nan), stored.setup, names=names)
+        step(f"checking {what} on the arm before the first motion")
         problems = arm.check_plan(plan.gripper2base)
         if problems:
-            raise BadInputError(f"{len(problems)} station(s) to revisit cannot be reached, nothing moved: "
-                                + "; ".join(problems[:5]))
-        _ask(confirm, plan, MOVE_QUESTION, arm)
+            raise BadInputError(f"{len(problems)} station(s) of the check cannot be reached, nothing moved: "
+                                + "; ".join(problems[:5]) + ("; jog the arm to a start with more room around it"
+                                                             if from_here else ""))
+        _ask(confirm, plan, question, arm)
         metadata = {"kind": "check", "robot": robot_uri, "camera": camera_uri, "setup": stored.setup,
                     "target": target.to_dict(), "intrinsics": meta["intrinsics"], "result": str(stored.path),
-                    "result_sha256": stored.digest, "stations": names,
+                    "result_sha256": stored.digest, "stations": names, "from_here": bool(from_here),
                     "plan": pose_vector_from_transform(plan.gripper2base).tolist()}
-        step(f"revisiting {len(order)} stations into {check_dir}")
+        step(f"{'probing' if from_here else 'revisiting'} {len(poses)} stations into {check_dir}")
         with Session.create(check_dir, metadata) as check:
             told = None if on_station is None else (lambda outcome: on_station(outcome, names[outcome.index]))
             outcomes = acquire(arm, cam, plan.gripper2base, check, target, QualityThresholds(), told, intrinsics)
@@ -289,20 +345,29 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
                              "source": noise_source}}
     failed = {names[o.index]: o.reason for o in outcomes if not o.ok}
     test = None
-    if not measured:
+    enough = len(measured) >= (3 if from_here else 1)
+    if not enough:
+        where = "probe" if from_here else "revisited"
         entry |= {"verdict": FAIL, "stations": names, "stations_failed": failed, "moved": None,
-                  "line": f"{FAIL}: the target was not measured at any of the {len(names)} revisited stations "
+                  "line": f"{FAIL}: the target was measured at {len(measured)} of the {len(names)} {where} stations "
                           f"({'; '.join(f'{k}: {v}' for k, v in failed.items())}): the camera or the board moved "
                           "far, or the view is blocked"}
     else:
-        test = drift_test(stored.x, stored.y, stored.setup, recorded.gripper2base[[order[k] for k in measured]],
-                          recorded.target2cam[[order[k] for k in measured]],
-                          recorded.camera_covariance[[order[k] for k in measured]], pairs.gripper2base,
-                          pairs.target2cam, PoseNoise.from_detections(detections, intrinsics).covariance, noise,
-                          [names[k] for k in measured])
-        predicted = predicted_target2cam(recorded.gripper2base[[order[k] for k in measured]],
-                                         recorded.target2cam[[order[k] for k in measured]], pairs.gripper2base,
-                                         stored.x, stored.setup)
+        covariance = PoseNoise.from_detections(detections, intrinsics).covariance
+        seen = [names[k] for k in measured]
+        if from_here:
+            test = probe_test(stored.x, stored.y, stored.setup, pairs.gripper2base, pairs.target2cam, covariance,
+                              noise, seen)
+            offset = test.far_side_offset
+            far = make_transform(stored.y[:3, :3] @ matrix_from_rotvec(offset[:3]), stored.y[:3, 3] + offset[3:])
+            predicted = (invert(stored.x)[None] @ invert(robot_side(pairs.gripper2base, stored.setup)) @ far)
+        else:
+            revisited = [order[k] for k in measured]
+            test = drift_test(stored.x, stored.y, stored.setup, recorded.gripper2base[revisited],
+                              recorded.target2cam[revisited], recorded.camera_covariance[revisited],
+                              pairs.gripper2base, pairs.target2cam, covariance, noise, seen)
+            predicted = predicted_target2cam(recorded.gripper2base[revisited], recorded.target2cam[revisited],
+                                             pairs.gripper2base, stored.x, stored.setup)
         test.reprojection_px = reprojection_px(predicted, detections, intrinsics)
         if failed:
             test.warnings.append("the target was not measured at station(s) "
