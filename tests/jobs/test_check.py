@@ -5,6 +5,7 @@ line each. One session serves every test (copied where a test adds checks)."""
 import json
 import shutil
 
+import numpy as np
 import pytest
 from test_cli import assert_one_line_error, cli
 
@@ -75,6 +76,18 @@ def test_a_board_bump_fails_naming_the_board_and_the_report_plots_the_checks(ses
     assert 'id="checks"' in page and page.count("<td>PASS</td>") == 1 and page.count("<td>FAIL</td>") == 1
 
 
+def test_from_here_a_bounded_probe_names_a_moved_camera(session):
+    run = run_check(session, robot="sim://?bump=camera:3mm,5mrad", from_here=True)
+    entry = run.entry
+    assert entry["kind"] == "probe" and entry["verdict"] == "FAIL" and entry["moved"] == "camera"
+    assert entry["fits"]["camera"]["translation_mm"] == pytest.approx(3.0, abs=0.4)
+    assert entry["fits"]["camera"]["rotation_mrad"] == pytest.approx(5.0, abs=0.8)
+    assert "a board move cannot be told from the arm's absolute error" in run.test.separation_line()
+    with Session.open(run.folder, readonly=True) as probe:
+        g = probe.pose_pairs().gripper2base
+    assert len(g) == 13 and np.linalg.norm(g[:, :3, 3] - g[0, :3, 3], axis=1).max() < 0.031  # within 30 mm
+
+
 def test_a_session_recorded_on_the_simulator_is_not_checked_on_another_cell(calibrated, tmp_path):
     line = assert_one_line_error(cli("check", calibrated, "--robot", "sim://?seed=5"), 2)
     assert "was recorded with the robot sim://" in line and "a check runs on the cell that made the result" in line
@@ -99,4 +112,8 @@ def test_bad_inputs_are_one_line_each(calibrated, tmp_path):
     shutil.copy(calibrated / "result.json", outside)
     assert "--session DIR" in assert_one_line_error(cli("check", outside, "--dry-run"), 2)
     assert "give 1 to 8" in assert_one_line_error(cli("check", calibrated, "--dry-run", "-n", "0"), 2)
+    line = assert_one_line_error(cli("check", calibrated, "--dry-run", "--from-here", "-n", "3"), 2)
+    assert "give one or the other" in line
+    line = assert_one_line_error(cli("check", calibrated, "--dry-run", "--from-here", "--probe-max-mm", "50"), 2)
+    assert "30 mm" in line
     assert not (calibrated / CHECKS_FILE).exists() and not (unsolved / CHECKS_FILE).exists()
