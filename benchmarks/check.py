@@ -12,8 +12,10 @@ same truth and arm error, fresh noise), so only the check's stations are simulat
   part that moved (the camera for a camera bump, the board for a target bump).
 
 Run: ``python benchmarks/check.py [--runs 200] [--bump-runs 50] [--seeds 10] [--stations 4]
-[--setup eye-in-hand] [--jobs 2]``. Goals: at most 1 % false alarms, at least 95 % detection at
-1 mm and at 2 mrad, the right part named in at least 90 % of detections.
+[--setup eye-in-hand] [--jobs 2] [--from-here]``. Goals: at most 1 % false alarms, at least 95 %
+detection at 1 mm and at 2 mrad, the right part named in at least 90 % of detections.
+``--from-here`` checks with a probe from where the arm stands instead (the start of the cell), which
+tests the camera alone.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ SIZES = ("0.5mm", "1mm", "2mm", "1mrad", "2mrad")
 PARTS = {"camera": "camera", "target": "board"}  # the bump's part -> the part the check should name
 
 
-def seed_group(seed: int, setup: str, stations: int, runs: int, bump_runs: int) -> list[dict]:
+def seed_group(seed: int, setup: str, stations: int, runs: int, bump_runs: int, from_here: bool = False) -> list[dict]:
     """Calibrate on ``seed`` once, then ``runs`` checks with nothing moved and ``bump_runs`` per bump."""
     from hecal.fakes.cell import reset_cells
     from hecal.jobs.check import run_check
@@ -47,7 +49,7 @@ def seed_group(seed: int, setup: str, stations: int, runs: int, bump_runs: int) 
             reset_cells()  # each check opens a cell of its own occasion; the earlier ones are not needed
             started = time.perf_counter()
             run = run_check(folder, robot=f"sim://?setup={setup}&seed={seed}&run={occasion}{bump}",
-                            stations=stations, dry_run=True)
+                            stations=stations, dry_run=True, from_here=from_here)
             rows.append({"kind": kind, "expected": None if part is None else PARTS[part],
                          "verdict": run.entry["verdict"], "moved": run.entry.get("moved"),
                          "separable": run.entry.get("separable"), "ratio": run.entry.get("statistic", 0)
@@ -68,6 +70,8 @@ def main() -> None:
     parser.add_argument("--stations", type=int, default=4)
     parser.add_argument("--setup", default="eye-in-hand", choices=("eye-in-hand", "eye-to-hand"))
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--from-here", action="store_true",
+                        help="a probe from where the arm stands instead of the session's stations")
     args = parser.parse_args()
     seeds = [args.first_seed + k for k in range(args.seeds)]
 
@@ -78,7 +82,7 @@ def main() -> None:
     rows = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(seed_group, seed, args.setup, args.stations, share(args.runs, k),
-                               share(args.bump_runs, k)) for k, seed in enumerate(seeds)]
+                               share(args.bump_runs, k), args.from_here) for k, seed in enumerate(seeds)]
         for future in as_completed(futures):
             rows.extend(future.result())
     wall = time.perf_counter() - started
@@ -87,7 +91,8 @@ def main() -> None:
         by_kind[row["kind"]].append(row)
     none = by_kind["none"]
     alarms = sum(r["verdict"] == "FAIL" for r in none)
-    print(f"hecal check, {args.setup}, {args.stations} stations revisited, {len(seeds)} calibrated sessions "
+    how = "a probe from where the arm stands (--from-here)" if args.from_here else f"{args.stations} stations revisited"
+    print(f"hecal check, {args.setup}, {how}, {len(seeds)} calibrated sessions "
           f"(seeds {seeds[0]}-{seeds[-1]}), {len(rows)} checks in {wall:.0f} s with {args.jobs} jobs "
           f"({sum(r['seconds'] for r in rows) / max(len(rows), 1):.2f} s per check)")
     ratios = sorted(r["ratio"] for r in none)
