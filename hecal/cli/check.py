@@ -27,10 +27,12 @@ FAIL_EXIT = 1
 
 @contextmanager
 def _arm_stopped_on_signals(session_dir: Path):
-    """Ctrl-C (exit 130) and SIGTERM (exit 143) during a check: the arm is stopped on the way out
-    (:func:`hecal.acquisition.acquire.acquire`), then one line says so; nothing is appended to
-    ``checks.jsonl``. What the drivers print goes to the session's ``hecal.log``, as for ``hecal handeye``."""
+    """Ctrl-C (exit 130), SIGTERM (exit 143) and a device that stops mid-check (its own exit code): the
+    arm is stopped on the way out (:func:`hecal.acquisition.acquire.acquire`), then one line says so;
+    nothing is appended to ``checks.jsonl``. What the drivers print goes to the session's
+    ``hecal.log``, as for ``hecal handeye``."""
     from hecal.cli._cell import Terminated, _terminate, driver_output_logged
+    from hecal.errors import DriverOperationError
 
     main = threading.current_thread() is threading.main_thread()
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
@@ -40,6 +42,10 @@ def _arm_stopped_on_signals(session_dir: Path):
     try:
         with driver_output_logged(session_dir):
             yield
+    except DriverOperationError as exc:  # the arm was stopped first (acquire)
+        print_error(f"{exc}; the check was not finished and nothing was added to {session_dir / 'checks.jsonl'}: "
+                    f"run it again once the cell is ready")
+        raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
         what = "terminated (SIGTERM)" if terminated else "interrupted"

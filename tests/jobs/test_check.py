@@ -96,6 +96,14 @@ def test_a_session_recorded_on_the_simulator_is_not_checked_on_another_cell(cali
     assert not (calibrated / CHECKS_FILE).exists()
 
 
+def test_a_stop_mid_check_stops_the_arm_and_adds_nothing(session):
+    result = cli("check", session, "--dry-run", "--robot", "sim://?fault=protective-stop@1")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    line = result.output.strip().splitlines()[-1]
+    assert line.startswith("error: protective stop at station 1") and "nothing was added" in line
+    assert "run it again" in line and not (session / CHECKS_FILE).exists()
+
+
 def test_bad_inputs_are_one_line_each(calibrated, tmp_path):
     unsolved = tmp_path / "unsolved"
     shutil.copytree(calibrated, unsolved)
