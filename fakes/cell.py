@@ -8,7 +8,7 @@ default is ``world.yaml`` next to this module.
 A :class:`SimulatedCell` is that world running in simulated time: a :class:`SimClock` whose
 ``sleep`` advances time instantly, the true flange pose at any time, what the controller reports,
 and the target as the camera sees it. :func:`get_cell` hands out one cell per
-``(world, setup, seed, kind)``, so ``open_arm("sim://?seed=3")`` and ``open_camera("sim://?seed=3")``
+``(world, setup, seed, kind, run)``, so ``open_arm("sim://?seed=3")`` and ``open_camera("sim://?seed=3")``
 drive and watch the same cell. The backends are real :class:`~hecal.acquisition.devices.Arm` and
 :class:`~hecal.acquisition.devices.Camera` subclasses, so the base classes' policy (station checks, settle
 detection, timeouts, stop on error) runs unchanged against them:
