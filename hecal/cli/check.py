@@ -77,6 +77,9 @@ def check_command(
                          ] = False,
     probe_max_deg: ProbeMaxDegOption = 10.0,
     probe_max_mm: ProbeMaxMmOption = 30.0,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="Also write this check's answer (JSON) to "
+                                                "this file; every check is appended to DIR/checks.jsonl.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace the -o file.")] = False,
 ) -> None:
     """Is the calibration still valid? Revisit a few of its stations: PASS or FAIL, and what moved."""
     import math
@@ -84,14 +87,19 @@ def check_command(
     from rich.text import Text
 
     from hecal.acquisition.checks import CHECKS_FILE
-    from hecal.errors import BadInputError
+    from hecal.errors import BadInputError, BadInputFileError
     from hecal.jobs.check import run_check, stored_result
 
     console = stdout_console()
     if from_here and from_command_line(ctx, "stations"):
         raise BadInputError("--stations chooses the session's stations to revisit: --from-here probes its own, "
                             "give one or the other")
-    folder = stored_result(source, session).session_dir  # a bad source is one line before anything connects
+    stored = stored_result(source, session)  # a bad source or output is one line before anything connects
+    folder = stored.session_dir
+    if output is not None:
+        from hecal.fileio import check_output_path
+
+        check_output_path(output, force, inputs=[folder, stored.path])
     sources = {role: ("HECAL_" + role.upper() if _from_environment(ctx, role) else f"--{role}")
                for role in ("robot", "camera")}
     with _arm_stopped_on_signals(folder):
@@ -108,6 +116,17 @@ def check_command(
         else:
             print_warning(run.test.separation_line(), console)
     console.print(f"check appended to {folder / CHECKS_FILE} (frames in {run.folder})", markup=False)
+    if output is not None:
+        import json
+
+        from hecal.fileio import jsonable
+
+        try:
+            output.write_text(json.dumps(jsonable(entry), indent=2) + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise BadInputFileError(f"{output}: cannot write the check ({exc.strerror or exc}); it is in "
+                                    f"{folder / CHECKS_FILE}") from None
+        console.print(f"check written to {output}", markup=False)
     console.print(Text(entry["line"], style="bold green" if entry["verdict"] == "PASS" else "bold red"))
     if entry["verdict"] != "PASS":
         raise typer.Exit(FAIL_EXIT)

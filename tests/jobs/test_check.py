@@ -52,8 +52,9 @@ def test_nothing_moved_passes_and_each_check_is_a_line_of_checks_jsonl(session):
     assert checks[1]["robot"].endswith("run=2")  # each check of a dry-run draws its own noise
 
 
-def test_a_camera_bump_fails_naming_the_camera_and_its_size(session):
-    result = cli("check", session, "--dry-run", "--robot", "sim://?bump=camera:1mm,2mrad")
+def test_a_camera_bump_fails_naming_the_camera_and_its_size(session, tmp_path):
+    answer = tmp_path / "answer.json"
+    result = cli("check", session, "--dry-run", "--robot", "sim://?bump=camera:1mm,2mrad", "-o", answer)
     assert result.exit_code == 1, result.output
     last = result.output.strip().splitlines()[-1]
     assert last.startswith("FAIL: 4 stations revisited") and "the camera moved on the flange (X changed)" in last
@@ -62,6 +63,12 @@ def test_a_camera_bump_fails_naming_the_camera_and_its_size(session):
     fit = entry["fits"]["camera"]
     assert fit["translation_mm"] == pytest.approx(1.0, abs=0.15) and fit["rotation_mrad"] == pytest.approx(2.0, abs=0.3)
     assert entry["rms_translation_mm"] > 3 * max(entry["allowed_translation_mm"])
+    assert json.loads(answer.read_text()) == entry  # -o holds the same answer
+    line = assert_one_line_error(cli("check", session, "--dry-run", "-o", answer), 2)
+    assert "exists" in line and "--force" in line
+    line = assert_one_line_error(cli("check", session, "--dry-run", "-o", session / "answer.json", "--force"), 2)
+    assert "a folder this command reads" in line
+    assert len((session / CHECKS_FILE).read_text().splitlines()) == 1  # the refused ones added nothing
 
 
 def test_a_board_bump_fails_naming_the_board_and_the_report_plots_the_checks(session):
