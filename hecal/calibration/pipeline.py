@@ -78,6 +78,9 @@ class CalibrationResult:
         camera_noise_measured: the camera side of ``noise`` came from the stations' pose covariances.
         noise_split: a sentence when the robot/camera split of ``noise`` is not measured (pose
             pairs without covariance), else None.
+        arm_error: the arm's kinematic-error fit when one was asked for.
+        pixel_choice: whether the pixel refinement predicted held-out frames better
+            (:func:`hecal.calibration.pixels.refined_where_it_predicts_better`), when that was tried.
     """
 
     transform: np.ndarray
@@ -101,6 +104,7 @@ class CalibrationResult:
     camera_noise_measured: bool = False
     noise_split: str | None = None
     arm_error: object | None = None  # an ArmErrorFit (hecal.calibration.arm_error) when one was asked for
+    pixel_choice: object | None = None  # a PixelChoice (hecal.calibration.pixels) when the refinement was tried
 
     @property
     def quaternion_xyzw(self) -> np.ndarray:
@@ -151,6 +155,8 @@ class CalibrationResult:
             out["noise_choice"] = self.noise_choice.to_dict()
         if self.arm_error is not None:
             out["arm_error"] = self.arm_error.to_dict()
+        if self.pixel_choice is not None:
+            out["pixel_refinement"] = self.pixel_choice.to_dict()
         return out
 
 

@@ -9,11 +9,13 @@ benchmarks/images.py shows that the held-out reprojection error does not change.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
 from hecal.calibration.pipeline import CalibrationResult
 from hecal.calibration.solvers.reprojection import PixelRefinement, frame_pixel_noise, refine_on_pixels
+from hecal.errors import HecalError
 from hecal.geometry.motions import robot_side
 from hecal.geometry.se3 import invert, transform_distance
 from hecal.vision.frames import camera_for
@@ -117,3 +119,85 @@ def refine_result_on_pixels(poses_result: CalibrationResult, gripper2base, detec
         covariance=covariance,
     )
     return result, refinement
+
+
+#: Folds of the refinement's cross-validation, and the fewest stations it runs on: a fold's training
+#: set keeps six, as many as the noise choice of the pose solve needs.
+REFINEMENT_FOLDS = 4
+REFINEMENT_CHOICE_MIN_STATIONS = 8
+
+
+@dataclass
+class PixelChoice:
+    """Whether the pixel refinement predicts held-out frames better than the pose solve it starts from.
+
+    ``held_out_px_with`` / ``held_out_px_without``: RMS over the stations of each held-out frame's
+    reprojection error (px) under the camera pose predicted from its flange pose, by the fold's
+    pose solve refined on the other frames' pixels, and by that pose solve alone.
+    """
+
+    used: bool
+    held_out_px_with: float
+    held_out_px_without: float
+    folds: int
+
+    def line(self) -> str:
+        return (f"pixel refinement {'used' if self.used else 'not used'}: held-out reprojection ({self.folds}-fold) "
+                f"with it {self.held_out_px_with:.3f} px, without {self.held_out_px_without:.3f} px")
+
+    def to_dict(self) -> dict:
+        return {"used": self.used, "held_out_px_with": self.held_out_px_with,
+                "held_out_px_without": self.held_out_px_without, "folds": self.folds, "line": self.line()}
+
+
+def refined_where_it_predicts_better(poses_result: CalibrationResult, gripper2base, detections,
+                                     camera: CameraIntrinsics, measured_target2cam, pose_noise=None,
+                                     folds: int = REFINEMENT_FOLDS) -> tuple[CalibrationResult, PixelRefinement]:
+    """:func:`refine_result_on_pixels`, kept only where it predicts held-out frames better.
+
+    Arguments as :func:`refine_result_on_pixels` (the result's used stations, in its order). Each of
+    ``folds`` folds solves the other stations as ``poses_result`` was solved (its method and chosen
+    noise model), refines that on their pixels, and reprojects the held-out frames' features under
+    the camera poses both predict from the held-out flange poses. The answer is the refined result
+    when its held-out RMS is the smaller, else ``poses_result``; either carries the
+    :class:`PixelChoice` (``pixel_choice``). On a robot-limited set the refinement can fit the
+    flanges' error into X (the in-sample pixel RMS falls while the held-out one grows): this is
+    where it is left out.
+
+    Not tried (the refined result, no choice) below :data:`REFINEMENT_CHOICE_MIN_STATIONS` stations,
+    where a fold cannot be solved, or on flange poses an arm-error fit corrected: each fold would
+    need the fit again, and the refinement holds those poses fixed. Returns the answer and the
+    refinement of every station (its before / after figures).
+    """
+    refined, refinement = refine_result_on_pixels(poses_result, gripper2base, detections, camera, measured_target2cam,
+                                                  pose_noise=pose_noise)
+    arm = poses_result.arm_error
+    if (arm is not None and arm.used) or len(detections) < REFINEMENT_CHOICE_MIN_STATIONS:
+        return refined, refinement
+    try:
+        choice = _held_out_choice(poses_result, np.asarray(gripper2base, dtype=float), detections, camera,
+                                  np.asarray(measured_target2cam, dtype=float), pose_noise, folds)
+    except (HecalError, np.linalg.LinAlgError):
+        return refined, refinement
+    return dataclasses.replace(refined if choice.used else poses_result, pixel_choice=choice), refinement
+
+
+def _held_out_choice(poses_result, g, detections, camera, c, pose_noise, folds) -> PixelChoice:
+    from hecal.calibration.pipeline import calibrate
+    from hecal.calibration.verify import kfold_splits, reprojection_px
+
+    setup = poses_result.setup
+    sigma = None if poses_result.noise_estimated else poses_result.noise
+    chosen = poses_result.noise_choice.chosen if poses_result.noise_choice is not None else None
+    errors = np.full((2, len(g)), np.nan)  # without, with the refinement
+    for train, test in kfold_splits(len(g), folds):
+        noise = None if pose_noise is None else pose_noise.subset(train)
+        fold = calibrate(g[train], c[train], setup=setup, method=poses_result.method, sigma=sigma,
+                         reject_outliers=False, pose_noise=noise, noise_model=chosen)
+        fold_refined, _ = refine_result_on_pixels(fold, g[train], [detections[i] for i in train], camera, c[train],
+                                                  pose_noise=noise)
+        for row, answer in enumerate((fold, fold_refined)):
+            predicted = invert(answer.transform)[None] @ invert(robot_side(g[test], setup)) @ answer.fixed
+            errors[row, test] = reprojection_px(predicted, [detections[i] for i in test], camera)
+    without, with_it = np.sqrt(np.mean(errors**2, axis=1))
+    return PixelChoice(bool(with_it < without), float(with_it), float(without), folds)

@@ -85,6 +85,8 @@ def render_run(console, result: dict, session_dir, written: str | None = None, d
                           "from X: the X above is the one to apply with the arm's reported poses)")
     for note in (result.get("arm_error") or {}).get("notes", []):
         console.print(Text(note))
+    if "pixel_refinement" in result:
+        console.print(Text(result["pixel_refinement"]["line"]))
     if "intrinsics_refined" in result:
         console.print(Text(result["intrinsics_refined"]["line"]))
     console.print(f"motions: {result['analysis']['message']}")

@@ -440,6 +440,8 @@ def solve_images_command(images, robot_poses, target, intrinsics, setup, method,
             f"pixel refinement: reprojection RMS {np.sqrt(np.mean(r.rms_px_before ** 2)):.2f} px from the PnP "
             f"solve -> {np.sqrt(np.mean(r.rms_px_after ** 2)):.2f} px (pixel noise {r.pixel_sigma:.2f} px per axis)"
         )
+    if calibration.result.pixel_choice is not None:
+        console.print(Text(calibration.result.pixel_choice.line()))
     for warning in calibration.warnings:
         print_warning(warning, console)
     if output is not None:

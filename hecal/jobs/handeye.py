@@ -27,7 +27,7 @@ from hecal.calibration.focal import focal_test
 from hecal.calibration.mismatch import refuse_mismatch
 from hecal.calibration.noise_choice import PoseNoise, measured_poses
 from hecal.calibration.pipeline import calibrate
-from hecal.calibration.pixels import refine_result_on_pixels
+from hecal.calibration.pixels import refined_where_it_predicts_better
 from hecal.calibration.scale import estimate_scale
 from hecal.calibration.solvers import METHODS
 from hecal.calibration.solvers.ml import refine_ml
@@ -682,7 +682,7 @@ def session_answer(session: Session, method: str | None = None, arm_error: str =
     refuse_mismatch(pairs.gripper2base, pairs.target2cam, setup, poses_result, force,
                     setup_source=str(Path(session.directory) / SESSION_FILE),
                     anyway=f"or solve it anyway with hecal solve {folder} --force")
-    result, refinement = refine_result_on_pixels(
+    result, refinement = refined_where_it_predicts_better(
         poses_result, flange[used], [detections[i] for i in used], camera, pairs.target2cam[used],
         pose_noise=pose_noise.subset(used),
     )

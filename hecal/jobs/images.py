@@ -20,7 +20,7 @@ import numpy as np
 from hecal.calibration.mismatch import refuse_mismatch
 from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import CalibrationResult, calibrate
-from hecal.calibration.pixels import refine_result_on_pixels
+from hecal.calibration.pixels import refined_where_it_predicts_better
 from hecal.calibration.posefiles import RobotPoses, load_robot_poses
 from hecal.calibration.solvers.reprojection import PixelRefinement
 from hecal.errors import BadInputError, BadInputFileError, HecalError
@@ -243,9 +243,9 @@ def solve_images(image_dir, poses, target, intrinsics, setup: str = "eye-in-hand
     if not refine:
         return ImageCalibration(poses_result, poses_result, frames, None, camera, names, warnings)
     detections = [frames[i].detection for i in kept]
-    result, refinement = refine_result_on_pixels(poses_result, robot.gripper2base[kept], detections, camera,
-                                                 target2cam[poses_result.stations_used],
-                                                 pose_noise=pose_noise.subset(poses_result.stations_used))
+    result, refinement = refined_where_it_predicts_better(poses_result, robot.gripper2base[kept], detections, camera,
+                                                          target2cam[poses_result.stations_used],
+                                                          pose_noise=pose_noise.subset(poses_result.stations_used))
     return ImageCalibration(result, poses_result, frames, refinement, camera, names, warnings)
 
 

@@ -210,3 +210,24 @@ def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_a
     assert run.result["method"] == "ml+pixels" and pose_rotation < 3e-4
     assert transform_distance(refined, poses)[0] < 3e-4
     assert transform_distance(refined, identifiable)[0] < 3e-4
+
+
+def test_the_pixel_refinement_is_kept_only_where_its_held_out_frames_are_predicted_better(tmp_path):
+    # poses alone (no joints, so no arm-error fit): the refinement is cross-validated before it is kept
+    reset_cells()
+    folder = tmp_path / "s"
+    run = run_handeye(folder, robot="sim://?seed=3&joints=none", stations=8, dry_run=True, seed=3)
+    choice = run.result["pixel_refinement"]
+    assert choice["folds"] == 4 and choice["held_out_px_with"] > 0 and choice["held_out_px_without"] > 0
+    assert choice["used"] == (choice["held_out_px_with"] < choice["held_out_px_without"])
+    assert run.result["method"] == ("ml+pixels" if choice["used"] else "ml")
+    assert choice["line"].startswith(f"pixel refinement {'used' if choice['used'] else 'not used'}: held-out")
+    with Session.open(folder, readonly=True) as session:
+        answer = handeye.session_answer(session)
+    kept = answer.result.transform
+    refined, _ = refine_result_on_pixels(answer.poses_result, answer.flange[answer.used],
+                                         [answer.detections[i] for i in answer.used], answer.camera,
+                                         answer.pairs.target2cam[answer.used])
+    # the answer is the refined solve or the pose solve it started from, as the choice says
+    assert np.allclose(kept, refined.transform if choice["used"] else answer.poses_result.transform, atol=1e-12)
+    assert not np.allclose(refined.transform, answer.poses_result.transform, atol=1e-9)

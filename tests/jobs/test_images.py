@@ -64,6 +64,9 @@ def test_rosi_images_solve_close_to_source_md_and_pixels_fit(rosi_solved):
     # up to 7 mm / 1.3 deg, so agreement within 15 mm and 1 deg is what these data support.
     assert trans < 0.015 and rot < np.radians(1.0)
     assert r.result.method == "ml+pixels"
+    # kept because it predicts held-out frames better (4-fold reprojection), as on this set it does
+    choice = r.result.pixel_choice
+    assert choice.used and choice.held_out_px_with < 0.95 * choice.held_out_px_without
     # upstream's test accepts a residual below 1.5 px; the pixel refinement gets every frame near
     # the detection noise, far below the PnP-pose solve's predictions
     assert np.all(r.refinement.rms_px_after < 1.7)
