@@ -8,7 +8,6 @@ import pytest
 from scipy.optimize._numdiff import approx_derivative
 
 from hecal.acquisition.session import Session
-from hecal.calibration.noise_choice import PoseNoise
 from hecal.calibration.pipeline import calibrate
 from hecal.calibration.pixels import refine_result_on_pixels, spread_features
 from hecal.calibration.solvers import reprojection
@@ -18,7 +17,7 @@ from hecal.fakes.synthetic import random_stations
 from hecal.geometry.noise import NoiseModel
 from hecal.geometry.se3 import make_transform, matrix_from_rotvec, transform_distance
 from hecal.jobs import handeye
-from hecal.jobs.handeye import run_handeye, solve_session
+from hecal.jobs.handeye import run_handeye
 from hecal.vision.detect import Detection
 from hecal.vision.intrinsics import CameraIntrinsics
 from hecal.vision.targets import TargetSpec
@@ -197,19 +196,20 @@ def test_a_systematic_arm_error_does_not_turn_the_refined_x_away_from_the_pose_a
     assert not (tmp_path / "s" / "result.json").exists()  # the acquisition only
     cell = SimulatedCell(seed=3)
     identifiable = cell.arm_error.last_link_error() @ cell.truth()[0]
-    run = solve_session(tmp_path / "s", arm_error="none")
-    refined = np.asarray(run.result["transform"], dtype=float)
     with Session.open(tmp_path / "s", readonly=True) as session:
-        pairs = session.pose_pairs()
-        intrinsics = session.metadata["intrinsics"]
-        camera = CameraIntrinsics(np.asarray(intrinsics["camera_matrix"]), np.asarray(intrinsics["dist_coeffs"]),
-                                  tuple(intrinsics["image_size"]))
-        noise = PoseNoise.from_detections(session.detections(), camera)
-    poses = calibrate(pairs.gripper2base, pairs.target2cam, pose_noise=noise).transform
+        answer = handeye.session_answer(session, arm_error="none")
+    used = answer.used
+    refined, _ = refine_result_on_pixels(answer.poses_result, answer.flange[used], [answer.detections[i] for i in used],
+                                         answer.camera, answer.pairs.target2cam[used])
+    refined = refined.transform
+    poses = answer.poses_result.transform
     pose_rotation = transform_distance(poses, identifiable)[0]
-    assert run.result["method"] == "ml+pixels" and pose_rotation < 3e-4
+    assert pose_rotation < 3e-4
     assert transform_distance(refined, poses)[0] < 3e-4
     assert transform_distance(refined, identifiable)[0] < 3e-4
+    # and the refinement, which predicts these held-out frames no better (0.507 px against 0.506 px), is not kept
+    assert answer.result.pixel_choice is not None and not answer.result.pixel_choice.used
+    assert np.array_equal(answer.result.transform, poses)
 
 
 def test_the_pixel_refinement_is_kept_only_where_its_held_out_frames_are_predicted_better(tmp_path):
