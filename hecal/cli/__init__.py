@@ -18,6 +18,7 @@ from hecal.cli import solve as _solve  # noqa: F401
 from hecal.cli import target as _target  # noqa: F401
 from hecal.cli import verify as _verify  # noqa: F401
 from hecal.cli import version as _version  # noqa: F401
+from hecal.cli import view as _view  # noqa: F401
 from hecal.cli._app import app
 from hecal.cli._output import print_error
 from hecal.cli.analyze import run_analyze

@@ -2,7 +2,8 @@
 
 ``measure_frame`` is what acquisition and the image solve do to every frame; ``camera_for`` gives
 the intrinsics at a frame's own size (the same sensor, scaled); ``start_view_problem`` says whether
-the view at the start pose can start a calibration (the whole board, large enough, not edge-on).
+the view at the start pose can start a calibration (the whole board, large enough, not edge-on);
+``start_view_verdict`` says the same in words for a person jogging the arm (``hecal view``).
 """
 
 from __future__ import annotations
@@ -107,10 +108,7 @@ def start_view_problem(measured: FrameMeasurement, target: TargetSpec, intrinsic
     if edges:
         return f"{jog}: {counted}, the {' and '.join(edges)} {'edge is' if len(edges) == 1 else 'edges are'} cut"
     if measured.pose is not None:
-        target2cam = measured.pose.target2cam
-        centre = target2cam[:3, :3] @ target.object_points.mean(axis=0) + target2cam[:3, 3]
-        distance = float(np.linalg.norm(centre))
-        angle = math.acos(min(1.0, abs(float(target2cam[:3, 2] @ centre)) / max(distance, 1e-12)))
+        angle, distance = view_angle(measured.pose.target2cam, target)
         if angle > START_MAX_VIEW_ANGLE_RAD:
             return (f"the board is seen almost edge-on ({math.degrees(angle):.0f} deg from face-on, {counted}): turn "
                     f"the camera to face the board (within {math.degrees(START_MAX_VIEW_ANGLE_RAD):.0f} deg)")
@@ -124,6 +122,29 @@ def start_view_problem(measured: FrameMeasurement, target: TargetSpec, intrinsic
     if measured.rejected:
         return f"the start view is not usable ({measured.rejected}): jog the arm to a clear, face-on view of the board"
     return None
+
+
+def view_angle(target2cam: np.ndarray, target: TargetSpec) -> tuple[float, float]:
+    """``(angle_rad, distance_m)``: the line of sight to the board's centre against the board's
+    normal (0: face-on), and the distance from the camera to that centre; ``target2cam`` ``(4, 4)``, m."""
+    centre = target2cam[:3, :3] @ target.object_points.mean(axis=0) + target2cam[:3, 3]
+    distance = float(np.linalg.norm(centre))
+    angle = math.acos(min(1.0, abs(float(target2cam[:3, 2] @ centre)) / max(distance, 1e-12)))
+    return angle, distance
+
+
+def start_view_verdict(measured: FrameMeasurement, target: TargetSpec,
+                       intrinsics: CameraIntrinsics) -> tuple[bool, str]:
+    """``(ready, line)``: :func:`start_view_problem` in words for a person jogging the arm; when
+    the view can start a calibration, the line gives the board's share of the image, its tilt
+    (the view angle of :func:`view_angle`) and its distance: ``whole board seen, 4.2 % of the
+    image, tilt 12 deg, 0.45 m away: ready to start``."""
+    problem = start_view_problem(measured, target, intrinsics)
+    if problem is not None:
+        return False, problem
+    angle, distance = view_angle(measured.pose.target2cam, target)
+    return True, (f"whole board seen, {100 * measured.detection.coverage:.1f} % of the image, tilt "
+                  f"{math.degrees(angle):.0f} deg, {distance:.2f} m away: ready to start")
 
 
 def _cut_edges(measured: FrameMeasurement, target: TargetSpec, intrinsics: CameraIntrinsics) -> list[str]:
