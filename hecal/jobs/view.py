@@ -54,7 +54,8 @@ class Look:
 def look(camera, detector: TargetDetector, intrinsics: CameraIntrinsics,
          thresholds: QualityThresholds = QualityThresholds(), arm=None) -> Look:
     """Grab the first frame exposed from now on, measure it, and read the flange pose (with ``arm``)."""
-    frame = camera.grab(after_s=camera.clock.now())
+    # a frame exposed after now, never the one shown last (a simulated camera's clock then moves on a frame)
+    frame = camera.grab(after_s=camera.clock.now() + 1e-6)
     measured = measure_frame("live", frame.image, detector, intrinsics, thresholds)
     ready, verdict = start_view_verdict(measured, detector.target, intrinsics)
     pose = arm.read_pose() if arm is not None else None

@@ -282,8 +282,9 @@ function show(s) {
     name.textContent = key + ":"; row.append(name, " " + value); panel.append(row);
   }
   setText("lines", s.lines.join("\\n"));
-  if (s.verdict !== lastVerdict) {
-    lastVerdict = s.verdict;
+  const kind = s.verdict.replace(/[0-9][0-9.]*/g, "#");  // a new entry when the words change, not the figures
+  if (kind !== lastVerdict) {
+    lastVerdict = kind;
     const item = document.createElement("li");
     item.textContent = new Date().toLocaleTimeString() + " (frame " + s.seq + "): " + s.verdict;
     const history = document.getElementById("history"); history.prepend(item);
