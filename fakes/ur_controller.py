@@ -15,7 +15,8 @@ serves, like a UR e-Series controller (PolyScope 5.11):
   ``output_int_register_1``, async progress in ``output_int_register_2``) for the commands hecal and
   ``ur_rtde``'s own start-up use: moveJ, moveJ_IK, moveL, moveL_FK, stopL, stopJ, setTcp,
   getTCPOffset, getInverseKinematics (and its has-solution query), getForwardKinematics,
-  isPoseWithinSafetyLimits, isJointsWithinSafetyLimits, isSteady, triggerProtectiveStop, stop script.
+  isPoseWithinSafetyLimits, isJointsWithinSafetyLimits, isSteady, triggerProtectiveStop, teachMode and
+  endTeachMode (freedrive: only then does the simulator port's ``hand`` move the arm), stop script.
   An unknown command is logged and acknowledged, so the client never waits on it.
 * **Dashboard** on 29999: the text protocol (PolyscopeVersion, is in remote control, robotmode,
   safetystatus, safetymode, programState, running, stop, play, unlock protective stop, close safety
@@ -24,7 +25,9 @@ serves, like a UR e-Series controller (PolyScope 5.11):
   simulated camera: ``{"op": "truth"}`` gives the true flange pose, ``{"op": "fault", "name": ...}``
   injects a fault now, ``{"op": "state"}`` the controller's state, ``{"op": "targets"}`` every motion
   command received so far (:attr:`hecal.fakes.ur_robot.SimulatedUR.targets`: where each one sends
-  the flange), ``{"op": "world"}`` the world the fake was started with (None: none).
+  the flange), ``{"op": "world"}`` the world the fake was started with (None: none), ``{"op": "hand",
+  "flange2base": 4x4}`` a person pushing the flange there in teach mode (refused otherwise; not a
+  commanded move: ``state``'s ``moves_started`` does not count it, ``hand_moves`` does).
 
 A world file (``--world W.yaml``, :mod:`hecal.cell.world`) sets where the arm starts: its flange at
 the world's ``robot.start_gripper2base``, reached by the fake's own UR5e inverse kinematics (the
@@ -115,6 +118,7 @@ from hecal.drivers.ur.protocol import (
 from hecal.errors import BadInputError, DriverInitError, DriverOperationError
 from hecal.fakes.faults import AT_ONCE, parse_fault
 from hecal.fakes.ur_robot import SimulatedUR
+from hecal.geometry.se3 import pose_vector_from_transform
 
 log = logging.getLogger("hecal.fakes.ur_controller")
 
@@ -363,6 +367,7 @@ OUTPUTS = {
 # ============================================================================================ script
 # Command numbers of the ur_rtde control script (its process_cmd).
 CMD_MOVEJ, CMD_MOVEJ_IK, CMD_MOVEL, CMD_MOVEL_FK = 1, 2, 3, 4
+CMD_TEACH_MODE, CMD_END_TEACH_MODE = 18, 19
 CMD_SET_TCP, CMD_GET_IK_ARGS, CMD_PROTECTIVE_STOP = 29, 30, 31
 CMD_STOPL, CMD_STOPJ, CMD_SET_WATCHDOG = 33, 34, 35
 CMD_POSE_WITHIN_LIMITS, CMD_JOINTS_WITHIN_LIMITS = 36, 37
@@ -551,6 +556,10 @@ class ControlScript:
         elif cmd in (CMD_STOPL, CMD_STOPJ):
             robot.halt()
             self._write_progress(False)
+        elif cmd in (CMD_TEACH_MODE, CMD_END_TEACH_MODE):
+            with robot.lock:
+                robot.teach_mode = cmd == CMD_TEACH_MODE
+            self.controller.note("teach mode " + ("on: the arm may be moved by hand" if robot.teach_mode else "off"))
         elif cmd == CMD_SET_WATCHDOG:
             self._start_watchdog(self._in_double(0))
         elif cmd == CMD_SET_TCP:
@@ -847,6 +856,15 @@ def sim_handler(controller: Controller):
         robot = controller.robot
         if op == "truth":
             return {"flange2base": robot.true_flange().tolist(), "moving": robot.is_moving(), "t": robot.elapsed()}
+        if op == "hand":  # a person pushes the flange to flange2base (4x4, m; nominal kinematics) in teach mode
+            flange2base = np.asarray(request.get("flange2base"), dtype=float)
+            q = robot.inverse(pose_vector_from_transform(flange2base @ robot.tcp2flange()))
+            if q is None:
+                return {"error": "the arm cannot be pushed there: no joint solution"}
+            try:
+                return {"ok": True, "duration_s": robot.hand_move(q)}
+            except ValueError as exc:
+                return {"error": str(exc)}
         if op == "fault":
             controller.inject(str(request.get("name")))
             return {"ok": True}
@@ -856,6 +874,7 @@ def sim_handler(controller: Controller):
                         "program_running": robot.program_running, "moves_started": robot.moves_started,
                         "last_move": robot.last_move, "targets_received": len(robot.targets),
                         "tcp_offset": list(robot.tcp_offset), "q": list(robot.q()),
+                        "teach_mode": robot.teach_mode, "hand_moves": robot.hand_moves,
                         "unknown_commands": controller.script.unknown_commands, "log": controller.log_lines[-50:]}
         if op == "targets":
             with robot.lock:

@@ -140,6 +140,8 @@ class SimulatedUR:
         self.program_running = False
         self.remote_control = True
         self.moves_started = 0
+        self.teach_mode = False  # freedrive: a hand (the simulator port's "hand") may move the arm
+        self.hand_moves = 0  # moves made by hand in teach mode (not commanded: not in moves_started)
         self.last_move: dict | None = None  # what the last move command asked for (speed, acceleration)
         self.targets: list[dict] = []
         # motion: joints q(t) from _q0 at _t0 to _q1 at _t0 + _duration
@@ -305,6 +307,23 @@ class SimulatedUR:
             callback = self.on_move_started
         if callback is not None:
             callback(index, duration)
+        return duration
+
+    def hand_move(self, q_target, joint_speed: float = 0.8, joint_accel: float = 1.6) -> float:
+        """A person pushes the arm in teach mode to ``q_target`` (6,) rad; return the duration (s).
+        Refused (ValueError) when the arm is not in teach mode or is stopped. Not a commanded move:
+        :attr:`moves_started` and :attr:`targets` do not count it, :attr:`hand_moves` does."""
+        with self.lock:
+            if not self.teach_mode:
+                raise ValueError("the arm is not in teach mode: it holds its position against the hand")
+            if self.stopped_by_safety or self.robot_mode != ROBOT_MODE_RUNNING:
+                raise ValueError("the robot is stopped")
+            t = self.now()
+            q_now = self.q(t)
+            q_target = np.asarray(q_target, dtype=float)
+            duration = _move_time(float(np.abs(q_target - q_now).max()), joint_speed, joint_accel) / self.time_scale
+            self._q0, self._q1, self._t0, self._duration = q_now, q_target, t, duration
+            self.hand_moves += 1
         return duration
 
     def halt(self) -> None:

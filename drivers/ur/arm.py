@@ -457,6 +457,16 @@ class URArm(Arm):
         self._check_faults()
         return list(self.receive.getActualQ())
 
+    can_teach = True
+
+    def _set_teach_mode(self, on: bool) -> None:
+        """ur_rtde's ``teachMode`` / ``endTeachMode``: freedrive, the arm moved by hand."""
+        self._check_faults()
+        if on:
+            self._command("teachMode", self.control.teachMode)
+        else:
+            self._command("endTeachMode", self.control.endTeachMode)
+
     def _is_moving(self) -> bool:
         self._check_faults()
         if self.control.getAsyncOperationProgress() >= 0:

@@ -91,13 +91,26 @@ def _station(index, station, arm, camera, session, detector, intrinsics, thresho
     timings["grab"] = time.perf_counter() - t
     gripper2base = arm.read_pose()
     joints_rad = arm.read_joints()  # None when the driver cannot read joints
+    return record_station(session, index, frame.image, gripper2base, joints_rad, detector, intrinsics, thresholds,
+                          timings)
+
+
+def record_station(session: Session, index: int, image, gripper2base, joints_rad, detector: TargetDetector,
+                   intrinsics, thresholds: QualityThresholds, timings: dict | None = None,
+                   measured=None) -> StationOutcome:
+    """Write one station taken at ``gripper2base`` (4, 4) with ``joints_rad`` (or None) and the frame
+    ``image``: the frame first, then its record (the target detected and judged now, or ``measured``
+    already, a :class:`~hecal.vision.frames.FrameMeasurement` of this frame). What acquisition
+    and the stations taken by hand (:mod:`hecal.jobs.manual`) both write."""
+    timings = {} if timings is None else timings
     t = time.perf_counter()
-    frame_path = session.save_frame(index, frame.image)
+    frame_path = session.save_frame(index, image)
     timings["write_frame"] = time.perf_counter() - t
     t = time.perf_counter()
-    measured = measure_frame(str(index), frame.image, detector, intrinsics, thresholds)
+    if measured is None:
+        measured = measure_frame(str(index), image, detector, intrinsics, thresholds)
+        timings["detect"] = time.perf_counter() - t
     detection, pose, reason = measured.detection, measured.pose, measured.rejected
-    timings["detect"] = time.perf_counter() - t
     record = station_record(
         index,
         reason=reason,

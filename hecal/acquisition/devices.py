@@ -251,6 +251,8 @@ class Arm(Backend, ABC):
     #: A pan-tilt unit's kinematics (:class:`hecal.cell.pantilt.PanTiltKinematics`, joint limits
     #: included) when the arm is one: its stations lie on a two-joint manifold. None for an arm.
     pan_tilt = None
+    #: Whether the driver can put the arm in teach mode (freedrive: moved by hand), :meth:`set_teach_mode`.
+    can_teach = False
 
     def __init__(self, *, speed_m_s: float = 0.1, accel_m_s2: float = 0.3, limits: Limits = Limits(),
                  settle_reads: int = 3, settle_tolerance_m: float = 5e-5, settle_tolerance_rad: float = 1e-4,
@@ -333,6 +335,13 @@ class Arm(Backend, ABC):
                                        "reported garbage")
         return joints
 
+    def set_teach_mode(self, on: bool) -> None:
+        """Let the arm be moved by hand (teach mode, freedrive) or hold it again; hecal commands no
+        motion either way. Raises :class:`DriverOperationError` when the driver cannot (:attr:`can_teach`)."""
+        if not self.can_teach:
+            raise DriverOperationError("this arm's driver has no teach mode: move the arm from its pendant")
+        self._set_teach_mode(bool(on))
+
     def stop(self) -> None:
         """Stop any motion now (never raises: it is called on the way out of errors)."""
         try:
@@ -364,6 +373,10 @@ class Arm(Backend, ABC):
     def _read_joints(self):
         """The joint angles (rad) now, or None: this driver cannot read them."""
         return None
+
+    def _set_teach_mode(self, on: bool) -> None:
+        """Enter (``on``) or leave teach mode; only drivers with :attr:`can_teach` are asked."""
+        raise DriverOperationError("this arm's driver has no teach mode")
 
     def _check_station(self, gripper2base: np.ndarray) -> str | None:
         return None

@@ -138,8 +138,25 @@ def handeye_command(
     probe_max_deg: ProbeMaxDegOption = 10.0,
     probe_max_mm: ProbeMaxMmOption = 30.0,
     accuracy: AccuracyOption = None,
+    manual: Annotated[
+        bool, typer.Option("--manual", help="Take stations where you move the arm (teach mode or the pendant): "
+                           "hecal commands no motion and tells you the next view.")
+    ] = False,
+    still_s: Annotated[
+        float, typer.Option("--still-s", help="With --manual: how long the arm must be still before a station (s).",
+                            show_default=True)
+    ] = 1.0,
+    view: Annotated[
+        bool, typer.Option("--view", help="With --manual: show the live frame, the next view and the progress on a "
+                           "local page (see hecal view).")
+    ] = False,
+    port: Annotated[
+        int, typer.Option("--port", help="With --view: the page's port on 127.0.0.1 (0: any free port).",
+                          show_default=True)
+    ] = 8765,
 ) -> None:
-    """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
+    """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware;
+    --manual takes stations where you move the arm."""
     from hecal.jobs.handeye import load_cell_file, run_handeye
 
     console = stdout_console()
@@ -157,6 +174,10 @@ def handeye_command(
     if not resume and "out" not in explicit and "out" not in given:
         out = _new_session_folder(console, out)
     method_name = method.value if "method" in explicit else given.get("method")
+    manual = manual or (resume and _taken_by_hand(out))
+    if (view or from_command_line(ctx, "still_s")) and not manual:
+        raise BadInputError("--view and --still-s go with --manual (stations taken where you move the arm); the "
+                            "live view alone is hecal view --camera URI")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
             if from_command_line(ctx, name):
@@ -167,6 +188,16 @@ def handeye_command(
     region = region_of(given, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm)
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     accuracy = accuracy if "accuracy" in explicit else given.get("accuracy")
+    if manual:
+        if dry_run or plan is not None:
+            raise BadInputError("--manual takes the stations where you move the arm: give --robot and --camera, "
+                                "without --dry-run or --plan")
+        wanted = parse_accuracy(accuracy) if accuracy is not None else None
+        if wanted is not None and "stations" not in explicit and "stations" not in given:
+            stations = MANUAL_MAX_STATIONS  # --accuracy ends it; this many at most
+        _run_manual(console, out, robot, camera, setup_name, stations, wanted, method_name, target, intrinsics,
+                    guess_x, resume, yes, still_s, view, port, force, sources)
+        return
     if accuracy is not None and "stations" in explicit:
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     wanted = parse_accuracy(accuracy) if accuracy is not None else None
@@ -181,6 +212,56 @@ def handeye_command(
             on_station=station_printer(console), on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
             guess=guess_x, region=region, accuracy=wanted, force=force, uri_sources=sources,
         )
+    for warning in run.warnings:
+        print_warning(warning, console)
+    render_run(console, run.result, run.session_dir)
+
+
+#: With --manual --accuracy and no --stations: the most stations taken before giving up on the goal.
+MANUAL_MAX_STATIONS = 40
+
+
+def _taken_by_hand(out: Path) -> bool:
+    """Whether ``out`` holds a session whose stations were taken by hand (so --resume carries it on so)."""
+    from hecal.acquisition.session import Session, is_session
+    from hecal.errors import HecalError
+    from hecal.jobs.locate import MANUAL
+
+    if not is_session(out):
+        return False
+    try:
+        with Session.open(out, readonly=True) as session:
+            return session.metadata.get("plan") == MANUAL
+    except HecalError:
+        return False  # the resume itself says what is wrong with the folder
+
+
+def _run_manual(console, out, robot, camera, setup, stations, accuracy, method, target, intrinsics, guess, resume,
+                yes, still_s, view, port, force, sources) -> None:
+    """``hecal handeye --manual``: :func:`hecal.jobs.manual.run_manual` with a bell and a line per
+    station, the teach-mode question, and with ``view`` the live page."""
+    from contextlib import nullcontext
+
+    from hecal.jobs.manual import BELL, run_manual
+    from hecal.outputs.live import LivePage, LiveServer
+
+    def on_step(line: str) -> None:
+        if line.startswith(BELL):
+            console.bell()
+            line = line[len(BELL):]
+        console.print(line, markup=False)
+
+    def ask(question: str) -> bool:
+        return yes or typer.confirm(question, default=False)
+
+    page = LivePage("hecal handeye --manual") if view else None
+    with (LiveServer(page, port) if view else nullcontext()) as server:
+        if server is not None:
+            console.print(f"live view: {server.url} (open it in a browser)", markup=False)
+        with stops_kept(out):
+            run = run_manual(out, robot=robot, camera=camera, setup=setup, stations=stations, accuracy=accuracy,
+                             method=method, target=target, intrinsics=intrinsics, guess=guess, resume=resume, ask=ask,
+                             on_step=on_step, page=page, still_s=still_s, force=force, uri_sources=sources)
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)

@@ -50,6 +50,7 @@ from hecal.geometry.se3 import (
 from hecal.jobs.images import size_problem
 from hecal.jobs.locate import (
     LOCATED,
+    MANUAL,
     PLAN_FILE,
     Region,
     StartViewError,
@@ -237,6 +238,9 @@ def run_handeye(
         if dry_run and recorded:
             refuse_real_devices(robot, camera, dict.fromkeys(("robot", "camera"), f"the session in {out_dir}"))
         dry_run = dry_run or recorded.get("kind") == "dry-run"
+        if recorded.get("plan") == MANUAL:
+            raise BadInputError(f"the session in {out_dir} was taken by hand: carry it on with hecal handeye --manual "
+                                f"--resume --output {shlex.quote(str(out_dir))}")
     if plan is not None and not isinstance(plan, Plan):
         plan = load_plan(plan)
     setup_source = "recorded in the session" if resume and recorded else "from --setup or the cell file"
@@ -539,7 +543,7 @@ def _from_session(out_dir: Path, robot, camera, plan, target, intrinsics, setup,
     setup = meta.get("setup", setup)
     if plan is None and isinstance(meta.get("plan_document"), dict):
         plan = plan_from_dict(meta["plan_document"], f"{out_dir / SESSION_FILE}: plan_document")
-    elif plan is None and meta.get("plan") not in (None, LOCATED):
+    elif plan is None and meta.get("plan") not in (None, LOCATED, MANUAL):
         gripper2base = transform_from_pose_vector(np.asarray(meta["plan"], dtype=float))
         plan = Plan(gripper2base, np.full_like(gripper2base, np.nan), setup)
     if target is None and isinstance(meta.get("target"), dict):

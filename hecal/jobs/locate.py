@@ -62,6 +62,8 @@ from hecal.vision.pose import QualityThresholds
 PLAN_FILE = "plan.json"
 #: The session metadata's ``plan`` for a session that locates from its start pose.
 LOCATED = "located from the start pose"
+#: ... and for a session whose stations were taken where a person moved the arm (:mod:`hecal.jobs.manual`).
+MANUAL = "moved by hand"
 #: Default bounds of the planned region: flange travel from the start (m), view angle (rad).
 DEFAULT_MAX_TRAVEL_M = 0.3
 DEFAULT_MAX_TILT_RAD = math.radians(40.0)

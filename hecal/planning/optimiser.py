@@ -619,6 +619,18 @@ def predicted_covariance(gripper2base, cam2target, hand_eye, fixed, setup, noise
     return problem.covariance(np.asarray(gripper2base, float), np.asarray(cam2target, float))
 
 
+def station_information(gripper2base, cam2target, hand_eye, fixed, setup,
+                        noise: PlannerNoise = PlannerNoise()) -> np.ndarray:
+    """``(K, 12, 12)``: each station's Fisher information about (X rot, X trans, Y rot, Y trans)
+    under ``noise``, the camera's scale known: the terms whose sum :func:`predicted_covariance`
+    inverts (without the arm's parameters), for stations ``(K, 4, 4)`` one at a time."""
+    problem = _Problem.__new__(_Problem)
+    problem.r = PlanRequest(len(gripper2base), setup, hand_eye, fixed, None, None, noise=noise)
+    problem.setup, problem.x, problem.y = setup, np.asarray(hand_eye, float), np.asarray(fixed, float)
+    problem._set_arm(None)
+    return problem.fisher(np.asarray(gripper2base, float), np.asarray(cam2target, float))[:, :12, :12]
+
+
 def bound_of(covariance: np.ndarray) -> tuple[float, float]:
     """RMS rotation (rad) and translation (m) error bound of X: sqrt of the traces of its blocks."""
     return float(np.sqrt(np.trace(covariance[:3, :3]))), float(np.sqrt(np.trace(covariance[3:6, 3:6])))
