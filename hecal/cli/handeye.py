@@ -246,8 +246,9 @@ def _run_manual(console, out, robot, camera, setup, stations, accuracy, method, 
     from hecal.outputs.live import LivePage, LiveServer
 
     def on_step(line: str) -> None:
-        if line.startswith(BELL):
-            console.bell()
+        if line.startswith(BELL):  # the terminal's bell: a station was taken
+            console.file.write(BELL)
+            console.file.flush()
             line = line[len(BELL):]
         console.print(line, markup=False)
 

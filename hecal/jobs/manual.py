@@ -232,13 +232,12 @@ def _take_stations(arm, cam, session: Session, target, intrinsics, setup, statio
     finished = sorted(session.finished_indices())
     index = finished[-1] + 1 if finished else 0
     outcomes = []
+    tell_next = False  # a resumed run tells the next view from where the camera is, once it sees the board
     if session.ok_records():
         guide.update(session)
         step(f"{len(session.ok_records())} station(s) taken already; predicted accuracy so far: "
              f"{guide.bound_text(accuracy)}")
-        if guide.next is not None:
-            step("next: move to the view the live page shows" if page is not None else
-                 "next: move the camera to a new view of the board")
+        tell_next = guide.next is not None
     else:
         step("move the arm to where the camera sees the whole board, and hold it still")
     history: deque = deque()
@@ -253,6 +252,10 @@ def _take_stations(arm, cam, session: Session, target, intrinsics, setup, statio
         if page is not None:
             show(page, seen, target.feature_count)
             _show_next(page, guide, seen, len(session.ok_records()), stations, accuracy)
+        if tell_next and seen.measured.pose is not None:
+            step(f"next: {instruction(camera_motion(seen.measured.pose.target2cam, guide.next.cam2target))} (then "
+                 "hold still)")
+            tell_next = False
         why = _why_not_take(seen, session, history, still_s)
         if why is None:
             joints = arm.read_joints()
@@ -268,7 +271,9 @@ def _take_stations(arm, cam, session: Session, target, intrinsics, setup, statio
             if page is not None:
                 page.say(line.lstrip(BELL), beep=True)
             guide.update(session)
-            for text in _after_station(guide, seen, accuracy):
+            if page is not None:
+                _show_next(page, guide, seen, taken, stations, accuracy)
+            for text in _after_station(guide, seen, accuracy, last=taken >= stations):
                 step(text)
                 if page is not None:
                     page.say(text)
@@ -305,13 +310,15 @@ def _why_not_take(seen, session: Session, history: deque, still_s: float) -> str
     return None
 
 
-def _after_station(guide: _Guide, seen, accuracy) -> list[str]:
+def _after_station(guide: _Guide, seen, accuracy, last: bool) -> list[str]:
+    """What to tell after a station: Chen's verdict when X is not determined yet, the predicted
+    accuracy, and (unless the run ends: the goal met, or the ``last`` station) the next view."""
     lines = []
     analysis = guide.analysis
     if analysis is not None and not analysis.determined:
         lines.append(f"the stations so far cannot determine X yet: {analysis.message}")
     lines.append(f"predicted accuracy so far: {guide.bound_text(accuracy)}")
-    if guide.met(accuracy):
+    if guide.met(accuracy) or last:
         return lines
     if guide.next is None:
         lines.append("next: no planned view keeps the whole board in the image from here: move the camera to "

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import threading
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -57,18 +58,24 @@ class Hand:
         flange2base = np.asarray(self.ur.sim("truth")["flange2base"])
         return invert(self.y) @ flange2base @ self.x  # cam2target
 
-    def push_to(self, cam2target: np.ndarray) -> None:
+    def push_to(self, cam2target: np.ndarray) -> bool:
+        """Push the flange to where the camera has this view; False when the arm cannot go there."""
         flange2base = self.y @ cam2target @ invert(self.x)
         answer = self.ur.sim("hand", flange2base=flange2base.tolist())
+        if "no joint solution" in answer.get("error", ""):
+            return False
         assert answer.get("ok"), answer
         self.moves += 1
+        return True
 
     def follow_words(self, line: str) -> None:
-        """Do what the line says, about as well as a person does (1 cm and 2 deg off)."""
+        """Do what the line says, about as well as a person does (1 cm and 2 deg off); where the arm
+        cannot go, somewhere else."""
         motion = parse_instruction(line)
         motion.translation_m = motion.translation_m + self.rng.normal(0, 0.01 / math.sqrt(3), 3)
         motion.roll_rad += self.rng.normal(0, math.radians(2))
-        self.push_to(apply_motion(self.view_now(), motion, self.centre + self.rng.normal(0, 0.005, 3)))
+        if not self.push_to(apply_motion(self.view_now(), motion, self.centre + self.rng.normal(0, 0.005, 3))):
+            self.wander()
 
     def wander(self) -> None:
         """A view of the whole board from anywhere: tilted up to 40 deg, any roll, 0.3 to 0.55 m away."""
@@ -79,8 +86,7 @@ class Hand:
                       self.centre[0] / 0.1, self.centre[1] / 0.1]
             view = arm_views(np.array([params]), self.rng.uniform(0.3, 0.55))
             flange = self.y @ view @ invert(self.x)
-            if not station_problems(flange, view, self.target, self.camera, constraints):
-                self.push_to(view[0])
+            if not station_problems(flange, view, self.target, self.camera, constraints) and self.push_to(view[0]):
                 return
         raise AssertionError("no random view of the whole board")
 
@@ -130,7 +136,7 @@ def test_a_hand_following_the_instructions_reaches_the_accuracy_and_one_wanderin
     guided = stations_taken(lines)
     assert "\a" in run.stdout  # the terminal bell with every station
     assert any(line.startswith("the stations so far cannot determine X yet: ") for line in lines)
-    assert sum(line.startswith("next: move the camera ") for line in lines) >= guided - 1
+    assert sum(line.startswith("next: ") for line in lines) >= guided - 1
     goal_line = [line for line in lines if line.startswith("the predicted accuracy ") and "meets the goal" in line]
     assert goal_line, run.stdout[-3000:]
     rotation_mrad, translation_mm = (float(v.split()[0]) for v in
@@ -143,13 +149,16 @@ def test_a_hand_following_the_instructions_reaches_the_accuracy_and_one_wanderin
         assert len(session.pose_pairs()) == guided
     rotation, translation = transform_distance(np.asarray(result["transform"]), hand.x)
     assert rotation < 3e-3 and translation < 2e-3
-    solved = subprocess.run(HECAL + ["solve", str(out), "--json"], capture_output=True, text=True, timeout=120)
+    again = tmp_path / "again.json"
+    solved = subprocess.run(HECAL + ["solve", str(out), "-o", str(again)], capture_output=True, text=True,
+                            timeout=120)
     assert solved.returncode == 0, solved.stderr
+    assert json.loads(again.read_text())["stations_used"] == result["stations_used"]
 
     # a person wandering at random: the same goal is not met in as few stations
     with FakeURController(time_scale=5, world=small_world) as ur:
         wanderer = Hand(ur, small_world, follow=False, seed=3)
-        cap = guided + 4
+        cap = guided + 3
         run, lines = run_by_hand(ur, small_world, tmp_path / "wandering", wanderer, "--accuracy", GOAL,
                                  "--stations", str(cap))
         assert ur.sim("state")["moves_started"] == 0
@@ -182,7 +191,9 @@ def test_without_a_yes_the_arm_stays_out_of_teach_mode_and_an_interrupted_sessio
             state = ur.sim("state")
             refused = ur.sim("hand", flange2base=np.asarray(ur.sim("truth")["flange2base"]).tolist())
             process.send_signal(signal.SIGINT)
-            rest, err = process.communicate(timeout=60)
+            process.stdout.read()
+            err = process.stderr.read()
+            process.wait(60)
         finally:
             timer.cancel()
         assert any("move the arm from its pendant" in line for line in lines), lines
@@ -195,7 +206,14 @@ def test_without_a_yes_the_arm_stays_out_of_teach_mode_and_an_interrupted_sessio
         run, lines = run_by_hand_resumed(ur, out, hand)
         assert ur.sim("state")["moves_started"] == 0
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
-    assert lines[0].startswith("Put the arm in teach mode")
+    assert lines[0].startswith("live view: http://127.0.0.1:")
+    assert lines[1].startswith("teach mode: move the arm by hand")  # --yes answered the question
+    # the page showed the progress, the next view and the station just taken (with a beep)
+    assert hand.statuses, lines
+    status = hand.statuses[0]
+    assert status["panel"]["stations taken"].startswith("2 of at most 3")
+    assert status["panel"]["next view"] and status["beeps"] >= 1 and status["seq"] > 0
+    assert any(line.startswith("station 2 taken") for line in status["lines"])
     assert any("1 station(s) taken already" in line for line in lines)
     assert stations_taken(lines) == 2
     with Session.open(out, readonly=True) as session:
@@ -204,14 +222,21 @@ def test_without_a_yes_the_arm_stays_out_of_teach_mode_and_an_interrupted_sessio
 
 
 def run_by_hand_resumed(ur, out: Path, hand: Hand):
-    command = HECAL + ["handeye", "--resume", "--output", str(out), "--yes"]
+    """``hecal handeye --resume`` with the live page; ``statuses``: the page's status at each next view."""
+    command = HECAL + ["handeye", "--resume", "--output", str(out), "--yes", "--view", "--port", "0"]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     timer = threading.Timer(180, process.kill)
     timer.start()
-    lines = []
+    lines, url = [], None
+    hand.statuses = []
     try:
         for line in process.stdout:
             lines.append(line.rstrip("\n"))
+            if line.startswith("live view: "):
+                url = line.split()[2]
+            if line.startswith("next: ") and url and stations_taken(lines):
+                with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
+                    hand.statuses.append(json.loads(answer.read()))
             hand.on_line(line.lstrip("\a").strip())
         err = process.stderr.read()
         process.wait()
