@@ -18,6 +18,11 @@ import urllib.request
 from hecal.jobs.view import run_view
 
 
+def _status(url: str) -> dict:
+    with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
+        return json.loads(answer.read())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--camera", default="sim://")
@@ -44,7 +49,9 @@ def main() -> None:
     if "url" not in where:
         raise SystemExit(f"error: {where.get('error', 'the view did not start within 60 s')}")
     url, seq, received, sizes = where["url"], -1, 0, []
-    time.sleep(1.0)  # the first frames
+    deadline = time.monotonic() + 60
+    while _status(url)["seq"] < 2 and time.monotonic() < deadline:  # the first frames
+        time.sleep(0.1)
     started = time.monotonic()
     while time.monotonic() - started < args.seconds:
         with urllib.request.urlopen(f"{url}frame.jpg?after={seq}", timeout=10) as answer:
@@ -53,8 +60,7 @@ def main() -> None:
             seq, received = number, received + 1
             sizes.append(len(body))
     elapsed = time.monotonic() - started
-    with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
-        status = json.loads(answer.read())
+    status = _status(url)
     stop.set()
     thread.join(30)
     print(f"camera {args.camera}: {received / elapsed:.1f} frames/s received over {elapsed:.1f} s, hecal measured "
