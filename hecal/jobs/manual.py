@@ -71,8 +71,8 @@ BELL = "\a"
 
 
 def _estimate(g: np.ndarray, c: np.ndarray, setup: str, guess):
-    """``(X, Y, analysis)``: Tsai & Lenz's X and Y of the stations when they determine X, else the
-    guess (``guess``, or a camera at the flange eye-in-hand, a board at the flange eye-to-hand)."""
+    """``(X, Y, analysis)``: Tsai & Lenz's X and Y of the stations ``(N, 4, 4)`` when they determine
+    X, else the guess (``guess``, or the camera at the flange) and the Y it gives at station 0."""
     from hecal.calibration.pipeline import calibrate
 
     analysis = analyze(g, c, setup) if len(g) >= 2 else None
@@ -82,12 +82,8 @@ def _estimate(g: np.ndarray, c: np.ndarray, setup: str, guess):
             return result.transform, result.fixed, analysis
         except HecalError:
             pass
-    if setup == EYE_IN_HAND:
-        x = np.eye(4) if guess is None else guess
-        return x, g[0] @ x @ c[0], analysis
-    y = np.eye(4)  # target2gripper: the board at the flange
-    x = g[0] @ y @ invert(c[0]) if guess is None else guess  # cam2base = gripper2base @ target2gripper @ cam2target
-    return x, invert(g[0]) @ x @ c[0], analysis
+    x = np.eye(4) if guess is None else guess
+    return x, g[0] @ x @ c[0], analysis  # target2base = gripper2base @ cam2gripper @ target2cam
 
 
 def run_manual(
@@ -149,6 +145,10 @@ def run_manual(
     else:
         Session.check_new(out_dir)
     setup = setup or EYE_IN_HAND
+    if setup != EYE_IN_HAND:
+        raise BadInputError("--manual guides an eye-in-hand cell (the camera on the flange, its moves told in the "
+                            "camera's own directions); calibrate a fixed camera with a plan (hecal handeye --setup "
+                            "eye-to-hand), or from recorded images (hecal solve --images)")
     if robot is None or camera is None:
         raise BadInputError("--manual needs --robot URI and --camera URI: the arm whose pose is read and the camera")
     with open_arm(robot) as arm, open_camera(camera) as cam:
