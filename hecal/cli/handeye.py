@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -147,8 +148,8 @@ def handeye_command(
                             show_default=True)
     ] = 1.0,
     view: Annotated[
-        bool, typer.Option("--view", help="With --manual: show the live frame, the next view and the progress on a "
-                           "local page (see hecal view).")
+        bool, typer.Option("--view", help="Show each station's frame and the progress on a local page (with "
+                           "--manual: the live frame and the next view; see hecal view).")
     ] = False,
     port: Annotated[
         int, typer.Option("--port", help="With --view: the page's port on 127.0.0.1 (0: any free port).",
@@ -175,9 +176,8 @@ def handeye_command(
         out = _new_session_folder(console, out)
     method_name = method.value if "method" in explicit else given.get("method")
     manual = manual or (resume and _taken_by_hand(out))
-    if (view or from_command_line(ctx, "still_s")) and not manual:
-        raise BadInputError("--view and --still-s go with --manual (stations taken where you move the arm); the "
-                            "live view alone is hecal view --camera URI")
+    if from_command_line(ctx, "still_s") and not manual:
+        raise BadInputError("--still-s goes with --manual (stations taken where you move the arm)")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
             if from_command_line(ctx, name):
@@ -202,19 +202,44 @@ def handeye_command(
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     wanted = parse_accuracy(accuracy) if accuracy is not None else None
 
+    printed = station_printer(console)
+
     def on_step(line: str) -> None:
         console.print(line)
+        if page is not None:
+            page.say(line)
 
-    with stops_kept(out):
+    def on_station(outcome) -> None:
+        if page is not None:  # on the page before its line is printed
+            from hecal.jobs.view import show_station
+
+            show_station(page, out, outcome, None)
+        printed(outcome)
+
+    with _station_page(console, view, port) as page, stops_kept(out):
         run = run_handeye(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=asker(console, yes),
-            on_station=station_printer(console), on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
+            on_station=on_station, on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
             guess=guess_x, region=region, accuracy=wanted, force=force, uri_sources=sources,
         )
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
+
+
+@contextmanager
+def _station_page(console, view: bool, port: int):
+    """With ``view``: the live page of a run (its URL printed), served for the length of the block; else None."""
+    if not view:
+        yield None
+        return
+    from hecal.outputs.live import LivePage, LiveServer
+
+    page = LivePage("hecal handeye")
+    with LiveServer(page, port) as server:
+        console.print(f"live view: {server.url} (open it in a browser: each station as it is taken)", markup=False)
+        yield page
 
 
 #: With --manual --accuracy and no --stations: the most stations taken before giving up on the goal.

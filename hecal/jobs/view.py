@@ -1,6 +1,7 @@
 """``hecal view``: the camera's live frame, its detected features and the start-view check, on a
 local page, while the user jogs the arm to a good start. Nothing moves: the arm, if given, is only
-read (its flange pose is shown).
+read (its flange pose is shown). :func:`show_station` puts each station of a running ``hecal
+handeye`` on the same page (``--view``), from what the session folder recorded.
 
 :func:`look` grabs one frame and says what hecal sees in it (the start-view check of
 :func:`hecal.vision.frames.start_view_verdict`); :func:`watch` does that over and over into a
@@ -17,6 +18,7 @@ import time
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -151,3 +153,31 @@ def run_view(camera: str, *, target=None, robot: str | None = None, intrinsics=N
             seconds = time.monotonic() - started
     status = page.status()
     return ViewRun(status["seq"], seconds, status["ready"], status["verdict"])
+
+
+def show_station(page: LivePage, session_dir, outcome, target) -> None:
+    """Show the station ``outcome`` (a :class:`~hecal.acquisition.acquire.StationOutcome`) just
+    recorded in the session folder ``session_dir`` on the page: its frame with its features, the
+    progress and why a station was skipped. Nothing is shown for a station without a frame (refused
+    before it moved)."""
+    import cv2
+
+    from hecal.acquisition.session import Session
+
+    with Session.open(session_dir, readonly=True) as session:
+        record = session.latest().get(outcome.index)
+    where = f"station {outcome.index + 1} of {outcome.total}"
+    page.update(station=where)
+    line = (f"{where}: {outcome.features} features, PnP RMS {outcome.rms_px:.2f} px" if outcome.ok
+            else f"{where} skipped: {outcome.reason}")
+    page.say(line)
+    if record is None or not record.get("frame"):
+        return
+    image = cv2.imread(str(Path(session_dir) / record["frame"]), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        return
+    points = (record.get("detection") or {}).get("image_points_px")
+    gripper2base = record.get("gripper2base")
+    page.show_frame(image, None if points is None else np.asarray(points, dtype=float), outcome.ok, line,
+                    target.feature_count if target is not None else 0,
+                    None if gripper2base is None else np.asarray(gripper2base, dtype=float))

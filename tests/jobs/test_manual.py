@@ -258,7 +258,7 @@ def test_manual_refuses_what_does_not_go_with_it_in_one_line(tmp_path):
 
     out = tmp_path / "s"
     one_line(["handeye", "--manual", "--dry-run", "-o", out], "without --dry-run or --plan")
-    one_line(["handeye", "--view", "--dry-run", "-o", out], "--view and --still-s go with --manual")
+    one_line(["handeye", "--still-s", "2", "--dry-run", "-o", out], "--still-s goes with --manual")
     one_line(["handeye", "--manual", "--robot", "sim://", "--camera", "sim://", "--still-s", "0", "-o", out],
              "--still-s 0")
     one_line(["handeye", "--manual", "--robot", "sim://", "-o", out], "--manual needs --robot URI and --camera URI")

@@ -219,3 +219,37 @@ def test_hecal_view_refuses_bad_input_in_one_line(tmp_path):
         taken.listen()
         one_line(cli("view", "--camera", "sim://", "--port", taken.getsockname()[1]), "--port 0 for any free one")
     one_line(cli("view", "--camera", "oak://?replay=missing.avi&calibration=missing.json"), "missing")
+
+
+def test_hecal_handeye_view_shows_each_station_as_it_is_taken(tmp_path):
+    import sys
+
+    command = [str(Path(sys.executable).parent / "hecal"), "handeye", "--dry-run", "-n", "6", "--view", "--port", "0",
+               "-o", str(tmp_path / "session")]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    timer = threading.Timer(180, process.kill)
+    timer.start()
+    statuses, frames, url = [], [], None
+    try:
+        for line in process.stdout:
+            if line.startswith("live view: "):
+                url = line.split()[2]
+            elif line.startswith("  station ") and url:  # each station is on the page before its line
+                with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
+                    statuses.append(json.loads(answer.read()))
+                if not frames:
+                    with urllib.request.urlopen(url + "frame.jpg", timeout=10) as answer:
+                        frames.append(answer.read())
+        process.wait(60)
+    finally:
+        timer.cancel()
+    assert process.returncode == 0, process.stderr.read()
+    assert url is not None and len(statuses) == 6
+    assert [s["panel"]["station"] for s in statuses] == [f"station {k} of 6" for k in range(1, 7)]
+    assert statuses[-1]["seq"] == 6 and statuses[-1]["ready"]
+    assert statuses[-1]["verdict"].startswith("station 6 of 6: 35 features, PnP RMS ")
+    assert any(line.startswith("planning 6 stations") for line in statuses[0]["lines"])
+    assert statuses[0]["flange"] is not None
+    image = cv2.imdecode(np.frombuffer(frames[0], np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (800, 1280, 3)
+    assert np.all(np.abs(image.astype(int) - (60, 200, 60)) < 40, axis=2).sum() > 500  # its features drawn
