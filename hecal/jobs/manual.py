@@ -113,9 +113,9 @@ def run_manual(
     Args:
         stations: the most stations to take (3 to 200); with ``accuracy`` the run ends sooner once it is met.
         accuracy: ``(rotation_rad, translation_m)``: end when the predicted bound meets both.
-        ask: ``ask(question) -> bool``, asked before teach mode is entered on a real arm (a no: the
-            arm is moved from its pendant instead); whether it is asked depends on the opened driver
-            being the simulator, never on a flag.
+        ask: ``ask(question) -> bool``, asked before teach mode is entered (a no: the arm is moved
+            from its pendant instead), never skipped by a flag; the simulated arm, which no hand can
+            move, is refused before anything is asked.
         page: a live page to show every frame, the next view and the progress on.
         still_s: how long the flange must be still before a station is taken (s).
     """
@@ -152,6 +152,9 @@ def run_manual(
     if robot is None or camera is None:
         raise BadInputError("--manual needs --robot URI and --camera URI: the arm whose pose is read and the camera")
     with open_arm(robot) as arm, open_camera(camera) as cam:
+        if arm.world is not None:
+            raise BadInputError(f"{robot} is the simulated arm, which no hand can move: try --manual against the fake "
+                                "UR controller (python -m hecal.fakes.ur_controller, see the guide), or a real arm")
         target, intrinsics = resolve_target_and_intrinsics(cam, target, intrinsics)
         _check_frame_size(cam, intrinsics)
         metadata = {
@@ -161,8 +164,8 @@ def run_manual(
         }
         if accuracy is not None:
             metadata["accuracy"] = [float(v) for v in accuracy]
-        teach = arm.can_teach and (arm.world is not None or (ask is not None and ask(TEACH_QUESTION)))
-        with Session.create(out_dir, metadata, resume=resume and bool(recorded), force=force) as session:
+        teach = arm.can_teach and ask is not None and ask(TEACH_QUESTION)  # a real arm: only after a yes
+        with Session.create(out_dir, metadata, resume=resume, force=force) as session:
             if teach:
                 arm.set_teach_mode(True)
                 step("teach mode: move the arm by hand; hecal commands no motion")

@@ -264,4 +264,5 @@ def test_manual_refuses_what_does_not_go_with_it_in_one_line(tmp_path):
     one_line(["handeye", "--manual", "--robot", "sim://", "-o", out], "--manual needs --robot URI and --camera URI")
     one_line(["handeye", "--manual", "--setup", "eye-to-hand", "--robot", "sim://", "--camera", "sim://", "-o", out],
              "--manual guides an eye-in-hand cell")
+    one_line(["handeye", "--manual", "--robot", "sim://", "--camera", "sim://", "-o", out], "no hand can move")
     assert not out.exists()  # nothing was started
