@@ -180,7 +180,7 @@ def handeye_command(
         raise BadInputError("--still-s goes with --manual (stations taken where you move the arm)")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
-            if from_command_line(ctx, name):
+            if from_command_line(ctx, name) and not (manual and name == "stations"):  # by hand: take more
                 raise BadInputError(f"{flag} is recorded in the session in {out}: resume without it, or start a new "
                                     "session in another folder (-o NEW_DIR)")
     sources = {role: _source_of(ctx, role, given) for role in ("robot", "camera")}
@@ -193,8 +193,9 @@ def handeye_command(
             raise BadInputError("--manual takes the stations where you move the arm: give --robot and --camera, "
                                 "without --dry-run or --plan")
         wanted = parse_accuracy(accuracy) if accuracy is not None else None
-        if wanted is not None and "stations" not in explicit and "stations" not in given:
-            stations = MANUAL_MAX_STATIONS  # --accuracy ends it; this many at most
+        if "stations" not in explicit and "stations" not in given:
+            # --accuracy ends it (this many at most); a resume keeps the recorded number
+            stations = None if resume else MANUAL_MAX_STATIONS if wanted is not None else stations
         _run_manual(console, out, robot, camera, setup_name, stations, wanted, method_name, target, intrinsics,
                     guess_x, resume, yes, still_s, view, port, force, sources)
         return

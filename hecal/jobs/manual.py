@@ -28,6 +28,7 @@ times in seconds.
 from __future__ import annotations
 
 import math
+import shlex
 import time
 from collections import deque
 from collections.abc import Callable
@@ -63,6 +64,8 @@ from hecal.vision.pose import QualityThresholds
 #: The flange counts as still when every pose read over ``still_s`` is within these of the last (m, rad).
 STILL_M, STILL_RAD = 1e-3, 2e-3
 DEFAULT_STILL_S = 1.0
+#: The most stations a session taken by hand holds when no number is given.
+DEFAULT_STATIONS = 12
 #: A station is taken only where the view differs from every station taken by one of these (m, rad).
 MIN_GAP_M, MIN_GAP_RAD = 0.02, math.radians(4.0)
 TEACH_QUESTION = ("Put the arm in teach mode (freedrive) so that it can be moved by hand? hecal itself commands "
@@ -92,7 +95,7 @@ def run_manual(
     robot: str | None = None,
     camera: str | None = None,
     setup: str | None = None,
-    stations: int = 12,
+    stations: int | None = None,
     accuracy: tuple[float, float] | None = None,
     method: str | None = None,
     target=None,
@@ -111,7 +114,8 @@ def run_manual(
     """Take stations where the arm is moved by hand into ``out_dir``, then solve (see the module docstring).
 
     Args:
-        stations: the most stations to take (3 to 200); with ``accuracy`` the run ends sooner once it is met.
+        stations: the most stations the session holds (3 to 200; default 12, on a resume the recorded
+            number); with ``accuracy`` the run ends sooner once it is met.
         accuracy: ``(rotation_rad, translation_m)``: end when the predicted bound meets both.
         ask: ``ask(question) -> bool``, asked before teach mode is entered (a no: the arm is moved
             from its pendant instead), never skipped by a flag; the simulated arm, which no hand can
@@ -124,7 +128,7 @@ def run_manual(
         check_setup(setup)
     if method is not None:
         check_method(method)
-    if not 3 <= stations <= MAX_STATIONS:
+    if stations is not None and not 3 <= stations <= MAX_STATIONS:
         raise BadInputError(f"--stations {stations}: give from 3 to {MAX_STATIONS} (the most stations to take by hand)")
     if not (math.isfinite(still_s) and 0.1 <= still_s <= 30):
         raise BadInputError(f"--still-s {still_s:g}: give how long the arm must be still before a station, 0.1 to 30 s")
@@ -139,12 +143,12 @@ def run_manual(
                                 f"--resume --output {out_dir} (without --manual)")
         if recorded:
             method = method or session_method(recorded, out_dir)
-            stations = int(recorded.get("stations", stations))
+            stations = stations or int(recorded.get("stations", DEFAULT_STATIONS))  # a new --stations raises it
             if accuracy is None and recorded.get("accuracy") is not None:
                 accuracy = tuple(float(v) for v in recorded["accuracy"])
     else:
         Session.check_new(out_dir)
-    setup = setup or EYE_IN_HAND
+    setup, stations = setup or EYE_IN_HAND, stations or DEFAULT_STATIONS
     if setup != EYE_IN_HAND:
         raise BadInputError("--manual guides an eye-in-hand cell (the camera on the flange, its moves told in the "
                             "camera's own directions); calibrate a fixed camera with a plan (hecal handeye --setup "
@@ -291,8 +295,10 @@ def _take_stations(arm, cam, session: Session, target, intrinsics, setup, statio
         step(f"the predicted accuracy {guide.bound_text(None)} meets the goal "
              f"{accuracy[0] * 1e3:.3g} mrad, {accuracy[1] * 1e3:.3g} mm")
     elif accuracy is not None:
+        more = min(MAX_STATIONS, stations + 6)
         step(f"warning: {stations} stations taken, and the predicted accuracy {guide.bound_text(accuracy)} does not "
-             "meet the goal yet: carry on with more stations (hecal handeye --resume) or accept it")
+             f"meet the goal yet: take more with hecal handeye --resume --output {shlex.quote(str(session.directory))} "
+             f"--stations {more}, or accept it")
     return outcomes
 
 
