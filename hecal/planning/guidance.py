@@ -173,8 +173,8 @@ def apply_motion(cam2target_now: np.ndarray, motion: CameraMotion, aim_in_target
     return make_transform(rotation, position)
 
 
-#: Moves and turns below these are left out of the words (m, rad).
-SAY_MIN_M, SAY_MIN_RAD = 0.01, math.radians(3.0)
+#: Turns below this are left out of the words (rad); moves are said in whole cm, those that round to 0 left out.
+SAY_MIN_RAD = math.radians(3.0)
 _DIRECTIONS = (("to the right", "to the left"), ("down", "up"),
                ("forward (towards the board)", "back (away from the board)"))
 
@@ -183,8 +183,8 @@ def instruction(motion: CameraMotion) -> str:
     """The motion in words, e.g. ``move the camera 10 cm to the left and 3 cm up, keep the board in
     the middle of the image (turning the camera about 25 deg), and roll it 90 deg clockwise (seen
     from behind the camera)``; ``stay where you are`` when nothing is left to do."""
-    moves = [f"{abs(v) * 100:.0f} cm {words[0] if v > 0 else words[1]}"
-             for v, words in zip(motion.translation_m, _DIRECTIONS, strict=True) if abs(v) >= SAY_MIN_M]
+    moves = [f"{round(abs(v) * 100)} cm {words[0] if v > 0 else words[1]}"
+             for v, words in zip(motion.translation_m, _DIRECTIONS, strict=True) if round(abs(v) * 100) >= 1]
     parts = []
     if moves:
         parts.append("move the camera " + _joined(moves))
