@@ -14,7 +14,8 @@ told with a terminal bell and a line (and a beep on the live page), then:
   (:func:`hecal.planning.guidance.predicted_bound`) under the hand-eye estimate (Tsai & Lenz's
   solve of the stations once they determine X; before that a guess);
 * the next best view (:func:`hecal.planning.guidance.next_view`, checked on the arm), in words
-  (:func:`hecal.planning.guidance.instruction`).
+  (:func:`hecal.planning.guidance.instruction`), and on the live page as a picture: the outline
+  where the board will appear in the image from there.
 
 It ends when ``accuracy`` is met (the bound within both figures and X determined), or at
 ``stations``, and then solves the session as ``hecal handeye`` does. The session folder is the
@@ -58,6 +59,7 @@ from hecal.jobs.view import VIEW_RATE_HZ, look, resolve_target_and_intrinsics, s
 from hecal.outputs.live import LivePage
 from hecal.planning.guidance import camera_motion, instruction, next_view, predicted_bound
 from hecal.planning.optimiser import MAX_STATIONS
+from hecal.planning.views import pattern_corners, project_camera_points
 from hecal.vision.detect import TargetDetector
 from hecal.vision.pose import QualityThresholds
 
@@ -257,7 +259,7 @@ def _take_stations(arm, cam, session: Session, target, intrinsics, setup, statio
         while history and started - history[0][0] > 2 * still_s:
             history.popleft()
         if page is not None:
-            show(page, seen, target.feature_count)
+            show(page, seen, target.feature_count, _outline(guide, target, intrinsics))
             _show_next(page, guide, seen, len(session.ok_records()), stations, accuracy)
         if tell_next and seen.measured.pose is not None:
             step(f"next: {instruction(camera_motion(seen.measured.pose.target2cam, guide.next.cam2target))} (then "
@@ -338,6 +340,16 @@ def _after_station(guide: _Guide, seen, accuracy, last: bool) -> list[str]:
                                                   f"mrad, {guide.next.bound_m * 1e3:.2f} mm")
         lines.append(f"next: {instruction(motion)} (then hold still{with_it})")
     return lines
+
+
+def _outline(guide: _Guide, target, intrinsics) -> np.ndarray | None:
+    """``(4, 2)`` px: the board's outer corners as the camera will see them from the next view (the
+    picture of it on the page: move until the board fills the outline), or None."""
+    if guide.next is None:
+        return None
+    target2cam = invert(guide.next.cam2target)
+    corners = pattern_corners(target) @ target2cam[:3, :3].T + target2cam[:3, 3]
+    return project_camera_points(intrinsics, corners)
 
 
 def _show_next(page: LivePage, guide: _Guide, seen, taken: int, stations: int, accuracy) -> None:

@@ -64,11 +64,12 @@ def look(camera, detector: TargetDetector, intrinsics: CameraIntrinsics,
     return Look(frame.image, frame.timestamp_s, measured, ready, verdict, pose)
 
 
-def show(page: LivePage, seen: Look, total: int) -> int:
-    """Publish ``seen`` on the page (``total``: the target's feature count); returns its frame number."""
+def show(page: LivePage, seen: Look, total: int, outline: np.ndarray | None = None) -> int:
+    """Publish ``seen`` on the page (``total``: the target's feature count; ``outline`` ``(4, 2)``
+    px: where the board should appear, drawn over the frame); returns its frame number."""
     detection = seen.measured.detection
     return page.show_frame(seen.image, None if detection is None else detection.image_points, seen.ready,
-                           seen.verdict, total, seen.gripper2base)
+                           seen.verdict, total, seen.gripper2base, outline)
 
 
 def watch(camera, target, intrinsics: CameraIntrinsics, page: LivePage, *, arm=None,

@@ -44,13 +44,19 @@ FRAME_WAIT_S = 1.0
 #: Progress lines kept for the page.
 KEPT_LINES = 12
 JPEG_QUALITY = 80
-READY_BGR, NOT_READY_BGR = (60, 200, 60), (0, 140, 255)
+READY_BGR, NOT_READY_BGR, OUTLINE_BGR = (60, 200, 60), (0, 140, 255), (255, 120, 0)
 
 
-def draw_features(image: np.ndarray, image_points: np.ndarray | None, ready: bool) -> np.ndarray:
+def draw_features(image: np.ndarray, image_points: np.ndarray | None, ready: bool,
+                  outline: np.ndarray | None = None) -> np.ndarray:
     """A BGR copy of ``image`` with the detected features (``(K, 2)`` px) circled and their hull
-    outlined: green when the view is ready, orange otherwise."""
+    outlined: green when the view is ready, orange otherwise; ``outline`` ``(4, 2)`` px, where the
+    board should appear (the next view), in blue."""
     out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
+    if outline is not None:
+        width = max(2, round(min(out.shape[:2]) / 200))
+        cv2.polylines(out, [np.round(np.asarray(outline, dtype=float)).astype(np.int32).reshape(-1, 1, 2)], True,
+                      OUTLINE_BGR, width, cv2.LINE_AA)
     if image_points is None or len(image_points) == 0:
         return out
     colour = READY_BGR if ready else NOT_READY_BGR
@@ -87,9 +93,10 @@ class LivePage:
                         "total": 0, "flange": None, "frames_per_s": 0.0, "lines": [], "panel": {}, "beeps": 0}
 
     def show_frame(self, image: np.ndarray, image_points: np.ndarray | None, ready: bool, verdict: str,
-                   total: int = 0, gripper2base: np.ndarray | None = None) -> int:
-        """Publish a frame with its features drawn and the verdict; returns the frame's number."""
-        ok, jpeg = cv2.imencode(".jpg", draw_features(image, image_points, ready),
+                   total: int = 0, gripper2base: np.ndarray | None = None, outline: np.ndarray | None = None) -> int:
+        """Publish a frame with its features drawn (and ``outline``, :func:`draw_features`) and the
+        verdict; returns the frame's number."""
+        ok, jpeg = cv2.imencode(".jpg", draw_features(image, image_points, ready, outline),
                                 [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         now = time.monotonic()
         with self._lock:

@@ -13,6 +13,7 @@ import threading
 import urllib.request
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -214,6 +215,9 @@ def test_without_a_yes_the_arm_stays_out_of_teach_mode_and_an_interrupted_sessio
     assert status["panel"]["stations taken"].startswith("2 of at most 3")
     assert status["panel"]["next view"] and status["beeps"] >= 1 and status["seq"] > 0
     assert any(line.startswith("station 2 taken") for line in status["lines"])
+    # and where the board will appear from the next view, outlined in blue over the frame
+    blue = np.all(np.abs(hand.frames[0].astype(int) - (255, 120, 0)) < 50, axis=2)
+    assert blue.sum() > 200
     assert any("1 station(s) taken already" in line for line in lines)
     assert stations_taken(lines) == 2
     with Session.open(out, readonly=True) as session:
@@ -228,7 +232,7 @@ def run_by_hand_resumed(ur, out: Path, hand: Hand):
     timer = threading.Timer(180, process.kill)
     timer.start()
     lines, url = [], None
-    hand.statuses = []
+    hand.statuses, hand.frames = [], []
     try:
         for line in process.stdout:
             lines.append(line.rstrip("\n"))
@@ -237,6 +241,8 @@ def run_by_hand_resumed(ur, out: Path, hand: Hand):
             if line.startswith("next: ") and url and stations_taken(lines):
                 with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
                     hand.statuses.append(json.loads(answer.read()))
+                with urllib.request.urlopen(url + "frame.jpg", timeout=10) as answer:
+                    hand.frames.append(cv2.imdecode(np.frombuffer(answer.read(), np.uint8), cv2.IMREAD_COLOR))
             hand.on_line(line.lstrip("\a").strip())
         err = process.stderr.read()
         process.wait()
