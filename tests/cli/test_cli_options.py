@@ -30,7 +30,7 @@ UNITS_IN_VALUE = {"--accuracy", "--sigma", "--guess", "--tcp"}
 #: --page takes a paper's name (A4, Letter) or WIDTHxHEIGHT in mm: a size, not one quantity.
 NOT_A_QUANTITY = {"--page"}
 #: The commands that write nothing (they print); every other one has -o/--output.
-PRINT_ONLY = {"analyze", "devices", "forms", "version", "plan check"}
+PRINT_ONLY = {"analyze", "devices", "forms", "version", "plan check", "view"}  # view: a page, no file
 
 
 def commands():
