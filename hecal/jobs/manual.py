@@ -142,7 +142,7 @@ def run_manual(
             {"robot": "--robot", "camera": "--camera"} | dict(uri_sources or {}))
         if recorded and recorded.get("plan") != MANUAL:
             raise BadInputError(f"the session in {out_dir} was not taken by hand: carry it on with hecal handeye "
-                                f"--resume --output {out_dir} (without --manual)")
+                                f"--resume --output {shlex.quote(str(out_dir))} (without --manual)")
         if recorded:
             method = method or session_method(recorded, out_dir)
             stations = stations or int(recorded.get("stations", DEFAULT_STATIONS))  # a new --stations raises it
