@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -140,8 +141,25 @@ def handeye_command(
     probe_max_deg: ProbeMaxDegOption = 10.0,
     probe_max_mm: ProbeMaxMmOption = 30.0,
     accuracy: AccuracyOption = None,
+    manual: Annotated[
+        bool, typer.Option("--manual", help="Take stations where you move the arm (teach mode or the pendant): "
+                           "hecal commands no motion and tells you the next view.")
+    ] = False,
+    still_s: Annotated[
+        float, typer.Option("--still-s", help="With --manual: how long the arm must be still before a station (s).",
+                            show_default=True)
+    ] = 1.0,
+    view: Annotated[
+        bool, typer.Option("--view", help="Show each station's frame and the progress on a local page (with "
+                           "--manual: the live frame and the next view; see hecal view).")
+    ] = False,
+    port: Annotated[
+        int, typer.Option("--port", help="With --view: the page's port on 127.0.0.1 (0: any free port).",
+                          show_default=True)
+    ] = 8765,
 ) -> None:
-    """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware."""
+    """Calibrate end to end: plan, move, capture, detect, solve, verify; --dry-run needs no hardware;
+    --manual takes stations where you move the arm."""
     from hecal.jobs.handeye import load_cell_file, run_handeye
 
     console = stdout_console()
@@ -159,9 +177,12 @@ def handeye_command(
     if not resume and "out" not in explicit and "out" not in given:
         out = _new_session_folder(console, out)
     method_name = method.value if "method" in explicit else given.get("method")
+    manual = manual or (resume and _taken_by_hand(out))
+    if from_command_line(ctx, "still_s") and not manual:
+        raise BadInputError("--still-s goes with --manual (stations taken where you move the arm)")
     if resume:
         for name, flag in (("stations", "--stations"), ("seed", "--seed"), ("accuracy", "--accuracy")):
-            if from_command_line(ctx, name):
+            if from_command_line(ctx, name) and not (manual and name == "stations"):  # by hand: take more
                 raise BadInputError(f"{flag} is recorded in the session in {out}: resume without it, or start a new "
                                     "session in another folder (-o NEW_DIR)")
     sources = {role: _source_of(ctx, role, given) for role in ("robot", "camera")}
@@ -169,20 +190,107 @@ def handeye_command(
     region = region_of(given, max_travel_m, max_tilt_deg, probe_max_deg, probe_max_mm)
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     accuracy = accuracy if "accuracy" in explicit else given.get("accuracy")
+    if manual:
+        if dry_run or plan is not None:
+            raise BadInputError("--manual takes the stations where you move the arm: give --robot and --camera, "
+                                "without --dry-run or --plan")
+        wanted = parse_accuracy(accuracy) if accuracy is not None else None
+        if "stations" not in explicit and "stations" not in given:
+            # --accuracy ends it (this many at most); a resume keeps the recorded number
+            stations = None if resume else MANUAL_MAX_STATIONS if wanted is not None else stations
+        _run_manual(console, out, robot, camera, setup_name, stations, wanted, method_name, target, intrinsics,
+                    guess_x, resume, yes, still_s, view, port, force, sources)
+        return
     if accuracy is not None and "stations" in explicit:
         raise BadInputError("give --stations N or --accuracy ROTATION,TRANSLATION, not both")
     wanted = parse_accuracy(accuracy) if accuracy is not None else None
 
+    printed = station_printer(console)
+
     def on_step(line: str) -> None:
         console.print(line)
+        if page is not None:
+            page.say(line)
 
-    with stops_kept(out):
+    def on_station(outcome) -> None:
+        if page is not None:  # on the page before its line is printed
+            from hecal.jobs.view import show_station
+
+            show_station(page, out, outcome, None)
+        printed(outcome)
+
+    with _station_page(console, view, port) as page, stops_kept(out):
         run = run_handeye(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=asker(console, yes),
-            on_station=station_printer(console), on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
+            on_station=on_station, on_step=on_step, plan=plan, target=target, intrinsics=intrinsics,
             guess=guess_x, region=region, accuracy=wanted, force=force, uri_sources=sources,
         )
+    for warning in run.warnings:
+        print_warning(warning, console)
+    render_run(console, run.result, run.session_dir)
+
+
+@contextmanager
+def _station_page(console, view: bool, port: int):
+    """With ``view``: the live page of a run (its URL printed), served for the length of the block; else None."""
+    if not view:
+        yield None
+        return
+    from hecal.outputs.live import LivePage, LiveServer
+
+    page = LivePage("hecal handeye")
+    with LiveServer(page, port) as server:
+        console.print(f"live view: {server.url} (open it in a browser: each station as it is taken)", markup=False)
+        yield page
+
+
+#: With --manual --accuracy and no --stations: the most stations taken before giving up on the goal.
+MANUAL_MAX_STATIONS = 40
+
+
+def _taken_by_hand(out: Path) -> bool:
+    """Whether ``out`` holds a session whose stations were taken by hand (so --resume carries it on so)."""
+    from hecal.acquisition.session import Session, is_session
+    from hecal.errors import HecalError
+    from hecal.jobs.locate import MANUAL
+
+    if not is_session(out):
+        return False
+    try:
+        with Session.open(out, readonly=True) as session:
+            return session.metadata.get("plan") == MANUAL
+    except HecalError:
+        return False  # the resume itself says what is wrong with the folder
+
+
+def _run_manual(console, out, robot, camera, setup, stations, accuracy, method, target, intrinsics, guess, resume,
+                yes, still_s, view, port, force, sources) -> None:
+    """``hecal handeye --manual``: :func:`hecal.jobs.manual.run_manual` with a bell and a line per
+    station, the teach-mode question, and with ``view`` the live page."""
+    from contextlib import nullcontext
+
+    from hecal.jobs.manual import BELL, run_manual
+    from hecal.outputs.live import LivePage, LiveServer
+
+    def on_step(line: str) -> None:
+        if line.startswith(BELL):  # the terminal's bell: a station was taken
+            console.file.write(BELL)
+            console.file.flush()
+            line = line[len(BELL):]
+        console.print(line, markup=False)
+
+    def ask(question: str) -> bool:
+        return yes or typer.confirm(question, default=False)
+
+    page = LivePage("hecal handeye --manual") if view else None
+    with (LiveServer(page, port) if view else nullcontext()) as server:
+        if server is not None:
+            console.print(f"live view: {server.url} (open it in a browser)", markup=False)
+        with stops_kept(out):
+            run = run_manual(out, robot=robot, camera=camera, setup=setup, stations=stations, accuracy=accuracy,
+                             method=method, target=target, intrinsics=intrinsics, guess=guess, resume=resume, ask=ask,
+                             on_step=on_step, page=page, still_s=still_s, force=force, uri_sources=sources)
     for warning in run.warnings:
         print_warning(warning, console)
     render_run(console, run.result, run.session_dir)
