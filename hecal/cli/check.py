@@ -80,6 +80,10 @@ def check_command(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Also write this check's answer (JSON) to "
                                                 "this file; every check is appended to DIR/checks.jsonl.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace the -o file.")] = False,
+    view: Annotated[bool, typer.Option("--view", help="Show each revisited station's frame and the check's lines on "
+                                       "a local page (see hecal view).")] = False,
+    port: Annotated[int, typer.Option("--port", help="With --view: the page's port on 127.0.0.1 (0: any free port).",
+                                      show_default=True)] = 8765,
 ) -> None:
     """Is the calibration still valid? Revisit a few of its stations: PASS or FAIL, and what moved."""
     import math
@@ -102,11 +106,26 @@ def check_command(
         check_output_path(output, force, inputs=[folder, stored.path])
     sources = {role: ("HECAL_" + role.upper() if _from_environment(ctx, role) else f"--{role}")
                for role in ("robot", "camera")}
-    with _arm_stopped_on_signals(folder):
+    from hecal.cli.handeye import station_page
+
+    with _arm_stopped_on_signals(folder), station_page(console, view, port, "hecal check") as page:
+        on_step, on_frame = console.print, None
+        if page is not None:
+            from hecal.jobs.view import show_station
+
+            def on_step(line: str) -> None:
+                console.print(line)
+                page.say(line)
+
+            def on_frame(outcome, check_dir) -> None:
+                show_station(page, check_dir, outcome, None)
+
         run = run_check(source, robot=robot, camera=camera, stations=stations, dry_run=dry_run, session_dir=session,
-                        confirm=asker(console, yes), on_station=_station_printer(console), on_step=console.print,
+                        confirm=asker(console, yes), on_station=_station_printer(console), on_step=on_step,
                         uri_sources=sources, from_here=from_here, probe_max_rad=math.radians(probe_max_deg),
-                        probe_max_m=probe_max_mm * 1e-3)
+                        probe_max_m=probe_max_mm * 1e-3, on_frame=on_frame)
+        if page is not None:
+            page.say(run.entry["line"])
     entry = run.entry
     for warning in entry.get("warnings", []):
         print_warning(warning, console)

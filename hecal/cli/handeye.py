@@ -219,7 +219,7 @@ def handeye_command(
             show_station(page, out, outcome, None)
         printed(outcome)
 
-    with _station_page(console, view, port) as page, stops_kept(out):
+    with station_page(console, view, port) as page, stops_kept(out):
         run = run_handeye(
             out, robot=robot, camera=camera, setup=setup_name, stations=stations, dry_run=dry_run,
             resume=resume, method=method_name, seed=seed, confirm=asker(console, yes),
@@ -232,14 +232,14 @@ def handeye_command(
 
 
 @contextmanager
-def _station_page(console, view: bool, port: int):
+def station_page(console, view: bool, port: int, title: str = "hecal handeye"):
     """With ``view``: the live page of a run (its URL printed), served for the length of the block; else None."""
     if not view:
         yield None
         return
     from hecal.outputs.live import LivePage, LiveServer
 
-    page = LivePage("hecal handeye")
+    page = LivePage(title)
     with LiveServer(page, port) as server:
         console.print(f"live view: {server.url} (open it in a browser: each station as it is taken)", markup=False)
         yield page

@@ -234,7 +234,8 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
               on_station: Callable[[StationOutcome, str], None] | None = None,
               on_step: Callable[[str], None] | None = None, uri_sources: dict | None = None,
               from_here: bool = False, probe_max_rad: float = PROBE_CAP_ROTATION_RAD,
-              probe_max_m: float = PROBE_CAP_TRANSLATION_M) -> CheckRun:
+              probe_max_m: float = PROBE_CAP_TRANSLATION_M,
+              on_frame: Callable[[StationOutcome, Path], None] | None = None) -> CheckRun:
     """Revisit ``stations`` stations of the session that made the result ``source`` and test it.
 
     Args:
@@ -253,6 +254,8 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
             (:func:`probe_stations`, at most ``probe_max_rad`` and ``probe_max_m`` from the start,
             asked as ``hecal handeye``'s probe): it tests the camera on the flange alone
             (:func:`hecal.calibration.drift.probe_test`).
+        on_frame: ``on_frame(outcome, folder)`` after each station is recorded in the check's own
+            session ``folder`` (its frame there), e.g. to show it on the live page.
 
     Raises:
         BadInputError / BadInputFileError: a source that is not a stored result of a session, a
@@ -334,7 +337,12 @@ def run_check(source, *, robot: str | None = None, camera: str | None = None, st
                     "plan": pose_vector_from_transform(plan.gripper2base).tolist()}
         step(f"{'probing' if from_here else 'revisiting'} {len(poses)} stations into {check_dir}")
         with Session.create(check_dir, metadata) as check:
-            told = None if on_station is None else (lambda outcome: on_station(outcome, names[outcome.index]))
+            def told(outcome: StationOutcome) -> None:
+                if on_frame is not None:
+                    on_frame(outcome, check_dir)
+                if on_station is not None:
+                    on_station(outcome, names[outcome.index])
+
             outcomes = acquire(arm, cam, plan.gripper2base, check, target, QualityThresholds(), told, intrinsics)
             measured = [o.index for o in outcomes if o.ok]
             pairs = check.pose_pairs() if measured else None
