@@ -174,10 +174,12 @@ def handeye_command(
     # not given: the plan's setup (or eye-in-hand), the recorded method on a resume (or ml)
     setup_name = setup.value if "setup" in explicit else given.get("setup")
     out = out if "out" in explicit else Path(given.get("out", out))
+    _refuse_manual_with(manual, dry_run, plan)  # before a folder is named for it
     if not resume and "out" not in explicit and "out" not in given:
         out = _new_session_folder(console, out)
     method_name = method.value if "method" in explicit else given.get("method")
     manual = manual or (resume and _taken_by_hand(out))
+    _refuse_manual_with(manual, dry_run, plan)
     if from_command_line(ctx, "still_s") and not manual:
         raise BadInputError("--still-s goes with --manual (stations taken where you move the arm)")
     if resume:
@@ -191,9 +193,6 @@ def handeye_command(
     guess_x = parse_pose_option(guess, "--guess") if guess is not None else None
     accuracy = accuracy if "accuracy" in explicit else given.get("accuracy")
     if manual:
-        if dry_run or plan is not None:
-            raise BadInputError("--manual takes the stations where you move the arm: give --robot and --camera, "
-                                "without --dry-run or --plan")
         wanted = parse_accuracy(accuracy) if accuracy is not None else None
         if "stations" not in explicit and "stations" not in given:
             # --accuracy ends it (this many at most); a resume keeps the recorded number
@@ -243,6 +242,14 @@ def station_page(console, view: bool, port: int, title: str = "hecal handeye"):
     with LiveServer(page, port) as server:
         console.print(f"live view: {server.url} (open it in a browser: each station as it is taken)", markup=False)
         yield page
+
+
+def _refuse_manual_with(manual: bool, dry_run: bool, plan) -> None:
+    from hecal.errors import BadInputError
+
+    if manual and (dry_run or plan is not None):
+        raise BadInputError("--manual takes the stations where you move the arm: give --robot and --camera, "
+                            "without --dry-run or --plan")
 
 
 #: With --manual --accuracy and no --stations: the most stations taken before giving up on the goal.
