@@ -65,15 +65,17 @@ PRIOR_ANGLE_RAD = 1e-3
 #: A parameter is identifiable when the stations bring its std below this fraction of its prior.
 IDENTIFIABLE_RATIO = 0.5
 #: The least robot noise (RMS rotation rad, translation m) the joint solve weights and predicts with
-#: once the arm's kinematic error is corrected: the low end of what a UR e-Series arm repeats to
-#: (0.03-0.05 mm pose repeatability, about 0.1 mrad over its wrist). A few stations split their loops'
-#: scatter between the camera and the robot poorly, and a fold of 7 often puts none of it on the robot
-#: (0.0001 mrad, 0.0000 mm); eye-to-hand the robot's rotation noise hides under the camera's at any
-#: count (the board turns with the flange, and the lever arm to the board is short). Weighted so, the
-#: kinematic parameters and X look better known than they are: a held-out station is predicted 4-7x
-#: too tightly, and on 8 stations eye-to-hand X's x 1-sigma read 0.052 mm where 20 noise draws of the
-#: same cell scattered it by 0.094 mm (this floor: 0.081 mm).
-LEAST_ROBOT_NOISE = (5e-5, 3e-5)
+#: once the arm's kinematic error is corrected. Translation: a UR e-Series arm's pose repeatability
+#: (0.03 mm). Rotation: 0.025 mrad (a UR states none; 0.03 mm over its 0.1-0.2 m wrist is at most
+#: 0.15-0.3 mrad). A few stations split their loops' scatter between the camera and the robot
+#: poorly, and a fold of 7 often puts none of it on the robot (0.0001 mrad, 0.0000 mm); eye-to-hand
+#: the robot's noise hides under the camera's at any count (the board turns with the flange on a
+#: short lever arm). Weighted so, the kinematic parameters and X look better known than they are:
+#: a held-out station is predicted 4-7x too tightly, and on 8 stations eye-to-hand X's x 1-sigma
+#: read 0.052 mm where 20 noise draws of the same cell scattered it by 0.094 mm (0.079 mm with this
+#: floor). The translation floor sets X's translation sigma there; at 0.05 mrad the rotation floor
+#: made X's rotation sigma too wide (197 of 200 consistent cells inside the 95 % region).
+LEAST_ROBOT_NOISE = (2.5e-5, 3e-5)
 #: Fewest stations for the estimate, and the folds of the cross-validation.
 MIN_STATIONS = 6
 FOLDS = 4
