@@ -6,7 +6,9 @@ error in as robot noise that is a smooth function of the pose, not independent p
 is what real robot-limited sets show. This script writes a world with the arm's kinematic error
 scaled to ``--accuracy-mm`` (and mrad alike), runs dry-runs of it without joints, and solves each
 session with the default and with each closed form, printing per method the RMS error against the
-identifiable truth and the held-out reprojection (leave-one-out of the pose solve, px).
+identifiable truth of the pose solve and of the answer (refined on the pixels where a 4-fold
+cross-validation says that predicts held-out frames better), and the held-out reprojection
+(leave-one-out of the pose solve, px).
 
 Run: ``python benchmarks/robot_limited.py [--runs 6] [--accuracy-mm 1.5] [--stations 12]``.
 """
@@ -47,8 +49,9 @@ def main() -> None:
     from hecal.fakes.cell import reset_cells
     from hecal.jobs.handeye import run_handeye, session_answer, truth_errors
 
-    errors = {m: [] for m in METHODS}  # (pose solve rot, trans, with pixels rot, trans)
+    errors = {m: [] for m in METHODS}  # (pose solve rot, trans, answer rot, trans)
     held = {m: [] for m in METHODS}
+    refined = dict.fromkeys(METHODS, 0)  # runs whose answer kept the pixel refinement
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         world = world_file(folder, args.accuracy_mm)
@@ -63,24 +66,27 @@ def main() -> None:
                 for method in METHODS:
                     answer = session_answer(session, method)
                     pose = truth_errors(answer.poses_result.transform, truth)
-                    pixels = truth_errors(answer.result.transform, truth)
-                    errors[method].append((pose["rotation_mrad"], pose["translation_mm"], pixels["rotation_mrad"],
-                                           pixels["translation_mm"]))
+                    chosen = truth_errors(answer.result.transform, truth)  # refined where that predicts better
+                    refined[method] += answer.result.pixel_choice is None or answer.result.pixel_choice.used
+                    errors[method].append((pose["rotation_mrad"], pose["translation_mm"], chosen["rotation_mrad"],
+                                           chosen["translation_mm"]))
                     used = answer.used
                     cv = cross_validate(answer.pairs.gripper2base[used], answer.pairs.target2cam[used], setup,
                                         method, None, None, [answer.detections[i] for i in used], answer.camera)
                     held[method].append(cv.rms_reprojection_px)
     print(f"{args.runs} dry-runs, {args.stations} stations, kinematic error {args.accuracy_mm:g} mm / mrad RMS, "
           "no joints recorded")
-    print("RMS over the runs of the error against the identifiable truth, the pose solve and the answer refined on the "
-          "pixels; LOO px: leave-one-out reprojection of the pose solve")
-    print(f"{'method':<12}{'pose mrad':>10}{'pose mm':>9}{'pixels mrad':>12}{'pixels mm':>10}{'LOO px':>8}")
+    print("RMS over the runs of the error against the identifiable truth, the pose solve and the answer (refined on "
+          "the pixels where that predicts held-out frames better; refined: in how many runs); LOO px: leave-one-out "
+          "reprojection of the pose solve")
+    print(f"{'method':<12}{'pose mrad':>10}{'pose mm':>9}{'answer mrad':>12}{'answer mm':>10}{'refined':>8}"
+          f"{'LOO px':>8}")
     for method in METHODS:
         rms = np.sqrt(np.mean(np.asarray(errors[method]) ** 2, axis=0))
-        print(f"{method:<12}{rms[0]:>10.3f}{rms[1]:>9.3f}{rms[2]:>12.3f}{rms[3]:>10.3f}"
+        print(f"{method:<12}{rms[0]:>10.3f}{rms[1]:>9.3f}{rms[2]:>12.3f}{rms[3]:>10.3f}{refined[method]:>8}"
               f"{np.sqrt(np.mean(np.square(held[method]))):>8.3f}")
     default = np.asarray(errors["ml"])
-    print("runs in which the default (with the pixels) is closer to the truth than each closed form:")
+    print("runs in which the default's answer is closer to the truth than each closed form's:")
     for method in METHODS[1:]:
         closer = np.sum(default[:, 2:] < np.asarray(errors[method])[:, 2:], axis=0)
         print(f"  {method:<12} rotation {closer[0]} of {args.runs}, translation {closer[1]} of {args.runs}")
