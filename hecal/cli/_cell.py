@@ -267,40 +267,51 @@ def _terminate(signum, frame):
 
 
 @contextmanager
-def stops_kept(out: Path):
-    """Ctrl-C (exit 130), SIGTERM (exit 143) and a device that stops mid-run (its own exit code)
-    become one line that says the finished stations are kept in ``out`` and prints the command that
-    carries on.
+def signals_unwind():
+    """For the block, SIGINT raises KeyboardInterrupt and SIGTERM :class:`Terminated` (in the main
+    thread, the only one that may set handlers), so every device stops on the way out; the handlers
+    before it come back after it.
 
-    SIGINT raises KeyboardInterrupt here even when the parent started hecal with it ignored (a
-    background job of a shell: Python then keeps it ignored and the arm went on moving), and
-    SIGTERM unwinds the same way instead of ending the process with the arm in motion."""
-    from hecal.acquisition.session import SESSION_FILE
-
-    main = threading.current_thread() is threading.main_thread()  # only the main thread may set handlers
+    SIGINT raises here even when the parent started hecal with it ignored (a background job of a
+    shell: Python then keeps it ignored and the arm went on moving), and SIGTERM unwinds the same way
+    instead of ending the process with the arm in motion."""
+    main = threading.current_thread() is threading.main_thread()
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
     if main:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        with driver_output_logged(out):
-            yield
-    except KeyboardInterrupt as exc:
-        terminated = isinstance(exc, Terminated)
-        what = "terminated (SIGTERM)" if terminated else "interrupted"
-        if (Path(out) / SESSION_FILE).is_file():
-            print_error(f"{what}: the arm was stopped; the finished stations are saved in {out}: carry on with "
-                        f"{resume_command(out)}")
-        else:
-            print_error(f"{what} before the first station: nothing was recorded and no session was started in {out}")
-        raise typer.Exit(143 if terminated else 130) from None
-    except DriverOperationError as exc:
-        if not (Path(out) / SESSION_FILE).is_file():
-            raise
-        log = Path(out) / LOG_FILE
-        logged = f" (the drivers' own messages are in {log})" if log.is_file() else ""
-        print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}{logged}")
-        raise typer.Exit(exc.exit_code) from None
+        yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+@contextmanager
+def stops_kept(out: Path):
+    """Ctrl-C (exit 130), SIGTERM (exit 143) and a device that stops mid-run (its own exit code)
+    become one line that says the finished stations are kept in ``out`` and prints the command that
+    carries on (the signals unwind as :func:`signals_unwind` says)."""
+    from hecal.acquisition.session import SESSION_FILE
+
+    with signals_unwind():
+        try:
+            with driver_output_logged(out):
+                yield
+        except KeyboardInterrupt as exc:
+            terminated = isinstance(exc, Terminated)
+            what = "terminated (SIGTERM)" if terminated else "interrupted"
+            if (Path(out) / SESSION_FILE).is_file():
+                print_error(f"{what}: the arm was stopped; the finished stations are saved in {out}: carry on with "
+                            f"{resume_command(out)}")
+            else:
+                print_error(f"{what} before the first station: nothing was recorded and no session was started in "
+                            f"{out}")
+            raise typer.Exit(143 if terminated else 130) from None
+        except DriverOperationError as exc:
+            if not (Path(out) / SESSION_FILE).is_file():
+                raise
+            log = Path(out) / LOG_FILE
+            logged = f" (the drivers' own messages are in {log})" if log.is_file() else ""
+            print_error(f"{exc}; the finished stations are saved in {out}: carry on with {resume_command(out)}{logged}")
+            raise typer.Exit(exc.exit_code) from None

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import signal
-import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -31,30 +29,23 @@ def _arm_stopped_on_signals(session_dir: Path):
     arm is stopped on the way out (:func:`hecal.acquisition.acquire.acquire`), then one line says so;
     nothing is appended to ``checks.jsonl``. What the drivers print goes to the session's
     ``hecal.log``, as for ``hecal handeye``."""
-    from hecal.cli._cell import Terminated, _terminate, driver_output_logged
+    from hecal.cli._cell import Terminated, driver_output_logged, signals_unwind
     from hecal.errors import DriverOperationError
 
-    main = threading.current_thread() is threading.main_thread()
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
-    if main:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, _terminate)
-    try:
-        with driver_output_logged(session_dir):
-            yield
-    except DriverOperationError as exc:  # the arm was stopped first (acquire)
-        print_error(f"{exc}; the check was not finished and nothing was added to {session_dir / 'checks.jsonl'}: "
-                    f"run it again once the cell is ready")
-        raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt as exc:
-        terminated = isinstance(exc, Terminated)
-        what = "terminated (SIGTERM)" if terminated else "interrupted"
-        print_error(f"{what}: the arm was stopped; the check was not finished and nothing was added to "
-                    f"{session_dir / 'checks.jsonl'}")
-        raise typer.Exit(143 if terminated else 130) from None
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with signals_unwind():
+        try:
+            with driver_output_logged(session_dir):
+                yield
+        except DriverOperationError as exc:  # the arm was stopped first (acquire)
+            print_error(f"{exc}; the check was not finished and nothing was added to {session_dir / 'checks.jsonl'}: "
+                        f"run it again once the cell is ready")
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt as exc:
+            terminated = isinstance(exc, Terminated)
+            what = "terminated (SIGTERM)" if terminated else "interrupted"
+            print_error(f"{what}: the arm was stopped; the check was not finished and nothing was added to "
+                        f"{session_dir / 'checks.jsonl'}")
+            raise typer.Exit(143 if terminated else 130) from None
 
 
 @app.command("check")
