@@ -135,29 +135,12 @@ def test_bad_inputs_are_one_line_each(calibrated, tmp_path):
 
 
 def test_hecal_check_view_shows_each_revisited_station_and_the_verdict(session):
-    import subprocess
-    import sys
-    import threading
-    import urllib.request
-    from pathlib import Path
+    from _live import follow_page
 
-    command = [str(Path(sys.executable).parent / "hecal"), "check", str(session), "--dry-run", "--view", "--port", "0"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    timer = threading.Timer(120, process.kill)
-    timer.start()
-    statuses, url = [], None
-    try:
-        for line in process.stdout:
-            if line.startswith("live view: "):
-                url = line.split()[2]
-            elif line.startswith("  station ") and url:  # each station is on the page before its line
-                with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
-                    statuses.append(json.loads(answer.read()))
-        process.wait(60)
-    finally:
-        timer.cancel()
-    assert process.returncode == 0, process.stderr.read()
-    assert url is not None and len(statuses) == 4
+    run = follow_page(["check", str(session), "--dry-run", "--view", "--port", "0"], 120)
+    statuses = run.statuses
+    assert run.returncode == 0, run.stderr
+    assert run.url is not None and len(statuses) == 4
     assert [s["panel"]["station"] for s in statuses] == [f"station {k} of 4" for k in range(1, 5)]
     assert statuses[-1]["seq"] == 4 and statuses[-1]["ready"]
     assert any(line.startswith("checking the 4 stations to revisit") for line in statuses[0]["lines"])

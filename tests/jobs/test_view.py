@@ -222,29 +222,13 @@ def test_hecal_view_refuses_bad_input_in_one_line(tmp_path):
 
 
 def test_hecal_handeye_view_shows_each_station_as_it_is_taken(tmp_path):
-    import sys
+    from _live import follow_page
 
-    command = [str(Path(sys.executable).parent / "hecal"), "handeye", "--dry-run", "-n", "6", "--view", "--port", "0",
-               "-o", str(tmp_path / "session")]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    timer = threading.Timer(180, process.kill)
-    timer.start()
-    statuses, frames, url = [], [], None
-    try:
-        for line in process.stdout:
-            if line.startswith("live view: "):
-                url = line.split()[2]
-            elif line.startswith("  station ") and url:  # each station is on the page before its line
-                with urllib.request.urlopen(url + "status.json", timeout=10) as answer:
-                    statuses.append(json.loads(answer.read()))
-                if not frames:
-                    with urllib.request.urlopen(url + "frame.jpg", timeout=10) as answer:
-                        frames.append(answer.read())
-        process.wait(60)
-    finally:
-        timer.cancel()
-    assert process.returncode == 0, process.stderr.read()
-    assert url is not None and len(statuses) == 6
+    run = follow_page(["handeye", "--dry-run", "-n", "6", "--view", "--port", "0", "-o", str(tmp_path / "session")],
+                      180, first_frame=True)
+    statuses, frames = run.statuses, run.frames
+    assert run.returncode == 0, run.stderr
+    assert run.url is not None and len(statuses) == 6
     assert [s["panel"]["station"] for s in statuses] == [f"station {k} of 6" for k in range(1, 7)]
     assert statuses[-1]["seq"] == 6 and statuses[-1]["ready"]
     assert statuses[-1]["verdict"].startswith("station 6 of 6: 35 features, PnP RMS ")
