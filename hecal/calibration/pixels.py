@@ -184,7 +184,7 @@ def refined_where_it_predicts_better(poses_result: CalibrationResult, gripper2ba
 
 def _held_out_choice(poses_result, g, detections, camera, c, pose_noise, folds) -> PixelChoice:
     from hecal.calibration.pipeline import calibrate
-    from hecal.calibration.verify import kfold_splits, reprojection_px
+    from hecal.calibration.verify import _predicted_target2cam, kfold_splits, reprojection_px
 
     setup = poses_result.setup
     sigma = None if poses_result.noise_estimated else poses_result.noise
@@ -197,7 +197,7 @@ def _held_out_choice(poses_result, g, detections, camera, c, pose_noise, folds) 
         fold_refined, _ = refine_result_on_pixels(fold, g[train], [detections[i] for i in train], camera, c[train],
                                                   pose_noise=noise)
         for row, answer in enumerate((fold, fold_refined)):
-            predicted = invert(answer.transform)[None] @ invert(robot_side(g[test], setup)) @ answer.fixed
+            predicted = _predicted_target2cam(g[test], answer.transform, answer.fixed, setup)
             errors[row, test] = reprojection_px(predicted, [detections[i] for i in test], camera)
     without, with_it = np.sqrt(np.mean(errors**2, axis=1))
     return PixelChoice(bool(with_it < without), float(with_it), float(without), folds)

@@ -235,8 +235,11 @@ def _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise=None,
     return _Fit(result, noise, estimated)
 
 
-def _pose_noise(detections, camera) -> PoseNoise | None:
-    """The stations' measured pose noise on image data (the camera side of the ``ml`` solve's noise), else None."""
+def _pose_noise(detections, camera, given: PoseNoise | None = None) -> PoseNoise | None:
+    """The stations' measured pose noise on image data (the camera side of the ``ml`` solve's noise):
+    ``given`` where the caller has it, else estimated from the detections; None without them."""
+    if given is not None:
+        return given
     return None if detections is None or camera is None else PoseNoise.from_detections(detections, camera)
 
 
@@ -313,7 +316,7 @@ def verify_holdout(gripper2base, target2cam, setup: str = "eye-in-hand", method:
             f"a hold-out needs at least {MIN_TRAIN} stations to solve on and 1 to predict: got {len(train)} and "
             f"{len(test)}"
         )
-    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
+    pose_noise = _pose_noise(detections, camera, pose_noise)
     fit = _fit(gripper2base, target2cam, train, setup, method, sigma, pose_noise, noise_model)
     e = _errors(gripper2base, target2cam, fit, train, test, setup, detections, camera)
     warning = far_above_warning(_rms(e["rotation_mrad"]), _rms(e["translation_mm"]),
@@ -418,7 +421,7 @@ def table_against_n(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: 
     n = len(g)
     sizes = sizes_against_n(n) if sizes is None else [int(s) for s in sizes]
     rows = []
-    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
+    pose_noise = _pose_noise(detections, camera, pose_noise)
     for size in sizes:
         if size < MIN_TRAIN or size >= n:
             raise BadInputError(f"N = {size}: the table solves on {MIN_TRAIN} to {n - 1} of the {n} stations")
@@ -580,7 +583,7 @@ def cross_validate(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: s
     values = {key: np.full(n, np.nan) for key in keys}
     reprojection = np.full(n, np.nan) if detections is not None and camera is not None else None
     failed = {}
-    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
+    pose_noise = _pose_noise(detections, camera, pose_noise)
     for f, (train, test) in enumerate(splits):
         try:
             fit = _fit(g, c, train, setup, method, sigma, pose_noise, noise_model)
@@ -758,7 +761,7 @@ def verify(gripper2base, target2cam, setup: str = EYE_IN_HAND, method: str = "ml
     names = [str(s) for s in station_names] if station_names is not None else [str(i) for i in range(n)]
     out = Verification(setup, method, names)
     sigma = NoiseModel.from_any(sigma)
-    pose_noise = pose_noise if pose_noise is not None else _pose_noise(detections, camera)
+    pose_noise = _pose_noise(detections, camera, pose_noise)
     if result is None:
         result = calibrate(g, c, setup=setup, method=method, sigma=sigma, reject_outliers=False, station_names=names,
                            pose_noise=pose_noise)
